@@ -1,0 +1,12 @@
+"""User-facing errors: the CLI prints them as one line and exits with code 2."""
+
+
+class UserError(Exception):
+    """Bad input from the user (CLI, scenario file, --set value, network file, output folder).
+
+    The message must name the bad value, what is allowed and where it came from.
+    """
+
+
+class NotImplementedYet(UserError):
+    """A documented capability that does not exist yet (never a stand-in that pretends)."""
