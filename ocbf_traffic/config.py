@@ -1,0 +1,377 @@
+"""Scenario configuration: frozen dataclasses loaded from ``scenarios/*.toml``.
+
+Every key has a documented default, its source and its allowed range, and every value is
+checked where it enters (the TOML file or ``--set KEY=VALUE``), so an error names the key,
+the bad value, what is allowed and where it came from. Unknown keys are rejected.
+
+Keys are dotted: ``dt``, ``duration``, ``seed``, ``controller``, ``cz.length_m``,
+``demand.scale``, ``demand.flows.<path>``, ``vehicle.v_max``, ``ocbf.phi`` ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from ocbf_traffic.errors import UserError
+from ocbf_traffic.paths import SCENARIOS_DIR
+
+CONTROLLERS = ("ocbf", "sumo")
+
+
+def _opt(default: Any, doc: str, source: str, lo: float | None = None, hi: float | None = None,
+         lo_open: bool = False, hi_open: bool = False, choices: tuple[str, ...] | None = None):
+    """A dataclass field carrying its documentation, source and allowed range."""
+    meta = {"doc": doc, "source": source, "lo": lo, "hi": hi, "lo_open": lo_open,
+            "hi_open": hi_open, "choices": choices}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class ControlZone:
+    """The control zone (CZ) of the scenario's junction."""
+
+    length_m: float = _opt(
+        400.0, "distance from the CZ entry to the junction's stop line (end of the approach lane)",
+        "design brief sect. 2 (L = 400 m, merging papers); capped by the network's approach "
+        "length", lo=0.0, hi=2000.0, lo_open=True)
+    exit_length_m: float = _opt(
+        50.0, "how far into the exit edge the CZ extends (the CZ exit point)",
+        "project choice: long enough to keep the post-merge rear-end constraint in the CZ",
+        lo=0.0, hi=1000.0)
+
+
+@dataclass(frozen=True)
+class Demand:
+    """Traffic demand: Poisson arrivals per path, written once to a route file both arms use."""
+
+    flows: Mapping[str, float] = field(
+        default_factory=lambda: MappingProxyType({}),
+        metadata={"doc": "mean arrival rate per path (veh/h), keyed by path name",
+                  "source": "scenario file", "lo": 0.0, "hi": 3600.0, "lo_open": False,
+                  "hi_open": False, "choices": None})
+    scale: float = _opt(1.0, "multiplier on every flow", "project convention (1 = nominal)",
+                        lo=0.0, hi=20.0)
+    speed_min_mps: float = _opt(10.0, "lower bound of the uniform entry-speed distribution",
+                                "design brief sect. 9 (entry speeds uniform in [10, 18] m/s)",
+                                lo=0.0, hi=70.0, lo_open=True)
+    speed_max_mps: float = _opt(18.0, "upper bound of the uniform entry-speed distribution",
+                                "design brief sect. 9", lo=0.0, hi=70.0, lo_open=True)
+    entry_buffer_m: float = _opt(
+        2.0, "extra spacing beyond the rear-end safe headway phi*v + delta required at entry "
+        "(same entry lane, leader assumed at its entry speed)",
+        "project choice: a controlled CAV must start inside its safe set", lo=0.0, hi=100.0)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Vehicle limits (double integrator) and the SUMO vehicle type both arms share."""
+
+    v_max: float = _opt(20.0, "maximum speed (m/s); also every lane's speed limit",
+                        "design brief sect. 9 (v in [0, 20] m/s)", lo=0.0, hi=70.0, lo_open=True)
+    v_min: float = _opt(0.0, "minimum speed (m/s)", "design brief sect. 4 (SUMO needs v >= 0)",
+                        lo=0.0, hi=70.0)
+    u_min: float = _opt(-3.0, "maximum braking (m/s^2, negative)",
+                        "design brief sect. 9 (u in [-3, 3] m/s^2)", lo=-15.0, hi=0.0,
+                        hi_open=True)
+    u_max: float = _opt(3.0, "maximum acceleration (m/s^2, positive)", "design brief sect. 9",
+                        lo=0.0, hi=15.0, lo_open=True)
+    length_m: float = _opt(5.0, "vehicle length (m)", "SUMO's passenger default (5 m)",
+                           lo=0.5, hi=30.0)
+    min_gap_m: float = _opt(2.5, "SUMO minGap (m): standstill gap of Krauss",
+                            "SUMO's passenger default (2.5 m)", lo=0.0, hi=20.0)
+    sigma: float = _opt(0.5, "Krauss driver imperfection of the SUMO-default arm",
+                        "SUMO's default (0.5)", lo=0.0, hi=1.0)
+    tau_s: float = _opt(1.0, "Krauss desired time headway of the SUMO-default arm (s)",
+                        "SUMO's default (1 s)", lo=0.0, hi=10.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class OCBF:
+    """Parameters of the OCBF controller (design brief sect. 3-5)."""
+
+    phi: float = _opt(1.8, "reaction time in the safe headway phi*v + delta (s)",
+                      "design brief sect. 4 (book Example 2.2, merging papers)", lo=0.0, hi=10.0)
+    delta: float = _opt(7.5, "standstill front-to-front distance (m): leader length + minGap",
+                        "design brief sect. 4 (5 m + 2.5 m)", lo=0.0, hi=100.0)
+    alpha: float = _opt(0.2, "time weight of the objective alpha in [0, 1)",
+                        "design brief sect. 9", lo=0.0, hi=1.0, hi_open=True)
+    k: float = _opt(1.0, "gain of the linear class-K functions of the CBFs (1/s)",
+                    "design brief sect. 5 (k = 1, public OCBF code)", lo=0.0, hi=100.0,
+                    lo_open=True)
+    epsilon: float = _opt(10.0, "CLF convergence rate epsilon (1/s)",
+                          "design brief sect. 5 (eps = 10)", lo=0.0, hi=1000.0, lo_open=True)
+    p_s: float = _opt(0.1, "weight of the CLF relaxation in the QP cost",
+                      "design brief sect. 5 (slack weight 0.1)", lo=0.0, hi=1e6, lo_open=True)
+    scale_delta: bool = field(default=True, metadata={
+        "doc": "scale delta like Phi (delta*x/L_k) in the lateral constraint",
+        "source": "design brief sect. 9 (constant delta: -7 to -12 m lateral dips at entry)",
+        "lo": None, "hi": None, "lo_open": False, "hi_open": False, "choices": None})
+    comfort_decel: float = _opt(1.5, "comfortable deceleration a_c anticipating a turn's curve "
+                                "speed (m/s^2)", "design brief sect. 4 (comfort on turns)",
+                                lo=0.0, hi=15.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One fully resolved scenario."""
+
+    name: str = field(default="", metadata={"doc": "scenario name (the file's stem)",
+                                            "source": "file name"})
+    description: str = field(default="", metadata={"doc": "one line for `scenarios`",
+                                                   "source": "scenario file"})
+    network: str = field(default="", metadata={
+        "doc": "network folder under networks/", "source": "scenario file",
+        "choices": ("merging", "roundabout", "intersection")})
+    controller: str = _opt("ocbf", "controller of the CAVs: ocbf or sumo (SUMO's Krauss)",
+                           "issue 2/4 (ocbf is the default of `run`)", choices=CONTROLLERS)
+    dt: float = _opt(0.1, "simulation step (s)", "design brief sect. 5 (dt = 0.1 s)",
+                     lo=0.0, hi=1.0, lo_open=True)
+    duration: float = _opt(600.0, "simulated time (s)", "issue 2 (600 s runs)", lo=0.0,
+                           hi=86400.0, lo_open=True)
+    seed: int = _opt(1, "seed of the demand generator and of SUMO", "project convention",
+                     lo=0, hi=2**31 - 1)
+    cz: ControlZone = field(default_factory=ControlZone)
+    demand: Demand = field(default_factory=Demand)
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    ocbf: OCBF = field(default_factory=OCBF)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved configuration as plain nested dicts (for run.json and hashing)."""
+        out = dataclasses.asdict(self)
+        out["demand"]["flows"] = dict(self.demand.flows)
+        return out
+
+    def flat(self) -> dict[str, Any]:
+        """The resolved configuration as a flat {dotted key: value} mapping."""
+        return dict(_flatten(self.to_dict()))
+
+
+_SECTIONS: dict[str, type] = {"cz": ControlZone, "demand": Demand, "vehicle": Vehicle,
+                              "ocbf": OCBF}
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
+    for key, value in d.items():
+        if isinstance(value, Mapping):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    kind = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(
+        typ, str(typ))
+    if lo is None and hi is None:
+        return kind
+    left = "(" if meta.get("lo_open") else "["
+    right = ")" if meta.get("hi_open") else "]"
+    return f"{kind} in {left}{lo:g}, {hi:g}{right}"
+
+
+def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) -> Any:
+    """Coerce ``raw`` to ``typ`` and check it against the field's range."""
+    allowed = _allowed(meta, typ)
+    bad = UserError(f"{where}: {key} = {raw!r} is not allowed; expected {allowed}")
+    if typ is bool:
+        if not isinstance(raw, bool):
+            raise bad
+        return raw
+    if typ is str:
+        if not isinstance(raw, str):
+            raise bad
+        if meta.get("choices") and raw not in meta["choices"]:
+            raise bad
+        return raw
+    if typ is int:
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            if isinstance(raw, float) and raw.is_integer():
+                raw = int(raw)
+            else:
+                raise bad
+        value: float = raw
+    else:
+        if isinstance(raw, bool) or not isinstance(raw, int | float):
+            raise bad
+        value = float(raw)
+        if not math.isfinite(value):
+            raise bad
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        raise bad
+    if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
+        raise bad
+    return value
+
+
+_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
+
+
+def _field_type(f: dataclasses.Field) -> Any:
+    t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    return _TYPES.get(t, t)
+
+
+def _build_section(cls: type, values: Mapping[str, Any], prefix: str, where: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, raw in values.items():
+        full = f"{prefix}{key}"
+        if key not in fields:
+            raise UserError(f"{where}: unknown key {full!r}; allowed keys in [{prefix[:-1]}]: "
+                            + ", ".join(prefix + k for k in fields))
+        f = fields[key]
+        if key == "flows":
+            if not isinstance(raw, Mapping):
+                raise UserError(f"{where}: {full} must be a table of path = veh/h")
+            flows = {}
+            for path, rate in raw.items():
+                flows[str(path)] = _check(f"{full}.{path}", rate, float, f.metadata, where)
+            kwargs[key] = MappingProxyType(flows)
+        else:
+            kwargs[key] = _check(full, raw, _field_type(f), f.metadata, where)
+    return cls(**kwargs)
+
+
+def scenario_from_dict(data: Mapping[str, Any], name: str, where: str) -> Scenario:
+    """Build and validate a :class:`Scenario` from nested TOML-like data."""
+    top = {f.name: f for f in dataclasses.fields(Scenario)}
+    kwargs: dict[str, Any] = {"name": name}
+    for key, value in data.items():
+        if key in _SECTIONS:
+            if not isinstance(value, Mapping):
+                raise UserError(f"{where}: [{key}] must be a table")
+            kwargs[key] = _build_section(_SECTIONS[key], value, f"{key}.", where)
+        elif key in top and key not in ("name",):
+            kwargs[key] = _check(key, value, _field_type(top[key]), top[key].metadata, where)
+        else:
+            allowed = [k for k in top if k != "name"]
+            raise UserError(f"{where}: unknown key {key!r}; allowed top-level keys: "
+                            + ", ".join(allowed))
+    if "network" not in kwargs:
+        raise UserError(f"{where}: missing key 'network' (one of merging, roundabout, "
+                        "intersection)")
+    sc = Scenario(**kwargs)
+    _check_consistency(sc, where)
+    return sc
+
+
+def _check_consistency(sc: Scenario, where: str) -> None:
+    """Checks that involve several keys."""
+    d, v = sc.demand, sc.vehicle
+    if d.speed_min_mps > d.speed_max_mps:
+        raise UserError(f"{where}: demand.speed_min_mps = {d.speed_min_mps:g} must not exceed "
+                        f"demand.speed_max_mps = {d.speed_max_mps:g}")
+    if d.speed_max_mps > v.v_max:
+        raise UserError(f"{where}: demand.speed_max_mps = {d.speed_max_mps:g} exceeds "
+                        f"vehicle.v_max = {v.v_max:g}; entry speeds must be in [v_min, v_max]")
+    if v.v_min >= v.v_max:
+        raise UserError(f"{where}: vehicle.v_min = {v.v_min:g} must be below vehicle.v_max = "
+                        f"{v.v_max:g}")
+    steps = sc.duration / sc.dt
+    if abs(steps - round(steps)) > 1e-6:
+        raise UserError(f"{where}: duration = {sc.duration:g} must be a whole number of steps "
+                        f"dt = {sc.dt:g}")
+
+
+def list_scenarios() -> list[Path]:
+    """The scenario files shipped in ``scenarios/``."""
+    return sorted(SCENARIOS_DIR.glob("*.toml"))
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """Resolve a scenario name (``merging``) or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise UserError(f"scenario file {name_or_path!r} does not exist")
+        return p
+    candidate = SCENARIOS_DIR / f"{name_or_path}.toml"
+    if not candidate.is_file():
+        names = ", ".join(q.stem for q in list_scenarios())
+        raise UserError(f"unknown scenario {name_or_path!r}; available: {names} "
+                        "(or a path to a .toml file)")
+    return candidate
+
+
+def parse_value(text: str) -> Any:
+    """Parse the VALUE of ``--set KEY=VALUE`` as a TOML value (bare words are strings)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Apply ``KEY=VALUE`` strings to nested scenario data (validation happens afterwards)."""
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in data.items()}
+    for item in overrides:
+        if "=" not in item:
+            raise UserError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ocbf.phi=1.5")
+        key, text = item.split("=", 1)
+        key = key.strip()
+        parts = key.split(".")
+        node = out
+        for part in parts[:-1]:
+            child = node.get(part)
+            if child is None:
+                child = {}
+            elif not isinstance(child, Mapping):
+                raise UserError(f"--set {key}: {part!r} is not a table")
+            node[part] = dict(child)
+            node = node[part]
+        node[parts[-1]] = parse_value(text.strip())
+    return out
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Read a TOML file, turning syntax errors into a one-line :class:`UserError`."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: malformed TOML: {exc}") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def load_scenario(name_or_path: str, overrides: Iterable[str] = (), **cli: Any) -> Scenario:
+    """Load a scenario by name or path, apply ``--set`` overrides and CLI options, validate.
+
+    ``cli`` takes top-level keys given as dedicated options (``controller``, ``duration``,
+    ``seed``); ``None`` values are ignored.
+    """
+    path = scenario_path(name_or_path)
+    data = read_toml(path)
+    overrides = list(overrides)
+    data = apply_overrides(data, overrides)
+    for key, value in cli.items():
+        if value is not None:
+            data[key] = value
+    where = str(path) + (" with --set " + " ".join(overrides) if overrides else "")
+    return scenario_from_dict(data, path.stem, where)
+
+
+def describe_keys() -> list[tuple[str, str, str, str, str]]:
+    """(key, default, allowed, meaning, source) for every configuration key (for the docs)."""
+    rows = []
+    for f in dataclasses.fields(Scenario):
+        if f.name in _SECTIONS:
+            for g in dataclasses.fields(_SECTIONS[f.name]):
+                default = g.default if g.default is not dataclasses.MISSING else "{}"
+                rows.append((f"{f.name}.{g.name}", str(default),
+                             _allowed(g.metadata, _field_type(g)), g.metadata.get("doc", ""),
+                             g.metadata.get("source", "")))
+        else:
+            rows.append((f.name, str(f.default), _allowed(f.metadata, _field_type(f)),
+                         f.metadata.get("doc", ""), f.metadata.get("source", "")))
+    return rows

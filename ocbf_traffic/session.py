@@ -1,0 +1,196 @@
+"""The SUMO session: the one module that talks to SUMO (libsumo in-process, or TraCI).
+
+SUMO state comes in as numpy arrays once per step; commands for the controlled vehicles go
+out once per step. Everything else in the package works on those arrays.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ocbf_traffic.errors import SumoError
+
+#: Speed mode of externally controlled CAVs: every check off (the controller is responsible
+#: for safety); bit 5 has inverted meaning, so 32 also ignores right of way in junctions.
+SPEED_MODE_CONTROLLED = 32
+SPEED_MODE_DEFAULT = 31
+#: Lane-change mode 0: no lane changes at all (vehicles are inserted on their path's lane).
+LANE_CHANGE_MODE_CONTROLLED = 0
+LANE_CHANGE_MODE_DEFAULT = 1621
+
+
+@dataclass
+class StepState:
+    """All vehicles in the network after one step (arrays aligned with ``ids``)."""
+
+    time: float
+    ids: list[str]
+    lane: list[str]
+    lane_pos: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    fuel_mg_s: np.ndarray
+    departed: list[str]
+    arrived: list[str]
+    collisions: list[dict[str, Any]]
+
+
+def sumo_binary() -> str:
+    """Path of the ``sumo`` binary of the eclipse-sumo package (TraCI backend)."""
+    import sumo
+
+    return os.path.join(sumo.SUMO_HOME, "bin", "sumo")
+
+
+def _sumo_home() -> str:
+    import sumo
+
+    return sumo.SUMO_HOME
+
+
+class SumoSession:
+    """One SUMO simulation; a context manager that always closes SUMO, also on errors."""
+
+    def __init__(self, net_file: Path, route_file: Path, dt: float, seed: int, *,
+                 v_max: float, backend: str = "libsumo", tripinfo_file: Path | None = None,
+                 log_file: Path | None = None, extra_args: Sequence[str] = ()):
+        if backend not in ("libsumo", "traci"):
+            raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
+        self.backend = backend
+        self.dt = dt
+        self.v_max = v_max
+        self.args = [
+            "-n", str(net_file), "-r", str(route_file),
+            "--step-length", f"{dt:g}",
+            "--step-method.ballistic", "true",
+            "--collision.action", "warn",
+            "--collision.check-junctions", "true",
+            "--collision.mingap-factor", "0",
+            "--time-to-teleport", "-1",
+            "--seed", str(seed),
+            "--no-step-log", "true",
+            "--duration-log.disable", "true",
+        ]
+        if tripinfo_file is not None:
+            self.args += ["--tripinfo-output", str(tripinfo_file)]
+        if log_file is not None:
+            self.args += ["--log", str(log_file)]
+        self.args += list(extra_args)
+        self._s: Any = None
+        self.version = ""
+        self.collision_total = 0
+        self.teleports = 0
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def __enter__(self) -> SumoSession:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        """Start SUMO; every lane gets the speed limit ``v_max`` (turns keep their curve speed)."""
+        os.environ.setdefault("SUMO_HOME", _sumo_home())
+        if self.backend == "libsumo":
+            import libsumo as s
+        else:
+            import traci as s
+        try:
+            s.start([sumo_binary(), *self.args])
+        except Exception as exc:  # libsumo raises its own exception types
+            raise SumoError(f"SUMO failed to start: {_sumo_message(exc)}") from None
+        self._s = s
+        self.version = s.getVersion()[1]
+        self._set_speed_limits()
+
+    def close(self) -> None:
+        """Close SUMO (idempotent); flushes SUMO's own outputs such as tripinfo."""
+        if self._s is not None:
+            s, self._s = self._s, None
+            try:
+                s.close()
+            except Exception:  # closing after a SUMO error must not mask that error
+                pass
+
+    def _set_speed_limits(self) -> None:
+        # Normal lanes get v_max (both arms then share the same limits). Internal lanes keep
+        # netconvert's curve speed where it is below the design speed (a turn), else v_max.
+        s = self._s
+        lanes = s.lane.getIDList()
+        design = max(s.lane.getMaxSpeed(ln) for ln in lanes if not ln.startswith(":"))
+        for ln in lanes:
+            speed = s.lane.getMaxSpeed(ln)
+            if ln.startswith(":") and speed < design - 1e-6:
+                s.lane.setMaxSpeed(ln, min(speed, self.v_max))
+            else:
+                s.lane.setMaxSpeed(ln, self.v_max)
+
+    # -- stepping ----------------------------------------------------------------------------
+    def step(self) -> StepState:
+        """Advance one step and read the state of every vehicle in the network."""
+        s = self._s
+        try:
+            s.simulationStep()
+        except Exception as exc:
+            raise SumoError(f"SUMO step failed: {_sumo_message(exc)}") from None
+        collisions = [
+            {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane,
+             "pos_m": c.pos, "collider_speed_mps": c.colliderSpeed,
+             "victim_speed_mps": c.victimSpeed}
+            for c in s.simulation.getCollisions()
+        ]
+        self.collision_total += len(collisions)
+        self.teleports += s.simulation.getStartingTeleportNumber()
+        v = s.vehicle
+        ids = list(v.getIDList())
+        return StepState(
+            time=s.simulation.getTime(),
+            ids=ids,
+            lane=[v.getLaneID(i) for i in ids],
+            lane_pos=np.fromiter((v.getLanePosition(i) for i in ids), float, len(ids)),
+            speed=np.fromiter((v.getSpeed(i) for i in ids), float, len(ids)),
+            accel=np.fromiter((v.getAcceleration(i) for i in ids), float, len(ids)),
+            fuel_mg_s=np.fromiter((v.getFuelConsumption(i) for i in ids), float, len(ids)),
+            departed=list(s.simulation.getDepartedIDList()),
+            arrived=list(s.simulation.getArrivedIDList()),
+            collisions=collisions,
+        )
+
+    def min_expected(self) -> int:
+        """Vehicles loaded or waiting to depart plus those running (0 means all are done)."""
+        return int(self._s.simulation.getMinExpectedNumber())
+
+    # -- commands ----------------------------------------------------------------------------
+    def take_control(self, ids: Sequence[str]) -> None:
+        """Hand vehicles to the external controller (no SUMO checks, no lane changes)."""
+        v = self._s.vehicle
+        for i in ids:
+            v.setSpeedMode(i, SPEED_MODE_CONTROLLED)
+            v.setLaneChangeMode(i, LANE_CHANGE_MODE_CONTROLLED)
+
+    def release(self, ids: Sequence[str]) -> None:
+        """Hand vehicles back to SUMO's car-following."""
+        v = self._s.vehicle
+        for i in ids:
+            v.setSpeed(i, -1)
+            v.setSpeedMode(i, SPEED_MODE_DEFAULT)
+            v.setLaneChangeMode(i, LANE_CHANGE_MODE_DEFAULT)
+
+    def apply(self, ids: Sequence[str], speed_now: np.ndarray, u: np.ndarray) -> None:
+        """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0)."""
+        v = self._s.vehicle
+        target = np.maximum(speed_now + u * self.dt, 0.0)
+        for i, t in zip(ids, target.tolist(), strict=True):
+            v.setSpeed(i, t)
+
+
+def _sumo_message(exc: BaseException) -> str:
+    msg = str(exc).strip() or type(exc).__name__
+    return " ".join(msg.split())

@@ -1,0 +1,186 @@
+"""The traffic state in path coordinates, and who follows whom (numpy, all vehicles at once).
+
+SUMO reports each vehicle's lane and lane position; :class:`PathTable` turns them into ``x``,
+the distance travelled along the vehicle's own path since its CZ entry, and finds for every
+vehicle its rear-end leader (physically ahead on its path) and, for every conflict point
+(CP) on its path, its conflict predecessor. Both the recorder (margins, both arms) and the
+OCBF coordinator use these functions, so both arms are measured with the same definitions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocbf_traffic.geometry import Geometry
+
+
+@dataclass(frozen=True)
+class PathTable:
+    """Dense lookup tables built once per run from the geometry."""
+
+    names: tuple[str, ...]
+    code: dict[str, int]             # path name -> path code
+    lane_code: dict[str, int]        # lane id -> lane code (unknown lanes -> n_lanes)
+    offsets: np.ndarray              # (n_paths, n_lanes + 1): x at lane start, NaN off path
+    exit_m: np.ndarray               # (n_paths,) CZ exit distance
+    # CP slots per path, padded to the largest number of CPs on a path:
+    cp_count: np.ndarray             # (n_paths,)
+    cp_index: np.ndarray             # (n_paths, max_cps) global CP code, -1 padding
+    cp_dist: np.ndarray              # (n_paths, max_cps) distance of the CP from the CZ entry
+    cp_branch: np.ndarray            # (n_paths, max_cps) lane code of the path at the CP
+    cp_ids: tuple[str, ...]          # global CP code -> cp_id
+    cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
+
+    @property
+    def max_cps(self) -> int:
+        return self.cp_index.shape[1]
+
+    @classmethod
+    def from_geometry(cls, geom: Geometry) -> PathTable:
+        names = tuple(sorted(geom.paths))
+        code = {n: i for i, n in enumerate(names)}
+        lanes = sorted({ln for p in geom.paths.values() for ln in p.lane_offsets})
+        lane_code = {ln: i for i, ln in enumerate(lanes)}
+        offsets = np.full((len(names), len(lanes) + 1), np.nan)
+        for n, p in geom.paths.items():
+            for ln, off in p.lane_offsets.items():
+                offsets[code[n], lane_code[ln]] = off
+        exit_m = np.array([geom.paths[n].exit_distance_m for n in names])
+
+        cp_ids = sorted({cp.cp_id for p in geom.paths.values() for cp in p.conflict_points})
+        cp_code = {c: i for i, c in enumerate(cp_ids)}
+        kinds = {cp.cp_id: cp.kind for p in geom.paths.values() for cp in p.conflict_points}
+        max_cps = max([len(p.conflict_points) for p in geom.paths.values()] + [1])
+        cp_count = np.zeros(len(names), dtype=np.int64)
+        cp_index = np.full((len(names), max_cps), -1, dtype=np.int64)
+        cp_dist = np.full((len(names), max_cps), np.nan)
+        cp_branch = np.full((len(names), max_cps), -1, dtype=np.int64)
+        for n, p in geom.paths.items():
+            i = code[n]
+            cp_count[i] = len(p.conflict_points)
+            for s, cp in enumerate(p.conflict_points):
+                cp_index[i, s] = cp_code[cp.cp_id]
+                cp_dist[i, s] = cp.distance_m
+                cp_branch[i, s] = lane_code[_lane_at(p.lane_sequence, p.lane_offsets,
+                                                     cp.distance_m)]
+        return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
+                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids))
+
+    def lane_codes(self, lanes: list[str]) -> np.ndarray:
+        """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
+        unknown = len(self.lane_code)
+        get = self.lane_code.get
+        return np.fromiter((get(ln, unknown) for ln in lanes), np.int64, len(lanes))
+
+    def locate(self, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray) -> np.ndarray:
+        """x along each vehicle's own path (NaN where its lane is not on its path)."""
+        return self.offsets[path, lane] + lane_pos
+
+
+def _lane_at(sequence: tuple[str, ...], offsets, distance: float) -> str:
+    """The lane a path is on just before ``distance`` (a merge CP sits at a lane's start)."""
+    current = sequence[0]
+    for ln in sequence:
+        if offsets[ln] < distance - 1e-6:
+            current = ln
+        else:
+            break
+    return current
+
+
+def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
+                     lane_pos: np.ndarray, x: np.ndarray,
+                     followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leader of each follower: the nearest vehicle ahead on the follower's own path.
+
+    Every vehicle whose lane lies on the follower's path counts, wherever it came from, so
+    leaders change as vehicles merge in or diverge. Returns (leader position in the arrays or
+    -1, front-to-front gap along the follower's path or NaN).
+    """
+    n = len(followers)
+    leader = np.full(n, -1, dtype=np.int64)
+    gap = np.full(n, np.nan)
+    fpath = path[followers]
+    for p in np.unique(fpath):
+        on_p = table.offsets[p, lane] + lane_pos  # everyone's x in path p's coordinates
+        valid = np.flatnonzero(np.isfinite(on_p))
+        order = valid[np.argsort(on_p[valid], kind="stable")]
+        xs = on_p[order]
+        sel = np.flatnonzero(fpath == p)
+        k = np.searchsorted(xs, x[followers[sel]], side="right")
+        has = k < len(xs)
+        leader[sel[has]] = order[k[has]]
+        gap[sel[has]] = xs[k[has]] - x[followers[sel[has]]]
+    return leader, gap
+
+
+@dataclass(frozen=True)
+class CPRows:
+    """One row per (vehicle, CP on its path) for the vehicles given (flattened)."""
+
+    veh: np.ndarray     # position of the vehicle in the step arrays
+    slot: np.ndarray    # CP slot on the vehicle's path
+    cp: np.ndarray      # global CP code
+    L: np.ndarray       # CP distance on the vehicle's path (L_{i,k})
+    d: np.ndarray       # distance still to go to the CP (L_{i,k} - x_i; < 0 once passed)
+    branch: np.ndarray  # lane code the vehicle's path is on at the CP
+
+
+def cp_rows(table: PathTable, path: np.ndarray, x: np.ndarray, vehicles: np.ndarray) -> CPRows:
+    """Expand vehicles into (vehicle, CP) rows."""
+    counts = table.cp_count[path[vehicles]]
+    veh = np.repeat(vehicles, counts)
+    start = np.cumsum(counts) - counts
+    slot = np.arange(len(veh)) - np.repeat(start, counts)
+    p = path[veh]
+    L = table.cp_dist[p, slot]
+    return CPRows(veh, slot, table.cp_index[p, slot], L, L - x[veh], table.cp_branch[p, slot])
+
+
+def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
+    """For each row, the row of its conflict predecessor at the same CP, or -1.
+
+    The predecessor is the nearest row before it in ``key`` order (smaller key) at the same
+    CP that comes from another branch (vehicles on the same branch are in a rear-end
+    relation instead). ``key`` = distance to go to the CP gives the vehicle physically
+    closest ahead of it towards the CP (the order-free measure both arms are recorded
+    with); ``key`` = CZ entry time gives the FIFO predecessor the coordinator uses.
+    """
+    m = len(rows.cp)
+    pred = np.full(m, -1, dtype=np.int64)
+    if m == 0:
+        return pred
+    order = np.lexsort((key, rows.cp))
+    cp_s, br_s = rows.cp[order], rows.branch[order]
+    # Runs of consecutive rows with the same (CP, branch): the predecessor of every row of a
+    # run is the last row of the run before it, if that run belongs to the same CP.
+    new_run = np.ones(m, dtype=bool)
+    new_run[1:] = (cp_s[1:] != cp_s[:-1]) | (br_s[1:] != br_s[:-1])
+    run_start = np.flatnonzero(new_run)
+    run_of = np.cumsum(new_run) - 1
+    prev = run_start[run_of] - 1
+    ok = prev >= 0
+    ok[ok] = cp_s[prev[ok]] == cp_s[ok]
+    pred_sorted = np.where(ok, prev, -1)
+    pred[order] = np.where(pred_sorted >= 0, order[np.maximum(pred_sorted, 0)], -1)
+    return pred
+
+
+def lateral_margin(rows: CPRows, pred: np.ndarray, x: np.ndarray, v: np.ndarray,
+                   phi: float, delta: float, scale_delta: bool) -> np.ndarray:
+    """b_lat,k = d_i - d_j - phi*(x_i/L_ik)*v_i - delta' per row (NaN without predecessor).
+
+    ``delta' = delta*x_i/L_ik`` when ``scale_delta`` (design brief sect. 9), else ``delta``.
+    """
+    has = pred >= 0
+    frac = x[rows.veh] / rows.L
+    d_j = np.where(has, rows.d[np.maximum(pred, 0)], np.nan)
+    dl = delta * frac if scale_delta else delta
+    return rows.d - d_j - phi * frac * v[rows.veh] - dl
+
+
+def rear_end_margin(gap: np.ndarray, v: np.ndarray, phi: float, delta: float) -> np.ndarray:
+    """b_re = (x_ip - x_i) - phi*v_i - delta (NaN without a leader)."""
+    return gap - phi * v - delta
