@@ -1,0 +1,224 @@
+"""CZ geometry: paths, lane offsets and conflict points, checked against the net and SUMO."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sumolib
+
+from ocbf_traffic.errors import UserError
+from ocbf_traffic.geometry import Geometry, load_geometry
+
+
+@pytest.fixture(scope="module")
+def merging() -> Geometry:
+    return load_geometry("merging", 400.0, exit_length_m=100.0)
+
+
+@pytest.fixture(scope="module")
+def roundabout() -> Geometry:
+    return load_geometry("roundabout", 250.0, exit_length_m=50.0)
+
+
+@pytest.fixture(scope="module")
+def intersection() -> Geometry:
+    return load_geometry("intersection", 300.0, exit_length_m=50.0)
+
+
+def _lane_len(geo: Geometry, lane: str) -> float:
+    net = sumolib.net.readNet(str(geo.net_file), withInternal=True)
+    return net.getLane(lane).getLength()
+
+
+def test_merging_merge_point_by_hand(merging: Geometry) -> None:
+    net = sumolib.net.readNet(str(merging.net_file), withInternal=True)
+    assert set(merging.paths) == {"main_out", "ramp_out"}
+    assert list(merging.conflict_partners) == ["merge:out_0"]
+    for name, entry in (("main_out", "main_0"), ("ramp_out", "ramp_0")):
+        p = merging.paths[name]
+        assert p.entry_lane == entry and p.route_edges == (name.split("_")[0], "out")
+        internal = [ln for ln in p.lane_sequence if ln.startswith(":")]
+        assert len(internal) == 1
+        by_hand = net.getLane(entry).getLength() - p.entry_pos_m + net.getLane(
+            internal[0]).getLength()
+        (cp,) = p.conflict_points
+        assert cp.cp_id == "merge:out_0" and cp.kind == "merge"
+        assert cp.distance_m == pytest.approx(by_hand, abs=1e-9)
+        assert 400.0 < cp.distance_m < 420.0  # L + a short internal lane
+        assert p.junction_entry_m == 400.0
+        assert p.exit_distance_m == pytest.approx(cp.distance_m + 100.0)
+        assert p.lane_offsets[entry] == -p.entry_pos_m
+    assert dict(merging.conflict_partners["merge:out_0"]) == {
+        n: merging.paths[n].conflict_points[0].distance_m for n in merging.paths
+    }
+
+
+def test_cz_length_longer_than_approach_is_rejected() -> None:
+    with pytest.raises(UserError, match=r"cz_length_m = 999 m.*allowed maximum: 449\.99 m"):
+        load_geometry("merging", 999.0)
+    with pytest.raises(UserError, match="exit_length_m"):
+        load_geometry("merging", 400.0, exit_length_m=500.0)
+    with pytest.raises(UserError, match="unknown network"):
+        load_geometry("bridge", 100.0)
+
+
+def test_roundabout_paths_and_merges(roundabout: Geometry) -> None:
+    assert len(roundabout.paths) == 12
+    assert not any(p.entry_edge[0] == p.exit_edge[0] for p in roundabout.paths.values())
+    merges = [cp for cp in roundabout.conflict_partners if cp.startswith("merge:")]
+    assert len(merges) == 4 and len(roundabout.conflict_partners) == 4
+    ring = ["E", "N", "W", "S"]  # CCW order of the arms
+    for p in roundabout.paths.values():
+        assert all(cp.kind == "merge" for cp in p.conflict_points)
+        # a path passes its own entry's merge and those of the entries it drives past
+        i, j = ring.index(p.entry_edge[0]), ring.index(p.exit_edge[0])
+        quarter_turns = (j - i) % 4
+        assert len(p.conflict_points) == quarter_turns
+        first = p.conflict_points[0]
+        assert first.lane in p.lane_sequence
+        assert first.distance_m == pytest.approx(
+            250.0 + _lane_len(roundabout, p.lane_sequence[1]))
+    # paths from the same arm share lanes up to their diverge: no CP among themselves
+    # except the common entry merge, which each of them has with the ring traffic
+    for cp_id, members in roundabout.conflict_partners.items():
+        arms = {name[0] for name, _ in members}
+        assert len(arms) >= 2, cp_id
+        assert len(members) == 6
+
+
+def test_roundabout_ring_path_passes_downstream_merges(roundabout: Geometry) -> None:
+    p = roundabout.paths["Nin_Eout"]  # three quarter turns: past W and S entries
+    ids = [cp.cp_id for cp in p.conflict_points]
+    assert ids == ["merge:ring_Ne_Wx_0", "merge:ring_We_Sx_0", "merge:ring_Se_Ex_0"]
+    w = roundabout.paths["Win_Sout"]
+    assert dict(roundabout.conflict_partners["merge:ring_We_Sx_0"])["Win_Sout"] == (
+        w.conflict_points[0].distance_m)
+    dists = [cp.distance_m for cp in p.conflict_points]
+    assert dists == sorted(dists)
+    assert dists[1] - dists[0] == pytest.approx(dists[2] - dists[1])  # symmetric ring
+
+
+def test_intersection_crossings_only_and_rotation_symmetric(intersection: Geometry) -> None:
+    g = intersection
+    assert len(g.paths) == 12
+    assert all(cp.startswith("cross:") for cp in g.conflict_partners)
+    assert all(len(m) == 2 for m in g.conflict_partners.values())
+    rot = {"N": "W", "W": "S", "S": "E", "E": "N"}  # 90° counter-clockwise
+    for name, p in g.paths.items():
+        a, b = name[0], name.split("_")[1][0]
+        q = g.paths[f"{rot[a]}in_{rot[b]}out"]
+        assert len(q.conflict_points) == len(p.conflict_points)
+        np.testing.assert_allclose(
+            [c.distance_m for c in q.conflict_points],
+            [c.distance_m for c in p.conflict_points], atol=0.05)
+    counts = {n: len(p.conflict_points) for n, p in g.paths.items()}
+    # right turns cross nothing (each movement has its own target lane); throughs and lefts 4
+    assert {counts[f"{a}in_{r}out"] for a, r in zip("NESW", "WNES", strict=True)} == {0}
+    assert sum(counts.values()) == 2 * len(g.conflict_partners)
+
+
+def test_locate_is_continuous_along_paths(
+    merging: Geometry, roundabout: Geometry, intersection: Geometry
+) -> None:
+    for geo in (merging, roundabout, intersection):
+        net = sumolib.net.readNet(str(geo.net_file), withInternal=True)
+        for p in geo.paths.values():
+            seq = p.lane_sequence
+            assert p.entry_lane == seq[0]
+            assert geo.locate(p.name, seq[0], p.entry_pos_m) == pytest.approx(0.0)
+            for a, b in zip(seq, seq[1:], strict=False):
+                end_a = geo.locate(p.name, a, net.getLane(a).getLength())
+                assert geo.locate(p.name, b, 0.0) == pytest.approx(end_a, abs=1e-9)
+            lanes = list(seq)
+            pos = [1.0] * len(seq)
+            got = geo.locate_many([p.name] * len(seq), lanes, pos)
+            np.testing.assert_allclose(got, [p.lane_offsets[ln] + 1.0 for ln in seq])
+    with pytest.raises(KeyError, match="not on path 'main_out'"):
+        merging.locate("main_out", "ramp_0", 3.0)
+    assert math.isnan(merging.locate_many(["main_out"], ["ramp_0"], [3.0])[0])
+
+
+def test_speed_limits_cover_the_cz(roundabout: Geometry) -> None:
+    for p in roundabout.paths.values():
+        segs = p.speed_limits
+        assert segs[0][0] == 0.0 and segs[-1][1] == pytest.approx(p.exit_distance_m)
+        for (_, e1, _), (s2, _, _) in zip(segs, segs[1:], strict=False):
+            assert s2 == pytest.approx(e1)
+        # the entry turn is slower than the ring, the ring slower than the approach
+        speeds = [v for _, _, v in segs]
+        assert speeds[0] == 20.0 and min(speeds) < speeds[2] < 20.0
+
+
+def test_intersection_crossings_agree_with_sumo_junction_foes(intersection: Geometry) -> None:
+    """Every CP is where SUMO's own conflict area is (the centre of [dist, exitDist]).
+
+    getJunctionFoes returns, per foe, (foeId, egoDist, foeDist, egoExitDist, foeExitDist,
+    egoLane, foeLane, egoResponse, foeResponse); the distances are to the start and the end
+    of the conflict area (the crossing +- half the other lane's width). SUMO reports each
+    crossing from one side at most, so the pairs are compared unordered, and (measured with
+    SUMO 1.28) not every crossing at all: 11 of the 16 here, so completeness is checked
+    against the junction's foe matrix in the next test. The vehicles drive at a constant
+    8 m/s through the junction ignoring right of way, so each conflict is seen from the
+    approach and from inside the junction.
+    """
+    import libsumo
+
+    g = intersection
+    ours = {
+        frozenset(n for n, _ in members): dict(members)
+        for members in g.conflict_partners.values()
+    }
+    assert len(ours) == len(g.conflict_partners)  # one CP per pair of movements
+    seen: set[frozenset[str]] = set()
+    worst = 0.0
+    libsumo.start(["sumo", "-n", str(g.net_file), "--no-step-log", "--step-length", "0.1",
+                   "--no-warnings", "--collision.action", "none"])
+    try:
+        for p in g.paths.values():
+            libsumo.route.add(f"r_{p.name}", list(p.route_edges))
+            libsumo.vehicle.add(p.name, f"r_{p.name}", departLane=p.entry_lane.rsplit("_")[-1],
+                                departPos="260", departSpeed="8")
+            libsumo.vehicle.setSpeedMode(p.name, 32)
+            libsumo.vehicle.setSpeed(p.name, 8.0)
+        for _ in range(100):
+            libsumo.simulationStep()
+            ids = libsumo.vehicle.getIDList()
+            x = {v: g.locate(v, libsumo.vehicle.getLaneID(v), libsumo.vehicle.getLanePosition(v))
+                 for v in ids}
+            for ego in ids:
+                for foe, ego_d, foe_d, ego_exit, foe_exit, *_ in libsumo.vehicle.getJunctionFoes(
+                        ego, 200.0):
+                    key = frozenset((ego, foe))
+                    assert key in ours, f"SUMO conflict {ego} / {foe} has no CP"
+                    seen.add(key)
+                    worst = max(worst,
+                                abs(ours[key][ego] - x[ego] - 0.5 * (ego_d + ego_exit)),
+                                abs(ours[key][foe] - x[foe] - 0.5 * (foe_d + foe_exit)))
+    finally:
+        libsumo.close()
+    assert len(seen) >= len(ours) // 2, f"SUMO reported only {len(seen)} of {len(ours)} CPs"
+    assert worst < 0.25, f"largest CP distance difference to SUMO: {worst:.3f} m"
+
+
+def test_intersection_cps_match_sumo_foe_matrix(intersection: Geometry) -> None:
+    """Two movements have a CP exactly when SUMO's junction logic marks them as foes."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(intersection.net_file).getroot()
+    net = sumolib.net.readNet(str(intersection.net_file), withInternal=True)
+    link_path = {}  # junction link index (the request index) -> movement
+    for edge in (f"{a}in" for a in "NESW"):
+        for to_edge, conns in net.getEdge(edge).getOutgoing().items():
+            for c in conns:
+                link_path[c.getJunctionIndex()] = f"{edge}_{to_edge.getID()}"
+    assert len(link_path) == 12
+    sumo_pairs = set()
+    for req in root.find("junction[@id='C']").findall("request"):
+        i = int(req.get("index"))
+        foes = req.get("foes")[::-1]  # bit j (from the right) = foe link j
+        sumo_pairs |= {frozenset((link_path[i], link_path[j]))
+                       for j, bit in enumerate(foes) if bit == "1"}
+    ours = {frozenset(n for n, _ in m) for m in intersection.conflict_partners.values()}
+    assert ours == sumo_pairs
