@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import re
 import subprocess
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -104,9 +103,8 @@ def build(name: str, source_dir: Path | None = None, out_dir: Path | None = None
         raise NetworkBuildError(f"network {name!r}: missing source file(s) {', '.join(missing)}")
     dst_dir.mkdir(parents=True, exist_ok=True)
     target = dst_dir / f"{name}.net.xml"
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".net.xml.tmp", dir=dst_dir)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    # a fixed temporary name (not mkstemp's random one): netconvert echoes it in the header
+    tmp = dst_dir / f"{name}.net.xml.part"
     exe = netconvert_binary()
     import sumo
 

@@ -222,3 +222,38 @@ def test_intersection_cps_match_sumo_foe_matrix(intersection: Geometry) -> None:
                        for j, bit in enumerate(foes) if bit == "1"}
     ours = {frozenset(n for n, _ in m) for m in intersection.conflict_partners.values()}
     assert ours == sumo_pairs
+
+
+def test_locate_follows_a_sumo_vehicle_exactly(roundabout: Geometry) -> None:
+    """Vehicles driven at 8 m/s through the ring: x grows by exactly 0.8 m per 0.1 s step
+    on every lane, internal ones included (lane offsets are in SUMO's length units)."""
+    import libsumo
+
+    g = roundabout
+    libsumo.start(["sumo", "-n", str(g.net_file), "--no-step-log", "--step-length", "0.1",
+                   "--no-warnings", "--collision.action", "none"])
+    last: dict[str, float] = {}
+    visited: set[tuple[str, str]] = set()
+    worst = 0.0
+    try:
+        for p in g.paths.values():
+            libsumo.route.add(f"r_{p.name}", list(p.route_edges))
+            libsumo.vehicle.add(p.name, f"r_{p.name}", departPos=str(p.entry_pos_m),
+                                departSpeed="8")
+            libsumo.vehicle.setSpeedMode(p.name, 32)
+            libsumo.vehicle.setSpeed(p.name, 8.0)
+        for _ in range(650):  # same-arm vehicles are inserted one after the other
+            libsumo.simulationStep()
+            for v in libsumo.vehicle.getIDList():
+                lane = libsumo.vehicle.getLaneID(v)
+                visited.add((v, lane))
+                x = g.locate(v, lane, libsumo.vehicle.getLanePosition(v))
+                if v in last:
+                    worst = max(worst, abs(x - last[v] - 0.8))
+                last[v] = x
+    finally:
+        libsumo.close()
+    assert worst < 1e-6
+    for name, p in g.paths.items():  # every lane of the path was driven on
+        assert {lane for v, lane in visited if v == name} == set(p.lane_sequence)
+        assert last[name] > p.exit_distance_m

@@ -57,7 +57,7 @@ def test_broken_source_reports_netconvert_error(tmp_path: Path) -> None:
     assert any("no_such_node" in ln and ln.startswith("Error") for ln in lines[1:])
     # the failed build kept the previous net and left no temporary file behind
     assert (src / "merging.net.xml").read_text() == "previous net\n"
-    assert not list(src.glob("*.tmp"))
+    assert not list(src.glob("*.part"))
 
 
 def test_dropped_connection_warning_is_an_error(tmp_path: Path) -> None:

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 
-<!-- generated on 2026-12-13T08:48:23.915678+00:00 by Eclipse SUMO netconvert 1.28.0
+<!-- generated on 2026-12-13T08:53:53.418221+00:00 by Eclipse SUMO netconvert 1.28.0
 <netconvertConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/netconvertConfiguration.xsd">
 
     <input>
@@ -10,7 +10,7 @@
     </input>
 
     <output>
-        <output-file value=".merging.06l2wxz8.net.xml.tmp"/>
+        <output-file value="merging.net.xml.part"/>
         <output.original-names value="false"/>
     </output>
 
@@ -22,10 +22,6 @@
         <no-turnarounds value="true"/>
         <junctions.internal-link-detail value="10"/>
     </junctions>
-
-    <report>
-        <no-warnings value="false"/>
-    </report>
 
 </netconvertConfiguration>
 -->
