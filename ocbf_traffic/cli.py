@@ -11,7 +11,38 @@ import sys
 from collections.abc import Sequence
 
 from ocbf_traffic import __version__
-from ocbf_traffic.errors import UserError
+from ocbf_traffic.errors import SumoError, UserError
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from ocbf_traffic.config import list_scenarios, load_scenario
+
+    for path in list_scenarios():
+        sc = load_scenario(str(path))
+        print(f"{path.stem:<14} {sc.description}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ocbf_traffic import report
+    from ocbf_traffic.config import load_scenario
+    from ocbf_traffic.runner import run
+
+    sc = load_scenario(args.scenario, args.set, controller=args.controller,
+                       duration=args.duration, seed=args.seed)
+    out = Path(args.out) if args.out else Path("results") / f"{sc.name}-{sc.controller}-s{sc.seed}"
+    summary = run(sc, out, progress=sys.stderr.isatty() and not args.no_progress)
+    report.print_summary(summary, out)
+    return 0
+
+
+def _add_scenario_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario name (see `ocbf-traffic scenarios`) or .toml path")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any scenario key, e.g. --set ocbf.phi=1.5 (repeatable)")
 
 
 def _cmd_build_networks(args: argparse.Namespace) -> int:
@@ -36,6 +67,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ocbf-traffic {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    p = sub.add_parser("scenarios", help="list the scenarios")
+    p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("run", help="run one scenario and print its summary")
+    _add_scenario_options(p)
+    p.add_argument("--controller", choices=["ocbf", "sumo"],
+                   help="ocbf (default) or sumo (SUMO's own Krauss car-following)")
+    p.add_argument("--seed", type=int, help="seed of demand and SUMO (default: the scenario's)")
+    p.add_argument("--out", help="output folder (default: results/<scenario>-<controller>-s<seed>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
     p = sub.add_parser("build-networks", help="regenerate the SUMO networks with netconvert")
     p.add_argument("names", nargs="*", help="networks to build (default: all)")
     p.set_defaults(func=_cmd_build_networks)
@@ -57,6 +100,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         print(f"ocbf-traffic: error: {exc}", file=sys.stderr)
         return 2
+    except SumoError as exc:
+        print(f"ocbf-traffic: SUMO error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("ocbf-traffic: interrupted", file=sys.stderr)
         return 130

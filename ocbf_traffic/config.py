@@ -129,6 +129,9 @@ class Scenario:
     network: str = field(default="", metadata={
         "doc": "network folder under networks/", "source": "scenario file",
         "choices": ("merging", "roundabout", "intersection")})
+    network_file: str = field(default="", metadata={
+        "doc": "path of the .net.xml to use instead of networks/<network>/<network>.net.xml "
+               "(same edge names required)", "source": "project convention (empty = shipped net)"})
     controller: str = _opt("ocbf", "controller of the CAVs: ocbf or sumo (SUMO's Krauss)",
                            "issue 2/4 (ocbf is the default of `run`)", choices=CONTROLLERS)
     dt: float = _opt(0.1, "simulation step (s)", "design brief sect. 5 (dt = 0.1 s)",
@@ -144,9 +147,14 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as plain nested dicts (for run.json and hashing)."""
-        out = dataclasses.asdict(self)
-        out["demand"]["flows"] = dict(self.demand.flows)
-        return out
+        def conv(obj: Any) -> Any:
+            if dataclasses.is_dataclass(obj):
+                return {f.name: conv(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+            if isinstance(obj, Mapping):
+                return {k: conv(v) for k, v in obj.items()}
+            return obj
+
+        return conv(self)
 
     def flat(self) -> dict[str, Any]:
         """The resolved configuration as a flat {dotted key: value} mapping."""

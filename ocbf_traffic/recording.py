@@ -257,7 +257,8 @@ class Recorder:
             "path": d["path"].to_numpy(),
             "scheduled_depart_s": d["depart_s"].to_numpy(),
             "entry_time_s": self.entry_t[entered],
-            "entry_delay_s": self.entry_t[entered] - d["depart_s"].to_numpy(),
+            # SUMO places a vehicle at its depart position one step after its depart time.
+            "entry_delay_s": self.entry_t[entered] - d["depart_s"].to_numpy() - self.sc.dt,
             "entry_speed_mps": self.entry_v[entered],
             "exit_time_s": self.exit_t[entered],
             "travel_time_s": self.exit_t[entered] - self.entry_t[entered],

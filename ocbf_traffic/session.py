@@ -120,17 +120,16 @@ class SumoSession:
                 pass
 
     def _set_speed_limits(self) -> None:
-        # Normal lanes get v_max (both arms then share the same limits). Internal lanes keep
-        # netconvert's curve speed where it is below the design speed (a turn), else v_max.
+        # Lanes at the network's design speed (its fastest normal lane) get v_max, so both
+        # arms share the same limits. Slower lanes are curves (a turn, the roundabout ring):
+        # they keep netconvert's curve speed, capped at v_max.
         s = self._s
         lanes = s.lane.getIDList()
         design = max(s.lane.getMaxSpeed(ln) for ln in lanes if not ln.startswith(":"))
         for ln in lanes:
             speed = s.lane.getMaxSpeed(ln)
-            if ln.startswith(":") and speed < design - 1e-6:
-                s.lane.setMaxSpeed(ln, min(speed, self.v_max))
-            else:
-                s.lane.setMaxSpeed(ln, self.v_max)
+            s.lane.setMaxSpeed(ln, min(speed, self.v_max) if speed < design - 1e-6
+                               else self.v_max)
 
     # -- stepping ----------------------------------------------------------------------------
     def step(self) -> StepState:

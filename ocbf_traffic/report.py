@@ -1,0 +1,48 @@
+"""Human-readable output: the summary table printed after a run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+#: (key, label, format) of the rows shown after a run.
+SUMMARY_ROWS = [
+    ("scenario", "scenario", "{}"),
+    ("controller", "controller", "{}"),
+    ("seed", "seed", "{}"),
+    ("status", "status", "{}"),
+    ("duration_s", "simulated time (s)", "{:.0f}"),
+    ("vehicles_entered", "vehicles entered CZ", "{}"),
+    ("vehicles_exited", "vehicles exited CZ", "{}"),
+    ("throughput_veh_per_h", "throughput (veh/h)", "{:.0f}"),
+    ("mean_travel_time_s", "mean CZ travel time (s)", "{:.2f}"),
+    ("mean_entry_delay_s", "mean entry delay (s)", "{:.2f}"),
+    ("mean_energy", "mean energy ∫½u²dt (m²/s³)", "{:.3f}"),
+    ("mean_fuel_mg", "mean fuel (mg)", "{:.0f}"),
+    ("collisions", "collisions (SUMO)", "{}"),
+    ("min_rear_end_margin_m", "min rear-end margin (m)", "{:.3f}"),
+    ("min_lateral_margin_m", "min lateral margin, whole CZ (m)", "{:.3f}"),
+    ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)", "{:.3f}"),
+    ("infeasible_qp_steps", "infeasible QP steps", "{}"),
+    ("infeasible_fraction", "infeasible fraction", "{:.4%}"),
+    ("vehicle_steps", "vehicle-steps in CZ", "{}"),
+    ("wall_time_s", "wall time (s)", "{:.1f}"),
+    ("vehicle_steps_per_s", "vehicle-steps per wall second", "{:.0f}"),
+]
+
+
+def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
+    """Print one run's summary as a two-column table."""
+    table = Table(title="run summary", show_header=False)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, label, fmt in SUMMARY_ROWS:
+        if key in summary:
+            table.add_row(label, fmt.format(summary[key]))
+    console = Console()
+    console.print(table)
+    if out is not None:
+        console.print(f"outputs in {out}/ (steps, vehicles, summary .parquet; run.json)")

@@ -1,0 +1,200 @@
+"""One run: demand, SUMO session, controller and recorder wired together.
+
+Data flows one way per step: SUMO state in (session), path coordinates (traffic),
+controller (coordinator + QPs, OCBF arm only), commands out (session), records written.
+"""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ocbf_traffic import __version__
+from ocbf_traffic.config import Scenario
+from ocbf_traffic.demand import generate, write_routes
+from ocbf_traffic.errors import NotImplementedYet, UserError
+from ocbf_traffic.geometry import Geometry, load_geometry
+from ocbf_traffic.recording import Recorder, write_json_atomic
+from ocbf_traffic.session import SumoSession
+from ocbf_traffic.traffic import PathTable
+
+
+@dataclass
+class StepInput:
+    """What a controller sees of one step (arrays aligned over vehicles in the network)."""
+
+    time: float
+    ids: list[str]
+    veh: np.ndarray      # index into the demand table
+    path: np.ndarray     # path code
+    lane: np.ndarray     # lane code
+    x: np.ndarray        # distance along the own path from the CZ entry (m)
+    v: np.ndarray        # speed (m/s)
+    a: np.ndarray        # realised acceleration over the last step (m/s^2)
+    departed: list[str]
+    arrived: np.ndarray  # demand indices of vehicles that left the network this step
+
+
+@dataclass
+class Commands:
+    """Accelerations to hold over the next step for the controlled vehicles."""
+
+    take: list[str]      # vehicles to put under external control now
+    release: list[str]   # vehicles to hand back to SUMO now
+    pos: np.ndarray      # positions (in the step arrays) of the vehicles commanded
+    u: np.ndarray        # their accelerations (m/s^2)
+    extra: dict[str, np.ndarray]  # per-vehicle step columns (aligned with the step arrays)
+
+
+class Controller(Protocol):
+    """A CAV controller: the OCBF arm; the SUMO-default arm has none."""
+
+    step_columns: dict[str, Any]
+
+    def step(self, s: StepInput) -> Commands: ...
+
+    def vehicle_columns(self) -> dict[str, np.ndarray]: ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
+def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
+                    demand) -> Controller | None:
+    """The controller of the scenario's arm (None for SUMO's own car-following)."""
+    if sc.controller == "sumo":
+        return None
+    if sc.controller == "ocbf":
+        try:
+            from ocbf_traffic.controller import OCBFController
+        except ImportError:
+            raise NotImplementedYet("--controller ocbf is not implemented yet; use "
+                                    "--controller sumo") from None
+        return OCBFController(sc, geom, table, demand)
+    raise UserError(f"controller {sc.controller!r}: allowed ocbf, sumo")
+
+
+def _geometry(sc: Scenario) -> Geometry:
+    """The scenario's CZ geometry; an unreadable network file is bad input, not a crash."""
+    net = Path(sc.network_file) if sc.network_file else None
+    if net is not None and not net.is_file():
+        raise UserError(f"network_file = {str(net)!r} does not exist")
+    try:
+        return load_geometry(sc.network, sc.cz.length_m, sc.cz.exit_length_m, net_file=net)
+    except UserError:
+        raise
+    except Exception as exc:  # sumolib's parse errors come in many types
+        where = net or f"networks/{sc.network}"
+        raise UserError(f"network file {str(where)!r} cannot be read as a SUMO network "
+                        f"({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+
+
+def versions(sumo_version: str = "") -> dict[str, str]:
+    """Versions of everything that produced a result."""
+    import numpy
+    import pandas
+    import piqp
+    import pyarrow
+
+    return {
+        "ocbf_traffic": __version__,
+        "sumo": sumo_version,
+        "python": sys.version.split()[0],
+        "numpy": numpy.__version__,
+        "pandas": pandas.__version__,
+        "piqp": getattr(piqp, "__version__", "unknown"),
+        "pyarrow": pyarrow.__version__,
+        "platform": platform.platform(),
+    }
+
+
+def prepare_out(out: Path) -> Path:
+    """Create the output folder or fail with one clear line."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise UserError(f"output folder {str(out)!r} cannot be written: {exc.strerror}") from None
+    return out
+
+
+def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libsumo",
+        tripinfo: bool = False) -> dict[str, Any]:
+    """Run one scenario into ``out``; returns the summary row (also in summary.parquet)."""
+    prepare_out(out)
+    geom = _geometry(sc)
+    table = PathTable.from_geometry(geom)
+    demand = generate(sc, geom)
+    routes = write_routes(sc, geom, demand, out / "routes.rou.xml")
+    controller = make_controller(sc, geom, table, demand.vehicles)
+    vid = {v: i for i, v in enumerate(demand.vehicles["veh_id"])}
+    veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
+    recorder = Recorder(out, sc, table, demand.vehicles,
+                        controller.step_columns if controller else None)
+    n_steps = round(sc.duration / sc.dt)
+    started = time.perf_counter()
+    status = "failed"
+    meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
+                            "seed": sc.seed, "versions": versions(), "backend": backend}
+    write_json_atomic(meta, out / "run.json")
+    sim = SumoSession(geom.net_file, routes, sc.dt, sc.seed, v_max=sc.vehicle.v_max,
+                      backend=backend, log_file=out / "sumo.log",
+                      tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
+    bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
+    try:
+        with sim:
+            meta["versions"] = versions(sim.version)
+            for k in range(n_steps):
+                st = sim.step()
+                veh = np.fromiter((vid[i] for i in st.ids), np.int64, len(st.ids))
+                path = veh_path[veh]
+                lane = table.lane_codes(st.lane)
+                x = table.locate(path, lane, st.lane_pos)
+                arrived = np.fromiter((vid[i] for i in st.arrived), np.int64, len(st.arrived))
+                extra = None
+                if controller is not None:
+                    cmd = controller.step(StepInput(st.time, st.ids, veh, path, lane, x,
+                                                    st.speed, st.accel, st.departed, arrived))
+                    sim.take_control(cmd.take)
+                    sim.release(cmd.release)
+                    sim.apply([st.ids[i] for i in cmd.pos], st.speed[cmd.pos], cmd.u)
+                    extra = cmd.extra
+                recorder.record(st.time, veh, lane, x, st.speed, st.accel, st.fuel_mg_s,
+                                arrived, st.collisions, extra)
+                if bar is not None and k % 50 == 0:
+                    bar[0].update(bar[1], completed=k)
+        status = "completed"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    finally:
+        if bar is not None:
+            bar[0].stop()
+        wall = time.perf_counter() - started
+        summary = recorder.finish(
+            status, wall,
+            vehicles_extra=controller.vehicle_columns() if controller else None,
+            summary_extra={"teleports": sim.teleports, "demand_shifted": demand.shifted,
+                           **(controller.summary() if controller else {})})
+        meta.update(status=status, wall_time_s=wall, summary=summary,
+                    files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
+        write_json_atomic(meta, out / "run.json")
+    return summary
+
+
+def _progress(enabled: bool, total: int, label: str):
+    if not enabled:
+        return None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
+        "{task.percentage:>3.0f}%"), TimeRemainingColumn(), transient=True)
+    bar.start()
+    return bar, bar.add_task(label, total=total)

@@ -1,0 +1,48 @@
+"""The command line as a user meets it: listings, and bad input refused in one line."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import cli
+
+
+def test_scenarios_lists_each_with_a_description():
+    r = cli("scenarios")
+    assert r.returncode == 0
+    lines = r.stdout.strip().splitlines()
+    names = [ln.split()[0] for ln in lines]
+    assert {"merging", "roundabout", "intersection"} <= set(names)
+    assert all(len(ln.split()) > 3 for ln in lines)
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["run", "nowhere"], "unknown scenario 'nowhere'"),
+    (["run", "merging", "--set", "ocbf.bogus=1"], "unknown key 'ocbf.bogus'"),
+    (["run", "merging", "--set", "ocbf.alpha=1.5"], "ocbf.alpha = 1.5 is not allowed"),
+    (["run", "merging", "--duration", "-10"], "duration = -10.0 is not allowed"),
+    (["run", "merging", "--set", "noequals"], "expected KEY=VALUE"),
+])
+def test_bad_input_one_line_exit_2(args, fragment, tmp_path):
+    r = cli(*args, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2, r.stderr
+    assert fragment in r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_malformed_toml_and_missing_network(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("network = 'merging'\nduration = = 3\n")
+    r = cli("run", str(bad), "--out", str(tmp_path / "o1"))
+    assert r.returncode == 2 and "malformed TOML" in r.stderr and "Traceback" not in r.stderr
+    missing = tmp_path / "missing.toml"
+    missing.write_text("network = 'merging'\n")
+    r = cli("run", str(missing), "--controller", "sumo", "--duration", "1",
+            "--set", f"network_file='{tmp_path}/nothere.net.xml'", "--out", str(tmp_path / "o2"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "nothere.net.xml" in r.stderr
+    corrupt = tmp_path / "corrupt.net.xml"
+    corrupt.write_text("<net><edge id='x'")
+    r = cli("run", str(missing), "--controller", "sumo", "--duration", "1",
+            "--set", f"network_file='{corrupt}'", "--out", str(tmp_path / "o3"))
+    assert r.returncode == 2 and "corrupt.net.xml" in r.stderr and "Traceback" not in r.stderr
