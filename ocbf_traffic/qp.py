@@ -155,8 +155,9 @@ def fallback_control(
     and piecewise linear: ``max(u - hi, lo - u)`` with ``hi`` the tightest upper and ``lo``
     the tightest lower row bound, so the answer is ``(lo + hi)/2`` clipped to the bounds;
     with only upper rows it is ``u_min`` (brake hardest), with only lower rows ``u_max``.
-    Rows with ``A = 0`` cannot be influenced and are ignored; if no row has ``A != 0`` the
-    preferred control ``u_pref`` (clipped) is used.
+    Rows with ``A = 0`` cannot be influenced and are ignored: if the other rows leave a
+    non-empty interval within the bounds (the QP failed only on such rows), the result is
+    ``u_pref`` (the QP's unconstrained minimiser) clipped to that interval.
     """
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.atleast_2d(np.asarray(B, dtype=float))
@@ -169,7 +170,10 @@ def fallback_control(
     with np.errstate(invalid="ignore"):
         mid = 0.5 * (lo + hi)
     u = np.where(has_lo & has_hi, mid, np.where(has_hi, u_min, np.where(has_lo, u_max, u_pref)))
-    return np.clip(u, u_min, u_max)
+    u = np.clip(u, u_min, u_max)
+    lo_b, hi_b = np.maximum(lo, u_min), np.minimum(hi, u_max)
+    fixable = lo_b <= hi_b
+    return np.where(fixable, np.clip(u_pref, lo_b, np.maximum(lo_b, hi_b)), u)
 
 
 def solve_ocbf_batch(
@@ -207,7 +211,8 @@ def solve_ocbf_batch(
         raise ValueError(f"method must be 'exact' or 'piqp', got {method!r}")
     bad = status != QPStatus.SOLVED
     if np.any(bad):
-        u = np.where(bad, fallback_control(A, B, u_min, u_max, u_ref), u)
+        u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
+        u = np.where(bad, fallback_control(A, B, u_min, u_max, u_pref), u)
     s = np.maximum(0.0, c_u * u - c_b)
     violation = _violation(A, B, u)
     with np.errstate(invalid="ignore"):
@@ -253,11 +258,13 @@ def _piqp_solve_block(
     x_u = np.column_stack([u_max, np.full(n, np.inf)]).ravel()
     solver = piqp.SparseSolver()
     st = solver.settings
-    # piqp's default duality-gap tolerance left u about 1e-3 off; these reach ~1e-9.
+    # piqp's default duality-gap tolerance left u about 1e-3 off. Purely absolute 1e-10
+    # tolerances cannot be met when a large CLF slack makes the objective ~1e6 (max_iter
+    # was hit), so a 1e-14 relative part is added; measured: u, s within 2e-8 of exact.
     st.eps_abs = 1e-10
-    st.eps_rel = 0.0
+    st.eps_rel = 1e-14
     st.eps_duality_gap_abs = 1e-10
-    st.eps_duality_gap_rel = 0.0
+    st.eps_duality_gap_rel = 1e-14
     solver.setup(P, c, None, None, G, h_l, h_u, x_l, x_u)
     piqp_status = solver.solve()
     if piqp_status == piqp.PIQP_SOLVED:
