@@ -166,7 +166,7 @@ def run_cli(args: argparse.Namespace) -> int:
     print(f"ACC p1={args.p1:g} p2={args.p2:g} {fc} the feasibility constraint (4.35), "
           f"{args.duration:g} s")
     print(f"  infeasible QPs:   {s['infeasible_qps']} of {s['qps']}")
-    print(f"  min(z - l0):      {s['min_b_m']:.3f} m")
+    print(f"  min(z - l0):      {s['min_b_m']:.6f} m")
     print(f"  max speed:        {s['max_v_mps']:.3f} m/s  (bound (4.35): {bound:.2f} m/s, "
           f"v_d = {P.v_d:g} m/s)")
     print(f"  final speed:      {s['final_v_mps']:.3f} m/s")

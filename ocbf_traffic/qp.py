@@ -105,36 +105,42 @@ def _prepare(
     B = np.asarray(B, dtype=float).reshape(n, -1)
     if A.shape != B.shape:
         raise ValueError(f"A and B must have the same shape, got {A.shape} and {B.shape}")
-    vec = [np.broadcast_to(np.asarray(z, dtype=float), (n,)) for z in (c_u, c_b, p_s, u_min, u_max)]
-    c_u, c_b, p_s, u_min, u_max = vec
-    for name, z in (("u_ref", u_ref), ("c_u", c_u), ("c_b", c_b), ("u_min", u_min),
-                    ("u_max", u_max), ("A", A)):
-        if not np.all(np.isfinite(z)):
-            raise ValueError(f"{name} must be finite")
-    if np.any(np.isnan(B)) or np.any(B == -np.inf):
+
+    def vec(z: ArrayLike) -> FloatArray:
+        z = np.asarray(z, dtype=float)
+        return np.full(n, float(z)) if z.ndim == 0 else z.reshape(n)
+
+    c_u, c_b, p_s, u_min, u_max = (vec(z) for z in (c_u, c_b, p_s, u_min, u_max))
+    named = (("u_ref", u_ref), ("c_u", c_u), ("c_b", c_b), ("u_min", u_min),
+             ("u_max", u_max), ("p_s", p_s), ("A", A))
+    # One cheap test for the hot loop; the detailed one only runs to name the culprit.
+    total = u_ref.sum() + c_u.sum() + c_b.sum() + u_min.sum() + u_max.sum() + p_s.sum() + A.sum()
+    if not np.isfinite(total):
+        for name, z in named:
+            if not np.all(np.isfinite(z)):
+                raise ValueError(f"{name} must be finite, got {z[~np.isfinite(z)][0]!r}")
+    if np.isnan(B).any() or (B == -np.inf).any():
         raise ValueError("B must not be NaN or -inf (use +inf for padding rows)")
-    if not np.all(np.isfinite(p_s) & (p_s > 0)):
-        raise ValueError(f"p_s must be finite and > 0, got {p_s[~(p_s > 0)][:1]}")
-    if np.any(u_min > u_max):
+    if not (p_s > 0).all():
+        raise ValueError(f"p_s must be > 0, got {p_s[~(p_s > 0)][0]!r}")
+    if (u_min > u_max).any():
         i = int(np.argmax(u_min > u_max))
         raise ValueError(f"u_min > u_max for vehicle {i}: {u_min[i]} > {u_max[i]}")
     return u_ref, A, B, c_u, c_b, p_s, u_min, u_max
 
 
-def _row_interval(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
-    """Interval ``[lo, hi]`` of u allowed by the rows alone, and the unfixable rows."""
+def _row_interval(
+    A: FloatArray, B: FloatArray
+) -> tuple[FloatArray, FloatArray, BoolArray, FloatArray, BoolArray, BoolArray]:
+    """Interval ``[lo, hi]`` of u allowed by the rows alone, the unfixable rows, and the
+    per-row bound ``B/A`` with the masks of upper (``A > 0``) and lower (``A < 0``) rows."""
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = B / A
-    lo = np.max(np.where(A < 0, ratio, -np.inf), axis=1, initial=-np.inf)
-    hi = np.min(np.where(A > 0, ratio, np.inf), axis=1, initial=np.inf)
+    upper, lower = A > 0, A < 0
+    lo = np.max(np.where(lower, ratio, -np.inf), axis=1, initial=-np.inf)
+    hi = np.min(np.where(upper, ratio, np.inf), axis=1, initial=np.inf)
     unfixable = (A == 0) & (B < -FEAS_TOL)
-    return lo, hi, unfixable
-
-
-def _violation(A: FloatArray, B: FloatArray, u: FloatArray) -> FloatArray:
-    with np.errstate(invalid="ignore"):
-        g = np.where(A != 0, (A * u[:, None] - B) / np.abs(np.where(A != 0, A, 1.0)), -np.inf)
-    return np.max(g, axis=1, initial=-np.inf)
+    return lo, hi, unfixable, ratio, upper, lower
 
 
 def _clf_minimiser(
@@ -165,7 +171,13 @@ def fallback_control(
     u_min = np.broadcast_to(np.asarray(u_min, dtype=float), (n,))
     u_max = np.broadcast_to(np.asarray(u_max, dtype=float), (n,))
     u_pref = np.broadcast_to(np.asarray(u_pref, dtype=float), (n,))
-    lo, hi, _ = _row_interval(A, B)
+    lo, hi = _row_interval(A, B)[:2]
+    return _fallback(lo, hi, u_min, u_max, u_pref)
+
+
+def _fallback(
+    lo: FloatArray, hi: FloatArray, u_min: FloatArray, u_max: FloatArray, u_pref: FloatArray
+) -> FloatArray:
     has_lo, has_hi = np.isfinite(lo), np.isfinite(hi)
     with np.errstate(invalid="ignore"):
         mid = 0.5 * (lo + hi)
@@ -194,7 +206,7 @@ def solve_ocbf_batch(
     """
     u_ref, A, B, c_u, c_b, p_s, u_min, u_max = _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)
     n = u_ref.shape[0]
-    lo_r, hi_r, unfixable = _row_interval(A, B)
+    lo_r, hi_r, unfixable, ratio, upper, lower = _row_interval(A, B)
     if method == "exact":
         lo = np.maximum(lo_r, u_min)
         hi = np.minimum(hi_r, u_max)
@@ -212,12 +224,12 @@ def solve_ocbf_batch(
     bad = status != QPStatus.SOLVED
     if np.any(bad):
         u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
-        u = np.where(bad, fallback_control(A, B, u_min, u_max, u_pref), u)
+        u = np.where(bad, _fallback(lo_r, hi_r, u_min, u_max, u_pref), u)
     s = np.maximum(0.0, c_u * u - c_b)
-    violation = _violation(A, B, u)
-    with np.errstate(invalid="ignore"):
-        slack = np.where(A != 0, (B - A * u[:, None]) / np.abs(np.where(A != 0, A, 1.0)), np.inf)
-    active = (A != 0) & (slack <= ACTIVE_TOL)
+    # normalised violation (A u - B)/|A| is u - B/A for upper rows and B/A - u for lower ones
+    violation = np.maximum(u - hi_r, lo_r - u)
+    uc = u[:, None]
+    active = (upper & (ratio - uc <= ACTIVE_TOL)) | (lower & (uc - ratio <= ACTIVE_TOL))
     return QPBatchResult(
         u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation
     )

@@ -81,7 +81,7 @@ def test_cli_writes_parquet_and_prints(tmp_path: Path, capsys: pytest.CaptureFix
     out = capsys.readouterr().out
     n_inf = int((~df["feasible"]).sum())
     assert n_inf > 0 and f"infeasible QPs:   {n_inf} of 201" in out
-    assert f"{df['b_m'].min():.3f} m" in out
+    assert f"{df['b_m'].min():.6f} m" in out
     assert not list((tmp_path / "o").glob("*.tmp"))
     defaults = parser.parse_args([])
     assert defaults.feasibility_constraint is True and defaults.duration == 30.0
