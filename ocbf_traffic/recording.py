@@ -110,7 +110,7 @@ class Recorder:
     """
 
     def __init__(self, out_dir: Path, sc: Scenario, table: PathTable, demand: pd.DataFrame,
-                 extra_step_columns: Mapping[str, pa.DataType] | None = None):
+                 extra_step_columns: Mapping[str, str] | None = None):
         self.out = out_dir
         self.sc = sc
         self.table = table
@@ -130,7 +130,7 @@ class Recorder:
             pa.field("fuel_mg_s", pa.float64()),
             pa.field("rear_end_margin_m", pa.float64()),
             pa.field("lateral_margin_m", pa.float64()),
-        ] + [pa.field(k, t) for k, t in self.extra.items()]
+        ] + [pa.field(k, pa.from_numpy_dtype(np.dtype(t))) for k, t in self.extra.items()]
         self.steps = StepWriter(out_dir / "steps.parquet", pa.schema(fields), {
             "veh_id": list(demand["veh_id"]), "path": list(table.names), "lane": lanes})
 

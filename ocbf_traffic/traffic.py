@@ -32,6 +32,7 @@ class PathTable:
     cp_branch: np.ndarray            # (n_paths, max_cps) lane code of the path at the CP
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
+    join: np.ndarray                 # (n_paths, n_paths): x on path p where path q joins it
 
     @property
     def max_cps(self) -> int:
@@ -65,8 +66,12 @@ class PathTable:
                 cp_dist[i, s] = cp.distance_m
                 cp_branch[i, s] = lane_code[_lane_at(p.lane_sequence, p.lane_offsets,
                                                      cp.distance_m)]
+        # join[p, q]: the start (on p) of the first lane p shares with q; -inf-like (negative)
+        # for paths sharing the entry lane, +inf for paths that never share a lane.
+        shared = np.isfinite(offsets[:, None, :]) & np.isfinite(offsets[None, :, :])
+        join = np.where(shared, offsets[:, None, :], np.inf).min(axis=2)
         return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
-                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids))
+                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), join)
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -93,26 +98,36 @@ def _lane_at(sequence: tuple[str, ...], offsets, distance: float) -> str:
 def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
                      lane_pos: np.ndarray, x: np.ndarray,
                      followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Leader of each follower: the nearest vehicle ahead on the follower's own path.
+    """Leader of each follower: the nearest vehicle ahead of it in its own lane.
 
-    Every vehicle whose lane lies on the follower's path counts, wherever it came from, so
-    leaders change as vehicles merge in or diverge. Returns (leader position in the arrays or
-    -1, front-to-front gap along the follower's path or NaN).
+    A vehicle whose lane lies ahead on the follower's path is its leader once both are on
+    the lanes their paths share: a vehicle that merged in from another branch becomes the
+    leader when the follower passes that merge point too; before, the two are in a lateral
+    relation at the merge CP. Leaders thus change as vehicles merge in or diverge. Returns
+    (leader position in the arrays or -1, front-to-front gap along the follower's path or NaN).
     """
     n = len(followers)
     leader = np.full(n, -1, dtype=np.int64)
-    gap = np.full(n, np.nan)
+    gap = np.full(n, np.inf)
     fpath = path[followers]
     for p in np.unique(fpath):
         on_p = table.offsets[p, lane] + lane_pos  # everyone's x in path p's coordinates
         valid = np.flatnonzero(np.isfinite(on_p))
-        order = valid[np.argsort(on_p[valid], kind="stable")]
-        xs = on_p[order]
         sel = np.flatnonzero(fpath == p)
-        k = np.searchsorted(xs, x[followers[sel]], side="right")
-        has = k < len(xs)
-        leader[sel[has]] = order[k[has]]
-        gap[sel[has]] = xs[k[has]] - x[followers[sel[has]]]
+        xf = x[followers[sel]]
+        join = table.join[p, path[valid]]
+        for j in np.unique(join):  # one group per branch joining p (few)
+            grp = valid[join == j]
+            order = grp[np.argsort(on_p[grp], kind="stable")]
+            xs = on_p[order]
+            k = np.searchsorted(xs, xf, side="right")
+            ok = (k < len(xs)) & (xf >= j)
+            g = np.full(len(sel), np.inf)
+            g[ok] = xs[k[ok]] - xf[ok]
+            closer = g < gap[sel]
+            gap[sel[closer]] = g[closer]
+            leader[sel[closer]] = order[k[closer]]
+    gap[leader < 0] = np.nan
     return leader, gap
 
 

@@ -1,0 +1,208 @@
+"""The OCBF controller: per step, one QP per CAV in the CZ, all solved as one batch.
+
+    min  1/2 (u - u_ref)^2 + 1/2 p_s s^2
+    s.t. CLF       2(v - v*)(u - u*) + eps (v - v*)^2 <= s
+         rear-end  phi u <= v_ip - v + k b_re
+         lateral   (phi x / L_k) u <= v_j - v - (phi / L_k) v^2 [- delta v / L_k] + k b_lat,k
+         speed     u <= k (v_lim - v),  -u <= k (v - v_min)
+         comfort   2 v u <= -2 a_c v + k (v_c^2 - v^2 + 2 a_c d)   (next slower curve)
+         bounds    u_min <= u <= u_max
+
+(design brief sect. 5). An infeasible QP is counted for that vehicle and step and resolved
+by :func:`ocbf_traffic.qp.fallback_control` (the control within the bounds that minimises
+the largest normalised CBF violation).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ocbf_traffic.barriers import (
+    clf_row,
+    curve_speed_row,
+    lateral_row,
+    rear_end_row,
+    speed_max_row,
+    speed_min_row,
+)
+from ocbf_traffic.config import Scenario
+from ocbf_traffic.coordinator import Coordinator
+from ocbf_traffic.geometry import Geometry
+from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
+from ocbf_traffic.runner import Commands, StepInput
+from ocbf_traffic.traffic import PathTable
+
+#: Bits of the ``active_constraints`` step column.
+ACTIVE_BITS = {"rear_end": 1, "lateral": 2, "speed_max": 4, "speed_min": 8, "comfort": 16,
+               "u_min": 32, "u_max": 64}
+
+
+class OCBFController:
+    """OCBF for every CAV in the CZ; SUMO drives them outside it."""
+
+    step_columns = {
+        "u_ref": "float64", "u": "float64", "v_ref": "float64", "x_ref": "float64",
+        "clf_slack": "float64", "qp_status": "int8", "active_constraints": "int16",
+        "ocbf_rear_end_margin_m": "float64", "ocbf_lateral_margin_m": "float64",
+        "speed_margin_mps": "float64",
+    }
+
+    def __init__(self, sc: Scenario, geom: Geometry, table: PathTable, demand: pd.DataFrame):
+        self.sc = sc
+        self.table = table
+        veh = sc.vehicle
+        self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
+                                 u_max=veh.u_max)
+        self.infeasible = np.zeros(len(demand), dtype=np.int64)
+        self.controlled_steps = 0
+        self.infeasible_steps = 0
+        self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
+        # Speed-limit segments per path, padded: the limit each lane has in SUMO (curves keep
+        # netconvert's curve speed, capped at v_max; the rest is v_max).
+        names = table.names
+        segs = [geom.paths[n].speed_limits for n in names]
+        design = max(s[2] for p in segs for s in p)
+        m = max(len(p) for p in segs)
+        self.seg_start = np.full((len(names), m), np.inf)
+        self.seg_end = np.full((len(names), m), np.inf)
+        self.seg_v = np.full((len(names), m), veh.v_max)
+        for i, p in enumerate(segs):
+            for j, (a, b, v) in enumerate(p):
+                self.seg_start[i, j], self.seg_end[i, j] = a, b
+                self.seg_v[i, j] = min(v, veh.v_max) if v < design - 1e-6 else veh.v_max
+
+    # -- one step ----------------------------------------------------------------------------
+    def step(self, s: StepInput) -> Commands:
+        sc, o, veh_cfg, tb = self.sc, self.sc.ocbf, self.sc.vehicle, self.table
+        lane_pos = s.x - tb.offsets[s.path, s.lane]
+        entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, lane_pos, s.x,
+                                                 s.v)
+        take = [s.ids[i] for i in entered]
+        release = [s.ids[i] for i in exited]
+        n_all = len(s.ids)
+        extra = {
+            "u_ref": np.full(n_all, np.nan), "u": np.full(n_all, np.nan),
+            "v_ref": np.full(n_all, np.nan), "x_ref": np.full(n_all, np.nan),
+            "clf_slack": np.full(n_all, np.nan), "qp_status": np.full(n_all, -1, np.int8),
+            "active_constraints": np.zeros(n_all, np.int16),
+            "ocbf_rear_end_margin_m": np.full(n_all, np.nan),
+            "ocbf_lateral_margin_m": np.full(n_all, np.nan),
+            "speed_margin_mps": np.full(n_all, np.nan),
+        }
+        cav = rel.cavs
+        n = len(cav)
+        if n == 0:
+            return Commands(take, release, cav, np.zeros(0), extra)
+        vi, x, v, path = s.veh[cav], s.x[cav], s.v[cav], s.path[cav]
+        u_ref, v_ref, x_ref = self.coord.reference(s.time, vi)
+        k = o.k
+
+        # Rear-end row (with the leader, whoever it is, controlled or not).
+        has_leader = rel.leader >= 0
+        v_lead = np.where(has_leader, s.v[np.maximum(rel.leader, 0)], 0.0)
+        re = rear_end_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, o.phi, o.delta, k)
+        re_a = np.where(has_leader, re.a, 0.0)
+        re_b = np.where(has_leader, re.b, np.inf)
+
+        # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
+        # the crossing order; placed in the CAV's CP slot.
+        rows, pred = rel.rows, rel.pred
+        pos_of = np.full(n_all, -1, dtype=np.int64)
+        pos_of[cav] = np.arange(n)
+        r_cav = pos_of[rows.veh]
+        act = (r_cav >= 0) & (rows.d > 0) & (pred >= 0)
+        lat_a = np.zeros((n, tb.max_cps))
+        lat_b = np.full((n, tb.max_cps), np.inf)
+        lat_h = np.full(n, np.inf)
+        if act.any():
+            ri, pj = np.flatnonzero(act), pred[act]
+            lr = lateral_row(rows.d[ri], rows.d[pj], s.x[rows.veh[ri]], rows.L[ri],
+                             s.v[rows.veh[ri]], s.v[rows.veh[pj]], o.phi, o.delta, k,
+                             scale_delta=o.scale_delta)
+            lat_a[r_cav[ri], rows.slot[ri]] = lr.a
+            lat_b[r_cav[ri], rows.slot[ri]] = lr.b
+            np.minimum.at(lat_h, r_cav[ri], lr.h)
+
+        # Speed rows: the current lane's limit, and the comfort row for the most binding
+        # slower segment ahead (a curve), anticipated with the comfortable deceleration.
+        seg_s, seg_e, seg_v = self.seg_start[path], self.seg_end[path], self.seg_v[path]
+        here = (seg_s <= x[:, None] + 1e-9) & (x[:, None] < seg_e)
+        v_lim = np.where(here, seg_v, np.inf).min(axis=1)
+        v_lim = np.where(np.isfinite(v_lim), v_lim, veh_cfg.v_max)
+        vmax = speed_max_row(v, v_lim, k)
+        vmin = speed_min_row(v, veh_cfg.v_min, k)
+        ahead = (seg_s > x[:, None]) & (seg_v < v_lim[:, None])
+        d_ahead = np.where(ahead, seg_s - x[:, None], np.inf)
+        h_ahead = np.where(ahead, seg_v**2 - v[:, None] ** 2 + 2 * o.comfort_decel * d_ahead,
+                           np.inf)
+        j = np.argmin(h_ahead, axis=1)
+        has_curve = np.isfinite(h_ahead[np.arange(n), j])
+        cv = curve_speed_row(v, np.where(has_curve, seg_v[np.arange(n), j], v_lim),
+                             np.where(has_curve, d_ahead[np.arange(n), j], 0.0),
+                             o.comfort_decel, k)
+        cv_a = np.where(has_curve, cv.a, 0.0)
+        cv_b = np.where(has_curve, cv.b, np.inf)
+
+        A = np.column_stack([re_a, lat_a, vmax.a, vmin.a, cv_a])
+        B = np.column_stack([re_b, lat_b, vmax.b, vmin.b, cv_b])
+        clf = clf_row(v, v_ref, u_ref, o.epsilon)
+        res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
+                               veh_cfg.u_max)
+        u = res.u
+
+        bad = res.status != QPStatus.SOLVED
+        self.infeasible[vi[bad]] += 1
+        self.controlled_steps += n
+        self.infeasible_steps += int(bad.sum())
+        m_lat = tb.max_cps
+        act_mask = res.active | res.unfixable
+        bits = (act_mask[:, 0] * ACTIVE_BITS["rear_end"]
+                + act_mask[:, 1:1 + m_lat].any(axis=1) * ACTIVE_BITS["lateral"]
+                + act_mask[:, 1 + m_lat] * ACTIVE_BITS["speed_max"]
+                + act_mask[:, 2 + m_lat] * ACTIVE_BITS["speed_min"]
+                + act_mask[:, 3 + m_lat] * ACTIVE_BITS["comfort"]
+                + (u <= veh_cfg.u_min + 1e-9) * ACTIVE_BITS["u_min"]
+                + (u >= veh_cfg.u_max - 1e-9) * ACTIVE_BITS["u_max"])
+        if bad.any():
+            viol = act_mask[bad]
+            self.infeasible_by_constraint["rear_end"] += int(viol[:, 0].sum())
+            self.infeasible_by_constraint["lateral"] += int(viol[:, 1:1 + m_lat].any(1).sum())
+            self.infeasible_by_constraint["speed_max"] += int(viol[:, 1 + m_lat].sum())
+            self.infeasible_by_constraint["comfort"] += int(viol[:, 3 + m_lat].sum())
+
+        extra["u_ref"][cav], extra["u"][cav] = u_ref, u
+        extra["v_ref"][cav], extra["x_ref"][cav] = v_ref, x_ref
+        extra["clf_slack"][cav] = res.s
+        extra["qp_status"][cav] = res.status
+        extra["active_constraints"][cav] = bits
+        extra["ocbf_rear_end_margin_m"][cav] = np.where(has_leader, re.h, np.nan)
+        extra["ocbf_lateral_margin_m"][cav] = np.where(np.isfinite(lat_h), lat_h, np.nan)
+        extra["speed_margin_mps"][cav] = v_lim - v
+        return Commands(take, release, cav, u, extra)
+
+    # -- results -----------------------------------------------------------------------------
+    def vehicle_columns(self) -> dict[str, np.ndarray]:
+        """Per-vehicle columns: the reference next to the realised figures."""
+        c = self.coord
+        return {
+            "ref_travel_time_s": c.ref_tf,
+            "ref_cost": c.ref_cost,
+            "ref_energy": c.ref_cost - c.beta * c.ref_tf,
+            "ref_length_m": c.ref_L,
+            "infeasible_steps": self.infeasible,
+        }
+
+    def summary(self) -> dict[str, Any]:
+        frac = self.infeasible_steps / self.controlled_steps if self.controlled_steps else 0.0
+        out: dict[str, Any] = {
+            "controlled_steps": self.controlled_steps,
+            "infeasible_qp_steps": self.infeasible_steps,
+            "infeasible_fraction": frac,
+            "beta": self.coord.beta,
+        }
+        for k, val in self.infeasible_by_constraint.items():
+            out[f"infeasible_with_{k}"] = val
+        return out

@@ -1,0 +1,107 @@
+"""The coordinator: who is in the control zone, in which order, following whom.
+
+It detects CZ entries and exits, keeps the crossing order (FIFO by CZ entry time by
+default; the policy is pluggable), finds each CAV's same-lane leader (which changes as
+vehicles merge in and diverge) and its conflict predecessor at every conflict point on its
+path, and computes each entering CAV's unconstrained optimal reference (math core,
+:mod:`ocbf_traffic.optimal`). All of it on arrays over vehicles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocbf_traffic.optimal import beta_from_alpha, unconstrained
+from ocbf_traffic.traffic import (
+    CPRows,
+    PathTable,
+    conflict_predecessors,
+    cp_rows,
+    rear_end_leaders,
+)
+
+#: Crossing-order policy: (entry times, demand indices) of vehicles entering this step ->
+#: their order keys (smaller crosses first).
+OrderPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def fifo(entry_time: np.ndarray, veh: np.ndarray) -> np.ndarray:
+    """First in, first out by CZ entry time (ties broken by departure order)."""
+    return entry_time + 1e-9 * veh
+
+
+@dataclass
+class Relations:
+    """One step's relations for the controlled CAVs (positions index the step arrays)."""
+
+    cavs: np.ndarray       # positions of the controlled CAVs in the step arrays
+    leader: np.ndarray     # per CAV: position of its rear-end leader or -1
+    gap: np.ndarray        # per CAV: front-to-front gap to that leader (m) or NaN
+    rows: CPRows           # (vehicle, CP) rows of every located vehicle
+    pred: np.ndarray       # per row: row of its conflict predecessor (crossing order) or -1
+
+
+class Coordinator:
+    """Keeps the CAVs of one run; arrays are indexed like the demand table."""
+
+    def __init__(self, table: PathTable, n_vehicles: int, *, alpha: float, u_min: float,
+                 u_max: float, policy: OrderPolicy = fifo):
+        self.table = table
+        self.policy = policy
+        self.beta = float(beta_from_alpha(alpha, u_min, u_max))
+        n = n_vehicles
+        self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
+        self.order = np.full(n, np.inf)
+        self.entry_t = np.full(n, np.nan)
+        # Reference u*(t) = a t + b on [0, tf], then cruise at v_f (t since entry).
+        self.ref_a = np.zeros(n)
+        self.ref_b = np.zeros(n)
+        self.ref_v0 = np.zeros(n)
+        self.ref_tf = np.full(n, np.nan)
+        self.ref_vf = np.zeros(n)
+        self.ref_L = np.full(n, np.nan)
+        self.ref_cost = np.full(n, np.nan)
+
+    def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
+               lane_pos: np.ndarray, x: np.ndarray,
+               v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
+        """Register entries and exits; return (entered, exited, relations).
+
+        ``entered``/``exited`` are positions in the step arrays of the CAVs that entered the
+        CZ (and need a reference) or left it this step.
+        """
+        tb = self.table
+        known = np.isfinite(x)
+        in_cz = known & (x <= tb.exit_m[path])
+        st = self.status[veh]
+        entered = np.flatnonzero(in_cz & (st == 0))
+        exited = np.flatnonzero((st == 1) & ~in_cz)
+        if len(entered):
+            vi = veh[entered]
+            self.status[vi] = 1
+            self.entry_t[vi] = t
+            self.order[vi] = self.policy(np.full(len(vi), t), vi)
+            L = tb.exit_m[path[entered]] - x[entered]
+            ref = unconstrained(np.maximum(L, 1e-3), v[entered], self.beta)
+            self.ref_a[vi], self.ref_b[vi] = ref.a, ref.b
+            self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = v[entered], ref.tf, ref.v_final
+            self.ref_L[vi], self.ref_cost[vi] = L, ref.cost
+        self.status[veh[exited]] = 2
+        cavs = np.flatnonzero(self.status[veh] == 1)
+        leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
+        rows = cp_rows(tb, path, x, np.flatnonzero(known))
+        pred = conflict_predecessors(rows, self.order[veh[rows.veh]])
+        return entered, exited, Relations(cavs, leader, gap, rows, pred)
+
+    def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u*, v*, x*) of the references of demand indices ``vi`` at time ``t``."""
+        tau = t - self.entry_t[vi]
+        tc = np.minimum(tau, self.ref_tf[vi])
+        a, b, v0, vf = self.ref_a[vi], self.ref_b[vi], self.ref_v0[vi], self.ref_vf[vi]
+        u = np.where(tau <= self.ref_tf[vi], a * tc + b, 0.0)
+        v = v0 + b * tc + 0.5 * a * tc**2
+        x = v0 * tc + 0.5 * b * tc**2 + a * tc**3 / 6.0 + vf * (tau - tc)
+        return u, v, x
