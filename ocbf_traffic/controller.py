@@ -76,7 +76,7 @@ class OCBFController:
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
-        sc, o, veh_cfg, tb = self.sc, self.sc.ocbf, self.sc.vehicle, self.table
+        o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
         lane_pos = s.x - tb.offsets[s.path, s.lane]
         entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, lane_pos, s.x,
                                                  s.v)
