@@ -88,6 +88,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     acc.add_arguments(p)
     p.set_defaults(func=_cmd_acc)
+
+    from ocbf_traffic import compare, sweep
+
+    p = sub.add_parser("compare", help="OCBF vs SUMO default on identical traffic, over seeds")
+    compare.add_arguments(p)
+    p.set_defaults(func=compare.cmd_compare)
+
+    p = sub.add_parser("sweep", help="run a parameter sweep file (local processes or dask)")
+    sweep.add_arguments(p)
+    p.set_defaults(func=sweep.cmd_sweep)
     return parser
 
 

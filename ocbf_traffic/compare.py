@@ -1,0 +1,258 @@
+"""``ocbf-traffic compare``: OCBF vs SUMO's default on identical traffic, over seeds.
+
+Both arms of a seed share one scenario and one seed, hence one route file (same vehicles,
+departure times, lanes and speeds). Runs go to ``OUT/runs/<controller>-s<seed>/`` through
+the sweep machinery (one fresh process per run, in parallel; complete runs of the same
+configuration are reused). Outputs: ``comparison.parquet`` (a row per run plus a row per
+controller with the mean and the 95 % Student-t confidence interval of the key metrics),
+the plots of :mod:`ocbf_traffic.plots` and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ocbf_traffic.config import load_scenario
+from ocbf_traffic.errors import UserError
+from ocbf_traffic.sweep import RunSpec, execute_all, parse_seeds, write_parquet_atomic
+
+ARMS = ("ocbf", "sumo")
+
+#: (summary key, label, format) of the metrics aggregated with confidence intervals.
+METRICS = [
+    ("mean_travel_time_s", "mean CZ travel time (s)", "{:.2f}"),
+    ("mean_energy", "mean energy ∫½u²dt (m²/s³)", "{:.3f}"),
+    ("mean_fuel_mg", "mean fuel (mg)", "{:.0f}"),
+    ("throughput_veh_per_h", "throughput (veh/h)", "{:.0f}"),
+    ("min_rear_end_margin_m", "min rear-end margin (m)", "{:.3f}"),
+    ("min_lateral_margin_m", "min lateral margin, whole CZ (m)", "{:.3f}"),
+    ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)", "{:.3f}"),
+    ("collisions", "collisions (SUMO)", "{:.1f}"),
+    ("infeasible_fraction", "infeasible QP fraction", "{:.4%}"),
+]
+
+
+# -- statistics ------------------------------------------------------------------------------
+def _t_cdf(x: float, df: int) -> float:
+    """CDF of Student's t (Simpson's rule on the density; |x| stays small for quantiles)."""
+    if x == 0:
+        return 0.5
+    c = math.exp(math.lgamma((df + 1) / 2) - math.lgamma(df / 2)) / math.sqrt(df * math.pi)
+    grid = np.linspace(0.0, abs(x), 2001)
+    pdf = c * (1 + grid ** 2 / df) ** (-(df + 1) / 2)
+    h = grid[1] - grid[0]
+    area = h / 3 * (pdf[0] + pdf[-1] + 4 * pdf[1:-1:2].sum() + 2 * pdf[2:-1:2].sum())
+    return 0.5 + math.copysign(area, x)
+
+
+def t_quantile(p: float, df: int) -> float:
+    """The ``p`` quantile of Student's t with ``df`` degrees of freedom (p > 0.5)."""
+    lo, hi = 0.0, 1000.0 if df == 1 else 50.0
+    for _ in range(80):  # bisection; the CDF is monotone
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if _t_cdf(mid, df) < p else (lo, mid)
+    return (lo + hi) / 2
+
+
+def mean_ci(values: Any, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Mean and Student-t confidence interval (lo, hi) of the finite values; n used."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    m = float(x.mean())
+    if n == 1:
+        return m, math.nan, math.nan, 1
+    half = t_quantile(0.5 + level / 2, n - 1) * float(x.std(ddof=1)) / math.sqrt(n)
+    return m, m - half, m + half, n
+
+
+def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per-run rows (``row = "run"``) plus one ``row = "mean"`` per controller.
+
+    The mean rows hold the mean of each metric in its own column and the interval in
+    ``<metric>_ci95_lo`` / ``<metric>_ci95_hi``; ``n_seeds`` counts the completed runs.
+    """
+    runs = runs.copy()
+    runs.insert(0, "row", "run")
+    aggs = []
+    for arm in ARMS:
+        sub = runs[(runs["controller"] == arm) & (runs["status"] == "completed")]
+        row: dict[str, Any] = {"row": "mean", "controller": arm, "status": "aggregate",
+                               "n_seeds": len(sub)}
+        if "scenario" in runs:
+            row["scenario"] = runs["scenario"].dropna().iloc[0] if runs["scenario"].notna().any() \
+                else None
+        for key, *_ in METRICS:
+            m, lo, hi, n = mean_ci(sub[key] if key in sub else [])
+            row[key], row[f"{key}_ci95_lo"], row[f"{key}_ci95_hi"] = m, lo, hi
+            row[f"{key}_n"] = n
+        aggs.append(row)
+    comp = pd.concat([runs, pd.DataFrame(aggs)], ignore_index=True)
+    comp["seed"] = comp["seed"].astype("Int64")  # stays an integer next to the NaN of means
+    return comp
+
+
+# -- tables ----------------------------------------------------------------------------------
+def _fmt(fmt: str, v: float) -> str:
+    return "–" if v is None or not np.isfinite(v) else fmt.format(v)
+
+
+def _cell(agg: pd.Series, key: str, fmt: str) -> str:
+    m, lo, hi = agg.get(key), agg.get(f"{key}_ci95_lo"), agg.get(f"{key}_ci95_hi")
+    if m is None or not np.isfinite(m):
+        return "–"
+    if lo is None or not np.isfinite(lo):
+        return _fmt(fmt, m)
+    return f"{_fmt(fmt, m)} [{_fmt(fmt, lo)}, {_fmt(fmt, hi)}]"
+
+
+def table_rows(comp: pd.DataFrame) -> list[tuple[str, str, str]]:
+    """(metric label, ocbf cell, sumo cell): mean [95 % CI] per arm."""
+    aggs = {r["controller"]: r for _, r in comp[comp["row"] == "mean"].iterrows()}
+    rows = [("completed seeds", *(str(int(aggs[a]["n_seeds"])) for a in ARMS))]
+    for key, label, fmt in METRICS:
+        rows.append((label, *(_cell(aggs[a], key, fmt) for a in ARMS)))
+    return rows
+
+
+def print_table(comp: pd.DataFrame, title: str) -> None:
+    """The side-by-side table on the terminal."""
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=title)
+    t.add_column("metric (mean [95 % CI])")
+    for arm in ARMS:
+        t.add_column("OCBF" if arm == "ocbf" else "SUMO default (Krauss)", justify="right")
+    for row in table_rows(comp):
+        t.add_row(*row)
+    Console().print(t)
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """A GitHub-flavoured Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_report(out: Path, comp: pd.DataFrame, plots: list[tuple[str, str]], sc_name: str,
+                 duration: float, seeds: list[int], overrides: list[str]) -> Path:
+    """``report.md``: the setup, the aggregate table, the per-run table and every plot."""
+    runs = comp[comp["row"] == "run"]
+    lines = [f"# OCBF vs SUMO default: {sc_name}", "",
+             f"Scenario `{sc_name}`, {duration:g} s simulated per run, seeds "
+             f"{', '.join(map(str, seeds))}" + (f", overrides `{' '.join(overrides)}`"
+                                                 if overrides else "") + ".",
+             "Both arms of a seed run the same route file (same vehicles, departure times, "
+             "lanes and entry speeds). Intervals are 95 % Student-t over seeds.", "",
+             "## Summary", "",
+             markdown_table(["metric (mean [95 % CI])", "OCBF", "SUMO default"],
+                            [list(r) for r in table_rows(comp)]), ""]
+    cols = ["controller", "seed", "status", *(k for k, *_ in METRICS if k in runs)]
+    per = []
+    for _, r in runs.iterrows():
+        cells = []
+        for c in cols:
+            fmt = next((f for k, _, f in METRICS if k == c), "{}")
+            v = r[c]
+            is_float = isinstance(v, float | np.floating) and c != "collisions"
+            cells.append(_fmt(fmt, v) if is_float else str(v))
+        per.append(cells)
+    lines += ["## Runs", "", markdown_table(cols, per), ""]
+    failed = runs[runs["status"] != "completed"]
+    for _, r in failed.iterrows():
+        lines.append(f"- run {r['controller']}-s{r['seed']} failed: {r.get('error')}")
+    lines += ["## Plots", ""]
+    for name, title in plots:
+        lines += [f"### {title}", "", f"![{title}]({name})", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+# -- the command -----------------------------------------------------------------------------
+def run_compare(scenario: str, seeds: list[int], out: Path, *, duration: float | None = None,
+                overrides: list[str] | None = None, workers: int | None = None,
+                progress: bool = False, plots: bool = True) -> tuple[pd.DataFrame, Path]:
+    """Run both arms for every seed into ``out``; write comparison, plots, report."""
+    from ocbf_traffic import plots as plotting
+    from ocbf_traffic.runner import prepare_out
+
+    overrides = list(overrides or [])
+    if any(o.split("=", 1)[0].strip() in ("controller", "seed") for o in overrides):
+        raise UserError("compare runs both controllers over --seeds; do not --set controller "
+                        "or seed")
+    # Validate once up front: a bad --set is the user's error, not a failed run.
+    sc = load_scenario(scenario, overrides, duration=duration)
+    prepare_out(out)
+    specs = [RunSpec.resolve(scenario, overrides, out_dir=out / "runs" / f"{arm}-s{seed}",
+                             labels={"controller": arm, "seed": seed}, controller=arm,
+                             seed=seed, duration=duration)
+             for seed in seeds for arm in ARMS]
+    for s in specs:
+        if s.error:
+            raise UserError(s.error)
+    results = execute_all(specs, workers=workers, progress=progress, log=out / "compare.log")
+    rows = []
+    for s in specs:
+        res = results[s.run_id]
+        row: dict[str, Any] = {"controller": s.labels["controller"], "seed": s.labels["seed"],
+                               "status": res["status"], "error": res.get("error"),
+                               "run_dir": str(Path(s.out_dir).relative_to(out))}
+        for k, v in (res.get("summary") or {}).items():
+            row.setdefault(k, v)
+        rows.append(row)
+    runs = pd.DataFrame(rows)
+    runs["error"] = runs["error"].astype("string")
+    comp = comparison_frame(runs)
+    write_parquet_atomic(comp, out / "comparison.parquet")
+    made: list[tuple[str, str]] = []
+    if plots:
+        done = {(s.labels["controller"], s.labels["seed"]): Path(s.out_dir) for s in specs
+                if results[s.run_id]["status"] == "completed"}
+        made = plotting.comparison_plots(out, done, sc)
+    write_report(out, comp, made, sc.name, sc.duration, seeds, overrides)
+    return comp, out
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``ocbf-traffic compare``: exit 1 if any run failed (outputs are still written)."""
+    seeds = parse_seeds(args.seeds)
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers {args.workers}: must be at least 1")
+    sc = load_scenario(args.scenario, args.set, duration=args.duration)
+    out = Path(args.out) if args.out else Path("results") / f"compare-{sc.name}"
+    comp, out = run_compare(args.scenario, seeds, out, duration=args.duration,
+                            overrides=args.set, workers=args.workers or os.cpu_count(),
+                            progress=sys.stderr.isatty() and not args.no_progress)
+    print_table(comp, f"{sc.name}: OCBF vs SUMO default, {sc.duration:g} s, "
+                f"seeds {args.seeds}")
+    runs = comp[comp["row"] == "run"]
+    failed = runs[runs["status"] != "completed"]
+    for _, r in failed.iterrows():
+        print(f"failed {r['controller']}-s{r['seed']}: {r['error']}")
+    print(f"outputs in {out}/ (comparison.parquet, report.md, *.png, runs/)")
+    return 1 if len(failed) else 0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``ocbf-traffic compare``."""
+    p.add_argument("scenario", help="scenario name (see `ocbf-traffic scenarios`) or .toml path")
+    p.add_argument("--seeds", default="1-10", help="seeds: 1-10 (default), 1,3,5 or 7")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any scenario key except controller and seed (repeatable)")
+    p.add_argument("--workers", type=int, help="parallel runs (default: CPU count)")
+    p.add_argument("--out", help="output folder (default: results/compare-<scenario>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
