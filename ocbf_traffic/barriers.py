@@ -36,6 +36,8 @@ __all__ = [
     "curve_speed_row",
     "hocbf_row",
     "hocbf_row_linear",
+    "lateral_entry_relaxation",
+    "lateral_feasibility_row",
     "lateral_row",
     "rear_end_row",
     "speed_max_row",
@@ -198,25 +200,111 @@ def lateral_row(
     delta: float,
     k: ArrayLike,
     scale_delta: bool = True,
+    sigma: ArrayLike = 0.0,
 ) -> Row:
     """Lateral safety at conflict point k against conflict predecessor j.
 
     ``d_i = L_ik - x_i`` and ``d_j = L_jk - x_j`` are the distances to the conflict point
-    (``d_j < 0`` once j has passed it). With ``Phi(x) = phi x / L_ik``:
+    (``d_j < 0`` once j has passed it). With ``Phi(x) = phi x / L_ik``, ``w = 1 - x_i/L_ik``:
 
-        b = d_i - d_j - Phi(x_i) v_i - delta [* x_i / L_ik if scale_delta]  >= 0
-        b' = -v_i + v_j - (phi / L_ik)(v_i^2 + x_i u) [- delta v_i / L_ik]
+        b = d_i - d_j - Phi(x_i) v_i - delta [* x_i / L_ik if scale_delta] + sigma w  >= 0
+        b' = D - (phi x_i / L_ik) u,   D = v_j - v_i - (phi v_i^2 [+ delta v_i] + sigma v_i)/L_ik
 
-    so the row is ``(phi x_i / L_ik) u <= v_j - v_i - (phi/L_ik) v_i^2 [- delta v_i/L_ik] + k b``.
-    At ``x_i = 0`` the coefficient on ``u`` vanishes (``L_g b = 0``).
+    so the row is ``(phi x_i / L_ik) u <= D + k b``. At ``x_i = 0`` the coefficient on ``u``
+    vanishes (``L_g b = 0``). ``sigma >= 0`` is the entry relaxation: it lowers the
+    requirement near the CZ entry and vanishes at the CP (``w = 0``), where ``b`` is the
+    plain terminal safe-merging constraint ``d_j <= -(phi v_i + delta)``.
     """
-    x_i, L_ik, v_i = _arr(x_i), _arr(L_ik), _arr(v_i)
+    x_i, L_ik, v_i, sigma = _arr(x_i), _arr(L_ik), _arr(v_i), _arr(sigma)
     Phi = phi * x_i / L_ik
     delta_term = delta * x_i / L_ik if scale_delta else delta + 0.0 * x_i
-    delta_rate = delta * v_i / L_ik if scale_delta else 0.0 * v_i
-    h = _arr(d_i) - _arr(d_j) - Phi * v_i - delta_term
-    rhs = _arr(v_j) - v_i - (phi / L_ik) * v_i**2 - delta_rate + _arr(k) * h
+    h = _arr(d_i) - _arr(d_j) - Phi * v_i - delta_term + sigma * (1.0 - x_i / L_ik)
+    rhs = _lateral_drift(v_i, v_j, L_ik, phi, delta, scale_delta, sigma) + _arr(k) * h
     return Row(a=Phi + 0.0 * h, b=rhs, h=h)
+
+
+def _lateral_drift(v_i, v_j, L_ik, phi, delta, scale_delta, sigma) -> FloatArray:
+    """``D``: the part of ``b'`` of :func:`lateral_row` that does not depend on ``u``."""
+    dv = delta * v_i if scale_delta else 0.0 * v_i
+    return _arr(v_j) - v_i - (phi * v_i**2 + dv + sigma * v_i) / L_ik
+
+
+def lateral_feasibility_row(
+    d_i: ArrayLike,
+    d_j: ArrayLike,
+    x_i: ArrayLike,
+    L_ik: ArrayLike,
+    v_i: ArrayLike,
+    v_j: ArrayLike,
+    a_j: ArrayLike,
+    phi: float,
+    delta: float,
+    k: ArrayLike,
+    k_f: ArrayLike,
+    scale_delta: bool = True,
+    sigma: ArrayLike = 0.0,
+) -> Row:
+    """Feasibility constraint of the lateral CBF (the idea of the book's Sect. 4.2).
+
+    The lateral row ``(phi x/L) u <= psi`` with ``psi = D + k b`` has almost no authority near
+    the CZ entry; as long as ``psi >= 0`` it is satisfied by every ``u <= 0``, so it stays
+    compatible with the control bounds. ``psi`` has a full-authority derivative (``D``
+    contains ``-v_i``), so ``psi >= 0`` is enforced as a CBF of its own:
+
+        psi' = a_j - c u + k D,   c = 1 + (2 phi v_i [+ delta] + sigma)/L + k phi x_i/L
+        row:  c u <= a_j + k D + k_f psi
+
+    ``a_j`` is the predecessor's acceleration (measured, as in the V2V setting). The row's
+    ``h`` is ``psi``.
+    """
+    x_i, L_ik, v_i, sigma = _arr(x_i), _arr(L_ik), _arr(v_i), _arr(sigma)
+    lat = lateral_row(d_i, d_j, x_i, L_ik, v_i, v_j, phi, delta, k, scale_delta, sigma)
+    D = _lateral_drift(v_i, v_j, L_ik, phi, delta, scale_delta, sigma)
+    psi = lat.b  # D + k b
+    dl = delta if scale_delta else 0.0
+    c = 1.0 + (2.0 * phi * v_i + dl + sigma) / L_ik + _arr(k) * phi * x_i / L_ik
+    return Row(a=c, b=_arr(a_j) + _arr(k) * D + _arr(k_f) * psi, h=psi)
+
+
+def lateral_entry_relaxation(
+    d_i: ArrayLike,
+    d_j: ArrayLike,
+    x_i: ArrayLike,
+    L_ik: ArrayLike,
+    v_i: ArrayLike,
+    v_j: ArrayLike,
+    a_j: ArrayLike,
+    phi: float,
+    delta: float,
+    k: float,
+    k_f: float,
+    u_entry: float,
+    scale_delta: bool = True,
+) -> FloatArray:
+    """Smallest ``sigma >= 0`` that puts a CAV inside both lateral safe sets when the pair forms.
+
+    A CAV that enters faster than a predecessor just ahead of it starts outside the set
+    ``psi >= 0``: no admissible control can satisfy the rows then. ``sigma`` relaxes ``b``
+    by ``sigma (1 - x/L)`` (nothing at the CP) just enough that ``psi >= 0`` and that the
+    feasibility row is met with braking ``u_entry <= 0``. Both conditions are linear in
+    ``sigma``; where relaxing cannot help (close to the CP) the result is 0.
+    """
+    x_i, L_ik, v_i = _arr(x_i), _arr(L_ik), _arr(v_i)
+    b0 = lateral_row(d_i, d_j, x_i, L_ik, v_i, v_j, phi, delta, k, scale_delta).h
+    D0 = _lateral_drift(v_i, v_j, L_ik, phi, delta, scale_delta, 0.0)
+    w = 1.0 - x_i / L_ik
+    dl = delta if scale_delta else 0.0
+    c0 = 1.0 + (2.0 * phi * v_i + dl) / L_ik + k * phi * x_i / L_ik
+    # psi(sigma) = D0 + k b0 + sigma (k w - v/L) >= 0
+    den1 = k * w - v_i / L_ik
+    need1 = -(D0 + k * b0)
+    # a_j + k D + k_f psi >= c u_entry, with D = D0 - sigma v/L, c = c0 + sigma/L
+    den2 = k_f * (k * w - v_i / L_ik) - k * v_i / L_ik - u_entry / L_ik
+    need2 = c0 * u_entry - _arr(a_j) - k * D0 - k_f * (D0 + k * b0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s1 = np.where(den1 > 0, need1 / den1, 0.0)
+        s2 = np.where(den2 > 0, need2 / den2, 0.0)
+    return np.maximum(0.0, np.maximum(s1, s2))
 
 
 def speed_max_row(v: ArrayLike, v_max: ArrayLike, k: ArrayLike) -> Row:

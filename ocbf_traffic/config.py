@@ -113,6 +113,27 @@ class OCBF:
         "doc": "scale delta like Phi (delta*x/L_k) in the lateral constraint",
         "source": "design brief sect. 9 (constant delta: -7 to -12 m lateral dips at entry)",
         "lo": None, "hi": None, "lo_open": False, "hi_open": False, "choices": None})
+    sequencing: str = _opt(
+        "fifo_cp", "crossing order: fifo_cp (FIFO by entry time + L_k / v_max, the nominal "
+        "arrival at each CP) or fifo_entry (FIFO by CZ entry time)",
+        "design brief sect. 2 (FIFO by entry; other policies a natural extension); fifo_cp "
+        "measured better on roundabout and intersection (README)",
+        choices=("fifo_entry", "fifo_cp"))
+    feasibility_constraint: bool = field(default=True, metadata={
+        "doc": "add the lateral feasibility constraint psi = D + k*b >= 0 as a CBF with gain "
+               "k_feas (keeps the weak-authority lateral row compatible with the bounds)",
+        "source": "book Sect. 4.2 (feasibility constraints), applied to the lateral CBF"})
+    k_feas: float = _opt(1.0, "class-K gain of the lateral feasibility constraint (1/s)",
+                         "project choice (same as k)", lo=0.0, hi=100.0, lo_open=True)
+    entry_relaxation: bool = field(default=True, metadata={
+        "doc": "relax the lateral constraint by sigma*(1 - x/L_k), sigma >= 0 the smallest "
+               "that puts the CAV inside the safe sets when its predecessor pair forms; "
+               "nothing is relaxed at the CP",
+        "source": "project choice: design brief sect. 9 (entry dips), generalising the "
+                  "delta*x/L_k scaling"})
+    entry_brake: float = _opt(-1.0, "braking (m/s^2, <= 0) the feasibility constraint may ask "
+                              "for at the moment the relaxation is set", "project choice",
+                              lo=-15.0, hi=0.0)
     comfort_decel: float = _opt(1.5, "comfortable deceleration a_c anticipating a turn's curve "
                                 "speed (m/s^2)", "design brief sect. 4 (comfort on turns)",
                                 lo=0.0, hi=15.0, lo_open=True)

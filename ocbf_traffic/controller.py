@@ -23,13 +23,15 @@ import pandas as pd
 from ocbf_traffic.barriers import (
     clf_row,
     curve_speed_row,
+    lateral_entry_relaxation,
+    lateral_feasibility_row,
     lateral_row,
     rear_end_row,
     speed_max_row,
     speed_min_row,
 )
 from ocbf_traffic.config import Scenario
-from ocbf_traffic.coordinator import Coordinator
+from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
 from ocbf_traffic.geometry import Geometry
 from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.runner import Commands, StepInput
@@ -37,7 +39,7 @@ from ocbf_traffic.traffic import PathTable
 
 #: Bits of the ``active_constraints`` step column.
 ACTIVE_BITS = {"rear_end": 1, "lateral": 2, "speed_max": 4, "speed_min": 8, "comfort": 16,
-               "u_min": 32, "u_max": 64}
+               "u_min": 32, "u_max": 64, "lateral_feasibility": 128}
 
 
 class OCBFController:
@@ -54,9 +56,14 @@ class OCBFController:
         self.sc = sc
         self.table = table
         veh = sc.vehicle
+        policy = fifo_entry if sc.ocbf.sequencing == "fifo_entry" else fifo_cp(veh.v_max)
         self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
-                                 u_max=veh.u_max)
+                                 u_max=veh.u_max, policy=policy)
         self.infeasible = np.zeros(len(demand), dtype=np.int64)
+        # Entry relaxation sigma per (vehicle, CP slot), set when its predecessor pair forms.
+        self.sigma = np.zeros((len(demand), table.max_cps))
+        self.sigma_pred = np.full((len(demand), table.max_cps), -1, dtype=np.int64)
+        self.max_sigma = np.zeros(len(demand))
         self.controlled_steps = 0
         self.infeasible_steps = 0
         self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
@@ -110,21 +117,30 @@ class OCBFController:
         # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
         # the crossing order; placed in the CAV's CP slot.
         rows, pred = rel.rows, rel.pred
+        self.coord_rows = rows
         pos_of = np.full(n_all, -1, dtype=np.int64)
         pos_of[cav] = np.arange(n)
         r_cav = pos_of[rows.veh]
         act = (r_cav >= 0) & (rows.d > 0) & (pred >= 0)
-        lat_a = np.zeros((n, tb.max_cps))
-        lat_b = np.full((n, tb.max_cps), np.inf)
+        m_lat = tb.max_cps
+        lat_a, lat_b = np.zeros((n, m_lat)), np.full((n, m_lat), np.inf)
+        fea_a, fea_b = np.zeros((n, m_lat)), np.full((n, m_lat), np.inf)
         lat_h = np.full(n, np.inf)
         if act.any():
             ri, pj = np.flatnonzero(act), pred[act]
-            lr = lateral_row(rows.d[ri], rows.d[pj], s.x[rows.veh[ri]], rows.L[ri],
-                             s.v[rows.veh[ri]], s.v[rows.veh[pj]], o.phi, o.delta, k,
-                             scale_delta=o.scale_delta)
+            vi_r, vj_r = rows.veh[ri], rows.veh[pj]
+            args = (rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r])
+            sig = self._relaxation(s, ri, pj, args)
+            lr = lateral_row(*args, o.phi, o.delta, k, scale_delta=o.scale_delta, sigma=sig)
             lat_a[r_cav[ri], rows.slot[ri]] = lr.a
             lat_b[r_cav[ri], rows.slot[ri]] = lr.b
-            np.minimum.at(lat_h, r_cav[ri], lr.h)
+            # The margin reported is the plain b (no relaxation).
+            np.minimum.at(lat_h, r_cav[ri], lr.h - sig * (1.0 - rows.L[ri] ** -1 * s.x[vi_r]))
+            if o.feasibility_constraint:
+                fr = lateral_feasibility_row(*args, s.a[vj_r], o.phi, o.delta, k, o.k_feas,
+                                             scale_delta=o.scale_delta, sigma=sig)
+                fea_a[r_cav[ri], rows.slot[ri]] = fr.a
+                fea_b[r_cav[ri], rows.slot[ri]] = fr.b
 
         # Speed rows: the current lane's limit, and the comfort row for the most binding
         # slower segment ahead (a curve), anticipated with the comfortable deceleration.
@@ -146,8 +162,8 @@ class OCBFController:
         cv_a = np.where(has_curve, cv.a, 0.0)
         cv_b = np.where(has_curve, cv.b, np.inf)
 
-        A = np.column_stack([re_a, lat_a, vmax.a, vmin.a, cv_a])
-        B = np.column_stack([re_b, lat_b, vmax.b, vmin.b, cv_b])
+        A = np.column_stack([re_a, lat_a, fea_a, vmax.a, vmin.a, cv_a])
+        B = np.column_stack([re_b, lat_b, fea_b, vmax.b, vmin.b, cv_b])
         clf = clf_row(v, v_ref, u_ref, o.epsilon)
         res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
                                veh_cfg.u_max)
@@ -157,21 +173,25 @@ class OCBFController:
         self.infeasible[vi[bad]] += 1
         self.controlled_steps += n
         self.infeasible_steps += int(bad.sum())
-        m_lat = tb.max_cps
         act_mask = res.active | res.unfixable
+        c0 = 1 + 2 * m_lat  # first column after the lateral and feasibility rows
         bits = (act_mask[:, 0] * ACTIVE_BITS["rear_end"]
                 + act_mask[:, 1:1 + m_lat].any(axis=1) * ACTIVE_BITS["lateral"]
-                + act_mask[:, 1 + m_lat] * ACTIVE_BITS["speed_max"]
-                + act_mask[:, 2 + m_lat] * ACTIVE_BITS["speed_min"]
-                + act_mask[:, 3 + m_lat] * ACTIVE_BITS["comfort"]
+                + act_mask[:, 1 + m_lat:c0].any(axis=1) * ACTIVE_BITS["lateral_feasibility"]
+                + act_mask[:, c0] * ACTIVE_BITS["speed_max"]
+                + act_mask[:, c0 + 1] * ACTIVE_BITS["speed_min"]
+                + act_mask[:, c0 + 2] * ACTIVE_BITS["comfort"]
                 + (u <= veh_cfg.u_min + 1e-9) * ACTIVE_BITS["u_min"]
                 + (u >= veh_cfg.u_max - 1e-9) * ACTIVE_BITS["u_max"])
         if bad.any():
             viol = act_mask[bad]
             self.infeasible_by_constraint["rear_end"] += int(viol[:, 0].sum())
             self.infeasible_by_constraint["lateral"] += int(viol[:, 1:1 + m_lat].any(1).sum())
-            self.infeasible_by_constraint["speed_max"] += int(viol[:, 1 + m_lat].sum())
-            self.infeasible_by_constraint["comfort"] += int(viol[:, 3 + m_lat].sum())
+            self.infeasible_by_constraint["lateral_feasibility"] += int(
+                viol[:, 1 + m_lat:c0].any(1).sum())
+            self.infeasible_by_constraint["speed_max"] += int(viol[:, c0].sum())
+            self.infeasible_by_constraint["speed_min"] += int(viol[:, c0 + 1].sum())
+            self.infeasible_by_constraint["comfort"] += int(viol[:, c0 + 2].sum())
 
         extra["u_ref"][cav], extra["u"][cav] = u_ref, u
         extra["v_ref"][cav], extra["x_ref"][cav] = v_ref, x_ref
@@ -183,6 +203,25 @@ class OCBFController:
         extra["speed_margin_mps"][cav] = v_lim - v
         return Commands(take, release, cav, u, extra)
 
+    def _relaxation(self, s: StepInput, ri: np.ndarray, pj: np.ndarray, args) -> np.ndarray:
+        """Entry relaxation sigma of the active lateral rows (set when a pair forms)."""
+        o = self.sc.ocbf
+        rows = self.coord_rows
+        vi = s.veh[rows.veh[ri]]
+        slot = rows.slot[ri]
+        pred_id = s.veh[rows.veh[pj]]
+        if not o.entry_relaxation:
+            return np.zeros(len(ri))
+        new = self.sigma_pred[vi, slot] != pred_id
+        if new.any():
+            sub = tuple(a[new] for a in args)
+            sig = lateral_entry_relaxation(*sub, s.a[rows.veh[pj[new]]], o.phi, o.delta, o.k,
+                                           o.k_feas, o.entry_brake, o.scale_delta)
+            self.sigma[vi[new], slot[new]] = sig
+            self.sigma_pred[vi[new], slot[new]] = pred_id[new]
+            np.maximum.at(self.max_sigma, vi[new], sig)
+        return self.sigma[vi, slot]
+
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
         """Per-vehicle columns: the reference next to the realised figures."""
@@ -193,6 +232,7 @@ class OCBFController:
             "ref_energy": c.ref_cost - c.beta * c.ref_tf,
             "ref_length_m": c.ref_L,
             "infeasible_steps": self.infeasible,
+            "entry_relaxation_m": self.max_sigma,
         }
 
     def summary(self) -> dict[str, Any]:

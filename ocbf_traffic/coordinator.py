@@ -1,10 +1,11 @@
 """The coordinator: who is in the control zone, in which order, following whom.
 
-It detects CZ entries and exits, keeps the crossing order (FIFO by CZ entry time by
-default; the policy is pluggable), finds each CAV's same-lane leader (which changes as
-vehicles merge in and diverge) and its conflict predecessor at every conflict point on its
-path, and computes each entering CAV's unconstrained optimal reference (math core,
-:mod:`ocbf_traffic.optimal`). All of it on arrays over vehicles.
+It detects CZ entries and exits, keeps the crossing order (FIFO by nominal arrival at each
+CP by default, or FIFO by CZ entry time; the policy is pluggable), finds each CAV's
+same-lane leader (which changes as vehicles merge in and diverge) and its conflict
+predecessor at every conflict point on its path, and computes each entering CAV's
+unconstrained optimal reference (math core, :mod:`ocbf_traffic.optimal`). All of it on
+arrays over vehicles.
 """
 
 from __future__ import annotations
@@ -23,14 +24,29 @@ from ocbf_traffic.traffic import (
     rear_end_leaders,
 )
 
-#: Crossing-order policy: (entry times, demand indices) of vehicles entering this step ->
-#: their order keys (smaller crosses first).
-OrderPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: Crossing-order policy: (entry times of the rows' vehicles, CP distances L_ik of the rows,
+#: demand indices) -> order keys per (vehicle, CP) row (smaller crosses first).
+OrderPolicy = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def fifo(entry_time: np.ndarray, veh: np.ndarray) -> np.ndarray:
+def fifo_entry(entry_time: np.ndarray, L: np.ndarray, veh: np.ndarray) -> np.ndarray:
     """First in, first out by CZ entry time (ties broken by departure order)."""
     return entry_time + 1e-9 * veh
+
+
+def fifo_cp(v_nominal: float) -> OrderPolicy:
+    """FIFO by the time each CAV would reach the CP at a nominal speed after its entry.
+
+    ``t_entry + L_ik / v_nominal``: where all paths have the same distance to a CP (the
+    merging road) this is FIFO by entry; where they do not (a roundabout entry against ring
+    traffic that entered further upstream, intersection movements), it orders the pair
+    the way they would physically meet the CP, so a new CAV is not made to fall back
+    behind a vehicle that is still far from the CP.
+    """
+    def key(entry_time: np.ndarray, L: np.ndarray, veh: np.ndarray) -> np.ndarray:
+        return entry_time + L / v_nominal + 1e-9 * veh
+
+    return key
 
 
 @dataclass
@@ -48,13 +64,12 @@ class Coordinator:
     """Keeps the CAVs of one run; arrays are indexed like the demand table."""
 
     def __init__(self, table: PathTable, n_vehicles: int, *, alpha: float, u_min: float,
-                 u_max: float, policy: OrderPolicy = fifo):
+                 u_max: float, policy: OrderPolicy = fifo_entry):
         self.table = table
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         n = n_vehicles
         self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
-        self.order = np.full(n, np.inf)
         self.entry_t = np.full(n, np.nan)
         # Reference u*(t) = a t + b on [0, tf], then cruise at v_f (t since entry).
         self.ref_a = np.zeros(n)
@@ -83,7 +98,6 @@ class Coordinator:
             vi = veh[entered]
             self.status[vi] = 1
             self.entry_t[vi] = t
-            self.order[vi] = self.policy(np.full(len(vi), t), vi)
             L = tb.exit_m[path[entered]] - x[entered]
             ref = unconstrained(np.maximum(L, 1e-3), v[entered], self.beta)
             self.ref_a[vi], self.ref_b[vi] = ref.a, ref.b
@@ -93,7 +107,8 @@ class Coordinator:
         cavs = np.flatnonzero(self.status[veh] == 1)
         leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
         rows = cp_rows(tb, path, x, np.flatnonzero(known))
-        pred = conflict_predecessors(rows, self.order[veh[rows.veh]])
+        rv = veh[rows.veh]
+        pred = conflict_predecessors(rows, self.policy(self.entry_t[rv], rows.L, rv))
         return entered, exited, Relations(cavs, leader, gap, rows, pred)
 
     def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
