@@ -1,0 +1,238 @@
+"""Sweeps: real SUMO runs in subprocesses; local vs dask, resume after SIGKILL, failures."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ocbf_traffic.errors import UserError
+from ocbf_traffic.sweep import (
+    CRASH_ENV,
+    WALL_COLUMNS,
+    config_hash,
+    load_sweep,
+    parse_seeds,
+)
+from tests.conftest import ROOT, cli
+
+
+def write_sweep(path: Path, body: str) -> Path:
+    path.write_text(body)
+    return path
+
+
+def summary(out: Path) -> pd.DataFrame:
+    """The sweep summary without the machine-dependent columns, in a canonical order."""
+    df = pd.read_parquet(out / "summary.parquet")
+    return df.drop(columns=[c for c in WALL_COLUMNS if c in df]).sort_values(
+        "run_id").reset_index(drop=True)
+
+
+def executed(out: Path, since_pid: int | None = None) -> list[str]:
+    """Run ids that sweep.log says were queued for execution (optionally by one process)."""
+    ids = []
+    for line in (out / "sweep.log").read_text().splitlines():
+        parts = line.split()
+        if len(parts) >= 4 and parts[2] == "queued":
+            if since_pid is None or parts[1] == f"pid={since_pid}":
+                ids.append(parts[3])
+    return ids
+
+
+GRID_2X2X2 = """
+scenario = "merging"
+duration = 30
+seeds = [1, 2]
+[grid]
+controller = ["ocbf", "sumo"]
+"demand.scale" = [1.0, 2.0]
+"""
+
+
+def test_local_and_dask_give_the_same_summary(tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    sw = write_sweep(tmp_path / "s.toml", GRID_2X2X2)
+    r1 = cli("sweep", str(sw), "--out", str(tmp_path / "local"), "--workers", "2")
+    assert r1.returncode == 0, r1.stderr
+    r2 = cli("sweep", str(sw), "--out", str(tmp_path / "dask"), "--executor", "dask",
+             "--workers", "2")
+    assert r2.returncode == 0, r2.stderr
+    a, b = summary(tmp_path / "local"), summary(tmp_path / "dask")
+    assert len(a) == 8 and (a["status"] == "completed").all()
+    assert set(a["controller"]) == {"ocbf", "sumo"} and set(a["demand.scale"]) == {1.0, 2.0}
+    assert set(a["seed"]) == {1, 2} and a["run_id"].is_unique
+    # The grid really changes the runs: more demand, more vehicles, for each seed.
+    sumo = a[a["controller"] == "sumo"].set_index(["seed", "demand.scale"])
+    for seed in (1, 2):
+        assert sumo.loc[(seed, 2.0), "vehicles_scheduled"] > sumo.loc[(seed, 1.0),
+                                                                     "vehicles_scheduled"]
+    assert a["infeasible_fraction"].notna().sum() == 4  # only the OCBF arm has QPs
+    pd.testing.assert_frame_equal(a, b)
+    # The folder name is the hash of the resolved configuration recorded in run.json.
+    for rid in a["run_id"]:
+        meta = json.loads((tmp_path / "local" / "runs" / rid / "run.json").read_text())
+        assert config_hash(meta["config"]) == rid and meta["status"] == "completed"
+
+
+def test_killed_sweep_resumes_only_the_missing_runs(tmp_path: Path) -> None:
+    sw = write_sweep(tmp_path / "s.toml", """
+scenario = "merging"
+duration = 60
+seeds = [1, 2, 3]
+[grid]
+controller = ["sumo"]
+"demand.scale" = [0.5, 1.0, 1.5, 2.0]
+""")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ocbf_traffic.cli", "sweep", str(sw),
+                             "--out", str(out), "--workers", "2"], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+    def completed() -> dict[str, int]:
+        done = {}
+        for rj in (out / "runs").glob("*/run.json") if (out / "runs").exists() else []:
+            try:
+                if json.loads(rj.read_text())["status"] == "completed":
+                    done[rj.parent.name] = rj.stat().st_mtime_ns
+            except (OSError, ValueError):
+                pass
+        return done
+
+    deadline = time.monotonic() + 120
+    while len(completed()) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its run subprocesses
+    proc.wait()
+    time.sleep(0.2)
+    before = completed()
+    assert 3 <= len(before) < 12, "the sweep should have been stopped partway"
+
+    r = cli("sweep", str(sw), "--out", str(out), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    pids = [ln.split()[1] for ln in (out / "sweep.log").read_text().splitlines()
+            if "sweep start" in ln]
+    second = executed(out, int(pids[-1].removeprefix("pid=")))
+    final = summary(out)
+    assert len(final) == 12 and (final["status"] == "completed").all()
+    assert set(second) == set(final["run_id"]) - set(before)  # only the missing ones ran
+    after = completed()
+    for rid, mtime in before.items():  # and the completed ones were left untouched
+        assert after[rid] == mtime
+
+    r = cli("sweep", str(sw), "--out", str(tmp_path / "ref"), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(final, summary(tmp_path / "ref"))
+
+
+def test_invalid_grid_value_fails_only_its_run(tmp_path: Path) -> None:
+    sw = write_sweep(tmp_path / "s.toml", """
+scenario = "merging"
+duration = 60
+seeds = [1, 2]
+[grid]
+controller = ["sumo"]
+"ocbf.phi" = [1.8, -1]
+""")
+    r = cli("sweep", str(sw), "--out", str(tmp_path / "out"))
+    assert r.returncode == 1  # some run failed; the sweep itself went through
+    df = pd.read_parquet(tmp_path / "out" / "summary.parquet")
+    assert len(df) == 4
+    bad = df[df["ocbf.phi"] == -1]
+    good = df[df["ocbf.phi"] == 1.8]
+    assert (bad["status"] == "failed").all() and (good["status"] == "completed").all()
+    assert bad["error"].str.contains("ocbf.phi = -1 is not allowed").all()
+    assert good["error"].isna().all() and good["mean_travel_time_s"].notna().all()
+    assert "ocbf.phi = -1 is not allowed" in r.stdout
+
+
+def test_killed_worker_is_recorded_and_the_rest_complete(tmp_path: Path) -> None:
+    sw = write_sweep(tmp_path / "s.toml", """
+scenario = "merging"
+duration = 60
+seeds = [1, 2, 3]
+[grid]
+controller = ["sumo"]
+""")
+    out = tmp_path / "out"
+    victim = load_sweep(sw).specs(out / "runs")[1].run_id
+    env = dict(os.environ, **{CRASH_ENV: f"{victim}:200"})  # SIGKILL itself at step 200
+    r = subprocess.run([sys.executable, "-m", "ocbf_traffic.cli", "sweep", str(sw), "--out",
+                        str(out)], cwd=ROOT, capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert r.returncode == 1, r.stderr
+    df = pd.read_parquet(out / "summary.parquet").set_index("run_id")
+    assert df.loc[victim, "status"] == "failed"
+    assert df.loc[victim, "error"] == "worker process killed by SIGKILL"
+    others = df.drop(index=victim)
+    assert len(others) == 2 and (others["status"] == "completed").all()
+    # It died mid-run: SUMO had started (run.json written) but never finished.
+    assert json.loads((out / "runs" / victim / "run.json").read_text())["status"] == "running"
+    # Without the hook, a rerun executes just that run.
+    r = cli("sweep", str(sw), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    pids = [ln.split()[1] for ln in (out / "sweep.log").read_text().splitlines()
+            if "sweep start" in ln]
+    assert executed(out, int(pids[-1].removeprefix("pid="))) == [victim]
+    assert (pd.read_parquet(out / "summary.parquet")["status"] == "completed").all()
+
+
+@pytest.mark.parametrize("body, message", [
+    ("scenario = \"merging\"\nseeds = [1\n", "malformed TOML"),
+    ("scenario = \"merging\"\nseeds = [1]\nworkers = 3\n[grid]\ncontroller = [\"sumo\"]\n",
+     "unknown key 'workers'"),
+    ("scenario = \"merging\"\nseeds = [1]\n[grid]\n\"demand.scale\" = []\n",
+     "demand.scale is an empty list"),
+    ("scenario = \"merging\"\nseeds = [1]\n[grid]\n", "[grid] is empty"),
+    ("scenario = \"nowhere\"\nseeds = [1]\n[grid]\ncontroller = [\"sumo\"]\n",
+     "unknown scenario 'nowhere'"),
+    ("scenario = \"merging\"\nseeds = [1]\n[grid]\n\"ocbf.phii\" = [1.0]\n",
+     "unknown key 'ocbf.phii'"),
+    ("scenario = \"merging\"\nseeds = []\n[grid]\ncontroller = [\"sumo\"]\n", "no seeds"),
+    ("scenario = \"merging\"\nseeds = [1]\n[grid]\ncontroller = \"sumo\"\n",
+     "must be a list"),
+    ("scenario = \"merging\"\nseeds = [1]\n[grid]\ncontroller = [\"sumo\"]\n[set]\n"
+     "\"ocbf.k\" = -1\n", "ocbf.k = -1"),
+])
+def test_bad_sweep_files_are_one_line_errors(tmp_path: Path, body: str, message: str) -> None:
+    sw = write_sweep(tmp_path / "bad.toml", body)
+    r = cli("sweep", str(sw), "--out", str(tmp_path / "out"), timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ocbf-traffic: error:"), r.stderr
+    assert message in lines[0]
+    assert not (tmp_path / "out" / "runs").exists()
+
+
+def test_missing_sweep_file(tmp_path: Path) -> None:
+    r = cli("sweep", str(tmp_path / "nope.toml"), timeout=60)
+    assert r.returncode == 2 and "does not exist" in r.stderr
+
+
+def test_parse_seeds() -> None:
+    assert parse_seeds("1-4") == [1, 2, 3, 4]
+    assert parse_seeds("1,3,5") == [1, 3, 5]
+    assert parse_seeds("7") == [7]
+    assert parse_seeds("1-2,5") == [1, 2, 5]
+    assert parse_seeds([4, 2]) == [4, 2]
+    for bad in ("", "a", "3-1", "1-", "-2", "1,,2", "1.5", "1,1", [1, True], ["1"]):
+        with pytest.raises(UserError):
+            parse_seeds(bad)
+
+
+def test_shipped_sweep_files_parse() -> None:
+    files = sorted((ROOT / "scenarios" / "sweeps").glob("*.toml"))
+    assert len(files) >= 4
+    for f in files:
+        sw = load_sweep(f)
+        specs = sw.specs(Path("/nonexistent"))
+        assert specs and all(s.error is None for s in specs), f
+        assert len({s.run_id for s in specs}) == len(specs), f
