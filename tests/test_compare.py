@@ -1,0 +1,101 @@
+"""compare: both arms on identical traffic, the comparison table with CIs, plots, report."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ocbf_traffic.compare import METRICS, mean_ci, t_quantile
+from tests.conftest import cli
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    out = tmp_path_factory.mktemp("compare")
+    r = cli("compare", "merging", "--seeds", "1-2", "--duration", "60", "--out", str(out),
+            "--workers", "2")
+    return out, r
+
+
+def test_compare_writes_table_plots_and_report(compared) -> None:
+    out, r = compared
+    assert r.returncode == 0, r.stderr
+    assert "OCBF" in r.stdout and "SUMO default" in r.stdout and "mean CZ travel" in r.stdout
+    comp = pd.read_parquet(out / "comparison.parquet")
+    runs = comp[comp["row"] == "run"]
+    means = comp[comp["row"] == "mean"].set_index("controller")
+    assert sorted(zip(runs["controller"], runs["seed"], strict=True)) == [
+        ("ocbf", 1), ("ocbf", 2), ("sumo", 1), ("sumo", 2)]
+    assert (runs["status"] == "completed").all()
+    assert set(means.index) == {"ocbf", "sumo"} and (means["n_seeds"] == 2).all()
+    for key, *_ in METRICS:
+        assert {f"{key}_ci95_lo", f"{key}_ci95_hi"} <= set(comp.columns)
+    for arm in ("ocbf", "sumo"):
+        sub = runs[runs["controller"] == arm]
+        for key in ("mean_travel_time_s", "mean_energy", "throughput_veh_per_h"):
+            m, lo, hi = (means.loc[arm, k] for k in (key, f"{key}_ci95_lo", f"{key}_ci95_hi"))
+            assert m == pytest.approx(sub[key].mean())
+            half = 12.7062 * sub[key].std(ddof=1) / np.sqrt(2)  # t(0.975, df=1)
+            assert lo == pytest.approx(m - half, rel=1e-4, abs=1e-9)
+            assert hi == pytest.approx(m + half, rel=1e-4, abs=1e-9)
+    assert np.isfinite(means.loc["ocbf", "infeasible_fraction"])
+    assert np.isnan(means.loc["sumo", "infeasible_fraction"])  # no QPs in SUMO's arm
+
+    pngs = {p.name for p in out.glob("*.png")}
+    expected = {"timespace_main.png", "timespace_ramp.png", "speed_profiles.png",
+                "travel_time.png", "energy.png", "margins.png", "qp_infeasibility.png"}
+    assert expected <= pngs
+    for name in pngs:
+        assert (out / name).stat().st_size > 10_000  # a real figure, not an empty canvas
+    report = (out / "report.md").read_text()
+    referenced = set(re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report))
+    assert referenced == pngs
+    assert "| mean CZ travel time (s) |" in report
+
+
+def test_both_arms_run_identical_traffic(compared) -> None:
+    out, _ = compared
+    routes = {d.name: (d / "routes.rou.xml").read_text() for d in (out / "runs").iterdir()}
+    assert set(routes) == {"ocbf-s1", "sumo-s1", "ocbf-s2", "sumo-s2"}
+    assert routes["ocbf-s1"] == routes["sumo-s1"]
+    assert routes["ocbf-s2"] == routes["sumo-s2"]
+    assert routes["ocbf-s1"] != routes["ocbf-s2"]  # and the seed does change the traffic
+    v = {n: pd.read_parquet(out / "runs" / n / "vehicles.parquet") for n in routes}
+    assert list(v["ocbf-s1"]["veh_id"])[:3] == list(v["sumo-s1"]["veh_id"])[:3]
+
+
+def test_compare_reuses_complete_runs(compared, tmp_path: Path) -> None:
+    out, _ = compared
+    before = {d.name: (d / "run.json").stat().st_mtime_ns for d in (out / "runs").iterdir()}
+    r = cli("compare", "merging", "--seeds", "1-2", "--duration", "60", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    after = {d.name: (d / "run.json").stat().st_mtime_ns for d in (out / "runs").iterdir()}
+    assert before == after
+
+
+@pytest.mark.parametrize("seeds", ["3-1", "a", "1,,2", "1.5", "-3"])
+def test_bad_seed_specs_are_one_line_errors(seeds: str, tmp_path: Path) -> None:
+    r = cli("compare", "merging", "--seeds", seeds, "--out", str(tmp_path), timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--seeds" in lines[0], r.stderr
+
+
+def test_bad_override_is_a_user_error(tmp_path: Path) -> None:
+    r = cli("compare", "merging", "--seeds", "1", "--set", "ocbf.phi=-2", "--out",
+            str(tmp_path), timeout=60)
+    assert r.returncode == 2 and "ocbf.phi = -2" in r.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_student_t() -> None:
+    for df, q in [(1, 12.7062), (2, 4.3027), (4, 2.7764), (9, 2.2622), (30, 2.0423)]:
+        assert t_quantile(0.975, df) == pytest.approx(q, abs=2e-4)
+    m, lo, hi, n = mean_ci([1.0, 2.0, 3.0, np.nan])
+    assert (m, n) == (2.0, 3)
+    assert hi - m == pytest.approx(4.3027 * 1.0 / np.sqrt(3), abs=1e-3)
+    assert np.isnan(mean_ci([5.0])[1]) and mean_ci([])[3] == 0
