@@ -166,8 +166,12 @@ def write_report(out: Path, comp: pd.DataFrame, plots: list[tuple[str, str]], sc
         for c in cols:
             fmt = next((f for k, _, f in METRICS if k == c), "{}")
             v = r[c]
-            is_float = isinstance(v, float | np.floating) and c != "collisions"
-            cells.append(_fmt(fmt, v) if is_float else str(v))
+            if c in ("seed", "collisions") and pd.notna(v):
+                cells.append(str(int(v)))
+            elif isinstance(v, float | np.floating):
+                cells.append(_fmt(fmt, v))
+            else:
+                cells.append(str(v))
         per.append(cells)
     lines += ["## Runs", "", markdown_table(cols, per), ""]
     failed = runs[runs["status"] != "completed"]
@@ -209,7 +213,7 @@ def run_compare(scenario: str, seeds: list[int], out: Path, *, duration: float |
         res = results[s.run_id]
         row: dict[str, Any] = {"controller": s.labels["controller"], "seed": s.labels["seed"],
                                "status": res["status"], "error": res.get("error"),
-                               "run_dir": str(Path(s.out_dir).relative_to(out))}
+                               "run_dir": str(Path(s.out_dir).relative_to(out.resolve()))}
         for k, v in (res.get("summary") or {}).items():
             row.setdefault(k, v)
         rows.append(row)

@@ -207,29 +207,25 @@ def margins(out: Path, runs: Runs, sc: Scenario) -> list[tuple[str, str]]:
         vals = {a: (v[c].to_numpy(dtype=float) if len(v) else np.array([])) for a, v in
                 veh.items()}
         vals = {a: np.sort(x[np.isfinite(x)]) for a, x in vals.items()}
-        allv = np.concatenate([x for x in vals.values() if len(x)] or [np.zeros(1)])
-        # Far-away leaders give huge margins; show up to the 90th percentile so the
-        # safety-relevant low end is readable.
-        hi = float(np.quantile(allv, 0.9))
-        lo = float(allv.min())
         for arm, x in vals.items():
             if len(x):
                 ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post",
                         color=ARM_COLOR[arm],
                         label=f"{ARM_LABEL[arm]}: n = {len(x)}, min {x[0]:.2f} m, "
-                              f"{np.mean(x < 0):.0%} < 0")
+                              f"{np.mean(x < 0):.0%} < 0, {np.mean(x < -1):.0%} < -1 m")
             else:
                 ax.plot([], [], color=ARM_COLOR[arm], label=f"{ARM_LABEL[arm]}: no vehicles")
         ax.axvline(0.0, color="r", lw=1.0, label="0 = boundary of the safe set")
-        pad = 0.05 * (hi - lo) if hi > lo else 1.0
-        ax.set_xlim(lo - pad, hi + pad)
+        # Margins span -50..500 m, and the safety-relevant part is within a metre of 0:
+        # symlog is linear in [-1, 1] m and logarithmic beyond.
+        ax.set_xscale("symlog", linthresh=1.0)
         ax.set_ylim(0, 1.02)
-        ax.set_xlabel("per-vehicle minimum margin (m)")
+        ax.set_xlabel("per-vehicle minimum margin (m), symlog: linear in [-1, 1]")
         ax.set_ylabel("fraction of vehicles ≤ x")
         ax.set_title(label)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="best")
     title = (f"Safety margins (φ = {sc.ocbf.phi:g} s, δ = {sc.ocbf.delta:g} m): cumulative "
-             "distribution of each vehicle's minimum, all seeds (x axis up to the 90th percentile)")
+             "distribution of each vehicle's minimum, all seeds")
     fig.suptitle(title)
     fig.savefig(out / "margins.png", dpi=110)
     plt.close(fig)

@@ -23,6 +23,9 @@ canonical JSON, first 12 hex chars) and lives in ``OUT/runs/<run_id>/``; it is c
 its ``run.json`` says ``completed`` and its ``summary.parquet`` exists, and a rerun into the
 same folder only runs what is missing or failed.
 
+With ``--executor dask --address``, the workers must see the same file system (the run
+folders are absolute paths) and have ocbf-traffic installed in the Python they run.
+
 Test-only crash hook: ``OCBF_TRAFFIC_TEST_CRASH_RUN=<run_id>[:<step>]`` makes the worker of
 that run SIGKILL itself when it records step ``<step>`` (default 100), i.e. mid-simulation.
 """
@@ -100,7 +103,10 @@ class RunSpec:
                 **cli: Any) -> RunSpec:
         """Validate the configuration now; its hash names the run folder under ``runs_dir``."""
         cli = {k: v for k, v in cli.items() if v is not None}
-        spec = cls(scenario, list(overrides), cli, str(out_dir or ""), labels=dict(labels or {}))
+        if scenario.endswith(".toml"):  # absolute paths: a dask worker may run elsewhere
+            scenario = str(Path(scenario).resolve())
+        spec = cls(scenario, list(overrides), cli, str(Path(out_dir).resolve()) if out_dir
+                   else "", labels=dict(labels or {}))
         try:
             sc = load_scenario(scenario, spec.overrides, **cli)
         except UserError as exc:
@@ -112,7 +118,7 @@ class RunSpec:
         if not spec.out_dir:
             if runs_dir is None:
                 raise ValueError("either out_dir or runs_dir is needed")
-            spec.out_dir = str(runs_dir / spec.run_id)
+            spec.out_dir = str((runs_dir / spec.run_id).resolve())
         return spec
 
 

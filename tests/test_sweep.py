@@ -163,7 +163,13 @@ seeds = [1, 2, 3]
 controller = ["sumo"]
 """)
     out = tmp_path / "out"
-    victim = load_sweep(sw).specs(out / "runs")[1].run_id
+    # Planned in a fresh interpreter, like the CLI does: the config code may have changed
+    # on disk since this test process imported it, and the run id hashes its output.
+    victim = subprocess.run(
+        [sys.executable, "-c", "import sys; from pathlib import Path; from ocbf_traffic.sweep "
+         "import load_sweep; print(load_sweep(sys.argv[1]).specs(Path(sys.argv[2]))[1].run_id)",
+         str(sw), str(out / "runs")], cwd=ROOT, capture_output=True, text=True,
+        check=True).stdout.strip()
     env = dict(os.environ, **{CRASH_ENV: f"{victim}:200"})  # SIGKILL itself at step 200
     r = subprocess.run([sys.executable, "-m", "ocbf_traffic.cli", "sweep", str(sw), "--out",
                         str(out)], cwd=ROOT, capture_output=True, text=True, env=env,
