@@ -105,6 +105,11 @@ class OCBF:
     k: float = _opt(1.0, "gain of the linear class-K functions of the CBFs (1/s)",
                     "design brief sect. 5 (k = 1, public OCBF code)", lo=0.0, hi=100.0,
                     lo_open=True)
+    k_speed: float = _opt(4.0, "gain of the class-K functions of the speed-limit and comfort "
+                          "(curve speed) CBFs (1/s)",
+                          "project choice: with k = 1 the curve CBF brakes below the curve "
+                          "speed (k*h < 2*a_c*v near the curve); measured in README",
+                          lo=0.0, hi=100.0, lo_open=True)
     epsilon: float = _opt(10.0, "CLF convergence rate epsilon (1/s)",
                           "design brief sect. 5 (eps = 10)", lo=0.0, hi=1000.0, lo_open=True)
     p_s: float = _opt(0.1, "weight of the CLF relaxation in the QP cost",
@@ -119,6 +124,11 @@ class OCBF:
         "design brief sect. 2 (FIFO by entry; other policies a natural extension); fifo_cp "
         "measured better on roundabout and intersection (README)",
         choices=("fifo_entry", "fifo_cp"))
+    replan_tol_mps: float = _opt(
+        1.0, "re-plan a CAV's unconstrained reference from its current state when its speed "
+        "is this far from the reference (0: never)",
+        "project choice: the CBFs can make the entry reference unreachable (queues, curves); "
+        "chasing it makes the CLF accelerate at u_max (README)", lo=0.0, hi=100.0)
     feasibility_constraint: bool = field(default=True, metadata={
         "doc": "add the lateral feasibility constraint psi = D + k*b >= 0 as a CBF with gain "
                "k_feas (keeps the weak-authority lateral row compatible with the bounds)",

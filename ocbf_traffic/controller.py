@@ -105,6 +105,11 @@ class OCBFController:
             return Commands(take, release, cav, np.zeros(0), extra)
         vi, x, v, path = s.veh[cav], s.x[cav], s.v[cav], s.path[cav]
         u_ref, v_ref, x_ref = self.coord.reference(s.time, vi)
+        if o.replan_tol_mps > 0:
+            lost = (np.abs(v - v_ref) > o.replan_tol_mps) & (x < tb.exit_m[path] - 1.0)
+            if lost.any():
+                self.coord.replan(s.time, vi[lost], x[lost], v[lost], tb.exit_m[path[lost]])
+                u_ref[lost], v_ref[lost], x_ref[lost] = self.coord.reference(s.time, vi[lost])
         k = o.k
 
         # Rear-end row (with the leader, whoever it is, controlled or not).
@@ -148,8 +153,9 @@ class OCBFController:
         here = (seg_s <= x[:, None] + 1e-9) & (x[:, None] < seg_e)
         v_lim = np.where(here, seg_v, np.inf).min(axis=1)
         v_lim = np.where(np.isfinite(v_lim), v_lim, veh_cfg.v_max)
-        vmax = speed_max_row(v, v_lim, k)
-        vmin = speed_min_row(v, veh_cfg.v_min, k)
+        ks = o.k_speed
+        vmax = speed_max_row(v, v_lim, ks)
+        vmin = speed_min_row(v, veh_cfg.v_min, ks)
         ahead = (seg_s > x[:, None]) & (seg_v < v_lim[:, None])
         d_ahead = np.where(ahead, seg_s - x[:, None], np.inf)
         h_ahead = np.where(ahead, seg_v**2 - v[:, None] ** 2 + 2 * o.comfort_decel * d_ahead,
@@ -158,7 +164,7 @@ class OCBFController:
         has_curve = np.isfinite(h_ahead[np.arange(n), j])
         cv = curve_speed_row(v, np.where(has_curve, seg_v[np.arange(n), j], v_lim),
                              np.where(has_curve, d_ahead[np.arange(n), j], 0.0),
-                             o.comfort_decel, k)
+                             o.comfort_decel, ks)
         cv_a = np.where(has_curve, cv.a, 0.0)
         cv_b = np.where(has_curve, cv.b, np.inf)
 
@@ -227,10 +233,11 @@ class OCBFController:
         """Per-vehicle columns: the reference next to the realised figures."""
         c = self.coord
         return {
-            "ref_travel_time_s": c.ref_tf,
-            "ref_cost": c.ref_cost,
-            "ref_energy": c.ref_cost - c.beta * c.ref_tf,
-            "ref_length_m": c.ref_L,
+            "ref_travel_time_s": c.entry_tf,
+            "ref_cost": c.entry_cost,
+            "ref_energy": c.entry_cost - c.beta * c.entry_tf,
+            "ref_length_m": c.entry_L,
+            "replans": c.replans,
             "infeasible_steps": self.infeasible,
             "entry_relaxation_m": self.max_sigma,
         }
@@ -242,6 +249,7 @@ class OCBFController:
             "infeasible_qp_steps": self.infeasible_steps,
             "infeasible_fraction": frac,
             "beta": self.coord.beta,
+            "replans": int(self.coord.replans.sum()),
         }
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val

@@ -79,6 +79,14 @@ class Coordinator:
         self.ref_vf = np.zeros(n)
         self.ref_L = np.full(n, np.nan)
         self.ref_cost = np.full(n, np.nan)
+        # The entry reference is kept for the records; re-plans restart the live one from
+        # the current state (plan start time t0 and position x0).
+        self.entry_tf = np.full(n, np.nan)
+        self.entry_cost = np.full(n, np.nan)
+        self.entry_L = np.full(n, np.nan)
+        self.ref_t0 = np.full(n, np.nan)
+        self.ref_x0 = np.zeros(n)
+        self.replans = np.zeros(n, dtype=np.int64)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                lane_pos: np.ndarray, x: np.ndarray,
@@ -98,11 +106,9 @@ class Coordinator:
             vi = veh[entered]
             self.status[vi] = 1
             self.entry_t[vi] = t
-            L = tb.exit_m[path[entered]] - x[entered]
-            ref = unconstrained(np.maximum(L, 1e-3), v[entered], self.beta)
-            self.ref_a[vi], self.ref_b[vi] = ref.a, ref.b
-            self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = v[entered], ref.tf, ref.v_final
-            self.ref_L[vi], self.ref_cost[vi] = L, ref.cost
+            self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
+            self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
+            self.entry_L[vi] = self.ref_L[vi]
         self.status[veh[exited]] = 2
         cavs = np.flatnonzero(self.status[veh] == 1)
         leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
@@ -111,12 +117,33 @@ class Coordinator:
         pred = conflict_predecessors(rows, self.policy(self.entry_t[rv], rows.L, rv))
         return entered, exited, Relations(cavs, leader, gap, rows, pred)
 
+    def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
+              end: np.ndarray) -> None:
+        """Unconstrained optimal reference from the current state to the end point ``end``."""
+        L = np.maximum(end - x, 1e-3)
+        ref = unconstrained(L, np.maximum(v, 0.0), self.beta)
+        self.ref_a[vi], self.ref_b[vi] = ref.a, ref.b
+        self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = np.maximum(v, 0.0), ref.tf, ref.v_final
+        self.ref_L[vi], self.ref_cost[vi] = L, ref.cost
+        self.ref_t0[vi], self.ref_x0[vi] = t, x
+
+    def replan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
+               end: np.ndarray) -> None:
+        """Restart the references of ``vi`` from their current state (event-triggered).
+
+        Used when the constraints have made a reference unreachable (a queue, a curve): the
+        analytic optimum from where the CAV is replaces one it can no longer track, instead
+        of the CLF chasing the old one at full acceleration.
+        """
+        self._plan(t, vi, x, v, end)
+        self.replans[vi] += 1
+
     def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u*, v*, x*) of the references of demand indices ``vi`` at time ``t``."""
-        tau = t - self.entry_t[vi]
+        tau = t - self.ref_t0[vi]
         tc = np.minimum(tau, self.ref_tf[vi])
         a, b, v0, vf = self.ref_a[vi], self.ref_b[vi], self.ref_v0[vi], self.ref_vf[vi]
         u = np.where(tau <= self.ref_tf[vi], a * tc + b, 0.0)
         v = v0 + b * tc + 0.5 * a * tc**2
         x = v0 * tc + 0.5 * b * tc**2 + a * tc**3 / 6.0 + vf * (tau - tc)
-        return u, v, x
+        return u, v, self.ref_x0[vi] + x

@@ -107,6 +107,23 @@ def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
     return DemandTable(df, shifted)
 
 
+def explicit(geometry: Geometry, vehicles: list[tuple[str, float, float]]) -> DemandTable:
+    """A demand of explicit vehicles: (path, departure time s, entry speed m/s) each."""
+    for path, t, v in vehicles:
+        if path not in geometry.paths:
+            raise UserError(f"explicit demand: path {path!r} is not one of "
+                            f"{', '.join(sorted(geometry.paths))}")
+        if t <= 0 or v <= 0:
+            raise UserError(f"explicit demand: departure {t!r} s and speed {v!r} m/s must be > 0")
+    df = pd.DataFrame(sorted(vehicles, key=lambda r: r[1]),
+                      columns=["path", "depart_s", "depart_speed_mps"])
+    df.insert(0, "veh_id", [f"{p}.{i}" for i, p in enumerate(df["path"])])
+    df["poisson_s"] = df["depart_s"]
+    df["depart_lane"] = [_lane_index(geometry.paths[p].entry_lane) for p in df["path"]]
+    df["depart_pos_m"] = [geometry.paths[p].entry_pos_m for p in df["path"]]
+    return DemandTable(df, 0)
+
+
 def write_routes(sc: Scenario, geometry: Geometry, demand: DemandTable, path: Path) -> Path:
     """Write the route file (vehicle type, one route per path, explicit vehicles) atomically."""
     veh = sc.vehicle

@@ -17,7 +17,7 @@ import numpy as np
 
 from ocbf_traffic import __version__
 from ocbf_traffic.config import Scenario
-from ocbf_traffic.demand import generate, write_routes
+from ocbf_traffic.demand import DemandTable, generate, write_routes
 from ocbf_traffic.errors import NotImplementedYet, UserError
 from ocbf_traffic.geometry import Geometry, load_geometry
 from ocbf_traffic.recording import Recorder, write_json_atomic
@@ -126,12 +126,16 @@ def prepare_out(out: Path) -> Path:
 
 
 def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libsumo",
-        tripinfo: bool = False) -> dict[str, Any]:
-    """Run one scenario into ``out``; returns the summary row (also in summary.parquet)."""
+        tripinfo: bool = False, demand: DemandTable | None = None) -> dict[str, Any]:
+    """Run one scenario into ``out``; returns the summary row (also in summary.parquet).
+
+    ``demand`` replaces the generated Poisson demand by explicit vehicles (e.g. a lone CAV
+    or a constructed conflict; see :func:`ocbf_traffic.demand.explicit`).
+    """
     prepare_out(out)
     geom = _geometry(sc)
     table = PathTable.from_geometry(geom)
-    demand = generate(sc, geom)
+    demand = generate(sc, geom) if demand is None else demand
     routes = write_routes(sc, geom, demand, out / "routes.rou.xml")
     controller = make_controller(sc, geom, table, demand.vehicles)
     vid = {v: i for i, v in enumerate(demand.vehicles["veh_id"])}
