@@ -45,6 +45,16 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
                    help="override any scenario key, e.g. --set ocbf.phi=1.5 (repeatable)")
 
 
+def _cmd_keys(args: argparse.Namespace) -> int:
+    from ocbf_traffic.config import describe_keys
+
+    print("| key | default | allowed | meaning | source |")
+    print("|---|---|---|---|---|")
+    for row in describe_keys():
+        print("| " + " | ".join(c.replace("|", "/") for c in row) + " |")
+    return 0
+
+
 def _cmd_build_networks(args: argparse.Namespace) -> int:
     from ocbf_traffic import networks
 
@@ -78,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: results/<scenario>-<controller>-s<seed>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("keys", help="every scenario key with default, range and source (Markdown)")
+    p.set_defaults(func=_cmd_keys)
 
     p = sub.add_parser("build-networks", help="regenerate the SUMO networks with netconvert")
     p.add_argument("names", nargs="*", help="networks to build (default: all)")

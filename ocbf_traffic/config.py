@@ -214,7 +214,8 @@ def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
         return kind
     left = "(" if meta.get("lo_open") else "["
     right = ")" if meta.get("hi_open") else "]"
-    return f"{kind} in {left}{lo:g}, {hi:g}{right}"
+    fmt = "{:d}" if typ is int else "{:g}"
+    return f"{kind} in {left}{fmt.format(lo)}, {fmt.format(hi)}{right}"
 
 
 def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) -> Any:

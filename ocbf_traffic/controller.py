@@ -60,6 +60,12 @@ class OCBFController:
         self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
                                  u_max=veh.u_max, policy=policy)
         self.infeasible = np.zeros(len(demand), dtype=np.int64)
+        self.veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
+        self.entry_lane = [geom.paths[p].entry_lane for p in demand["path"]]
+        self.depart_v = demand["depart_speed_mps"].to_numpy(float)
+        self.pending: list[int] = []  # held at the CZ entry, in schedule order
+        self.admission_holds = 0
+        self.held = np.zeros(len(demand), dtype=np.int64)
         # Entry relaxation sigma per (vehicle, CP slot), set when its predecessor pair forms.
         self.sigma = np.zeros((len(demand), table.max_cps))
         self.sigma_pred = np.full((len(demand), table.max_cps), -1, dtype=np.int64)
@@ -80,6 +86,51 @@ class OCBFController:
             for j, (a, b, v) in enumerate(p):
                 self.seg_start[i, j], self.seg_end[i, j] = a, b
                 self.seg_v[i, j] = min(v, veh.v_max) if v < design - 1e-6 else veh.v_max
+
+    # -- admission at the CZ entry ----------------------------------------------------------
+    def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
+        """Hold CAVs that SUMO inserted outside their rear-end safe set; release held ones.
+
+        The schedule keeps an entry headway that assumes the leader holds its entry speed; a
+        leader that slowed down (yielding at a merge) can leave less. Such a CAV waits
+        upstream of the CZ entry, in schedule order per entry lane, until the gap to the last
+        vehicle on its entry lane is ``phi*v + delta`` plus what maximal braking needs
+        (:func:`ocbf_traffic.demand.entry_gap_m`). Returns (positions in the step arrays to
+        take out of the network now, demand indices to insert now).
+        """
+        from ocbf_traffic.demand import entry_gap_m
+
+        tb, c = self.table, self.coord
+        new = np.flatnonzero(c.status[s.veh] == 0)
+        cand = list(self.pending) + [int(v) for v in s.veh[new]]
+        if not cand:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        pos_of = {int(v): int(i) for v, i in zip(s.veh[new], new, strict=True)}
+        hold, ready, blocked = [], [], set()
+        for q in cand:
+            p = self.veh_path[q]
+            lane = self.entry_lane[q]
+            if lane in blocked:
+                (hold.append(pos_of[q]) if q in pos_of else None)
+                continue
+            on_p = tb.offsets[p, s.lane] + (s.x - tb.offsets[s.path, s.lane])
+            ahead = (tb.join[p, s.path, s.lane] <= 0) & (on_p > 1e-3) & np.isfinite(on_p)
+            ok = True
+            if ahead.any():
+                j = np.flatnonzero(ahead)[np.argmin(on_p[ahead])]
+                ok = on_p[j] >= entry_gap_m(s.v[j], self.depart_v[q], self.sc) - 1e-6
+            if ok and q not in pos_of:
+                ready.append(q)
+            if not ok and q in pos_of:
+                hold.append(pos_of[q])
+            if not ok or q not in pos_of:
+                blocked.add(lane)  # one entry per lane per step, in schedule order
+        held = {int(s.veh[i]) for i in hold}
+        self.pending = [q for q in self.pending if q not in ready] + [
+            q for q in cand if q in held and q not in self.pending]
+        self.admission_holds += len(hold)
+        self.held[list(held)] += 1
+        return np.array(hold, np.int64), np.array(ready, np.int64)
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
@@ -240,6 +291,7 @@ class OCBFController:
             "replans": c.replans,
             "infeasible_steps": self.infeasible,
             "entry_relaxation_m": self.max_sigma,
+            "admission_holds": self.held,
         }
 
     def summary(self) -> dict[str, Any]:
@@ -250,6 +302,7 @@ class OCBFController:
             "infeasible_fraction": frac,
             "beta": self.coord.beta,
             "replans": int(self.coord.replans.sum()),
+            "admission_holds": self.admission_holds,
         }
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val

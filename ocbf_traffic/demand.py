@@ -38,18 +38,22 @@ def _lane_index(lane_id: str) -> int:
     return int(lane_id.rsplit("_", 1)[1])
 
 
-def entry_headway_s(v_leader: float, v_new: float, sc: Scenario) -> float:
-    """Smallest entry headway that puts a new CAV inside the rear-end safe set at entry.
+def entry_gap_m(v_leader, v_new, sc: Scenario, buffer_m: float = 0.0):
+    """Smallest front-to-front gap that puts a new CAV inside the rear-end safe set at entry.
 
-    With the leader at its entry speed, the gap after ``h`` seconds is ``v_leader*h``; it must
-    cover the safe distance ``phi*v_new + delta`` plus a buffer, plus what it takes for the
-    rear-end CBF to stay feasible with maximal braking when the new CAV is faster
-    (``phi*u <= v_l - v + k*b`` needs ``b >= (v - v_l + phi*u_min)/k``).
+    The safe distance ``phi*v_new + delta``, plus what it takes for the rear-end CBF to stay
+    feasible with maximal braking when the new CAV is faster (``phi*u <= v_l - v + k*b``
+    needs ``b >= (v - v_l + phi*u_min)/k``), plus ``buffer_m``. Works on arrays.
     """
     o, veh = sc.ocbf, sc.vehicle
-    closing = max(0.0, (v_new - v_leader + o.phi * veh.u_min) / o.k)
-    gap = o.phi * v_new + o.delta + sc.demand.entry_buffer_m + closing
-    return gap / v_leader
+    closing = np.maximum(0.0, (v_new - v_leader + o.phi * veh.u_min) / o.k)
+    return o.phi * v_new + o.delta + buffer_m + closing
+
+
+def entry_headway_s(v_leader: float, v_new: float, sc: Scenario) -> float:
+    """Entry headway giving :func:`entry_gap_m` (plus the buffer) with the leader at its
+    entry speed (the generator's prediction; the OCBF arm's admission checks the real gap)."""
+    return float(entry_gap_m(v_leader, v_new, sc, sc.demand.entry_buffer_m)) / v_leader
 
 
 def generate(sc: Scenario, geometry: Geometry) -> DemandTable:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ocbf_traffic import __version__
 from ocbf_traffic.config import Scenario
-from ocbf_traffic.demand import DemandTable, generate, write_routes
+from ocbf_traffic.demand import VTYPE, DemandTable, generate, write_routes
 from ocbf_traffic.errors import NotImplementedYet, UserError
 from ocbf_traffic.geometry import Geometry, load_geometry
 from ocbf_traffic.recording import Recorder, write_json_atomic
@@ -164,8 +164,22 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                 arrived = np.fromiter((vid[i] for i in st.arrived), np.int64, len(st.arrived))
                 extra = None
                 if controller is not None:
-                    cmd = controller.step(StepInput(st.time, st.ids, veh, path, lane, x,
-                                                    st.speed, st.accel, st.departed, arrived))
+                    inp = StepInput(st.time, st.ids, veh, path, lane, x, st.speed, st.accel,
+                                    st.departed, arrived)
+                    hold, ready = controller.admission(inp)
+                    if len(hold):
+                        sim.remove([st.ids[i] for i in hold])
+                        keep = np.ones(len(st.ids), dtype=bool)
+                        keep[hold] = False
+                        st = st.subset(keep)
+                        veh, path, lane, x = veh[keep], path[keep], lane[keep], x[keep]
+                        inp = StepInput(st.time, st.ids, veh, path, lane, x, st.speed,
+                                        st.accel, st.departed, arrived)
+                    for q in ready:
+                        r = demand.vehicles.iloc[q]
+                        sim.add(r.veh_id, r.path, VTYPE, int(r.depart_lane), r.depart_pos_m,
+                                r.depart_speed_mps)
+                    cmd = controller.step(inp)
                     sim.take_control(cmd.take)
                     sim.release(cmd.release)
                     sim.apply([st.ids[i] for i in cmd.pos], st.speed[cmd.pos], cmd.u)

@@ -40,6 +40,13 @@ class StepState:
     arrived: list[str]
     collisions: list[dict[str, Any]]
 
+    def subset(self, keep: np.ndarray) -> StepState:
+        """The same step without the vehicles where ``keep`` is False."""
+        idx = np.flatnonzero(keep)
+        return StepState(self.time, [self.ids[i] for i in idx], [self.lane[i] for i in idx],
+                         self.lane_pos[idx], self.speed[idx], self.accel[idx],
+                         self.fuel_mg_s[idx], self.departed, self.arrived, self.collisions)
+
 
 def sumo_binary() -> str:
     """Path of the ``sumo`` binary of the eclipse-sumo package (TraCI backend)."""
@@ -181,6 +188,17 @@ class SumoSession:
             v.setSpeed(i, -1)
             v.setSpeedMode(i, SPEED_MODE_DEFAULT)
             v.setLaneChangeMode(i, LANE_CHANGE_MODE_DEFAULT)
+
+    def remove(self, ids: Sequence[str]) -> None:
+        """Take vehicles out of the network (an OCBF admission hold at the CZ entry)."""
+        for i in ids:
+            self._s.vehicle.remove(i)
+
+    def add(self, veh_id: str, route: str, type_id: str, lane: int, pos: float,
+            speed: float) -> None:
+        """Insert a vehicle now at a given lane, position and speed (released from a hold)."""
+        self._s.vehicle.add(veh_id, route, typeID=type_id, depart="now", departLane=str(lane),
+                            departPos=f"{pos:.3f}", departSpeed=f"{speed:.3f}")
 
     def apply(self, ids: Sequence[str], speed_now: np.ndarray, u: np.ndarray) -> None:
         """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0)."""

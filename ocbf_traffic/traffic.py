@@ -32,7 +32,7 @@ class PathTable:
     cp_branch: np.ndarray            # (n_paths, max_cps) lane code of the path at the CP
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
-    join: np.ndarray                 # (n_paths, n_paths): x on path p where path q joins it
+    join: np.ndarray                 # (n_paths, n_paths, n_lanes + 1), see from_geometry
 
     @property
     def max_cps(self) -> int:
@@ -66,10 +66,21 @@ class PathTable:
                 cp_dist[i, s] = cp.distance_m
                 cp_branch[i, s] = lane_code[_lane_at(p.lane_sequence, p.lane_offsets,
                                                      cp.distance_m)]
-        # join[p, q]: the start (on p) of the first lane p shares with q; -inf-like (negative)
-        # for paths sharing the entry lane, +inf for paths that never share a lane.
-        shared = np.isfinite(offsets[:, None, :]) & np.isfinite(offsets[None, :, :])
-        join = np.where(shared, offsets[:, None, :], np.inf).min(axis=2)
+        # join[p, q, lane]: where (x on p) the run of consecutive lanes that p shares with q
+        # and that contains ``lane`` begins; +inf where p and q do not share ``lane``. Two
+        # roundabout paths can share two separate stretches of the ring, hence per lane.
+        join = np.full((len(names), len(names), len(lanes) + 1), np.inf)
+        for a, na in enumerate(names):
+            seq = geom.paths[na].lane_sequence
+            for b, nb in enumerate(names):
+                other = geom.paths[nb].lane_offsets
+                start = None
+                for ln in seq:
+                    if ln in other:
+                        start = geom.paths[na].lane_offsets[ln] if start is None else start
+                        join[a, b, lane_code[ln]] = start
+                    else:
+                        start = None
         return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
                    cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), join)
 
@@ -115,7 +126,7 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
         valid = np.flatnonzero(np.isfinite(on_p))
         sel = np.flatnonzero(fpath == p)
         xf = x[followers[sel]]
-        join = table.join[p, path[valid]]
+        join = table.join[p, path[valid], lane[valid]]
         for j in np.unique(join):  # one group per branch joining p (few)
             grp = valid[join == j]
             order = grp[np.argsort(on_p[grp], kind="stable")]
