@@ -119,8 +119,9 @@ class OCBF:
         "source": "design brief sect. 9 (constant delta: -7 to -12 m lateral dips at entry)",
         "lo": None, "hi": None, "lo_open": False, "hi_open": False, "choices": None})
     sequencing: str = _opt(
-        "fifo_cp", "crossing order: fifo_cp (FIFO by entry time + L_k / v_max, the nominal "
-        "arrival at each CP) or fifo_entry (FIFO by CZ entry time)",
+        "fifo_cp", "crossing order: fifo_cp (at merging points FIFO by entry time + L_k/v_max, "
+        "the nominal arrival there; at crossing points FIFO by entry) or fifo_entry (FIFO by "
+        "CZ entry time at every CP)",
         "design brief sect. 2 (FIFO by entry; other policies a natural extension); fifo_cp "
         "measured better on roundabout and intersection (README)",
         choices=("fifo_entry", "fifo_cp"))

@@ -25,26 +25,32 @@ from ocbf_traffic.traffic import (
 )
 
 #: Crossing-order policy: (entry times of the rows' vehicles, CP distances L_ik of the rows,
-#: demand indices) -> order keys per (vehicle, CP) row (smaller crosses first).
-OrderPolicy = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+#: whether the row's CP is a merging point, demand indices) -> order keys per (vehicle, CP)
+#: row (smaller crosses first). Keys are only compared between rows of the same CP.
+OrderPolicy = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def fifo_entry(entry_time: np.ndarray, L: np.ndarray, veh: np.ndarray) -> np.ndarray:
+def fifo_entry(entry_time: np.ndarray, L: np.ndarray, merge: np.ndarray,
+               veh: np.ndarray) -> np.ndarray:
     """First in, first out by CZ entry time (ties broken by departure order)."""
     return entry_time + 1e-9 * veh
 
 
 def fifo_cp(v_nominal: float) -> OrderPolicy:
-    """FIFO by the time each CAV would reach the CP at a nominal speed after its entry.
+    """FIFO by nominal arrival at merging points, FIFO by entry at crossing points.
 
-    ``t_entry + L_ik / v_nominal``: where all paths have the same distance to a CP (the
+    At a merging point the key is ``t_entry + L_ik / v_nominal``, the time the CAV would
+    reach it at a nominal speed: where all paths have the same distance to the point (the
     merging road) this is FIFO by entry; where they do not (a roundabout entry against ring
-    traffic that entered further upstream, intersection movements), it orders the pair
-    the way they would physically meet the CP, so a new CAV is not made to fall back
-    behind a vehicle that is still far from the CP.
+    traffic that entered one or two arms upstream) it orders the pair the way they would
+    meet there, instead of making a new CAV fall back behind a vehicle still far away.
+    Crossing points keep FIFO by entry: per-point keys there can order three or more
+    movements cyclically (A before B before C before A) and deadlock the junction, which
+    one global order cannot (measured: intersection seed 6).
     """
-    def key(entry_time: np.ndarray, L: np.ndarray, veh: np.ndarray) -> np.ndarray:
-        return entry_time + L / v_nominal + 1e-9 * veh
+    def key(entry_time: np.ndarray, L: np.ndarray, merge: np.ndarray,
+            veh: np.ndarray) -> np.ndarray:
+        return entry_time + np.where(merge, L / v_nominal, 0.0) + 1e-9 * veh
 
     return key
 
@@ -68,6 +74,7 @@ class Coordinator:
         self.table = table
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
+        self.cp_is_merge = np.array([k == "merge" for k in table.cp_kind] + [False])
         n = n_vehicles
         self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
         self.entry_t = np.full(n, np.nan)
@@ -114,7 +121,8 @@ class Coordinator:
         leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
         rows = cp_rows(tb, path, x, np.flatnonzero(known))
         rv = veh[rows.veh]
-        pred = conflict_predecessors(rows, self.policy(self.entry_t[rv], rows.L, rv))
+        key = self.policy(self.entry_t[rv], rows.L, self.cp_is_merge[rows.cp], rv)
+        pred = conflict_predecessors(rows, key)
         return entered, exited, Relations(cavs, leader, gap, rows, pred)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
