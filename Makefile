@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/ocbf-traffic run merging --duration 600 --seed 1 --out results/make-run
+	$(BIN)/ocbf-traffic run merging --no-progress --out results/make-run
 
 test: $(STAMP)
 	$(BIN)/ruff check ocbf_traffic tests
