@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 
 from ocbf_traffic import __version__
-from ocbf_traffic.errors import SumoError, UserError
+from ocbf_traffic.errors import Interrupted, SumoError, UserError
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -127,8 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ocbf-traffic: SUMO error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("ocbf-traffic: interrupted", file=sys.stderr)
+        print("ocbf-traffic: interrupted (SIGINT); partial outputs were kept", file=sys.stderr)
         return 130
+    except Interrupted as exc:
+        print(f"ocbf-traffic: interrupted ({exc}); partial outputs were kept", file=sys.stderr)
+        return 143
 
 
 if __name__ == "__main__":

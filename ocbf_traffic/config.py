@@ -151,6 +151,23 @@ class OCBF:
 
 
 @dataclass(frozen=True)
+class Noise:
+    """Sensing and actuation noise (Gaussian, seeded from the scenario seed); 0 = off."""
+
+    position_std_m: float = _opt(0.0, "std of the position error the controller sees (m)",
+                                 "issue 7 (robustness); GNSS/odometry-level errors",
+                                 lo=0.0, hi=10.0)
+    speed_std_mps: float = _opt(0.0, "std of the speed error the controller sees (m/s)",
+                                "issue 7", lo=0.0, hi=5.0)
+    accel_std_mps2: float = _opt(0.0, "std of the error on the applied acceleration (m/s^2)",
+                                 "issue 7", lo=0.0, hi=5.0)
+    robust_z: float = _opt(3.0, "robust margin: delta is increased by z*sqrt(2)*(pos_std + "
+                           "phi*speed_std + dt*accel_std*phi) (a z-sigma bound on the error of "
+                           "a measured gap and headway)",
+                           "project choice (3 sigma)", lo=0.0, hi=10.0)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One fully resolved scenario."""
 
@@ -176,6 +193,7 @@ class Scenario:
     demand: Demand = field(default_factory=Demand)
     vehicle: Vehicle = field(default_factory=Vehicle)
     ocbf: OCBF = field(default_factory=OCBF)
+    noise: Noise = field(default_factory=Noise)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as plain nested dicts (for run.json and hashing)."""
@@ -194,7 +212,7 @@ class Scenario:
 
 
 _SECTIONS: dict[str, type] = {"cz": ControlZone, "demand": Demand, "vehicle": Vehicle,
-                              "ocbf": OCBF}
+                              "ocbf": OCBF, "noise": Noise}
 
 
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:

@@ -33,6 +33,7 @@ from ocbf_traffic.barriers import (
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
 from ocbf_traffic.geometry import Geometry
+from ocbf_traffic.noise import robust_margin
 from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.runner import Commands, StepInput
 from ocbf_traffic.traffic import PathTable
@@ -60,6 +61,10 @@ class OCBFController:
         self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
                                  u_max=veh.u_max, policy=policy)
         self.infeasible = np.zeros(len(demand), dtype=np.int64)
+        # The CBFs' standstill distance, widened by the robust margin when sensing or
+        # actuation is noisy (0 without noise).
+        self.delta = sc.ocbf.delta + robust_margin(sc.noise, sc.ocbf.phi, sc.dt)
+        self.infeasible_x: list[np.ndarray] = []  # where infeasible QPs happened
         self.veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
         self.entry_lane = [geom.paths[p].entry_lane for p in demand["path"]]
         self.depart_v = demand["depart_speed_mps"].to_numpy(float)
@@ -166,7 +171,7 @@ class OCBFController:
         # Rear-end row (with the leader, whoever it is, controlled or not).
         has_leader = rel.leader >= 0
         v_lead = np.where(has_leader, s.v[np.maximum(rel.leader, 0)], 0.0)
-        re = rear_end_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, o.phi, o.delta, k)
+        re = rear_end_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, o.phi, self.delta, k)
         re_a = np.where(has_leader, re.a, 0.0)
         re_b = np.where(has_leader, re.b, np.inf)
 
@@ -187,13 +192,13 @@ class OCBFController:
             vi_r, vj_r = rows.veh[ri], rows.veh[pj]
             args = (rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r])
             sig = self._relaxation(s, ri, pj, args)
-            lr = lateral_row(*args, o.phi, o.delta, k, scale_delta=o.scale_delta, sigma=sig)
+            lr = lateral_row(*args, o.phi, self.delta, k, scale_delta=o.scale_delta, sigma=sig)
             lat_a[r_cav[ri], rows.slot[ri]] = lr.a
             lat_b[r_cav[ri], rows.slot[ri]] = lr.b
             # The margin reported is the plain b (no relaxation).
             np.minimum.at(lat_h, r_cav[ri], lr.h - sig * (1.0 - rows.L[ri] ** -1 * s.x[vi_r]))
             if o.feasibility_constraint:
-                fr = lateral_feasibility_row(*args, s.a[vj_r], o.phi, o.delta, k, o.k_feas,
+                fr = lateral_feasibility_row(*args, s.a[vj_r], o.phi, self.delta, k, o.k_feas,
                                              scale_delta=o.scale_delta, sigma=sig)
                 fea_a[r_cav[ri], rows.slot[ri]] = fr.a
                 fea_b[r_cav[ri], rows.slot[ri]] = fr.b
@@ -228,6 +233,8 @@ class OCBFController:
 
         bad = res.status != QPStatus.SOLVED
         self.infeasible[vi[bad]] += 1
+        if bad.any():
+            self.infeasible_x.append(x[bad])
         self.controlled_steps += n
         self.infeasible_steps += int(bad.sum())
         act_mask = res.active | res.unfixable
@@ -272,7 +279,7 @@ class OCBFController:
         new = self.sigma_pred[vi, slot] != pred_id
         if new.any():
             sub = tuple(a[new] for a in args)
-            sig = lateral_entry_relaxation(*sub, s.a[rows.veh[pj[new]]], o.phi, o.delta, o.k,
+            sig = lateral_entry_relaxation(*sub, s.a[rows.veh[pj[new]]], o.phi, self.delta, o.k,
                                            o.k_feas, o.entry_brake, o.scale_delta)
             self.sigma[vi[new], slot[new]] = sig
             self.sigma_pred[vi[new], slot[new]] = pred_id[new]
@@ -304,6 +311,11 @@ class OCBFController:
             "replans": int(self.coord.replans.sum()),
             "admission_holds": self.admission_holds,
         }
+        xs = np.concatenate(self.infeasible_x) if self.infeasible_x else np.zeros(0)
+        q = np.percentile(xs, [0, 50, 100]) if len(xs) else [np.nan] * 3
+        out.update(infeasible_x_min_m=float(q[0]), infeasible_x_median_m=float(q[1]),
+                   infeasible_x_max_m=float(q[2]), robust_margin_m=self.delta - self.sc.ocbf.delta,
+                   infeasible_vehicles=int(np.count_nonzero(self.infeasible)))
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val
         return out

@@ -14,3 +14,7 @@ class NotImplementedYet(UserError):
 
 class SumoError(Exception):
     """SUMO itself failed (reported with SUMO's own message; exit code 1)."""
+
+
+class Interrupted(Exception):
+    """A run stopped by SIGTERM (SIGINT raises KeyboardInterrupt); outputs are kept."""

@@ -6,8 +6,11 @@ controller (coordinator + QPs, OCBF arm only), commands out (session), records w
 
 from __future__ import annotations
 
+import contextlib
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,8 +21,9 @@ import numpy as np
 from ocbf_traffic import __version__
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.demand import VTYPE, DemandTable, generate, write_routes
-from ocbf_traffic.errors import NotImplementedYet, UserError
+from ocbf_traffic.errors import Interrupted, NotImplementedYet, UserError
 from ocbf_traffic.geometry import Geometry, load_geometry
+from ocbf_traffic.noise import NoiseModel
 from ocbf_traffic.recording import Recorder, write_json_atomic
 from ocbf_traffic.session import SumoSession
 from ocbf_traffic.traffic import PathTable
@@ -152,8 +156,9 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                       backend=backend, log_file=out / "sumo.log",
                       tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
     bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
+    noise = NoiseModel(sc.noise, sc.seed)
     try:
-        with sim:
+        with sim, _signals_interrupt():
             meta["versions"] = versions(sim.version)
             for k in range(n_steps):
                 st = sim.step()
@@ -164,7 +169,8 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                 arrived = np.fromiter((vid[i] for i in st.arrived), np.int64, len(st.arrived))
                 extra = None
                 if controller is not None:
-                    inp = StepInput(st.time, st.ids, veh, path, lane, x, st.speed, st.accel,
+                    xm, vm = noise.measure(x, st.speed)  # what the CAVs' sensors report
+                    inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm, st.accel,
                                     st.departed, arrived)
                     hold, ready = controller.admission(inp)
                     if len(hold):
@@ -173,7 +179,8 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                         keep[hold] = False
                         st = st.subset(keep)
                         veh, path, lane, x = veh[keep], path[keep], lane[keep], x[keep]
-                        inp = StepInput(st.time, st.ids, veh, path, lane, x, st.speed,
+                        xm, vm = xm[keep], vm[keep]
+                        inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm,
                                         st.accel, st.departed, arrived)
                     for q in ready:
                         r = demand.vehicles.iloc[q]
@@ -182,15 +189,19 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                     cmd = controller.step(inp)
                     sim.take_control(cmd.take)
                     sim.release(cmd.release)
-                    sim.apply([st.ids[i] for i in cmd.pos], st.speed[cmd.pos], cmd.u)
+                    sim.apply([st.ids[i] for i in cmd.pos], st.speed[cmd.pos],
+                              noise.actuate(cmd.u))
                     extra = cmd.extra
                 recorder.record(st.time, veh, lane, x, st.speed, st.accel, st.fuel_mg_s,
                                 arrived, st.collisions, extra)
                 if bar is not None and k % 50 == 0:
                     bar[0].update(bar[1], completed=k)
         status = "completed"
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         status = "interrupted"
+        raise
+    except Exception as exc:
+        meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
         raise
     finally:
         if bar is not None:
@@ -205,6 +216,27 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                     files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
         write_json_atomic(meta, out / "run.json")
     return summary
+
+
+@contextlib.contextmanager
+def _signals_interrupt():
+    """Turn SIGTERM into :class:`Interrupted` for the duration of a run (main thread only).
+
+    Python runs the handler between two SUMO steps, so a run stops within a step and the
+    ``finally`` of :func:`run` closes SUMO and writes what was recorded.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Interrupted(signal.Signals(signum).name)
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _progress(enabled: bool, total: int, label: str):

@@ -131,7 +131,9 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
             grp = valid[join == j]
             order = grp[np.argsort(on_p[grp], kind="stable")]
             xs = on_p[order]
-            k = np.searchsorted(xs, xf, side="right")
+            # The follower itself is among the candidates; 1 um of slack keeps float
+            # round-off of offset + (x - offset) from making it its own leader.
+            k = np.searchsorted(xs, xf + 1e-6, side="right")
             ok = (k < len(xs)) & (xf >= j)
             g = np.full(len(sel), np.inf)
             g[ok] = xs[k[ok]] - xf[ok]
