@@ -22,6 +22,22 @@ def test_scenarios_lists_each_with_a_description():
     (["run", "merging", "--set", "ocbf.alpha=1.5"], "ocbf.alpha = 1.5 is not allowed"),
     (["run", "merging", "--duration", "-10"], "duration = -10.0 is not allowed"),
     (["run", "merging", "--set", "noequals"], "expected KEY=VALUE"),
+    (["run", "merging", "--set", "ocbf.phi=fast"], "ocbf.phi = 'fast' is not allowed"),
+    (["run", "merging", "--set", "ocbf.phi=-0.5"], "expected a number in [0, 10]"),
+    (["run", "merging", "--set", "ocbf.delta=-1"], "ocbf.delta = -1 is not allowed"),
+    (["run", "merging", "--set", "ocbf.alpha=-0.1"], "expected a number in [0, 1)"),
+    (["run", "merging", "--set", "vehicle.u_min=0"], "vehicle.u_min = 0 is not allowed"),
+    (["run", "merging", "--set", "vehicle.u_max=-1"], "vehicle.u_max = -1 is not allowed"),
+    (["run", "merging", "--set", "vehicle.v_max=0"], "vehicle.v_max = 0 is not allowed"),
+    (["run", "merging", "--set", "dt=0"], "dt = 0 is not allowed"),
+    (["run", "merging", "--set", "demand.flows.main_out=-5"], "demand.flows.main_out = -5"),
+    (["run", "merging", "--set", "demand.flows.main_out=100000"], "expected a number in [0, 3600]"),
+    (["run", "merging", "--set", "demand.flows.nowhere=100", "--duration", "1"],
+     "demand.flows.nowhere names no path"),
+    (["run", "merging", "--set", "demand.scale=-2"], "demand.scale = -2 is not allowed"),
+    (["run", "merging", "--set", "ocbf.scale_delta=maybe"], "expected true or false"),
+    (["run", "merging", "--controller", "sumo", "--set", "cz.length_m=999", "--duration", "1"],
+     "cz_length_m = 999"),
 ])
 def test_bad_input_one_line_exit_2(args, fragment, tmp_path):
     r = cli(*args, "--out", str(tmp_path / "o"))
