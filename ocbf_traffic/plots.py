@@ -277,3 +277,42 @@ def comparison_plots(out: Path, runs: Runs, sc: Scenario) -> list[tuple[str, str
     for fn in (time_space, speed_profiles, distributions, margins, qp_infeasibility):
         made += fn(out, runs, sc)
     return made
+
+
+#: (summary column, panel title) of the sweep figure.
+SWEEP_METRICS = [
+    ("mean_travel_time_s", "mean CZ travel time (s)"),
+    ("mean_energy", "mean energy ∫½u²dt"),
+    ("throughput_veh_per_h", "throughput (veh/h)"),
+    ("min_rear_end_margin_m", "min rear-end margin (m)"),
+    ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)"),
+    ("infeasible_fraction", "infeasible QP fraction"),
+]
+
+
+def sweep_figure(out: Path, agg: pd.DataFrame, x_key: str, group_keys: list[str],
+                 title: str) -> Path:
+    """Seed means (error bars: min-max over seeds) of the key metrics against ``x_key``,
+    one line per combination of the other grid keys."""
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    groups = agg.groupby(group_keys, dropna=False) if group_keys else [((), agg)]
+    for key, g in groups:
+        label = ", ".join(f"{k}={v}" for k, v in zip(group_keys, np.atleast_1d(key),
+                                                     strict=False)) or "all"
+        g = g.sort_values(x_key)
+        for ax, (col, name) in zip(axes.flat, SWEEP_METRICS, strict=True):
+            if f"{col}_mean" not in g or g[f"{col}_mean"].isna().all():
+                continue
+            mean = g[f"{col}_mean"].to_numpy(float)
+            err = np.vstack([mean - g[f"{col}_min"], g[f"{col}_max"] - mean])
+            ax.errorbar(g[x_key].astype(float), mean, yerr=err, marker="o", capsize=3,
+                        label=label)
+            ax.set_title(name)
+            ax.set_xlabel(x_key)
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = out / "sweep.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -545,7 +545,57 @@ def run_sweep(sweep: Sweep, out: Path, *, executor: str = "local", workers: int 
     results.update(execute_all(unique, executor=executor, workers=workers, address=address,
                                progress=progress, on_result=on_result, log=out / "sweep.log"))
     write()
-    return summary_frame(specs, results, label_keys)
+    df = summary_frame(specs, results, label_keys)
+    write_sweep_report(out, df, sweep)
+    return df
+
+
+#: Summary columns aggregated over seeds in the sweep report.
+REPORT_METRICS = ("mean_travel_time_s", "mean_energy", "mean_fuel_mg", "throughput_veh_per_h",
+                  "collisions", "min_rear_end_margin_m", "min_lateral_margin_m",
+                  "min_lateral_margin_at_cp_m", "infeasible_fraction")
+
+
+def aggregate(df: pd.DataFrame, grid_keys: Sequence[str]) -> pd.DataFrame:
+    """Per grid point over its completed seeds: mean, min and max of the report metrics."""
+    done = df[df["status"] == "completed"] if "status" in df else df
+    cols = [c for c in REPORT_METRICS if c in done]
+    if done.empty or not cols:
+        return pd.DataFrame()
+    g = done.groupby(list(grid_keys), dropna=False)[cols]
+    agg = pd.concat({"mean": g.mean(), "min": g.min(), "max": g.max()}, axis=1)
+    agg.columns = [f"{c}_{stat}" for stat, c in agg.columns]
+    agg["seeds"] = g.size()
+    return agg.reset_index()
+
+
+def write_sweep_report(out: Path, df: pd.DataFrame, sweep: Sweep) -> None:
+    """``sweep.md`` (seed means per grid point) and ``sweep.png`` (metrics against the first
+    numeric grid key); skipped when no run completed."""
+    from ocbf_traffic.compare import markdown_table
+    from ocbf_traffic.plots import sweep_figure
+
+    keys = list(sweep.grid)
+    agg = aggregate(df, keys)
+    if agg.empty:
+        return
+    numeric = [k for k in keys if all(isinstance(v, int | float) and not isinstance(v, bool)
+                                       for v in sweep.grid[k])]
+    x_key = numeric[0] if numeric else keys[0]
+    metrics = [c for c in REPORT_METRICS if f"{c}_mean" in agg]
+    rows = [[str(r[k]) for k in keys] + [str(int(r["seeds"]))]
+            + [f"{r[f'{c}_mean']:.4g}" for c in metrics] for _, r in agg.iterrows()]
+    lines = [f"# Sweep {sweep.path.name}: {sweep.scenario}, seeds "
+             f"{', '.join(map(str, sweep.seeds))}", "",
+             "Means over the completed seeds of each grid point.", "",
+             markdown_table([*keys, "seeds", *metrics], rows), ""]
+    if numeric:
+        sweep_figure(out, agg, x_key, [k for k in keys if k != x_key],
+                     f"{sweep.path.name}: {sweep.scenario}")
+        lines += ["![sweep](sweep.png)", ""]
+    tmp = out / ".sweep.md.tmp"
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, out / "sweep.md")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

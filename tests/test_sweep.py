@@ -76,6 +76,10 @@ def test_local_and_dask_give_the_same_summary(tmp_path: Path) -> None:
                                                                      "vehicles_scheduled"]
     assert a["infeasible_fraction"].notna().sum() == 4  # only the OCBF arm has QPs
     pd.testing.assert_frame_equal(a, b)
+    # The report: one table row per grid point (seed means) and the figure.
+    report = (tmp_path / "local" / "sweep.md").read_text()
+    assert report.count("\n| ocbf |") == 2 and report.count("\n| sumo |") == 2
+    assert "![sweep](sweep.png)" in report and (tmp_path / "local" / "sweep.png").stat().st_size
     # The folder name is the hash of the resolved configuration recorded in run.json.
     for rid in a["run_id"]:
         meta = json.loads((tmp_path / "local" / "runs" / rid / "run.json").read_text())
