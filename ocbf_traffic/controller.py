@@ -15,6 +15,7 @@ the largest normalised CBF violation).
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -76,6 +77,9 @@ class OCBFController:
         self.sigma_pred = np.full((len(demand), table.max_cps), -1, dtype=np.int64)
         self.max_sigma = np.zeros(len(demand))
         self.controlled_steps = 0
+        #: Time spent in the coordinator (relations, references, re-plans), for the runner's
+        #: cost split; the rest of :meth:`step` is QP build and solve.
+        self.coordinator_ns = 0
         self.infeasible_steps = 0
         self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
         # Speed-limit segments per path, padded: the limit each lane has in SUMO (curves keep
@@ -140,9 +144,11 @@ class OCBFController:
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
         o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
+        t0 = time.perf_counter_ns()
         lane_pos = s.x - tb.offsets[s.path, s.lane]
         entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, lane_pos, s.x,
                                                  s.v)
+        self.coordinator_ns += time.perf_counter_ns() - t0
         take = [s.ids[i] for i in entered]
         release = [s.ids[i] for i in exited]
         n_all = len(s.ids)
@@ -159,6 +165,7 @@ class OCBFController:
         n = len(cav)
         if n == 0:
             return Commands(take, release, cav, np.zeros(0), extra)
+        t0 = time.perf_counter_ns()
         vi, x, v, path = s.veh[cav], s.x[cav], s.v[cav], s.path[cav]
         u_ref, v_ref, x_ref = self.coord.reference(s.time, vi)
         if o.replan_tol_mps > 0:
@@ -166,6 +173,7 @@ class OCBFController:
             if lost.any():
                 self.coord.replan(s.time, vi[lost], x[lost], v[lost], tb.exit_m[path[lost]])
                 u_ref[lost], v_ref[lost], x_ref[lost] = self.coord.reference(s.time, vi[lost])
+        self.coordinator_ns += time.perf_counter_ns() - t0
         k = o.k
 
         # Rear-end row (with the leader, whoever it is, controlled or not).

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -153,10 +153,15 @@ class Recorder:
         self.collisions: list[dict[str, Any]] = []
 
     def record(self, t: float, veh: np.ndarray, lane: np.ndarray, x: np.ndarray,
-               v: np.ndarray, a: np.ndarray, fuel: np.ndarray, arrived: np.ndarray,
+               v: np.ndarray, a: np.ndarray,
+               fuel: np.ndarray | Callable[[np.ndarray], np.ndarray], arrived: np.ndarray,
                collisions: list[dict[str, Any]],
                extra: Mapping[str, np.ndarray] | None = None) -> None:
-        """Record one step. Arrays are aligned (one entry per vehicle in the network)."""
+        """Record one step. Arrays are aligned (one entry per vehicle in the network).
+
+        ``fuel`` may be a function of positions in the arrays returning their fuel (mg/s):
+        then only the vehicles that need it are read from SUMO.
+        """
         sc, tb, dt = self.sc, self.table, self.sc.dt
         o = sc.ocbf
         path = self.veh_path[veh]
@@ -176,6 +181,11 @@ class Recorder:
         frac[crossed] = (exit_m[crossed] - px[crossed]) / np.maximum(x[crossed] - px[crossed],
                                                                      1e-12)
         w = np.where(was_in, frac, 0.0) * dt
+        if callable(fuel):  # read on demand: only vehicles whose fuel is integrated or written
+            need = np.flatnonzero(was_in | in_cz)
+            fuel_all = np.zeros(len(veh))  # 0 * w = 0 where not read, as before
+            fuel_all[need] = fuel(need)
+            fuel = fuel_all
         np.add.at(self.energy, veh, 0.5 * a * a * w)
         np.add.at(self.fuel, veh, fuel * w)
         self.exit_t[veh[crossed]] = t - dt + frac[crossed] * dt

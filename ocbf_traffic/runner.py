@@ -28,6 +28,9 @@ from ocbf_traffic.recording import Recorder, write_json_atomic
 from ocbf_traffic.session import SumoSession
 from ocbf_traffic.traffic import PathTable
 
+#: Phases of the per-step cost split (``timings`` in run.json, seconds each).
+TIMING_PHASES = ("sumo_step", "state_read", "coordinator", "qp", "command", "recording")
+
 
 @dataclass
 class StepInput:
@@ -157,22 +160,46 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                       tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
     bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
     noise = NoiseModel(sc.noise, sc.seed)
+    # Cost split of the step loop: perf_counter_ns accumulators (about 0.1 us per mark).
+    ns = time.perf_counter_ns
+    acc = [0] * len(TIMING_PHASES)
+    fuel_ns = [0]
+    vid_of = vid.__getitem__
+    loop_start = ns()
+    steps_done = 0
+
+    def fuel_of(ids: list[str]):
+        def read(pos: np.ndarray) -> np.ndarray:  # the recorder asks only for what it uses
+            t = ns()
+            f = sim.fuel([ids[i] for i in pos])
+            fuel_ns[0] += ns() - t
+            return f
+        return read
+
     try:
         with sim, _signals_interrupt():
             meta["versions"] = versions(sim.version)
+            loop_start = ns()
             for k in range(n_steps):
-                st = sim.step()
-                veh = np.fromiter((vid[i] for i in st.ids), np.int64, len(st.ids))
+                t0 = ns()
+                sim.advance()
+                t1 = ns()
+                st = sim.read()
+                veh = np.fromiter(map(vid_of, st.ids), np.int64, len(st.ids))
                 path = veh_path[veh]
                 lane = table.lane_codes(st.lane)
                 x = table.locate(path, lane, st.lane_pos)
-                arrived = np.fromiter((vid[i] for i in st.arrived), np.int64, len(st.arrived))
+                arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
                 extra = None
+                t2 = tc = ns()
+                acc[0] += t1 - t0
+                acc[1] += t2 - t1
                 if controller is not None:
                     xm, vm = noise.measure(x, st.speed)  # what the CAVs' sensors report
                     inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm, st.accel,
                                     st.departed, arrived)
                     hold, ready = controller.admission(inp)
+                    t3 = ns()
                     if len(hold):
                         sim.remove([st.ids[i] for i in hold])
                         keep = np.ones(len(st.ids), dtype=bool)
@@ -186,14 +213,27 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                         r = demand.vehicles.iloc[q]
                         sim.add(r.veh_id, r.path, VTYPE, int(r.depart_lane), r.depart_pos_m,
                                 r.depart_speed_mps)
+                    t4 = ns()
+                    c0 = controller.coordinator_ns
                     cmd = controller.step(inp)
+                    t5 = ns()
                     sim.take_control(cmd.take)
                     sim.release(cmd.release)
                     sim.apply([st.ids[i] for i in cmd.pos], st.speed[cmd.pos],
                               noise.actuate(cmd.u))
                     extra = cmd.extra
-                recorder.record(st.time, veh, lane, x, st.speed, st.accel, st.fuel_mg_s,
+                    tc = ns()
+                    c = controller.coordinator_ns - c0
+                    acc[2] += t3 - t2 + c
+                    acc[3] += t5 - t4 - c
+                    acc[4] += t4 - t3 + tc - t5
+                fuel_ns[0] = 0
+                recorder.record(st.time, veh, lane, x, st.speed, st.accel, fuel_of(st.ids),
                                 arrived, st.collisions, extra)
+                t6 = ns()
+                acc[1] += fuel_ns[0]
+                acc[5] += t6 - tc - fuel_ns[0]
+                steps_done = k + 1
                 if bar is not None and k % 50 == 0:
                     bar[0].update(bar[1], completed=k)
         status = "completed"
@@ -207,12 +247,17 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
         if bar is not None:
             bar[0].stop()
         wall = time.perf_counter() - started
+        loop_s = (ns() - loop_start) / 1e9
+        timings = {"steps": steps_done, "wall_s": wall, "loop_s": loop_s,
+                   **{f"{p}_s": a / 1e9 for p, a in zip(TIMING_PHASES, acc, strict=True)}}
+        timings["other_s"] = loop_s - sum(a / 1e9 for a in acc)
         summary = recorder.finish(
             status, wall,
             vehicles_extra=controller.vehicle_columns() if controller else None,
             summary_extra={"teleports": sim.teleports, "demand_shifted": demand.shifted,
                            **(controller.summary() if controller else {})})
-        meta.update(status=status, wall_time_s=wall, summary=summary,
+        summary["timings"] = timings  # run.json and the returned row, not summary.parquet
+        meta.update(status=status, wall_time_s=wall, summary=summary, timings=timings,
                     files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
         write_json_atomic(meta, out / "run.json")
     return summary

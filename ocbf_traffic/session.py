@@ -35,7 +35,7 @@ class StepState:
     lane_pos: np.ndarray
     speed: np.ndarray
     accel: np.ndarray
-    fuel_mg_s: np.ndarray
+    fuel_mg_s: np.ndarray | None  # None: read on demand with SumoSession.fuel
     departed: list[str]
     arrived: list[str]
     collisions: list[dict[str, Any]]
@@ -45,7 +45,8 @@ class StepState:
         idx = np.flatnonzero(keep)
         return StepState(self.time, [self.ids[i] for i in idx], [self.lane[i] for i in idx],
                          self.lane_pos[idx], self.speed[idx], self.accel[idx],
-                         self.fuel_mg_s[idx], self.departed, self.arrived, self.collisions)
+                         None if self.fuel_mg_s is None else self.fuel_mg_s[idx],
+                         self.departed, self.arrived, self.collisions)
 
 
 def sumo_binary() -> str:
@@ -90,6 +91,8 @@ class SumoSession:
             self.args += ["--log", str(log_file)]
         self.args += list(extra_args)
         self._s: Any = None
+        self._get: _Getters | None = None
+        self._collisions: list[dict[str, Any]] = []
         self.version = ""
         self.collision_total = 0
         self.teleports = 0
@@ -114,6 +117,7 @@ class SumoSession:
         except Exception as exc:  # libsumo raises its own exception types
             raise SumoError(f"SUMO failed to start: {_sumo_message(exc)}") from None
         self._s = s
+        self._get = _Getters.of(s, self.backend)
         self.version = s.getVersion()[1]
         self._set_speed_limits()
 
@@ -141,33 +145,52 @@ class SumoSession:
     # -- stepping ----------------------------------------------------------------------------
     def step(self) -> StepState:
         """Advance one step and read the state of every vehicle in the network."""
+        self.advance()
+        return self.read()
+
+    def advance(self) -> None:
+        """Advance SUMO by one step (collisions and teleports are counted here)."""
         s = self._s
         try:
             s.simulationStep()
         except Exception as exc:
             raise SumoError(f"SUMO step failed: {_sumo_message(exc)}") from None
-        collisions = [
+        self._collisions = [
             {"collider": c.collider, "victim": c.victim, "type": c.type, "lane": c.lane,
              "pos_m": c.pos, "collider_speed_mps": c.colliderSpeed,
              "victim_speed_mps": c.victimSpeed}
             for c in s.simulation.getCollisions()
         ]
-        self.collision_total += len(collisions)
+        self.collision_total += len(self._collisions)
         self.teleports += s.simulation.getStartingTeleportNumber()
-        v = s.vehicle
-        ids = list(v.getIDList())
+
+    def read(self) -> StepState:
+        """The state of every vehicle in the network after the last :meth:`advance`.
+
+        Four getters per vehicle (measured: cheaper than libsumo subscriptions, which add
+        more to ``simulationStep`` than they save here); fuel is read on demand by
+        :meth:`fuel`, only for the vehicles that are recorded (its getter evaluates the
+        emission model, the dearest of all).
+        """
+        s, g = self._s, self._get
+        ids = list(s.vehicle.getIDList())
+        n = len(ids)
         return StepState(
             time=s.simulation.getTime(),
             ids=ids,
-            lane=[v.getLaneID(i) for i in ids],
-            lane_pos=np.fromiter((v.getLanePosition(i) for i in ids), float, len(ids)),
-            speed=np.fromiter((v.getSpeed(i) for i in ids), float, len(ids)),
-            accel=np.fromiter((v.getAcceleration(i) for i in ids), float, len(ids)),
-            fuel_mg_s=np.fromiter((v.getFuelConsumption(i) for i in ids), float, len(ids)),
+            lane=list(map(g.lane, ids)),
+            lane_pos=np.fromiter(map(g.lane_pos, ids), float, n),
+            speed=np.fromiter(map(g.speed, ids), float, n),
+            accel=np.fromiter(map(g.accel, ids), float, n),
+            fuel_mg_s=None,
             departed=list(s.simulation.getDepartedIDList()),
             arrived=list(s.simulation.getArrivedIDList()),
-            collisions=collisions,
+            collisions=self._collisions,
         )
+
+    def fuel(self, ids: Sequence[str]) -> np.ndarray:
+        """Fuel consumption (mg/s) of ``ids`` in the current step."""
+        return np.fromiter(map(self._get.fuel, ids), float, len(ids))
 
     def min_expected(self) -> int:
         """Vehicles loaded or waiting to depart plus those running (0 means all are done)."""
@@ -202,10 +225,42 @@ class SumoSession:
 
     def apply(self, ids: Sequence[str], speed_now: np.ndarray, u: np.ndarray) -> None:
         """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0)."""
-        v = self._s.vehicle
         target = np.maximum(speed_now + u * self.dt, 0.0)
-        for i, t in zip(ids, target.tolist(), strict=True):
-            v.setSpeed(i, t)
+        for _ in map(self._get.set_speed, ids, target.tolist()):  # no per-call Python frame
+            pass
+
+
+@dataclass(frozen=True)
+class _Getters:
+    """The per-vehicle calls of the hot loop, resolved once per session.
+
+    For libsumo these are the SWIG built-ins the ``libsumo.vehicle`` wrappers forward to
+    (same C++ calls, one Python frame less per vehicle: about 30 % of the read cost);
+    TraCI keeps its public API.
+    """
+
+    lane: Any
+    lane_pos: Any
+    speed: Any
+    accel: Any
+    fuel: Any
+    set_speed: Any
+
+    @classmethod
+    def of(cls, s: Any, backend: str) -> _Getters:
+        v = s.vehicle
+        public = cls(v.getLaneID, v.getLanePosition, v.getSpeed, v.getAcceleration,
+                     v.getFuelConsumption, v.setSpeed)
+        if backend != "libsumo":
+            return public
+        try:
+            from libsumo import _libsumo as raw
+
+            return cls(raw.vehicle_getLaneID, raw.vehicle_getLanePosition,
+                       raw.vehicle_getSpeed, raw.vehicle_getAcceleration,
+                       raw.vehicle_getFuelConsumption, raw.vehicle_setSpeed)
+        except (ImportError, AttributeError):  # another libsumo build: the wrappers work
+            return public
 
 
 def _sumo_message(exc: BaseException) -> str:

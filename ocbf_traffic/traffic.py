@@ -10,10 +10,47 @@ OCBF coordinator use these functions, so both arms are measured with the same de
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from itertools import repeat
 
 import numpy as np
 
 from ocbf_traffic.geometry import Geometry
+
+
+@dataclass(frozen=True)
+class Combos:
+    """Distinct stretch starts of ``join`` per path: combo ``c`` = (path ``p``, start ``g``).
+
+    ``id[p, q, lane]`` is the combo of a vehicle of path ``q`` on ``lane`` seen from path
+    ``p`` (-1 where they do not share ``lane``); ``of_path[p]`` lists the combos of ``p`` in
+    ascending start order (-1 padding); ``start[c]`` is the stretch start (+inf for -1).
+    """
+
+    id: np.ndarray
+    of_path: np.ndarray
+    start: np.ndarray
+
+    @classmethod
+    def from_join(cls, join: np.ndarray) -> Combos:
+        n_paths = join.shape[0]
+        ids = np.full(join.shape, -1, dtype=np.int64)
+        starts: list[float] = []
+        per_path: list[list[int]] = []
+        for p in range(n_paths):
+            finite = np.isfinite(join[p])
+            mine = []
+            for g in np.unique(join[p][finite]):
+                ids[p][finite & (join[p] == g)] = len(starts)
+                mine.append(len(starts))
+                starts.append(float(g))
+            per_path.append(mine)
+        width = max([len(m) for m in per_path] + [1])
+        of_path = np.full((n_paths, width), -1, dtype=np.int64)
+        for p, mine in enumerate(per_path):
+            of_path[p, :len(mine)] = mine
+        # start[-1] (the padding) is +inf, so padded slots never pass the "reached" test.
+        return cls(ids, of_path, np.array(starts + [np.inf]))
 
 
 @dataclass(frozen=True)
@@ -37,6 +74,11 @@ class PathTable:
     @property
     def max_cps(self) -> int:
         return self.cp_index.shape[1]
+
+    @cached_property
+    def combos(self) -> Combos:
+        """The shared stretches of :attr:`join` as combos (built once, used every step)."""
+        return Combos.from_join(self.join)
 
     @classmethod
     def from_geometry(cls, geom: Geometry) -> PathTable:
@@ -86,9 +128,9 @@ class PathTable:
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
-        unknown = len(self.lane_code)
-        get = self.lane_code.get
-        return np.fromiter((get(ln, unknown) for ln in lanes), np.int64, len(lanes))
+        # map() over dict.get: no Python frame per vehicle
+        return np.fromiter(map(self.lane_code.get, lanes, repeat(len(self.lane_code))),
+                           np.int64, len(lanes))
 
     def locate(self, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray) -> np.ndarray:
         """x along each vehicle's own path (NaN where its lane is not on its path)."""
@@ -116,6 +158,71 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     leader when the follower passes that merge point too; before, the two are in a lateral
     relation at the merge CP. Leaders thus change as vehicles merge in or diverge. Returns
     (leader position in the arrays or -1, front-to-front gap along the follower's path or NaN).
+
+    Candidates are grouped per (follower path p, start of the shared stretch), a *combo*
+    (:attr:`PathTable.combos`); a follower queries each combo of its path whose stretch it
+    has reached for the nearest candidate ahead, and keeps the closest (the earlier combo on
+    ties). All queries are answered by one sort: integer keys ``combo * M + rank``, with
+    ``rank`` the exact joint order of candidate positions and query points, so no float key
+    is ever rounded (the result is that of a per-group loop with searchsorted).
+    """
+    n = len(followers)
+    leader = np.full(n, -1, dtype=np.int64)
+    gap = np.full(n, np.nan)
+    if n == 0:
+        return leader, gap
+    cmb = table.combos
+    # Candidates: every vehicle in every path's coordinates where it is on a shared stretch.
+    cid = cmb.id[:, path, lane]                         # (n_paths, n_vehicles), -1 = none
+    on = table.offsets[:, lane] + lane_pos              # everyone's x on every path
+    pi, jj = np.nonzero((cid >= 0) & np.isfinite(on))   # row-major: by path, then vehicle
+    c_c, c_v = cid[pi, jj], on[pi, jj]
+    # Queries: each follower x each combo of its path whose stretch start it has passed.
+    fpath = path[followers]
+    xf = x[followers]
+    qc = cmb.of_path[fpath]                             # (n, max combos per path)
+    qf, qs = np.nonzero((qc >= 0) & (cmb.start[qc] <= xf[:, None]))
+    if len(c_c) == 0 or len(qf) == 0:
+        return leader, gap
+    q_c = qc[qf, qs]
+    # The follower itself is among the candidates; 1 um of slack keeps float round-off of
+    # offset + (x - offset) from making it its own leader.
+    q_v = xf[qf] + 1e-6
+    nc, nq = len(c_c), len(q_c)
+    # Joint exact ranks; a candidate equal to a query point sorts before it (not "ahead"),
+    # and equal candidates keep the vehicle order (lexsort is stable).
+    order = np.lexsort((np.repeat((0, 1), (nc, nq)), np.concatenate((c_v, q_v))))
+    rank = np.empty(nc + nq, dtype=np.int64)
+    rank[order] = np.arange(nc + nq)
+    m = nc + nq + 1
+    c_key = c_c * m + rank[:nc]
+    cs = np.argsort(c_key)
+    k = np.searchsorted(c_key[cs], q_c * m + rank[nc:])
+    hit = k < nc
+    k = np.minimum(k, nc - 1)
+    hit &= c_c[cs[k]] == q_c
+    cand = cs[k]
+    g = np.where(hit, c_v[cand] - xf[qf], np.inf)
+    # Per follower the smallest gap; ties go to the earlier combo (the stable sort keeps the
+    # query order, combos ascending by stretch start).
+    best = np.lexsort((g, qf))
+    qf_b = qf[best]
+    first = np.ones(len(best), dtype=bool)
+    first[1:] = qf_b[1:] != qf_b[:-1]
+    b = best[first]
+    ok = np.isfinite(g[b])
+    f = qf[b][ok]
+    leader[f] = jj[cand[b][ok]]
+    gap[f] = g[b][ok]
+    return leader, gap
+
+
+def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
+                          lane_pos: np.ndarray, x: np.ndarray,
+                          followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference implementation of :func:`rear_end_leaders` (a loop over paths and groups).
+
+    Kept for the tests that check the vectorised version against it.
     """
     n = len(followers)
     leader = np.full(n, -1, dtype=np.int64)
@@ -131,8 +238,6 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
             grp = valid[join == j]
             order = grp[np.argsort(on_p[grp], kind="stable")]
             xs = on_p[order]
-            # The follower itself is among the candidates; 1 um of slack keeps float
-            # round-off of offset + (x - offset) from making it its own leader.
             k = np.searchsorted(xs, xf + 1e-6, side="right")
             ok = (k < len(xs)) & (xf >= j)
             g = np.full(len(sel), np.inf)
