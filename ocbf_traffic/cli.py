@@ -111,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a parameter sweep file (local processes or dask)")
     sweep.add_arguments(p)
     p.set_defaults(func=sweep.cmd_sweep)
+
+    from ocbf_traffic import bench
+
+    p = sub.add_parser("bench", help="cost per vehicle-step of both arms, split, TraCI, memory")
+    bench.add_arguments(p)
+    p.set_defaults(func=bench.cmd_bench)
     return parser
 
 

@@ -44,3 +44,41 @@ def test_rear_end_leaders_match_the_loop(table: PathTable, n: int):
         want = rear_end_leaders_loop(table, path, lane, lane_pos, x, followers)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
+
+
+def _kappas(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Scaled quartic parameters across the range a run meets (cruising to standstill)."""
+    k = 10.0 ** rng.uniform(-8, 12, n)
+    k[rng.random(n) < 0.1] = 0.0
+    return k
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 13, 24])
+def test_scalar_newton_is_bit_identical(n: int):
+    from ocbf_traffic import optimal
+
+    rng = np.random.default_rng(100 + n)
+    for _ in range(200):
+        kappa = _kappas(rng, n)
+        with np.errstate(divide="ignore"):
+            s0 = np.minimum(1.0 - np.minimum(kappa, 1.0) / 3.0, (4.5 / kappa) ** 0.25)
+        want = optimal._solve_s_numpy(kappa, s0.copy())
+        got = np.array(optimal._solve_s_scalar(kappa.tolist(), s0.tolist()))
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("n", [1, 3, 24])
+def test_unconstrained_scalar_path_is_bit_identical(n: int, monkeypatch):
+    from ocbf_traffic import optimal
+
+    rng = np.random.default_rng(7 + n)
+    L = rng.uniform(1e-3, 500.0, (50, n))
+    v0 = np.where(rng.random((50, n)) < 0.2, rng.uniform(0, 1e-3, (50, n)),
+                  rng.uniform(0, 20.0, (50, n)))
+    v0[rng.random((50, n)) < 0.05] = 0.0  # standstill: the unscaled branch
+    fast = [optimal.unconstrained(L[i], v0[i], 0.5) for i in range(50)]
+    monkeypatch.setattr(optimal, "SCALAR_MAX", -1)  # the vectorised path everywhere
+    for i in range(50):
+        slow = optimal.unconstrained(L[i], v0[i], 0.5)
+        for f in ("a", "b", "tf", "v_final", "cost"):
+            np.testing.assert_array_equal(getattr(fast[i], f), getattr(slow, f))
