@@ -114,6 +114,11 @@ class OCBF:
                           "design brief sect. 5 (eps = 10)", lo=0.0, hi=1000.0, lo_open=True)
     p_s: float = _opt(0.1, "weight of the CLF relaxation in the QP cost",
                       "design brief sect. 5 (slack weight 0.1)", lo=0.0, hi=1e6, lo_open=True)
+    sampling_margin_m: float = _opt(
+        0.1, "margin added to delta in the CBFs for the inter-sampling effect (m): the "
+        "conditions hold at the 0.1 s samples, a braking leader can take the gap a few cm "
+        "lower between them", "book Sect. 2.5.2 (inter-sampling effect); measured dips of "
+        "-0.04 to -0.07 m without it (roundabout seeds 1-10)", lo=0.0, hi=10.0)
     scale_delta: bool = field(default=True, metadata={
         "doc": "scale delta like Phi (delta*x/L_k) in the lateral constraint",
         "source": "design brief sect. 9 (constant delta: -7 to -12 m lateral dips at entry)",
