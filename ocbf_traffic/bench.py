@@ -35,11 +35,15 @@ from ocbf_traffic.errors import UserError
 #: Target mean numbers of vehicles in the CZ.
 TARGETS = (25, 50, 100, 200)
 #: demand.scale per (scenario, target), from ``bench --calibrate`` (OCBF arm, seed 1, the
-#: bench duration of 120 s). None: not reachable, run at MAX_SCALE.
+#: bench duration of 120 s). None: not reachable, run at MAX_SCALE. Measured counts at scale
+#: 1, 2, 3, 4, 6, 8, 11, 15, 20: merging 3.4, 7.7, 10.3, 16.6, 23.7, 22.6, 24.7, 21.4, 27.7;
+#: intersection 6.9, 11.2, 25.8, 37.9, 52.6, 64.2, 65.9, 72.9, 85.7; roundabout 7.4, 14.2,
+#: 16.2, 29.3, 32.9, 34.6, 39.4, 39.6, 38.8 (the OCBF arm's admission holds keep vehicles
+#: out of a full CZ; the SUMO arm's counts are higher at the same demand).
 SCALES: dict[str, dict[int, float | None]] = {
-    "merging": {25: 8.0, 50: None, 100: None, 200: None},
-    "intersection": {25: 2.5, 50: 6.0, 100: None, 200: None},
-    "roundabout": {25: 4.0, 50: None, 100: None, 200: None},
+    "merging": {25: 11.0, 50: None, 100: None, 200: None},
+    "intersection": {25: 2.9, 50: 5.6, 100: None, 200: None},
+    "roundabout": {25: 3.7, 50: None, 100: None, 200: None},
 }
 #: The largest demand.scale the configuration allows.
 MAX_SCALE = 20.0
@@ -142,8 +146,21 @@ def plan(quick: bool, scenarios: list[str], targets: list[int]) -> dict[str, Any
         "traci_duration_s": 10.0 if quick else 30.0,
         "traci_reps": 1 if quick else 3,
         "memory_duration_s": 300.0 if quick else 3600.0,
-        "levels": [(s, t, SCALES.get(s, {}).get(t)) for s in scenarios for t in targets],
+        "levels": levels(scenarios, targets),
     }
+
+
+def levels(scenarios: list[str], targets: list[int]) -> list[tuple[str, int, float | None]]:
+    """(scenario, target, scale) to measure; of the unreachable targets of a scenario only
+    the first is kept (they would all run at MAX_SCALE)."""
+    out = []
+    for s in scenarios:
+        for t in sorted(targets):
+            scale = SCALES.get(s, {}).get(t)
+            if scale is None and any(o[0] == s and o[2] is None for o in out):
+                continue
+            out.append((s, t, scale))
+    return out
 
 
 def _median(rows: list[dict[str, Any]], key: str) -> float:
@@ -210,8 +227,9 @@ def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> s
         traci = (f"{r['traci_us_per_vs']:.1f} vs {r['traci_libsumo_us_per_vs']:.1f} "
                  f"({r['traci_speedup']:.1f}x)" if "traci_us_per_vs" in r else "-")
         scale = f"{r['scale']:g}" + ("" if r["reachable"] else " (max)")
+        target = f"{r['target_in_cz']}" if r["reachable"] else f"≥{r['target_in_cz']}"
         lines.append(
-            f"| {r['scenario']} | {r['target_in_cz']} | {scale} | "
+            f"| {r['scenario']} | {target} | {scale} | "
             f"{r['mean_in_cz_ocbf']:.1f} / {r['mean_in_cz_sumo']:.1f} | "
             f"{r['sumo_us_per_vs']:.2f} | {r['ocbf_us_per_vs']:.2f} | "
             f"{r['ocbf_over_sumo']:.2f} | {r['ocbf_realtime_factor']:.0f}x | {split} | "
@@ -237,7 +255,6 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
 
     scenarios = scenarios or list(SCENARIOS)
     targets = targets or list(TARGETS)
-    traci_at = min(targets, key=lambda t: abs(t - traci_target))
     cfg = plan(quick, scenarios, targets)
     if memory_duration is not None:
         cfg["memory_duration_s"] = memory_duration
@@ -253,6 +270,8 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     started = time.time()
     n = 0
     for scen, target, scale in cfg["levels"]:
+        mine = [t for s_, t, _ in cfg["levels"] if s_ == scen]
+        traci_at = min(mine, key=lambda t: abs(t - traci_target))  # per scenario
         reachable = scale is not None
         k = scale if reachable else MAX_SCALE
         jobs = [("speed", "sumo", "libsumo", cfg["duration_s"], cfg["reps"]),

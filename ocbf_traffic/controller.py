@@ -39,6 +39,10 @@ from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.runner import Commands, StepInput
 from ocbf_traffic.traffic import PathTable
 
+#: Float step columns, in the order of the controller's column block.
+_FLOAT_COLUMNS = ("u_ref", "u", "v_ref", "x_ref", "clf_slack", "ocbf_rear_end_margin_m",
+                  "ocbf_lateral_margin_m", "speed_margin_mps")
+
 #: Bits of the ``active_constraints`` step column.
 ACTIVE_BITS = {"rear_end": 1, "lateral": 2, "speed_max": 4, "speed_min": 8, "comfort": 16,
                "u_min": 32, "u_max": 64, "lateral_feasibility": 128}
@@ -153,15 +157,11 @@ class OCBFController:
         take = [s.ids[i] for i in entered]
         release = [s.ids[i] for i in exited]
         n_all = len(s.ids)
-        extra = {
-            "u_ref": np.full(n_all, np.nan), "u": np.full(n_all, np.nan),
-            "v_ref": np.full(n_all, np.nan), "x_ref": np.full(n_all, np.nan),
-            "clf_slack": np.full(n_all, np.nan), "qp_status": np.full(n_all, -1, np.int8),
-            "active_constraints": np.zeros(n_all, np.int16),
-            "ocbf_rear_end_margin_m": np.full(n_all, np.nan),
-            "ocbf_lateral_margin_m": np.full(n_all, np.nan),
-            "speed_margin_mps": np.full(n_all, np.nan),
-        }
+        # The float step columns are rows of one block: one allocation and one scatter.
+        block = np.full((len(_FLOAT_COLUMNS), n_all), np.nan)
+        extra = dict(zip(_FLOAT_COLUMNS, block, strict=True))
+        extra["qp_status"] = np.full(n_all, -1, np.int8)
+        extra["active_constraints"] = np.zeros(n_all, np.int16)
         cav = rel.cavs
         n = len(cav)
         if n == 0:
@@ -176,13 +176,19 @@ class OCBFController:
                 u_ref[lost], v_ref[lost], x_ref[lost] = self.coord.reference(s.time, vi[lost])
         self.coordinator_ns += time.perf_counter_ns() - t0
         k = o.k
+        m_lat = tb.max_cps
+        c0 = 1 + 2 * m_lat  # first column after the lateral and feasibility rows
+        # QP rows, filled in place: rear-end | lateral slots | feasibility slots | speed max,
+        # speed min, comfort. Padding is (0, +inf).
+        A = np.zeros((n, c0 + 3))
+        B = np.full((n, c0 + 3), np.inf)
 
         # Rear-end row (with the leader, whoever it is, controlled or not).
         has_leader = rel.leader >= 0
         v_lead = np.where(has_leader, s.v[np.maximum(rel.leader, 0)], 0.0)
         re = rear_end_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, o.phi, self.delta, k)
-        re_a = np.where(has_leader, re.a, 0.0)
-        re_b = np.where(has_leader, re.b, np.inf)
+        A[:, 0] = np.where(has_leader, re.a, 0.0)
+        B[:, 0] = np.where(has_leader, re.b, np.inf)
 
         # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
         # the crossing order; placed in the CAV's CP slot.
@@ -192,9 +198,6 @@ class OCBFController:
         pos_of[cav] = np.arange(n)
         r_cav = pos_of[rows.veh]
         act = (r_cav >= 0) & (rows.d > 0) & (pred >= 0)
-        m_lat = tb.max_cps
-        lat_a, lat_b = np.zeros((n, m_lat)), np.full((n, m_lat), np.inf)
-        fea_a, fea_b = np.zeros((n, m_lat)), np.full((n, m_lat), np.inf)
         lat_h = np.full(n, np.inf)
         if act.any():
             ri, pj = np.flatnonzero(act), pred[act]
@@ -202,15 +205,16 @@ class OCBFController:
             args = (rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r])
             sig = self._relaxation(s, ri, pj, args)
             lr = lateral_row(*args, o.phi, self.delta, k, scale_delta=o.scale_delta, sigma=sig)
-            lat_a[r_cav[ri], rows.slot[ri]] = lr.a
-            lat_b[r_cav[ri], rows.slot[ri]] = lr.b
+            r_i, col = r_cav[ri], 1 + rows.slot[ri]
+            A[r_i, col] = lr.a
+            B[r_i, col] = lr.b
             # The margin reported is the plain b (no relaxation).
             np.minimum.at(lat_h, r_cav[ri], lr.h - sig * (1.0 - rows.L[ri] ** -1 * s.x[vi_r]))
             if o.feasibility_constraint:
                 fr = lateral_feasibility_row(*args, s.a[vj_r], o.phi, self.delta, k, o.k_feas,
                                              scale_delta=o.scale_delta, sigma=sig)
-                fea_a[r_cav[ri], rows.slot[ri]] = fr.a
-                fea_b[r_cav[ri], rows.slot[ri]] = fr.b
+                A[r_i, col + m_lat] = fr.a
+                B[r_i, col + m_lat] = fr.b
 
         # Speed rows: the current lane's limit, and the comfort row for the most binding
         # slower segment ahead (a curve), anticipated with the comfortable deceleration.
@@ -230,11 +234,8 @@ class OCBFController:
         cv = curve_speed_row(v, np.where(has_curve, seg_v[np.arange(n), j], v_lim),
                              np.where(has_curve, d_ahead[np.arange(n), j], 0.0),
                              o.comfort_decel, ks)
-        cv_a = np.where(has_curve, cv.a, 0.0)
-        cv_b = np.where(has_curve, cv.b, np.inf)
-
-        A = np.column_stack([re_a, lat_a, fea_a, vmax.a, vmin.a, cv_a])
-        B = np.column_stack([re_b, lat_b, fea_b, vmax.b, vmin.b, cv_b])
+        A[:, c0], A[:, c0 + 1], A[:, c0 + 2] = vmax.a, vmin.a, np.where(has_curve, cv.a, 0.0)
+        B[:, c0], B[:, c0 + 1], B[:, c0 + 2] = vmax.b, vmin.b, np.where(has_curve, cv.b, np.inf)
         clf = clf_row(v, v_ref, u_ref, o.epsilon)
         res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
                                veh_cfg.u_max)
@@ -247,13 +248,10 @@ class OCBFController:
         self.controlled_steps += n
         self.infeasible_steps += int(bad.sum())
         act_mask = res.active | res.unfixable
-        c0 = 1 + 2 * m_lat  # first column after the lateral and feasibility rows
-        bits = (act_mask[:, 0] * ACTIVE_BITS["rear_end"]
-                + act_mask[:, 1:1 + m_lat].any(axis=1) * ACTIVE_BITS["lateral"]
-                + act_mask[:, 1 + m_lat:c0].any(axis=1) * ACTIVE_BITS["lateral_feasibility"]
-                + act_mask[:, c0] * ACTIVE_BITS["speed_max"]
-                + act_mask[:, c0 + 1] * ACTIVE_BITS["speed_min"]
-                + act_mask[:, c0 + 2] * ACTIVE_BITS["comfort"]
+        # Bit of each row group set if any of its rows is active: one integer product with
+        # the (rows x groups) membership matrix instead of a reduction per group.
+        groups, weights = self._bit_groups(m_lat)
+        bits = (((act_mask @ groups) > 0) @ weights
                 + (u <= veh_cfg.u_min + 1e-9) * ACTIVE_BITS["u_min"]
                 + (u >= veh_cfg.u_max - 1e-9) * ACTIVE_BITS["u_max"])
         if bad.any():
@@ -266,15 +264,25 @@ class OCBFController:
             self.infeasible_by_constraint["speed_min"] += int(viol[:, c0 + 1].sum())
             self.infeasible_by_constraint["comfort"] += int(viol[:, c0 + 2].sum())
 
-        extra["u_ref"][cav], extra["u"][cav] = u_ref, u
-        extra["v_ref"][cav], extra["x_ref"][cav] = v_ref, x_ref
-        extra["clf_slack"][cav] = res.s
+        block[:, cav] = (u_ref, u, v_ref, x_ref, res.s, np.where(has_leader, re.h, np.nan),
+                         np.where(np.isfinite(lat_h), lat_h, np.nan), v_lim - v)
         extra["qp_status"][cav] = res.status
         extra["active_constraints"][cav] = bits
-        extra["ocbf_rear_end_margin_m"][cav] = np.where(has_leader, re.h, np.nan)
-        extra["ocbf_lateral_margin_m"][cav] = np.where(np.isfinite(lat_h), lat_h, np.nan)
-        extra["speed_margin_mps"][cav] = v_lim - v
         return Commands(take, release, cav, u, extra)
+
+    def _bit_groups(self, m_lat: int) -> tuple[np.ndarray, np.ndarray]:
+        """(rows x 6) int membership of the QP rows in the bit groups, and the groups' bits."""
+        if getattr(self, "_groups", None) is None or self._groups[0].shape[0] != 4 + 2 * m_lat:
+            c0 = 1 + 2 * m_lat
+            g = np.zeros((c0 + 3, 6), dtype=np.int64)
+            g[0, 0] = 1
+            g[1:1 + m_lat, 1] = 1
+            g[1 + m_lat:c0, 2] = 1
+            g[c0, 3] = g[c0 + 1, 4] = g[c0 + 2, 5] = 1
+            w = np.array([ACTIVE_BITS[k] for k in ("rear_end", "lateral", "lateral_feasibility",
+                                                   "speed_max", "speed_min", "comfort")])
+            self._groups = (g, w)
+        return self._groups
 
     def _relaxation(self, s: StepInput, ri: np.ndarray, pj: np.ndarray, args) -> np.ndarray:
         """Entry relaxation sigma of the active lateral rows (set when a pair forms)."""

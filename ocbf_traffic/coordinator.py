@@ -20,8 +20,8 @@ from ocbf_traffic.traffic import (
     CPRows,
     PathTable,
     conflict_predecessors,
-    cp_rows,
-    rear_end_leaders,
+    shared_cp_rows,
+    shared_leaders,
 )
 
 #: Crossing-order policy: (entry times of the rows' vehicles, CP distances L_ik of the rows,
@@ -118,8 +118,9 @@ class Coordinator:
             self.entry_L[vi] = self.ref_L[vi]
         self.status[veh[exited]] = 2
         cavs = np.flatnonzero(self.status[veh] == 1)
-        leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
-        rows = cp_rows(tb, path, x, np.flatnonzero(known))
+        # Computed for every vehicle and kept for the recorder (same step, same state).
+        leader, gap = shared_leaders(tb, path, lane, lane_pos, x, cavs, publish=True)
+        rows = shared_cp_rows(tb, path, x, np.flatnonzero(known))
         rv = veh[rows.veh]
         key = self.policy(self.entry_t[rv], rows.L, self.cp_is_merge[rows.cp], rv)
         pred = conflict_predecessors(rows, key)

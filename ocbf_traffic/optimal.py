@@ -83,7 +83,7 @@ class Trajectory:
 #: order, hence bit-identical results): a numpy call costs about 1 us whatever its size, so
 #: for the few vehicles that enter or re-plan in a step the scalar loop is several times
 #: faster (measured: 34 numpy calls per Newton iteration vs about 1 us per vehicle).
-SCALAR_MAX = 24
+SCALAR_MAX = 48
 
 
 def _solve_s(kappa: FloatArray) -> FloatArray:
@@ -110,22 +110,27 @@ def _solve_s_scalar(kappa: list[float], s: list[float]) -> list[float]:
     n = len(kappa)
     lo = [0.0] * n
     hi = [1.0] * n
+    idx = range(n)
     for _ in range(100):
         all_done = True
-        for i in range(n):
-            si, k = s[i], kappa[i]
+        for i in idx:
+            si = s[i]
+            k = kappa[i]
             s2 = si * si
             g = ((2.0 * k * s2 - 3.0) * si + 12.0) * si - 9.0
             dg = (8.0 * k * s2 - 6.0) * si + 12.0
             if g < 0:
                 lo[i] = si
-            if g > 0:
+            elif g > 0:
                 hi[i] = si
             s_new = si - g / dg
             if s_new <= lo[i] or s_new >= hi[i]:
                 s_new = 0.5 * (lo[i] + hi[i])
-            if not (abs(s_new - si) <= 1e-15 * max(si, 1e-300) or g == 0):
-                all_done = False
+            if all_done and g != 0:  # abs/max without builtin calls: same comparison
+                step = s_new - si
+                tol = 1e-15 * (si if si > 1e-300 else 1e-300)
+                if not (step <= tol and -step <= tol):  # NaN counts as not done, as before
+                    all_done = False
             s[i] = s_new
         if all_done:
             break

@@ -22,6 +22,7 @@ Infeasibility is never silent: ``status`` says which vehicles had no feasible ``
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -204,6 +205,9 @@ def solve_ocbf_batch(
     ``u_ref``, ``c_u``, ``c_b``: (n,); ``A``, ``B``: (n, m) CBF rows (``B = +inf`` pads);
     ``p_s``, ``u_min``, ``u_max``: scalars or (n,). ``method``: ``"exact"`` or ``"piqp"``.
     """
+    if method == "exact" and _is_hot_loop_call(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
+        return _solve_exact_lean(u_ref, A, B, c_u, c_b, float(p_s), float(u_min),
+                                 float(u_max))
     u_ref, A, B, c_u, c_b, p_s, u_min, u_max = _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)
     n = u_ref.shape[0]
     lo_r, hi_r, unfixable, ratio, upper, lower = _row_interval(A, B)
@@ -227,6 +231,71 @@ def solve_ocbf_batch(
         u = np.where(bad, _fallback(lo_r, hi_r, u_min, u_max, u_pref), u)
     s = np.maximum(0.0, c_u * u - c_b)
     # normalised violation (A u - B)/|A| is u - B/A for upper rows and B/A - u for lower ones
+    violation = np.maximum(u - hi_r, lo_r - u)
+    uc = u[:, None]
+    active = (upper & (ratio - uc <= ACTIVE_TOL)) | (lower & (uc - ratio <= ACTIVE_TOL))
+    return QPBatchResult(
+        u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation
+    )
+
+
+# --- exact path of the hot loop ---------------------------------------------------------
+
+
+def _is_hot_loop_call(u_ref, A, B, c_u, c_b, p_s, u_min, u_max) -> bool:
+    """The controller's call: float64 arrays of matching shapes and scalar parameters."""
+    f8 = np.float64
+    if not (isinstance(A, np.ndarray) and isinstance(B, np.ndarray) and A.ndim == 2
+            and A.dtype == f8 and B.dtype == f8 and A.shape == B.shape and A.shape[1] > 0):
+        return False
+    n = A.shape[0]
+    for z in (u_ref, c_u, c_b):
+        if not (isinstance(z, np.ndarray) and z.dtype == f8 and z.shape == (n,)):
+            return False
+    return all(isinstance(z, float | int) and not isinstance(z, bool)
+               for z in (p_s, u_min, u_max))
+
+
+def _solve_exact_lean(u_ref: FloatArray, A: FloatArray, B: FloatArray, c_u: FloatArray,
+                      c_b: FloatArray, p_s: float, u_min: float, u_max: float) -> QPBatchResult:
+    """``method="exact"`` with scalar ``p_s``, ``u_min``, ``u_max``: about half the numpy calls.
+
+    The same elementwise operations in the same order as the general path (a scalar
+    broadcasts to the value a full array would hold), so the results are bit-identical; the
+    input checks are folded into two reductions. With few vehicles per step the general
+    path's fixed cost (about 100 numpy calls) dominated the QP time.
+    """
+    # Input checks (the same errors as _prepare, cheaper: a sum is non-finite iff an entry is
+    # NaN/inf; B's minimum is NaN or -inf iff an entry is).
+    if not (math.isfinite(u_ref.sum() + c_u.sum() + c_b.sum() + A.sum())
+            and math.isfinite(p_s + u_min + u_max)):
+        _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)  # raises, naming the culprit
+    if not B.min() > -np.inf:
+        raise ValueError("B must not be NaN or -inf (use +inf for padding rows)")
+    if not p_s > 0:
+        raise ValueError(f"p_s must be > 0, got {p_s!r}")
+    if u_min > u_max:
+        raise ValueError(f"u_min > u_max for vehicle 0: {u_min} > {u_max}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = B / A
+    upper, lower = A > 0, A < 0
+    lo_r = np.max(np.where(lower, ratio, -np.inf), axis=1, initial=-np.inf)
+    hi_r = np.min(np.where(upper, ratio, np.inf), axis=1, initial=np.inf)
+    unfixable = (A == 0) & (B < -FEAS_TOL)
+    lo = np.maximum(lo_r, u_min)
+    hi = np.minimum(hi_r, u_max)
+    feasible = (lo <= hi + FEAS_TOL) & ~unfixable.any(axis=1)
+    mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to its midpoint
+    lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)
+    u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
+    u = np.minimum(np.maximum(u_pref, lo), hi)  # np.clip without its Python wrapper
+    status = (~feasible).astype(np.int64)  # SOLVED = 0, INFEASIBLE = 1
+    if not feasible.all():
+        bad = ~feasible
+        n = u_ref.shape[0]
+        u = np.where(bad, _fallback(lo_r, hi_r, np.full(n, u_min), np.full(n, u_max), u_pref),
+                     u)
+    s = np.maximum(0.0, c_u * u - c_b)
     violation = np.maximum(u - hi_r, lo_r - u)
     uc = u[:, None]
     active = (upper & (ratio - uc <= ACTIVE_TOL)) | (lower & (uc - ratio <= ACTIVE_TOL))

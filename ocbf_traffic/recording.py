@@ -23,10 +23,10 @@ from ocbf_traffic.config import Scenario
 from ocbf_traffic.traffic import (
     PathTable,
     conflict_predecessors,
-    cp_rows,
     lateral_margin,
-    rear_end_leaders,
     rear_end_margin,
+    shared_cp_rows,
+    shared_leaders,
 )
 
 #: Rows buffered before a row group is written (about 2 MB of columns).
@@ -200,9 +200,10 @@ class Recorder:
 
         # Margins for the vehicles in the CZ.
         cz = np.flatnonzero(in_cz)
-        leader, gap = rear_end_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
+        # Reuses the coordinator's relations of this step when it saw the same state.
+        leader, gap = shared_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
-        rows = cp_rows(tb, path, x, np.flatnonzero(known))
+        rows = shared_cp_rows(tb, path, x, np.flatnonzero(known))
         pred = conflict_predecessors(rows, rows.d)
         b_lat = lateral_margin(rows, pred, x, v, o.phi, o.delta, o.scale_delta)
         rveh = veh[rows.veh]

@@ -14,7 +14,7 @@ def test_bench_quick_writes_json_and_parquet(tmp_path):
     res = cli("bench", "--quick", "--scenarios", "merging", "--targets", "25", "--duration",
               "5", "--memory-duration", "20", "--out", str(out), timeout=900)
     assert res.returncode == 0, res.stderr
-    assert "| merging | 25 |" in res.stdout
+    assert "| merging | 25 | 11 |" in res.stdout
     data = json.loads((out / "bench.json").read_text())
     assert {"command", "quick", "machine", "versions", "settings", "table", "memory",
             "markdown"} <= set(data)

@@ -53,7 +53,7 @@ def _kappas(rng: np.random.Generator, n: int) -> np.ndarray:
     return k
 
 
-@pytest.mark.parametrize("n", [1, 2, 5, 13, 24])
+@pytest.mark.parametrize("n", [1, 2, 5, 13, 48])
 def test_scalar_newton_is_bit_identical(n: int):
     from ocbf_traffic import optimal
 
@@ -67,7 +67,7 @@ def test_scalar_newton_is_bit_identical(n: int):
         np.testing.assert_array_equal(got, want)
 
 
-@pytest.mark.parametrize("n", [1, 3, 24])
+@pytest.mark.parametrize("n", [1, 3, 48])
 def test_unconstrained_scalar_path_is_bit_identical(n: int, monkeypatch):
     from ocbf_traffic import optimal
 
@@ -82,3 +82,25 @@ def test_unconstrained_scalar_path_is_bit_identical(n: int, monkeypatch):
         slow = optimal.unconstrained(L[i], v0[i], 0.5)
         for f in ("a", "b", "tf", "v_final", "cost"):
             np.testing.assert_array_equal(getattr(fast[i], f), getattr(slow, f))
+
+
+@pytest.mark.parametrize("n", [1, 4, 30, 120])
+def test_lean_exact_qp_matches_the_general_path(n: int):
+    from ocbf_traffic import qp
+
+    rng = np.random.default_rng(n)
+    for _ in range(100):
+        m = int(rng.integers(1, 9))
+        A = rng.normal(0, 1, (n, m))
+        A[rng.random((n, m)) < 0.25] = 0.0  # padding and zero-coefficient rows
+        B = rng.normal(0, 3, (n, m))
+        B[(A == 0) & (rng.random((n, m)) < 0.7)] = np.inf
+        u_ref, c_u, c_b = rng.normal(0, 2, n), rng.normal(0, 2, n), rng.normal(0, 2, n)
+        lean = qp.solve_ocbf_batch(u_ref, A, B, c_u, c_b, 0.1, -3.0, 3.0)
+        general = qp.solve_ocbf_batch(u_ref, A, B, c_u, c_b, np.full(n, 0.1),
+                                      np.full(n, -3.0), np.full(n, 3.0))
+        assert lean.n_infeasible == general.n_infeasible
+        for f in ("u", "s", "status", "active", "unfixable", "violation"):
+            got, want = getattr(lean, f), getattr(general, f)
+            assert got.dtype == want.dtype, f
+            np.testing.assert_array_equal(got, want, err_msg=f)
