@@ -165,6 +165,7 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
     acc = [0] * len(TIMING_PHASES)
     fuel_ns = [0]
     vid_of = vid.__getitem__
+    insert_args: list[tuple] | None = None
     loop_start = ns()
     steps_done = 0
 
@@ -210,9 +211,12 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                         inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm,
                                         st.accel, st.departed, arrived)
                     for q in ready:
-                        r = demand.vehicles.iloc[q]
-                        sim.add(r.veh_id, r.path, VTYPE, int(r.depart_lane), r.depart_pos_m,
-                                r.depart_speed_mps)
+                        if insert_args is None:  # built once: a pandas row lookup is ~50 us
+                            insert_args = list(demand.vehicles[
+                                ["veh_id", "path", "depart_lane", "depart_pos_m",
+                                 "depart_speed_mps"]].itertuples(index=False, name=None))
+                        vid_q, path_q, lane_q, pos_q, speed_q = insert_args[q]
+                        sim.add(vid_q, path_q, VTYPE, int(lane_q), pos_q, speed_q)
                     t4 = ns()
                     c0 = controller.coordinator_ns
                     cmd = controller.step(inp)
