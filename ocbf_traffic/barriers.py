@@ -41,6 +41,7 @@ __all__ = [
     "lateral_row",
     "rear_end_row",
     "speed_max_row",
+    "stopping_row",
     "speed_min_row",
 ]
 
@@ -187,6 +188,29 @@ def rear_end_row(
     v = _arr(v)
     b_re = _arr(gap) - phi * v - delta
     return Row(a=np.full_like(b_re, phi), b=_arr(v_leader) - v + _arr(k) * b_re, h=b_re)
+
+
+def stopping_row(
+    gap: ArrayLike, v: ArrayLike, v_leader: ArrayLike, a_leader: ArrayLike, u_brake: float,
+    delta: float, phi_s: float, k: ArrayLike
+) -> Row:
+    """Rear-end safety that stays feasible under bounded braking (the rear-end constraint's
+    feasibility constraint, in the spirit of the book's Sect. 4.2).
+
+    ``b = gap - delta - phi_s v - (v^2 - v_l^2) / (2 |u_brake|) >= 0``: if the leader brakes
+    as hard as it can, the follower braking as hard after ``phi_s`` still stops behind it.
+    With the plain rear-end CBF alone a leader braking at ``u_min`` can leave the follower
+    no admissible control (measured: merging at 1500 veh/h). ``b' = v_l - v - phi_s u -
+    (v u - v_l a_l)/|u_brake|``, so the row is
+    ``(phi_s + v/|u_brake|) u <= v_l - v + v_l a_l / |u_brake| + k b``; at ``u = u_brake``
+    and ``a_l >= u_brake`` it holds whenever ``b >= -phi_s |u_brake| / k``, so the set is
+    compatible with the control bounds.
+    """
+    v, v_l = _arr(v), _arr(v_leader)
+    ub = abs(float(u_brake))
+    h = _arr(gap) - delta - phi_s * v - (v**2 - v_l**2) / (2.0 * ub)
+    a = phi_s + v / ub + 0.0 * h
+    return Row(a=a, b=v_l - v + v_l * _arr(a_leader) / ub + _arr(k) * h, h=h)
 
 
 def lateral_row(

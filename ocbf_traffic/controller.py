@@ -30,6 +30,7 @@ from ocbf_traffic.barriers import (
     rear_end_row,
     speed_max_row,
     speed_min_row,
+    stopping_row,
 )
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
@@ -45,7 +46,7 @@ _FLOAT_COLUMNS = ("u_ref", "u", "v_ref", "x_ref", "clf_slack", "ocbf_rear_end_ma
 
 #: Bits of the ``active_constraints`` step column.
 ACTIVE_BITS = {"rear_end": 1, "lateral": 2, "speed_max": 4, "speed_min": 8, "comfort": 16,
-               "u_min": 32, "u_max": 64, "lateral_feasibility": 128}
+               "u_min": 32, "u_max": 64, "lateral_feasibility": 128, "stopping": 256}
 
 
 class OCBFController:
@@ -180,8 +181,8 @@ class OCBFController:
         c0 = 1 + 2 * m_lat  # first column after the lateral and feasibility rows
         # QP rows, filled in place: rear-end | lateral slots | feasibility slots | speed max,
         # speed min, comfort. Padding is (0, +inf).
-        A = np.zeros((n, c0 + 3))
-        B = np.full((n, c0 + 3), np.inf)
+        A = np.zeros((n, c0 + 4))
+        B = np.full((n, c0 + 4), np.inf)
 
         # Rear-end row (with the leader, whoever it is, controlled or not).
         has_leader = rel.leader >= 0
@@ -189,6 +190,12 @@ class OCBFController:
         re = rear_end_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, o.phi, self.delta, k)
         A[:, 0] = np.where(has_leader, re.a, 0.0)
         B[:, 0] = np.where(has_leader, re.b, np.inf)
+        # ... and its stopping-distance counterpart, which stays feasible if the leader brakes.
+        a_lead = np.where(has_leader, s.a[np.maximum(rel.leader, 0)], 0.0)
+        sr = stopping_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, a_lead,
+                          veh_cfg.u_min, self.delta, self.sc.dt, k)
+        A[:, c0 + 3] = np.where(has_leader, sr.a, 0.0)
+        B[:, c0 + 3] = np.where(has_leader, sr.b, np.inf)
 
         # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
         # the crossing order; placed in the CAV's CP slot.
@@ -263,6 +270,7 @@ class OCBFController:
             self.infeasible_by_constraint["speed_max"] += int(viol[:, c0].sum())
             self.infeasible_by_constraint["speed_min"] += int(viol[:, c0 + 1].sum())
             self.infeasible_by_constraint["comfort"] += int(viol[:, c0 + 2].sum())
+            self.infeasible_by_constraint["stopping"] += int(viol[:, c0 + 3].sum())
 
         block[:, cav] = (u_ref, u, v_ref, x_ref, res.s, np.where(has_leader, re.h, np.nan),
                          np.where(np.isfinite(lat_h), lat_h, np.nan), v_lim - v)
@@ -271,16 +279,17 @@ class OCBFController:
         return Commands(take, release, cav, u, extra)
 
     def _bit_groups(self, m_lat: int) -> tuple[np.ndarray, np.ndarray]:
-        """(rows x 6) int membership of the QP rows in the bit groups, and the groups' bits."""
-        if getattr(self, "_groups", None) is None or self._groups[0].shape[0] != 4 + 2 * m_lat:
+        """(rows x 7) int membership of the QP rows in the bit groups, and the groups' bits."""
+        if getattr(self, "_groups", None) is None or self._groups[0].shape[0] != 5 + 2 * m_lat:
             c0 = 1 + 2 * m_lat
-            g = np.zeros((c0 + 3, 6), dtype=np.int64)
+            g = np.zeros((c0 + 4, 7), dtype=np.int64)
             g[0, 0] = 1
             g[1:1 + m_lat, 1] = 1
             g[1 + m_lat:c0, 2] = 1
-            g[c0, 3] = g[c0 + 1, 4] = g[c0 + 2, 5] = 1
+            g[c0, 3] = g[c0 + 1, 4] = g[c0 + 2, 5] = g[c0 + 3, 6] = 1
             w = np.array([ACTIVE_BITS[k] for k in ("rear_end", "lateral", "lateral_feasibility",
-                                                   "speed_max", "speed_min", "comfort")])
+                                                   "speed_max", "speed_min", "comfort",
+                                                   "stopping")])
             self._groups = (g, w)
         return self._groups
 
