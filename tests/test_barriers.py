@@ -216,3 +216,42 @@ def test_example_2_2_rear_end() -> None:
     row = rear_end_row(z, v, vp, 1.8, 10.0, 1.0)
     u = -0.7
     assert float(row.b - row.a * u) == pytest.approx(vp - v - 1.8 * u + (z - 1.8 * v - 10.0))
+
+
+def test_lateral_feasibility_and_stopping_rows_by_finite_differences() -> None:
+    """Each row is h' + k h >= 0 of its own h, checked along the double-integrator flow."""
+    from ocbf_traffic.barriers import lateral_feasibility_row, lateral_row, stopping_row
+
+    rng = np.random.default_rng(3)
+    phi, delta, k, k_f, L, dt = 1.8, 7.5, 1.0, 0.7, 400.0, 1e-6
+    for _ in range(20):
+        x_i, v_i, u_i = rng.uniform(1, 300), rng.uniform(2, 20), rng.uniform(-3, 3)
+        x_j, v_j, a_j = rng.uniform(1, 300), rng.uniform(2, 20), rng.uniform(-3, 3)
+        sigma = rng.uniform(0, 10)
+
+        def psi(xi, vi, xj, vj, sigma=sigma):
+            return lateral_feasibility_row(L - xi, L - xj, xi, L, vi, vj, a_j, phi, delta, k,
+                                           k_f, sigma=sigma).h
+
+        h0 = psi(x_i, v_i, x_j, v_j)
+        h1 = psi(x_i + v_i * dt, v_i + u_i * dt, x_j + v_j * dt, v_j + a_j * dt)
+        row = lateral_feasibility_row(L - x_i, L - x_j, x_i, L, v_i, v_j, a_j, phi, delta, k,
+                                      k_f, sigma=sigma)
+        # row: a u <= b  <=>  h' + k_f h >= 0, with h' = (b - k_f h) - a u
+        assert (h1 - h0) / dt == pytest.approx(row.b - k_f * row.h - row.a * u_i, rel=1e-4,
+                                               abs=1e-4)
+        # psi >= 0 makes the weak-authority lateral row satisfiable by every u <= 0.
+        lat = lateral_row(L - x_i, L - x_j, x_i, L, v_i, v_j, phi, delta, k, sigma=sigma)
+        assert lat.b == pytest.approx(row.h)
+
+        gap = rng.uniform(5, 80)
+        s0 = stopping_row(gap, v_i, v_j, a_j, -3.0, delta, 0.1, k)
+        s1 = stopping_row(gap + (v_j - v_i) * dt, v_i + u_i * dt, v_j + a_j * dt, a_j, -3.0,
+                          delta, 0.1, k)
+        assert (s1.h - s0.h) / dt == pytest.approx(s0.b - k * s0.h - s0.a * u_i, rel=1e-4,
+                                                   abs=1e-4)
+        # Compatible with the bounds: on its safe set, full braking satisfies it whatever
+        # the leader does within the same bounds.
+        if s0.h >= 0:
+            worst = stopping_row(gap, v_i, v_j, -3.0, -3.0, delta, 0.1, k)
+            assert worst.a * -3.0 <= worst.b + 1e-9
