@@ -209,7 +209,7 @@ def stopping_row(
     v, v_l = _arr(v), _arr(v_leader)
     ub = abs(float(u_brake))
     h = _arr(gap) - delta - phi_s * v - (v**2 - v_l**2) / (2.0 * ub)
-    a = phi_s + v / ub + 0.0 * h
+    a = phi_s + v / ub  # (gap = inf without a leader: no 0 * inf here)
     return Row(a=a, b=v_l - v + v_l * _arr(a_leader) / ub + _arr(k) * h, h=h)
 
 

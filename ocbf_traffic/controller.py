@@ -69,8 +69,8 @@ class OCBFController:
         self.infeasible = np.zeros(len(demand), dtype=np.int64)
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).
-        self.delta = (sc.ocbf.delta + sc.ocbf.sampling_margin_m
-                      + robust_margin(sc.noise, sc.ocbf.phi, sc.dt))
+        self.robust_margin = robust_margin(sc.noise, sc.ocbf.phi, sc.dt)
+        self.delta = sc.ocbf.delta + sc.ocbf.sampling_margin_m + self.robust_margin
         self.infeasible_x: list[np.ndarray] = []  # where infeasible QPs happened
         self.veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
         self.entry_lane = [geom.paths[p].entry_lane for p in demand["path"]]
@@ -342,7 +342,7 @@ class OCBFController:
         o = self.sc.ocbf
         out.update(infeasible_x_min_m=float(q[0]), infeasible_x_median_m=float(q[1]),
                    infeasible_x_max_m=float(q[2]),
-                   robust_margin_m=self.delta - o.delta - o.sampling_margin_m,
+                   robust_margin_m=self.robust_margin, sampling_margin_m=o.sampling_margin_m,
                    infeasible_vehicles=int(np.count_nonzero(self.infeasible)))
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val

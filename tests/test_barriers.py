@@ -229,7 +229,7 @@ def test_lateral_feasibility_and_stopping_rows_by_finite_differences() -> None:
         x_j, v_j, a_j = rng.uniform(1, 300), rng.uniform(2, 20), rng.uniform(-3, 3)
         sigma = rng.uniform(0, 10)
 
-        def psi(xi, vi, xj, vj, sigma=sigma):
+        def psi(xi, vi, xj, vj, sigma=sigma, a_j=a_j):
             return lateral_feasibility_row(L - xi, L - xj, xi, L, vi, vj, a_j, phi, delta, k,
                                            k_f, sigma=sigma).h
 
