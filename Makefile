@@ -19,6 +19,9 @@ test: $(STAMP)
 	$(BIN)/ruff check ocbf_traffic tests
 	$(BIN)/pytest -q
 
+bench: $(STAMP)
+	$(BIN)/ocbf-traffic bench
+
 lint: $(STAMP)
 	$(BIN)/ruff check ocbf_traffic tests
 
