@@ -126,7 +126,8 @@ class OCBFController:
             p = self.veh_path[q]
             lane = self.entry_lane[q]
             if lane in blocked:
-                (hold.append(pos_of[q]) if q in pos_of else None)
+                if q in pos_of:
+                    hold.append(pos_of[q])
                 continue
             on_p = tb.offsets[p, s.lane] + (s.x - tb.offsets[s.path, s.lane])
             ahead = (tb.join[p, s.path, s.lane] <= 0) & (on_p > 1e-3) & np.isfinite(on_p)
