@@ -35,6 +35,7 @@ from ocbf_traffic.barriers import (
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
 from ocbf_traffic.geometry import Geometry
+from ocbf_traffic.kernel import ROW_PARAMS, ocbf_rows, warm_up
 from ocbf_traffic.noise import robust_margin
 from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.runner import Commands, StepInput
@@ -101,6 +102,14 @@ class OCBFController:
             for j, (a, b, v) in enumerate(p):
                 self.seg_start[i, j], self.seg_end[i, j] = a, b
                 self.seg_v[i, j] = min(v, veh.v_max) if v < design - 1e-6 else veh.v_max
+        o = sc.ocbf
+        params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
+                  "k_feas": o.k_feas, "scale_delta": o.scale_delta,
+                  "feasibility": o.feasibility_constraint, "u_brake": veh.u_min,
+                  "phi_s": sc.dt, "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
+                  "v_min": veh.v_min, "m_lat": table.max_cps}
+        self.row_params = np.array([float(params[k]) for k in ROW_PARAMS])
+        warm_up()  # before the timed loop
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -177,73 +186,9 @@ class OCBFController:
                 self.coord.replan(s.time, vi[lost], x[lost], v[lost], tb.exit_m[path[lost]])
                 u_ref[lost], v_ref[lost], x_ref[lost] = self.coord.reference(s.time, vi[lost])
         self.coordinator_ns += time.perf_counter_ns() - t0
-        k = o.k
         m_lat = tb.max_cps
         c0 = 1 + 2 * m_lat  # first column after the lateral and feasibility rows
-        # QP rows, filled in place: rear-end | lateral slots | feasibility slots | speed max,
-        # speed min, comfort. Padding is (0, +inf).
-        A = np.zeros((n, c0 + 4))
-        B = np.full((n, c0 + 4), np.inf)
-
-        # Rear-end row (with the leader, whoever it is, controlled or not).
-        has_leader = rel.leader >= 0
-        v_lead = np.where(has_leader, s.v[np.maximum(rel.leader, 0)], 0.0)
-        re = rear_end_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, o.phi, self.delta, k)
-        A[:, 0] = np.where(has_leader, re.a, 0.0)
-        B[:, 0] = np.where(has_leader, re.b, np.inf)
-        # ... and its stopping-distance counterpart, which stays feasible if the leader brakes.
-        a_lead = np.where(has_leader, s.a[np.maximum(rel.leader, 0)], 0.0)
-        sr = stopping_row(np.where(has_leader, rel.gap, np.inf), v, v_lead, a_lead,
-                          veh_cfg.u_min, self.delta, self.sc.dt, k)
-        A[:, c0 + 3] = np.where(has_leader, sr.a, 0.0)
-        B[:, c0 + 3] = np.where(has_leader, sr.b, np.inf)
-
-        # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
-        # the crossing order; placed in the CAV's CP slot.
-        rows, pred = rel.rows, rel.pred
-        self.coord_rows = rows
-        pos_of = np.full(n_all, -1, dtype=np.int64)
-        pos_of[cav] = np.arange(n)
-        r_cav = pos_of[rows.veh]
-        act = (r_cav >= 0) & (rows.d > 0) & (pred >= 0)
-        lat_h = np.full(n, np.inf)
-        if act.any():
-            ri, pj = np.flatnonzero(act), pred[act]
-            vi_r, vj_r = rows.veh[ri], rows.veh[pj]
-            args = (rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r])
-            sig = self._relaxation(s, ri, pj, args)
-            lr = lateral_row(*args, o.phi, self.delta, k, scale_delta=o.scale_delta, sigma=sig)
-            r_i, col = r_cav[ri], 1 + rows.slot[ri]
-            A[r_i, col] = lr.a
-            B[r_i, col] = lr.b
-            # The margin reported is the plain b (no relaxation).
-            np.minimum.at(lat_h, r_cav[ri], lr.h - sig * (1.0 - rows.L[ri] ** -1 * s.x[vi_r]))
-            if o.feasibility_constraint:
-                fr = lateral_feasibility_row(*args, s.a[vj_r], o.phi, self.delta, k, o.k_feas,
-                                             scale_delta=o.scale_delta, sigma=sig)
-                A[r_i, col + m_lat] = fr.a
-                B[r_i, col + m_lat] = fr.b
-
-        # Speed rows: the current lane's limit, and the comfort row for the most binding
-        # slower segment ahead (a curve), anticipated with the comfortable deceleration.
-        seg_s, seg_e, seg_v = self.seg_start[path], self.seg_end[path], self.seg_v[path]
-        here = (seg_s <= x[:, None] + 1e-9) & (x[:, None] < seg_e)
-        v_lim = np.where(here, seg_v, np.inf).min(axis=1)
-        v_lim = np.where(np.isfinite(v_lim), v_lim, veh_cfg.v_max)
-        ks = o.k_speed
-        vmax = speed_max_row(v, v_lim, ks)
-        vmin = speed_min_row(v, veh_cfg.v_min, ks)
-        ahead = (seg_s > x[:, None]) & (seg_v < v_lim[:, None])
-        d_ahead = np.where(ahead, seg_s - x[:, None], np.inf)
-        h_ahead = np.where(ahead, seg_v**2 - v[:, None] ** 2 + 2 * o.comfort_decel * d_ahead,
-                           np.inf)
-        j = np.argmin(h_ahead, axis=1)
-        has_curve = np.isfinite(h_ahead[np.arange(n), j])
-        cv = curve_speed_row(v, np.where(has_curve, seg_v[np.arange(n), j], v_lim),
-                             np.where(has_curve, d_ahead[np.arange(n), j], 0.0),
-                             o.comfort_decel, ks)
-        A[:, c0], A[:, c0 + 1], A[:, c0 + 2] = vmax.a, vmin.a, np.where(has_curve, cv.a, 0.0)
-        B[:, c0], B[:, c0 + 1], B[:, c0 + 2] = vmax.b, vmin.b, np.where(has_curve, cv.b, np.inf)
+        A, B, re_h, lat_h, v_lim = self._rows(s, rel, vi, x, v, path)
         clf = clf_row(v, v_ref, u_ref, o.epsilon)
         res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
                                veh_cfg.u_max)
@@ -273,11 +218,97 @@ class OCBFController:
             self.infeasible_by_constraint["comfort"] += int(viol[:, c0 + 2].sum())
             self.infeasible_by_constraint["stopping"] += int(viol[:, c0 + 3].sum())
 
-        block[:, cav] = (u_ref, u, v_ref, x_ref, res.s, np.where(has_leader, re.h, np.nan),
+        block[:, cav] = (u_ref, u, v_ref, x_ref, res.s, re_h,
                          np.where(np.isfinite(lat_h), lat_h, np.nan), v_lim - v)
         extra["qp_status"][cav] = res.status
         extra["active_constraints"][cav] = bits
         return Commands(take, release, cav, u, extra)
+
+    #: Build the QP rows with the compiled kernel (False: the numpy formulation of
+    #: :mod:`ocbf_traffic.barriers`, bit-identical; kept as the reference the tests compare).
+    compiled_rows = True
+
+    def _rows(self, s: StepInput, rel, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
+              path: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The CAVs' CBF rows ``(A, B)`` (columns: rear-end | lateral slots | feasibility
+        slots | speed max, speed min, comfort, stopping; padding ``(0, +inf)``) and the
+        margins ``(re_h, lat_h, v_lim)`` the step columns report."""
+        n_all, n = len(s.ids), len(rel.cavs)
+        has_leader = rel.leader >= 0
+        lead = np.maximum(rel.leader, 0)
+        # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
+        # the crossing order; placed in the CAV's CP slot.
+        rows, pred = rel.rows, rel.pred
+        self.coord_rows = rows
+        pos_of = np.full(n_all, -1, dtype=np.int64)
+        pos_of[rel.cavs] = np.arange(n)
+        r_cav = pos_of[rows.veh]
+        ri = np.flatnonzero((r_cav >= 0) & (rows.d > 0) & (pred >= 0))
+        pj = pred[ri]
+        sig = self._relaxation(s, ri, pj) if len(ri) else np.zeros(0)
+        if not self.compiled_rows:
+            return self._rows_numpy(s, rel, x, v, path, has_leader, lead, r_cav[ri],
+                                    rows.slot[ri], _lateral_args(s, rows, ri, pj),
+                                    s.a[rows.veh[pj]], sig)
+        return ocbf_rows(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
+                         rows.slot, rows.d, rows.L, ri, pj, sig, self.seg_start, self.seg_end,
+                         self.seg_v, self.row_params)
+
+    def _rows_numpy(self, s: StepInput, rel, x, v, path, has_leader, lead, r_i, slot, args,
+                    a_j, sig) -> tuple[np.ndarray, ...]:
+        """:meth:`_rows` in numpy, row by row as :mod:`ocbf_traffic.barriers` writes them."""
+        o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
+        n = len(rel.cavs)
+        k = o.k
+        m_lat = tb.max_cps
+        c0 = 1 + 2 * m_lat
+        A = np.zeros((n, c0 + 4))
+        B = np.full((n, c0 + 4), np.inf)
+        # Rear-end row (with the leader, whoever it is, controlled or not).
+        v_lead = np.where(has_leader, s.v[lead], 0.0)
+        gap = np.where(has_leader, rel.gap, np.inf)
+        re = rear_end_row(gap, v, v_lead, o.phi, self.delta, k)
+        A[:, 0] = np.where(has_leader, re.a, 0.0)
+        B[:, 0] = np.where(has_leader, re.b, np.inf)
+        # ... and its stopping-distance counterpart, which stays feasible if the leader brakes.
+        a_lead = np.where(has_leader, s.a[lead], 0.0)
+        sr = stopping_row(gap, v, v_lead, a_lead, veh_cfg.u_min, self.delta, self.sc.dt, k)
+        A[:, c0 + 3] = np.where(has_leader, sr.a, 0.0)
+        B[:, c0 + 3] = np.where(has_leader, sr.b, np.inf)
+        lat_h = np.full(n, np.inf)
+        if len(r_i):
+            lr = lateral_row(*args, o.phi, self.delta, k, scale_delta=o.scale_delta, sigma=sig)
+            col = 1 + slot
+            A[r_i, col] = lr.a
+            B[r_i, col] = lr.b
+            # The margin reported is the plain b (no relaxation).
+            np.minimum.at(lat_h, r_i, lr.h - sig * (1.0 - args[3] ** -1 * args[2]))
+            if o.feasibility_constraint:
+                fr = lateral_feasibility_row(*args, a_j, o.phi, self.delta, k, o.k_feas,
+                                             scale_delta=o.scale_delta, sigma=sig)
+                A[r_i, col + m_lat] = fr.a
+                B[r_i, col + m_lat] = fr.b
+        # Speed rows: the current lane's limit, and the comfort row for the most binding
+        # slower segment ahead (a curve), anticipated with the comfortable deceleration.
+        seg_s, seg_e, seg_v = self.seg_start[path], self.seg_end[path], self.seg_v[path]
+        here = (seg_s <= x[:, None] + 1e-9) & (x[:, None] < seg_e)
+        v_lim = np.where(here, seg_v, np.inf).min(axis=1)
+        v_lim = np.where(np.isfinite(v_lim), v_lim, veh_cfg.v_max)
+        ks = o.k_speed
+        vmax = speed_max_row(v, v_lim, ks)
+        vmin = speed_min_row(v, veh_cfg.v_min, ks)
+        ahead = (seg_s > x[:, None]) & (seg_v < v_lim[:, None])
+        d_ahead = np.where(ahead, seg_s - x[:, None], np.inf)
+        h_ahead = np.where(ahead, seg_v**2 - v[:, None] ** 2 + 2 * o.comfort_decel * d_ahead,
+                           np.inf)
+        j = np.argmin(h_ahead, axis=1)
+        has_curve = np.isfinite(h_ahead[np.arange(n), j])
+        cv = curve_speed_row(v, np.where(has_curve, seg_v[np.arange(n), j], v_lim),
+                             np.where(has_curve, d_ahead[np.arange(n), j], 0.0),
+                             o.comfort_decel, ks)
+        A[:, c0], A[:, c0 + 1], A[:, c0 + 2] = vmax.a, vmin.a, np.where(has_curve, cv.a, 0.0)
+        B[:, c0], B[:, c0 + 1], B[:, c0 + 2] = vmax.b, vmin.b, np.where(has_curve, cv.b, np.inf)
+        return A, B, np.where(has_leader, re.h, np.nan), lat_h, v_lim
 
     def _bit_groups(self, m_lat: int) -> tuple[np.ndarray, np.ndarray]:
         """(rows x 7) int membership of the QP rows in the bit groups, and the groups' bits."""
@@ -294,7 +325,7 @@ class OCBFController:
             self._groups = (g, w)
         return self._groups
 
-    def _relaxation(self, s: StepInput, ri: np.ndarray, pj: np.ndarray, args) -> np.ndarray:
+    def _relaxation(self, s: StepInput, ri: np.ndarray, pj: np.ndarray) -> np.ndarray:
         """Entry relaxation sigma of the active lateral rows (set when a pair forms)."""
         o = self.sc.ocbf
         rows = self.coord_rows
@@ -305,7 +336,7 @@ class OCBFController:
             return np.zeros(len(ri))
         new = self.sigma_pred[vi, slot] != pred_id
         if new.any():
-            sub = tuple(a[new] for a in args)
+            sub = _lateral_args(s, rows, ri[new], pj[new])
             sig = lateral_entry_relaxation(*sub, s.a[rows.veh[pj[new]]], o.phi, self.delta, o.k,
                                            o.k_feas, o.entry_brake, o.scale_delta)
             self.sigma[vi[new], slot[new]] = sig
@@ -348,3 +379,9 @@ class OCBFController:
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val
         return out
+
+
+def _lateral_args(s: StepInput, rows, ri: np.ndarray, pj: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(d_i, d_j, x_i, L_ik, v_i, v_j)`` of lateral rows ``ri`` against predecessors ``pj``."""
+    vi_r, vj_r = rows.veh[ri], rows.veh[pj]
+    return rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r]

@@ -104,56 +104,67 @@ def _solve_s(kappa: FloatArray) -> FloatArray:
 def _solve_s_scalar(kappa: list[float], s: list[float]) -> list[float]:
     """:func:`_solve_s_numpy` element by element in Python floats (bit-identical).
 
-    Every element takes the same number of iterations as in the vectorised loop (the loop
-    stops when all are done), so the results match to the last bit, not just to tolerance.
+    Each element stops at its own convergence, as in the vectorised loop, so both give the
+    same bits.
     """
-    n = len(kappa)
-    lo = [0.0] * n
-    hi = [1.0] * n
-    idx = range(n)
-    for _ in range(100):
-        all_done = True
-        for i in idx:
-            si = s[i]
-            k = kappa[i]
+    out = []
+    for k, si in zip(kappa, s, strict=True):
+        lo, hi = 0.0, 1.0
+        for _ in range(_MAX_ITER):
             s2 = si * si
             g = ((2.0 * k * s2 - 3.0) * si + 12.0) * si - 9.0
+            if g == 0:
+                break
             dg = (8.0 * k * s2 - 6.0) * si + 12.0
+            step = g / dg
+            if step <= _TOL * si and -step <= _TOL * si:  # converged: the last Newton step
+                si = si - step
+                break
             if g < 0:
-                lo[i] = si
-            elif g > 0:
-                hi[i] = si
-            s_new = si - g / dg
-            if s_new <= lo[i] or s_new >= hi[i]:
-                s_new = 0.5 * (lo[i] + hi[i])
-            if all_done and g != 0:  # abs/max without builtin calls: same comparison
-                step = s_new - si
-                tol = 1e-15 * (si if si > 1e-300 else 1e-300)
-                if not (step <= tol and -step <= tol):  # NaN counts as not done, as before
-                    all_done = False
-            s[i] = s_new
-        if all_done:
-            break
-    return s
+                lo = si
+            else:
+                hi = si
+            s_new = si - step
+            si = 0.5 * (lo + hi) if (s_new <= lo or s_new >= hi) else s_new
+        out.append(si)
+    return out
+
+
+#: Newton iterations cap and relative step tolerance of the root finder. Each element stops
+#: when its Newton step is below the tolerance (about 5-8 iterations); the step is taken
+#: before the bracket test, so round-off at the root never throws it back to a bisection.
+_MAX_ITER = 100
+_TOL = 1e-15
 
 
 def _solve_s_numpy(kappa: FloatArray, s: FloatArray) -> FloatArray:
     """The vectorised safeguarded Newton iteration of :func:`_solve_s` from start ``s``."""
+    shape = np.shape(kappa)
+    kappa = np.ravel(kappa)
+    s = np.array(s, dtype=float).ravel()
     lo = np.zeros_like(kappa)
     hi = np.ones_like(kappa)
-    for _ in range(100):
-        g = ((2.0 * kappa * s**2 - 3.0) * s + 12.0) * s - 9.0
-        dg = (8.0 * kappa * s**2 - 6.0) * s + 12.0
-        lo = np.where(g < 0, s, lo)
-        hi = np.where(g > 0, s, hi)
-        s_new = s - g / dg
-        outside = (s_new <= lo) | (s_new >= hi)
-        s_new = np.where(outside, 0.5 * (lo + hi), s_new)
-        done = np.abs(s_new - s) <= 1e-15 * np.maximum(s, 1e-300)
-        s = s_new
-        if np.all(done | (g == 0)):
+    live = np.arange(kappa.shape[0])  # elements still iterating
+    for _ in range(_MAX_ITER):
+        if live.size == 0:
             break
-    return s
+        si, k = s[live], kappa[live]
+        s2 = si * si
+        g = ((2.0 * k * s2 - 3.0) * si + 12.0) * si - 9.0
+        dg = (8.0 * k * s2 - 6.0) * si + 12.0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            step = g / dg
+        done = (g == 0) | ((step <= _TOL * si) & (-step <= _TOL * si))
+        conv = done & (g != 0)
+        s[live[conv]] = si[conv] - step[conv]
+        go = ~done
+        live, si, g, step = live[go], si[go], g[go], step[go]
+        lo[live] = np.where(g < 0, si, lo[live])
+        hi[live] = np.where(g < 0, hi[live], si)
+        s_new = si - step
+        out = (s_new <= lo[live]) | (s_new >= hi[live])
+        s[live] = np.where(out, 0.5 * (lo[live] + hi[live]), s_new)
+    return s.reshape(shape)
 
 
 def unconstrained(L: ArrayLike, v0: ArrayLike, beta: ArrayLike) -> Trajectory:

@@ -258,47 +258,23 @@ def _is_hot_loop_call(u_ref, A, B, c_u, c_b, p_s, u_min, u_max) -> bool:
 
 def _solve_exact_lean(u_ref: FloatArray, A: FloatArray, B: FloatArray, c_u: FloatArray,
                       c_b: FloatArray, p_s: float, u_min: float, u_max: float) -> QPBatchResult:
-    """``method="exact"`` with scalar ``p_s``, ``u_min``, ``u_max``: about half the numpy calls.
+    """``method="exact"`` with scalar ``p_s``, ``u_min``, ``u_max``: one compiled loop.
 
-    The same elementwise operations in the same order as the general path (a scalar
-    broadcasts to the value a full array would hold), so the results are bit-identical; the
-    input checks are folded into two reductions. With few vehicles per step the general
-    path's fixed cost (about 100 numpy calls) dominated the QP time.
+    The same elementwise operations in the same order as the general path, so the results
+    are bit-identical (:func:`ocbf_traffic.kernel.exact_qp`); the general path's fixed cost
+    (about 100 numpy calls) dominated the QP time of the hot loop.
     """
-    # Input checks (the same errors as _prepare, cheaper: a sum is non-finite iff an entry is
-    # NaN/inf; B's minimum is NaN or -inf iff an entry is).
-    if not (math.isfinite(u_ref.sum() + c_u.sum() + c_b.sum() + A.sum())
-            and math.isfinite(p_s + u_min + u_max)):
-        _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)  # raises, naming the culprit
-    if not B.min() > -np.inf:
-        raise ValueError("B must not be NaN or -inf (use +inf for padding rows)")
+    from ocbf_traffic.kernel import exact_qp
+
     if not p_s > 0:
         raise ValueError(f"p_s must be > 0, got {p_s!r}")
     if u_min > u_max:
         raise ValueError(f"u_min > u_max for vehicle 0: {u_min} > {u_max}")
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = B / A
-    upper, lower = A > 0, A < 0
-    lo_r = np.max(np.where(lower, ratio, -np.inf), axis=1, initial=-np.inf)
-    hi_r = np.min(np.where(upper, ratio, np.inf), axis=1, initial=np.inf)
-    unfixable = (A == 0) & (B < -FEAS_TOL)
-    lo = np.maximum(lo_r, u_min)
-    hi = np.minimum(hi_r, u_max)
-    feasible = (lo <= hi + FEAS_TOL) & ~unfixable.any(axis=1)
-    mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to its midpoint
-    lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)
-    u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
-    u = np.minimum(np.maximum(u_pref, lo), hi)  # np.clip without its Python wrapper
-    status = (~feasible).astype(np.int64)  # SOLVED = 0, INFEASIBLE = 1
-    if not feasible.all():
-        bad = ~feasible
-        n = u_ref.shape[0]
-        u = np.where(bad, _fallback(lo_r, hi_r, np.full(n, u_min), np.full(n, u_max), u_pref),
-                     u)
-    s = np.maximum(0.0, c_u * u - c_b)
-    violation = np.maximum(u - hi_r, lo_r - u)
-    uc = u[:, None]
-    active = (upper & (ratio - uc <= ACTIVE_TOL)) | (lower & (uc - ratio <= ACTIVE_TOL))
+    u, s, status, active, unfixable, violation, ok = exact_qp(
+        u_ref, A, B, c_u, c_b, float(p_s), float(u_min), float(u_max))
+    if not (ok and math.isfinite(p_s + u_min + u_max)):
+        _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)  # raises, naming the culprit
+        raise ValueError("B must not be NaN or -inf (use +inf for padding rows)")
     return QPBatchResult(
         u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation
     )

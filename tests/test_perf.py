@@ -104,3 +104,33 @@ def test_lean_exact_qp_matches_the_general_path(n: int):
             got, want = getattr(lean, f), getattr(general, f)
             assert got.dtype == want.dtype, f
             np.testing.assert_array_equal(got, want, err_msg=f)
+
+
+@pytest.mark.parametrize("scenario,scale", [("intersection", 20.0), ("roundabout", 4.0),
+                                            ("merging", 11.0)])
+def test_compiled_rows_match_the_numpy_rows_in_sumo(scenario: str, scale: float, tmp_path,
+                                                    monkeypatch):
+    """The compiled QP rows (ocbf_traffic.kernel) give the same bits as the rows written with
+    ocbf_traffic.barriers, over a real high-demand run (queues, merges, curves, infeasible
+    steps): every step column, every vehicle and the summary."""
+    import pandas as pd
+
+    from ocbf_traffic import controller
+    from ocbf_traffic.config import load_scenario
+    from ocbf_traffic.runner import run
+
+    frames = []
+    for compiled in (False, True):
+        monkeypatch.setattr(controller.OCBFController, "compiled_rows", compiled)
+        sc = load_scenario(scenario, [f"demand.scale={scale}"], controller="ocbf",
+                           duration=25.0, seed=3)
+        out = tmp_path / str(compiled)
+        run(sc, out)
+        frames.append({f: pd.read_parquet(out / f"{f}.parquet")
+                       for f in ("steps", "vehicles", "summary")})
+    assert frames[0]["steps"]["u"].notna().sum() > 500  # CAVs were controlled
+    for f in ("steps", "vehicles"):
+        pd.testing.assert_frame_equal(frames[0][f], frames[1][f])
+    timing = [c for c in frames[0]["summary"] if "wall" in c or c.endswith("_per_s")]
+    pd.testing.assert_frame_equal(frames[0]["summary"].drop(columns=timing),
+                                  frames[1]["summary"].drop(columns=timing))

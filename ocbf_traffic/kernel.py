@@ -1,0 +1,230 @@
+"""Compiled kernels of the hot loop (numba): the OCBF QP rows and the batched exact QP.
+
+A numpy call costs about 1 µs whatever its size, and one OCBF step made about 150 of them
+for the rows and the QP of a few dozen CAVs. These kernels do the same elementwise
+arithmetic, in the same order, in one compiled loop each, so they return the same bits as
+the numpy formulation they replace: :mod:`ocbf_traffic.barriers` (the rows as the math
+reads) and :func:`ocbf_traffic.qp.solve_ocbf_batch` (``method="general"`` path). The tests
+check both equalities on random and on recorded inputs.
+
+Compiled code is cached next to this file (``cache=True``), so only the first process after
+an install pays the compilation (a few seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Same tolerances as :mod:`ocbf_traffic.qp` (kept in one place there; imported values).
+from ocbf_traffic.qp import ACTIVE_TOL, FEAS_TOL
+
+_INF = math.inf
+
+
+@njit(cache=True)
+def _lateral(d_i, d_j, x_i, L, v_i, v_j, sigma, phi, delta, k, scale_delta):
+    """(a, b, h, D) of :func:`ocbf_traffic.barriers.lateral_row` for one row."""
+    Phi = phi * x_i / L
+    delta_term = delta * x_i / L if scale_delta else delta
+    h = d_i - d_j - Phi * v_i - delta_term + sigma * (1.0 - x_i / L)
+    dv = delta * v_i if scale_delta else 0.0 * v_i
+    D = v_j - v_i - (phi * (v_i * v_i) + dv + sigma * v_i) / L
+    return Phi + 0.0 * h, D + k * h, h, D
+
+
+#: Layout of the parameter vector of :func:`ocbf_rows` (one array: numba's dispatcher
+#: costs about 0.5 µs per argument).
+ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibility",
+              "u_brake", "phi_s", "comfort_decel", "v_max", "v_min", "m_lat")
+
+
+@njit(cache=True)
+def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
+              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+              seg_s, seg_e, seg_v, params):
+    """The OCBF rows of the CAVs ``cav`` as the controller's ``(A, B)`` block, plus margins.
+
+    ``*_all``: the step arrays (measured x, v, a; path codes); ``cav``: positions of the
+    CAVs in them; ``leader``/``gap``: per CAV its leader's position (-1: none) and gap.
+    ``rows_*``: the (vehicle, CP) rows; ``ri``/``pj``: the active lateral rows and their
+    predecessors' rows, ``sig`` their entry relaxation. ``seg_*``: speed-limit segments per
+    path; ``params``: :data:`ROW_PARAMS`. Columns: rear-end | lateral slots | feasibility
+    slots | speed max, speed min, comfort, stopping. Returns ``(A, B, re_h, lat_h, v_lim)``:
+    the rear-end margin (NaN without leader), the smallest plain lateral margin (inf
+    without rows) and the lane's speed limit.
+    """
+    phi, delta, k, k_speed, k_feas = params[0], params[1], params[2], params[3], params[4]
+    scale_delta, feasibility = params[5] != 0.0, params[6] != 0.0
+    u_brake, phi_s, comfort_decel = params[7], params[8], params[9]
+    v_max, v_min, m_lat = params[10], params[11], int(params[12])
+    n = cav.shape[0]
+    c0 = 1 + 2 * m_lat
+    A = np.zeros((n, c0 + 4))
+    B = np.full((n, c0 + 4), _INF)
+    re_h = np.full(n, np.nan)
+    lat_h = np.full(n, _INF)
+    v_lim_out = np.empty(n)
+    ub = abs(u_brake)
+    n_seg = seg_s.shape[1]
+    pos_of = np.full(x_all.shape[0], -1, dtype=np.int64)
+    for i in range(n):
+        pos_of[cav[i]] = i
+        vi = v_all[cav[i]]
+        li = leader[i]
+        if li >= 0:
+            # rear_end_row and stopping_row
+            b_re = gap[i] - phi * vi - delta
+            vl = v_all[li]
+            A[i, 0] = phi
+            B[i, 0] = vl - vi + k * b_re
+            re_h[i] = b_re
+            h = gap[i] - delta - phi_s * vi - (vi * vi - vl * vl) / (2.0 * ub)
+            A[i, c0 + 3] = phi_s + vi / ub
+            B[i, c0 + 3] = vl - vi + vl * a_all[li] / ub + k * h
+        # Speed limit of the current segment (the smallest that applies), v_max elsewhere.
+        p = path_all[cav[i]]
+        xi = x_all[cav[i]]
+        v_lim = _INF
+        for j in range(n_seg):
+            if seg_s[p, j] <= xi + 1e-9 and xi < seg_e[p, j] and seg_v[p, j] < v_lim:
+                v_lim = seg_v[p, j]
+        if not math.isfinite(v_lim):
+            v_lim = v_max
+        v_lim_out[i] = v_lim
+        A[i, c0] = 1.0
+        B[i, c0] = k_speed * (v_lim - vi)
+        A[i, c0 + 1] = -1.0
+        B[i, c0 + 1] = k_speed * (vi - v_min)
+        # Comfort row for the most binding slower segment ahead (first minimum).
+        best = _INF
+        jb = -1
+        for j in range(n_seg):
+            if seg_s[p, j] > xi and seg_v[p, j] < v_lim:
+                hj = seg_v[p, j] * seg_v[p, j] - vi * vi + 2 * comfort_decel * (seg_s[p, j] - xi)
+                if hj < best:
+                    best = hj
+                    jb = j
+        if jb >= 0 and math.isfinite(best):
+            vc = seg_v[p, jb]
+            d = seg_s[p, jb] - xi
+            h = vc * vc - vi * vi + 2.0 * comfort_decel * d
+            rhs = (-2.0 * comfort_decel * vi if d > 0 else 0.0) + k_speed * h
+            A[i, c0 + 2] = 2.0 * vi + 0.0 * h
+            B[i, c0 + 2] = rhs
+    dl = delta if scale_delta else 0.0
+    for r in range(ri.shape[0]):
+        rr, rj = ri[r], pj[r]
+        i, col = pos_of[rows_veh[rr]], 1 + rows_slot[rr]
+        x_i, L, v_i = x_all[rows_veh[rr]], rows_L[rr], v_all[rows_veh[rr]]
+        sg = sig[r]
+        a, b, h, D = _lateral(rows_d[rr], rows_d[rj], x_i, L, v_i, v_all[rows_veh[rj]], sg,
+                              phi, delta, k, scale_delta)
+        A[i, col] = a
+        B[i, col] = b
+        plain = h - sg * (1.0 - L ** -1 * x_i)  # the margin without relaxation
+        if plain < lat_h[i]:
+            lat_h[i] = plain
+        if feasibility:
+            c = 1.0 + (2.0 * phi * v_i + dl + sg) / L + k * phi * x_i / L
+            A[i, col + m_lat] = c
+            B[i, col + m_lat] = a_all[rows_veh[rj]] + k * D + k_feas * b
+    return A, B, re_h, lat_h, v_lim_out
+
+
+@njit(cache=True)
+def exact_qp(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
+    """:func:`ocbf_traffic.qp.solve_ocbf_batch` (``method="exact"``) with scalar ``p_s``,
+    ``u_min``, ``u_max``, one vehicle per loop iteration.
+
+    Returns ``(u, s, status, active, unfixable, violation, ok)``; ``ok`` is False when an
+    input is NaN or infinite where it must not be (the caller then raises the numpy path's
+    error).
+    """
+    n, m = A.shape
+    u_out = np.empty(n)
+    s_out = np.empty(n)
+    status = np.zeros(n, dtype=np.int64)
+    active = np.zeros((n, m), dtype=np.bool_)
+    unfixable = np.zeros((n, m), dtype=np.bool_)
+    violation = np.empty(n)
+    for i in range(n):
+        if not (math.isfinite(u_ref[i]) and math.isfinite(c_u[i]) and math.isfinite(c_b[i])):
+            return u_out, s_out, status, active, unfixable, violation, False
+        lo_r, hi_r = -_INF, _INF
+        bad_row = False
+        for j in range(m):
+            a, b = A[i, j], B[i, j]
+            if not math.isfinite(a) or math.isnan(b) or b == -_INF:
+                return u_out, s_out, status, active, unfixable, violation, False
+            if a > 0:
+                r = b / a
+                if r < hi_r:
+                    hi_r = r
+            elif a < 0:
+                r = b / a
+                if r > lo_r:
+                    lo_r = r
+            elif b < -FEAS_TOL:
+                unfixable[i, j] = True
+                bad_row = True
+        lo = lo_r if lo_r > u_min else u_min
+        hi = hi_r if hi_r < u_max else u_max
+        feasible = (lo <= hi + FEAS_TOL) and not bad_row
+        mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
+        lo = lo if lo < mid else mid
+        hi = hi if hi > mid else mid
+        cu, cb, ur = c_u[i], c_b[i], u_ref[i]
+        u_pen = (ur + p_s * cu * cb) / (1.0 + p_s * (cu * cu))
+        u_pref = ur if cu * ur - cb <= 0 else u_pen
+        u = u_pref if u_pref > lo else lo
+        u = u if u < hi else hi
+        if not feasible:
+            status[i] = 1  # QPStatus.INFEASIBLE
+            u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
+        u_out[i] = u
+        sl = cu * u - cb
+        s_out[i] = sl if sl > 0.0 else 0.0
+        viol_hi, viol_lo = u - hi_r, lo_r - u
+        violation[i] = viol_hi if viol_hi > viol_lo else viol_lo
+        for j in range(m):
+            a = A[i, j]
+            if a > 0:
+                active[i, j] = B[i, j] / a - u <= ACTIVE_TOL
+            elif a < 0:
+                active[i, j] = u - B[i, j] / a <= ACTIVE_TOL
+    return u_out, s_out, status, active, unfixable, violation, True
+
+
+@njit(cache=True)
+def _fallback(lo, hi, u_min, u_max, u_pref):
+    """:func:`ocbf_traffic.qp.fallback_control` for one vehicle (row interval given)."""
+    has_lo, has_hi = math.isfinite(lo), math.isfinite(hi)
+    if has_lo and has_hi:
+        u = 0.5 * (lo + hi)
+    elif has_hi:
+        u = u_min
+    elif has_lo:
+        u = u_max
+    else:
+        u = u_pref
+    u = min(max(u, u_min), u_max)
+    lo_b = lo if lo > u_min else u_min
+    hi_b = hi if hi < u_max else u_max
+    if lo_b <= hi_b:
+        return min(max(u_pref, lo_b), hi_b)
+    return u
+
+
+def warm_up() -> None:
+    """Load (or compile) the kernels now, with the hot loop's argument types, so the first
+    simulation step does not pay for it (about 0.3 s from the cache)."""
+    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
+    none = np.full(1, -1, dtype=np.int64)
+    seg = np.full((1, 1), _INF)
+    params = np.zeros(len(ROW_PARAMS))
+    params[7] = -1.0  # u_brake
+    ocbf_rows(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params)
+    exact_qp(f, np.ones((1, 1)), np.ones((1, 1)), f, f, 1.0, -1.0, 1.0)
