@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ocbf_traffic import kernel
 from ocbf_traffic.optimal import beta_from_alpha, unconstrained
 from ocbf_traffic.traffic import (
     CPRows,
@@ -130,10 +131,16 @@ class Coordinator:
               end: np.ndarray) -> None:
         """Unconstrained optimal reference from the current state to the end point ``end``."""
         L = np.maximum(end - x, 1e-3)
-        ref = unconstrained(L, np.maximum(v, 0.0), self.beta)
-        self.ref_a[vi], self.ref_b[vi] = ref.a, ref.b
-        self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = np.maximum(v, 0.0), ref.tf, ref.v_final
-        self.ref_L[vi], self.ref_cost[vi] = L, ref.cost
+        v0 = np.maximum(v, 0.0)
+        # The compiled kernel gives the bits of optimal.unconstrained; that function names
+        # the bad value when the kernel rejects its input.
+        a, b, tf, vf, cost, ok = kernel.plan(L, v0, self.beta)
+        if not ok:
+            ref = unconstrained(L, v0, self.beta)
+            a, b, tf, vf, cost = ref.a, ref.b, ref.tf, ref.v_final, ref.cost
+        self.ref_a[vi], self.ref_b[vi] = a, b
+        self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = v0, tf, vf
+        self.ref_L[vi], self.ref_cost[vi] = L, cost
         self.ref_t0[vi], self.ref_x0[vi] = t, x
 
     def replan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
@@ -148,11 +155,10 @@ class Coordinator:
         self.replans[vi] += 1
 
     def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(u*, v*, x*) of the references of demand indices ``vi`` at time ``t``."""
-        tau = t - self.ref_t0[vi]
-        tc = np.minimum(tau, self.ref_tf[vi])
-        a, b, v0, vf = self.ref_a[vi], self.ref_b[vi], self.ref_v0[vi], self.ref_vf[vi]
-        u = np.where(tau <= self.ref_tf[vi], a * tc + b, 0.0)
-        v = v0 + b * tc + 0.5 * a * tc**2
-        x = v0 * tc + 0.5 * b * tc**2 + a * tc**3 / 6.0 + vf * (tau - tc)
-        return u, v, self.ref_x0[vi] + x
+        """(u*, v*, x*) of the references of demand indices ``vi`` at time ``t``.
+
+        ``u* = a tau + b`` on the plan's interval, then 0; ``v*`` and ``x*`` its integrals
+        (``tau`` = time since the plan started; :func:`ocbf_traffic.kernel.reference`).
+        """
+        return kernel.reference(float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b,
+                                self.ref_v0, self.ref_vf, self.ref_x0)

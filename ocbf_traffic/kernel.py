@@ -228,3 +228,88 @@ def warm_up() -> None:
     params[7] = -1.0  # u_brake
     ocbf_rows(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params)
     exact_qp(f, np.ones((1, 1)), np.ones((1, 1)), f, f, 1.0, -1.0, 1.0)
+
+
+# --- the coordinator's kernels --------------------------------------------------------------
+
+
+@njit(cache=True)
+def _root_s(kappa, s):
+    """Safeguarded Newton for the root in (0, 1] of ``2 kappa s^4 - 3 s^2 + 12 s - 9``
+    (:func:`ocbf_traffic.optimal._solve_s_numpy`, one element)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(100):
+        s2 = s * s
+        g = ((2.0 * kappa * s2 - 3.0) * s + 12.0) * s - 9.0
+        if g == 0:
+            break
+        dg = (8.0 * kappa * s2 - 6.0) * s + 12.0
+        step = g / dg
+        if step <= 1e-15 * s and -step <= 1e-15 * s:
+            s = s - step
+            break
+        if g < 0:
+            lo = s
+        else:
+            hi = s
+        s_new = s - step
+        s = 0.5 * (lo + hi) if (s_new <= lo or s_new >= hi) else s_new
+    return s
+
+
+@njit(cache=True)
+def plan(L, v0, beta):
+    """:func:`ocbf_traffic.optimal.unconstrained` for 1-D ``L``, ``v0`` and a scalar ``beta``.
+
+    Returns ``(a, b, tf, v_final, cost, ok)``; ``ok`` is False for input the numpy function
+    rejects (the caller then calls it for the error message).
+    """
+    n = L.shape[0]
+    a_o, b_o, tf_o, vf_o, cost_o = (np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                                    np.empty(n))
+    if not (math.isfinite(beta) and beta >= 0.0):
+        return a_o, b_o, tf_o, vf_o, cost_o, False
+    for i in range(n):
+        d, v = L[i], v0[i]
+        if not (math.isfinite(d) and d > 0.0 and math.isfinite(v) and v >= 0.0):
+            return a_o, b_o, tf_o, vf_o, cost_o, False
+        if v == 0.0 and beta == 0.0:
+            return a_o, b_o, tf_o, vf_o, cost_o, False
+        kappa = beta * (d * d) / v ** 4.0 if v > 0 else _INF
+        scaled = kappa <= 1e12
+        kk = kappa if scaled else 0.0
+        start = (4.5 / kk) ** 0.25 if kk > 0 else _INF
+        s = _root_s(kk, min(1.0 - min(kk, 1.0) / 3.0, start))
+        if scaled:
+            t = s * d / v
+        else:
+            t = (9.0 * (d * d) / (2.0 * beta)) ** 0.25
+        for _ in range(6):
+            f = ((2.0 * beta * (t * t) - 3.0 * (v * v)) * t + 12.0 * v * d) * t - 9.0 * (d * d)
+            df = (8.0 * beta * (t * t) - 6.0 * (v * v)) * t + 12.0 * v * d
+            t = t - (f / df if df > 0 else 0.0)
+        vf = 0.5 * (v + math.sqrt(v * v + 2.0 * beta * (t * t)))
+        a_o[i] = -beta / vf
+        b_o[i] = beta * t / vf
+        tf_o[i] = t
+        vf_o[i] = vf
+        cost_o[i] = beta * t + (beta * beta) * t ** 3.0 / (6.0 * (vf * vf))
+    return a_o, b_o, tf_o, vf_o, cost_o, True
+
+
+@njit(cache=True)
+def reference(t, vi, t0, tf, a, b, v0, vf, x0):
+    """(u*, v*, x*) at time ``t`` of the references of demand indices ``vi``
+    (:meth:`ocbf_traffic.coordinator.Coordinator.reference`)."""
+    n = vi.shape[0]
+    u_o, v_o, x_o = np.empty(n), np.empty(n), np.empty(n)
+    for r in range(n):
+        i = vi[r]
+        tau = t - t0[i]
+        tc = min(tau, tf[i])
+        ai, bi, v0i = a[i], b[i], v0[i]
+        u_o[r] = ai * tc + bi if tau <= tf[i] else 0.0
+        v_o[r] = v0i + bi * tc + 0.5 * ai * (tc * tc)
+        x_o[r] = x0[i] + (v0i * tc + 0.5 * bi * (tc * tc) + ai * tc ** 3.0 / 6.0
+                          + vf[i] * (tau - tc))
+    return u_o, v_o, x_o

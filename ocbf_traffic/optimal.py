@@ -79,55 +79,17 @@ class Trajectory:
         return x_c + self.v_final * (t - tc)
 
 
-#: Batches up to this size iterate in plain Python floats (same IEEE operations in the same
-#: order, hence bit-identical results): a numpy call costs about 1 us whatever its size, so
-#: for the few vehicles that enter or re-plan in a step the scalar loop is several times
-#: faster (measured: 34 numpy calls per Newton iteration vs about 1 us per vehicle).
-SCALAR_MAX = 48
-
-
 def _solve_s(kappa: FloatArray) -> FloatArray:
     """Root in (0, 1] of ``g(s) = 2 kappa s^4 - 3 s^2 + 12 s - 9`` (``s = tau v0 / L``).
 
     ``g(0) = -9 < 0 <= 2 kappa = g(1)`` and ``g'(s) = 8 kappa s^3 - 6 s + 12 > 0`` on [0, 1],
     so the root is unique there: safeguarded Newton (bisection when a step leaves the
-    bracket) converges for every ``kappa >= 0`` and vectorises with a fixed iteration cap.
+    bracket) converges for every ``kappa >= 0``.
     """
     # Good start: 1 - kappa/3 for small kappa, (4.5/kappa)^(1/4) for large kappa.
     with np.errstate(divide="ignore"):
         s = np.minimum(1.0 - np.minimum(kappa, 1.0) / 3.0, (4.5 / kappa) ** 0.25)
-    if kappa.ndim == 1 and kappa.shape[0] <= SCALAR_MAX:
-        return np.array(_solve_s_scalar(kappa.tolist(), s.tolist()), dtype=float)
     return _solve_s_numpy(kappa, s)
-
-
-def _solve_s_scalar(kappa: list[float], s: list[float]) -> list[float]:
-    """:func:`_solve_s_numpy` element by element in Python floats (bit-identical).
-
-    Each element stops at its own convergence, as in the vectorised loop, so both give the
-    same bits.
-    """
-    out = []
-    for k, si in zip(kappa, s, strict=True):
-        lo, hi = 0.0, 1.0
-        for _ in range(_MAX_ITER):
-            s2 = si * si
-            g = ((2.0 * k * s2 - 3.0) * si + 12.0) * si - 9.0
-            if g == 0:
-                break
-            dg = (8.0 * k * s2 - 6.0) * si + 12.0
-            step = g / dg
-            if step <= _TOL * si and -step <= _TOL * si:  # converged: the last Newton step
-                si = si - step
-                break
-            if g < 0:
-                lo = si
-            else:
-                hi = si
-            s_new = si - step
-            si = 0.5 * (lo + hi) if (s_new <= lo or s_new >= hi) else s_new
-        out.append(si)
-    return out
 
 
 #: Newton iterations cap and relative step tolerance of the root finder. Each element stops
@@ -198,32 +160,15 @@ def unconstrained(L: ArrayLike, v0: ArrayLike, beta: ArrayLike) -> Trajectory:
     with np.errstate(divide="ignore"):
         tau_big = (9.0 * L**2 / (2.0 * beta)) ** 0.25
         tau = np.where(scaled, s * L / np.where(scaled, v0, 1.0), tau_big)
-    if tau.ndim == 1 and tau.shape[0] <= SCALAR_MAX:
-        tau = np.array(_polish_scalar(tau.tolist(), L.tolist(), v0.tolist(), beta.tolist()),
-                       dtype=float)
-    else:
-        for _ in range(6):
-            f = ((2 * beta * tau**2 - 3 * v0**2) * tau + 12 * v0 * L) * tau - 9 * L**2
-            df = (8 * beta * tau**2 - 6 * v0**2) * tau + 12 * v0 * L
-            tau = tau - np.where(df > 0, f / np.where(df > 0, df, 1.0), 0.0)
+    for _ in range(6):
+        f = ((2 * beta * tau**2 - 3 * v0**2) * tau + 12 * v0 * L) * tau - 9 * L**2
+        df = (8 * beta * tau**2 - 6 * v0**2) * tau + 12 * v0 * L
+        tau = tau - np.where(df > 0, f / np.where(df > 0, df, 1.0), 0.0)
     v_final = 0.5 * (v0 + np.sqrt(v0**2 + 2.0 * beta * tau**2))
     b = beta * tau / v_final  # u(0)
     a = -beta / v_final  # u decays linearly to 0 at tf
     cost = beta * tau + beta**2 * tau**3 / (6.0 * v_final**2)
     return Trajectory(a=a, b=b, v0=v0, tf=tau, v_final=v_final, x_final=L, beta=beta, cost=cost)
-
-
-def _polish_scalar(tau: list[float], L: list[float], v0: list[float],
-                   beta: list[float]) -> list[float]:
-    """The six Newton steps of :func:`unconstrained` in Python floats (bit-identical)."""
-    out = []
-    for t, d, v, b in zip(tau, L, v0, beta, strict=True):
-        for _ in range(6):
-            f = ((2.0 * b * (t * t) - 3.0 * (v * v)) * t + 12.0 * v * d) * t - 9.0 * (d * d)
-            df = (8.0 * b * (t * t) - 6.0 * (v * v)) * t + 12.0 * v * d
-            t = t - (f / df if df > 0 else 0.0)
-        out.append(t)
-    return out
 
 
 def fixed_time(

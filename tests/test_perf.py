@@ -53,35 +53,51 @@ def _kappas(rng: np.random.Generator, n: int) -> np.ndarray:
     return k
 
 
-@pytest.mark.parametrize("n", [1, 2, 5, 13, 48])
-def test_scalar_newton_is_bit_identical(n: int):
-    from ocbf_traffic import optimal
-
-    rng = np.random.default_rng(100 + n)
-    for _ in range(200):
-        kappa = _kappas(rng, n)
-        with np.errstate(divide="ignore"):
-            s0 = np.minimum(1.0 - np.minimum(kappa, 1.0) / 3.0, (4.5 / kappa) ** 0.25)
-        want = optimal._solve_s_numpy(kappa, s0.copy())
-        got = np.array(optimal._solve_s_scalar(kappa.tolist(), s0.tolist()))
-        np.testing.assert_array_equal(got, want)
-
-
-@pytest.mark.parametrize("n", [1, 3, 48])
-def test_unconstrained_scalar_path_is_bit_identical(n: int, monkeypatch):
-    from ocbf_traffic import optimal
+@pytest.mark.parametrize("n", [1, 2, 5, 13, 48, 200])
+def test_compiled_plan_is_bit_identical_to_unconstrained(n: int):
+    """The coordinator's compiled planner (kernel.plan) against optimal.unconstrained, from
+    cruising to standstill (the unscaled branch) and for pure energy (beta -> 0)."""
+    from ocbf_traffic import kernel, optimal
 
     rng = np.random.default_rng(7 + n)
-    L = rng.uniform(1e-3, 500.0, (50, n))
-    v0 = np.where(rng.random((50, n)) < 0.2, rng.uniform(0, 1e-3, (50, n)),
-                  rng.uniform(0, 20.0, (50, n)))
-    v0[rng.random((50, n)) < 0.05] = 0.0  # standstill: the unscaled branch
-    fast = [optimal.unconstrained(L[i], v0[i], 0.5) for i in range(50)]
-    monkeypatch.setattr(optimal, "SCALAR_MAX", -1)  # the vectorised path everywhere
-    for i in range(50):
-        slow = optimal.unconstrained(L[i], v0[i], 0.5)
-        for f in ("a", "b", "tf", "v_final", "cost"):
-            np.testing.assert_array_equal(getattr(fast[i], f), getattr(slow, f))
+    for _ in range(60):
+        L = rng.uniform(1e-3, 500.0, n)
+        v0 = np.where(rng.random(n) < 0.2, rng.uniform(0, 1e-3, n), rng.uniform(0, 20.0, n))
+        v0[rng.random(n) < 0.05] = 0.0  # standstill: the unscaled branch
+        beta = float(rng.choice([1e-6, 0.5, 3.0, 40.0]))
+        want = optimal.unconstrained(L, v0, beta)
+        a, b, tf, vf, cost, ok = kernel.plan(L, v0, beta)
+        assert ok
+        for name, got in (("a", a), ("b", b), ("tf", tf), ("v_final", vf), ("cost", cost)):
+            np.testing.assert_array_equal(got, getattr(want, name), err_msg=name)
+
+
+def test_compiled_plan_rejects_what_unconstrained_rejects():
+    from ocbf_traffic import kernel
+
+    for L, v0, beta in (([1.0], [0.0], 0.0), ([0.0], [1.0], 1.0), ([np.nan], [1.0], 1.0),
+                        ([1.0], [-1.0], 1.0), ([1.0], [1.0], -1.0)):
+        assert not kernel.plan(np.array(L), np.array(v0), beta)[-1]
+
+
+def test_compiled_reference_matches_the_trajectory():
+    """kernel.reference (the coordinator's u*, v*, x*) against Trajectory.u/v/x."""
+    from ocbf_traffic import kernel, optimal
+
+    rng = np.random.default_rng(3)
+    n = 40
+    traj = optimal.unconstrained(rng.uniform(10, 400, n), rng.uniform(0, 20, n), 0.8)
+    t0, x0 = rng.uniform(0, 50, n), rng.uniform(0, 100, n)
+    vi = rng.permutation(n)[:25]
+    for t in (60.0, 70.0, 200.0):
+        u, v, x = kernel.reference(t, vi, t0, traj.tf, traj.a, traj.b, traj.v0, traj.v_final,
+                                   x0)
+        tau = t - t0[vi]
+        sub = optimal.Trajectory(*(getattr(traj, f)[vi] for f in (
+            "a", "b", "v0", "tf", "v_final", "x_final", "beta", "cost")))
+        np.testing.assert_array_equal(u, sub.u(tau))
+        np.testing.assert_array_equal(v, sub.v(tau))
+        np.testing.assert_array_equal(x, x0[vi] + sub.x(tau))
 
 
 @pytest.mark.parametrize("n", [1, 4, 30, 120])
