@@ -313,3 +313,81 @@ def reference(t, vi, t0, tf, a, b, v0, vf, x0):
         x_o[r] = x0[i] + (v0i * tc + 0.5 * bi * (tc * tc) + ai * tc ** 3.0 / 6.0
                           + vf[i] * (tau - tc))
     return u_o, v_o, x_o
+
+
+# --- who follows whom (ocbf_traffic.traffic) -------------------------------------------------
+
+
+@njit(cache=True)
+def leaders(combo_id, combo_start, offsets, path, lane, lane_pos, x, followers):
+    """:func:`ocbf_traffic.traffic.rear_end_leaders`: per path, one stable sort of the
+    vehicles on stretches it shares, then per follower the first vehicle strictly ahead
+    (1 µm slack) on a stretch the follower has reached; on equal positions the earlier
+    stretch, then the lower vehicle index wins (as in the reference loop)."""
+    n, nv = followers.shape[0], path.shape[0]
+    leader = np.full(n, -1, dtype=np.int64)
+    gap = np.full(n, np.nan)
+    seen = np.zeros(combo_id.shape[0], dtype=np.bool_)
+    cand_j = np.empty(nv, dtype=np.int64)
+    cand_c = np.empty(nv, dtype=np.int64)
+    cand_on = np.empty(nv)
+    for r0 in range(n):
+        p = path[followers[r0]]
+        if seen[p]:
+            continue
+        seen[p] = True
+        m = 0
+        for j in range(nv):
+            c = combo_id[p, path[j], lane[j]]
+            if c < 0:
+                continue
+            on = offsets[p, lane[j]] + lane_pos[j]
+            if math.isfinite(on):
+                cand_j[m], cand_c[m], cand_on[m] = j, c, on
+                m += 1
+        order = np.argsort(cand_on[:m], kind="mergesort")
+        on_sorted = cand_on[:m][order]
+        for r in range(r0, n):
+            f = followers[r]
+            if path[f] != p:
+                continue
+            xf = x[f]
+            k = np.searchsorted(on_sorted, xf + 1e-6, side="right")  # first strictly ahead
+            best_on, bc, bj = 0.0, -1, -1
+            while k < m:
+                on = on_sorted[k]
+                if bj >= 0 and on != best_on:
+                    break
+                c = cand_c[order[k]]
+                if combo_start[c] <= xf and (bj < 0 or c < bc):
+                    best_on, bc, bj = on, c, cand_j[order[k]]
+                k += 1
+            if bj >= 0:
+                leader[r] = bj
+                gap[r] = best_on - xf
+    return leader, gap
+
+
+@njit(cache=True)
+def predecessors(cp, branch, key):
+    """:func:`ocbf_traffic.traffic.conflict_predecessors`: rows ordered by (CP, key, row)
+    with NaN keys last (numpy's lexsort order), then per row the last row of the previous
+    run of another branch at the same CP."""
+    m = cp.shape[0]
+    pred = np.full(m, -1, dtype=np.int64)
+    if m == 0:
+        return pred
+    nan = np.isnan(key)
+    order = np.argsort(np.where(nan, 0.0, key), kind="mergesort")
+    order = order[np.argsort(nan[order], kind="mergesort")]
+    order = order[np.argsort(cp[order], kind="mergesort")]
+    cur_cp, cur_br, prev_last, last = -1, -1, -1, -1
+    for t in range(m):
+        r = order[t]
+        if t == 0 or cp[r] != cur_cp:
+            cur_cp, cur_br, prev_last = cp[r], branch[r], -1
+        elif branch[r] != cur_br:
+            cur_br, prev_last = branch[r], last
+        pred[r] = prev_last
+        last = r
+    return pred

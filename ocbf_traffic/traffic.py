@@ -15,6 +15,7 @@ from itertools import repeat
 
 import numpy as np
 
+from ocbf_traffic import kernel
 from ocbf_traffic.geometry import Geometry
 
 
@@ -165,61 +166,15 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     (leader position in the arrays or -1, front-to-front gap along the follower's path or NaN).
 
     Candidates are grouped per (follower path p, start of the shared stretch), a *combo*
-    (:attr:`PathTable.combos`); a follower queries each combo of its path whose stretch it
-    has reached for the nearest candidate ahead, and keeps the closest (the earlier combo on
-    ties). All queries are answered by one sort: integer keys ``combo * M + rank``, with
-    ``rank`` the exact joint order of candidate positions and query points, so no float key
-    is ever rounded (the result is that of a per-group loop with searchsorted).
+    (:attr:`PathTable.combos`); the closest vehicle ahead on a combo whose stretch the
+    follower has reached is its leader (the earlier combo, then the lower index on ties).
+    Compiled (:func:`ocbf_traffic.kernel.leaders`); :func:`rear_end_leaders_loop` is the
+    numpy reference the tests hold it to.
     """
-    n = len(followers)
-    leader = np.full(n, -1, dtype=np.int64)
-    gap = np.full(n, np.nan)
-    if n == 0:
-        return leader, gap
     cmb = table.combos
-    # Candidates: every vehicle in every path's coordinates where it is on a shared stretch.
-    cid = cmb.id[:, path, lane]                         # (n_paths, n_vehicles), -1 = none
-    on = table.offsets[:, lane] + lane_pos              # everyone's x on every path
-    pi, jj = np.nonzero((cid >= 0) & np.isfinite(on))   # row-major: by path, then vehicle
-    c_c, c_v = cid[pi, jj], on[pi, jj]
-    # Queries: each follower x each combo of its path whose stretch start it has passed.
-    fpath = path[followers]
-    xf = x[followers]
-    qc = cmb.of_path[fpath]                             # (n, max combos per path)
-    qf, qs = np.nonzero((qc >= 0) & (cmb.start[qc] <= xf[:, None]))
-    if len(c_c) == 0 or len(qf) == 0:
-        return leader, gap
-    q_c = qc[qf, qs]
-    # The follower itself is among the candidates; 1 um of slack keeps float round-off of
-    # offset + (x - offset) from making it its own leader.
-    q_v = xf[qf] + 1e-6
-    nc, nq = len(c_c), len(q_c)
-    # Joint exact ranks; a candidate equal to a query point sorts before it (not "ahead"),
-    # and equal candidates keep the vehicle order (lexsort is stable).
-    order = np.lexsort((np.repeat((0, 1), (nc, nq)), np.concatenate((c_v, q_v))))
-    rank = np.empty(nc + nq, dtype=np.int64)
-    rank[order] = np.arange(nc + nq)
-    m = nc + nq + 1
-    c_key = c_c * m + rank[:nc]
-    cs = np.argsort(c_key)
-    k = np.searchsorted(c_key[cs], q_c * m + rank[nc:])
-    hit = k < nc
-    k = np.minimum(k, nc - 1)
-    hit &= c_c[cs[k]] == q_c
-    cand = cs[k]
-    g = np.where(hit, c_v[cand] - xf[qf], np.inf)
-    # Per follower the smallest gap; ties go to the earlier combo (the stable sort keeps the
-    # query order, combos ascending by stretch start).
-    best = np.lexsort((g, qf))
-    qf_b = qf[best]
-    first = np.ones(len(best), dtype=bool)
-    first[1:] = qf_b[1:] != qf_b[:-1]
-    b = best[first]
-    ok = np.isfinite(g[b])
-    f = qf[b][ok]
-    leader[f] = jj[cand[b][ok]]
-    gap[f] = g[b][ok]
-    return leader, gap
+    return kernel.leaders(cmb.id, cmb.start, table.offsets, np.asarray(path, np.int64),
+                          np.asarray(lane, np.int64), np.asarray(lane_pos, float),
+                          np.asarray(x, float), np.asarray(followers, np.int64))
 
 
 def _key(*arrays: np.ndarray) -> tuple[bytes, ...]:
@@ -325,6 +280,12 @@ def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
     closest ahead of it towards the CP (the order-free measure both arms are recorded
     with); ``key`` = CZ entry time gives the FIFO predecessor the coordinator uses.
     """
+    return kernel.predecessors(rows.cp, rows.branch, np.asarray(key, dtype=float))
+
+
+def conflict_predecessors_reference(rows: CPRows, key: np.ndarray) -> np.ndarray:
+    """:func:`conflict_predecessors` in numpy (one lexsort and run detection); kept for
+    the tests that check the compiled kernel against it."""
     m = len(rows.cp)
     pred = np.full(m, -1, dtype=np.int64)
     if m == 0:

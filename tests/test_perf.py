@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from ocbf_traffic.geometry import load_geometry
-from ocbf_traffic.traffic import PathTable, rear_end_leaders, rear_end_leaders_loop
+from ocbf_traffic.traffic import (
+    PathTable,
+    conflict_predecessors,
+    conflict_predecessors_reference,
+    cp_rows,
+    rear_end_leaders,
+    rear_end_leaders_loop,
+)
 
 SCENARIOS = {"merging": (384.64, 50.0), "intersection": (300.0, 50.0),
              "roundabout": (250.0, 50.0)}
@@ -44,6 +51,23 @@ def test_rear_end_leaders_match_the_loop(table: PathTable, n: int):
         want = rear_end_leaders_loop(table, path, lane, lane_pos, x, followers)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("n", [0, 1, 3, 40, 150])
+def test_conflict_predecessors_match_the_numpy_reference(table: PathTable, n: int):
+    """The compiled predecessors against the numpy lexsort version: distance-to-go keys,
+    tied keys and NaN keys (vehicles located upstream that have not entered yet)."""
+    rng = np.random.default_rng(50 + n)
+    for trial in range(30):
+        path, lane, lane_pos, x = _random_state(table, rng, n)
+        rows = cp_rows(table, path, x, np.flatnonzero(np.isfinite(x)))
+        key = rows.d.copy()
+        if trial % 3 == 0:
+            key = rng.choice([0.0, 1.0, 2.0, np.nan], len(key))
+        elif trial % 3 == 1 and len(key):
+            key[rng.random(len(key)) < 0.2] = np.nan
+        np.testing.assert_array_equal(conflict_predecessors(rows, key),
+                                      conflict_predecessors_reference(rows, key))
 
 
 def _kappas(rng: np.random.Generator, n: int) -> np.ndarray:
