@@ -35,7 +35,7 @@ from ocbf_traffic.barriers import (
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
 from ocbf_traffic.geometry import Geometry
-from ocbf_traffic.kernel import ROW_PARAMS, ocbf_rows, warm_up
+from ocbf_traffic.kernel import GROUPS, QP_PARAMS, ROW_PARAMS, ocbf_step, warm_up
 from ocbf_traffic.noise import robust_margin
 from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.runner import Commands, StepInput
@@ -108,7 +108,9 @@ class OCBFController:
                   "feasibility": o.feasibility_constraint, "u_brake": veh.u_min,
                   "phi_s": sc.dt, "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
                   "v_min": veh.v_min, "m_lat": table.max_cps}
-        self.row_params = np.array([float(params[k]) for k in ROW_PARAMS])
+        params.update(epsilon=o.epsilon, p_s=o.p_s, u_min=veh.u_min, u_max=veh.u_max)
+        self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
+        self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
         warm_up()  # before the timed loop
 
     # -- admission at the CZ entry ----------------------------------------------------------
@@ -159,7 +161,7 @@ class OCBFController:
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
-        o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
+        o, tb = self.sc.ocbf, self.table
         t0 = time.perf_counter_ns()
         lane_pos = s.x - tb.offsets[s.path, s.lane]
         entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, lane_pos, s.x,
@@ -186,56 +188,36 @@ class OCBFController:
                 self.coord.replan(s.time, vi[lost], x[lost], v[lost], tb.exit_m[path[lost]])
                 u_ref[lost], v_ref[lost], x_ref[lost] = self.coord.reference(s.time, vi[lost])
         self.coordinator_ns += time.perf_counter_ns() - t0
-        m_lat = tb.max_cps
-        c0 = 1 + 2 * m_lat  # first column after the lateral and feasibility rows
-        A, B, re_h, lat_h, v_lim = self._rows(s, rel, vi, x, v, path)
-        clf = clf_row(v, v_ref, u_ref, o.epsilon)
-        res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
-                               veh_cfg.u_max)
-        u = res.u
-
-        bad = res.status != QPStatus.SOLVED
-        self.infeasible[vi[bad]] += 1
-        if bad.any():
-            self.infeasible_x.append(x[bad])
+        u, slack, status, bits, re_h, lat_h, v_lim, groups = self._solve(s, rel, x, v, path,
+                                                                          u_ref, v_ref)
         self.controlled_steps += n
-        self.infeasible_steps += int(bad.sum())
-        act_mask = res.active | res.unfixable
-        # Bit of each row group set if any of its rows is active: one integer product with
-        # the (rows x groups) membership matrix instead of a reduction per group.
-        groups, weights = self._bit_groups(m_lat)
-        bits = (((act_mask @ groups) > 0) @ weights
-                + (u <= veh_cfg.u_min + 1e-9) * ACTIVE_BITS["u_min"]
-                + (u >= veh_cfg.u_max - 1e-9) * ACTIVE_BITS["u_max"])
-        if bad.any():
-            viol = act_mask[bad]
-            self.infeasible_by_constraint["rear_end"] += int(viol[:, 0].sum())
-            self.infeasible_by_constraint["lateral"] += int(viol[:, 1:1 + m_lat].any(1).sum())
-            self.infeasible_by_constraint["lateral_feasibility"] += int(
-                viol[:, 1 + m_lat:c0].any(1).sum())
-            self.infeasible_by_constraint["speed_max"] += int(viol[:, c0].sum())
-            self.infeasible_by_constraint["speed_min"] += int(viol[:, c0 + 1].sum())
-            self.infeasible_by_constraint["comfort"] += int(viol[:, c0 + 2].sum())
-            self.infeasible_by_constraint["stopping"] += int(viol[:, c0 + 3].sum())
-
-        block[:, cav] = (u_ref, u, v_ref, x_ref, res.s, re_h,
+        if status.any():
+            bad = status != QPStatus.SOLVED
+            self.infeasible[vi[bad]] += 1
+            self.infeasible_x.append(x[bad])
+            self.infeasible_steps += int(bad.sum())
+            for name, count in zip(GROUPS, groups[bad].sum(axis=0), strict=True):
+                self.infeasible_by_constraint[name] += int(count)
+        block[:, cav] = (u_ref, u, v_ref, x_ref, slack, re_h,
                          np.where(np.isfinite(lat_h), lat_h, np.nan), v_lim - v)
-        extra["qp_status"][cav] = res.status
+        extra["qp_status"][cav] = status
         extra["active_constraints"][cav] = bits
         return Commands(take, release, cav, u, extra)
 
-    #: Build the QP rows with the compiled kernel (False: the numpy formulation of
-    #: :mod:`ocbf_traffic.barriers`, bit-identical; kept as the reference the tests compare).
-    compiled_rows = True
+    #: Solve with the compiled kernel (False: the numpy formulation of
+    #: :mod:`ocbf_traffic.barriers` and :func:`ocbf_traffic.qp.solve_ocbf_batch`, which gives
+    #: the same bits; kept as the reference the tests compare against).
+    compiled = True
 
-    def _rows(self, s: StepInput, rel, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
-              path: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The CAVs' CBF rows ``(A, B)`` (columns: rear-end | lateral slots | feasibility
-        slots | speed max, speed min, comfort, stopping; padding ``(0, +inf)``) and the
-        margins ``(re_h, lat_h, v_lim)`` the step columns report."""
+    def _solve(self, s: StepInput, rel, x: np.ndarray, v: np.ndarray, path: np.ndarray,
+               u_ref: np.ndarray, v_ref: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Build and solve the CAVs' QPs.
+
+        Returns ``(u, s, status, bits, re_h, lat_h, v_lim, groups)``: control, CLF slack,
+        QP status, ``active_constraints`` bits, rear-end margin, smallest plain lateral
+        margin, speed limit, and per CAV which row groups (:data:`GROUPS`) are active.
+        """
         n_all, n = len(s.ids), len(rel.cavs)
-        has_leader = rel.leader >= 0
-        lead = np.maximum(rel.leader, 0)
         # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
         # the crossing order; placed in the CAV's CP slot.
         rows, pred = rel.rows, rel.pred
@@ -246,19 +228,28 @@ class OCBFController:
         ri = np.flatnonzero((r_cav >= 0) & (rows.d > 0) & (pred >= 0))
         pj = pred[ri]
         sig = self._relaxation(s, ri, pj) if len(ri) else np.zeros(0)
-        if not self.compiled_rows:
-            return self._rows_numpy(s, rel, x, v, path, has_leader, lead, r_cav[ri],
-                                    rows.slot[ri], _lateral_args(s, rows, ri, pj),
-                                    s.a[rows.veh[pj]], sig)
-        return ocbf_rows(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
-                         rows.slot, rows.d, rows.L, ri, pj, sig, self.seg_start, self.seg_end,
-                         self.seg_v, self.row_params)
+        if not self.compiled:
+            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, r_cav[ri],
+                                     rows.slot[ri], _lateral_args(s, rows, ri, pj),
+                                     s.a[rows.veh[pj]], sig)
+        *out, ok = ocbf_step(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
+                             rows.slot, rows.d, rows.L, ri, pj, sig, self.seg_start,
+                             self.seg_end, self.seg_v, self.step_params, u_ref, v_ref,
+                             self.bit_weights)
+        if not ok:  # non-finite state: the numpy path names the bad value
+            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, r_cav[ri],
+                                     rows.slot[ri], _lateral_args(s, rows, ri, pj),
+                                     s.a[rows.veh[pj]], sig)
+        return tuple(out)
 
-    def _rows_numpy(self, s: StepInput, rel, x, v, path, has_leader, lead, r_i, slot, args,
-                    a_j, sig) -> tuple[np.ndarray, ...]:
-        """:meth:`_rows` in numpy, row by row as :mod:`ocbf_traffic.barriers` writes them."""
+    def _solve_numpy(self, s: StepInput, rel, x, v, path, u_ref, v_ref, r_i, slot, args, a_j,
+                     sig) -> tuple[np.ndarray, ...]:
+        """:meth:`_solve` in numpy: the rows as :mod:`ocbf_traffic.barriers` writes them,
+        the batch QP of :mod:`ocbf_traffic.qp`."""
         o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
         n = len(rel.cavs)
+        has_leader = rel.leader >= 0
+        lead = np.maximum(rel.leader, 0)
         k = o.k
         m_lat = tb.max_cps
         c0 = 1 + 2 * m_lat
@@ -308,22 +299,22 @@ class OCBFController:
                              o.comfort_decel, ks)
         A[:, c0], A[:, c0 + 1], A[:, c0 + 2] = vmax.a, vmin.a, np.where(has_curve, cv.a, 0.0)
         B[:, c0], B[:, c0 + 1], B[:, c0 + 2] = vmax.b, vmin.b, np.where(has_curve, cv.b, np.inf)
-        return A, B, np.where(has_leader, re.h, np.nan), lat_h, v_lim
-
-    def _bit_groups(self, m_lat: int) -> tuple[np.ndarray, np.ndarray]:
-        """(rows x 7) int membership of the QP rows in the bit groups, and the groups' bits."""
-        if getattr(self, "_groups", None) is None or self._groups[0].shape[0] != 5 + 2 * m_lat:
-            c0 = 1 + 2 * m_lat
-            g = np.zeros((c0 + 4, 7), dtype=np.int64)
-            g[0, 0] = 1
-            g[1:1 + m_lat, 1] = 1
-            g[1 + m_lat:c0, 2] = 1
-            g[c0, 3] = g[c0 + 1, 4] = g[c0 + 2, 5] = g[c0 + 3, 6] = 1
-            w = np.array([ACTIVE_BITS[k] for k in ("rear_end", "lateral", "lateral_feasibility",
-                                                   "speed_max", "speed_min", "comfort",
-                                                   "stopping")])
-            self._groups = (g, w)
-        return self._groups
+        clf = clf_row(v, v_ref, u_ref, o.epsilon)
+        res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
+                               veh_cfg.u_max)
+        u = res.u
+        # Row groups active at the solution: the (rows x groups) membership matrix.
+        member = np.zeros((c0 + 4, len(GROUPS)), dtype=np.int64)
+        member[0, 0] = 1
+        member[1:1 + m_lat, 1] = 1
+        member[1 + m_lat:c0, 2] = 1
+        member[c0:, 3:] = np.eye(4, dtype=np.int64)
+        groups = ((res.active | res.unfixable) @ member) > 0
+        bits = (groups @ self.bit_weights[:len(GROUPS)]
+                + (u <= veh_cfg.u_min + 1e-9) * ACTIVE_BITS["u_min"]
+                + (u >= veh_cfg.u_max - 1e-9) * ACTIVE_BITS["u_max"])
+        return (u, res.s, res.status, bits, np.where(has_leader, re.h, np.nan), lat_h, v_lim,
+                groups)
 
     def _relaxation(self, s: StepInput, ri: np.ndarray, pj: np.ndarray) -> np.ndarray:
         """Entry relaxation sigma of the active lateral rows (set when a pair forms)."""

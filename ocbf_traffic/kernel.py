@@ -39,6 +39,7 @@ def _lateral(d_i, d_j, x_i, L, v_i, v_j, sigma, phi, delta, k, scale_delta):
 #: costs about 0.5 µs per argument).
 ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibility",
               "u_brake", "phi_s", "comfort_decel", "v_max", "v_min", "m_lat")
+_NR = len(ROW_PARAMS)  # a global int is a compile-time constant for numba
 
 
 @njit(cache=True)
@@ -135,6 +136,54 @@ def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
 
 
 @njit(cache=True)
+def _qp_one(A_i, B_i, u_ref, c_u, c_b, p_s, u_min, u_max, active, unfixable):
+    """One vehicle's OCBF QP (the exact solution: the CBF rows bound ``u`` to an interval,
+    the CLF penalty is a one-sided quadratic). Fills the row masks ``active`` and
+    ``unfixable``; returns ``(u, s, infeasible, violation, ok)``."""
+    lo_r, hi_r = -_INF, _INF
+    bad_row = False
+    if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
+        return 0.0, 0.0, False, 0.0, False
+    for j in range(A_i.shape[0]):
+        a, b = A_i[j], B_i[j]
+        if not math.isfinite(a) or math.isnan(b) or b == -_INF:
+            return 0.0, 0.0, False, 0.0, False
+        if a > 0:
+            r = b / a
+            if r < hi_r:
+                hi_r = r
+        elif a < 0:
+            r = b / a
+            if r > lo_r:
+                lo_r = r
+        elif b < -FEAS_TOL:
+            unfixable[j] = True
+            bad_row = True
+    lo = lo_r if lo_r > u_min else u_min
+    hi = hi_r if hi_r < u_max else u_max
+    feasible = (lo <= hi + FEAS_TOL) and not bad_row
+    mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
+    lo = lo if lo < mid else mid
+    hi = hi if hi > mid else mid
+    u_pen = (u_ref + p_s * c_u * c_b) / (1.0 + p_s * (c_u * c_u))
+    u_pref = u_ref if c_u * u_ref - c_b <= 0 else u_pen
+    u = u_pref if u_pref > lo else lo
+    u = u if u < hi else hi
+    if not feasible:
+        u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
+    sl = c_u * u - c_b
+    viol_hi, viol_lo = u - hi_r, lo_r - u
+    for j in range(A_i.shape[0]):
+        a = A_i[j]
+        if a > 0:
+            active[j] = B_i[j] / a - u <= ACTIVE_TOL
+        elif a < 0:
+            active[j] = u - B_i[j] / a <= ACTIVE_TOL
+    return (u, sl if sl > 0.0 else 0.0, not feasible,
+            viol_hi if viol_hi > viol_lo else viol_lo, True)
+
+
+@njit(cache=True)
 def exact_qp(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
     """:func:`ocbf_traffic.qp.solve_ocbf_batch` (``method="exact"``) with scalar ``p_s``,
     ``u_min``, ``u_max``, one vehicle per loop iteration.
@@ -151,51 +200,74 @@ def exact_qp(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
     unfixable = np.zeros((n, m), dtype=np.bool_)
     violation = np.empty(n)
     for i in range(n):
-        if not (math.isfinite(u_ref[i]) and math.isfinite(c_u[i]) and math.isfinite(c_b[i])):
+        u, sl, bad, viol, ok = _qp_one(A[i], B[i], u_ref[i], c_u[i], c_b[i], p_s, u_min,
+                                       u_max, active[i], unfixable[i])
+        if not ok:
             return u_out, s_out, status, active, unfixable, violation, False
-        lo_r, hi_r = -_INF, _INF
-        bad_row = False
-        for j in range(m):
-            a, b = A[i, j], B[i, j]
-            if not math.isfinite(a) or math.isnan(b) or b == -_INF:
-                return u_out, s_out, status, active, unfixable, violation, False
-            if a > 0:
-                r = b / a
-                if r < hi_r:
-                    hi_r = r
-            elif a < 0:
-                r = b / a
-                if r > lo_r:
-                    lo_r = r
-            elif b < -FEAS_TOL:
-                unfixable[i, j] = True
-                bad_row = True
-        lo = lo_r if lo_r > u_min else u_min
-        hi = hi_r if hi_r < u_max else u_max
-        feasible = (lo <= hi + FEAS_TOL) and not bad_row
-        mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
-        lo = lo if lo < mid else mid
-        hi = hi if hi > mid else mid
-        cu, cb, ur = c_u[i], c_b[i], u_ref[i]
-        u_pen = (ur + p_s * cu * cb) / (1.0 + p_s * (cu * cu))
-        u_pref = ur if cu * ur - cb <= 0 else u_pen
-        u = u_pref if u_pref > lo else lo
-        u = u if u < hi else hi
-        if not feasible:
-            status[i] = 1  # QPStatus.INFEASIBLE
-            u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
-        u_out[i] = u
-        sl = cu * u - cb
-        s_out[i] = sl if sl > 0.0 else 0.0
-        viol_hi, viol_lo = u - hi_r, lo_r - u
-        violation[i] = viol_hi if viol_hi > viol_lo else viol_lo
-        for j in range(m):
-            a = A[i, j]
-            if a > 0:
-                active[i, j] = B[i, j] / a - u <= ACTIVE_TOL
-            elif a < 0:
-                active[i, j] = u - B[i, j] / a <= ACTIVE_TOL
+        u_out[i], s_out[i], status[i], violation[i] = u, sl, 1 if bad else 0, viol
     return u_out, s_out, status, active, unfixable, violation, True
+
+
+#: Layout of the parameter vector of :func:`ocbf_step` after :data:`ROW_PARAMS`.
+QP_PARAMS = ("epsilon", "p_s", "u_min", "u_max")
+#: Row groups of :func:`ocbf_step`'s ``groups`` output and ``weights`` input, in order.
+GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min", "comfort",
+          "stopping")
+
+
+@njit(cache=True)
+def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
+              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+              seg_s, seg_e, seg_v, params, u_ref, v_ref, weights):
+    """Rows (:func:`ocbf_rows`), CLF row and QP of every CAV in one call.
+
+    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``weights``: the active-constraint
+    bit of each of :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s,
+    status, bits, re_h, lat_h, v_lim, groups, ok)``: ``groups[i, g]`` is True where a row of
+    group ``g`` is active (or unfixable) at vehicle ``i``'s solution.
+    """
+    A, B, re_h, lat_h, v_lim = ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
+                                         rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+                                         seg_s, seg_e, seg_v, params)
+    nr = _NR
+    eps, p_s, u_min, u_max = params[nr], params[nr + 1], params[nr + 2], params[nr + 3]
+    m_lat = int(params[12])
+    c0 = 1 + 2 * m_lat
+    n, m = A.shape
+    u_out, s_out = np.empty(n), np.empty(n)
+    status = np.zeros(n, dtype=np.int64)
+    bits = np.zeros(n, dtype=np.int64)
+    groups = np.zeros((n, 7), dtype=np.bool_)
+    active = np.zeros(m, dtype=np.bool_)
+    unfix = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        # clf_row: V = (v - v*)^2, row 2 (v - v*) u - s <= 2 (v - v*) u* - eps V
+        e = v_all[cav[i]] - v_ref[i]
+        V = e * e
+        lfv = -2.0 * e * u_ref[i]
+        c_u = 2.0 * e + 0.0 * V
+        c_b = -lfv - eps * V
+        active[:] = False
+        unfix[:] = False
+        u, sl, bad, viol, ok = _qp_one(A[i], B[i], u_ref[i], c_u, c_b, p_s, u_min, u_max,
+                                       active, unfix)
+        if not ok:
+            return u_out, s_out, status, bits, re_h, lat_h, v_lim, groups, False
+        u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
+        for j in range(m):
+            if active[j] or unfix[j]:
+                g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
+                groups[i, g] = True
+        b = 0
+        for g in range(7):
+            if groups[i, g]:
+                b += weights[g]
+        if u <= u_min + 1e-9:
+            b += weights[7]
+        if u >= u_max - 1e-9:
+            b += weights[8]
+        bits[i] = b
+    return u_out, s_out, status, bits, re_h, lat_h, v_lim, groups, True
 
 
 @njit(cache=True)
@@ -224,10 +296,18 @@ def warm_up() -> None:
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     none = np.full(1, -1, dtype=np.int64)
     seg = np.full((1, 1), _INF)
-    params = np.zeros(len(ROW_PARAMS))
+    params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
     params[7] = -1.0  # u_brake
-    ocbf_rows(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params)
+    params[_NR:] = (1.0, 1.0, -1.0, 1.0)
+    ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
+              f, f, np.zeros(9, dtype=np.int64))
     exact_qp(f, np.ones((1, 1)), np.ones((1, 1)), f, f, 1.0, -1.0, 1.0)
+    t = np.array([1.0])
+    plan(t, t, 1.0)
+    reference(1.0, i, t, t, t, t, t, t, t)
+    leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1), i, i,
+            f, f, i)
+    predecessors(i, i, f)
 
 
 # --- the coordinator's kernels --------------------------------------------------------------

@@ -148,11 +148,12 @@ def test_lean_exact_qp_matches_the_general_path(n: int):
 
 @pytest.mark.parametrize("scenario,scale", [("intersection", 20.0), ("roundabout", 4.0),
                                             ("merging", 11.0)])
-def test_compiled_rows_match_the_numpy_rows_in_sumo(scenario: str, scale: float, tmp_path,
-                                                    monkeypatch):
-    """The compiled QP rows (ocbf_traffic.kernel) give the same bits as the rows written with
-    ocbf_traffic.barriers, over a real high-demand run (queues, merges, curves, infeasible
-    steps): every step column, every vehicle and the summary."""
+def test_compiled_step_matches_the_numpy_formulation_in_sumo(scenario: str, scale: float,
+                                                             tmp_path, monkeypatch):
+    """The compiled rows and QPs (ocbf_traffic.kernel.ocbf_step) give the same bits as the
+    rows written with ocbf_traffic.barriers and solved by qp.solve_ocbf_batch, over a real
+    high-demand run (queues, merges, curves, infeasible steps): every step column, every
+    vehicle and the summary."""
     import pandas as pd
 
     from ocbf_traffic import controller
@@ -161,7 +162,7 @@ def test_compiled_rows_match_the_numpy_rows_in_sumo(scenario: str, scale: float,
 
     frames = []
     for compiled in (False, True):
-        monkeypatch.setattr(controller.OCBFController, "compiled_rows", compiled)
+        monkeypatch.setattr(controller.OCBFController, "compiled", compiled)
         sc = load_scenario(scenario, [f"demand.scale={scale}"], controller="ocbf",
                            duration=25.0, seed=3)
         out = tmp_path / str(compiled)
