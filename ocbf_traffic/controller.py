@@ -35,7 +35,13 @@ from ocbf_traffic.barriers import (
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
 from ocbf_traffic.geometry import Geometry
-from ocbf_traffic.kernel import GROUPS, QP_PARAMS, ROW_PARAMS, ocbf_step, warm_up
+from ocbf_traffic.kernel import (
+    GROUPS,
+    QP_PARAMS,
+    ROW_PARAMS,
+    lateral_pairs,
+    ocbf_step,
+)
 from ocbf_traffic.noise import robust_margin
 from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.runner import Commands, StepInput
@@ -111,7 +117,6 @@ class OCBFController:
         params.update(epsilon=o.epsilon, p_s=o.p_s, u_min=veh.u_min, u_max=veh.u_max)
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
-        warm_up()  # before the timed loop
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -217,37 +222,33 @@ class OCBFController:
         QP status, ``active_constraints`` bits, rear-end margin, smallest plain lateral
         margin, speed limit, and per CAV which row groups (:data:`GROUPS`) are active.
         """
-        n_all, n = len(s.ids), len(rel.cavs)
         # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
         # the crossing order; placed in the CAV's CP slot.
         rows, pred = rel.rows, rel.pred
-        self.coord_rows = rows
-        pos_of = np.full(n_all, -1, dtype=np.int64)
-        pos_of[rel.cavs] = np.arange(n)
-        r_cav = pos_of[rows.veh]
-        ri = np.flatnonzero((r_cav >= 0) & (rows.d > 0) & (pred >= 0))
-        pj = pred[ri]
-        sig = self._relaxation(s, ri, pj) if len(ri) else np.zeros(0)
+        ri, pj, sig, new = lateral_pairs(len(s.ids), rel.cavs, rows.veh, rows.slot, rows.d,
+                                         pred, s.veh, self.sigma, self.sigma_pred)
+        sig = self._relaxation(s, rows, ri, pj, sig, new)
         if not self.compiled:
-            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, r_cav[ri],
-                                     rows.slot[ri], _lateral_args(s, rows, ri, pj),
-                                     s.a[rows.veh[pj]], sig)
+            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, ri, pj, sig)
         *out, ok = ocbf_step(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
                              rows.slot, rows.d, rows.L, ri, pj, sig, self.seg_start,
                              self.seg_end, self.seg_v, self.step_params, u_ref, v_ref,
                              self.bit_weights)
         if not ok:  # non-finite state: the numpy path names the bad value
-            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, r_cav[ri],
-                                     rows.slot[ri], _lateral_args(s, rows, ri, pj),
-                                     s.a[rows.veh[pj]], sig)
+            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, ri, pj, sig)
         return tuple(out)
 
-    def _solve_numpy(self, s: StepInput, rel, x, v, path, u_ref, v_ref, r_i, slot, args, a_j,
+    def _solve_numpy(self, s: StepInput, rel, x, v, path, u_ref, v_ref, ri, pj,
                      sig) -> tuple[np.ndarray, ...]:
         """:meth:`_solve` in numpy: the rows as :mod:`ocbf_traffic.barriers` writes them,
         the batch QP of :mod:`ocbf_traffic.qp`."""
         o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
         n = len(rel.cavs)
+        rows = rel.rows
+        pos_of = np.full(len(s.ids), -1, dtype=np.int64)
+        pos_of[rel.cavs] = np.arange(n)
+        r_i, slot = pos_of[rows.veh[ri]], rows.slot[ri]
+        args, a_j = _lateral_args(s, rows, ri, pj), s.a[rows.veh[pj]]
         has_leader = rel.leader >= 0
         lead = np.maximum(rel.leader, 0)
         k = o.k
@@ -316,24 +317,25 @@ class OCBFController:
         return (u, res.s, res.status, bits, np.where(has_leader, re.h, np.nan), lat_h, v_lim,
                 groups)
 
-    def _relaxation(self, s: StepInput, ri: np.ndarray, pj: np.ndarray) -> np.ndarray:
-        """Entry relaxation sigma of the active lateral rows (set when a pair forms)."""
+    def _relaxation(self, s: StepInput, rows, ri: np.ndarray, pj: np.ndarray, sig: np.ndarray,
+                    new: np.ndarray) -> np.ndarray:
+        """Entry relaxation sigma of the active lateral rows ``ri`` (stored ``sig``),
+        computed where the pair is ``new`` (set when a CAV gets a new predecessor)."""
         o = self.sc.ocbf
-        rows = self.coord_rows
-        vi = s.veh[rows.veh[ri]]
-        slot = rows.slot[ri]
-        pred_id = s.veh[rows.veh[pj]]
         if not o.entry_relaxation:
             return np.zeros(len(ri))
-        new = self.sigma_pred[vi, slot] != pred_id
         if new.any():
-            sub = _lateral_args(s, rows, ri[new], pj[new])
-            sig = lateral_entry_relaxation(*sub, s.a[rows.veh[pj[new]]], o.phi, self.delta, o.k,
-                                           o.k_feas, o.entry_brake, o.scale_delta)
-            self.sigma[vi[new], slot[new]] = sig
-            self.sigma_pred[vi[new], slot[new]] = pred_id[new]
-            np.maximum.at(self.max_sigma, vi[new], sig)
-        return self.sigma[vi, slot]
+            rn, pn = ri[new], pj[new]
+            vi, slot = s.veh[rows.veh[rn]], rows.slot[rn]
+            fresh = lateral_entry_relaxation(*_lateral_args(s, rows, rn, pn), s.a[rows.veh[pn]],
+                                             o.phi, self.delta, o.k, o.k_feas, o.entry_brake,
+                                             o.scale_delta)
+            self.sigma[vi, slot] = fresh
+            self.sigma_pred[vi, slot] = s.veh[rows.veh[pn]]
+            np.maximum.at(self.max_sigma, vi, fresh)
+            sig = sig.copy()
+            sig[new] = fresh
+        return sig
 
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:

@@ -105,23 +105,16 @@ class Coordinator:
         CZ (and need a reference) or left it this step.
         """
         tb = self.table
-        known = np.isfinite(x)
-        in_cz = known & (x <= tb.exit_m[path])
-        st = self.status[veh]
-        entered = np.flatnonzero(in_cz & (st == 0))
-        exited = np.flatnonzero((st == 1) & ~in_cz)
+        entered, exited, cavs, located = kernel.cz_transitions(
+            float(t), x, path, veh, tb.exit_m, self.status, self.entry_t)
         if len(entered):
             vi = veh[entered]
-            self.status[vi] = 1
-            self.entry_t[vi] = t
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
             self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
             self.entry_L[vi] = self.ref_L[vi]
-        self.status[veh[exited]] = 2
-        cavs = np.flatnonzero(self.status[veh] == 1)
         # Computed for every vehicle and kept for the recorder (same step, same state).
         leader, gap = shared_leaders(tb, path, lane, lane_pos, x, cavs, publish=True)
-        rows = shared_cp_rows(tb, path, x, np.flatnonzero(known))
+        rows = shared_cp_rows(tb, path, x, located)
         rv = veh[rows.veh]
         key = self.policy(self.entry_t[rv], rows.L, self.cp_is_merge[rows.cp], rv)
         pred = conflict_predecessors(rows, key)

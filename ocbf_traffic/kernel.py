@@ -292,7 +292,9 @@ def _fallback(lo, hi, u_min, u_max, u_pref):
 
 def warm_up() -> None:
     """Load (or compile) the kernels now, with the hot loop's argument types, so the first
-    simulation step does not pay for it (about 0.3 s from the cache)."""
+    simulation step does not pay for it (about 0.3 s from the cache, some seconds to
+    compile after an install or an edit of this file). The runner calls it before the step
+    loop of either arm, so neither arm's loop time includes it."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     none = np.full(1, -1, dtype=np.int64)
     seg = np.full((1, 1), _INF)
@@ -308,6 +310,10 @@ def warm_up() -> None:
     leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1), i, i,
             f, f, i)
     predecessors(i, i, f)
+    one = np.ones(1, dtype=np.int64)
+    cp_rows(one, i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i, f, i)
+    cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy())
+    lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
 
 
 # --- the coordinator's kernels --------------------------------------------------------------
@@ -471,3 +477,92 @@ def predecessors(cp, branch, key):
         pred[r] = prev_last
         last = r
     return pred
+
+
+@njit(cache=True)
+def cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
+    """:func:`ocbf_traffic.traffic.cp_rows`: one row per (vehicle, CP slot of its path), in
+    vehicle then slot order. Returns ``(veh, slot, cp, L, d, branch)``."""
+    m = 0
+    for v in vehicles:
+        m += cp_count[path[v]]
+    veh = np.empty(m, dtype=np.int64)
+    slot = np.empty(m, dtype=np.int64)
+    cp = np.empty(m, dtype=np.int64)
+    branch = np.empty(m, dtype=np.int64)
+    L = np.empty(m)
+    d = np.empty(m)
+    r = 0
+    for v in vehicles:
+        p = path[v]
+        for k in range(cp_count[p]):
+            veh[r], slot[r], cp[r], branch[r] = v, k, cp_index[p, k], cp_branch[p, k]
+            L[r] = cp_dist[p, k]
+            d[r] = cp_dist[p, k] - x[v]
+            r += 1
+    return veh, slot, cp, L, d, branch
+
+
+@njit(cache=True)
+def cz_transitions(t, x, path, veh, exit_m, status, entry_t):
+    """CZ entries and exits of one step (:meth:`ocbf_traffic.coordinator.Coordinator.update`).
+
+    A located vehicle (finite ``x``) is in the CZ while ``x <= exit_m[path]``; ``status``
+    (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place. Returns
+    positions in the step arrays: ``(entered, exited, cavs, located)``.
+    """
+    n = x.shape[0]
+    entered = np.empty(n, dtype=np.int64)
+    exited = np.empty(n, dtype=np.int64)
+    cavs = np.empty(n, dtype=np.int64)
+    located = np.empty(n, dtype=np.int64)
+    ne = nx = nc = nl = 0
+    for i in range(n):
+        known = math.isfinite(x[i])
+        if known:
+            located[nl] = i
+            nl += 1
+        in_cz = known and x[i] <= exit_m[path[i]]
+        st = status[veh[i]]
+        if in_cz and st == 0:
+            entered[ne] = i
+            ne += 1
+            status[veh[i]] = 1
+            entry_t[veh[i]] = t
+        elif st == 1 and not in_cz:
+            exited[nx] = i
+            nx += 1
+            status[veh[i]] = 2
+        if status[veh[i]] == 1:
+            cavs[nc] = i
+            nc += 1
+    return entered[:ne], exited[:nx], cavs[:nc], located[:nl]
+
+
+@njit(cache=True)
+def lateral_pairs(n_all, cavs, rows_veh, rows_slot, rows_d, pred, veh, sigma, sigma_pred):
+    """The active lateral rows of the CAVs: rows of a CAV with its CP still ahead and a
+    conflict predecessor. Returns ``(ri, pj, sig, new)``: the rows, their predecessors' rows,
+    the entry relaxation stored for the pair, and where the pair is new (its relaxation is
+    still to be computed: the stored one belongs to another predecessor)."""
+    is_cav = np.zeros(n_all, dtype=np.bool_)
+    for i in cavs:
+        is_cav[i] = True
+    m = rows_veh.shape[0]
+    ri = np.empty(m, dtype=np.int64)
+    k = 0
+    for r in range(m):
+        if is_cav[rows_veh[r]] and rows_d[r] > 0 and pred[r] >= 0:
+            ri[k] = r
+            k += 1
+    ri = ri[:k]
+    pj = np.empty(k, dtype=np.int64)
+    sig = np.empty(k)
+    new = np.zeros(k, dtype=np.bool_)
+    for q in range(k):
+        r = ri[q]
+        pj[q] = pred[r]
+        vi, sl = veh[rows_veh[r]], rows_slot[r]
+        new[q] = sigma_pred[vi, sl] != veh[rows_veh[pred[r]]]
+        sig[q] = sigma[vi, sl]
+    return ri, pj, sig, new

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ocbf_traffic import __version__
+from ocbf_traffic import __version__, kernel
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.demand import VTYPE, DemandTable, generate, write_routes
 from ocbf_traffic.errors import Interrupted, NotImplementedYet, UserError
@@ -151,6 +151,7 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                         controller.step_columns if controller else None)
     n_steps = round(sc.duration / sc.dt)
     started = time.perf_counter()
+    kernel.warm_up()  # compiled kernels loaded before the step loop (both arms)
     status = "failed"
     meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
                             "seed": sc.seed, "versions": versions(), "backend": backend}

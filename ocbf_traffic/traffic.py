@@ -261,14 +261,10 @@ class CPRows:
 
 
 def cp_rows(table: PathTable, path: np.ndarray, x: np.ndarray, vehicles: np.ndarray) -> CPRows:
-    """Expand vehicles into (vehicle, CP) rows."""
-    counts = table.cp_count[path[vehicles]]
-    veh = np.repeat(vehicles, counts)
-    start = np.cumsum(counts) - counts
-    slot = np.arange(len(veh)) - np.repeat(start, counts)
-    p = path[veh]
-    L = table.cp_dist[p, slot]
-    return CPRows(veh, slot, table.cp_index[p, slot], L, L - x[veh], table.cp_branch[p, slot])
+    """Expand vehicles into (vehicle, CP) rows (compiled: :func:`ocbf_traffic.kernel.cp_rows`)."""
+    return CPRows(*kernel.cp_rows(table.cp_count, table.cp_index, table.cp_dist,
+                                  table.cp_branch, np.asarray(path, np.int64),
+                                  np.asarray(x, float), np.asarray(vehicles, np.int64)))
 
 
 def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
