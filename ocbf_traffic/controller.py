@@ -41,6 +41,7 @@ from ocbf_traffic.kernel import (
     ROW_PARAMS,
     lateral_pairs,
     ocbf_step,
+    step_columns,
 )
 from ocbf_traffic.noise import robust_margin
 from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
@@ -175,23 +176,16 @@ class OCBFController:
         take = [s.ids[i] for i in entered]
         release = [s.ids[i] for i in exited]
         n_all = len(s.ids)
-        # The float step columns are rows of one block: one allocation and one scatter.
-        block = np.full((len(_FLOAT_COLUMNS), n_all), np.nan)
-        extra = dict(zip(_FLOAT_COLUMNS, block, strict=True))
-        extra["qp_status"] = np.full(n_all, -1, np.int8)
-        extra["active_constraints"] = np.zeros(n_all, np.int16)
         cav = rel.cavs
         n = len(cav)
         if n == 0:
-            return Commands(take, release, cav, np.zeros(0), extra)
+            none, idx = np.zeros(0), np.zeros(0, np.int64)
+            return Commands(take, release, cav, none, _columns(step_columns(
+                n_all, cav, *([none] * 9), idx, idx)))
         t0 = time.perf_counter_ns()
         vi, x, v, path = s.veh[cav], s.x[cav], s.v[cav], s.path[cav]
-        u_ref, v_ref, x_ref = self.coord.reference(s.time, vi)
-        if o.replan_tol_mps > 0:
-            lost = (np.abs(v - v_ref) > o.replan_tol_mps) & (x < tb.exit_m[path] - 1.0)
-            if lost.any():
-                self.coord.replan(s.time, vi[lost], x[lost], v[lost], tb.exit_m[path[lost]])
-                u_ref[lost], v_ref[lost], x_ref[lost] = self.coord.reference(s.time, vi[lost])
+        u_ref, v_ref, x_ref = self.coord.track(s.time, vi, x, v, tb.exit_m[path],
+                                               o.replan_tol_mps)
         self.coordinator_ns += time.perf_counter_ns() - t0
         u, slack, status, bits, re_h, lat_h, v_lim, groups = self._solve(s, rel, x, v, path,
                                                                           u_ref, v_ref)
@@ -203,10 +197,8 @@ class OCBFController:
             self.infeasible_steps += int(bad.sum())
             for name, count in zip(GROUPS, groups[bad].sum(axis=0), strict=True):
                 self.infeasible_by_constraint[name] += int(count)
-        block[:, cav] = (u_ref, u, v_ref, x_ref, slack, re_h,
-                         np.where(np.isfinite(lat_h), lat_h, np.nan), v_lim - v)
-        extra["qp_status"][cav] = status
-        extra["active_constraints"][cav] = bits
+        extra = _columns(step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h,
+                                      v_lim, v, status, bits))
         return Commands(take, release, cav, u, extra)
 
     #: Solve with the compiled kernel (False: the numpy formulation of
@@ -378,3 +370,10 @@ def _lateral_args(s: StepInput, rows, ri: np.ndarray, pj: np.ndarray) -> tuple[n
     """``(d_i, d_j, x_i, L_ik, v_i, v_j)`` of lateral rows ``ri`` against predecessors ``pj``."""
     vi_r, vj_r = rows.veh[ri], rows.veh[pj]
     return rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r]
+
+
+def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
+    """The step columns of :func:`ocbf_traffic.kernel.step_columns` by name."""
+    block, qp_status, active = cols
+    return {**dict(zip(_FLOAT_COLUMNS, block, strict=True)), "qp_status": qp_status,
+            "active_constraints": active}

@@ -147,6 +147,21 @@ class Coordinator:
         self._plan(t, vi, x, v, end)
         self.replans[vi] += 1
 
+    def track(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray, end: np.ndarray,
+              tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u*, v*, x*) of the CAVs ``vi`` at state ``(x, v)``, re-planned first for those
+        whose speed is more than ``tol`` off their reference (``tol = 0``: never) while they
+        are more than 1 m before their plan's end point ``end``."""
+        if tol <= 0:
+            return self.reference(t, vi)
+        u, v_ref, x_ref, lost = kernel.reference_lost(
+            float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0,
+            self.ref_vf, self.ref_x0, v, x, end, float(tol))
+        if len(lost):
+            self.replan(t, vi[lost], x[lost], v[lost], end[lost])
+            u[lost], v_ref[lost], x_ref[lost] = self.reference(t, vi[lost])
+        return u, v_ref, x_ref
+
     def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u*, v*, x*) of the references of demand indices ``vi`` at time ``t``.
 

@@ -566,3 +566,40 @@ def lateral_pairs(n_all, cavs, rows_veh, rows_slot, rows_d, pred, veh, sigma, si
         new[q] = sigma_pred[vi, sl] != veh[rows_veh[pred[r]]]
         sig[q] = sigma[vi, sl]
     return ri, pj, sig, new
+
+
+@njit(cache=True)
+def reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol):
+    """:func:`reference` of ``vi`` plus the CAVs that lost theirs: the speed error is above
+    ``tol`` and the CAV is more than 1 m before its plan's end point ``end``. Returns
+    ``(u*, v*, x*, lost)`` (``lost``: positions in ``vi``)."""
+    u_o, v_o, x_o = reference(t, vi, t0, tf, a, b, v0, vf, x0)
+    n = vi.shape[0]
+    lost = np.empty(n, dtype=np.int64)
+    k = 0
+    for r in range(n):
+        if abs(v[r] - v_o[r]) > tol and x[r] < end[r] - 1.0:
+            lost[k] = r
+            k += 1
+    return u_o, v_o, x_o, lost[:k]
+
+
+@njit(cache=True)
+def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, v, status,
+                 bits):
+    """The controller's step columns over all ``n_all`` vehicles of the step (NaN, status
+    -1 and no active bits for those not controlled): ``(floats, qp_status, active)`` with
+    ``floats`` the rows u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin
+    and speed margin."""
+    block = np.full((8, n_all), np.nan)
+    qp_status = np.full(n_all, -1, dtype=np.int8)
+    active = np.zeros(n_all, dtype=np.int16)
+    for r in range(cav.shape[0]):
+        i = cav[r]
+        block[0, i], block[1, i], block[2, i], block[3, i] = u_ref[r], u[r], v_ref[r], x_ref[r]
+        block[4, i], block[5, i] = slack[r], re_h[r]
+        block[6, i] = lat_h[r] if math.isfinite(lat_h[r]) else np.nan
+        block[7, i] = v_lim[r] - v[r]
+        qp_status[i] = status[r]
+        active[i] = bits[r]
+    return block, qp_status, active
