@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ocbf_traffic.errors import SumoError
+from ocbf_traffic.errors import Interrupted, SumoError
 
 #: Speed mode of externally controlled CAVs: every check off (the controller is responsible
 #: for safety); bit 5 has inverted meaning, so 32 also ignores right of way in junctions.
@@ -153,6 +153,8 @@ class SumoSession:
         s = self._s
         try:
             s.simulationStep()
+        except Interrupted:  # SIGTERM during the step: the run stops, SUMO did not fail
+            raise
         except Exception as exc:
             raise SumoError(f"SUMO step failed: {_sumo_message(exc)}") from None
         self._collisions = [
