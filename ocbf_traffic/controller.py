@@ -38,9 +38,12 @@ from ocbf_traffic.geometry import Geometry
 from ocbf_traffic.kernel import (
     GROUPS,
     QP_PARAMS,
+    RELAX_PARAMS,
     ROW_PARAMS,
     lateral_pairs,
+    nearest_ahead,
     ocbf_step,
+    relax_pairs,
     step_columns,
 )
 from ocbf_traffic.noise import robust_margin
@@ -118,6 +121,8 @@ class OCBFController:
         params.update(epsilon=o.epsilon, p_s=o.p_s, u_min=veh.u_min, u_max=veh.u_max)
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
+        params.update(entry_brake=o.entry_brake)
+        self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -146,12 +151,8 @@ class OCBFController:
                 if q in pos_of:
                     hold.append(pos_of[q])
                 continue
-            on_p = tb.offsets[p, s.lane] + (s.x - tb.offsets[s.path, s.lane])
-            ahead = (tb.join[p, s.path, s.lane] <= 0) & (on_p > 1e-3) & np.isfinite(on_p)
-            ok = True
-            if ahead.any():
-                j = np.flatnonzero(ahead)[np.argmin(on_p[ahead])]
-                ok = on_p[j] >= entry_gap_m(s.v[j], self.depart_v[q], self.sc) - 1e-6
+            j, gap = nearest_ahead(p, tb.offsets, tb.join, s.path, s.lane, s.x)
+            ok = j < 0 or gap >= entry_gap_m(s.v[j], self.depart_v[q], self.sc) - 1e-6
             if ok and q not in pos_of:
                 ready.append(q)
             if not ok and q in pos_of:
@@ -219,7 +220,13 @@ class OCBFController:
         rows, pred = rel.rows, rel.pred
         ri, pj, sig, new = lateral_pairs(len(s.ids), rel.cavs, rows.veh, rows.slot, rows.d,
                                          pred, s.veh, self.sigma, self.sigma_pred)
-        sig = self._relaxation(s, rows, ri, pj, sig, new)
+        if not self.sc.ocbf.entry_relaxation:
+            sig = np.zeros(len(ri))
+        elif self.compiled:
+            relax_pairs(ri, pj, sig, new, rows.veh, rows.slot, rows.d, rows.L, s.x, s.v, s.a,
+                        s.veh, self.sigma, self.sigma_pred, self.max_sigma, self.relax_params)
+        else:
+            sig = self._relaxation(s, rows, ri, pj, sig, new)
         if not self.compiled:
             return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, ri, pj, sig)
         *out, ok = ocbf_step(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
@@ -314,8 +321,6 @@ class OCBFController:
         """Entry relaxation sigma of the active lateral rows ``ri`` (stored ``sig``),
         computed where the pair is ``new`` (set when a CAV gets a new predecessor)."""
         o = self.sc.ocbf
-        if not o.entry_relaxation:
-            return np.zeros(len(ri))
         if new.any():
             rn, pn = ri[new], pj[new]
             vi, slot = s.veh[rows.veh[rn]], rows.slot[rn]

@@ -154,12 +154,15 @@ class Coordinator:
         are more than 1 m before their plan's end point ``end``."""
         if tol <= 0:
             return self.reference(t, vi)
-        u, v_ref, x_ref, lost = kernel.reference_lost(
-            float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0,
-            self.ref_vf, self.ref_x0, v, x, end, float(tol))
-        if len(lost):
+        u, v_ref, x_ref, ok = kernel.track(
+            float(t), vi, x, v, end, float(tol), self.beta, self.ref_t0, self.ref_tf,
+            self.ref_a, self.ref_b, self.ref_v0, self.ref_vf, self.ref_x0, self.ref_L,
+            self.ref_cost, self.replans)
+        if not ok:  # a re-plan's input was rejected: the numpy path names the bad value
+            u, v_ref, x_ref, lost = kernel.reference_lost(
+                float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0,
+                self.ref_vf, self.ref_x0, v, x, end, float(tol))
             self.replan(t, vi[lost], x[lost], v[lost], end[lost])
-            u[lost], v_ref[lost], x_ref[lost] = self.reference(t, vi[lost])
         return u, v_ref, x_ref
 
     def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -314,6 +314,13 @@ def warm_up() -> None:
     cp_rows(one, i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i, f, i)
     cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy())
     lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
+    relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, t, f, f, f, i,
+                f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
+                np.zeros(len(RELAX_PARAMS)))
+    nearest_ahead(0, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f)
+    ref = [np.ones(1) for _ in range(9)]
+    track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())
+    step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
 
 
 # --- the coordinator's kernels --------------------------------------------------------------
@@ -603,3 +610,84 @@ def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, 
         qp_status[i] = status[r]
         active[i] = bits[r]
     return block, qp_status, active
+
+
+#: Layout of the parameter vector of :func:`relax_pairs`.
+RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta")
+
+
+@njit(cache=True)
+def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
+                veh, sigma, sigma_pred, max_sigma, params):
+    """:func:`ocbf_traffic.barriers.lateral_entry_relaxation` for the ``new`` pairs of
+    :func:`lateral_pairs`, stored in place (``sigma``/``sigma_pred`` per vehicle and CP slot,
+    ``max_sigma`` per vehicle) and written into ``sig``."""
+    phi, delta, k, k_f, u_entry = params[0], params[1], params[2], params[3], params[4]
+    scale_delta = params[5] != 0.0
+    dl = delta if scale_delta else 0.0
+    for q in range(ri.shape[0]):
+        if not new[q]:
+            continue
+        r, j = ri[q], pj[q]
+        i_r, i_j = rows_veh[r], rows_veh[j]
+        x_i, L, v_i = x_all[i_r], rows_L[r], v_all[i_r]
+        _, _, b0, D0 = _lateral(rows_d[r], rows_d[j], x_i, L, v_i, v_all[i_j], 0.0, phi, delta,
+                                k, scale_delta)
+        w = 1.0 - x_i / L
+        c0 = 1.0 + (2.0 * phi * v_i + dl) / L + k * phi * x_i / L
+        den1 = k * w - v_i / L
+        need1 = -(D0 + k * b0)
+        den2 = k_f * (k * w - v_i / L) - k * v_i / L - u_entry / L
+        need2 = c0 * u_entry - a_all[i_j] - k * D0 - k_f * (D0 + k * b0)
+        s1 = need1 / den1 if den1 > 0 else 0.0
+        s2 = need2 / den2 if den2 > 0 else 0.0
+        s = max(0.0, max(s1, s2))
+        vi, sl = veh[i_r], rows_slot[r]
+        sigma[vi, sl] = s
+        sigma_pred[vi, sl] = veh[i_j]
+        if s > max_sigma[vi]:
+            max_sigma[vi] = s
+        sig[q] = s
+
+
+@njit(cache=True)
+def nearest_ahead(p, offsets, join, path, lane, x):
+    """The vehicle nearest ahead of the CZ entry of path ``p`` among those on a lane ``p``
+    shares from its start (``join <= 0``), at least 1 mm past the entry; ``(-1, inf)`` if
+    none. Returns ``(position, distance from the entry)``."""
+    best, jb = _INF, -1
+    for j in range(x.shape[0]):
+        ln = lane[j]
+        if join[p, path[j], ln] > 0:
+            continue
+        on = offsets[p, ln] + (x[j] - offsets[path[j], ln])
+        if on > 1e-3 and math.isfinite(on) and on < best:
+            best, jb = on, j
+    return jb, best
+
+
+@njit(cache=True)
+def track(t, vi, x, v, end, tol, beta, t0, tf, a, b, v0, vf, x0, ref_L, cost, replans):
+    """:func:`reference_lost`, then :func:`plan` from the current state for the lost CAVs,
+    stored in place (their reference restarts at ``t``), and their new reference. Returns
+    ``(u*, v*, x*, ok)``; ``ok`` is False if a re-plan's input was rejected (nothing of that
+    CAV is stored then)."""
+    u_o, v_o, x_o, lost = reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol)
+    if lost.shape[0] == 0:
+        return u_o, v_o, x_o, True
+    idx = vi[lost]
+    L = np.maximum(end[lost] - x[lost], 1e-3)
+    v_start = np.maximum(v[lost], 0.0)
+    pa, pb, ptf, pvf, pcost, ok = plan(L, v_start, beta)
+    if not ok:
+        return u_o, v_o, x_o, False
+    for q in range(idx.shape[0]):
+        i = idx[q]
+        a[i], b[i], v0[i], tf[i], vf[i] = pa[q], pb[q], v_start[q], ptf[q], pvf[q]
+        ref_L[i], cost[i], t0[i], x0[i] = L[q], pcost[q], t, x[lost[q]]
+        replans[i] += 1
+    u2, v2, x2 = reference(t, idx, t0, tf, a, b, v0, vf, x0)
+    for q in range(idx.shape[0]):
+        r = lost[q]
+        u_o[r], v_o[r], x_o[r] = u2[q], v2[q], x2[q]
+    return u_o, v_o, x_o, True

@@ -151,7 +151,6 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                         controller.step_columns if controller else None)
     n_steps = round(sc.duration / sc.dt)
     started = time.perf_counter()
-    kernel.warm_up()  # compiled kernels loaded before the step loop (both arms)
     status = "failed"
     meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
                             "seed": sc.seed, "versions": versions(), "backend": backend}
@@ -181,6 +180,7 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
     try:
         with sim, _signals_interrupt():
             meta["versions"] = versions(sim.version)
+            kernel.warm_up()  # compiled kernels loaded before the step loop (both arms)
             loop_start = ns()
             for k in range(n_steps):
                 t0 = ns()

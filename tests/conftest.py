@@ -19,6 +19,15 @@ def cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=timeout, env=env)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile (or load) the numba kernels once, before any test starts a subprocess, so
+    that parallel runs on a fresh clone do not each compile them."""
+    from ocbf_traffic import kernel
+
+    kernel.warm_up()
+
+
 @pytest.fixture
 def run_cli():
     return cli
