@@ -464,16 +464,24 @@ def leaders(combo_id, combo_start, offsets, path, lane, lane_pos, x, followers):
 @njit(cache=True)
 def predecessors(cp, branch, key):
     """:func:`ocbf_traffic.traffic.conflict_predecessors`: rows ordered by (CP, key, row)
-    with NaN keys last (numpy's lexsort order), then per row the last row of the previous
-    run of another branch at the same CP."""
+    with NaN keys last (numpy's lexsort order: one stable sort by key, NaN last as in numpy,
+    then a stable counting sort by CP), then per row the last row of the previous run of
+    another branch at the same CP."""
     m = cp.shape[0]
     pred = np.full(m, -1, dtype=np.int64)
     if m == 0:
         return pred
-    nan = np.isnan(key)
-    order = np.argsort(np.where(nan, 0.0, key), kind="mergesort")
-    order = order[np.argsort(nan[order], kind="mergesort")]
-    order = order[np.argsort(cp[order], kind="mergesort")]
+    by_key = np.argsort(key, kind="mergesort")
+    n_cp = cp.max() + 1
+    start = np.zeros(n_cp + 1, dtype=np.int64)
+    for r in range(m):
+        start[cp[r] + 1] += 1
+    for c in range(n_cp):
+        start[c + 1] += start[c]
+    order = np.empty(m, dtype=np.int64)
+    for r in by_key:
+        order[start[cp[r]]] = r
+        start[cp[r]] += 1
     cur_cp, cur_br, prev_last, last = -1, -1, -1, -1
     for t in range(m):
         r = order[t]
