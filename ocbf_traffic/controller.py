@@ -40,8 +40,8 @@ from ocbf_traffic.kernel import (
     QP_PARAMS,
     RELAX_PARAMS,
     ROW_PARAMS,
+    admission,
     lateral_pairs,
-    nearest_ahead,
     ocbf_step,
     relax_pairs,
     step_columns,
@@ -84,8 +84,11 @@ class OCBFController:
         self.delta = sc.ocbf.delta + sc.ocbf.sampling_margin_m + self.robust_margin
         self.infeasible_x: list[np.ndarray] = []  # where infeasible QPs happened
         self.veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
-        self.entry_lane = [geom.paths[p].entry_lane for p in demand["path"]]
-        self.depart_v = demand["depart_speed_mps"].to_numpy(float)
+        self.entry_lane_code = np.array([table.lane_code[geom.paths[p].entry_lane]
+                                         for p in demand["path"]], dtype=np.int64)
+        # A writable copy: a read-only array would be a second kernel signature (compiled
+        # inside the timed loop).
+        self.depart_v = demand["depart_speed_mps"].to_numpy(float, copy=True)
         self.pending: list[int] = []  # held at the CZ entry, in schedule order
         self.admission_holds = 0
         self.held = np.zeros(len(demand), dtype=np.int64)
@@ -135,36 +138,26 @@ class OCBFController:
         (:func:`ocbf_traffic.demand.entry_gap_m`). Returns (positions in the step arrays to
         take out of the network now, demand indices to insert now).
         """
-        from ocbf_traffic.demand import entry_gap_m
-
         tb, c = self.table, self.coord
         new = np.flatnonzero(c.status[s.veh] == 0)
-        cand = list(self.pending) + [int(v) for v in s.veh[new]]
-        if not cand:
+        if not self.pending and not len(new):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        pos_of = {int(v): int(i) for v, i in zip(s.veh[new], new, strict=True)}
-        hold, ready, blocked = [], [], set()
-        for q in cand:
-            p = self.veh_path[q]
-            lane = self.entry_lane[q]
-            if lane in blocked:
-                if q in pos_of:
-                    hold.append(pos_of[q])
-                continue
-            j, gap = nearest_ahead(p, tb.offsets, tb.join, s.path, s.lane, s.x)
-            ok = j < 0 or gap >= entry_gap_m(s.v[j], self.depart_v[q], self.sc) - 1e-6
-            if ok and q not in pos_of:
-                ready.append(q)
-            if not ok and q in pos_of:
-                hold.append(pos_of[q])
-            if not ok or q not in pos_of:
-                blocked.add(lane)  # one entry per lane per step, in schedule order
-        held = {int(s.veh[i]) for i in hold}
-        self.pending = [q for q in self.pending if q not in ready] + [
+        cand = list(self.pending) + s.veh[new].tolist()
+        cand_pos = np.concatenate((np.full(len(self.pending), -1, np.int64), new))
+        o, veh = self.sc.ocbf, self.sc.vehicle
+        hold, ready = admission(np.array(cand, np.int64), cand_pos, self.veh_path,
+                                self.entry_lane_code, tb.offsets, tb.join, s.path, s.lane, s.x,
+                                s.v, self.depart_v, float(o.phi), float(o.delta), float(o.k),
+                                float(veh.u_min))
+        if not len(hold) and not len(ready):
+            return hold, ready
+        ready_set = set(ready.tolist())
+        held = set(s.veh[hold].tolist())
+        self.pending = [q for q in self.pending if q not in ready_set] + [
             q for q in cand if q in held and q not in self.pending]
         self.admission_holds += len(hold)
         self.held[list(held)] += 1
-        return np.array(hold, np.int64), np.array(ready, np.int64)
+        return hold, ready
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:

@@ -318,6 +318,8 @@ def warm_up() -> None:
                 f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
                 np.zeros(len(RELAX_PARAMS)))
     nearest_ahead(0, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f)
+    admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
+              -1.0)
     ref = [np.ones(1) for _ in range(9)]
     track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
@@ -699,3 +701,43 @@ def track(t, vi, x, v, end, tol, beta, t0, tf, a, b, v0, vf, x0, ref_L, cost, re
         r = lost[q]
         u_o[r], v_o[r], x_o[r] = u2[q], v2[q], x2[q]
     return u_o, v_o, x_o, True
+
+
+@njit(cache=True)
+def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x, v,
+              depart_v, phi, delta, k, u_min):
+    """The admission check of :meth:`ocbf_traffic.controller.OCBFController.admission`.
+
+    ``cand``: demand indices in schedule order (held ones first), ``cand_pos``: their
+    positions in the step arrays (-1: held outside the network). Each candidate needs the
+    gap :func:`ocbf_traffic.demand.entry_gap_m` to the nearest vehicle past its CZ entry;
+    one entry per entry lane per step, in schedule order (a lane is blocked after a held or
+    a released candidate). Returns ``(hold, ready)``: positions to take out of the network
+    now and demand indices to insert now.
+    """
+    n = cand.shape[0]
+    blocked = np.zeros(offsets.shape[1], dtype=np.bool_)
+    hold = np.empty(n, dtype=np.int64)
+    ready = np.empty(n, dtype=np.int64)
+    nh = nr = 0
+    for r in range(n):
+        q, pos, ln = cand[r], cand_pos[r], entry_lane[cand[r]]
+        if blocked[ln]:
+            if pos >= 0:
+                hold[nh] = pos
+                nh += 1
+            continue
+        j, gap = nearest_ahead(veh_path[q], offsets, join, path, lane, x)
+        ok = True
+        if j >= 0:
+            closing = max(0.0, (depart_v[q] - v[j] + phi * u_min) / k)
+            ok = gap >= phi * depart_v[q] + delta + 0.0 + closing - 1e-6
+        if ok and pos < 0:
+            ready[nr] = q
+            nr += 1
+        if not ok and pos >= 0:
+            hold[nh] = pos
+            nh += 1
+        if not ok or pos < 0:
+            blocked[ln] = True
+    return hold[:nh], ready[:nr]
