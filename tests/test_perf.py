@@ -175,3 +175,30 @@ def test_compiled_step_matches_the_numpy_formulation_in_sumo(scenario: str, scal
     timing = [c for c in frames[0]["summary"] if "wall" in c or c.endswith("_per_s")]
     pd.testing.assert_frame_equal(frames[0]["summary"].drop(columns=timing),
                                   frames[1]["summary"].drop(columns=timing))
+
+
+def test_each_kernel_is_compiled_for_one_signature_only(tmp_path):
+    """A second signature (a read-only or differently typed argument) would compile inside
+    the timed step loop: after runs of both arms every kernel has the warm-up's signature."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    code = f"""
+from pathlib import Path
+from ocbf_traffic import kernel
+from ocbf_traffic.config import load_scenario
+from ocbf_traffic.runner import run
+for name, ctrl in (("intersection", "ocbf"), ("roundabout", "sumo"), ("merging", "ocbf")):
+    sc = load_scenario(name, ["demand.scale=4", "noise.position_std_m=0.1"], controller=ctrl,
+                       duration=20.0, seed=2)
+    run(sc, Path({str(tmp_path)!r}) / (name + ctrl))
+many = {{n: len(f.signatures) for n, f in vars(kernel).items()
+         if hasattr(f, "signatures") and len(f.signatures) > 1}}
+print("MANY", many)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "MANY {}" in proc.stdout, proc.stdout
