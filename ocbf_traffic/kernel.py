@@ -307,8 +307,8 @@ def warm_up() -> None:
     t = np.array([1.0])
     plan(t, t, 1.0)
     reference(1.0, i, t, t, t, t, t, t, t)
-    leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1), i, i,
-            f, f, i)
+    leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1),
+            i.reshape(1, 1), i, i, f, f, i)
     predecessors(i, i, f)
     one = np.ones(1, dtype=np.int64)
     cp_rows(one, i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i, f, i)
@@ -414,52 +414,57 @@ def reference(t, vi, t0, tf, a, b, v0, vf, x0):
 
 
 @njit(cache=True)
-def leaders(combo_id, combo_start, offsets, path, lane, lane_pos, x, followers):
-    """:func:`ocbf_traffic.traffic.rear_end_leaders`: per path, one stable sort of the
-    vehicles on stretches it shares, then per follower the first vehicle strictly ahead
-    (1 µm slack) on a stretch the follower has reached; on equal positions the earlier
-    stretch, then the lower vehicle index wins (as in the reference loop)."""
-    n, nv = followers.shape[0], path.shape[0]
+def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x, followers):
+    """:func:`ocbf_traffic.traffic.rear_end_leaders`.
+
+    The vehicles are bucketed by lane and sorted by lane position once; a follower of path
+    ``p`` looks along ``p``'s lanes (``path_lanes``) for the nearest vehicle strictly ahead
+    (1 µm slack) on a stretch it has reached (combo start ``<= x``). On equal positions the
+    earlier stretch, then the lower vehicle index wins, as in the reference loop.
+    """
+    n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
     gap = np.full(n, np.nan)
-    seen = np.zeros(combo_id.shape[0], dtype=np.bool_)
-    cand_j = np.empty(nv, dtype=np.int64)
-    cand_c = np.empty(nv, dtype=np.int64)
-    cand_on = np.empty(nv)
-    for r0 in range(n):
-        p = path[followers[r0]]
-        if seen[p]:
-            continue
-        seen[p] = True
-        m = 0
-        for j in range(nv):
-            c = combo_id[p, path[j], lane[j]]
-            if c < 0:
-                continue
-            on = offsets[p, lane[j]] + lane_pos[j]
-            if math.isfinite(on):
-                cand_j[m], cand_c[m], cand_on[m] = j, c, on
-                m += 1
-        order = np.argsort(cand_on[:m], kind="mergesort")
-        on_sorted = cand_on[:m][order]
-        for r in range(r0, n):
-            f = followers[r]
-            if path[f] != p:
-                continue
-            xf = x[f]
-            k = np.searchsorted(on_sorted, xf + 1e-6, side="right")  # first strictly ahead
-            best_on, bc, bj = 0.0, -1, -1
-            while k < m:
-                on = on_sorted[k]
-                if bj >= 0 and on != best_on:
+    start = np.zeros(n_l + 1, dtype=np.int64)
+    for j in range(nv):
+        start[lane[j] + 1] += 1
+    for ln in range(n_l):
+        start[ln + 1] += start[ln]
+    fill = start[:-1].copy()
+    order = np.empty(nv, dtype=np.int64)
+    for j in np.argsort(lane_pos, kind="mergesort"):
+        order[fill[lane[j]]] = j
+        fill[lane[j]] += 1
+    for r in range(n):
+        f = followers[r]
+        p, xf = path[f], x[f]
+        thr = xf + 1e-6
+        best_on, bc, bj = 0.0, -1, -1
+        for li in range(path_lanes.shape[1]):
+            ln = path_lanes[p, li]
+            if ln < 0:
+                break
+            off = offsets[p, ln]
+            lo, hi = start[ln], start[ln + 1]
+            while lo < hi:  # first vehicle of the lane strictly ahead of thr
+                mid = (lo + hi) // 2
+                if off + lane_pos[order[mid]] > thr:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            for k in range(lo, start[ln + 1]):
+                j = order[k]
+                on = off + lane_pos[j]
+                if bj >= 0 and on > best_on:
                     break
-                c = cand_c[order[k]]
-                if combo_start[c] <= xf and (bj < 0 or c < bc):
-                    best_on, bc, bj = on, c, cand_j[order[k]]
-                k += 1
-            if bj >= 0:
-                leader[r] = bj
-                gap[r] = best_on - xf
+                c = combo_id[p, path[j], ln]
+                if c < 0 or not combo_start[c] <= xf or not math.isfinite(on):
+                    continue
+                if bj < 0 or on < best_on or c < bc or (c == bc and j < bj):
+                    best_on, bc, bj = on, c, j
+        if bj >= 0:
+            leader[r] = bj
+            gap[r] = best_on - xf
     return leader, gap
 
 

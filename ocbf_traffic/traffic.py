@@ -82,6 +82,17 @@ class PathTable:
         return {}
 
     @cached_property
+    def path_lanes(self) -> np.ndarray:
+        """(n_paths, longest path) lane codes of each path in driving order, -1 padding."""
+        n_lanes = self.offsets.shape[1] - 1
+        seqs = [sorted(np.flatnonzero(np.isfinite(row[:n_lanes])), key=lambda ln, r=row: r[ln])
+                for row in self.offsets]
+        out = np.full((len(seqs), max(len(q) for q in seqs)), -1, dtype=np.int64)
+        for i, q in enumerate(seqs):
+            out[i, :len(q)] = q
+        return out
+
+    @cached_property
     def combos(self) -> Combos:
         """The shared stretches of :attr:`join` as combos (built once, used every step)."""
         return Combos.from_join(self.join)
@@ -172,7 +183,8 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     numpy reference the tests hold it to.
     """
     cmb = table.combos
-    return kernel.leaders(cmb.id, cmb.start, table.offsets, np.asarray(path, np.int64),
+    return kernel.leaders(cmb.id, cmb.start, table.offsets, table.path_lanes,
+                          np.asarray(path, np.int64),
                           np.asarray(lane, np.int64), np.asarray(lane_pos, float),
                           np.asarray(x, float), np.asarray(followers, np.int64))
 
