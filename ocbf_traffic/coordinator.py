@@ -21,8 +21,8 @@ from ocbf_traffic.traffic import (
     CPRows,
     PathTable,
     conflict_predecessors,
-    shared_cp_rows,
-    shared_leaders,
+    cp_rows,
+    rear_end_leaders,
 )
 
 #: Crossing-order policy: (entry times of the rows' vehicles, CP distances L_ik of the rows,
@@ -35,6 +35,12 @@ def fifo_entry(entry_time: np.ndarray, L: np.ndarray, merge: np.ndarray,
                veh: np.ndarray) -> np.ndarray:
     """First in, first out by CZ entry time (ties broken by departure order)."""
     return entry_time + 1e-9 * veh
+
+
+#: The built-in policies carry ``v_nominal`` (inf: no merge term), so the coordinator
+#: computes their keys in a kernel (:func:`ocbf_traffic.kernel.fifo_predecessors`) with the
+#: same bits; any other callable is called as it is.
+fifo_entry.v_nominal = np.inf  # type: ignore[attr-defined]
 
 
 def fifo_cp(v_nominal: float) -> OrderPolicy:
@@ -53,6 +59,7 @@ def fifo_cp(v_nominal: float) -> OrderPolicy:
             veh: np.ndarray) -> np.ndarray:
         return entry_time + np.where(merge, L / v_nominal, 0.0) + 1e-9 * veh
 
+    key.v_nominal = v_nominal  # type: ignore[attr-defined]
     return key
 
 
@@ -112,12 +119,16 @@ class Coordinator:
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
             self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
             self.entry_L[vi] = self.ref_L[vi]
-        # Computed for every vehicle and kept for the recorder (same step, same state).
-        leader, gap = shared_leaders(tb, path, lane, lane_pos, x, cavs, publish=True)
-        rows = shared_cp_rows(tb, path, x, located)
-        rv = veh[rows.veh]
-        key = self.policy(self.entry_t[rv], rows.L, self.cp_is_merge[rows.cp], rv)
-        pred = conflict_predecessors(rows, key)
+        leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
+        rows = cp_rows(tb, path, x, located)
+        v_nominal = getattr(self.policy, "v_nominal", None)
+        if v_nominal is not None:  # a built-in FIFO policy: keys and order in one kernel
+            pred = kernel.fifo_predecessors(rows.cp, rows.branch, rows.veh, rows.L, veh,
+                                            self.entry_t, self.cp_is_merge, float(v_nominal))
+        else:
+            rv = veh[rows.veh]
+            key = self.policy(self.entry_t[rv], rows.L, self.cp_is_merge[rows.cp], rv)
+            pred = conflict_predecessors(rows, key)
         return entered, exited, Relations(cavs, leader, gap, rows, pred)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,

@@ -310,6 +310,7 @@ def warm_up() -> None:
     leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1),
             i.reshape(1, 1), i, i, f, f, i)
     predecessors(i, i, f)
+    fifo_predecessors(i, i, i, f, i, f, np.zeros(1, dtype=np.bool_), 1.0)
     one = np.ones(1, dtype=np.int64)
     cp_rows(one, i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i, f, i)
     cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy())
@@ -466,6 +467,20 @@ def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x,
             leader[r] = bj
             gap[r] = best_on - xf
     return leader, gap
+
+
+@njit(cache=True)
+def fifo_predecessors(cp, branch, rows_veh, L, veh, entry_t, cp_is_merge, v_nominal):
+    """:func:`predecessors` with the keys of the built-in FIFO policies
+    (:mod:`ocbf_traffic.coordinator`): ``entry time + L / v_nominal`` at merging points (0
+    with ``v_nominal = inf``), ``+ 1e-9 * demand index`` to break ties."""
+    m = cp.shape[0]
+    key = np.empty(m)
+    for r in range(m):
+        q = veh[rows_veh[r]]
+        merge = (L[r] / v_nominal) if cp_is_merge[cp[r]] else 0.0
+        key[r] = entry_t[q] + merge + 1e-9 * q
+    return predecessors(cp, branch, key)
 
 
 @njit(cache=True)

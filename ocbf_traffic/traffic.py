@@ -77,11 +77,6 @@ class PathTable:
         return self.cp_index.shape[1]
 
     @cached_property
-    def memo(self) -> dict[str, tuple[tuple[bytes, ...], object]]:
-        """One-slot results of :func:`shared_leaders` / :func:`shared_cp_rows` (see there)."""
-        return {}
-
-    @cached_property
     def path_lanes(self) -> np.ndarray:
         """(n_paths, longest path) lane codes of each path in driving order, -1 padding."""
         n_lanes = self.offsets.shape[1] - 1
@@ -189,43 +184,18 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
                           np.asarray(x, float), np.asarray(followers, np.int64))
 
 
-def _key(*arrays: np.ndarray) -> tuple[bytes, ...]:
-    return tuple(a.tobytes() for a in arrays)
-
-
 def shared_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
-                   lane_pos: np.ndarray, x: np.ndarray, followers: np.ndarray, *,
-                   publish: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`rear_end_leaders`, computed once per step for the coordinator and recorder.
-
-    A follower's leader depends only on its own state and everyone's, not on who else is a
-    follower; so ``publish=True`` (the coordinator) computes them for every vehicle and keeps
-    the result on the table, and a later call with byte-identical inputs (the recorder, when
-    the controller sees the true state) takes its followers' rows from it. The key is the
-    exact bytes of the inputs, so a hit returns exactly what a fresh call would.
-    """
-    key = _key(path, lane, lane_pos, x)
-    if publish:
-        res = rear_end_leaders(table, path, lane, lane_pos, x, np.arange(len(x)))
-        table.memo["leaders"] = (key, res)
-        return res[0][followers], res[1][followers]
-    hit = table.memo.get("leaders")
-    if hit is not None and hit[0] == key:
-        leader, gap = hit[1]  # type: ignore[misc]
-        return leader[followers], gap[followers]
+                   lane_pos: np.ndarray, x: np.ndarray,
+                   followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rear_end_leaders` (the name the recorder imports; nothing is shared any more:
+    the compiled kernel costs less than comparing the inputs of two calls)."""
     return rear_end_leaders(table, path, lane, lane_pos, x, followers)
 
 
 def shared_cp_rows(table: PathTable, path: np.ndarray, x: np.ndarray,
                    vehicles: np.ndarray) -> CPRows:
-    """:func:`cp_rows`, reused when called again with byte-identical inputs (next caller)."""
-    key = _key(path, x, vehicles)
-    hit = table.memo.get("cp_rows")
-    if hit is not None and hit[0] == key:
-        return hit[1]  # type: ignore[return-value]
-    rows = cp_rows(table, path, x, vehicles)
-    table.memo["cp_rows"] = (key, rows)
-    return rows
+    """:func:`cp_rows` (the name the recorder imports)."""
+    return cp_rows(table, path, x, vehicles)
 
 
 def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
