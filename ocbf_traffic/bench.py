@@ -10,9 +10,19 @@ Demand levels: ``demand.scale`` values that keep about 25, 50, 100 and 200 vehic
 on average (vehicle-steps in the CZ / steps) in the OCBF arm. The counts are deterministic
 (seeded demand, deterministic SUMO), so the scales were found once by measurement
 (``bench --calibrate`` reruns that search) and are stored in :data:`SCALES`; every row
-reports the count it actually measured. Where a count cannot be reached within the allowed
-``demand.scale`` (the CZ is full: entry headways and the merge or the ring limit what fits),
-the row runs at the largest scale and says so.
+reports the count it actually measured.
+
+The committed networks cannot hold much more (their CZs are 250-385 m long: at
+``demand.scale = 20`` merging holds about 28 vehicles, the roundabout 39, the intersection
+86; entry headways and the merge or the ring limit what fits). The levels they cannot reach
+run on a variant of the same network with longer approach lanes (:data:`VARIANTS`: same node
+and edge ids and junction, built by :func:`ocbf_traffic.networks.build_variant` into the
+bench's output folder, once per bench run) with a 2000 m CZ (``network_file`` and
+``cz.length_m`` overrides, both arms alike) and longer runs: a CZ that long takes 100-220 s
+to fill from empty, and an entry lane admits at most about 0.4 vehicles per second. Their
+scales are :data:`LONG_SCALES`. Where a count cannot be reached on the variant either, the
+row runs there at the largest scale and says so. Every row carries its CZ length and
+simulated time.
 """
 
 from __future__ import annotations
@@ -27,23 +37,61 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.networks import default_approach_m
 
 #: Target mean numbers of vehicles in the CZ.
 TARGETS = (25, 50, 100, 200)
-#: demand.scale per (scenario, target), from ``bench --calibrate`` (OCBF arm, seed 1, the
-#: bench duration of 120 s). None: not reachable, run at MAX_SCALE. Measured counts at scale
-#: 1, 2, 3, 4, 6, 8, 11, 15, 20: merging 3.4, 7.7, 10.3, 16.6, 23.7, 22.6, 24.7, 21.4, 27.7;
-#: intersection 6.9, 11.2, 25.8, 37.9, 52.6, 64.2, 65.9, 72.9, 85.7; roundabout 7.4, 14.2,
-#: 16.2, 29.3, 32.9, 34.6, 39.4, 39.6, 38.8 (the OCBF arm's admission holds keep vehicles
-#: out of a full CZ; the SUMO arm's counts are higher at the same demand).
+#: demand.scale per (scenario, target) on the committed network, from ``bench --calibrate``
+#: (OCBF arm, seed 1, the bench duration of 120 s). None: not reachable there (the level
+#: runs on the variant, LONG_SCALES). Measured counts at scale 1, 2, 3, 4, 5, 6, 8, 11, 15,
+#: 20: merging 3.4, 7.7, 10.4, 16.6, 25.0, 23.7, 22.6, 24.7, 21.4, 27.6; intersection 6.9,
+#: 11.2, 25.8, 37.9, 38.7, 52.8, 64.2, 65.9, 72.9, 85.9 (2.9: 21.4, 5.8: 52.5); roundabout
+#: 7.4, 14.2, 16.2, 29.3, 24.2, 32.9, 34.6, 39.4, 39.6, 38.8 (3.7: 29.7) (the OCBF arm's
+#: admission holds keep vehicles out of a full CZ; the SUMO arm's counts are higher at the
+#: same demand).
 SCALES: dict[str, dict[int, float | None]] = {
-    "merging": {25: 11.0, 50: None, 100: None, 200: None},
-    "intersection": {25: 2.9, 50: 5.6, 100: None, 200: None},
-    "roundabout": {25: 3.7, 50: None, 100: None, 200: None},
+    "merging": {25: 5.0, 50: None, 100: None, 200: None},
+    "intersection": {25: 3.0, 50: 5.7, 100: None, 200: None},
+    "roundabout": {25: 3.5, 50: None, 100: None, 200: None},
+}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A longer-approach variant of a scenario's network and how the bench runs on it."""
+
+    approach_m: float   #: length of the approach lanes (committed nets: 450 / 300 / 300 m)
+    cz_length_m: float  #: cz.length_m on it
+    duration_s: float   #: simulated seconds per run (the full bench; --quick: 30 s)
+
+
+#: Variants for the levels the committed networks cannot hold: cz.length_m = 2000 (the
+#: largest the configuration allows), upstream of the CZ entry the same margin as the
+#: committed scenario (merging 450 - 384.64 = 65.36 m, so the merge point stays 15.36 m past
+#: the stop line, 2015.36 m from the entry; roundabout 50 m; intersection 0 m), 600 s runs.
+VARIANTS: dict[str, Variant] = {
+    "merging": Variant(approach_m=2065.36, cz_length_m=2000.0, duration_s=600.0),
+    "intersection": Variant(approach_m=2000.0, cz_length_m=2000.0, duration_s=600.0),
+    "roundabout": Variant(approach_m=2050.0, cz_length_m=2000.0, duration_s=600.0),
+}
+#: demand.scale per (scenario, target) on the scenario's variant, for the targets SCALES
+#: cannot reach (``bench --calibrate``, OCBF arm, seed 1, 600 s). None: not reachable there
+#: either, run at MAX_SCALE on the variant. Measured counts (2000 m CZ, 600 s) at scale 1, 2,
+#: 3, 4, 5, 6, 8, 11, 15, 20: merging 15.8, 30.7, 60.2, 82.3, 103.3, 111.7, 133.8, 133.6,
+#: 131.0, 129.7 (2.7: 44.7, 4.8: 105.7; two entry lanes and the merge: 200 is out of reach);
+#: intersection 28.7, 64.0, 99.1, 172.1, 240.4 (4.4: 201.9); roundabout 31.8, 64.5, 135.0,
+#: 170.8, 204.8 (1.6: 53.4, 2.5: 84.7, 4.9: 195.4); the search stops at the first count above
+#: every target. Above about scale 5 the roundabout's count drops again (6: 151.5, 8: 186.7,
+#: 11: 159.8 in an earlier search): the ring and the admission holds jam.
+LONG_SCALES: dict[str, dict[int, float | None]] = {
+    "merging": {50: 2.8, 100: 4.6, 200: None},
+    "intersection": {100: 3.0, 200: 4.4},
+    "roundabout": {50: 1.5, 100: 2.7, 200: 4.9},
 }
 #: The largest demand.scale the configuration allows.
 MAX_SCALE = 20.0
@@ -76,25 +124,39 @@ def worker_main(payload: str) -> int:
     meta = json.loads((out / "run.json").read_text())
     res = {"summary": {k: v for k, v in summary.items() if k != "timings"},
            "timings": summary["timings"], "peak_rss_mb": _peak_rss_mb(),
-           "sumo_version": meta["versions"].get("sumo", "")}
+           "sumo_version": meta["versions"].get("sumo", ""),
+           "cz_length_m": sc.cz.length_m, "network_file": sc.network_file}
     print("BENCH-RESULT " + json.dumps(res, default=float), flush=True)
     return 0
 
 
+def variant_overrides(scenario: str, net: Path | None) -> list[str]:
+    """Scenario overrides running ``scenario`` on its variant net ``net`` (None: committed)."""
+    if net is None:
+        return []
+    return [f"network_file={Path(net).resolve()}",
+            f"cz.length_m={VARIANTS[scenario].cz_length_m!r}"]
+
+
 def measure(scenario: str, controller: str, scale: float, duration: float, seed: int,
-            backend: str, out_dir: Path, keep: bool = False) -> dict[str, Any]:
-    """Run one measurement in a fresh subprocess; returns its row (raises on failure)."""
+            backend: str, out_dir: Path, keep: bool = False,
+            net: Path | None = None) -> dict[str, Any]:
+    """Run one measurement in a fresh subprocess; returns its row (raises on failure).
+
+    ``net``: the scenario's variant net (:data:`VARIANTS`) instead of the committed one.
+    """
     payload = json.dumps({
         "scenario": scenario, "controller": controller, "duration": duration, "seed": seed,
         "backend": backend, "out_dir": str(out_dir.resolve()),
-        "overrides": [f"demand.scale={scale!r}"]})
+        "overrides": [f"demand.scale={scale!r}", *variant_overrides(scenario, net)]})
     proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.bench", "--worker", payload],
                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH-RESULT ")]
     if proc.returncode != 0 or not lines:
         tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise UserError(f"bench run {scenario} {controller} scale {scale} ({backend}) failed: "
-                        f"{tail[:300]}")
+        where = "" if net is None else f" on {net}"
+        raise UserError(f"bench run {scenario} {controller} scale {scale} ({backend}){where} "
+                        f"failed: {tail[:300]}")
     res = json.loads(lines[-1][len("BENCH-RESULT "):])
     if not keep:
         shutil.rmtree(out_dir, ignore_errors=True)
@@ -104,6 +166,10 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
     row: dict[str, Any] = {
         "scenario": scenario, "controller": controller, "backend": backend,
         "scale": float(scale), "duration_s": float(duration), "seed": seed,
+        "network": "committed" if net is None else "variant",
+        "approach_m": (VARIANTS[scenario].approach_m if net is not None
+                       else default_approach_m(scenario)),
+        "cz_length_m": float(res["cz_length_m"]), "network_file": res["network_file"],
         "steps": steps, "vehicle_steps": int(s["vehicle_steps"]),
         "mean_in_cz": s["vehicle_steps"] / steps,
         "loop_s": t["loop_s"], "wall_s": t["wall_s"],
@@ -138,10 +204,26 @@ def machine() -> dict[str, Any]:
 
 
 # -- the bench -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Level:
+    """One demand level of the bench: a scenario, its target count and how it is run."""
+
+    scenario: str
+    target: int
+    scale: float | None  #: calibrated demand.scale; None: not reachable, run at MAX_SCALE
+    variant: bool        #: on the scenario's longer-approach variant (VARIANTS)
+
+    @property
+    def run_scale(self) -> float:
+        return self.scale if self.scale is not None else MAX_SCALE
+
+
 def plan(quick: bool, scenarios: list[str], targets: list[int]) -> dict[str, Any]:
     """Durations, repetitions and demand levels of a bench run."""
     return {
         "duration_s": 30.0 if quick else 120.0,
+        "variant_duration_s": {s: 30.0 if quick else v.duration_s
+                               for s, v in VARIANTS.items() if s in scenarios},
         "reps": 1 if quick else 3,
         "traci_duration_s": 10.0 if quick else 30.0,
         "traci_reps": 1 if quick else 3,
@@ -150,17 +232,36 @@ def plan(quick: bool, scenarios: list[str], targets: list[int]) -> dict[str, Any
     }
 
 
-def levels(scenarios: list[str], targets: list[int]) -> list[tuple[str, int, float | None]]:
-    """(scenario, target, scale) to measure; of the unreachable targets of a scenario only
-    the first is kept (they would all run at MAX_SCALE)."""
-    out = []
+def levels(scenarios: list[str], targets: list[int]) -> list[Level]:
+    """The levels to measure. A target the committed network cannot reach (None in
+    :data:`SCALES`) runs on the scenario's variant at its :data:`LONG_SCALES` scale; of the
+    targets the variant cannot reach either only the first is kept (they would all run at
+    MAX_SCALE)."""
+    out: list[Level] = []
     for s in scenarios:
         for t in sorted(targets):
             scale = SCALES.get(s, {}).get(t)
-            if scale is None and any(o[0] == s and o[2] is None for o in out):
+            variant = False
+            if scale is None and s in VARIANTS:
+                variant, scale = True, LONG_SCALES.get(s, {}).get(t)
+            if scale is None and any(o.scenario == s and o.scale is None for o in out):
                 continue
-            out.append((s, t, scale))
+            out.append(Level(s, t, scale, variant))
     return out
+
+
+def build_variants(scenarios: list[str], root: Path, log=print) -> dict[str, Path]:
+    """Build the variant nets of ``scenarios`` into ``root/<name>/`` (netconvert errors
+    raise); returns {scenario: net file}."""
+    from ocbf_traffic import networks
+
+    nets = {}
+    for s in scenarios:
+        v = VARIANTS[s]
+        nets[s] = networks.build_variant(s, v.approach_m, root)
+        log(f"  {s:<12} variant network: approach lanes {v.approach_m:g} m, CZ "
+            f"{v.cz_length_m:g} m: {nets[s]}")
+    return nets
 
 
 def _median(rows: list[dict[str, Any]], key: str) -> float:
@@ -187,6 +288,8 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row: dict[str, Any] = {
             "scenario": scen, "target_in_cz": target, "scale": ocbf[0]["scale"],
             "reachable": ocbf[0]["reachable"], "reps": len(ocbf),
+            "network": ocbf[0]["network"], "approach_m": ocbf[0]["approach_m"],
+            "cz_length_m": ocbf[0]["cz_length_m"], "duration_s": ocbf[0]["duration_s"],
             "mean_in_cz_ocbf": _median(ocbf, "mean_in_cz"),
             "mean_in_cz_sumo": _median(sumo, "mean_in_cz"),
             "sumo_us_per_vs": _median(sumo, "us_per_vehicle_step"),
@@ -195,6 +298,8 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "sumo_realtime_factor": _median(sumo, "realtime_factor"),
             "infeasible_qp_steps": int(_median(ocbf, "infeasible_qp_steps")),
             "admission_holds": int(_median(ocbf, "admission_holds")),
+            "collisions_ocbf": int(_median(ocbf, "collisions")),
+            "collisions_sumo": int(_median(sumo, "collisions")),
         }
         row["ocbf_over_sumo"] = row["ocbf_us_per_vs"] / row["sumo_us_per_vs"]
         for p in (*PHASES, "other"):
@@ -217,19 +322,20 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> str:
     """The bench table as Markdown (what the README shows)."""
-    head = ("| scenario | target | demand.scale | in CZ (OCBF / SUMO) | SUMO arm µs/veh-step "
-            "| OCBF arm µs/veh-step | OCBF/SUMO | OCBF real-time factor | OCBF split µs: SUMO "
-            "step / read / coordinator / QP / command / recording / other | OCBF TraCI vs "
-            "libsumo µs/veh-step, short run (speed-up) | infeasible QP steps |")
-    lines = [head, "|" + "---|" * 11]
+    head = ("| scenario | target | demand.scale | CZ m | simulated s | in CZ (OCBF / SUMO) "
+            "| SUMO arm µs/veh-step | OCBF arm µs/veh-step | OCBF/SUMO | OCBF real-time factor "
+            "| OCBF split µs: SUMO step / read / coordinator / QP / command / recording / other "
+            "| OCBF TraCI vs libsumo µs/veh-step, short run (speed-up) | infeasible QP steps |")
+    lines = [head, "|" + "---|" * 13]
     for r in table:
         split = " / ".join(f"{r[f'ocbf_{p}_us']:.2f}" for p in (*PHASES, "other"))
         traci = (f"{r['traci_us_per_vs']:.1f} vs {r['traci_libsumo_us_per_vs']:.1f} "
                  f"({r['traci_speedup']:.1f}x)" if "traci_us_per_vs" in r else "-")
         scale = f"{r['scale']:g}" + ("" if r["reachable"] else " (max)")
         target = f"{r['target_in_cz']}" if r["reachable"] else f"≥{r['target_in_cz']}"
+        cz = f"{r['cz_length_m']:g}" + (" (variant)" if r["network"] == "variant" else "")
         lines.append(
-            f"| {r['scenario']} | {target} | {scale} | "
+            f"| {r['scenario']} | {target} | {scale} | {cz} | {r['duration_s']:g} | "
             f"{r['mean_in_cz_ocbf']:.1f} / {r['mean_in_cz_sumo']:.1f} | "
             f"{r['sumo_us_per_vs']:.2f} | {r['ocbf_us_per_vs']:.2f} | "
             f"{r['ocbf_over_sumo']:.2f} | {r['ocbf_realtime_factor']:.0f}x | {split} | "
@@ -248,7 +354,9 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
               duration: float | None = None, memory: bool = True, traci: bool = True,
               traci_target: int = 100, memory_duration: float | None = None, seed: int = 1,
               log=print) -> dict[str, Any]:
-    """Run the bench into ``out`` (bench.json, bench.parquet); returns bench.json's content."""
+    """Run the bench into ``out`` (bench.json, bench.parquet; the variant nets it needs in
+    ``out/networks``); returns bench.json's content. ``duration`` replaces every level's
+    simulated time (committed and variant networks)."""
     import pandas as pd
 
     from ocbf_traffic.runner import prepare_out, versions
@@ -262,36 +370,42 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         cfg["reps"] = cfg["traci_reps"] = reps
     if duration is not None:
         cfg["duration_s"] = duration
+        cfg["variant_duration_s"] = {s: duration for s in cfg["variant_duration_s"]}
         cfg["traci_duration_s"] = min(cfg["traci_duration_s"], duration)
     prepare_out(out)
     runs = out / "runs"
     info = machine()
     rows: list[dict[str, Any]] = []
     started = time.time()
+    nets = build_variants(sorted({lv.scenario for lv in cfg["levels"] if lv.variant}),
+                          out / "networks", log=log)
     n = 0
-    for scen, target, scale in cfg["levels"]:
-        mine = [t for s_, t, _ in cfg["levels"] if s_ == scen]
+    for lv in cfg["levels"]:
+        scen, target = lv.scenario, lv.target
+        mine = [o.target for o in cfg["levels"] if o.scenario == scen]
         traci_at = min(mine, key=lambda t: abs(t - traci_target))  # per scenario
-        reachable = scale is not None
-        k = scale if reachable else MAX_SCALE
-        jobs = [("speed", "sumo", "libsumo", cfg["duration_s"], cfg["reps"]),
-                ("speed", "ocbf", "libsumo", cfg["duration_s"], cfg["reps"])]
+        net = nets[scen] if lv.variant else None
+        dur = cfg["variant_duration_s"][scen] if lv.variant else cfg["duration_s"]
+        jobs = [("speed", "sumo", "libsumo", dur, cfg["reps"]),
+                ("speed", "ocbf", "libsumo", dur, cfg["reps"])]
         if traci and target == traci_at:
             # TraCI costs ~100 us per call: a shorter run, against libsumo over the same run.
-            jobs += [("traci", "ocbf", "libsumo", cfg["traci_duration_s"], cfg["traci_reps"]),
-                     ("traci", "ocbf", "traci", cfg["traci_duration_s"], cfg["traci_reps"])]
+            tdur = min(cfg["traci_duration_s"], dur)
+            jobs += [("traci", "ocbf", "libsumo", tdur, cfg["traci_reps"]),
+                     ("traci", "ocbf", "traci", tdur, cfg["traci_reps"])]
         for rep in range(max(j[4] for j in jobs)):
-            for kind, controller, backend, dur, nrep in jobs:  # interleaved: same load
+            for kind, controller, backend, d, nrep in jobs:  # interleaved: same load
                 if rep >= nrep:
                     continue
                 n += 1
-                row = measure(scen, controller, k, dur, seed, backend,
-                              runs / f"{n:03d}-{scen}-{target}-{controller}-{backend}")
-                row.update(kind=kind, target=target, reachable=reachable, rep=rep)
+                row = measure(scen, controller, lv.run_scale, d, seed, backend,
+                              runs / f"{n:03d}-{scen}-{target}-{controller}-{backend}",
+                              net=net)
+                row.update(kind=kind, target=target, reachable=lv.scale is not None, rep=rep)
                 rows.append(row)
                 log(f"  {scen:<12} ~{target:<3} {controller:<4} {backend:<7} rep {rep}: "
-                    f"{row['mean_in_cz']:6.1f} in CZ, {row['us_per_vehicle_step']:7.2f} "
-                    f"us/veh-step")
+                    f"{row['mean_in_cz']:6.1f} in CZ ({row['cz_length_m']:g} m, {d:g} s), "
+                    f"{row['us_per_vehicle_step']:7.2f} us/veh-step")
     mem_rows = []
     if memory:
         for scen in scenarios:
@@ -311,6 +425,8 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         "command": "ocbf-traffic bench" + (" --quick" if quick else ""),
         "quick": quick, "machine": info, "versions": versions(sumo_version),
         "settings": {k: v for k, v in cfg.items() if k != "levels"} | {"seed": seed},
+        "levels": [asdict(lv) for lv in cfg["levels"]],
+        "variants": {s: asdict(VARIANTS[s]) | {"net_file": str(p)} for s, p in nets.items()},
         "bench_wall_s": time.time() - started,
         "table": table,
         "memory": [{"scenario": m["scenario"], "duration_s": m["duration_s"],
@@ -328,31 +444,72 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     return result
 
 
-def calibrate(scenarios: list[str], targets: list[int], duration: float, out: Path,
-              seed: int = 1, log=print) -> dict[str, dict[int, float | None]]:
-    """Measure the mean count in the CZ (OCBF arm) over a grid of scales; interpolate.
+#: demand.scale values the calibration measures (up to the first that exceeds every target)
+GRID = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 11.0, 15.0, 20.0)
 
-    The count grows with demand until the CZ is full; a target above the largest count
-    measured gets None (not reachable).
-    """
-    grid = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0)
-    found: dict[str, dict[int, float | None]] = {}
-    for scen in scenarios:
-        pts = []
-        for i, k in enumerate(grid):
-            row = measure(scen, "ocbf", k, duration, seed, "libsumo", out / f"cal-{scen}-{i}")
-            pts.append((k, row["mean_in_cz"]))
-            log(f"  {scen:<12} scale {k:5.1f}: {row['mean_in_cz']:6.1f} in CZ")
-        found[scen] = {}
-        for t in targets:
-            found[scen][t] = None
-            for (k0, c0), (k1, c1) in zip(pts, pts[1:], strict=False):
-                if c0 <= t <= c1 and c1 > c0:
-                    found[scen][t] = round(k0 + (t - c0) / (c1 - c0) * (k1 - k0), 1)
-                    break
-            if found[scen][t] is None and pts[0][1] >= t:
-                found[scen][t] = pts[0][0]
+
+def interpolate(pts: list[tuple[float, float]], targets: list[int]) -> dict[int, float | None]:
+    """Scale per target from measured (scale, count) points: linear between the first pair
+    that brackets it; None above every count (below the first: the first scale)."""
+    found: dict[int, float | None] = {}
+    for t in targets:
+        found[t] = None
+        for (k0, c0), (k1, c1) in zip(pts, pts[1:], strict=False):
+            if c0 <= t <= c1 and c1 > c0:
+                found[t] = round(k0 + (t - c0) / (c1 - c0) * (k1 - k0), 1)
+                break
+        if found[t] is None and pts and pts[0][1] >= t:
+            found[t] = pts[0][0]
     return found
+
+
+def calibrate(scenarios: list[str], targets: list[int], duration: float | None, out: Path,
+              seed: int = 1, log=print) -> dict[str, Any]:
+    """Measure the mean count in the CZ (OCBF arm) over :data:`GRID`; interpolate; measure
+    at each interpolated scale once more and interpolate again between the closest points
+    (the count is far from linear in the scale once queues form).
+
+    First on the committed network (``duration`` s, default 120), then, for the targets not
+    reached there, on the scenario's variant (``duration`` or the variant's own). The count
+    grows with demand until the CZ is full; a target above the largest count measured gets
+    None (not reachable). Returns {"SCALES": ..., "LONG_SCALES": ..., "counts": {scenario:
+    {"committed": [[scale, count], ...], "variant": [...]}}}.
+    """
+    found: dict[str, dict[int, float | None]] = {}
+    found_long: dict[str, dict[int, float | None]] = {}
+    counts: dict[str, dict[str, list[tuple[float, float]]]] = {}
+
+    def search(scen: str, wanted: list[int], dur: float, net: Path | None, tag: str):
+        pts: list[tuple[float, float]] = []
+
+        def at(k: float) -> float:
+            row = measure(scen, "ocbf", k, dur, seed, "libsumo",
+                          out / f"cal-{scen}-{tag}-{len(pts)}", net=net)
+            pts.append((k, round(row["mean_in_cz"], 1)))
+            log(f"  {scen:<12} {tag:<9} CZ {row['cz_length_m']:g} m, {dur:g} s, scale "
+                f"{k:5.2f}: {row['mean_in_cz']:6.1f} in CZ")
+            return row["mean_in_cz"]
+
+        for k in GRID:
+            if at(k) >= max(wanted):
+                break
+        first = interpolate(sorted(pts), wanted)
+        for k in sorted({k for k in first.values() if k is not None}):
+            if all(abs(k - p[0]) > 1e-9 for p in pts):
+                at(k)
+        return sorted(pts)
+
+    for scen in scenarios:
+        pts = search(scen, targets, duration or 120.0, None, "committed")
+        counts[scen] = {"committed": pts}
+        found[scen] = interpolate(pts, targets)
+        rest = [t for t in targets if found[scen][t] is None]
+        if rest and scen in VARIANTS:
+            (net,) = build_variants([scen], out / "networks", log=log).values()
+            pts = search(scen, rest, duration or VARIANTS[scen].duration_s, net, "variant")
+            counts[scen]["variant"] = pts
+            found_long[scen] = interpolate(pts, rest)
+    return {"SCALES": found, "LONG_SCALES": found_long, "counts": counts}
 
 
 # -- command line ----------------------------------------------------------------------------
@@ -365,7 +522,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--targets", help="vehicles in the CZ, comma-separated (default: "
                    f"{','.join(map(str, TARGETS))})")
     p.add_argument("--reps", type=int, help="repetitions per arm (default: 3, quick 1)")
-    p.add_argument("--duration", type=float, help="simulated seconds per run (default: 120)")
+    p.add_argument("--duration", type=float,
+                   help="simulated seconds per run, every level (default: 120 on the committed "
+                   "networks, 600 on the variants; quick 30)")
     p.add_argument("--no-memory", action="store_true", help="skip the one-hour memory runs")
     p.add_argument("--memory-duration", type=float,
                    help="simulated seconds of the memory runs (default: 3600, quick 300)")
@@ -385,8 +544,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if args.calibrate:
         found = calibrate(scenarios or list(SCENARIOS), targets or list(TARGETS),
-                          args.duration or 120.0, out / "calibration")
-        print(json.dumps(found, indent=2))
+                          args.duration, out / "calibration")
+        print(json.dumps({k: found[k] for k in ("SCALES", "LONG_SCALES")}, indent=2))
+        print("measured counts (scale: mean in CZ):")
+        for scen, by_net in found["counts"].items():
+            for net, pts in by_net.items():
+                print(f"  {scen} {net}: " + ", ".join(f"{k:g}: {c:.1f}" for k, c in pts))
         return 0
     res = run_bench(out, quick=args.quick, scenarios=scenarios, targets=targets,
                     reps=args.reps, duration=args.duration, memory=not args.no_memory,
@@ -395,7 +558,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_start']}; "
           f"SUMO {res['versions']['sumo']}, Python {m['python']}, numpy "
           f"{res['versions']['numpy']}; medians of {res['settings']['reps']} repetitions, "
-          f"{res['settings']['duration_s']:.0f} s simulated each\n")
+          f"{res['settings']['duration_s']:.0f} s simulated each on the committed networks"
+          + "".join(f", {d:.0f} s on the {sc} variant"
+                    for sc, d in res["settings"]["variant_duration_s"].items()
+                    if sc in res["variants"]) + "\n")
     print(res["markdown"])
     print(f"\nwritten: {out / 'bench.json'}, {out / 'bench.parquet'}")
     return 0

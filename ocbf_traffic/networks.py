@@ -6,10 +6,16 @@ Each network lives in ``networks/<name>/`` as ``<name>.nod.xml``, ``<name>.edg.x
 relative file names, so the configuration it echoes into the net's header comment does not
 depend on where the checkout lives; the header still carries a date and SUMO's version,
 which is why :func:`strip_header` exists for comparisons.
+
+:func:`build_variant` writes and builds a variant with longer approach lanes (same node and
+edge ids, same junction) into any folder; ``ocbf-traffic bench`` uses it for control zones
+longer than the committed approaches allow.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import math
 import os
 import re
 import subprocess
@@ -151,3 +157,40 @@ def build_all(names: list[str] | None = None, out_root: Path | None = None) -> l
         out_dir = None if out_root is None else Path(out_root) / name
         built.append(build(name, out_dir=out_dir))
     return built
+
+
+def _plain_xml_writer():
+    """``networks/make_plain_xml.py`` as a module (it lives beside the nets, not in the
+    package)."""
+    path = NETWORKS_DIR / "make_plain_xml.py"
+    spec = importlib.util.spec_from_file_location("_ocbf_make_plain_xml", path)
+    if spec is None or spec.loader is None or not path.exists():
+        raise UserError(f"network source writer {path} not found")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def default_approach_m(name: str) -> float:
+    """Length (m) of the committed network's approach lanes (as laid out by the writer)."""
+    _check_names([name])
+    return float(_plain_xml_writer().APPROACH[name])
+
+
+def build_variant(name: str, approach_m: float, out_root: Path) -> Path:
+    """Write and build ``name`` with approach lanes of ``approach_m`` metres.
+
+    The plain XML goes to ``out_root/<name>/`` (from ``networks/make_plain_xml.py``), and
+    netconvert builds ``out_root/<name>/<name>.net.xml`` with the options of the committed
+    nets (:func:`build`, which raises :class:`NetworkBuildError` on netconvert errors).
+    Node and edge ids, the junction, internal lanes and exits are those of the committed
+    net; only the approach edges are longer (or shorter). Returns the net file.
+    """
+    _check_names([name])
+    if not (isinstance(approach_m, int | float) and math.isfinite(approach_m)
+            and 50.0 <= approach_m <= 10000.0):
+        raise UserError(f"approach length {approach_m!r} m of network {name!r}: expected a "
+                        "number in [50, 10000]")
+    src = Path(out_root).resolve() / name
+    _plain_xml_writer().write(name, src, float(approach_m))
+    return build(name, source_dir=src)
