@@ -426,16 +426,20 @@ def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x,
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
     gap = np.full(n, np.nan)
+    # Vehicles without a finite lane position (off their path: x is NaN) are never
+    # candidates; leaving them out also keeps each bucket sorted for the binary search.
     start = np.zeros(n_l + 1, dtype=np.int64)
     for j in range(nv):
-        start[lane[j] + 1] += 1
+        if math.isfinite(lane_pos[j]):
+            start[lane[j] + 1] += 1
     for ln in range(n_l):
         start[ln + 1] += start[ln]
     fill = start[:-1].copy()
     order = np.empty(nv, dtype=np.int64)
     for j in np.argsort(lane_pos, kind="mergesort"):
-        order[fill[lane[j]]] = j
-        fill[lane[j]] += 1
+        if math.isfinite(lane_pos[j]):
+            order[fill[lane[j]]] = j
+            fill[lane[j]] += 1
     for r in range(n):
         f = followers[r]
         p, xf = path[f], x[f]

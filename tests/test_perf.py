@@ -38,6 +38,8 @@ def _random_state(table: PathTable, rng: np.random.Generator, n: int):
         lane_pos[1], lane[1], path[1] = lane_pos[0], lane[0], path[0]
         lane_pos[3] = lane_pos[2]
     x = table.offsets[path, lane] + lane_pos
+    if rng.random() < 0.5:  # as the controller computes it: NaN where x is (off path)
+        lane_pos = np.where(np.isfinite(x), lane_pos, np.nan)
     return path, lane, lane_pos, x
 
 
