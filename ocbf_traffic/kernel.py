@@ -443,6 +443,8 @@ def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x,
     for r in range(n):
         f = followers[r]
         p, xf = path[f], x[f]
+        if not math.isfinite(lane_pos[f]):  # off its path's lanes: no rear-end leader
+            continue
         thr = xf + 1e-6
         best_on, bc, bj = 0.0, -1, -1
         for li in range(path_lanes.shape[1]):

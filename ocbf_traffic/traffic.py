@@ -71,6 +71,10 @@ class PathTable:
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
     join: np.ndarray                 # (n_paths, n_paths, n_lanes + 1), see from_geometry
+    # offsets extended to the other lanes of the path's normal edges (same x as the path's
+    # lane): where :meth:`locate` finds a vehicle that changed lanes on a multi-lane edge
+    # (SUMO's own lane changes; CAVs under control never change lanes).
+    locate_offsets: np.ndarray
 
     @property
     def max_cps(self) -> int:
@@ -135,8 +139,19 @@ class PathTable:
                         join[a, b, lane_code[ln]] = start
                     else:
                         start = None
+        locate_offsets = offsets.copy()
+        by_edge: dict[str, list[str]] = {}
+        for ln in lanes:
+            if not ln.startswith(":"):
+                by_edge.setdefault(ln.rsplit("_", 1)[0], []).append(ln)
+        for n, p in geom.paths.items():
+            for ln, off in p.lane_offsets.items():
+                for sib in by_edge.get(ln.rsplit("_", 1)[0], []) if not ln.startswith(":") else []:
+                    if sib not in p.lane_offsets:
+                        locate_offsets[code[n], lane_code[sib]] = off
         return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
-                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), join)
+                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), join,
+                   locate_offsets)
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -145,8 +160,9 @@ class PathTable:
                            np.int64, len(lanes))
 
     def locate(self, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray) -> np.ndarray:
-        """x along each vehicle's own path (NaN where its lane is not on its path)."""
-        return self.offsets[path, lane] + lane_pos
+        """x along each vehicle's own path, also on another lane of one of its path's edges
+        (NaN where its edge is not on its path)."""
+        return self.locate_offsets[path, lane] + lane_pos
 
 
 def _lane_at(sequence: tuple[str, ...], offsets, distance: float) -> str:
@@ -170,6 +186,8 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     leader when the follower passes that merge point too; before, the two are in a lateral
     relation at the merge CP. Leaders thus change as vehicles merge in or diverge. Returns
     (leader position in the arrays or -1, front-to-front gap along the follower's path or NaN).
+    A follower (or candidate) whose ``lane_pos`` is NaN, off its path's own lanes (located on
+    another lane of the edge), has (or is) no leader.
 
     Candidates are grouped per (follower path p, start of the shared stretch), a *combo*
     (:attr:`PathTable.combos`); the closest vehicle ahead on a combo whose stretch the
@@ -213,7 +231,8 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
         on_p = table.offsets[p, lane] + lane_pos  # everyone's x in path p's coordinates
         valid = np.flatnonzero(np.isfinite(on_p))
         sel = np.flatnonzero(fpath == p)
-        xf = x[followers[sel]]
+        # A follower off its path's lanes (x from another lane of the edge) has no leader.
+        xf = np.where(np.isfinite(lane_pos[followers[sel]]), x[followers[sel]], np.nan)
         join = table.join[p, path[valid], lane[valid]]
         for j in np.unique(join):  # one group per branch joining p (few)
             grp = valid[join == j]

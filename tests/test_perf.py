@@ -37,9 +37,9 @@ def _random_state(table: PathTable, rng: np.random.Generator, n: int):
     if n > 4:  # exact ties in position
         lane_pos[1], lane[1], path[1] = lane_pos[0], lane[0], path[0]
         lane_pos[3] = lane_pos[2]
-    x = table.offsets[path, lane] + lane_pos
-    if rng.random() < 0.5:  # as the controller computes it: NaN where x is (off path)
-        lane_pos = np.where(np.isfinite(x), lane_pos, np.nan)
+    x = table.locate(path, lane, lane_pos)  # also on another lane of a path's edge
+    if rng.random() < 0.5:  # as the controller computes it: NaN off the path's own lanes
+        lane_pos = np.where(np.isfinite(table.offsets[path, lane]), lane_pos, np.nan)
     return path, lane, lane_pos, x
 
 
