@@ -176,6 +176,9 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "us_per_vehicle_step": 1e6 * t["loop_s"] / vs,
         "us_per_step": 1e6 * t["loop_s"] / steps,
         "realtime_factor": duration / t["loop_s"] if t["loop_s"] > 0 else float("nan"),
+        # SUMO's own simulationStep alone: the ceiling of any co-simulation of this traffic.
+        "sumo_step_realtime_factor": (duration / t["sumo_step_s"] if t["sumo_step_s"] > 0
+                                      else float("nan")),
         "infeasible_qp_steps": int(s.get("infeasible_qp_steps", 0) or 0),
         "admission_holds": int(s.get("admission_holds", 0) or 0),
         "collisions": int(s["collisions"]),
@@ -302,6 +305,11 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "collisions_sumo": int(_median(sumo, "collisions")),
         }
         row["ocbf_over_sumo"] = row["ocbf_us_per_vs"] / row["sumo_us_per_vs"]
+        # Per step (the same simulated time of the same demand): the arms hold different
+        # numbers of vehicles in the CZ (OCBF admission holds), which per vehicle-step hides.
+        row["ocbf_over_sumo_per_step"] = (_median(ocbf, "us_per_step")
+                                          / _median(sumo, "us_per_step"))
+        row["ocbf_sumo_step_realtime_factor"] = _median(ocbf, "sumo_step_realtime_factor")
         for p in (*PHASES, "other"):
             row[f"ocbf_{p}_us"] = _median(ocbf, f"{p}_us_per_vehicle_step")
             row[f"sumo_{p}_us"] = _median(sumo, f"{p}_us_per_vehicle_step")
@@ -323,10 +331,12 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> str:
     """The bench table as Markdown (what the README shows)."""
     head = ("| scenario | target | demand.scale | CZ m | simulated s | in CZ (OCBF / SUMO) "
-            "| SUMO arm µs/veh-step | OCBF arm µs/veh-step | OCBF/SUMO | OCBF real-time factor "
+            "| SUMO arm µs/veh-step | OCBF arm µs/veh-step | OCBF/SUMO per veh-step (per step) "
+            "| controller + coordinator µs/veh-step | OCBF × real time (SUMO step alone) "
             "| OCBF split µs: SUMO step / read / coordinator / QP / command / recording / other "
-            "| OCBF TraCI vs libsumo µs/veh-step, short run (speed-up) | infeasible QP steps |")
-    lines = [head, "|" + "---|" * 13]
+            "| OCBF TraCI vs libsumo µs/veh-step, short run (speed-up) | infeasible QP steps "
+            "| collisions (OCBF / SUMO) |")
+    lines = [head, "|" + "---|" * 15]
     for r in table:
         split = " / ".join(f"{r[f'ocbf_{p}_us']:.2f}" for p in (*PHASES, "other"))
         traci = (f"{r['traci_us_per_vs']:.1f} vs {r['traci_libsumo_us_per_vs']:.1f} "
@@ -338,8 +348,10 @@ def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> s
             f"| {r['scenario']} | {target} | {scale} | {cz} | {r['duration_s']:g} | "
             f"{r['mean_in_cz_ocbf']:.1f} / {r['mean_in_cz_sumo']:.1f} | "
             f"{r['sumo_us_per_vs']:.2f} | {r['ocbf_us_per_vs']:.2f} | "
-            f"{r['ocbf_over_sumo']:.2f} | {r['ocbf_realtime_factor']:.0f}x | {split} | "
-            f"{traci} | {r['infeasible_qp_steps']} |")
+            f"{r['ocbf_over_sumo']:.2f} ({r['ocbf_over_sumo_per_step']:.2f}) | "
+            f"{r['ocbf_controller_us']:.2f} | {r['ocbf_realtime_factor']:.0f}x "
+            f"({r['ocbf_sumo_step_realtime_factor']:.0f}x) | {split} | {traci} | "
+            f"{r['infeasible_qp_steps']} | {r['collisions_ocbf']} / {r['collisions_sumo']} |")
     if memory:
         lines += ["", "| scenario | simulated | demand | peak RSS (MB) | wall (s) |",
                   "|---|---|---|---|---|"]
