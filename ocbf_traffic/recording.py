@@ -4,13 +4,23 @@
 every file is written under a temporary name and renamed once complete, so a reader never
 sees a half-written file. Margins use the same definitions for both arms (module
 :mod:`ocbf_traffic.traffic`).
+
+:meth:`Recorder.record` runs every step, in both arms, on a few dozen vehicles. Written in
+numpy it made about 80 calls of about a microsecond each whatever their size, more than
+SUMO's own step; its per-vehicle bookkeeping is therefore two compiled loops,
+:func:`_classify` (before the margins) and :func:`_update` (after), which do the arithmetic
+of the numpy formulation they replaced in the same order and so record the same bits (the
+tests hold them to a numpy reference). The margins themselves stay the
+:mod:`ocbf_traffic.traffic` functions, shared with the coordinator. Compiled code is cached
+next to this file (``cache=True``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +28,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numba import njit
 
 from ocbf_traffic.config import Scenario
 from ocbf_traffic.traffic import (
@@ -29,8 +40,20 @@ from ocbf_traffic.traffic import (
     shared_leaders,
 )
 
-#: Rows buffered before a row group is written (about 2 MB of columns).
+#: Rows buffered before a row group is written (a few MB of columns).
 ROW_GROUP_ROWS = 50_000
+
+#: Rows of :attr:`Recorder.state`, the per-vehicle accumulators, and their initial values.
+(ENTRY_T, ENTRY_V, EXIT_T, ENERGY, FUEL, MIN_RE, MIN_LAT, MIN_LAT_X, LAT_CP, PREV_T, PREV_X,
+ PREV_V) = range(12)
+_STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf, np.nan,
+               np.nan, np.nan)
+
+#: The recorder's own step columns, as :func:`_update` writes them: the first rows of the
+#: step writer's float64 block (block 0) and of its int32 block of codes (block 1).
+_FLOAT_COLUMNS = ("time_s", "x_m", "speed_mps", "accel_mps2", "fuel_mg_s",
+                  "rear_end_margin_m", "lateral_margin_m")
+_CODE_COLUMNS = ("veh_id", "path", "lane")
 
 
 def _atomic_parquet(df: pd.DataFrame | pa.Table, path: Path) -> None:
@@ -50,46 +73,85 @@ def write_json_atomic(data: Mapping[str, Any], path: Path) -> None:
 class StepWriter:
     """Stream of ``steps.parquet`` row groups; ``close`` renames it into place.
 
+    Rows are buffered in column blocks, one 2-D array per numpy dtype with one column per
+    row (:attr:`blocks`, :attr:`where`): the hot loop writes a step's rows in place
+    (:meth:`reserve`, then :meth:`commit`), and a row group goes to arrow without copying.
     String columns are dictionary-encoded with fixed dictionaries (vehicle ids, paths,
-    lanes): the hot loop hands over integer codes only.
+    lanes): their buffers hold int32 codes.
+
+    Parquet's own dictionary encoding is used only where values repeat: the non-float
+    columns and the float columns named in ``repeating`` (the step time). On the other float
+    columns, almost all distinct, it tripled the write time for a larger file; the data
+    read back is the same.
     """
 
-    def __init__(self, path: Path, schema: pa.Schema, dictionaries: Mapping[str, list[str]]):
+    def __init__(self, path: Path, schema: pa.Schema, dictionaries: Mapping[str, list[str]],
+                 repeating: Sequence[str] = (), capacity: int | None = None):
         self.path = path
         self.tmp = path.with_name(path.name + ".part")
         self.schema = schema
         self.dictionaries = {k: pa.array(v, type=pa.string()) for k, v in dictionaries.items()}
-        self._writer = pq.ParquetWriter(self.tmp, schema)
-        self._chunks: dict[str, list[np.ndarray]] = {f.name: [] for f in schema}
-        self._rows = 0
+        encode = [f.name for f in schema
+                  if f.name in repeating or not pa.types.is_floating(f.type)]
+        self._writer = pq.ParquetWriter(self.tmp, schema, use_dictionary=encode)
+        #: field name -> (block, row); blocks in the order their dtype first appears
+        self.where: dict[str, tuple[int, int]] = {}
+        dtypes: list[np.dtype] = []
+        widths: list[int] = []
+        for f in schema:
+            t = f.type.index_type if pa.types.is_dictionary(f.type) else f.type
+            dt = np.dtype(t.to_pandas_dtype())
+            if dt not in dtypes:
+                dtypes.append(dt)
+                widths.append(0)
+            b = dtypes.index(dt)
+            self.where[f.name] = (b, widths[b])
+            widths[b] += 1
+        # A row group and a step of slack: no growing in the hot loop (np.empty only maps
+        # the memory; pages are touched as rows are written).
+        self.capacity = ROW_GROUP_ROWS + 1024 if capacity is None else capacity
+        self.blocks = [np.empty((w, self.capacity), dt)
+                       for dt, w in zip(dtypes, widths, strict=True)]
+        self.rows = 0  # buffered, not yet written
         self.total_rows = 0
 
-    def append(self, columns: Mapping[str, np.ndarray]) -> None:
-        n = len(next(iter(columns.values())))
-        if n == 0:
-            return
-        for name, chunk in self._chunks.items():
-            chunk.append(columns[name])
-        self._rows += n
+    def reserve(self, n: int) -> int:
+        """Make room for ``n`` more rows; return the column where they go.
+
+        :attr:`blocks` may be new arrays afterwards.
+        """
+        if self.rows + n > self.capacity:
+            self.capacity = max(2 * self.capacity, self.rows + n)
+            for i, b in enumerate(self.blocks):
+                grown = np.empty((b.shape[0], self.capacity), b.dtype)
+                grown[:, :self.rows] = b[:, :self.rows]
+                self.blocks[i] = grown
+        return self.rows
+
+    def commit(self, n: int) -> None:
+        """The ``n`` reserved rows are filled: count them, and write a full row group."""
+        self.rows += n
         self.total_rows += n
-        if self._rows >= ROW_GROUP_ROWS:
+        if self.rows >= ROW_GROUP_ROWS:
             self.flush()
 
     def flush(self) -> None:
         """Write the buffered rows as one row group."""
-        if not self._rows:
+        if not self.rows:
             return
         arrays = []
         for field in self.schema:
-            data = np.concatenate(self._chunks[field.name])
+            b, row = self.where[field.name]
+            data = self.blocks[b][row, :self.rows]
             if pa.types.is_dictionary(field.type):
                 arrays.append(pa.DictionaryArray.from_arrays(
                     pa.array(data, type=field.type.index_type), self.dictionaries[field.name]))
             else:
                 arrays.append(pa.array(data, type=field.type))
-            self._chunks[field.name] = []
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
-        self._rows = 0
+        # Fresh buffers: the arrow arrays just written were views of these.
+        self.blocks = [np.empty_like(b) for b in self.blocks]
+        self.rows = 0
 
     def close(self) -> None:
         """Flush, close and rename the file into place (readable even after an interrupt)."""
@@ -99,6 +161,138 @@ class StepWriter:
 
 
 _DICT = pa.dictionary(pa.int32(), pa.string())
+
+
+@njit(cache=True)
+def _classify(veh, lane, x, prev_x, veh_path, exit_m, offsets):
+    """Who is where, before the margins: (codes, lane_pos, n_known, n_cz, n_need).
+
+    ``codes`` holds, back to back, each vehicle's path code and three ascending lists of
+    positions: the vehicles whose ``x`` is known, those in the CZ, and those whose fuel is
+    needed (in the CZ now or at the start of the step); one array, as each returned array
+    costs about a microsecond. ``lane_pos`` = ``x - offset`` is the leaders' input, computed
+    as the coordinator computes it.
+    """
+    n = len(veh)
+    codes = np.empty(4 * n, np.int64)
+    lane_pos = np.empty(n)
+    nk = nc = nn = 0
+    for i in range(n):
+        p = veh_path[veh[i]]
+        codes[i] = p
+        lane_pos[i] = x[i] - offsets[p, lane[i]]
+        if math.isfinite(x[i]):
+            codes[n + nk] = i
+            nk += 1
+    for i in range(n):
+        if math.isfinite(x[i]) and x[i] >= -1e-6 and x[i] <= exit_m[codes[i]]:
+            codes[n + nk + nc] = i
+            nc += 1
+    for i in range(n):
+        px, ex = prev_x[veh[i]], exit_m[codes[i]]
+        if ((math.isfinite(x[i]) and x[i] >= -1e-6 and x[i] <= ex)
+                or (math.isfinite(px) and px < ex)):
+            codes[n + nk + nc + nn] = i
+            nn += 1
+    return codes, lane_pos, nk, nc, nn
+
+
+@njit(cache=True)
+def _minimum(a, b):
+    """``np.minimum`` of two floats: ``a`` if ``a < b`` or ``a`` is NaN, else ``b``."""
+    return a if a < b or math.isnan(a) else b
+
+
+@njit(cache=True)
+def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
+            row_d, b_lat, exit_m, veh_path, state, cp_prev, floats, codes, at):
+    """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows.
+
+    ``state`` (rows :data:`ENTRY_T`...) and ``cp_prev`` (previous distance to go and
+    lateral margin per vehicle and CP slot) are updated in place; the rows go to the step
+    writer's blocks ``floats`` and ``codes`` (rows :data:`_FLOAT_COLUMNS`,
+    :data:`_CODE_COLUMNS`) from column ``at``. The order of operations is that of the
+    numpy steps this replaced: entries, integrals and exits, margins, minima, rows, and
+    the state becomes the previous one.
+    """
+    n = len(veh)
+    for i in cz:  # first step in the CZ
+        if math.isnan(state[ENTRY_T, veh[i]]):
+            state[ENTRY_T, veh[i]] = t
+            state[ENTRY_V, veh[i]] = v[i]
+
+    # Integrals over the step that just ended, for the vehicles in the CZ at its start: the
+    # weight is dt, or the part of it before the exit for those crossing it. Every vehicle
+    # adds, 0 * (its finite value) outside, as np.add.at over all of them did.
+    for i in range(n):
+        vi = veh[i]
+        px, ex = state[PREV_X, vi], exit_m[path[i]]
+        w = 0.0
+        if math.isfinite(px) and px < ex:
+            w = dt
+            if x[i] >= ex:
+                step = x[i] - px
+                frac = (ex - px) / (step if step > 1e-12 else 1e-12)
+                w = frac * dt
+                state[EXIT_T, vi] = t - dt + frac * dt
+        state[ENERGY, vi] += 0.5 * a[i] * a[i] * w
+        state[FUEL, vi] += fuel[i] * w
+
+    # Vehicles that left the network during the step without being seen past the exit
+    # (np.maximum / np.clip, NaN propagating).
+    for vi in arrived:
+        if math.isnan(state[EXIT_T, vi]) and math.isfinite(state[PREV_X, vi]):
+            pv = state[PREV_V, vi]
+            pv = 1e-3 if pv < 1e-3 else pv
+            rem = (exit_m[veh_path[vi]] - state[PREV_X, vi]) / pv
+            rem = 0.0 if rem < 0.0 else (dt if rem > dt else rem)
+            state[EXIT_T, vi] = state[PREV_T, vi] + rem
+
+    # Lateral margins, per (vehicle, CP) row: at the CP, the margin interpolated to the
+    # instant the vehicle reaches it; over the CZ, the smallest over the CPs not yet reached
+    # (only read for the vehicles in the CZ).
+    lat = np.full(n, np.inf)
+    for r in range(len(row_veh)):
+        i, s = row_veh[r], row_slot[r]
+        vi = veh[i]
+        pd_, pb, d, b = cp_prev[0, vi, s], cp_prev[1, vi, s], row_d[r], b_lat[r]
+        if pd_ > 0 and d <= 0 and math.isfinite(pb) and math.isfinite(b):
+            b_star = pb + pd_ / (pd_ - d) * (b - pb)
+            state[LAT_CP, vi] = _minimum(state[LAT_CP, vi], b_star)
+        cp_prev[0, vi, s] = d
+        cp_prev[1, vi, s] = b
+        if d > 0 and math.isfinite(b):
+            lat[i] = _minimum(lat[i], b)
+
+    # Running minima, and the step's rows.
+    for k in range(len(cz)):
+        i = cz[k]
+        vi = veh[i]
+        if math.isfinite(b_re[k]) and b_re[k] < state[MIN_RE, vi]:
+            state[MIN_RE, vi] = b_re[k]
+        if lat[i] < state[MIN_LAT, vi]:
+            state[MIN_LAT, vi] = lat[i]
+            state[MIN_LAT_X, vi] = x[i]
+        j = at + k
+        floats[0, j], floats[1, j], floats[2, j], floats[3, j] = t, x[i], v[i], a[i]
+        floats[4, j], floats[5, j] = fuel[i], b_re[k]
+        floats[6, j] = lat[i] if math.isfinite(lat[i]) else np.nan
+        codes[0, j], codes[1, j], codes[2, j] = vi, path[i], lane[i]
+
+    for i in range(n):
+        state[PREV_T, veh[i]] = t
+        state[PREV_X, veh[i]] = x[i]
+        state[PREV_V, veh[i]] = v[i]
+
+
+@njit(cache=True)
+def _gather(block, first, at, cols, cz):
+    """``block[first + j, at:at + len(cz)] = cols[j][cz]`` for each column ``j`` (a tuple of
+    same-dtype arrays: the controller's step columns of one block)."""
+    for j in range(len(cols)):
+        c = cols[j]
+        for k in range(len(cz)):
+            block[first + j, at + k] = c[cz[k]]
 
 
 class Recorder:
@@ -131,26 +325,50 @@ class Recorder:
             pa.field("rear_end_margin_m", pa.float64()),
             pa.field("lateral_margin_m", pa.float64()),
         ] + [pa.field(k, pa.from_numpy_dtype(np.dtype(t))) for k, t in self.extra.items()]
-        self.steps = StepWriter(out_dir / "steps.parquet", pa.schema(fields), {
-            "veh_id": list(demand["veh_id"]), "path": list(table.names), "lane": lanes})
 
-        # Per-vehicle accumulators, indexed like the demand table.
-        self.entry_t = np.full(n, np.nan)
-        self.entry_v = np.full(n, np.nan)
-        self.exit_t = np.full(n, np.nan)
-        self.energy = np.zeros(n)
-        self.fuel = np.zeros(n)
-        self.min_re = np.full(n, np.inf)
-        self.min_lat = np.full(n, np.inf)
-        self.min_lat_x = np.full(n, np.nan)
-        self.lat_cp = np.full(n, np.inf)
-        self.prev_t = np.full(n, np.nan)
-        self.prev_x = np.full(n, np.nan)
-        self.prev_v = np.full(n, np.nan)
-        self.prev_d = np.full((n, table.max_cps), np.nan)
-        self.prev_b = np.full((n, table.max_cps), np.nan)
+        # Per-vehicle accumulators, indexed like the demand table: the rows of one array
+        # (one argument for the compiled update), each also an attribute.
+        self.state = np.empty((len(_STATE_INIT), n))
+        self.state[:] = np.array(_STATE_INIT)[:, None]
+        (self.entry_t, self.entry_v, self.exit_t, self.energy, self.fuel, self.min_re,
+         self.min_lat, self.min_lat_x, self.lat_cp, self.prev_t, self.prev_x,
+         self.prev_v) = self.state
+        # Previous step's distance to go and lateral margin per vehicle and CP slot.
+        self.cp_prev = np.full((2, n, table.max_cps), np.nan)
+        self.prev_d, self.prev_b = self.cp_prev
         self.vehicle_steps = 0
         self.collisions: list[dict[str, Any]] = []
+        # Before steps.parquet.part appears: a run is interruptible once that file exists.
+        self._warm_up()
+
+        self.steps = StepWriter(out_dir / "steps.parquet", pa.schema(fields), {
+            "veh_id": list(demand["veh_id"]), "path": list(table.names), "lane": lanes},
+            repeating=["time_s"])
+        where = self.steps.where
+        assert [where[c] for c in _FLOAT_COLUMNS + _CODE_COLUMNS] == (
+            [(0, j) for j in range(len(_FLOAT_COLUMNS))]
+            + [(1, j) for j in range(len(_CODE_COLUMNS))]), "the layout _update writes"
+        # The controller's columns, by block: they have consecutive rows in each (schema
+        # order), so a step's values go in with one compiled call per block.
+        groups: dict[int, list[str]] = {}
+        for k in self.extra:
+            groups.setdefault(where[k][0], []).append(k)
+        self._extra_groups = [(b, where[names[0]][1], names, self.steps.blocks[b].dtype)
+                              for b, names in groups.items()]
+
+    def _warm_up(self) -> None:
+        """Load the compiled functions now, with the step's argument types, so that the first
+        step does not pay for it (tens of ms from the cache, seconds to compile after an
+        edit). An empty step: nothing changes."""
+        tb, none, f = self.table, np.zeros(0, np.int64), np.zeros(0)
+        codes, *_ = _classify(none, none, f, self.prev_x, self.veh_path, tb.exit_m, tb.offsets)
+        index = codes[:0]
+        _update(0.0, self.sc.dt, none, index, none, f, f, f, f, index, none, f, none, none, f,
+                f, tb.exit_m, self.veh_path, self.state, self.cp_prev, np.zeros((1, 0)),
+                np.zeros((1, 0), np.int32), 0)
+        dtypes = [np.dtype(t) for t in self.extra.values()]
+        for dt in set(dtypes):  # the controller's columns, a tuple per dtype
+            _gather(np.zeros((1, 0), dt), 0, 0, (np.zeros(0, dt),) * dtypes.count(dt), index)
 
     def record(self, t: float, veh: np.ndarray, lane: np.ndarray, x: np.ndarray,
                v: np.ndarray, a: np.ndarray,
@@ -162,94 +380,44 @@ class Recorder:
         ``fuel`` may be a function of positions in the arrays returning their fuel (mg/s):
         then only the vehicles that need it are read from SUMO.
         """
-        sc, tb, dt = self.sc, self.table, self.sc.dt
-        o = sc.ocbf
-        path = self.veh_path[veh]
-        exit_m = tb.exit_m[path]
-        known = np.isfinite(x)
-        in_cz = known & (x >= -1e-6) & (x <= exit_m)
-
-        new = in_cz & np.isnan(self.entry_t[veh])
-        self.entry_t[veh[new]] = t
-        self.entry_v[veh[new]] = v[new]
-
-        # Integrals over the step that just ended, for vehicles in the CZ at its start.
-        px = self.prev_x[veh]
-        was_in = np.isfinite(px) & (px < exit_m)
-        crossed = was_in & (x >= exit_m)
-        frac = np.ones(len(veh))
-        frac[crossed] = (exit_m[crossed] - px[crossed]) / np.maximum(x[crossed] - px[crossed],
-                                                                     1e-12)
-        w = np.where(was_in, frac, 0.0) * dt
+        tb, o = self.table, self.sc.ocbf
+        # Integer positions as int64 (an empty ``arrived`` may come as float).
+        veh, lane, arrived = (np.asarray(veh, np.int64), np.asarray(lane, np.int64),
+                              np.asarray(arrived, np.int64))
+        codes, lane_pos, nk, nc, nn = _classify(veh, lane, x, self.prev_x, self.veh_path,
+                                                tb.exit_m, tb.offsets)
+        n = len(veh)
+        path, known = codes[:n], codes[n:n + nk]
+        cz, need = codes[n + nk:n + nk + nc], codes[n + nk + nc:n + nk + nc + nn]
         if callable(fuel):  # read on demand: only vehicles whose fuel is integrated or written
-            need = np.flatnonzero(was_in | in_cz)
-            fuel_all = np.zeros(len(veh))  # 0 * w = 0 where not read, as before
+            fuel_all = np.zeros(n)  # 0 * w = 0 where not read
             fuel_all[need] = fuel(need)
-            fuel = fuel_all
-        np.add.at(self.energy, veh, 0.5 * a * a * w)
-        np.add.at(self.fuel, veh, fuel * w)
-        self.exit_t[veh[crossed]] = t - dt + frac[crossed] * dt
-
-        # Vehicles that left the network during the step without being seen past the exit.
-        if len(arrived):
-            gone = arrived[np.isnan(self.exit_t[arrived]) & np.isfinite(self.prev_x[arrived])]
-            if len(gone):
-                pv = np.maximum(self.prev_v[gone], 1e-3)
-                rem = (tb.exit_m[self.veh_path[gone]] - self.prev_x[gone]) / pv
-                self.exit_t[gone] = self.prev_t[gone] + np.clip(rem, 0.0, dt)
+        else:
+            fuel_all = np.asarray(fuel, dtype=float)
 
         # Margins for the vehicles in the CZ.
-        cz = np.flatnonzero(in_cz)
         # Reuses the coordinator's relations of this step when it saw the same state.
-        leader, gap = shared_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
+        _, gap = shared_leaders(tb, path, lane, lane_pos, x, cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
-        rows = shared_cp_rows(tb, path, x, np.flatnonzero(known))
-        pred = conflict_predecessors(rows, rows.d)
-        b_lat = lateral_margin(rows, pred, x, v, o.phi, o.delta, o.scale_delta)
-        rveh = veh[rows.veh]
-        # At the CP: interpolate the margin to the instant the vehicle reaches it.
-        pd_, pb = self.prev_d[rveh, rows.slot], self.prev_b[rveh, rows.slot]
-        reach = (pd_ > 0) & (rows.d <= 0) & np.isfinite(pb) & np.isfinite(b_lat)
-        if reach.any():
-            s = pd_[reach] / (pd_[reach] - rows.d[reach])
-            b_star = pb[reach] + s * (b_lat[reach] - pb[reach])
-            np.minimum.at(self.lat_cp, rveh[reach], b_star)
-        self.prev_d[rveh, rows.slot] = rows.d
-        self.prev_b[rveh, rows.slot] = b_lat
-        # Whole-CZ lateral margin: the smallest over the CPs not yet reached.
-        active = (rows.d > 0) & in_cz[rows.veh] & np.isfinite(b_lat)
-        lat_veh = np.full(len(veh), np.inf)
-        np.minimum.at(lat_veh, rows.veh[active], b_lat[active])
-        lat_cz = lat_veh[cz]
+        rows = shared_cp_rows(tb, path, x, known)
+        b_lat = lateral_margin(rows, conflict_predecessors(rows, rows.d), x, v, o.phi, o.delta,
+                               o.scale_delta)
 
-        vc = veh[cz]
-        re_ok = np.isfinite(b_re)
-        better = re_ok & (b_re < self.min_re[vc])
-        self.min_re[vc[better]] = b_re[better]
-        better = lat_cz < self.min_lat[vc]
-        self.min_lat[vc[better]] = lat_cz[better]
-        self.min_lat_x[vc[better]] = x[cz][better]
-
-        cols = {
-            "time_s": np.full(len(cz), t),
-            "veh_id": vc,
-            "path": path[cz],
-            "lane": lane[cz],
-            "x_m": x[cz],
-            "speed_mps": v[cz],
-            "accel_mps2": a[cz],
-            "fuel_mg_s": fuel[cz],
-            "rear_end_margin_m": b_re,
-            "lateral_margin_m": np.where(np.isfinite(lat_cz), lat_cz, np.nan),
-        }
-        for k in self.extra:
-            cols[k] = extra[k][cz] if extra is not None else np.full(len(cz), np.nan)
-        self.steps.append(cols)
-        self.vehicle_steps += len(cz)
-
-        self.prev_t[veh] = t
-        self.prev_x[veh] = x
-        self.prev_v[veh] = v
+        at = self.steps.reserve(nc)
+        blocks = self.steps.blocks
+        _update(t, self.sc.dt, veh, path, lane, x, v, a, fuel_all, cz, arrived, b_re,
+                rows.veh, rows.slot, rows.d, b_lat, tb.exit_m, self.veh_path, self.state,
+                self.cp_prev, blocks[0], blocks[1], at)
+        for b, first, names, dt in self._extra_groups:  # the controller's columns
+            if nc == 0:
+                break
+            if extra is None:
+                blocks[b][first:first + len(names), at:at + nc] = np.nan
+            else:  # contiguous and of the block's dtype: one compiled specialisation
+                _gather(blocks[b], first, at,
+                        tuple([np.ascontiguousarray(extra[k], dt) for k in names]), cz)
+        self.steps.commit(nc)
+        self.vehicle_steps += nc
         for c in collisions:
             self.collisions.append({"time_s": t, **c})
 

@@ -1,0 +1,280 @@
+"""The compiled recorder records what the numpy formulation it replaced recorded, bit for bit.
+
+:class:`NumpyRecorder` is that formulation (``Recorder.record`` before it was compiled), kept
+here as the reference: the same margins, integrals, exits and minima, written with numpy
+masks and ``ufunc.at``. Both are fed the same steps, synthetic (odd cases: vehicles off their
+path, leaving unseen, reappearing) and from real SUMO runs of both arms.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from ocbf_traffic import recording
+from ocbf_traffic.config import load_scenario
+from ocbf_traffic.geometry import load_geometry
+from ocbf_traffic.recording import Recorder, StepWriter
+from ocbf_traffic.traffic import (
+    PathTable,
+    conflict_predecessors,
+    lateral_margin,
+    rear_end_margin,
+    shared_cp_rows,
+    shared_leaders,
+)
+
+STEP_FILES = ("steps", "vehicles", "summary", "collisions")
+
+
+class NumpyRecorder(Recorder):
+    """``Recorder.record`` as numpy code (the reference; slow: ~80 numpy calls a step)."""
+
+    def record(self, t, veh, lane, x, v, a, fuel, arrived, collisions, extra=None) -> None:
+        sc, tb, dt = self.sc, self.table, self.sc.dt
+        o = sc.ocbf
+        path = self.veh_path[veh]
+        exit_m = tb.exit_m[path]
+        known = np.isfinite(x)
+        in_cz = known & (x >= -1e-6) & (x <= exit_m)
+
+        new = in_cz & np.isnan(self.entry_t[veh])
+        self.entry_t[veh[new]] = t
+        self.entry_v[veh[new]] = v[new]
+
+        px = self.prev_x[veh]
+        was_in = np.isfinite(px) & (px < exit_m)
+        crossed = was_in & (x >= exit_m)
+        frac = np.ones(len(veh))
+        frac[crossed] = (exit_m[crossed] - px[crossed]) / np.maximum(x[crossed] - px[crossed],
+                                                                     1e-12)
+        w = np.where(was_in, frac, 0.0) * dt
+        if callable(fuel):
+            need = np.flatnonzero(was_in | in_cz)
+            fuel_all = np.zeros(len(veh))
+            fuel_all[need] = fuel(need)
+            fuel = fuel_all
+        np.add.at(self.energy, veh, 0.5 * a * a * w)
+        np.add.at(self.fuel, veh, fuel * w)
+        self.exit_t[veh[crossed]] = t - dt + frac[crossed] * dt
+
+        if len(arrived):
+            gone = arrived[np.isnan(self.exit_t[arrived]) & np.isfinite(self.prev_x[arrived])]
+            if len(gone):
+                pv = np.maximum(self.prev_v[gone], 1e-3)
+                rem = (tb.exit_m[self.veh_path[gone]] - self.prev_x[gone]) / pv
+                self.exit_t[gone] = self.prev_t[gone] + np.clip(rem, 0.0, dt)
+
+        cz = np.flatnonzero(in_cz)
+        leader, gap = shared_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
+        b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
+        rows = shared_cp_rows(tb, path, x, np.flatnonzero(known))
+        pred = conflict_predecessors(rows, rows.d)
+        b_lat = lateral_margin(rows, pred, x, v, o.phi, o.delta, o.scale_delta)
+        rveh = veh[rows.veh]
+        pd_, pb = self.prev_d[rveh, rows.slot], self.prev_b[rveh, rows.slot]
+        reach = (pd_ > 0) & (rows.d <= 0) & np.isfinite(pb) & np.isfinite(b_lat)
+        if reach.any():
+            s = pd_[reach] / (pd_[reach] - rows.d[reach])
+            b_star = pb[reach] + s * (b_lat[reach] - pb[reach])
+            np.minimum.at(self.lat_cp, rveh[reach], b_star)
+        self.prev_d[rveh, rows.slot] = rows.d
+        self.prev_b[rveh, rows.slot] = b_lat
+        active = (rows.d > 0) & in_cz[rows.veh] & np.isfinite(b_lat)
+        lat_veh = np.full(len(veh), np.inf)
+        np.minimum.at(lat_veh, rows.veh[active], b_lat[active])
+        lat_cz = lat_veh[cz]
+
+        vc = veh[cz]
+        re_ok = np.isfinite(b_re)
+        better = re_ok & (b_re < self.min_re[vc])
+        self.min_re[vc[better]] = b_re[better]
+        better = lat_cz < self.min_lat[vc]
+        self.min_lat[vc[better]] = lat_cz[better]
+        self.min_lat_x[vc[better]] = x[cz][better]
+
+        cols = {
+            "time_s": np.full(len(cz), t), "veh_id": vc, "path": path[cz], "lane": lane[cz],
+            "x_m": x[cz], "speed_mps": v[cz], "accel_mps2": a[cz], "fuel_mg_s": fuel[cz],
+            "rear_end_margin_m": b_re,
+            "lateral_margin_m": np.where(np.isfinite(lat_cz), lat_cz, np.nan),
+        }
+        for k in self.extra:
+            cols[k] = extra[k][cz] if extra is not None else np.full(len(cz), np.nan)
+        at = self.steps.reserve(len(cz))
+        for name, col in cols.items():
+            b, row = self.steps.where[name]
+            self.steps.blocks[b][row, at:at + len(cz)] = col
+        self.steps.commit(len(cz))
+        self.vehicle_steps += len(cz)
+
+        self.prev_t[veh] = t
+        self.prev_x[veh] = x
+        self.prev_v[veh] = v
+        for c in collisions:
+            self.collisions.append({"time_s": t, **c})
+
+
+def _frames(out: Path) -> dict[str, pd.DataFrame]:
+    return {f: pd.read_parquet(out / f"{f}.parquet") for f in STEP_FILES}
+
+
+def _assert_same(a: dict[str, pd.DataFrame], b: dict[str, pd.DataFrame]) -> None:
+    for f in STEP_FILES:
+        x, y = a[f], b[f]
+        if f == "summary":  # timings differ from run to run
+            timing = [c for c in x if "wall" in c or c.endswith("_per_s")]
+            x, y = x.drop(columns=timing), y.drop(columns=timing)
+        pd.testing.assert_frame_equal(x, y, check_exact=True, obj=f)
+
+
+def _synthetic_steps(table: PathTable, path: np.ndarray, n_steps: int, seed: int):
+    """Vehicles driving along their paths (random speeds, some stopped, some jumping ahead),
+    entering and leaving the network at random; some steps off their path (NaN x), some
+    leaving unseen (``arrived`` before the exit), one coming back after leaving."""
+    rng = np.random.default_rng(seed)
+    n_veh, n_lanes = len(path), table.offsets.shape[1] - 1
+    start = np.sort(rng.integers(0, n_steps // 2, n_veh))
+    pos = rng.uniform(-30.0, 5.0, n_veh)
+    gone = np.zeros(n_veh, dtype=bool)
+    for k in range(n_steps):
+        alive = np.flatnonzero((start <= k) & ~gone)
+        m = len(alive)
+        v = rng.uniform(0.0, 25.0, m) * (rng.random(m) > 0.1)
+        a = rng.normal(0.0, 2.0, m)
+        pos[alive] += v * 0.1 + (rng.random(m) < 0.02) * rng.uniform(-5.0, 40.0, m)
+        # The lane of the path the vehicle is on (the first one before the path starts).
+        offs = np.where(np.isfinite(table.offsets[path[alive], :n_lanes]),
+                        table.offsets[path[alive], :n_lanes], np.inf)
+        lane = np.where(offs <= pos[alive, None], offs, -np.inf).argmax(axis=1)
+        lane = np.where(np.isinf(offs[np.arange(m), lane]), offs.argmin(axis=1), lane)
+        lane_pos = pos[alive] - offs[np.arange(m), lane]
+        lane[rng.random(m) < 0.03] = n_lanes  # off path
+        x = table.offsets[path[alive], lane] + lane_pos
+        leave = alive[(pos[alive] > table.exit_m[path[alive]] + rng.uniform(0.0, 60.0, m))
+                      | (rng.random(m) < 0.004)]
+        gone[leave] = True
+        if k == n_steps // 2 and len(leave):
+            gone[leave[0]] = False  # back again
+        order = rng.permutation(m)  # positions in the arrays are not the vehicle order
+        yield (0.1 * (k + 1), alive[order], lane[order], x[order], v[order], a[order],
+               rng.uniform(0.0, 5.0, m), leave, [])
+
+
+@pytest.mark.parametrize("network", ["merging", "intersection", "roundabout"])
+def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path: Path,
+                                                          monkeypatch):
+    monkeypatch.setattr(recording, "ROW_GROUP_ROWS", 700)  # several row groups
+    sc = load_scenario(network, [])
+    table = PathTable.from_geometry(load_geometry(network, sc.cz.length_m,
+                                                  sc.cz.exit_length_m))
+    n_veh = 150
+    path = np.random.default_rng(7).integers(0, len(table.names), n_veh)
+    demand = pd.DataFrame({"veh_id": [f"v{i}" for i in range(n_veh)],
+                           "path": [table.names[p] for p in path],
+                           "depart_s": np.zeros(n_veh)})
+    recs: list[Recorder] = []
+    for cls in (NumpyRecorder, Recorder):
+        out = tmp_path / cls.__name__
+        out.mkdir()
+        rec = cls(out, sc, table, demand, {"u": "float64", "qp_status": "int8"})
+        for k, (t, veh, lane, x, v, a, fuel, arrived, coll) in enumerate(
+                _synthetic_steps(table, path, 800, seed=len(network))):
+            extra = {"u": a * 0.5, "qp_status": (veh % 3).astype(np.int8)}
+            read = (lambda f: lambda pos: f[pos])(fuel) if k % 2 else fuel
+            rec.record(t, veh, lane, x, v, a, read, arrived, coll, extra)
+        rec.finish("completed", 1.0)
+        recs.append(rec)
+    ref, new = recs
+    np.testing.assert_array_equal(ref.state, new.state)
+    np.testing.assert_array_equal(ref.cp_prev, new.cp_prev)
+    assert np.isfinite(new.exit_t).sum() > 20 and np.isfinite(new.lat_cp).sum() > 5
+    _assert_same(_frames(tmp_path / "NumpyRecorder"), _frames(tmp_path / "Recorder"))
+
+
+@pytest.mark.parametrize("scenario,controller,scale", [
+    ("merging", "sumo", 11.0), ("roundabout", "sumo", 4.0), ("intersection", "ocbf", 20.0)])
+def test_compiled_record_matches_numpy_in_sumo(scenario: str, controller: str, scale: float,
+                                               tmp_path: Path, monkeypatch):
+    """Same outputs, every file, over a real high-demand run."""
+    from ocbf_traffic import runner
+
+    frames = []
+    for cls in (NumpyRecorder, Recorder):
+        monkeypatch.setattr(runner, "Recorder", cls)
+        sc = load_scenario(scenario, [f"demand.scale={scale}"], controller=controller,
+                           duration=30.0, seed=2)
+        out = tmp_path / cls.__name__
+        runner.run(sc, out)
+        frames.append(_frames(out))
+    assert len(frames[0]["steps"]) > 3000
+    _assert_same(*frames)
+
+
+def test_recorder_functions_are_compiled_for_one_signature_only(tmp_path: Path):
+    """The recorder's warm-up has the step loop's argument types: after runs of both arms
+    (noise on, so the controller's state differs from the recorded one), nothing compiled
+    again inside the timed loop."""
+    import ast
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    code = f"""
+from pathlib import Path
+from ocbf_traffic import recording
+from ocbf_traffic.config import load_scenario
+from ocbf_traffic.runner import run
+for name, ctrl in (("intersection", "ocbf"), ("roundabout", "sumo"), ("merging", "ocbf")):
+    sc = load_scenario(name, ["demand.scale=4", "noise.position_std_m=0.1"], controller=ctrl,
+                       duration=20.0, seed=2)
+    run(sc, Path({str(tmp_path)!r}) / (name + ctrl))
+sigs = {{n: len(f.signatures) for n, f in vars(recording).items() if hasattr(f, "signatures")}}
+print("SIGS", sigs)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    sigs = ast.literal_eval(proc.stdout.split("SIGS", 1)[1].strip())
+    assert {"_classify", "_update", "_gather"} <= set(sigs), sigs
+    # _gather: one signature per dtype of the controller's columns (float64, int8, int16)
+    assert sigs["_classify"] == sigs["_update"] == 1 and sigs["_gather"] == 3, sigs
+
+
+def test_step_writer_grows_and_writes_row_groups(tmp_path: Path, monkeypatch):
+    """Buffers that grow past their first capacity, row groups of ROW_GROUP_ROWS or more,
+    dictionary columns as codes, and the data read back as written."""
+    monkeypatch.setattr(recording, "ROW_GROUP_ROWS", 50)
+    schema = pa.schema([pa.field("time_s", pa.float64()),
+                        pa.field("veh_id", pa.dictionary(pa.int32(), pa.string())),
+                        pa.field("x_m", pa.float64()), pa.field("s", pa.int8())])
+    w = StepWriter(tmp_path / "s.parquet", schema, {"veh_id": ["a", "b", "c"]},
+                   repeating=["time_s"], capacity=4)
+    rng = np.random.default_rng(0)
+    want: list[dict[str, Any]] = []
+    for k in range(40):
+        n = int(rng.integers(0, 9))
+        at = w.reserve(n)
+        cols = {"time_s": np.full(n, 0.1 * k), "veh_id": rng.integers(0, 3, n),
+                "x_m": rng.normal(size=n), "s": rng.integers(-5, 5, n).astype(np.int8)}
+        for name, col in cols.items():
+            b, row = w.where[name]
+            w.blocks[b][row, at:at + n] = col
+        w.commit(n)
+        want += [dict(zip(cols, r, strict=True)) for r in zip(*cols.values(), strict=True)]
+    w.close()
+    f = pq.ParquetFile(tmp_path / "s.parquet")
+    sizes = [f.metadata.row_group(i).num_rows for i in range(f.num_row_groups)]
+    assert all(s >= 50 for s in sizes[:-1]) and sum(sizes) == len(want) == w.total_rows
+    got = pd.read_parquet(tmp_path / "s.parquet")
+    exp = pd.DataFrame(want)
+    exp["veh_id"] = pd.Categorical.from_codes(exp["veh_id"], ["a", "b", "c"])
+    exp["s"] = exp["s"].astype(np.int8)
+    pd.testing.assert_frame_equal(got, exp, check_exact=True, check_categorical=False)
