@@ -257,3 +257,33 @@ def test_locate_follows_a_sumo_vehicle_exactly(roundabout: Geometry) -> None:
     for name, p in g.paths.items():  # every lane of the path was driven on
         assert {lane for v, lane in visited if v == name} == set(p.lane_sequence)
         assert last[name] > p.exit_distance_m
+
+
+def test_path_table_locates_a_vehicle_on_another_lane_of_its_edge(intersection: Geometry) -> None:
+    """A SUMO-arm vehicle that changed lanes on a multi-lane approach is still located (same
+    x as on its own lane of that edge); a lane of an edge off its path is not; and such a
+    vehicle has no rear-end leader (its lane position off its own lanes is NaN)."""
+    from ocbf_traffic.traffic import PathTable, rear_end_leaders
+
+    tb = PathTable.from_geometry(intersection)
+    name = next(n for n in tb.names if len(intersection.paths[n].lane_sequence) > 1)
+    path = intersection.paths[name]
+    own = path.lane_sequence[0]
+    edge = own.rsplit("_", 1)[0]
+    siblings = [ln for ln in tb.lane_code if ln.rsplit("_", 1)[0] == edge and ln != own]
+    assert siblings, "the intersection's approaches have several lanes"
+    elsewhere = next(ln for ln in tb.lane_code if not ln.startswith(":")
+                     and ln.rsplit("_", 1)[0] not in {p.rsplit("_", 1)[0]
+                                                      for p in path.lane_sequence})
+    p = np.array([tb.code[name]] * 3)
+    lanes = np.array([tb.lane_code[own], tb.lane_code[siblings[0]], tb.lane_code[elsewhere]])
+    x = tb.locate(p, lanes, np.array([12.5, 12.5, 12.5]))
+    assert x[0] == x[1] == path.lane_offsets[own] + 12.5
+    assert np.isnan(x[2])
+    # Behind the one on its own lane, on the sibling lane: no leader there.
+    lane_pos = x - tb.offsets[p, lanes]
+    x2 = x.copy()
+    x2[0] += 20.0
+    lane_pos[0] += 20.0
+    leader, gap = rear_end_leaders(tb, p, lanes, lane_pos, x2, np.arange(3))
+    assert leader[1] == -1 and np.isnan(gap[1])
