@@ -307,8 +307,9 @@ def warm_up() -> None:
     t = np.array([1.0])
     plan(t, t, 1.0)
     reference(1.0, i, t, t, t, t, t, t, t)
+    nan3 = np.full((1, 1, 1), np.nan)
     leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1),
-            i.reshape(1, 1), i, i, f, f, i)
+            i.reshape(1, 1), nan3, nan3, nan3, 7.0, i, i, f, f, i)
     predecessors(i, i, f)
     fifo_predecessors(i, i, i, f, i, f, np.zeros(1, dtype=np.bool_), 1.0)
     one = np.ones(1, dtype=np.int64)
@@ -415,13 +416,18 @@ def reference(t, vi, t0, tf, a, b, v0, vf, x0):
 
 
 @njit(cache=True)
-def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x, followers):
+def leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
+            clear, path, lane, lane_pos, x, followers):
     """:func:`ocbf_traffic.traffic.rear_end_leaders`.
 
     The vehicles are bucketed by lane and sorted by lane position once; a follower of path
     ``p`` looks along ``p``'s lanes (``path_lanes``) for the nearest vehicle strictly ahead
     (1 µm slack) on a stretch it has reached (combo start ``<= x``). On equal positions the
-    earlier stretch, then the lower vehicle index wins, as in the reference loop.
+    earlier stretch, then the lower vehicle index wins, as in the reference loop. A vehicle
+    that has just left a shared stretch at a split (``div_*``: start, split on p, split on
+    its own path q) is a candidate too while its front is at most ``clear`` past the split,
+    at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer (lowest index on
+    ties among such).
     """
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
@@ -440,11 +446,31 @@ def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x,
         if math.isfinite(lane_pos[j]):
             order[fill[lane[j]]] = j
             fill[lane[j]] += 1
+    n_paths, n_k = div_start.shape[0], div_start.shape[2]
+    d_seen = np.zeros(n_paths, dtype=np.bool_)
+    d_count = np.zeros(n_paths, dtype=np.int64)
+    d_on = np.empty((n_paths, nv * n_k))
+    d_g = np.empty((n_paths, nv * n_k))
+    d_j = np.empty((n_paths, nv * n_k), dtype=np.int64)
     for r in range(n):
         f = followers[r]
         p, xf = path[f], x[f]
         if not math.isfinite(lane_pos[f]):  # off its path's lanes: no rear-end leader
             continue
+        if not d_seen[p]:  # vehicles just past a split of a stretch shared with p
+            d_seen[p] = True
+            for j in range(nv):
+                q = path[j]
+                if q == p or not math.isfinite(x[j]) or math.isfinite(offsets[p, lane[j]]):
+                    continue
+                for k in range(n_k):
+                    e_q = div_end_q[p, q, k]
+                    if e_q < x[j] and x[j] <= e_q + clear:
+                        c = d_count[p]
+                        d_on[p, c] = x[j] + (div_end_p[p, q, k] - e_q)
+                        d_g[p, c] = div_start[p, q, k]
+                        d_j[p, c] = j
+                        d_count[p] = c + 1
         thr = xf + 1e-6
         best_on, bc, bj = 0.0, -1, -1
         for li in range(path_lanes.shape[1]):
@@ -469,6 +495,10 @@ def leaders(combo_id, combo_start, offsets, path_lanes, path, lane, lane_pos, x,
                     continue
                 if bj < 0 or on < best_on or c < bc or (c == bc and j < bj):
                     best_on, bc, bj = on, c, j
+        for c in range(d_count[p]):
+            on = d_on[p, c]
+            if d_g[p, c] <= xf and on > thr and (bj < 0 or on < best_on):
+                best_on, bc, bj = on, -1, d_j[p, c]
         if bj >= 0:
             leader[r] = bj
             gap[r] = best_on - xf

@@ -141,7 +141,8 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
     """
     prepare_out(out)
     geom = _geometry(sc)
-    table = PathTable.from_geometry(geom)
+    # A leader that took another branch at a split counts until its rear has cleared it.
+    table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
     demand = generate(sc, geom) if demand is None else demand
     routes = write_routes(sc, geom, demand, out / "routes.rou.xml")
     controller = make_controller(sc, geom, table, demand.vehicles)

@@ -75,6 +75,14 @@ class PathTable:
     # lane): where :meth:`locate` finds a vehicle that changed lanes on a multi-lane edge
     # (SUMO's own lane changes; CAVs under control never change lanes).
     locate_offsets: np.ndarray
+    # Diverges: per (p, q) and shared stretch k, where the stretch starts (on p) and ends,
+    # the split, on p and on q (NaN padding). A leader of q that has just taken its own
+    # branch stays the p-follower's leader until its front is ``diverge_clear_m`` past the
+    # split (its rear has then cleared it), measured as if the branches were straight.
+    div_start: np.ndarray            # (n_paths, n_paths, K)
+    div_end_p: np.ndarray            # (n_paths, n_paths, K)
+    div_end_q: np.ndarray            # (n_paths, n_paths, K)
+    diverge_clear_m: float
 
     @property
     def max_cps(self) -> int:
@@ -97,7 +105,9 @@ class PathTable:
         return Combos.from_join(self.join)
 
     @classmethod
-    def from_geometry(cls, geom: Geometry) -> PathTable:
+    def from_geometry(cls, geom: Geometry, diverge_clear_m: float = 7.0) -> PathTable:
+        """Tables of ``geom``; ``diverge_clear_m``: how far past a split a leader that took
+        another branch still counts (default: a 5 m vehicle plus 2 m)."""
         names = tuple(sorted(geom.paths))
         code = {n: i for i, n in enumerate(names)}
         lanes = sorted({ln for p in geom.paths.values() for ln in p.lane_offsets})
@@ -149,9 +159,35 @@ class PathTable:
                 for sib in by_edge.get(ln.rsplit("_", 1)[0], []) if not ln.startswith(":") else []:
                     if sib not in p.lane_offsets:
                         locate_offsets[code[n], lane_code[sib]] = off
+        splits: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+        for a, na in enumerate(names):
+            seq_a, off_a = geom.paths[na].lane_sequence, geom.paths[na].lane_offsets
+            for b, nb in enumerate(names):
+                seq_b, off_b = geom.paths[nb].lane_sequence, geom.paths[nb].lane_offsets
+                if a == b:
+                    continue
+                i = 0
+                while i < len(seq_a):
+                    if seq_a[i] not in off_b:
+                        i += 1
+                        continue
+                    i0 = i
+                    while i + 1 < len(seq_a) and seq_a[i + 1] in off_b:
+                        i += 1
+                    last = seq_a[i]
+                    j = seq_b.index(last)
+                    if i + 1 < len(seq_a) and j + 1 < len(seq_b):  # both go on: a split
+                        splits.setdefault((a, b), []).append(
+                            (off_a[seq_a[i0]], off_a[seq_a[i + 1]], off_b[seq_b[j + 1]]))
+                    i += 1
+        k_max = max([len(v) for v in splits.values()] + [1])
+        div = np.full((3, len(names), len(names), k_max), np.nan)
+        for (a, b), items in splits.items():
+            for k, (g, e_a, e_b) in enumerate(items):
+                div[:, a, b, k] = g, e_a, e_b
         return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
                    cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), join,
-                   locate_offsets)
+                   locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -197,7 +233,8 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     """
     cmb = table.combos
     return kernel.leaders(cmb.id, cmb.start, table.offsets, table.path_lanes,
-                          np.asarray(path, np.int64),
+                          table.div_start, table.div_end_p, table.div_end_q,
+                          table.diverge_clear_m, np.asarray(path, np.int64),
                           np.asarray(lane, np.int64), np.asarray(lane_pos, float),
                           np.asarray(x, float), np.asarray(followers, np.int64))
 
@@ -245,6 +282,21 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
             closer = g < gap[sel]
             gap[sel[closer]] = g[closer]
             leader[sel[closer]] = order[k[closer]]
+        # Vehicles of other paths just past a split of a stretch they share with p.
+        for jv in range(len(x)):
+            q = path[jv]
+            if q == p or not np.isfinite(x[jv]) or np.isfinite(table.offsets[p, lane[jv]]):
+                continue
+            for k in range(table.div_start.shape[2]):
+                e_q = table.div_end_q[p, q, k]
+                if not (e_q < x[jv] <= e_q + table.diverge_clear_m):
+                    continue
+                on = x[jv] + (table.div_end_p[p, q, k] - e_q)
+                g = np.where((table.div_start[p, q, k] <= xf) & (on > xf + 1e-6), on - xf,
+                             np.inf)
+                closer = g < gap[sel]
+                gap[sel[closer]] = g[closer]
+                leader[sel[closer]] = jv
     gap[leader < 0] = np.nan
     return leader, gap
 

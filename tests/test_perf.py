@@ -204,3 +204,32 @@ print("MANY", many)
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "MANY {}" in proc.stdout, proc.stdout
+
+
+def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
+    """At a roundabout split the vehicle ahead leaves the follower's lanes with its front;
+    its rear is still at the split: it stays the follower's leader (gap measured as if the
+    branches went straight on) until its front is diverge_clear_m past the split, and both
+    implementations agree."""
+    geom = load_geometry("roundabout", *SCENARIOS["roundabout"])
+    table = PathTable.from_geometry(geom, diverge_clear_m=7.0)
+    p, q, k = (int(i) for i in np.argwhere(np.isfinite(table.div_end_q))[0])
+    e_p, e_q = table.div_end_p[p, q, k], table.div_end_q[p, q, k]
+
+    def lane_at(path: int, x: float) -> tuple[int, float]:
+        offs = {ln: off for ln, off in geom.paths[table.names[path]].lane_offsets.items()}
+        ln = max((ln for ln, off in offs.items() if off <= x), key=offs.get)
+        return table.lane_code[ln], x - offs[ln]
+
+    for past, expect in ((3.0, True), (6.9, True), (7.5, False)):
+        xf, xj = e_p - 10.0, e_q + past
+        (lf, pf), (lj, pj) = lane_at(p, xf), lane_at(q, xj)
+        path, lane = np.array([p, q]), np.array([lf, lj])
+        lane_pos, x = np.array([pf, pj]), np.array([xf, xj])
+        assert np.isnan(table.offsets[p, lj])  # the leader is on a lane of its own branch
+        for impl in (rear_end_leaders, rear_end_leaders_loop):
+            leader, gap = impl(table, path, lane, lane_pos, x, np.array([0]))
+            if expect:
+                assert leader[0] == 1 and gap[0] == pytest.approx(10.0 + past), impl
+            else:
+                assert leader[0] == -1, impl
