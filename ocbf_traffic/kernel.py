@@ -459,7 +459,11 @@ def leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, di
             continue
         if not d_seen[p]:  # vehicles just past a split of a stretch shared with p
             d_seen[p] = True
-            for j in range(nv):
+            splits = False
+            for q in range(n_paths):
+                for k in range(n_k):
+                    splits = splits or math.isfinite(div_end_q[p, q, k])
+            for j in range(nv if splits else 0):
                 q = path[j]
                 if q == p or not math.isfinite(x[j]) or math.isfinite(offsets[p, lane[j]]):
                     continue
