@@ -246,6 +246,15 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
     except (KeyboardInterrupt, Interrupted):
         status = "interrupted"
         raise
+    except SystemError as exc:
+        # A signal that lands inside a compiled kernel's call surfaces as a SystemError
+        # ("returned a result with an exception set") chained to the interruption.
+        cause = _interruption(exc)
+        if cause is None:
+            meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            raise
+        status = "interrupted"
+        raise cause from None
     except Exception as exc:
         meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
         raise
@@ -267,6 +276,17 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
                     files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
         write_json_atomic(meta, out / "run.json")
     return summary
+
+
+def _interruption(exc: BaseException) -> BaseException | None:
+    """The KeyboardInterrupt or :class:`Interrupted` behind ``exc``, if any (its chain)."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt | Interrupted):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 @contextlib.contextmanager

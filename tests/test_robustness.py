@@ -82,3 +82,23 @@ def test_unwritable_output_folder_is_one_line(tmp_path):
     assert r.returncode == 2 and "cannot be written" in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert blocker.read_text() == "x"  # nothing already there was touched
+
+
+def test_an_interruption_inside_a_compiled_call_is_recognised():
+    """A signal landing inside a numba kernel surfaces as a SystemError chained to the
+    KeyboardInterrupt / Interrupted; the runner finds it in the chain (and nothing else)."""
+    from ocbf_traffic.errors import Interrupted
+    from ocbf_traffic.runner import _interruption
+
+    for cause in (KeyboardInterrupt(), Interrupted("SIGTERM")):
+        try:
+            try:
+                try:
+                    raise cause
+                except BaseException as inner:
+                    raise SystemError("_numba_unpickle returned a result") from inner
+            except SystemError as mid:
+                raise SystemError("CPUDispatcher(ocbf_step) returned a result") from mid
+        except SystemError as exc:
+            assert _interruption(exc) is cause
+    assert _interruption(SystemError("a real failure")) is None
