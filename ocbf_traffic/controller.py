@@ -116,16 +116,17 @@ class OCBFController:
                 self.seg_start[i, j], self.seg_end[i, j] = a, b
                 self.seg_v[i, j] = min(v, veh.v_max) if v < design - 1e-6 else veh.v_max
         o = sc.ocbf
+        # The kernels' parameter vectors, by the names their layouts list.
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
                   "k_feas": o.k_feas, "scale_delta": o.scale_delta,
                   "feasibility": o.feasibility_constraint, "u_brake": veh.u_min,
                   "phi_s": sc.dt, "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
-                  "v_min": veh.v_min, "m_lat": table.max_cps}
-        params.update(epsilon=o.epsilon, p_s=o.p_s, u_min=veh.u_min, u_max=veh.u_max)
+                  "v_min": veh.v_min, "m_lat": table.max_cps, "epsilon": o.epsilon,
+                  "p_s": o.p_s, "u_min": veh.u_min, "u_max": veh.u_max,
+                  "entry_brake": o.entry_brake}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
-        self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
-        params.update(entry_brake=o.entry_brake)
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
+        self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:

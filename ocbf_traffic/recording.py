@@ -34,10 +34,10 @@ from ocbf_traffic.config import Scenario
 from ocbf_traffic.traffic import (
     PathTable,
     conflict_predecessors,
+    cp_rows,
     lateral_margin,
+    rear_end_leaders,
     rear_end_margin,
-    shared_cp_rows,
-    shared_leaders,
 )
 
 #: Rows buffered before a row group is written (a few MB of columns).
@@ -397,9 +397,9 @@ class Recorder:
 
         # Margins for the vehicles in the CZ.
         # Reuses the coordinator's relations of this step when it saw the same state.
-        _, gap = shared_leaders(tb, path, lane, lane_pos, x, cz)
+        _, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
-        rows = shared_cp_rows(tb, path, x, known)
+        rows = cp_rows(tb, path, x, known)
         b_lat = lateral_margin(rows, conflict_predecessors(rows, rows.d), x, v, o.phi, o.delta,
                                o.scale_delta)
 

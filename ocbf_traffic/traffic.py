@@ -239,20 +239,6 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
                           np.asarray(x, float), np.asarray(followers, np.int64))
 
 
-def shared_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
-                   lane_pos: np.ndarray, x: np.ndarray,
-                   followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`rear_end_leaders` (the name the recorder imports; nothing is shared any more:
-    the compiled kernel costs less than comparing the inputs of two calls)."""
-    return rear_end_leaders(table, path, lane, lane_pos, x, followers)
-
-
-def shared_cp_rows(table: PathTable, path: np.ndarray, x: np.ndarray,
-                   vehicles: np.ndarray) -> CPRows:
-    """:func:`cp_rows` (the name the recorder imports)."""
-    return cp_rows(table, path, x, vehicles)
-
-
 def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
                           lane_pos: np.ndarray, x: np.ndarray,
                           followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

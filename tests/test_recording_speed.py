@@ -24,10 +24,10 @@ from ocbf_traffic.recording import Recorder, StepWriter
 from ocbf_traffic.traffic import (
     PathTable,
     conflict_predecessors,
+    cp_rows,
     lateral_margin,
+    rear_end_leaders,
     rear_end_margin,
-    shared_cp_rows,
-    shared_leaders,
 )
 
 STEP_FILES = ("steps", "vehicles", "summary", "collisions")
@@ -72,9 +72,9 @@ class NumpyRecorder(Recorder):
                 self.exit_t[gone] = self.prev_t[gone] + np.clip(rem, 0.0, dt)
 
         cz = np.flatnonzero(in_cz)
-        leader, gap = shared_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
+        leader, gap = rear_end_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
-        rows = shared_cp_rows(tb, path, x, np.flatnonzero(known))
+        rows = cp_rows(tb, path, x, np.flatnonzero(known))
         pred = conflict_predecessors(rows, rows.d)
         b_lat = lateral_margin(rows, pred, x, v, o.phi, o.delta, o.scale_delta)
         rveh = veh[rows.veh]
