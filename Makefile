@@ -15,9 +15,16 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/ocbf-traffic run merging --no-progress --out results/make-run
 
+# Every SIMD extension numpy dispatches to on this CPU: disabled, numpy runs its baseline
+# loops, whose last bits can differ from the dispatched ones (AVX-512's SVML power, say).
+NPY_DISPATCHED = $(shell $(BIN)/python -c "from numpy._core import _multiarray_umath as m; \
+	print(' '.join(f for f in m.__cpu_dispatch__ if m.__cpu_features__.get(f)))")
+
 test: $(STAMP)
 	$(BIN)/ruff check ocbf_traffic tests
 	$(BIN)/pytest -q
+	@# A check that holds only with this CPU's last bits fails on one of the two runs.
+	NPY_DISABLE_CPU_FEATURES="$(NPY_DISPATCHED)" $(BIN)/pytest -q -m numerics -p no:cacheprovider
 
 bench: $(STAMP)
 	$(BIN)/ocbf-traffic bench

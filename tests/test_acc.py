@@ -13,6 +13,9 @@ from ocbf_traffic import acc
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.feasibility import acc_speed_bound, penalty_method
 
+#: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
+pytestmark = pytest.mark.numerics
+
 P = acc.AccParams()
 
 

@@ -23,6 +23,9 @@ from ocbf_traffic.feasibility import (
     acc_speed_bound,
 )
 
+#: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
+pytestmark = pytest.mark.numerics
+
 RNG = np.random.default_rng(11)
 N = 64
 # Table 4.1

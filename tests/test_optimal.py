@@ -10,6 +10,9 @@ from scipy.optimize import minimize
 
 from ocbf_traffic.optimal import beta_from_alpha, fixed_time, unconstrained
 
+#: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
+pytestmark = pytest.mark.numerics
+
 GL_NODES, GL_WEIGHTS = np.polynomial.legendre.leggauss(16)
 
 

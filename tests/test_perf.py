@@ -15,6 +15,9 @@ from ocbf_traffic.traffic import (
     rear_end_leaders_loop,
 )
 
+#: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
+pytestmark = pytest.mark.numerics
+
 SCENARIOS = {"merging": (384.64, 50.0), "intersection": (300.0, 50.0),
              "roundabout": (250.0, 50.0)}
 
@@ -79,10 +82,20 @@ def _kappas(rng: np.random.Generator, n: int) -> np.ndarray:
     return k
 
 
+#: Largest difference, in units in the last place, allowed between a compiled formula with
+#: ``**`` and its numpy twin. numpy dispatches ``power`` to SIMD code (on AVX-512: SVML,
+#: specified to 4 ULP) where numba calls libm (correctly rounded); the planner chains two
+#: such powers (``v**4`` into kappa, ``t**3`` into the cost) through well-conditioned steps
+#: (condition numbers <= 1), so 2 x 4 ULP bounds it. Measured on an Intel Xeon with
+#: AVX-512: at most 2 ULP; with numpy's dispatch reduced (NPY_DISABLE_CPU_FEATURES) 0.
+POW_ULP = 8
+
+
 @pytest.mark.parametrize("n", [1, 2, 5, 13, 48, 200])
-def test_compiled_plan_is_bit_identical_to_unconstrained(n: int):
+def test_compiled_plan_matches_unconstrained(n: int):
     """The coordinator's compiled planner (kernel.plan) against optimal.unconstrained, from
-    cruising to standstill (the unscaled branch) and for pure energy (beta -> 0)."""
+    cruising to standstill (the unscaled branch) and for pure energy (beta -> 0), to
+    :data:`POW_ULP` units in the last place."""
     from ocbf_traffic import kernel, optimal
 
     rng = np.random.default_rng(7 + n)
@@ -95,7 +108,7 @@ def test_compiled_plan_is_bit_identical_to_unconstrained(n: int):
         a, b, tf, vf, cost, ok = kernel.plan(L, v0, beta)
         assert ok
         for name, got in (("a", a), ("b", b), ("tf", tf), ("v_final", vf), ("cost", cost)):
-            np.testing.assert_array_equal(got, getattr(want, name), err_msg=name)
+            np.testing.assert_array_max_ulp(got, getattr(want, name), maxulp=POW_ULP)
 
 
 def test_compiled_plan_rejects_what_unconstrained_rejects():
@@ -107,7 +120,8 @@ def test_compiled_plan_rejects_what_unconstrained_rejects():
 
 
 def test_compiled_reference_matches_the_trajectory():
-    """kernel.reference (the coordinator's u*, v*, x*) against Trajectory.u/v/x."""
+    """kernel.reference (the coordinator's u*, v*, x*) against Trajectory.u/v/x (``u`` and
+    ``v`` use only IEEE-rounded operations: bit-equal; ``x`` has ``tc**3``: :data:`POW_ULP`)."""
     from ocbf_traffic import kernel, optimal
 
     rng = np.random.default_rng(3)
@@ -123,7 +137,7 @@ def test_compiled_reference_matches_the_trajectory():
             "a", "b", "v0", "tf", "v_final", "x_final", "beta", "cost")))
         np.testing.assert_array_equal(u, sub.u(tau))
         np.testing.assert_array_equal(v, sub.v(tau))
-        np.testing.assert_array_equal(x, x0[vi] + sub.x(tau))
+        np.testing.assert_array_max_ulp(x, x0[vi] + sub.x(tau), maxulp=POW_ULP)
 
 
 @pytest.mark.parametrize("n", [1, 4, 30, 120])

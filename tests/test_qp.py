@@ -10,6 +10,9 @@ from scipy.optimize import minimize
 
 from ocbf_traffic.qp import ACTIVE_TOL, QPStatus, fallback_control, solve_ocbf_batch
 
+#: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
+pytestmark = pytest.mark.numerics
+
 
 def ocbf_problem(seed: int, n: int, m: int) -> dict[str, np.ndarray]:
     """Random problems shaped like OCBF steps: rear-end (A = phi > 0), lateral (A = phi x/L,
@@ -91,6 +94,19 @@ def _slsqp(P: dict):
     )
 
 
+def _repaired(z: np.ndarray, P: dict) -> tuple[float, float]:
+    """A feasible point next to SLSQP's ``z = (u, s)``: ``u`` clipped into the interval
+    that the rows and bounds allow, ``s`` the smallest slack the CLF row then needs.
+    SLSQP's own point may violate the rows by its working accuracy (here up to 7e-9)."""
+    A, B = P["A"][0], P["B"][0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = B / A
+    lo = max(P["u_min"][0], *np.where(A < 0, r, -np.inf))
+    hi = min(P["u_max"][0], *np.where(A > 0, r, np.inf))
+    u = float(np.clip(z[0], lo, hi))
+    return u, max(0.0, P["c_u"][0] * u - P["c_b"][0])
+
+
 def test_against_scipy_slsqp() -> None:
     """Independent check with scipy (SLSQP) on feasible instances."""
     checked = 0
@@ -104,8 +120,10 @@ def test_against_scipy_slsqp() -> None:
         assert res.status in (0, 8), (seed, res.message)
         assert ex.u[0] == pytest.approx(res.x[0], abs=1e-6)
         assert ex.s[0] == pytest.approx(res.x[1], abs=1e-6)
-        # (SLSQP may violate a row by ~1e-9, hence the relative slack)
-        assert objective(ex.u[0], ex.s[0], P, 0) <= res.fun * (1 + 1e-10) + 1e-10
+        # The exact optimum is no worse than any feasible point, here SLSQP's repaired one;
+        # the tolerance is only the rounding of the two objective values (a few eps).
+        f_ok = objective(*_repaired(res.x, P), P, 0)
+        assert objective(ex.u[0], ex.s[0], P, 0) <= f_ok * (1 + 8 * np.finfo(float).eps), seed
         checked += 1
     assert checked >= 10
 

@@ -30,6 +30,9 @@ from ocbf_traffic.traffic import (
     rear_end_margin,
 )
 
+#: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
+pytestmark = pytest.mark.numerics
+
 STEP_FILES = ("steps", "vehicles", "summary", "collisions")
 
 
