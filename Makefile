@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench clean clean-cache
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,5 +32,10 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check ocbf_traffic tests
 
-clean:
+# numba's cache (next to each module) knows only its own file: after editing a compiled
+# function that kernels in other modules call, drop it (the next run recompiles, ~25 s).
+clean-cache:
+	find ocbf_traffic -name '*.nbi' -delete -o -name '*.nbc' -delete
+
+clean: clean-cache
 	rm -rf $(VENV) results/make-run

@@ -7,7 +7,7 @@ Re-run it only to change the layout: ``.venv/bin/python networks/make_plain_xml.
 Variants with longer approach lanes (same node and edge ids, same junction, only the
 approach edges' far nodes moved) are written elsewhere, e.g. for ``ocbf-traffic bench``:
 ``make_plain_xml.py --approach 2000 --out /tmp/nets merging`` writes
-``/tmp/nets/merging/merging.*.xml``; :func:`ocbf_traffic.networks.build_variant` writes and
+``/tmp/nets/merging/merging.*.xml``; :func:`ocbf_traffic.scenario.networks.build_variant` writes and
 builds one in a step.
 
 Coordinates are metres, x east, y north, junction centre at the origin (netconvert runs

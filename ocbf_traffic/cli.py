@@ -10,12 +10,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ocbf_traffic import __version__
+from ocbf_traffic._version import __version__
 from ocbf_traffic.errors import Interrupted, SumoError, UserError
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from ocbf_traffic.config import list_scenarios, load_scenario
+    from ocbf_traffic.scenario.config import list_scenarios, load_scenario
 
     for path in list_scenarios():
         sc = load_scenario(str(path))
@@ -26,9 +26,9 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ocbf_traffic import report
-    from ocbf_traffic.config import load_scenario
-    from ocbf_traffic.runner import run
+    from ocbf_traffic.scenario.config import load_scenario
+    from ocbf_traffic.study import report
+    from ocbf_traffic.study.runner import run
 
     sc = load_scenario(args.scenario, args.set, controller=args.controller,
                        duration=args.duration, seed=args.seed)
@@ -46,7 +46,7 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_keys(args: argparse.Namespace) -> int:
-    from ocbf_traffic.config import describe_keys
+    from ocbf_traffic.scenario.config import describe_keys
 
     print("| key | default | allowed | meaning | source |")
     print("|---|---|---|---|---|")
@@ -56,15 +56,33 @@ def _cmd_keys(args: argparse.Namespace) -> int:
 
 
 def _cmd_build_networks(args: argparse.Namespace) -> int:
-    from ocbf_traffic import networks
+    from ocbf_traffic.scenario import networks
 
     for path in networks.build_all(args.names or None):
         print(f"built {path}")
     return 0
 
 
+def _cmd_diff(args: argparse.Namespace) -> int:
+    from ocbf_traffic.study.results import diff_runs
+
+    for name, value in (("--rtol", args.rtol), ("--atol", args.atol)):
+        if not value >= 0:
+            raise UserError(f"{name} {value}: must be >= 0")
+    diff = diff_runs(args.run_a, args.run_b, rtol=args.rtol, atol=args.atol)
+    tol = "to the last bit" if args.rtol == args.atol == 0 else (
+        f"within atol {args.atol:g} + rtol {args.rtol:g}")
+    if diff.empty:
+        print(f"{args.run_a} and {args.run_b}: the same results {tol} "
+              "(steps, vehicles, summary, collisions; timing columns left out)")
+        return 0
+    print(f"{args.run_a} and {args.run_b} differ ({tol}):")
+    print(diff.to_string(index=False))
+    return 1
+
+
 def _cmd_acc(args: argparse.Namespace) -> int:
-    from ocbf_traffic import acc
+    from ocbf_traffic.cases import acc
 
     return acc.run_cli(args)
 
@@ -96,13 +114,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("names", nargs="*", help="networks to build (default: all)")
     p.set_defaults(func=_cmd_build_networks)
 
+    p = sub.add_parser("diff", help="compare two run folders value for value (exit 1 if they "
+                       "differ)")
+    p.add_argument("run_a")
+    p.add_argument("run_b")
+    p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance (default 0)")
+    p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance (default 0)")
+    p.set_defaults(func=_cmd_diff)
+
     p = sub.add_parser("acc", help="the book's adaptive cruise control case study (Sect. 4.3)")
-    from ocbf_traffic import acc
+    from ocbf_traffic.cases import acc
 
     acc.add_arguments(p)
     p.set_defaults(func=_cmd_acc)
 
-    from ocbf_traffic import compare, sweep
+    from ocbf_traffic.study import compare, sweep
 
     p = sub.add_parser("compare", help="OCBF vs SUMO default on identical traffic, over seeds")
     compare.add_arguments(p)
@@ -112,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_arguments(p)
     p.set_defaults(func=sweep.cmd_sweep)
 
-    from ocbf_traffic import bench
+    from ocbf_traffic.study import bench
 
     p = sub.add_parser("bench", help="cost per vehicle-step of both arms, split, TraCI, memory")
     bench.add_arguments(p)

@@ -8,10 +8,6 @@ class UserError(Exception):
     """
 
 
-class NotImplementedYet(UserError):
-    """A documented capability that does not exist yet (never a stand-in that pretends)."""
-
-
 class SumoError(Exception):
     """SUMO itself failed (reported with SUMO's own message; exit code 1)."""
 

@@ -23,9 +23,9 @@ def cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
 def compiled_kernels():
     """Compile (or load) the numba kernels once, before any test starts a subprocess, so
     that parallel runs on a fresh clone do not each compile them."""
-    from ocbf_traffic import kernel
+    from ocbf_traffic import control
 
-    kernel.warm_up()
+    control.warm_up()
 
 
 @pytest.fixture

@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ocbf_traffic import acc
+from ocbf_traffic.cases import acc
+from ocbf_traffic.control.feasibility import acc_speed_bound, penalty_method
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.feasibility import acc_speed_bound, penalty_method
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
 pytestmark = pytest.mark.numerics

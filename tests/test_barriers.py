@@ -5,18 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocbf_traffic.barriers import (
-    ClassK,
-    clf_row,
-    curve_speed_row,
-    hocbf_row,
-    hocbf_row_linear,
-    lateral_row,
-    rear_end_row,
-    speed_max_row,
-    speed_min_row,
-)
-from ocbf_traffic.feasibility import (
+from ocbf_traffic.control import barriers
+from ocbf_traffic.control.barriers import ClassK, Row, hocbf_row, hocbf_row_linear
+from ocbf_traffic.control.feasibility import (
     acc_feasibility_row,
     acc_hocbf_feasibility_row,
     acc_hocbf_row,
@@ -27,6 +18,40 @@ from ocbf_traffic.feasibility import (
 pytestmark = pytest.mark.numerics
 
 RNG = np.random.default_rng(11)
+
+
+def _rows(fn):
+    """The compiled scalar row ``fn`` over arrays: ``Row(a, b, h)`` (extra outputs dropped)."""
+    vec = np.vectorize(fn)
+
+    def call(*args) -> Row:
+        a, b, h, *_ = vec(*args)
+        return Row(np.asarray(a, float), np.asarray(b, float), np.asarray(h, float))
+
+    return call
+
+
+rear_end_row = _rows(barriers.rear_end)
+speed_max_row = _rows(barriers.speed_max)
+speed_min_row = _rows(barriers.speed_min)
+curve_speed_row = _rows(barriers.curve_speed)
+
+
+def lateral_row(d_i, d_j, x_i, L, v_i, v_j, phi, delta, k, scale_delta=True, sigma=0.0) -> Row:
+    return _rows(barriers.lateral)(d_i, d_j, x_i, L, v_i, v_j, sigma, phi, delta, k,
+                                   scale_delta)
+
+
+def lateral_feasibility_row(d_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f,
+                            scale_delta=True, sigma=0.0) -> Row:
+    _, psi, _, D = np.vectorize(barriers.lateral)(d_i, d_j, x_i, L, v_i, v_j, sigma, phi,
+                                                  delta, k, scale_delta)
+    return _rows(barriers.lateral_feasibility)(psi, D, x_i, L, v_i, a_j, sigma, phi, delta, k,
+                                               k_f, scale_delta)
+
+
+def stopping_row(gap, v, v_l, a_l, u_brake, delta, phi_s, k) -> Row:
+    return _rows(barriers.stopping)(gap, v, v_l, a_l, u_brake, delta, phi_s, k)
 N = 64
 # Table 4.1
 M, G, F0, F1, F2, L0, VP, CD = 1650.0, 9.81, 0.1, 5.0, 0.25, 10.0, 13.89, 0.4
@@ -204,13 +229,13 @@ def test_clf_row() -> None:
     u_ref = RNG.uniform(-2, 2, N)
     u = RNG.uniform(-3, 3, N)
     eps = 10.0
-    r = clf_row(v, v_ref, u_ref, eps)
-    # 2 (v - v_ref)(u - u_ref) + eps V <= s
+    a_u, b, V = np.vectorize(barriers.clf)(v, v_ref, u_ref, eps)
+    # 2 (v - v_ref)(u - u_ref) + eps V <= s, as the row a_u u - s <= b
     lhs = 2 * (v - v_ref) * (u - u_ref) + eps * (v - v_ref) ** 2
     s = RNG.uniform(-5, 5, N)
-    assert np.array_equal(r.a_u * u + r.a_s * s <= r.b + 1e-12, lhs <= s + 1e-12)
-    assert np.allclose(r.a_u * u + r.a_s * s - r.b, lhs - s)
-    assert np.allclose(r.V, (v - v_ref) ** 2)
+    assert np.array_equal(a_u * u - s <= b + 1e-12, lhs <= s + 1e-12)
+    assert np.allclose(a_u * u - s - b, lhs - s)
+    assert np.allclose(V, (v - v_ref) ** 2)
 
 
 def test_example_2_2_rear_end() -> None:
@@ -223,8 +248,6 @@ def test_example_2_2_rear_end() -> None:
 
 def test_lateral_feasibility_and_stopping_rows_by_finite_differences() -> None:
     """Each row is h' + k h >= 0 of its own h, checked along the double-integrator flow."""
-    from ocbf_traffic.barriers import lateral_feasibility_row, lateral_row, stopping_row
-
     rng = np.random.default_rng(3)
     phi, delta, k, k_f, L, dt = 1.8, 7.5, 1.0, 0.7, 400.0, 1e-6
     for _ in range(20):
@@ -258,3 +281,35 @@ def test_lateral_feasibility_and_stopping_rows_by_finite_differences() -> None:
         if s0.h >= 0:
             worst = stopping_row(gap, v_i, v_j, -3.0, -3.0, delta, 0.1, k)
             assert worst.a * -3.0 <= worst.b + 1e-9
+
+
+def _inside(sg, d_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f, u_entry, scale) -> bool:
+    """Both lateral safe sets with relaxation ``sg``: psi >= 0 and braking at u_entry
+    satisfies the feasibility row."""
+    _, psi, _, D = barriers.lateral(d_i, d_j, x_i, L, v_i, v_j, sg, phi, delta, k, scale)
+    a, b, _ = barriers.lateral_feasibility(psi, D, x_i, L, v_i, a_j, sg, phi, delta, k, k_f,
+                                           scale)
+    return psi >= -1e-9 and a * u_entry <= b + 1e-9
+
+
+def test_entry_relaxation_is_the_smallest_sigma_inside_both_safe_sets() -> None:
+    """With sigma = entry_relaxation(...) the lateral feasibility barrier psi is >= 0 and
+    the feasibility row admits braking at u_entry; any smaller sigma breaks one of them
+    (unless sigma = 0: nothing was relaxed)."""
+    rng = np.random.default_rng(8)
+    phi, delta, k, k_f, u_entry = 1.8, 7.5, 1.0, 1.0, -1.5
+    relaxed = 0
+    for _ in range(400):
+        L = rng.uniform(100, 400)
+        x_i = rng.uniform(0, 0.3 * L)
+        v_i, v_j, a_j = rng.uniform(5, 20), rng.uniform(0, 20), rng.uniform(-3, 3)
+        d_j = L - x_i - rng.uniform(-20, 40)  # the predecessor a little ahead or behind
+        args = (L - x_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f, u_entry, True)
+        sigma = barriers.entry_relaxation(*args)
+        assert sigma >= 0
+
+        if sigma > 0:
+            relaxed += 1
+            assert _inside(sigma, *args)
+            assert not _inside(sigma * (1 - 1e-6) - 1e-6, *args)
+    assert relaxed > 20

@@ -6,7 +6,7 @@ import json
 
 import pandas as pd
 
-from ocbf_traffic import bench
+from ocbf_traffic.study import bench
 from tests.conftest import cli
 
 

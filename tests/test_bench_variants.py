@@ -10,11 +10,12 @@ import pandas as pd
 import pytest
 import sumolib
 
-from ocbf_traffic import bench, networks
-from ocbf_traffic.config import load_scenario
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.geometry import NETWORK_EDGES
 from ocbf_traffic.paths import NETWORKS_DIR
+from ocbf_traffic.scenario import networks
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.sim.geometry import NETWORK_EDGES
+from ocbf_traffic.study import bench
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +81,7 @@ def test_variant_keeps_the_scenario_upstream_margin(name: str) -> None:
 def test_merging_variant_keeps_merge_geometry(variants: dict[str, Path]) -> None:
     """Committed: stop line at L = 384.64 m, merge point 400 m from the CZ entry, 65.36 m of
     lane upstream of the entry. Variant: the same offsets around a 2000 m CZ."""
-    from ocbf_traffic.geometry import load_geometry
+    from ocbf_traffic.sim.geometry import load_geometry
 
     v = bench.VARIANTS["merging"]
     ref = load_geometry("merging", 384.64, 50.0)
@@ -126,7 +127,7 @@ def test_short_ocbf_run_on_variant_holds_more_than_committed(variants: dict[str,
     """Intersection at demand.scale 20 for 40 s: both CZs fill from empty at the rate the
     entry headways allow (within 20 s they hold the same); by 40 s the committed 300 m CZ is
     full and the 2000 m one holds far more."""
-    from ocbf_traffic.runner import run
+    from ocbf_traffic.study.runner import run
 
     v = bench.VARIANTS["intersection"]
     counts = {}

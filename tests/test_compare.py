@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ocbf_traffic.compare import METRICS, mean_ci, t_quantile
+from ocbf_traffic.study.compare import METRICS, mean_ci, t_quantile
 from tests.conftest import cli
 
 

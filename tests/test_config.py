@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from ocbf_traffic.config import describe_keys, list_scenarios, load_scenario
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.scenario.config import describe_keys, list_scenarios, load_scenario
 
 
 def test_shipped_scenarios_load():

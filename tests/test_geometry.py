@@ -9,7 +9,7 @@ import pytest
 import sumolib
 
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.geometry import Geometry, load_geometry
+from ocbf_traffic.sim.geometry import Geometry, load_geometry
 
 
 @pytest.fixture(scope="module")
@@ -263,7 +263,7 @@ def test_path_table_locates_a_vehicle_on_another_lane_of_its_edge(intersection: 
     """A SUMO-arm vehicle that changed lanes on a multi-lane approach is still located (same
     x as on its own lane of that edge); a lane of an edge off its path is not; and such a
     vehicle has no rear-end leader (its lane position off its own lanes is NaN)."""
-    from ocbf_traffic.traffic import PathTable, rear_end_leaders
+    from ocbf_traffic.sim.traffic import PathTable, rear_end_leaders
 
     tb = PathTable.from_geometry(intersection)
     name = next(n for n in tb.names if len(intersection.paths[n].lane_sequence) > 1)

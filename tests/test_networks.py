@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from ocbf_traffic import networks
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.paths import NETWORKS_DIR
+from ocbf_traffic.scenario import networks
 
 
 @pytest.fixture(scope="module")

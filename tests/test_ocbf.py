@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ocbf_traffic.config import load_scenario
-from ocbf_traffic.demand import explicit
-from ocbf_traffic.optimal import beta_from_alpha, unconstrained
-from ocbf_traffic.runner import _geometry, run
+from ocbf_traffic.control.optimal import beta_from_alpha, unconstrained
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.scenario.demand import explicit
+from ocbf_traffic.study.runner import _geometry, run
 
 LATERAL_BITS = 2 | 128  # lateral CBF row or its feasibility constraint active
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
-from ocbf_traffic.optimal import beta_from_alpha, fixed_time, unconstrained
+from ocbf_traffic.control.optimal import beta_from_alpha, fixed_time, unconstrained
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
 pytestmark = pytest.mark.numerics

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
-from ocbf_traffic.qp import ACTIVE_TOL, QPStatus, fallback_control, solve_ocbf_batch
+from ocbf_traffic.control.qp import ACTIVE_TOL, QPStatus, fallback_control, solve_ocbf_batch
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
 pytestmark = pytest.mark.numerics

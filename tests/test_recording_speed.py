@@ -17,11 +17,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from ocbf_traffic import recording
-from ocbf_traffic.config import load_scenario
-from ocbf_traffic.geometry import load_geometry
-from ocbf_traffic.recording import Recorder, StepWriter
-from ocbf_traffic.traffic import (
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.sim.geometry import load_geometry
+from ocbf_traffic.sim.traffic import (
     PathTable,
     conflict_predecessors,
     cp_rows,
@@ -29,6 +27,8 @@ from ocbf_traffic.traffic import (
     rear_end_leaders,
     rear_end_margin,
 )
+from ocbf_traffic.study import recording
+from ocbf_traffic.study.recording import Recorder, StepWriter
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
 pytestmark = pytest.mark.numerics
@@ -206,7 +206,7 @@ def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path
 def test_compiled_record_matches_numpy_in_sumo(scenario: str, controller: str, scale: float,
                                                tmp_path: Path, monkeypatch):
     """Same outputs, every file, over a real high-demand run."""
-    from ocbf_traffic import runner
+    from ocbf_traffic.study import runner
 
     frames = []
     for cls in (NumpyRecorder, Recorder):
@@ -232,9 +232,9 @@ def test_recorder_functions_are_compiled_for_one_signature_only(tmp_path: Path):
 
     code = f"""
 from pathlib import Path
-from ocbf_traffic import recording
-from ocbf_traffic.config import load_scenario
-from ocbf_traffic.runner import run
+from ocbf_traffic.study import recording
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.study.runner import run
 for name, ctrl in (("intersection", "ocbf"), ("roundabout", "sumo"), ("merging", "ocbf")):
     sc = load_scenario(name, ["demand.scale=4", "noise.position_std_m=0.1"], controller=ctrl,
                        duration=20.0, seed=2)

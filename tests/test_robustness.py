@@ -13,8 +13,8 @@ import time
 import pandas as pd
 import pytest
 
-from ocbf_traffic.config import load_scenario
-from ocbf_traffic.runner import run
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.study.runner import run
 from tests.conftest import ROOT, cli
 
 
@@ -88,7 +88,7 @@ def test_an_interruption_inside_a_compiled_call_is_recognised():
     """A signal landing inside a numba kernel surfaces as a SystemError chained to the
     KeyboardInterrupt / Interrupted; the runner finds it in the chain (and nothing else)."""
     from ocbf_traffic.errors import Interrupted
-    from ocbf_traffic.runner import _interruption
+    from ocbf_traffic.study.runner import _interruption
 
     for cause in (KeyboardInterrupt(), Interrupted("SIGTERM")):
         try:

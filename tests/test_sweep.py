@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.sweep import (
+from ocbf_traffic.study.sweep import (
     CRASH_ENV,
     WALL_COLUMNS,
     config_hash,
@@ -170,8 +170,9 @@ controller = ["sumo"]
     # Planned in a fresh interpreter, like the CLI does: the config code may have changed
     # on disk since this test process imported it, and the run id hashes its output.
     victim = subprocess.run(
-        [sys.executable, "-c", "import sys; from pathlib import Path; from ocbf_traffic.sweep "
-         "import load_sweep; print(load_sweep(sys.argv[1]).specs(Path(sys.argv[2]))[1].run_id)",
+        [sys.executable, "-c", "import sys; from pathlib import Path; "
+         "from ocbf_traffic.study.sweep import load_sweep; "
+         "print(load_sweep(sys.argv[1]).specs(Path(sys.argv[2]))[1].run_id)",
          str(sw), str(out / "runs")], cwd=ROOT, capture_output=True, text=True,
         check=True).stdout.strip()
     env = dict(os.environ, **{CRASH_ENV: f"{victim}:200"})  # SIGKILL itself at step 200

@@ -1,22 +1,25 @@
-"""The traffic state in path coordinates, and who follows whom (numpy, all vehicles at once).
+"""The traffic state in path coordinates, and who follows whom (all vehicles at once).
 
 SUMO reports each vehicle's lane and lane position; :class:`PathTable` turns them into ``x``,
 the distance travelled along the vehicle's own path since its CZ entry, and finds for every
 vehicle its rear-end leader (physically ahead on its path) and, for every conflict point
 (CP) on its path, its conflict predecessor. Both the recorder (margins, both arms) and the
 OCBF coordinator use these functions, so both arms are measured with the same definitions.
+The per-step searches are compiled loops (numba, cached next to this file): a numpy call
+costs about 1 µs whatever its size, and a step of a few dozen vehicles made hundreds.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import repeat
 
 import numpy as np
+from numba import njit
 
-from ocbf_traffic import kernel
-from ocbf_traffic.geometry import Geometry
+from ocbf_traffic.sim.geometry import Geometry
 
 
 @dataclass(frozen=True)
@@ -228,63 +231,14 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     Candidates are grouped per (follower path p, start of the shared stretch), a *combo*
     (:attr:`PathTable.combos`); the closest vehicle ahead on a combo whose stretch the
     follower has reached is its leader (the earlier combo, then the lower index on ties).
-    Compiled (:func:`ocbf_traffic.kernel.leaders`); :func:`rear_end_leaders_loop` is the
-    numpy reference the tests hold it to.
+    Compiled: :func:`_leaders`.
     """
     cmb = table.combos
-    return kernel.leaders(cmb.id, cmb.start, table.offsets, table.path_lanes,
+    return _leaders(cmb.id, cmb.start, table.offsets, table.path_lanes,
                           table.div_start, table.div_end_p, table.div_end_q,
                           table.diverge_clear_m, np.asarray(path, np.int64),
                           np.asarray(lane, np.int64), np.asarray(lane_pos, float),
                           np.asarray(x, float), np.asarray(followers, np.int64))
-
-
-def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
-                          lane_pos: np.ndarray, x: np.ndarray,
-                          followers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Reference implementation of :func:`rear_end_leaders` (a loop over paths and groups).
-
-    Kept for the tests that check the vectorised version against it.
-    """
-    n = len(followers)
-    leader = np.full(n, -1, dtype=np.int64)
-    gap = np.full(n, np.inf)
-    fpath = path[followers]
-    for p in np.unique(fpath):
-        on_p = table.offsets[p, lane] + lane_pos  # everyone's x in path p's coordinates
-        valid = np.flatnonzero(np.isfinite(on_p))
-        sel = np.flatnonzero(fpath == p)
-        # A follower off its path's lanes (x from another lane of the edge) has no leader.
-        xf = np.where(np.isfinite(lane_pos[followers[sel]]), x[followers[sel]], np.nan)
-        join = table.join[p, path[valid], lane[valid]]
-        for j in np.unique(join):  # one group per branch joining p (few)
-            grp = valid[join == j]
-            order = grp[np.argsort(on_p[grp], kind="stable")]
-            xs = on_p[order]
-            k = np.searchsorted(xs, xf + 1e-6, side="right")
-            ok = (k < len(xs)) & (xf >= j)
-            g = np.full(len(sel), np.inf)
-            g[ok] = xs[k[ok]] - xf[ok]
-            closer = g < gap[sel]
-            gap[sel[closer]] = g[closer]
-            leader[sel[closer]] = order[k[closer]]
-        # Vehicles of other paths just past a split of a stretch they share with p.
-        for jv in range(len(x)):
-            q = path[jv]
-            if q == p or not np.isfinite(x[jv]) or np.isfinite(table.offsets[p, lane[jv]]):
-                continue
-            for k in range(table.div_start.shape[2]):
-                e_q = table.div_end_q[p, q, k]
-                if not (e_q < x[jv] <= e_q + table.diverge_clear_m):
-                    continue
-                on = x[jv] + (table.div_end_p[p, q, k] - e_q)
-                g = np.where((table.div_start[p, q, k] <= xf) & (on > xf + 1e-6), on - xf,
-                             np.inf)
-                closer = g < gap[sel]
-                gap[sel[closer]] = g[closer]
-                leader[sel[closer]] = jv
-    gap[leader < 0] = np.nan
-    return leader, gap
 
 
 @dataclass(frozen=True)
@@ -300,8 +254,8 @@ class CPRows:
 
 
 def cp_rows(table: PathTable, path: np.ndarray, x: np.ndarray, vehicles: np.ndarray) -> CPRows:
-    """Expand vehicles into (vehicle, CP) rows (compiled: :func:`ocbf_traffic.kernel.cp_rows`)."""
-    return CPRows(*kernel.cp_rows(table.cp_count, table.cp_index, table.cp_dist,
+    """Expand vehicles into (vehicle, CP) rows, in vehicle then slot order (compiled)."""
+    return CPRows(*_cp_rows(table.cp_count, table.cp_index, table.cp_dist,
                                   table.cp_branch, np.asarray(path, np.int64),
                                   np.asarray(x, float), np.asarray(vehicles, np.int64)))
 
@@ -315,30 +269,7 @@ def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
     closest ahead of it towards the CP (the order-free measure both arms are recorded
     with); ``key`` = CZ entry time gives the FIFO predecessor the coordinator uses.
     """
-    return kernel.predecessors(rows.cp, rows.branch, np.asarray(key, dtype=float))
-
-
-def conflict_predecessors_reference(rows: CPRows, key: np.ndarray) -> np.ndarray:
-    """:func:`conflict_predecessors` in numpy (one lexsort and run detection); kept for
-    the tests that check the compiled kernel against it."""
-    m = len(rows.cp)
-    pred = np.full(m, -1, dtype=np.int64)
-    if m == 0:
-        return pred
-    order = np.lexsort((key, rows.cp))
-    cp_s, br_s = rows.cp[order], rows.branch[order]
-    # Runs of consecutive rows with the same (CP, branch): the predecessor of every row of a
-    # run is the last row of the run before it, if that run belongs to the same CP.
-    new_run = np.ones(m, dtype=bool)
-    new_run[1:] = (cp_s[1:] != cp_s[:-1]) | (br_s[1:] != br_s[:-1])
-    run_start = np.flatnonzero(new_run)
-    run_of = np.cumsum(new_run) - 1
-    prev = run_start[run_of] - 1
-    ok = prev >= 0
-    ok[ok] = cp_s[prev[ok]] == cp_s[ok]
-    pred_sorted = np.where(ok, prev, -1)
-    pred[order] = np.where(pred_sorted >= 0, order[np.maximum(pred_sorted, 0)], -1)
-    return pred
+    return order_predecessors(rows.cp, rows.branch, np.asarray(key, dtype=float))
 
 
 def lateral_margin(rows: CPRows, pred: np.ndarray, x: np.ndarray, v: np.ndarray,
@@ -357,3 +288,170 @@ def lateral_margin(rows: CPRows, pred: np.ndarray, x: np.ndarray, v: np.ndarray,
 def rear_end_margin(gap: np.ndarray, v: np.ndarray, phi: float, delta: float) -> np.ndarray:
     """b_re = (x_ip - x_i) - phi*v_i - delta (NaN without a leader)."""
     return gap - phi * v - delta
+
+
+# --- compiled loops --------------------------------------------------------------------------
+
+_INF = math.inf
+
+
+@njit(cache=True)
+def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
+            clear, path, lane, lane_pos, x, followers):
+    """:func:`ocbf_traffic.sim.traffic.rear_end_leaders`.
+
+    The vehicles are bucketed by lane and sorted by lane position once; a follower of path
+    ``p`` looks along ``p``'s lanes (``path_lanes``) for the nearest vehicle strictly ahead
+    (1 µm slack) on a stretch it has reached (combo start ``<= x``). On equal positions the
+    earlier stretch, then the lower vehicle index wins, as in the reference loop. A vehicle
+    that has just left a shared stretch at a split (``div_*``: start, split on p, split on
+    its own path q) is a candidate too while its front is at most ``clear`` past the split,
+    at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer (lowest index on
+    ties among such).
+    """
+    n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
+    leader = np.full(n, -1, dtype=np.int64)
+    gap = np.full(n, np.nan)
+    # Vehicles without a finite lane position (off their path: x is NaN) are never
+    # candidates; leaving them out also keeps each bucket sorted for the binary search.
+    start = np.zeros(n_l + 1, dtype=np.int64)
+    for j in range(nv):
+        if math.isfinite(lane_pos[j]):
+            start[lane[j] + 1] += 1
+    for ln in range(n_l):
+        start[ln + 1] += start[ln]
+    fill = start[:-1].copy()
+    order = np.empty(nv, dtype=np.int64)
+    for j in np.argsort(lane_pos, kind="mergesort"):
+        if math.isfinite(lane_pos[j]):
+            order[fill[lane[j]]] = j
+            fill[lane[j]] += 1
+    n_paths, n_k = div_start.shape[0], div_start.shape[2]
+    d_seen = np.zeros(n_paths, dtype=np.bool_)
+    d_count = np.zeros(n_paths, dtype=np.int64)
+    d_on = np.empty((n_paths, nv * n_k))
+    d_g = np.empty((n_paths, nv * n_k))
+    d_j = np.empty((n_paths, nv * n_k), dtype=np.int64)
+    for r in range(n):
+        f = followers[r]
+        p, xf = path[f], x[f]
+        if not math.isfinite(lane_pos[f]):  # off its path's lanes: no rear-end leader
+            continue
+        if not d_seen[p]:  # vehicles just past a split of a stretch shared with p
+            d_seen[p] = True
+            splits = False
+            for q in range(n_paths):
+                for k in range(n_k):
+                    splits = splits or math.isfinite(div_end_q[p, q, k])
+            for j in range(nv if splits else 0):
+                q = path[j]
+                if q == p or not math.isfinite(x[j]) or math.isfinite(offsets[p, lane[j]]):
+                    continue
+                for k in range(n_k):
+                    e_q = div_end_q[p, q, k]
+                    if e_q < x[j] and x[j] <= e_q + clear:
+                        c = d_count[p]
+                        d_on[p, c] = x[j] + (div_end_p[p, q, k] - e_q)
+                        d_g[p, c] = div_start[p, q, k]
+                        d_j[p, c] = j
+                        d_count[p] = c + 1
+        thr = xf + 1e-6
+        best_on, bc, bj = 0.0, -1, -1
+        for li in range(path_lanes.shape[1]):
+            ln = path_lanes[p, li]
+            if ln < 0:
+                break
+            off = offsets[p, ln]
+            lo, hi = start[ln], start[ln + 1]
+            while lo < hi:  # first vehicle of the lane strictly ahead of thr
+                mid = (lo + hi) // 2
+                if off + lane_pos[order[mid]] > thr:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            for k in range(lo, start[ln + 1]):
+                j = order[k]
+                on = off + lane_pos[j]
+                if bj >= 0 and on > best_on:
+                    break
+                c = combo_id[p, path[j], ln]
+                if c < 0 or not combo_start[c] <= xf or not math.isfinite(on):
+                    continue
+                if bj < 0 or on < best_on or c < bc or (c == bc and j < bj):
+                    best_on, bc, bj = on, c, j
+        for c in range(d_count[p]):
+            on = d_on[p, c]
+            if d_g[p, c] <= xf and on > thr and (bj < 0 or on < best_on):
+                best_on, bc, bj = on, -1, d_j[p, c]
+        if bj >= 0:
+            leader[r] = bj
+            gap[r] = best_on - xf
+    return leader, gap
+
+
+@njit(cache=True)
+def order_predecessors(cp, branch, key):
+    """:func:`ocbf_traffic.sim.traffic.conflict_predecessors`: rows ordered by (CP, key, row)
+    with NaN keys last (numpy's lexsort order: one stable sort by key, NaN last as in numpy,
+    then a stable counting sort by CP), then per row the last row of the previous run of
+    another branch at the same CP."""
+    m = cp.shape[0]
+    pred = np.full(m, -1, dtype=np.int64)
+    if m == 0:
+        return pred
+    by_key = np.argsort(key, kind="mergesort")
+    n_cp = cp.max() + 1
+    start = np.zeros(n_cp + 1, dtype=np.int64)
+    for r in range(m):
+        start[cp[r] + 1] += 1
+    for c in range(n_cp):
+        start[c + 1] += start[c]
+    order = np.empty(m, dtype=np.int64)
+    for r in by_key:
+        order[start[cp[r]]] = r
+        start[cp[r]] += 1
+    cur_cp, cur_br, prev_last, last = -1, -1, -1, -1
+    for t in range(m):
+        r = order[t]
+        if t == 0 or cp[r] != cur_cp:
+            cur_cp, cur_br, prev_last = cp[r], branch[r], -1
+        elif branch[r] != cur_br:
+            cur_br, prev_last = branch[r], last
+        pred[r] = prev_last
+        last = r
+    return pred
+
+
+@njit(cache=True)
+def _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
+    """:func:`ocbf_traffic.sim.traffic.cp_rows`: one row per (vehicle, CP slot of its path), in
+    vehicle then slot order. Returns ``(veh, slot, cp, L, d, branch)``."""
+    m = 0
+    for v in vehicles:
+        m += cp_count[path[v]]
+    veh = np.empty(m, dtype=np.int64)
+    slot = np.empty(m, dtype=np.int64)
+    cp = np.empty(m, dtype=np.int64)
+    branch = np.empty(m, dtype=np.int64)
+    L = np.empty(m)
+    d = np.empty(m)
+    r = 0
+    for v in vehicles:
+        p = path[v]
+        for k in range(cp_count[p]):
+            veh[r], slot[r], cp[r], branch[r] = v, k, cp_index[p, k], cp_branch[p, k]
+            L[r] = cp_dist[p, k]
+            d[r] = cp_dist[p, k] - x[v]
+            r += 1
+    return veh, slot, cp, L, d, branch
+
+
+def warm_up() -> None:
+    """Load (or compile) this module's kernels with the step loop's argument types."""
+    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
+    nan3 = np.full((1, 1, 1), np.nan)
+    _leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1),
+             i.reshape(1, 1), nan3, nan3, nan3, 7.0, i, i, f, f, i)
+    order_predecessors(i, i, f)
+    _cp_rows(np.ones(1, dtype=np.int64), i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i,
+             f, i)

@@ -5,7 +5,7 @@ departure times, lanes and speeds). Runs go to ``OUT/runs/<controller>-s<seed>/`
 the sweep machinery (one fresh process per run, in parallel; complete runs of the same
 configuration are reused). Outputs: ``comparison.parquet`` (a row per run plus a row per
 controller with the mean and the 95 % Student-t confidence interval of the key metrics),
-the plots of :mod:`ocbf_traffic.plots` and ``report.md``.
+the plots of :mod:`ocbf_traffic.study.plots` and ``report.md``.
 """
 
 from __future__ import annotations
@@ -20,9 +20,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ocbf_traffic.config import load_scenario
+from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.sweep import RunSpec, execute_all, parse_seeds, write_parquet_atomic
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.study.report import markdown_table
+from ocbf_traffic.study.sweep import RunSpec, execute_all, parse_seeds
 
 ARMS = ("ocbf", "sumo")
 
@@ -139,13 +141,6 @@ def print_table(comp: pd.DataFrame, title: str) -> None:
     Console().print(t)
 
 
-def markdown_table(header: list[str], rows: list[list[str]]) -> str:
-    """A GitHub-flavoured Markdown table."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def write_report(out: Path, comp: pd.DataFrame, plots: list[tuple[str, str]], sc_name: str,
                  duration: float, seeds: list[int], overrides: list[str]) -> Path:
     """``report.md``: the setup, the aggregate table, the per-run table and every plot."""
@@ -186,12 +181,18 @@ def write_report(out: Path, comp: pd.DataFrame, plots: list[tuple[str, str]], sc
 
 
 # -- the command -----------------------------------------------------------------------------
-def run_compare(scenario: str, seeds: list[int], out: Path, *, duration: float | None = None,
-                overrides: list[str] | None = None, workers: int | None = None,
-                progress: bool = False, plots: bool = True) -> tuple[pd.DataFrame, Path]:
-    """Run both arms for every seed into ``out``; write comparison, plots, report."""
-    from ocbf_traffic import plots as plotting
-    from ocbf_traffic.runner import prepare_out
+def run_compare(scenario: str, seeds: list[int], out: str | Path, *,
+                duration: float | None = None, overrides: list[str] | None = None,
+                workers: int | None = None, progress: bool = False,
+                plots: bool = True) -> pd.DataFrame:
+    """Run both arms (OCBF, SUMO's default) for every seed into ``out`` on identical traffic,
+    one process per run (``workers`` at a time, default the CPU count); write
+    ``comparison.parquet``, the plots and ``report.md``. Returns the comparison frame: a row
+    per run, then per controller the mean and 95 % CI rows (column ``row``)."""
+    out = Path(out)
+    workers = workers or os.cpu_count()
+    from ocbf_traffic.study import plots as plotting
+    from ocbf_traffic.study.runner import prepare_out
 
     overrides = list(overrides or [])
     if any(o.split("=", 1)[0].strip() in ("controller", "seed") for o in overrides):
@@ -227,7 +228,7 @@ def run_compare(scenario: str, seeds: list[int], out: Path, *, duration: float |
                 if results[s.run_id]["status"] == "completed"}
         made = plotting.comparison_plots(out, done, sc)
     write_report(out, comp, made, sc.name, sc.duration, seeds, overrides)
-    return comp, out
+    return comp
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -237,9 +238,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: must be at least 1")
     sc = load_scenario(args.scenario, args.set, duration=args.duration)
     out = Path(args.out) if args.out else Path("results") / f"compare-{sc.name}"
-    comp, out = run_compare(args.scenario, seeds, out, duration=args.duration,
-                            overrides=args.set, workers=args.workers or os.cpu_count(),
-                            progress=sys.stderr.isatty() and not args.no_progress)
+    comp = run_compare(args.scenario, seeds, out, duration=args.duration, overrides=args.set,
+                       workers=args.workers, progress=sys.stderr.isatty() and not args.no_progress)
     print_table(comp, f"{sc.name}: OCBF vs SUMO default, {sc.duration:g} s, "
                 f"seeds {args.seeds}")
     runs = comp[comp["row"] == "run"]

@@ -375,14 +375,28 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
-    """Apply ``KEY=VALUE`` strings to nested scenario data (validation happens afterwards)."""
-    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in data.items()}
+#: Overrides: ``KEY=VALUE`` strings (as ``--set`` takes them, VALUE parsed as TOML) or a
+#: mapping of dotted keys to values (the Python API).
+Overrides = Iterable[str] | Mapping[str, Any]
+
+
+def override_pairs(overrides: Overrides) -> list[tuple[str, Any]]:
+    """``(dotted key, value)`` pairs of ``overrides`` (strings parsed as ``--set`` does)."""
+    if isinstance(overrides, Mapping):
+        return [(str(k).strip(), v) for k, v in overrides.items()]
+    pairs = []
     for item in overrides:
         if "=" not in item:
             raise UserError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ocbf.phi=1.5")
         key, text = item.split("=", 1)
-        key = key.strip()
+        pairs.append((key.strip(), parse_value(text.strip())))
+    return pairs
+
+
+def apply_overrides(data: dict[str, Any], overrides: Overrides) -> dict[str, Any]:
+    """Apply overrides to nested scenario data (validation happens afterwards)."""
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in data.items()}
+    for key, value in override_pairs(overrides):
         parts = key.split(".")
         node = out
         for part in parts[:-1]:
@@ -393,7 +407,7 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
                 raise UserError(f"--set {key}: {part!r} is not a table")
             node[part] = dict(child)
             node = node[part]
-        node[parts[-1]] = parse_value(text.strip())
+        node[parts[-1]] = value
     return out
 
 
@@ -408,20 +422,26 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise UserError(f"{path}: cannot read: {exc.strerror}") from None
 
 
-def load_scenario(name_or_path: str, overrides: Iterable[str] = (), **cli: Any) -> Scenario:
-    """Load a scenario by name or path, apply ``--set`` overrides and CLI options, validate.
+def load_scenario(name_or_path: str | Path, overrides: Overrides = (), **cli: Any) -> Scenario:
+    """Load a scenario by name or path, apply overrides and CLI options, validate.
 
-    ``cli`` takes top-level keys given as dedicated options (``controller``, ``duration``,
-    ``seed``); ``None`` values are ignored.
+    ``overrides``: ``["demand.scale=1.5", ...]`` as ``--set`` takes them, or a mapping
+    ``{"demand.scale": 1.5}``. ``cli`` takes top-level keys given as dedicated options
+    (``controller``, ``duration``, ``seed``); ``None`` values are ignored. Any bad key or
+    value raises :class:`~ocbf_traffic.errors.UserError` naming it.
     """
-    path = scenario_path(name_or_path)
+    path = scenario_path(str(name_or_path))
     data = read_toml(path)
-    overrides = list(overrides)
-    data = apply_overrides(data, overrides)
+    if not isinstance(overrides, Mapping):
+        overrides = list(overrides)  # read twice below
+    pairs = override_pairs(overrides)
+    data = apply_overrides(data, dict(pairs))
     for key, value in cli.items():
         if value is not None:
             data[key] = value
-    where = str(path) + (" with --set " + " ".join(overrides) if overrides else "")
+    shown = ([f"{k}={v!r}" for k, v in pairs] if isinstance(overrides, Mapping)
+             else [str(o) for o in overrides])
+    where = str(path) + (" with --set " + " ".join(shown) if shown else "")
     return scenario_from_dict(data, path.stem, where)
 
 

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
-from ocbf_traffic.config import Scenario  # noqa: E402
+from ocbf_traffic.scenario.config import Scenario  # noqa: E402
 
 ARM_LABEL = {"ocbf": "OCBF", "sumo": "SUMO default (Krauss)"}
 ARM_COLOR = {"ocbf": "tab:blue", "sumo": "tab:orange"}

@@ -12,63 +12,27 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from ocbf_traffic import __version__, kernel
-from ocbf_traffic.config import Scenario
-from ocbf_traffic.demand import VTYPE, DemandTable, generate, write_routes
-from ocbf_traffic.errors import Interrupted, NotImplementedYet, UserError
-from ocbf_traffic.geometry import Geometry, load_geometry
-from ocbf_traffic.noise import NoiseModel
-from ocbf_traffic.recording import Recorder, write_json_atomic
-from ocbf_traffic.session import SumoSession
-from ocbf_traffic.traffic import PathTable
+from ocbf_traffic import control
+from ocbf_traffic._version import __version__
+from ocbf_traffic.atomic import write_json_atomic
+from ocbf_traffic.control.controller import OCBFController
+from ocbf_traffic.control.interface import Controller, StepInput
+from ocbf_traffic.control.noise import NoiseModel
+from ocbf_traffic.errors import Interrupted, UserError
+from ocbf_traffic.scenario.config import Scenario
+from ocbf_traffic.scenario.demand import VTYPE, DemandTable, generate, write_routes
+from ocbf_traffic.sim.geometry import Geometry, load_geometry
+from ocbf_traffic.sim.session import SumoSession
+from ocbf_traffic.sim.traffic import PathTable
+from ocbf_traffic.study.recording import Recorder
 
 #: Phases of the per-step cost split (``timings`` in run.json, seconds each).
 TIMING_PHASES = ("sumo_step", "state_read", "coordinator", "qp", "command", "recording")
-
-
-@dataclass
-class StepInput:
-    """What a controller sees of one step (arrays aligned over vehicles in the network)."""
-
-    time: float
-    ids: list[str]
-    veh: np.ndarray      # index into the demand table
-    path: np.ndarray     # path code
-    lane: np.ndarray     # lane code
-    x: np.ndarray        # distance along the own path from the CZ entry (m)
-    v: np.ndarray        # speed (m/s)
-    a: np.ndarray        # realised acceleration over the last step (m/s^2)
-    departed: list[str]
-    arrived: np.ndarray  # demand indices of vehicles that left the network this step
-
-
-@dataclass
-class Commands:
-    """Accelerations to hold over the next step for the controlled vehicles."""
-
-    take: list[str]      # vehicles to put under external control now
-    release: list[str]   # vehicles to hand back to SUMO now
-    pos: np.ndarray      # positions (in the step arrays) of the vehicles commanded
-    u: np.ndarray        # their accelerations (m/s^2)
-    extra: dict[str, np.ndarray]  # per-vehicle step columns (aligned with the step arrays)
-
-
-class Controller(Protocol):
-    """A CAV controller: the OCBF arm; the SUMO-default arm has none."""
-
-    step_columns: dict[str, Any]
-
-    def step(self, s: StepInput) -> Commands: ...
-
-    def vehicle_columns(self) -> dict[str, np.ndarray]: ...
-
-    def summary(self) -> dict[str, Any]: ...
 
 
 def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
@@ -77,11 +41,6 @@ def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
     if sc.controller == "sumo":
         return None
     if sc.controller == "ocbf":
-        try:
-            from ocbf_traffic.controller import OCBFController
-        except ImportError:
-            raise NotImplementedYet("--controller ocbf is not implemented yet; use "
-                                    "--controller sumo") from None
         return OCBFController(sc, geom, table, demand)
     raise UserError(f"controller {sc.controller!r}: allowed ocbf, sumo")
 
@@ -132,13 +91,16 @@ def prepare_out(out: Path) -> Path:
     return out
 
 
-def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libsumo",
+def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str = "libsumo",
         tripinfo: bool = False, demand: DemandTable | None = None) -> dict[str, Any]:
-    """Run one scenario into ``out``; returns the summary row (also in summary.parquet).
+    """Run one scenario into the folder ``out``; returns the summary row (also in
+    summary.parquet; :func:`ocbf_traffic.study.results.read_run` reads everything back).
 
-    ``demand`` replaces the generated Poisson demand by explicit vehicles (e.g. a lone CAV
-    or a constructed conflict; see :func:`ocbf_traffic.demand.explicit`).
+    ``backend``: ``"libsumo"`` (in-process) or ``"traci"`` (a socket). ``demand`` replaces
+    the generated Poisson demand by explicit vehicles (e.g. a lone CAV or a constructed
+    conflict; see :func:`ocbf_traffic.scenario.demand.explicit`).
     """
+    out = Path(out)
     prepare_out(out)
     geom = _geometry(sc)
     # A leader that took another branch at a split counts until its rear has cleared it.
@@ -181,7 +143,7 @@ def run(sc: Scenario, out: Path, *, progress: bool = False, backend: str = "libs
     try:
         with sim, _signals_interrupt():
             meta["versions"] = versions(sim.version)
-            kernel.warm_up()  # compiled kernels loaded before the step loop (both arms)
+            control.warm_up()  # compiled kernels loaded before the step loop (both arms)
             loop_start = ns()
             for k in range(n_steps):
                 t0 = ns()

@@ -9,47 +9,35 @@
          bounds    u_min <= u <= u_max
 
 (design brief sect. 5). An infeasible QP is counted for that vehicle and step and resolved
-by :func:`ocbf_traffic.qp.fallback_control` (the control within the bounds that minimises
-the largest normalised CBF violation).
+by :func:`ocbf_traffic.control.qp.fallback_control` (the control within the bounds that
+minimises the largest normalised CBF violation).
+
+Per step the controller asks the coordinator for the relations and references, then one
+compiled kernel (:func:`ocbf_step`) builds every CAV's rows (:func:`ocbf_traffic.control.
+barriers.ocbf_rows`), its CLF row and solves its QP (:func:`ocbf_traffic.control.qp.
+solve_one`); the admission check at the CZ entry and the entry relaxation of new lateral
+pairs are compiled loops too.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
-from ocbf_traffic.barriers import (
-    clf_row,
-    curve_speed_row,
-    lateral_entry_relaxation,
-    lateral_feasibility_row,
-    lateral_row,
-    rear_end_row,
-    speed_max_row,
-    speed_min_row,
-    stopping_row,
-)
-from ocbf_traffic.config import Scenario
-from ocbf_traffic.coordinator import Coordinator, fifo_cp, fifo_entry
-from ocbf_traffic.geometry import Geometry
-from ocbf_traffic.kernel import (
-    GROUPS,
-    QP_PARAMS,
-    RELAX_PARAMS,
-    ROW_PARAMS,
-    admission,
-    lateral_pairs,
-    ocbf_step,
-    relax_pairs,
-    step_columns,
-)
-from ocbf_traffic.noise import robust_margin
-from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
-from ocbf_traffic.runner import Commands, StepInput
-from ocbf_traffic.traffic import PathTable
+from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows
+from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry
+from ocbf_traffic.control.interface import Commands, StepInput
+from ocbf_traffic.control.noise import robust_margin
+from ocbf_traffic.control.qp import QPStatus, solve_one
+from ocbf_traffic.scenario.config import Scenario
+from ocbf_traffic.scenario.demand import entry_gap
+from ocbf_traffic.sim.geometry import Geometry
+from ocbf_traffic.sim.traffic import PathTable
 
 #: Float step columns, in the order of the controller's column block.
 _FLOAT_COLUMNS = ("u_ref", "u", "v_ref", "x_ref", "clf_slack", "ocbf_rear_end_margin_m",
@@ -136,7 +124,7 @@ class OCBFController:
         leader that slowed down (yielding at a merge) can leave less. Such a CAV waits
         upstream of the CZ entry, in schedule order per entry lane, until the gap to the last
         vehicle on its entry lane is ``phi*v + delta`` plus what maximal braking needs
-        (:func:`ocbf_traffic.demand.entry_gap_m`). Returns (positions in the step arrays to
+        (:func:`ocbf_traffic.scenario.demand.entry_gap`). Returns (positions in the step arrays to
         take out of the network now, demand indices to insert now).
         """
         tb, c = self.table, self.coord
@@ -196,11 +184,6 @@ class OCBFController:
                                       v_lim, v, status, bits))
         return Commands(take, release, cav, u, extra)
 
-    #: Solve with the compiled kernel (False: the numpy formulation of
-    #: :mod:`ocbf_traffic.barriers` and :func:`ocbf_traffic.qp.solve_ocbf_batch`, which gives
-    #: the same bits; kept as the reference the tests compare against).
-    compiled = True
-
     def _solve(self, s: StepInput, rel, x: np.ndarray, v: np.ndarray, path: np.ndarray,
                u_ref: np.ndarray, v_ref: np.ndarray) -> tuple[np.ndarray, ...]:
         """Build and solve the CAVs' QPs.
@@ -216,117 +199,16 @@ class OCBFController:
                                          pred, s.veh, self.sigma, self.sigma_pred)
         if not self.sc.ocbf.entry_relaxation:
             sig = np.zeros(len(ri))
-        elif self.compiled:
+        else:
             relax_pairs(ri, pj, sig, new, rows.veh, rows.slot, rows.d, rows.L, s.x, s.v, s.a,
                         s.veh, self.sigma, self.sigma_pred, self.max_sigma, self.relax_params)
-        else:
-            sig = self._relaxation(s, rows, ri, pj, sig, new)
-        if not self.compiled:
-            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, ri, pj, sig)
         *out, ok = ocbf_step(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
                              rows.slot, rows.d, rows.L, ri, pj, sig, self.seg_start,
                              self.seg_end, self.seg_v, self.step_params, u_ref, v_ref,
                              self.bit_weights)
-        if not ok:  # non-finite state: the numpy path names the bad value
-            return self._solve_numpy(s, rel, x, v, path, u_ref, v_ref, ri, pj, sig)
+        if not ok:
+            raise ValueError(_bad_input(s, rel, u_ref, v_ref))
         return tuple(out)
-
-    def _solve_numpy(self, s: StepInput, rel, x, v, path, u_ref, v_ref, ri, pj,
-                     sig) -> tuple[np.ndarray, ...]:
-        """:meth:`_solve` in numpy: the rows as :mod:`ocbf_traffic.barriers` writes them,
-        the batch QP of :mod:`ocbf_traffic.qp`."""
-        o, veh_cfg, tb = self.sc.ocbf, self.sc.vehicle, self.table
-        n = len(rel.cavs)
-        rows = rel.rows
-        pos_of = np.full(len(s.ids), -1, dtype=np.int64)
-        pos_of[rel.cavs] = np.arange(n)
-        r_i, slot = pos_of[rows.veh[ri]], rows.slot[ri]
-        args, a_j = _lateral_args(s, rows, ri, pj), s.a[rows.veh[pj]]
-        has_leader = rel.leader >= 0
-        lead = np.maximum(rel.leader, 0)
-        k = o.k
-        m_lat = tb.max_cps
-        c0 = 1 + 2 * m_lat
-        A = np.zeros((n, c0 + 4))
-        B = np.full((n, c0 + 4), np.inf)
-        # Rear-end row (with the leader, whoever it is, controlled or not).
-        v_lead = np.where(has_leader, s.v[lead], 0.0)
-        gap = np.where(has_leader, rel.gap, np.inf)
-        re = rear_end_row(gap, v, v_lead, o.phi, self.delta, k)
-        A[:, 0] = np.where(has_leader, re.a, 0.0)
-        B[:, 0] = np.where(has_leader, re.b, np.inf)
-        # ... and its stopping-distance counterpart, which stays feasible if the leader brakes.
-        a_lead = np.where(has_leader, s.a[lead], 0.0)
-        sr = stopping_row(gap, v, v_lead, a_lead, veh_cfg.u_min, self.delta, self.sc.dt, k)
-        A[:, c0 + 3] = np.where(has_leader, sr.a, 0.0)
-        B[:, c0 + 3] = np.where(has_leader, sr.b, np.inf)
-        lat_h = np.full(n, np.inf)
-        if len(r_i):
-            lr = lateral_row(*args, o.phi, self.delta, k, scale_delta=o.scale_delta, sigma=sig)
-            col = 1 + slot
-            A[r_i, col] = lr.a
-            B[r_i, col] = lr.b
-            # The margin reported is the plain b (no relaxation).
-            np.minimum.at(lat_h, r_i, lr.h - sig * (1.0 - args[3] ** -1 * args[2]))
-            if o.feasibility_constraint:
-                fr = lateral_feasibility_row(*args, a_j, o.phi, self.delta, k, o.k_feas,
-                                             scale_delta=o.scale_delta, sigma=sig)
-                A[r_i, col + m_lat] = fr.a
-                B[r_i, col + m_lat] = fr.b
-        # Speed rows: the current lane's limit, and the comfort row for the most binding
-        # slower segment ahead (a curve), anticipated with the comfortable deceleration.
-        seg_s, seg_e, seg_v = self.seg_start[path], self.seg_end[path], self.seg_v[path]
-        here = (seg_s <= x[:, None] + 1e-9) & (x[:, None] < seg_e)
-        v_lim = np.where(here, seg_v, np.inf).min(axis=1)
-        v_lim = np.where(np.isfinite(v_lim), v_lim, veh_cfg.v_max)
-        ks = o.k_speed
-        vmax = speed_max_row(v, v_lim, ks)
-        vmin = speed_min_row(v, veh_cfg.v_min, ks)
-        ahead = (seg_s > x[:, None]) & (seg_v < v_lim[:, None])
-        d_ahead = np.where(ahead, seg_s - x[:, None], np.inf)
-        h_ahead = np.where(ahead, seg_v**2 - v[:, None] ** 2 + 2 * o.comfort_decel * d_ahead,
-                           np.inf)
-        j = np.argmin(h_ahead, axis=1)
-        has_curve = np.isfinite(h_ahead[np.arange(n), j])
-        cv = curve_speed_row(v, np.where(has_curve, seg_v[np.arange(n), j], v_lim),
-                             np.where(has_curve, d_ahead[np.arange(n), j], 0.0),
-                             o.comfort_decel, ks)
-        A[:, c0], A[:, c0 + 1], A[:, c0 + 2] = vmax.a, vmin.a, np.where(has_curve, cv.a, 0.0)
-        B[:, c0], B[:, c0 + 1], B[:, c0 + 2] = vmax.b, vmin.b, np.where(has_curve, cv.b, np.inf)
-        clf = clf_row(v, v_ref, u_ref, o.epsilon)
-        res = solve_ocbf_batch(u_ref, A, B, clf.a_u, clf.b, o.p_s, veh_cfg.u_min,
-                               veh_cfg.u_max)
-        u = res.u
-        # Row groups active at the solution: the (rows x groups) membership matrix.
-        member = np.zeros((c0 + 4, len(GROUPS)), dtype=np.int64)
-        member[0, 0] = 1
-        member[1:1 + m_lat, 1] = 1
-        member[1 + m_lat:c0, 2] = 1
-        member[c0:, 3:] = np.eye(4, dtype=np.int64)
-        groups = ((res.active | res.unfixable) @ member) > 0
-        bits = (groups @ self.bit_weights[:len(GROUPS)]
-                + (u <= veh_cfg.u_min + 1e-9) * ACTIVE_BITS["u_min"]
-                + (u >= veh_cfg.u_max - 1e-9) * ACTIVE_BITS["u_max"])
-        return (u, res.s, res.status, bits, np.where(has_leader, re.h, np.nan), lat_h, v_lim,
-                groups)
-
-    def _relaxation(self, s: StepInput, rows, ri: np.ndarray, pj: np.ndarray, sig: np.ndarray,
-                    new: np.ndarray) -> np.ndarray:
-        """Entry relaxation sigma of the active lateral rows ``ri`` (stored ``sig``),
-        computed where the pair is ``new`` (set when a CAV gets a new predecessor)."""
-        o = self.sc.ocbf
-        if new.any():
-            rn, pn = ri[new], pj[new]
-            vi, slot = s.veh[rows.veh[rn]], rows.slot[rn]
-            fresh = lateral_entry_relaxation(*_lateral_args(s, rows, rn, pn), s.a[rows.veh[pn]],
-                                             o.phi, self.delta, o.k, o.k_feas, o.entry_brake,
-                                             o.scale_delta)
-            self.sigma[vi, slot] = fresh
-            self.sigma_pred[vi, slot] = s.veh[rows.veh[pn]]
-            np.maximum.at(self.max_sigma, vi, fresh)
-            sig = sig.copy()
-            sig[new] = fresh
-        return sig
 
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
@@ -365,14 +247,234 @@ class OCBFController:
         return out
 
 
-def _lateral_args(s: StepInput, rows, ri: np.ndarray, pj: np.ndarray) -> tuple[np.ndarray, ...]:
-    """``(d_i, d_j, x_i, L_ik, v_i, v_j)`` of lateral rows ``ri`` against predecessors ``pj``."""
-    vi_r, vj_r = rows.veh[ri], rows.veh[pj]
-    return rows.d[ri], rows.d[pj], s.x[vi_r], rows.L[ri], s.v[vi_r], s.v[vj_r]
+def _bad_input(s: StepInput, rel, u_ref: np.ndarray, v_ref: np.ndarray) -> str:
+    """Name the first non-finite value that made a CAV's QP unsolvable."""
+    cav = rel.cavs
+    lead = rel.leader[rel.leader >= 0]
+    for name, values, where in (("speed", s.v[cav], cav), ("position", s.x[cav], cav),
+                                ("acceleration", s.a[cav], cav), ("u_ref", u_ref, cav),
+                                ("v_ref", v_ref, cav), ("leader speed", s.v[lead], lead),
+                                ("leader acceleration", s.a[lead], lead)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if len(bad):
+            return (f"OCBF step at t = {s.time:g} s: {name} of {s.ids[where[bad[0]]]} is "
+                    f"{values[bad[0]]!r}; the QP needs finite values")
+    return f"OCBF step at t = {s.time:g} s: a QP row is not finite (a degenerate CP distance?)"
 
 
 def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
-    """The step columns of :func:`ocbf_traffic.kernel.step_columns` by name."""
+    """The step columns of :func:`step_columns` by name."""
     block, qp_status, active = cols
     return {**dict(zip(_FLOAT_COLUMNS, block, strict=True)), "qp_status": qp_status,
             "active_constraints": active}
+
+
+# --- compiled loops --------------------------------------------------------------------------
+
+#: Layout of the parameter vector of :func:`ocbf_step` after :data:`ROW_PARAMS`.
+QP_PARAMS = ("epsilon", "p_s", "u_min", "u_max")
+
+#: Row groups of :func:`ocbf_step`'s ``groups`` output and ``weights`` input, in order.
+GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min", "comfort",
+          "stopping")
+
+
+@njit(cache=True)
+def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
+              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+              seg_s, seg_e, seg_v, params, u_ref, v_ref, weights):
+    """Rows (:func:`ocbf_rows`), CLF row and QP of every CAV in one call.
+
+    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``weights``: the active-constraint
+    bit of each of :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s,
+    status, bits, re_h, lat_h, v_lim, groups, ok)``: ``groups[i, g]`` is True where a row of
+    group ``g`` is active (or unfixable) at vehicle ``i``'s solution.
+    """
+    A, B, re_h, lat_h, v_lim = ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
+                                         rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+                                         seg_s, seg_e, seg_v, params)
+    nr = len(ROW_PARAMS)
+    eps, p_s, u_min, u_max = params[nr], params[nr + 1], params[nr + 2], params[nr + 3]
+    m_lat = int(params[12])
+    c0 = 1 + 2 * m_lat
+    n, m = A.shape
+    u_out, s_out = np.empty(n), np.empty(n)
+    status = np.zeros(n, dtype=np.int64)
+    bits = np.zeros(n, dtype=np.int64)
+    groups = np.zeros((n, 7), dtype=np.bool_)
+    active = np.zeros(m, dtype=np.bool_)
+    unfix = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        c_u, c_b, _ = clf(v_all[cav[i]], v_ref[i], u_ref[i], eps)
+        active[:] = False
+        unfix[:] = False
+        u, sl, bad, viol, ok = solve_one(A[i], B[i], u_ref[i], c_u, c_b, p_s, u_min, u_max,
+                                         active, unfix)
+        if not ok:
+            return u_out, s_out, status, bits, re_h, lat_h, v_lim, groups, False
+        u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
+        for j in range(m):
+            if active[j] or unfix[j]:
+                g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
+                groups[i, g] = True
+        b = 0
+        for g in range(7):
+            if groups[i, g]:
+                b += weights[g]
+        if u <= u_min + 1e-9:
+            b += weights[7]
+        if u >= u_max - 1e-9:
+            b += weights[8]
+        bits[i] = b
+    return u_out, s_out, status, bits, re_h, lat_h, v_lim, groups, True
+
+
+@njit(cache=True)
+def lateral_pairs(n_all, cavs, rows_veh, rows_slot, rows_d, pred, veh, sigma, sigma_pred):
+    """The active lateral rows of the CAVs: rows of a CAV with its CP still ahead and a
+    conflict predecessor. Returns ``(ri, pj, sig, new)``: the rows, their predecessors' rows,
+    the entry relaxation stored for the pair, and where the pair is new (its relaxation is
+    still to be computed: the stored one belongs to another predecessor)."""
+    is_cav = np.zeros(n_all, dtype=np.bool_)
+    for i in cavs:
+        is_cav[i] = True
+    m = rows_veh.shape[0]
+    ri = np.empty(m, dtype=np.int64)
+    k = 0
+    for r in range(m):
+        if is_cav[rows_veh[r]] and rows_d[r] > 0 and pred[r] >= 0:
+            ri[k] = r
+            k += 1
+    ri = ri[:k]
+    pj = np.empty(k, dtype=np.int64)
+    sig = np.empty(k)
+    new = np.zeros(k, dtype=np.bool_)
+    for q in range(k):
+        r = ri[q]
+        pj[q] = pred[r]
+        vi, sl = veh[rows_veh[r]], rows_slot[r]
+        new[q] = sigma_pred[vi, sl] != veh[rows_veh[pred[r]]]
+        sig[q] = sigma[vi, sl]
+    return ri, pj, sig, new
+
+
+@njit(cache=True)
+def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, v, status,
+                 bits):
+    """The controller's step columns over all ``n_all`` vehicles of the step (NaN, status
+    -1 and no active bits for those not controlled): ``(floats, qp_status, active)`` with
+    ``floats`` the rows u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin
+    and speed margin."""
+    block = np.full((8, n_all), np.nan)
+    qp_status = np.full(n_all, -1, dtype=np.int8)
+    active = np.zeros(n_all, dtype=np.int16)
+    for r in range(cav.shape[0]):
+        i = cav[r]
+        block[0, i], block[1, i], block[2, i], block[3, i] = u_ref[r], u[r], v_ref[r], x_ref[r]
+        block[4, i], block[5, i] = slack[r], re_h[r]
+        block[6, i] = lat_h[r] if math.isfinite(lat_h[r]) else np.nan
+        block[7, i] = v_lim[r] - v[r]
+        qp_status[i] = status[r]
+        active[i] = bits[r]
+    return block, qp_status, active
+
+
+#: Layout of the parameter vector of :func:`relax_pairs`.
+RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta")
+
+
+@njit(cache=True)
+def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
+                veh, sigma, sigma_pred, max_sigma, params):
+    """:func:`ocbf_traffic.control.barriers.entry_relaxation` for the ``new`` pairs of
+    :func:`lateral_pairs`, stored in place (``sigma``/``sigma_pred`` per vehicle and CP slot,
+    ``max_sigma`` per vehicle) and written into ``sig``."""
+    phi, delta, k, k_f, u_entry = params[0], params[1], params[2], params[3], params[4]
+    scale_delta = params[5] != 0.0
+    for q in range(ri.shape[0]):
+        if not new[q]:
+            continue
+        r, j = ri[q], pj[q]
+        i_r, i_j = rows_veh[r], rows_veh[j]
+        s = entry_relaxation(rows_d[r], rows_d[j], x_all[i_r], rows_L[r], v_all[i_r],
+                             v_all[i_j], a_all[i_j], phi, delta, k, k_f, u_entry, scale_delta)
+        vi, sl = veh[i_r], rows_slot[r]
+        sigma[vi, sl] = s
+        sigma_pred[vi, sl] = veh[i_j]
+        if s > max_sigma[vi]:
+            max_sigma[vi] = s
+        sig[q] = s
+
+
+@njit(cache=True)
+def nearest_ahead(p, offsets, join, path, lane, x):
+    """The vehicle nearest ahead of the CZ entry of path ``p`` among those on a lane ``p``
+    shares from its start (``join <= 0``), at least 1 mm past the entry; ``(-1, inf)`` if
+    none. Returns ``(position, distance from the entry)``."""
+    best, jb = np.inf, -1
+    for j in range(x.shape[0]):
+        ln = lane[j]
+        if join[p, path[j], ln] > 0:
+            continue
+        on = offsets[p, ln] + (x[j] - offsets[path[j], ln])
+        if on > 1e-3 and math.isfinite(on) and on < best:
+            best, jb = on, j
+    return jb, best
+
+
+@njit(cache=True)
+def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x, v,
+              depart_v, phi, delta, k, u_min):
+    """The admission check of :meth:`OCBFController.admission`.
+
+    ``cand``: demand indices in schedule order (held ones first), ``cand_pos``: their
+    positions in the step arrays (-1: held outside the network). Each candidate needs the
+    gap :func:`ocbf_traffic.scenario.demand.entry_gap` to the nearest vehicle past its CZ entry;
+    one entry per entry lane per step, in schedule order (a lane is blocked after a held or
+    a released candidate). Returns ``(hold, ready)``: positions to take out of the network
+    now and demand indices to insert now.
+    """
+    n = cand.shape[0]
+    blocked = np.zeros(offsets.shape[1], dtype=np.bool_)
+    hold = np.empty(n, dtype=np.int64)
+    ready = np.empty(n, dtype=np.int64)
+    nh = nr = 0
+    for r in range(n):
+        q, pos, ln = cand[r], cand_pos[r], entry_lane[cand[r]]
+        if blocked[ln]:
+            if pos >= 0:
+                hold[nh] = pos
+                nh += 1
+            continue
+        j, gap = nearest_ahead(veh_path[q], offsets, join, path, lane, x)
+        ok = True
+        if j >= 0:
+            ok = gap >= entry_gap(v[j], depart_v[q], phi, delta, k, u_min, 0.0) - 1e-6
+        if ok and pos < 0:
+            ready[nr] = q
+            nr += 1
+        if not ok and pos >= 0:
+            hold[nh] = pos
+            nh += 1
+        if not ok or pos < 0:
+            blocked[ln] = True
+    return hold[:nh], ready[:nr]
+
+
+def warm_up() -> None:
+    """Load (or compile) the controller's kernels with the step loop's argument types."""
+    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
+    none = np.full(1, -1, dtype=np.int64)
+    seg = np.full((1, 1), np.inf)
+    params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
+    params[7] = -1.0  # u_brake
+    params[len(ROW_PARAMS):] = (1.0, 1.0, -1.0, 1.0)
+    ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
+              f, f, np.zeros(9, dtype=np.int64))
+    lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
+    relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), f, f,
+                f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
+                np.zeros(len(RELAX_PARAMS)))
+    admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
+              -1.0)
+    step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)

@@ -11,7 +11,9 @@ Two solvers with one result type:
 
 - ``method="exact"``: the u-rows reduce to an interval ``[lo, hi]``; the slack is eliminated
   (``s = max(0, c_u u - c_b)`` at the optimum), leaving a 1-D convex piecewise quadratic whose
-  minimiser over the interval is a clip of its unconstrained minimiser. Fully vectorised.
+  minimiser over the interval is a clip of its unconstrained minimiser. One compiled loop
+  over the vehicles (:func:`solve_one` each); the controller calls :func:`solve_one` from
+  its own step kernel.
 - ``method="piqp"``: one sparse block-diagonal problem for the whole batch, solved by PIQP
   with tight tolerances; if PIQP reports the batch primal infeasible, the batch is split in
   halves recursively to find the infeasible vehicles (each block is independent).
@@ -28,6 +30,7 @@ from enum import IntEnum
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -48,7 +51,10 @@ __all__ = [
     "QPStatus",
     "fallback_control",
     "solve_ocbf_batch",
+    "solve_one",
 ]
+
+_INF = math.inf
 
 
 class QPStatus(IntEnum):
@@ -102,14 +108,14 @@ def _prepare(
 ) -> tuple[FloatArray, ...]:
     u_ref = np.atleast_1d(np.asarray(u_ref, dtype=float))
     n = u_ref.shape[0]
-    A = np.asarray(A, dtype=float).reshape(n, -1)
-    B = np.asarray(B, dtype=float).reshape(n, -1)
+    A = np.ascontiguousarray(np.asarray(A, dtype=float).reshape(n, -1))
+    B = np.ascontiguousarray(np.asarray(B, dtype=float).reshape(n, -1))
     if A.shape != B.shape:
         raise ValueError(f"A and B must have the same shape, got {A.shape} and {B.shape}")
 
     def vec(z: ArrayLike) -> FloatArray:
         z = np.asarray(z, dtype=float)
-        return np.full(n, float(z)) if z.ndim == 0 else z.reshape(n)
+        return np.full(n, float(z)) if z.ndim == 0 else np.ascontiguousarray(z.reshape(n))
 
     c_u, c_b, p_s, u_min, u_max = (vec(z) for z in (c_u, c_b, p_s, u_min, u_max))
     named = (("u_ref", u_ref), ("c_u", c_u), ("c_b", c_b), ("u_min", u_min),
@@ -130,26 +136,145 @@ def _prepare(
     return u_ref, A, B, c_u, c_b, p_s, u_min, u_max
 
 
-def _row_interval(
-    A: FloatArray, B: FloatArray
-) -> tuple[FloatArray, FloatArray, BoolArray, FloatArray, BoolArray, BoolArray]:
-    """Interval ``[lo, hi]`` of u allowed by the rows alone, the unfixable rows, and the
-    per-row bound ``B/A`` with the masks of upper (``A > 0``) and lower (``A < 0``) rows."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = B / A
-    upper, lower = A > 0, A < 0
-    lo = np.max(np.where(lower, ratio, -np.inf), axis=1, initial=-np.inf)
-    hi = np.min(np.where(upper, ratio, np.inf), axis=1, initial=np.inf)
-    unfixable = (A == 0) & (B < -FEAS_TOL)
-    return lo, hi, unfixable, ratio, upper, lower
+# --- the exact solution, one vehicle at a time (compiled) -----------------------------------
 
 
-def _clf_minimiser(
-    u_ref: FloatArray, c_u: FloatArray, c_b: FloatArray, p_s: FloatArray
-) -> FloatArray:
-    """Unconstrained minimiser of 1/2 (u - u_ref)^2 + 1/2 p_s max(0, c_u u - c_b)^2."""
-    u_pen = (u_ref + p_s * c_u * c_b) / (1.0 + p_s * c_u**2)
-    return np.where(c_u * u_ref - c_b <= 0, u_ref, u_pen)
+@njit(cache=True)
+def _interval(A_i, B_i, unfixable):
+    """The interval ``[lo, hi]`` of u that vehicle ``i``'s rows allow (bounds not included),
+    marking in ``unfixable`` the rows with ``A = 0`` and ``B < -FEAS_TOL`` (no control
+    satisfies them). Returns ``(lo, hi, any_unfixable, ok)``; ``ok`` is False for a
+    non-finite ``A`` or a NaN or ``-inf`` ``B``."""
+    lo, hi = -_INF, _INF
+    bad_row = False
+    for j in range(A_i.shape[0]):
+        a, b = A_i[j], B_i[j]
+        if not math.isfinite(a) or math.isnan(b) or b == -_INF:
+            return lo, hi, bad_row, False
+        if a > 0:
+            r = b / a
+            if r < hi:
+                hi = r
+        elif a < 0:
+            r = b / a
+            if r > lo:
+                lo = r
+        elif b < -FEAS_TOL:
+            unfixable[j] = True
+            bad_row = True
+    return lo, hi, bad_row, True
+
+
+@njit(cache=True)
+def _clf_minimiser(u_ref, c_u, c_b, p_s):
+    """Unconstrained minimiser of ``1/2 (u - u_ref)^2 + 1/2 p_s max(0, c_u u - c_b)^2``."""
+    u_pen = (u_ref + p_s * c_u * c_b) / (1.0 + p_s * (c_u * c_u))
+    return u_ref if c_u * u_ref - c_b <= 0 else u_pen
+
+
+@njit(cache=True)
+def _fallback(lo, hi, u_min, u_max, u_pref):
+    """:func:`fallback_control` of one vehicle, given its rows' interval ``[lo, hi]``."""
+    has_lo, has_hi = math.isfinite(lo), math.isfinite(hi)
+    if has_lo and has_hi:
+        u = 0.5 * (lo + hi)
+    elif has_hi:
+        u = u_min
+    elif has_lo:
+        u = u_max
+    else:
+        u = u_pref
+    u = min(max(u, u_min), u_max)
+    lo_b = lo if lo > u_min else u_min
+    hi_b = hi if hi < u_max else u_max
+    if lo_b <= hi_b:
+        return min(max(u_pref, lo_b), hi_b)
+    return u
+
+
+@njit(cache=True)
+def _finish(A_i, B_i, u, lo, hi, c_u, c_b, active):
+    """Slack, violation and active rows of the control ``u`` (``lo``/``hi``: the rows'
+    interval). Returns ``(s, violation)``; fills ``active``."""
+    for j in range(A_i.shape[0]):
+        a = A_i[j]
+        if a > 0:
+            active[j] = B_i[j] / a - u <= ACTIVE_TOL
+        elif a < 0:
+            active[j] = u - B_i[j] / a <= ACTIVE_TOL
+    sl = c_u * u - c_b
+    # normalised violation (A u - B)/|A|: u - B/A for upper rows, B/A - u for lower ones
+    viol_hi, viol_lo = u - hi, lo - u
+    return (sl if sl > 0.0 else 0.0), (viol_hi if viol_hi > viol_lo else viol_lo)
+
+
+@njit(cache=True)
+def solve_one(A_i, B_i, u_ref, c_u, c_b, p_s, u_min, u_max, active, unfixable):
+    """One vehicle's OCBF QP, exactly: the rows bound ``u`` to an interval, the CLF penalty
+    is a one-sided quadratic, so the optimum is its minimiser clipped to the interval.
+    Fills the row masks ``active`` and ``unfixable``; returns ``(u, s, infeasible,
+    violation, ok)`` (``ok`` False: a non-finite input, nothing solved)."""
+    if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
+        return 0.0, 0.0, False, 0.0, False
+    lo_r, hi_r, bad_row, ok = _interval(A_i, B_i, unfixable)
+    if not ok:
+        return 0.0, 0.0, False, 0.0, False
+    lo = lo_r if lo_r > u_min else u_min
+    hi = hi_r if hi_r < u_max else u_max
+    feasible = (lo <= hi + FEAS_TOL) and not bad_row
+    mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
+    lo = lo if lo < mid else mid
+    hi = hi if hi > mid else mid
+    u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
+    u = u_pref if u_pref > lo else lo
+    u = u if u < hi else hi
+    if not feasible:
+        u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
+    sl, viol = _finish(A_i, B_i, u, lo_r, hi_r, c_u, c_b, active)
+    return u, sl, not feasible, viol, True
+
+
+@njit(cache=True)
+def _exact(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
+    """:func:`solve_one` for every vehicle of a validated batch."""
+    n, m = A.shape
+    u_out, s_out, violation = np.empty(n), np.empty(n), np.empty(n)
+    status = np.zeros(n, dtype=np.int64)
+    active = np.zeros((n, m), dtype=np.bool_)
+    unfixable = np.zeros((n, m), dtype=np.bool_)
+    for i in range(n):
+        u, sl, bad, viol, _ = solve_one(A[i], B[i], u_ref[i], c_u[i], c_b[i], p_s[i],
+                                        u_min[i], u_max[i], active[i], unfixable[i])
+        u_out[i], s_out[i], status[i], violation[i] = u, sl, 1 if bad else 0, viol
+    return u_out, s_out, status, active, unfixable, violation
+
+
+@njit(cache=True)
+def _complete(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
+    """Fallback, slack, violation and active rows for controls found by another solver
+    (``status`` != 0: no solution, the fallback replaces ``u`` in place)."""
+    n, m = A.shape
+    s_out, violation = np.empty(n), np.empty(n)
+    active = np.zeros((n, m), dtype=np.bool_)
+    unfixable = np.zeros((n, m), dtype=np.bool_)
+    for i in range(n):
+        lo, hi, _, _ = _interval(A[i], B[i], unfixable[i])
+        if status[i] != 0:
+            u[i] = _fallback(lo, hi, u_min[i], u_max[i],
+                             _clf_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i]))
+        s_out[i], violation[i] = _finish(A[i], B[i], u[i], lo, hi, c_u[i], c_b[i], active[i])
+    return s_out, active, unfixable, violation
+
+
+@njit(cache=True)
+def _fallback_batch(A, B, u_min, u_max, u_pref):
+    n, m = A.shape
+    out = np.empty(n)
+    scratch = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        lo, hi, _, _ = _interval(A[i], B[i], scratch)
+        out[i] = _fallback(lo, hi, u_min[i], u_max[i], u_pref[i])
+    return out
 
 
 def fallback_control(
@@ -166,27 +291,12 @@ def fallback_control(
     non-empty interval within the bounds (the QP failed only on such rows), the result is
     ``u_pref`` (the QP's unconstrained minimiser) clipped to that interval.
     """
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.atleast_2d(np.asarray(B, dtype=float))
+    A = np.ascontiguousarray(np.atleast_2d(np.asarray(A, dtype=float)))
+    B = np.ascontiguousarray(np.atleast_2d(np.asarray(B, dtype=float)))
     n = A.shape[0]
-    u_min = np.broadcast_to(np.asarray(u_min, dtype=float), (n,))
-    u_max = np.broadcast_to(np.asarray(u_max, dtype=float), (n,))
-    u_pref = np.broadcast_to(np.asarray(u_pref, dtype=float), (n,))
-    lo, hi = _row_interval(A, B)[:2]
-    return _fallback(lo, hi, u_min, u_max, u_pref)
-
-
-def _fallback(
-    lo: FloatArray, hi: FloatArray, u_min: FloatArray, u_max: FloatArray, u_pref: FloatArray
-) -> FloatArray:
-    has_lo, has_hi = np.isfinite(lo), np.isfinite(hi)
-    with np.errstate(invalid="ignore"):
-        mid = 0.5 * (lo + hi)
-    u = np.where(has_lo & has_hi, mid, np.where(has_hi, u_min, np.where(has_lo, u_max, u_pref)))
-    u = np.clip(u, u_min, u_max)
-    lo_b, hi_b = np.maximum(lo, u_min), np.minimum(hi, u_max)
-    fixable = lo_b <= hi_b
-    return np.where(fixable, np.clip(u_pref, lo_b, np.maximum(lo_b, hi_b)), u)
+    u_min, u_max, u_pref = (np.ascontiguousarray(np.broadcast_to(
+        np.asarray(z, dtype=float), (n,))) for z in (u_min, u_max, u_pref))
+    return _fallback_batch(A, B, u_min, u_max, u_pref)
 
 
 def solve_ocbf_batch(
@@ -205,79 +315,29 @@ def solve_ocbf_batch(
     ``u_ref``, ``c_u``, ``c_b``: (n,); ``A``, ``B``: (n, m) CBF rows (``B = +inf`` pads);
     ``p_s``, ``u_min``, ``u_max``: scalars or (n,). ``method``: ``"exact"`` or ``"piqp"``.
     """
-    if method == "exact" and _is_hot_loop_call(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
-        return _solve_exact_lean(u_ref, A, B, c_u, c_b, float(p_s), float(u_min),
-                                 float(u_max))
     u_ref, A, B, c_u, c_b, p_s, u_min, u_max = _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)
-    n = u_ref.shape[0]
-    lo_r, hi_r, unfixable, ratio, upper, lower = _row_interval(A, B)
     if method == "exact":
-        lo = np.maximum(lo_r, u_min)
-        hi = np.minimum(hi_r, u_max)
-        feasible = (lo <= hi + FEAS_TOL) & ~np.any(unfixable, axis=1)
-        # Within the tolerance an empty interval collapses to its midpoint.
-        lo, hi = np.minimum(lo, 0.5 * (lo + hi)), np.maximum(hi, 0.5 * (lo + hi))
-        u = np.clip(_clf_minimiser(u_ref, c_u, c_b, p_s), lo, hi)
-        status = np.where(feasible, QPStatus.SOLVED, QPStatus.INFEASIBLE).astype(np.int64)
+        u, s, status, active, unfixable, violation = _exact(u_ref, A, B, c_u, c_b, p_s, u_min,
+                                                            u_max)
     elif method == "piqp":
+        n = u_ref.shape[0]
         u = np.zeros(n)
         status = np.zeros(n, dtype=np.int64)
         _piqp_recursive(np.arange(n), u_ref, A, B, c_u, c_b, p_s, u_min, u_max, u, status)
+        s, active, unfixable, violation = _complete(u, status, u_ref, A, B, c_u, c_b, p_s,
+                                                    u_min, u_max)
     else:
         raise ValueError(f"method must be 'exact' or 'piqp', got {method!r}")
-    bad = status != QPStatus.SOLVED
-    if np.any(bad):
-        u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
-        u = np.where(bad, _fallback(lo_r, hi_r, u_min, u_max, u_pref), u)
-    s = np.maximum(0.0, c_u * u - c_b)
-    # normalised violation (A u - B)/|A| is u - B/A for upper rows and B/A - u for lower ones
-    violation = np.maximum(u - hi_r, lo_r - u)
-    uc = u[:, None]
-    active = (upper & (ratio - uc <= ACTIVE_TOL)) | (lower & (uc - ratio <= ACTIVE_TOL))
     return QPBatchResult(
         u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation
     )
 
 
-# --- exact path of the hot loop ---------------------------------------------------------
-
-
-def _is_hot_loop_call(u_ref, A, B, c_u, c_b, p_s, u_min, u_max) -> bool:
-    """The controller's call: float64 arrays of matching shapes and scalar parameters."""
-    f8 = np.float64
-    if not (isinstance(A, np.ndarray) and isinstance(B, np.ndarray) and A.ndim == 2
-            and A.dtype == f8 and B.dtype == f8 and A.shape == B.shape and A.shape[1] > 0):
-        return False
-    n = A.shape[0]
-    for z in (u_ref, c_u, c_b):
-        if not (isinstance(z, np.ndarray) and z.dtype == f8 and z.shape == (n,)):
-            return False
-    return all(isinstance(z, float | int) and not isinstance(z, bool)
-               for z in (p_s, u_min, u_max))
-
-
-def _solve_exact_lean(u_ref: FloatArray, A: FloatArray, B: FloatArray, c_u: FloatArray,
-                      c_b: FloatArray, p_s: float, u_min: float, u_max: float) -> QPBatchResult:
-    """``method="exact"`` with scalar ``p_s``, ``u_min``, ``u_max``: one compiled loop.
-
-    The same elementwise operations in the same order as the general path, so the results
-    are bit-identical (:func:`ocbf_traffic.kernel.exact_qp`); the general path's fixed cost
-    (about 100 numpy calls) dominated the QP time of the hot loop.
-    """
-    from ocbf_traffic.kernel import exact_qp
-
-    if not p_s > 0:
-        raise ValueError(f"p_s must be > 0, got {p_s!r}")
-    if u_min > u_max:
-        raise ValueError(f"u_min > u_max for vehicle 0: {u_min} > {u_max}")
-    u, s, status, active, unfixable, violation, ok = exact_qp(
-        u_ref, A, B, c_u, c_b, float(p_s), float(u_min), float(u_max))
-    if not (ok and math.isfinite(p_s + u_min + u_max)):
-        _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)  # raises, naming the culprit
-        raise ValueError("B must not be NaN or -inf (use +inf for padding rows)")
-    return QPBatchResult(
-        u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation
-    )
+def warm_up() -> None:
+    """Load (or compile) the batch solver's kernels (:func:`solve_one` loads with the
+    controller's step kernel)."""
+    f, one = np.zeros(1), np.ones((1, 1))
+    _exact(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0)
 
 
 # --- piqp path ---------------------------------------------------------------------------

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from ocbf_traffic.config import Noise
+from ocbf_traffic.scenario.config import Noise
 
 
 class NoiseModel:

@@ -1,7 +1,7 @@
 """Parameter sweeps: many runs, each in its own fresh process, resumable, local or on dask.
 
 libsumo allows one simulation per process and a process that ran one cannot reliably start
-another, so every run is a subprocess ``python -m ocbf_traffic.sweep --worker SPEC``. The
+another, so every run is a subprocess ``python -m ocbf_traffic.study.sweep --worker SPEC``. The
 executors only decide where that subprocess is launched from: a thread pool here (local),
 or a task on a ``dask.distributed`` worker (whose processes are reused, hence the
 subprocess there too). A crashed or killed run is just a non-zero exit code of its
@@ -51,8 +51,9 @@ from typing import Any
 
 import pandas as pd
 
-from ocbf_traffic.config import describe_keys, load_scenario, read_toml, scenario_path
+from ocbf_traffic.atomic import write_parquet_atomic, write_text_atomic
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.scenario.config import describe_keys, load_scenario, read_toml, scenario_path
 
 #: Summary columns that depend on the machine, not on the simulation.
 WALL_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
@@ -157,8 +158,9 @@ def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
                                                      "run_id")})
     started = time.time()
     with open(out / "worker.log", "wb") as log:
-        proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.sweep", "--worker", payload],
-                              stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.study.sweep", "--worker",
+                               payload], stdout=log, stderr=subprocess.STDOUT,
+                              stdin=subprocess.DEVNULL)
     res: dict[str, Any] = {"run_id": spec.run_id, "status": "failed", "error": None,
                            "summary": None, "started": started, "finished": time.time()}
     if proc.returncode == 0 and is_complete(spec):
@@ -185,7 +187,7 @@ def _install_crash_hook(run_id: str) -> None:
     rid, _, step = target.partition(":")
     if rid != run_id:
         return
-    from ocbf_traffic import recording
+    from ocbf_traffic.study import recording
 
     at = int(step or 100)
     original = recording.Recorder.record
@@ -201,7 +203,7 @@ def _install_crash_hook(run_id: str) -> None:
 
 def worker_main(payload: str) -> int:
     """Body of the worker subprocess: resolve the scenario again and run it."""
-    from ocbf_traffic.runner import run
+    from ocbf_traffic.study.runner import run
 
     spec = json.loads(payload)
     try:
@@ -512,17 +514,16 @@ def summary_frame(specs: Sequence[RunSpec], results: Mapping[str, Mapping[str, A
     return df
 
 
-def write_parquet_atomic(df: pd.DataFrame, path: Path) -> None:
-    """Write Parquet under a temporary name, then rename (readers never see half a file)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
-
-
-def run_sweep(sweep: Sweep, out: Path, *, executor: str = "local", workers: int | None = None,
-              address: str | None = None, progress: bool = False) -> pd.DataFrame:
-    """Run a sweep into ``out`` (resuming what is there); returns the summary frame."""
-    from ocbf_traffic.runner import prepare_out
+def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, executor: str = "local",
+              workers: int | None = None, address: str | None = None,
+              progress: bool = False) -> pd.DataFrame:
+    """Run a sweep (a :class:`Sweep` or the path of a sweep file) into ``out``, resuming
+    what is there; ``executor``: ``"local"`` processes or ``"dask"`` (a LocalCluster, or
+    the scheduler at ``address``). Returns the summary frame, one row per run."""
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    out = Path(out)
+    from ocbf_traffic.study.runner import prepare_out
 
     prepare_out(out)
     runs_dir = out / "runs"
@@ -572,8 +573,8 @@ def aggregate(df: pd.DataFrame, grid_keys: Sequence[str]) -> pd.DataFrame:
 def write_sweep_report(out: Path, df: pd.DataFrame, sweep: Sweep) -> None:
     """``sweep.md`` (seed means per grid point) and ``sweep.png`` (metrics against the first
     numeric grid key); skipped when no run completed."""
-    from ocbf_traffic.compare import markdown_table
-    from ocbf_traffic.plots import sweep_figure
+    from ocbf_traffic.study.plots import sweep_figure
+    from ocbf_traffic.study.report import markdown_table
 
     keys = list(sweep.grid)
     agg = aggregate(df, keys)
@@ -593,9 +594,7 @@ def write_sweep_report(out: Path, df: pd.DataFrame, sweep: Sweep) -> None:
         sweep_figure(out, agg, x_key, [k for k in keys if k != x_key],
                      f"{sweep.path.name}: {sweep.scenario}")
         lines += ["![sweep](sweep.png)", ""]
-    tmp = out / ".sweep.md.tmp"
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, out / "sweep.md")
+    write_text_atomic("\n".join(lines), out / "sweep.md")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -631,7 +630,7 @@ def _main(argv: Iterable[str]) -> int:
     argv = list(argv)
     if len(argv) == 2 and argv[0] == "--worker":
         return worker_main(argv[1])
-    print("usage: python -m ocbf_traffic.sweep --worker SPEC_JSON (internal; use "
+    print("usage: python -m ocbf_traffic.study.sweep --worker SPEC_JSON (internal; use "
           "`ocbf-traffic sweep`)", file=sys.stderr)
     return 2
 

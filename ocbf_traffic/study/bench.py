@@ -1,8 +1,8 @@
 """``ocbf-traffic bench``: cost per vehicle-step of both arms, its split, TraCI, memory.
 
 Every measurement is a fresh process (libsumo allows one simulation per process):
-``python -m ocbf_traffic.bench --worker SPEC`` runs one scenario with
-:func:`ocbf_traffic.runner.run` and prints one JSON line (its summary with the ``timings``
+``python -m ocbf_traffic.study.bench --worker SPEC`` runs one scenario with
+:func:`ocbf_traffic.study.runner.run` and prints one JSON line (its summary with the ``timings``
 cost split, and its peak resident memory). The parent runs them one after the other, so they
 do not compete for the CPU, and reports medians over repetitions.
 
@@ -16,7 +16,7 @@ The committed networks cannot hold much more (their CZs are 250-385 m long: at
 ``demand.scale = 20`` merging holds about 28 vehicles, the roundabout 39, the intersection
 86; entry headways and the merge or the ring limit what fits). The levels they cannot reach
 run on a variant of the same network with longer approach lanes (:data:`VARIANTS`: same node
-and edge ids and junction, built by :func:`ocbf_traffic.networks.build_variant` into the
+and edge ids and junction, built by :func:`ocbf_traffic.scenario.networks.build_variant` into the
 bench's output folder, once per bench run) with a 2000 m CZ (``network_file`` and
 ``cz.length_m`` overrides, both arms alike) and longer runs: a CZ that long takes 100-220 s
 to fill from empty, and an entry lane admits at most about 0.4 vehicles per second. Their
@@ -41,8 +41,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from ocbf_traffic.atomic import write_parquet_atomic, write_text_atomic
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.networks import default_approach_m
+from ocbf_traffic.scenario.networks import default_approach_m
 
 #: Target mean numbers of vehicles in the CZ.
 TARGETS = (25, 50, 100, 200)
@@ -113,8 +114,8 @@ def _peak_rss_mb() -> float:
 
 def worker_main(payload: str) -> int:
     """Body of the worker subprocess: one run; prints one JSON line with its results."""
-    from ocbf_traffic.config import load_scenario
-    from ocbf_traffic.runner import run
+    from ocbf_traffic.scenario.config import load_scenario
+    from ocbf_traffic.study.runner import run
 
     spec = json.loads(payload)
     sc = load_scenario(spec["scenario"], spec["overrides"], controller=spec["controller"],
@@ -149,7 +150,7 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "scenario": scenario, "controller": controller, "duration": duration, "seed": seed,
         "backend": backend, "out_dir": str(out_dir.resolve()),
         "overrides": [f"demand.scale={scale!r}", *variant_overrides(scenario, net)]})
-    proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.bench", "--worker", payload],
+    proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.study.bench", "--worker", payload],
                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH-RESULT ")]
     if proc.returncode != 0 or not lines:
@@ -256,7 +257,7 @@ def levels(scenarios: list[str], targets: list[int]) -> list[Level]:
 def build_variants(scenarios: list[str], root: Path, log=print) -> dict[str, Path]:
     """Build the variant nets of ``scenarios`` into ``root/<name>/`` (netconvert errors
     raise); returns {scenario: net file}."""
-    from ocbf_traffic import networks
+    from ocbf_traffic.scenario import networks
 
     nets = {}
     for s in scenarios:
@@ -371,7 +372,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     simulated time (committed and variant networks)."""
     import pandas as pd
 
-    from ocbf_traffic.runner import prepare_out, versions
+    from ocbf_traffic.study.runner import prepare_out, versions
 
     scenarios = scenarios or list(SCENARIOS)
     targets = targets or list(TARGETS)
@@ -447,12 +448,8 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         "markdown": format_table(table, mem_rows),
     }
     df = pd.DataFrame(rows)
-    tmp = out / "bench.parquet.tmp"
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, out / "bench.parquet")
-    tmp = out / "bench.json.tmp"
-    tmp.write_text(json.dumps(result, indent=2, default=float) + "\n")
-    os.replace(tmp, out / "bench.json")
+    write_parquet_atomic(df, out / "bench.parquet")
+    write_text_atomic(json.dumps(result, indent=2, default=float) + "\n", out / "bench.json")
     return result
 
 
@@ -582,4 +579,4 @@ def cmd_bench(args: argparse.Namespace) -> int:
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--worker":
         sys.exit(worker_main(sys.argv[2]))
-    sys.exit("usage: python -m ocbf_traffic.bench --worker SPEC (internal)")
+    sys.exit("usage: python -m ocbf_traffic.study.bench --worker SPEC (internal)")

@@ -9,14 +9,13 @@ Every ``dt`` it solves QP (4.36): minimise ``((u - F_r)/M)^2 + p_acc delta^2`` s
 CLF row for ``v -> v_d`` (relaxed by ``delta``), the HOCBF (m = 2, linear class K with
 ``p1, p2``) for ``z - l0 >= 0`` and, optionally, the feasibility constraint (4.35) as a CBF
 row; then integrates the dynamics with ``solve_ivp`` under the held control (the book used
-ode45). An infeasible QP gets the documented fallback of :mod:`ocbf_traffic.qp` (here that is
-full braking, as only upper-bound rows can conflict), and is counted.
+ode45). An infeasible QP gets the documented fallback of :mod:`ocbf_traffic.control.qp`
+(here that is full braking, as only upper-bound rows can conflict), and is counted.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,9 +23,10 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
+from ocbf_traffic.atomic import write_parquet_atomic
+from ocbf_traffic.control.feasibility import acc_feasibility_row, acc_hocbf_row, acc_speed_bound
+from ocbf_traffic.control.qp import QPStatus, solve_ocbf_batch
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.feasibility import acc_feasibility_row, acc_hocbf_row, acc_speed_bound
-from ocbf_traffic.qp import QPStatus, solve_ocbf_batch
 
 __all__ = ["AccParams", "add_arguments", "run_acc", "run_cli", "summarize"]
 
@@ -152,13 +152,7 @@ def run_cli(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"--out {out_dir}: cannot create the folder ({exc.strerror})") from exc
     target = out_dir / "acc.parquet"
-    tmp = out_dir / f".acc.parquet.{os.getpid()}.tmp"
-    try:
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_parquet_atomic(df, target)
     s = summarize(df)
     P = AccParams()
     bound = acc_speed_bound(P.v_p, P.c_d, P.g, args.p1, args.p2)

@@ -3,7 +3,7 @@
 ``steps.parquet`` is streamed in row groups so that memory stays bounded on long runs;
 every file is written under a temporary name and renamed once complete, so a reader never
 sees a half-written file. Margins use the same definitions for both arms (module
-:mod:`ocbf_traffic.traffic`).
+:mod:`ocbf_traffic.sim.traffic`).
 
 :meth:`Recorder.record` runs every step, in both arms, on a few dozen vehicles. Written in
 numpy it made about 80 calls of about a microsecond each whatever their size, more than
@@ -11,13 +11,12 @@ SUMO's own step; its per-vehicle bookkeeping is therefore two compiled loops,
 :func:`_classify` (before the margins) and :func:`_update` (after), which do the arithmetic
 of the numpy formulation they replaced in the same order and so record the same bits (the
 tests hold them to a numpy reference). The margins themselves stay the
-:mod:`ocbf_traffic.traffic` functions, shared with the coordinator. Compiled code is cached
+:mod:`ocbf_traffic.sim.traffic` functions, shared with the coordinator. Compiled code is cached
 next to this file (``cache=True``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -30,8 +29,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numba import njit
 
-from ocbf_traffic.config import Scenario
-from ocbf_traffic.traffic import (
+from ocbf_traffic.atomic import write_parquet_atomic
+from ocbf_traffic.scenario.config import Scenario
+from ocbf_traffic.sim.traffic import (
     PathTable,
     conflict_predecessors,
     cp_rows,
@@ -54,20 +54,6 @@ _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf,
 _FLOAT_COLUMNS = ("time_s", "x_m", "speed_mps", "accel_mps2", "fuel_mg_s",
                   "rear_end_margin_m", "lateral_margin_m")
 _CODE_COLUMNS = ("veh_id", "path", "lane")
-
-
-def _atomic_parquet(df: pd.DataFrame | pa.Table, path: Path) -> None:
-    table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False)
-    tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
-
-
-def write_json_atomic(data: Mapping[str, Any], path: Path) -> None:
-    """Write JSON under a temporary name, then rename."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
-    os.replace(tmp, path)
 
 
 class StepWriter:
@@ -457,11 +443,11 @@ class Recorder:
         """Close the step stream, write vehicles/summary/collisions; return the summary row."""
         self.steps.close()
         veh = self.vehicles_frame(vehicles_extra)
-        _atomic_parquet(veh, self.out / "vehicles.parquet")
+        write_parquet_atomic(veh, self.out / "vehicles.parquet")
         coll = pd.DataFrame(self.collisions, columns=[
             "time_s", "collider", "victim", "type", "lane", "pos_m", "collider_speed_mps",
             "victim_speed_mps"])
-        _atomic_parquet(coll, self.out / "collisions.parquet")
+        write_parquet_atomic(coll, self.out / "collisions.parquet")
         done = veh[np.isfinite(veh["exit_time_s"])]
         sc = self.sc
 
@@ -496,5 +482,5 @@ class Recorder:
             "vehicle_steps_per_s": self.vehicle_steps / wall_time_s if wall_time_s else 0.0,
         }
         summary.update(summary_extra or {})
-        _atomic_parquet(pd.DataFrame([summary]), self.out / "summary.parquet")
+        write_parquet_atomic(pd.DataFrame([summary]), self.out / "summary.parquet")
         return summary

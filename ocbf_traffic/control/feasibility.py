@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ocbf_traffic.barriers import ClassK, Row, hocbf_row
+from ocbf_traffic.control.barriers import ClassK, Row, hocbf_row
 
 __all__ = [
     "acc_feasibility_row",

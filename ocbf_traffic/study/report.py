@@ -1,4 +1,4 @@
-"""Human-readable output: the summary table printed after a run."""
+"""Human-readable output: the summary table printed after a run, Markdown tables."""
 
 from __future__ import annotations
 
@@ -46,3 +46,10 @@ def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
     console.print(table)
     if out is not None:
         console.print(f"outputs in {out}/ (steps, vehicles, summary .parquet; run.json)")
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """A GitHub-flavoured Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
+    return "\n".join(lines)

@@ -7,17 +7,18 @@ the same vehicles with the same departure times, lanes, positions (the CZ entry)
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
-from ocbf_traffic.config import Scenario
+from ocbf_traffic.atomic import write_text_atomic
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.geometry import Geometry
+from ocbf_traffic.scenario.config import Scenario
+from ocbf_traffic.sim.geometry import Geometry
 
 VTYPE = "cav"
 
@@ -38,22 +39,25 @@ def _lane_index(lane_id: str) -> int:
     return int(lane_id.rsplit("_", 1)[1])
 
 
-def entry_gap_m(v_leader, v_new, sc: Scenario, buffer_m: float = 0.0):
+@njit(cache=True)
+def entry_gap(v_leader, v_new, phi, delta, k, u_min, buffer_m):
     """Smallest front-to-front gap that puts a new CAV inside the rear-end safe set at entry.
 
     The safe distance ``phi*v_new + delta``, plus what it takes for the rear-end CBF to stay
     feasible with maximal braking when the new CAV is faster (``phi*u <= v_l - v + k*b``
-    needs ``b >= (v - v_l + phi*u_min)/k``), plus ``buffer_m``. Works on arrays.
+    needs ``b >= (v - v_l + phi*u_min)/k``), plus ``buffer_m``. The generator spaces the
+    departures with it; the OCBF arm's admission check holds a CAV back until it holds.
     """
-    o, veh = sc.ocbf, sc.vehicle
-    closing = np.maximum(0.0, (v_new - v_leader + o.phi * veh.u_min) / o.k)
-    return o.phi * v_new + o.delta + buffer_m + closing
+    closing = max(0.0, (v_new - v_leader + phi * u_min) / k)
+    return phi * v_new + delta + buffer_m + closing
 
 
 def entry_headway_s(v_leader: float, v_new: float, sc: Scenario) -> float:
-    """Entry headway giving :func:`entry_gap_m` (plus the buffer) with the leader at its
+    """Entry headway giving :func:`entry_gap` (plus the buffer) with the leader at its
     entry speed (the generator's prediction; the OCBF arm's admission checks the real gap)."""
-    return float(entry_gap_m(v_leader, v_new, sc, sc.demand.entry_buffer_m)) / v_leader
+    o = sc.ocbf
+    return entry_gap(float(v_leader), float(v_new), float(o.phi), float(o.delta), float(o.k),
+                     float(sc.vehicle.u_min), float(sc.demand.entry_buffer_m)) / v_leader
 
 
 def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
@@ -151,7 +155,5 @@ def write_routes(sc: Scenario, geometry: Geometry, demand: DemandTable, path: Pa
             f'depart="{r.depart_s:.2f}" departLane="{r.depart_lane}" '
             f'departPos="{r.depart_pos_m:.3f}" departSpeed="{r.depart_speed_mps:.3f}"/>')
     lines.append("</routes>")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic("\n".join(lines) + "\n", path)
     return path

@@ -1,0 +1,292 @@
+"""The coordinator: who is in the control zone, in which order, following whom.
+
+It detects CZ entries and exits, keeps the crossing order (FIFO by nominal arrival at each
+CP by default, or FIFO by CZ entry time; the policy is pluggable), finds each CAV's
+same-lane leader (which changes as vehicles merge in and diverge) and its conflict
+predecessor at every conflict point on its path, and computes each entering CAV's
+unconstrained optimal reference (math core, :mod:`ocbf_traffic.control.optimal`). All of it on
+arrays over vehicles; the per-step work runs in compiled loops (numba, cached next to this
+file): the CZ transitions, the crossing-order keys, and tracking with event-triggered
+re-planning.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numba import njit
+
+from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
+from ocbf_traffic.sim.traffic import (
+    CPRows,
+    PathTable,
+    conflict_predecessors,
+    cp_rows,
+    rear_end_leaders,
+)
+
+
+class OrderPolicy(Protocol):
+    """A crossing-order policy: order keys per (vehicle, CP) row (smaller crosses first).
+
+    Keys are only compared between rows of the same CP; ``entry_t`` is indexed by demand
+    index (NaN before the CZ entry), ``veh`` maps step positions to demand indices and
+    ``cp_is_merge`` tells per global CP code whether it is a merging point.
+    """
+
+    def keys(self, rows: CPRows, veh: np.ndarray, entry_t: np.ndarray,
+             cp_is_merge: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Fifo:
+    """First in, first out, by CZ entry time plus ``L_ik / v_nominal`` at merging points.
+
+    With ``v_nominal = inf`` (:data:`fifo_entry`) it is FIFO by entry everywhere. With the
+    speed limit (:func:`fifo_cp`) the key at a merging point is the time the CAV would reach
+    it at that speed: where all paths have the same distance to the point (the merging
+    road) this is FIFO by entry; where they do not (a roundabout entry against ring traffic
+    that entered one or two arms upstream) it orders the pair the way they would meet there,
+    instead of making a new CAV fall back behind a vehicle still far away. Crossing points
+    keep FIFO by entry: per-point keys there can order three or more movements cyclically
+    (A before B before C before A) and deadlock the junction, which one global order cannot
+    (measured: intersection seed 6). Ties are broken by departure order.
+    """
+
+    v_nominal: float = math.inf
+
+    def keys(self, rows: CPRows, veh: np.ndarray, entry_t: np.ndarray,
+             cp_is_merge: np.ndarray) -> np.ndarray:
+        return fifo_keys(rows.veh, rows.L, rows.cp, veh, entry_t, cp_is_merge,
+                         float(self.v_nominal))
+
+
+#: FIFO by CZ entry time at every CP (the design brief's order).
+fifo_entry = Fifo()
+
+
+def fifo_cp(v_nominal: float) -> Fifo:
+    """FIFO by nominal arrival at merging points, FIFO by entry at crossing points."""
+    return Fifo(v_nominal)
+
+
+@njit(cache=True)
+def fifo_keys(rows_veh, L, cp, veh, entry_t, cp_is_merge, v_nominal):
+    """:class:`Fifo`'s keys: ``entry time + L / v_nominal`` at merging points (0 with
+    ``v_nominal = inf``), ``+ 1e-9 * demand index`` to break ties."""
+    m = cp.shape[0]
+    key = np.empty(m)
+    for r in range(m):
+        q = veh[rows_veh[r]]
+        merge = (L[r] / v_nominal) if cp_is_merge[cp[r]] else 0.0
+        key[r] = entry_t[q] + merge + 1e-9 * q
+    return key
+
+
+@dataclass
+class Relations:
+    """One step's relations for the controlled CAVs (positions index the step arrays)."""
+
+    cavs: np.ndarray       # positions of the controlled CAVs in the step arrays
+    leader: np.ndarray     # per CAV: position of its rear-end leader or -1
+    gap: np.ndarray        # per CAV: front-to-front gap to that leader (m) or NaN
+    rows: CPRows           # (vehicle, CP) rows of every located vehicle
+    pred: np.ndarray       # per row: row of its conflict predecessor (crossing order) or -1
+
+
+class Coordinator:
+    """Keeps the CAVs of one run; arrays are indexed like the demand table."""
+
+    def __init__(self, table: PathTable, n_vehicles: int, *, alpha: float, u_min: float,
+                 u_max: float, policy: OrderPolicy = fifo_entry):
+        self.table = table
+        self.policy = policy
+        self.beta = float(beta_from_alpha(alpha, u_min, u_max))
+        self.cp_is_merge = np.array([k == "merge" for k in table.cp_kind] + [False])
+        n = n_vehicles
+        self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
+        self.entry_t = np.full(n, np.nan)
+        # Reference u*(t) = a t + b on [0, tf], then cruise at v_f (t since entry).
+        self.ref_a = np.zeros(n)
+        self.ref_b = np.zeros(n)
+        self.ref_v0 = np.zeros(n)
+        self.ref_tf = np.full(n, np.nan)
+        self.ref_vf = np.zeros(n)
+        self.ref_L = np.full(n, np.nan)
+        self.ref_cost = np.full(n, np.nan)
+        # The entry reference is kept for the records; re-plans restart the live one from
+        # the current state (plan start time t0 and position x0).
+        self.entry_tf = np.full(n, np.nan)
+        self.entry_cost = np.full(n, np.nan)
+        self.entry_L = np.full(n, np.nan)
+        self.ref_t0 = np.full(n, np.nan)
+        self.ref_x0 = np.zeros(n)
+        self.replans = np.zeros(n, dtype=np.int64)
+
+    def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
+               lane_pos: np.ndarray, x: np.ndarray,
+               v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
+        """Register entries and exits; return (entered, exited, relations).
+
+        ``entered``/``exited`` are positions in the step arrays of the CAVs that entered the
+        CZ (and need a reference) or left it this step.
+        """
+        tb = self.table
+        entered, exited, cavs, located = cz_transitions(
+            float(t), x, path, veh, tb.exit_m, self.status, self.entry_t)
+        if len(entered):
+            vi = veh[entered]
+            self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
+            self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
+            self.entry_L[vi] = self.ref_L[vi]
+        leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
+        rows = cp_rows(tb, path, x, located)
+        pred = conflict_predecessors(rows, self.policy.keys(rows, veh, self.entry_t,
+                                                            self.cp_is_merge))
+        return entered, exited, Relations(cavs, leader, gap, rows, pred)
+
+    def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
+              end: np.ndarray) -> None:
+        """Unconstrained optimal reference from the current state to the end point ``end``."""
+        L = np.maximum(end - x, 1e-3)
+        v0 = np.maximum(v, 0.0)
+        a, b, tf, vf, cost, ok = plan(L, v0, self.beta)
+        if not ok:
+            unconstrained(L, v0, self.beta)  # raises, naming the bad value
+        self.ref_a[vi], self.ref_b[vi] = a, b
+        self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = v0, tf, vf
+        self.ref_L[vi], self.ref_cost[vi] = L, cost
+        self.ref_t0[vi], self.ref_x0[vi] = t, x
+
+    def replan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
+               end: np.ndarray) -> None:
+        """Restart the references of ``vi`` from their current state (event-triggered).
+
+        Used when the constraints have made a reference unreachable (a queue, a curve): the
+        analytic optimum from where the CAV is replaces one it can no longer track, instead
+        of the CLF chasing the old one at full acceleration.
+        """
+        self._plan(t, vi, x, v, end)
+        self.replans[vi] += 1
+
+    def track(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray, end: np.ndarray,
+              tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u*, v*, x*) of the CAVs ``vi`` at state ``(x, v)``, re-planned first for those
+        whose speed is more than ``tol`` off their reference (``tol = 0``: never) while they
+        are more than 1 m before their plan's end point ``end``."""
+        if tol <= 0:
+            return self.reference(t, vi)
+        u, v_ref, x_ref, ok = track(
+            float(t), vi, x, v, end, float(tol), self.beta, self.ref_t0, self.ref_tf,
+            self.ref_a, self.ref_b, self.ref_v0, self.ref_vf, self.ref_x0, self.ref_L,
+            self.ref_cost, self.replans)
+        if not ok:  # a re-plan's input was rejected: the planner names the bad value
+            u, v_ref, x_ref, lost = reference_lost(
+                float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0,
+                self.ref_vf, self.ref_x0, v, x, end, float(tol))
+            self.replan(t, vi[lost], x[lost], v[lost], end[lost])
+        return u, v_ref, x_ref
+
+    def reference(self, t: float, vi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u*, v*, x*) of the references of demand indices ``vi`` at time ``t``.
+
+        ``u* = a tau + b`` on the plan's interval, then 0; ``v*`` and ``x*`` its integrals
+        (``tau`` = time since the plan started; :func:`ocbf_traffic.control.optimal.reference`).
+        """
+        return reference(float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b,
+                                self.ref_v0, self.ref_vf, self.ref_x0)
+
+
+# --- compiled loops --------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def cz_transitions(t, x, path, veh, exit_m, status, entry_t):
+    """CZ entries and exits of one step (:meth:`Coordinator.update`).
+
+    A located vehicle (finite ``x``) is in the CZ while ``x <= exit_m[path]``; ``status``
+    (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place. Returns
+    positions in the step arrays: ``(entered, exited, cavs, located)``.
+    """
+    n = x.shape[0]
+    entered = np.empty(n, dtype=np.int64)
+    exited = np.empty(n, dtype=np.int64)
+    cavs = np.empty(n, dtype=np.int64)
+    located = np.empty(n, dtype=np.int64)
+    ne = nx = nc = nl = 0
+    for i in range(n):
+        known = math.isfinite(x[i])
+        if known:
+            located[nl] = i
+            nl += 1
+        in_cz = known and x[i] <= exit_m[path[i]]
+        st = status[veh[i]]
+        if in_cz and st == 0:
+            entered[ne] = i
+            ne += 1
+            status[veh[i]] = 1
+            entry_t[veh[i]] = t
+        elif st == 1 and not in_cz:
+            exited[nx] = i
+            nx += 1
+            status[veh[i]] = 2
+        if status[veh[i]] == 1:
+            cavs[nc] = i
+            nc += 1
+    return entered[:ne], exited[:nx], cavs[:nc], located[:nl]
+
+
+@njit(cache=True)
+def reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol):
+    """:func:`reference` of ``vi`` plus the CAVs that lost theirs: the speed error is above
+    ``tol`` and the CAV is more than 1 m before its plan's end point ``end``. Returns
+    ``(u*, v*, x*, lost)`` (``lost``: positions in ``vi``)."""
+    u_o, v_o, x_o = reference(t, vi, t0, tf, a, b, v0, vf, x0)
+    n = vi.shape[0]
+    lost = np.empty(n, dtype=np.int64)
+    k = 0
+    for r in range(n):
+        if abs(v[r] - v_o[r]) > tol and x[r] < end[r] - 1.0:
+            lost[k] = r
+            k += 1
+    return u_o, v_o, x_o, lost[:k]
+
+
+@njit(cache=True)
+def track(t, vi, x, v, end, tol, beta, t0, tf, a, b, v0, vf, x0, ref_L, cost, replans):
+    """:func:`reference_lost`, then :func:`plan` from the current state for the lost CAVs,
+    stored in place (their reference restarts at ``t``), and their new reference. Returns
+    ``(u*, v*, x*, ok)``; ``ok`` is False if a re-plan's input was rejected (nothing of that
+    CAV is stored then)."""
+    u_o, v_o, x_o, lost = reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol)
+    if lost.shape[0] == 0:
+        return u_o, v_o, x_o, True
+    idx = vi[lost]
+    L = np.maximum(end[lost] - x[lost], 1e-3)
+    v_start = np.maximum(v[lost], 0.0)
+    pa, pb, ptf, pvf, pcost, ok = plan(L, v_start, beta)
+    if not ok:
+        return u_o, v_o, x_o, False
+    for q in range(idx.shape[0]):
+        i = idx[q]
+        a[i], b[i], v0[i], tf[i], vf[i] = pa[q], pb[q], v_start[q], ptf[q], pvf[q]
+        ref_L[i], cost[i], t0[i], x0[i] = L[q], pcost[q], t, x[lost[q]]
+        replans[i] += 1
+    u2, v2, x2 = reference(t, idx, t0, tf, a, b, v0, vf, x0)
+    for q in range(idx.shape[0]):
+        r = lost[q]
+        u_o[r], v_o[r], x_o[r] = u2[q], v2[q], x2[q]
+    return u_o, v_o, x_o, True
+
+
+def warm_up() -> None:
+    """Load (or compile) the coordinator's kernels with the step loop's argument types."""
+    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
+    t = np.array([1.0])
+    cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy())
+    fifo_keys(i, f, i, i, f, np.zeros(1, dtype=np.bool_), 1.0)
+    ref = [np.ones(1) for _ in range(9)]
+    track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())

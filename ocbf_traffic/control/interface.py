@@ -1,0 +1,55 @@
+"""What a controller sees of one simulation step, and what it commands.
+
+The study layer's runner reads SUMO's state (:mod:`ocbf_traffic.sim.session`), puts it in
+path coordinates (:mod:`ocbf_traffic.sim.traffic`) and hands a :class:`StepInput` to the
+controller; the controller answers with :class:`Commands`, which the runner sends to SUMO.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+
+@dataclass
+class StepInput:
+    """What a controller sees of one step (arrays aligned over vehicles in the network)."""
+
+    time: float
+    ids: list[str]
+    veh: np.ndarray      # index into the demand table
+    path: np.ndarray     # path code
+    lane: np.ndarray     # lane code
+    x: np.ndarray        # distance along the own path from the CZ entry (m)
+    v: np.ndarray        # speed (m/s)
+    a: np.ndarray        # realised acceleration over the last step (m/s^2)
+    departed: list[str]
+    arrived: np.ndarray  # demand indices of vehicles that left the network this step
+
+
+@dataclass
+class Commands:
+    """Accelerations to hold over the next step for the controlled vehicles."""
+
+    take: list[str]      # vehicles to put under external control now
+    release: list[str]   # vehicles to hand back to SUMO now
+    pos: np.ndarray      # positions (in the step arrays) of the vehicles commanded
+    u: np.ndarray        # their accelerations (m/s^2)
+    extra: dict[str, np.ndarray]  # per-vehicle step columns (aligned with the step arrays)
+
+
+class Controller(Protocol):
+    """A CAV controller: the OCBF arm; the SUMO-default arm has none."""
+
+    step_columns: dict[str, Any]
+    coordinator_ns: int  # time spent in the coordinator so far (the runner's cost split)
+
+    def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def step(self, s: StepInput) -> Commands: ...
+
+    def vehicle_columns(self) -> dict[str, np.ndarray]: ...
+
+    def summary(self) -> dict[str, Any]: ...

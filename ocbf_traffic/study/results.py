@@ -1,0 +1,111 @@
+"""A run's outputs read back, and two runs compared value for value.
+
+:func:`read_run` gives the DataFrames a researcher works with; :func:`diff_runs` answers
+"did these two runs give the same results?" (a rerun, another machine, a code change), to
+the last bit or within a tolerance, column by column.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ocbf_traffic.errors import UserError
+
+#: The Parquet tables of a run folder, in the order :func:`diff_runs` reports them.
+TABLES = ("steps", "vehicles", "summary", "collisions")
+
+#: Columns that measure the machine, not the traffic (left out of comparisons).
+TIMING_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """The outputs of one run (see the README's Outputs section for every column)."""
+
+    path: Path
+    steps: pd.DataFrame       #: one row per vehicle and step inside the CZ
+    vehicles: pd.DataFrame    #: one row per vehicle that entered the CZ
+    summary: pd.Series        #: the run's figures
+    collisions: pd.DataFrame  #: SUMO's collision records
+    meta: dict[str, Any]      #: run.json: status, resolved configuration, seed, versions
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The fully resolved scenario configuration the run used."""
+        return self.meta.get("config", {})
+
+
+def _folder(path: str | Path) -> Path:
+    path = Path(path)
+    if not path.is_dir():
+        raise UserError(f"run folder {str(path)!r} does not exist")
+    return path
+
+
+def _read(path: Path, name: str) -> pd.DataFrame:
+    f = path / f"{name}.parquet"
+    if not f.is_file():
+        raise UserError(f"{str(path)!r} is not a complete run folder: {f.name} is missing")
+    return pd.read_parquet(f)
+
+
+def read_run(path: str | Path) -> RunResult:
+    """Read the run folder ``path`` (what ``ocbf-traffic run --out`` or
+    :func:`ocbf_traffic.run` wrote)."""
+    path = _folder(path)
+    meta_file = path / "run.json"
+    meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+    summary = _read(path, "summary")
+    return RunResult(path, _read(path, "steps"), _read(path, "vehicles"),
+                     summary.iloc[0] if len(summary) else pd.Series(dtype=object),
+                     _read(path, "collisions"), meta)
+
+
+def diff_runs(a: str | Path, b: str | Path, *, rtol: float = 0.0,
+              atol: float = 0.0) -> pd.DataFrame:
+    """Compare every table and column of two run folders (timing columns left out).
+
+    One row per (table, column) that differs: ``max_abs`` (largest absolute difference of
+    a numeric column, NaN in the same places counted equal), ``differing`` (how many
+    values differ beyond ``atol + rtol * |b|``), or a ``note`` when the shapes, the column
+    sets or non-numeric values differ. An empty frame: the runs are equal (to the last bit
+    with the default tolerances).
+    """
+    a, b = _folder(a), _folder(b)
+    rows: list[dict[str, Any]] = []
+    for name in TABLES:
+        x, y = _read(a, name), _read(b, name)
+        x = x.drop(columns=[c for c in TIMING_COLUMNS if c in x])
+        y = y.drop(columns=[c for c in TIMING_COLUMNS if c in y])
+        if set(x.columns) != set(y.columns):
+            only = sorted(set(x.columns) ^ set(y.columns))
+            rows.append({"table": name, "column": ", ".join(only),
+                         "note": "columns in one run only"})
+        if len(x) != len(y):
+            rows.append({"table": name, "column": "", "note": f"{len(x)} rows vs {len(y)}"})
+            continue
+        for col in [c for c in x.columns if c in y.columns]:
+            u, v = x[col].to_numpy(), y[col].to_numpy()
+            if u.dtype.kind in "fiub" and v.dtype.kind in "fiub":
+                u, v = u.astype(float), v.astype(float)
+                both_nan = np.isnan(u) & np.isnan(v)
+                with np.errstate(invalid="ignore"):
+                    d = np.where(both_nan, 0.0, np.abs(u - v))
+                d = np.where(np.isnan(d), math.inf, d)  # NaN on one side only
+                bad = d > atol + rtol * np.abs(np.nan_to_num(v))
+                if bad.any():
+                    rows.append({"table": name, "column": col, "max_abs": float(d.max()),
+                                 "differing": int(bad.sum())})
+            else:
+                bad = x[col].astype(str).to_numpy() != y[col].astype(str).to_numpy()
+                if bad.any():
+                    rows.append({"table": name, "column": col, "differing": int(bad.sum()),
+                                 "note": "values differ"})
+    return pd.DataFrame(rows, columns=["table", "column", "max_abs", "differing", "note"])
