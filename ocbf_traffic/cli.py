@@ -33,7 +33,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, args.set, controller=args.controller,
                        duration=args.duration, seed=args.seed)
     out = Path(args.out) if args.out else Path("results") / f"{sc.name}-{sc.controller}-s{sc.seed}"
-    summary = run(sc, out, progress=sys.stderr.isatty() and not args.no_progress)
+    summary = run(sc, out, progress=sys.stderr.isatty() and not args.no_progress,
+                  gui=args.gui, gui_delay_ms=args.gui_delay_ms,
+                  screenshot=Path(args.gui_screenshot) if args.gui_screenshot else None)
     report.print_summary(summary, out)
     return 0
 
@@ -87,6 +89,11 @@ def _cmd_acc(args: argparse.Namespace) -> int:
     return acc.run_cli(args)
 
 
+def _refuse_gui(p: argparse.ArgumentParser) -> None:
+    """``--gui`` on a command of many runs: refused with one line (exit 2)."""
+    p.add_argument("--gui", action="store_true", help=argparse.SUPPRESS)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ocbf-traffic",
@@ -105,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="seed of demand and SUMO (default: the scenario's)")
     p.add_argument("--out", help="output folder (default: results/<scenario>-<controller>-s<seed>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--gui", action="store_true",
+                   help="watch the run live in sumo-gui (needs a display; same outputs)")
+    p.add_argument("--gui-delay-ms", type=float, default=0.0, metavar="MS",
+                   help="with --gui: wait MS milliseconds per step (default 0)")
+    p.add_argument("--gui-screenshot", metavar="FILE.png",
+                   help="with --gui: save the view at the end of the run")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("keys", help="every scenario key with default, range and source (Markdown)")
@@ -122,6 +135,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance (default 0)")
     p.set_defaults(func=_cmd_diff)
 
+    p = sub.add_parser("animate", help="a recorded run as a top-down animation (GIF or MP4)")
+    from ocbf_traffic.study import animate
+
+    animate.add_arguments(p)
+    p.set_defaults(func=animate.cmd_animate)
+
     p = sub.add_parser("acc", help="the book's adaptive cruise control case study (Sect. 4.3)")
     from ocbf_traffic.cases import acc
 
@@ -132,10 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="OCBF vs SUMO default on identical traffic, over seeds")
     compare.add_arguments(p)
+    _refuse_gui(p)
     p.set_defaults(func=compare.cmd_compare)
 
     p = sub.add_parser("sweep", help="run a parameter sweep file (local processes or dask)")
     sweep.add_arguments(p)
+    _refuse_gui(p)
     p.set_defaults(func=sweep.cmd_sweep)
 
     from ocbf_traffic.study import bench
@@ -151,6 +172,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command in ("compare", "sweep") and args.gui:
+            raise UserError(f"{args.command} --gui: {args.command} runs many processes at once; "
+                            "watch one run with: ocbf-traffic run SCENARIO --gui")
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"ocbf-traffic: error: {exc}", file=sys.stderr)

@@ -31,3 +31,38 @@ def compiled_kernels():
 @pytest.fixture
 def run_cli():
     return cli
+
+
+@pytest.fixture(scope="session")
+def display():
+    """An X display for sumo-gui: $DISPLAY if set, else a virtual one (Xvfb, Debian's
+    package xvfb) started here. Without either the GUI tests skip, saying so, unless
+    OCBF_REQUIRE_DISPLAY is set (CI sets it: there a missing display is a failure)."""
+    import shutil
+
+    if os.environ.get("DISPLAY"):
+        yield os.environ["DISPLAY"]
+        return
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        msg = "no display: DISPLAY is unset and Xvfb is not installed (apt-get install xvfb)"
+        if os.environ.get("OCBF_REQUIRE_DISPLAY"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    r, w = os.pipe()
+    proc = subprocess.Popen([xvfb, "-displayfd", str(w), "-screen", "0", "1280x1024x24",
+                             "-nolisten", "tcp"], pass_fds=(w,), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    os.close(w)
+    with os.fdopen(r) as f:
+        number = f.readline().strip()
+    if not number:
+        proc.kill()
+        pytest.fail("Xvfb started but gave no display number")
+    os.environ["DISPLAY"] = f":{number}"
+    try:
+        yield os.environ["DISPLAY"]
+    finally:
+        del os.environ["DISPLAY"]
+        proc.terminate()
+        proc.wait(timeout=10)

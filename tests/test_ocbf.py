@@ -11,7 +11,7 @@ import pytest
 from ocbf_traffic.control.optimal import beta_from_alpha, unconstrained
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.scenario.demand import explicit
-from ocbf_traffic.study.runner import _geometry, run
+from ocbf_traffic.study.runner import geometry_of, run
 
 LATERAL_BITS = 2 | 128  # lateral CBF row or its feasibility constraint active
 
@@ -26,7 +26,7 @@ LONE = [
 
 def _run(tmp_path, name, vehicles, duration, *sets):
     sc = load_scenario(name, list(sets), controller="ocbf", duration=duration)
-    geom = _geometry(sc)
+    geom = geometry_of(sc)
     run(sc, tmp_path, demand=explicit(geom, vehicles))
     steps = pd.read_parquet(tmp_path / "steps.parquet")
     veh = pd.read_parquet(tmp_path / "vehicles.parquet").set_index("veh_id")
@@ -37,7 +37,7 @@ def _run(tmp_path, name, vehicles, duration, *sets):
 @pytest.mark.parametrize("name, path, v0, alpha", LONE)
 def test_lone_cav_follows_the_analytic_reference(tmp_path, name, path, v0, alpha):
     sc = load_scenario(name, [f"ocbf.alpha={alpha}"])
-    geom = _geometry(sc)
+    geom = geometry_of(sc)
     p = geom.paths[path]
     L = p.exit_distance_m
     beta = beta_from_alpha(alpha, sc.vehicle.u_min, sc.vehicle.u_max)
@@ -60,7 +60,7 @@ def test_lone_cav_follows_the_analytic_reference(tmp_path, name, path, v0, alpha
 def _conflict(tmp_path, name, paths, v):
     """Two CAVs entering together on ``paths`` that share one CP; returns what happened."""
     sc = load_scenario(name)
-    geom = _geometry(sc)
+    geom = geometry_of(sc)
     a, b = (geom.paths[q] for q in paths)
     common = {c.cp_id for c in a.conflict_points} & {c.cp_id for c in b.conflict_points}
     assert len(common) == 1

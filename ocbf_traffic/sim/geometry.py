@@ -406,3 +406,63 @@ def load_geometry(
         exit_length_m=float(exit_length_m),
         _offset_index=MappingProxyType(offset_index),
     )
+
+
+# --------------------------------------------------------------------------- drawing
+
+
+@dataclass(frozen=True)
+class LaneShapes:
+    """Every vehicle lane's centre line, for drawing a run and placing vehicles on it."""
+
+    shapes: Mapping[str, np.ndarray]   # lane id -> (k, 2) points (m)
+    widths: Mapping[str, float]        # lane id -> width (m)
+    scale: Mapping[str, float]         # lane id -> shape length / SUMO length
+    bounds: tuple[float, float, float, float]  # x_min, y_min, x_max, y_max of the lanes
+    junctions: tuple[np.ndarray, ...] = ()     # junction outlines (k, 2)
+
+    def place(self, lanes: Sequence[str], pos: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(x, y, heading)`` of points at SUMO lane positions ``pos`` on ``lanes`` (the
+        heading in radians, counter-clockwise from +x); NaN on lanes not in the net."""
+        pos = np.asarray(pos, dtype=float)
+        out = np.full((3, len(pos)), np.nan)
+        lanes = np.asarray(lanes, dtype=object)
+        for ln in set(lanes.tolist()):
+            sel = np.flatnonzero(lanes == ln)
+            pts = self.shapes.get(ln)
+            if pts is None:
+                continue
+            seg = np.diff(pts, axis=0)
+            cum = np.concatenate(([0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))))
+            s = np.clip(pos[sel] * self.scale[ln], 0.0, cum[-1])
+            k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+            f = (s - cum[k]) / np.maximum(cum[k + 1] - cum[k], 1e-12)
+            out[0, sel] = pts[k, 0] + f * seg[k, 0]
+            out[1, sel] = pts[k, 1] + f * seg[k, 1]
+            out[2, sel] = np.arctan2(seg[k, 1], seg[k, 0])
+        return out[0], out[1], out[2]
+
+
+def lane_shapes(net_file: pathlib.Path) -> LaneShapes:
+    """The shapes of the lanes a passenger car may use (internal lanes included)."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    shapes, widths, scale = {}, {}, {}
+    for edge in net.getEdges(withInternal=True):
+        for ln in edge.getLanes():
+            if not ln.allows("passenger"):
+                continue
+            pts = np.array([(p[0], p[1]) for p in ln.getShape()], dtype=float)
+            if len(pts) < 2:
+                continue
+            shape_len = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+            shapes[ln.getID()] = pts
+            widths[ln.getID()] = float(ln.getWidth())
+            scale[ln.getID()] = shape_len / max(float(ln.getLength()), 1e-9)
+    allpts = np.concatenate(list(shapes.values()))
+    lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+    junctions = tuple(np.array([(p[0], p[1]) for p in j.getShape()], dtype=float)
+                      for j in net.getNodes() if len(j.getShape()) >= 3)
+    return LaneShapes(MappingProxyType(shapes), MappingProxyType(widths),
+                      MappingProxyType(scale), (lo[0], lo[1], hi[0], hi[1]), junctions)

@@ -49,11 +49,11 @@ class StepState:
                          self.departed, self.arrived, self.collisions)
 
 
-def sumo_binary() -> str:
-    """Path of the ``sumo`` binary of the eclipse-sumo package (TraCI backend)."""
+def sumo_binary(gui: bool = False) -> str:
+    """Path of the ``sumo`` (or ``sumo-gui``) binary of the eclipse-sumo package."""
     import sumo
 
-    return os.path.join(sumo.SUMO_HOME, "bin", "sumo")
+    return os.path.join(sumo.SUMO_HOME, "bin", "sumo-gui" if gui else "sumo")
 
 
 def _sumo_home() -> str:
@@ -67,10 +67,14 @@ class SumoSession:
 
     def __init__(self, net_file: Path, route_file: Path, dt: float, seed: int, *,
                  v_max: float, backend: str = "libsumo", tripinfo_file: Path | None = None,
-                 log_file: Path | None = None, extra_args: Sequence[str] = ()):
+                 log_file: Path | None = None, extra_args: Sequence[str] = (),
+                 gui: bool = False, gui_delay_ms: float = 0.0):
         if backend not in ("libsumo", "traci"):
             raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
+        if gui and backend != "traci":
+            raise ValueError("the GUI runs through TraCI: backend='traci'")
         self.backend = backend
+        self.gui = gui
         self.dt = dt
         self.v_max = v_max
         self.args = [
@@ -89,6 +93,9 @@ class SumoSession:
             self.args += ["--tripinfo-output", str(tripinfo_file)]
         if log_file is not None:
             self.args += ["--log", str(log_file)]
+        if gui:  # start at once, close with the run, wait gui_delay_ms per step
+            self.args += ["--start", "--quit-on-end", "--delay", f"{gui_delay_ms:g}",
+                          "--window-size", "1280,960"]
         self.args += list(extra_args)
         self._s: Any = None
         self._get: _Getters | None = None
@@ -113,7 +120,7 @@ class SumoSession:
         else:
             import traci as s
         try:
-            s.start([sumo_binary(), *self.args])
+            s.start([sumo_binary(self.gui), *self.args])
         except Exception as exc:  # libsumo raises its own exception types
             raise SumoError(f"SUMO failed to start: {_sumo_message(exc)}") from None
         self._s = s
@@ -224,6 +231,30 @@ class SumoSession:
         """Insert a vehicle now at a given lane, position and speed (released from a hold)."""
         self._s.vehicle.add(veh_id, route, typeID=type_id, depart="now", departLane=str(lane),
                             departPos=f"{pos:.3f}", departSpeed=f"{speed:.3f}")
+
+    # -- the GUI ---------------------------------------------------------------------------
+    def color(self, changes: Sequence[tuple[str, tuple[int, ...]]]) -> None:
+        """Colour vehicles in the GUI: ``(vehicle, RGBA 0-255)`` pairs."""
+        for vid, rgba in changes:
+            self._s.vehicle.setColor(vid, rgba)
+
+    def draw_polygon(self, poly_id: str, shape: Sequence[tuple[float, float]],
+                     rgba: tuple[int, ...], fill: bool = True, layer: int = 10) -> None:
+        """A polygon in the GUI (e.g. the CZ boundary)."""
+        self._s.polygon.add(poly_id, [tuple(map(float, p)) for p in shape], rgba, fill=fill,
+                            layer=layer)
+
+    def draw_point(self, poi_id: str, x: float, y: float, rgba: tuple[int, ...]) -> None:
+        """A point of interest in the GUI (a conflict point), labelled with its id."""
+        self._s.poi.add(poi_id, float(x), float(y), rgba, poiType=poi_id, layer=11)
+
+    def frame(self, x0: float, y0: float, x1: float, y1: float) -> None:
+        """Zoom the GUI's view onto the box ``(x0, y0)-(x1, y1)``."""
+        self._s.gui.setBoundary(self._s.gui.DEFAULT_VIEW, x0, y0, x1, y1)
+
+    def screenshot(self, path: Path, width: int, height: int) -> None:
+        """Save the GUI's view as an image after the next step (SUMO's gui.screenshot)."""
+        self._s.gui.screenshot(self._s.gui.DEFAULT_VIEW, str(path), width, height)
 
     def apply(self, ids: Sequence[str], speed_now: np.ndarray, u: np.ndarray) -> None:
         """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0)."""

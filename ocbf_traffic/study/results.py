@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.scenario.config import Scenario, scenario_from_dict
 
 #: The Parquet tables of a run folder, in the order :func:`diff_runs` reports them.
 TABLES = ("steps", "vehicles", "summary", "collisions")
@@ -40,6 +41,14 @@ class RunResult:
     def config(self) -> dict[str, Any]:
         """The fully resolved scenario configuration the run used."""
         return self.meta.get("config", {})
+
+    def scenario(self) -> Scenario:
+        """The run's :class:`Scenario`, rebuilt (and validated) from its configuration."""
+        cfg = dict(self.config)
+        if not cfg:
+            raise UserError(f"{str(self.path / 'run.json')!r} holds no configuration")
+        name = cfg.pop("name", self.path.name)
+        return scenario_from_dict(cfg, name, str(self.path / "run.json"))
 
 
 def _folder(path: str | Path) -> Path:

@@ -7,6 +7,8 @@ controller (coordinator + QPs, OCBF arm only), commands out (session), records w
 from __future__ import annotations
 
 import contextlib
+import math
+import os
 import platform
 import signal
 import sys
@@ -26,9 +28,10 @@ from ocbf_traffic.control.noise import NoiseModel
 from ocbf_traffic.errors import Interrupted, UserError
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import VTYPE, DemandTable, generate, write_routes
-from ocbf_traffic.sim.geometry import Geometry, load_geometry
+from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry
 from ocbf_traffic.sim.session import SumoSession
 from ocbf_traffic.sim.traffic import PathTable
+from ocbf_traffic.study.appearance import GuiPainter, categories, cz_marks
 from ocbf_traffic.study.recording import Recorder
 
 #: Phases of the per-step cost split (``timings`` in run.json, seconds each).
@@ -45,7 +48,7 @@ def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
     raise UserError(f"controller {sc.controller!r}: allowed ocbf, sumo")
 
 
-def _geometry(sc: Scenario) -> Geometry:
+def geometry_of(sc: Scenario) -> Geometry:
     """The scenario's CZ geometry; an unreadable network file is bad input, not a crash."""
     net = Path(sc.network_file) if sc.network_file else None
     if net is not None and not net.is_file():
@@ -92,17 +95,34 @@ def prepare_out(out: Path) -> Path:
 
 
 def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str = "libsumo",
-        tripinfo: bool = False, demand: DemandTable | None = None) -> dict[str, Any]:
+        tripinfo: bool = False, demand: DemandTable | None = None, gui: bool = False,
+        gui_delay_ms: float = 0.0, screenshot: Path | None = None) -> dict[str, Any]:
     """Run one scenario into the folder ``out``; returns the summary row (also in
     summary.parquet; :func:`ocbf_traffic.study.results.read_run` reads everything back).
 
     ``backend``: ``"libsumo"`` (in-process) or ``"traci"`` (a socket). ``demand`` replaces
     the generated Poisson demand by explicit vehicles (e.g. a lone CAV or a constructed
     conflict; see :func:`ocbf_traffic.scenario.demand.explicit`).
+
+    ``gui``: watch the run live in sumo-gui (through TraCI; needs a display), waiting
+    ``gui_delay_ms`` per step, the vehicles coloured by what drives them
+    (:mod:`ocbf_traffic.study.appearance`), the CZ boundary and the conflict points drawn;
+    ``screenshot``: save the GUI's view at the end of the run (PNG). The outputs are those
+    of the same run without the GUI.
     """
     out = Path(out)
+    if gui:
+        if not os.environ.get("DISPLAY"):
+            raise UserError("--gui needs a display and DISPLAY is not set; on a machine "
+                            "without a screen start a virtual one: Xvfb :99 & DISPLAY=:99 "
+                            "ocbf-traffic run ... --gui")
+        if not math.isfinite(gui_delay_ms) or gui_delay_ms < 0:
+            raise UserError(f"--gui-delay-ms {gui_delay_ms!r}: must be a number >= 0")
+        backend = "traci"
+    elif screenshot is not None:
+        raise UserError("--gui-screenshot needs --gui")
     prepare_out(out)
-    geom = _geometry(sc)
+    geom = geometry_of(sc)
     # A leader that took another branch at a split counts until its rear has cleared it.
     table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
     demand = generate(sc, geom) if demand is None else demand
@@ -116,10 +136,12 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     started = time.perf_counter()
     status = "failed"
     meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
-                            "seed": sc.seed, "versions": versions(), "backend": backend}
+                            "seed": sc.seed, "versions": versions(), "backend": backend,
+                            "gui": gui}
     write_json_atomic(meta, out / "run.json")
     sim = SumoSession(geom.net_file, routes, sc.dt, sc.seed, v_max=sc.vehicle.v_max,
-                      backend=backend, log_file=out / "sumo.log",
+                      backend=backend, log_file=out / "sumo.log", gui=gui,
+                      gui_delay_ms=gui_delay_ms,
                       tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
     bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
     noise = NoiseModel(sc.noise, sc.seed)
@@ -144,8 +166,11 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         with sim, _signals_interrupt():
             meta["versions"] = versions(sim.version)
             control.warm_up()  # compiled kernels loaded before the step loop (both arms)
+            painter = _start_gui(sim, geom) if gui else None
             loop_start = ns()
             for k in range(n_steps):
+                if screenshot is not None and k == n_steps - 1:
+                    sim.screenshot(screenshot, 1280, 960)  # taken at this (the last) step
                 t0 = ns()
                 sim.advance()
                 t1 = ns()
@@ -202,6 +227,10 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                 acc[1] += fuel_ns[0]
                 acc[5] += t6 - tc - fuel_ns[0]
                 steps_done = k + 1
+                if painter is not None:  # outside the timed phases
+                    codes = (categories(extra["qp_status"], extra["active_constraints"])
+                             if extra is not None else np.zeros(len(st.ids), np.int8))
+                    sim.color(painter.changes(st.ids, codes))
                 if bar is not None and k % 50 == 0:
                     bar[0].update(bar[1], completed=k)
         status = "completed"
@@ -238,6 +267,20 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                     files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
         write_json_atomic(meta, out / "run.json")
     return summary
+
+
+def _start_gui(sim: SumoSession, geom: Geometry) -> GuiPainter:
+    """Draw the CZ boundary and the conflict points and frame the view on the CZ."""
+    shapes = lane_shapes(geom.net_file)
+    polys, points = cz_marks(geom, shapes)
+    for poly_id, shape, rgba in polys:
+        sim.draw_polygon(poly_id, shape, rgba)
+    for poi_id, x, y, rgba in points:
+        sim.draw_point(poi_id, x, y, rgba)
+    xy = np.array([p for _, shape, _ in polys for p in shape])
+    lo, hi = xy.min(axis=0) - 20.0, xy.max(axis=0) + 20.0
+    sim.frame(lo[0], lo[1], hi[0], hi[1])
+    return GuiPainter()
 
 
 def _interruption(exc: BaseException) -> BaseException | None:
