@@ -3,6 +3,8 @@ image; a recorded run becomes an animation with the vehicles where they were rec
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -56,9 +58,7 @@ def test_the_animation_has_its_frames_and_the_vehicles_where_recorded(recorded, 
     steps = ot.read_run(recorded).steps
     f, seen = a.frames, 0
     for i in (0, 10, 20):  # drawn frames: each vehicle's colour inside its rectangle
-        a.draw(i)
-        a.fig.canvas.draw()
-        img = np.asarray(a.fig.canvas.buffer_rgba())[..., :3].astype(int)
+        img = a.draw(i).astype(int)
         k = int(np.searchsorted(f.times, a.frame_times[i] + 1e-9, side="right") - 1)
         rows = slice(f.first[k], f.first[k + 1])
         # the frame shows the vehicles recorded at that step, no more, no fewer
@@ -96,12 +96,23 @@ def test_animate_rejects_bad_input(recorded, tmp_path):
     for args, msg in ((["--out", str(tmp_path / "a.avi")], "must end in"),
                       (["--out", str(tmp_path / "a.gif"), "--start", "50"], "--start 50"),
                       (["--out", str(tmp_path / "a.gif"), "--fps", "0"], "--fps 0"),
-                      (["--out", str(tmp_path / "no" / "a.gif")], "does not exist")):
+                      (["--out", str(tmp_path / "no" / "a.gif")], "does not exist"),
+                      (["--out", str(tmp_path / "a.gif"), "--fps", "200"], "write an .mp4")):
         r = cli("animate", str(recorded), *args)
         assert r.returncode == 2 and msg in r.stderr, (args, r.stderr)
         assert "Traceback" not in r.stderr
     r = cli("animate", str(tmp_path / "nope"), "--out", str(tmp_path / "a.gif"))
     assert r.returncode == 2 and "does not exist" in r.stderr
+    # a run folder without steps.parquet, and an empty time window
+    broken = tmp_path / "broken"
+    shutil.copytree(recorded, broken)
+    (broken / "steps.parquet").unlink()
+    r = cli("animate", str(broken), "--out", str(tmp_path / "a.gif"))
+    assert r.returncode == 2 and "steps.parquet is missing" in r.stderr, r.stderr
+    r = cli("animate", str(recorded), "--start", "12", "--end", "12", "--out",
+            str(tmp_path / "a.gif"))
+    assert r.returncode == 2 and "start < end" in r.stderr, r.stderr
+    assert not (tmp_path / "a.gif").exists()
 
 
 def test_lane_positions_agree_with_sumolib():

@@ -5,7 +5,8 @@ heading on its lane (``steps.parquet`` and the net's lane shapes), coloured by w
 it (:mod:`ocbf_traffic.study.appearance`); the CZ's entry and exit lines and its conflict
 points are marked, the clock and the counts sit in a corner, and an optional time-space
 panel shows every vehicle's path coordinate over time with the current instant. GIFs are
-written with Pillow, MP4s with the ffmpeg that the ``imageio-ffmpeg`` wheel ships.
+written with Pillow, MP4s with the ffmpeg that the ``imageio-ffmpeg`` wheel ships; each
+frame redraws only the vehicles, the clock and the time cursor over a copy of the rest.
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib import animation  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from ocbf_traffic.errors import UserError  # noqa: E402
 from ocbf_traffic.sim.geometry import lane_shapes  # noqa: E402
@@ -36,6 +37,9 @@ from ocbf_traffic.study.runner import geometry_of  # noqa: E402
 #: Width of a drawn vehicle (m); its length is the scenario's ``vehicle.length_m``.
 VEHICLE_WIDTH_M = 1.8
 FORMATS = (".gif", ".mp4")
+#: A GIF keeps every frame in memory until it is written (about 1.4 MB a frame at the
+#: default size: a 600 s run at 10 fps took 8 GB and 9 minutes); longer animations are MP4s.
+MAX_GIF_FRAMES = 2000
 
 
 @dataclass
@@ -116,30 +120,35 @@ class Animator:
         if points:
             ax.scatter([p[1] for p in points], [p[2] for p in points], s=12, marker="x",
                        c=[np.array(p[3]) / 255 for p in points], linewidths=1, zorder=3)
-        self.vehicles = PolyCollection([], edgecolors="none", antialiased=False, zorder=4)
-        ax.add_collection(self.vehicles)
-        self.clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left",
-                             fontsize=9, family="monospace",
-                             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
         shown = sorted(set(np.unique(self.frames.code).tolist()))
         ax.legend(handles=[Patch(color=np.array(appearance.CATEGORIES[c][1]) / 255,
                                  label=appearance.CATEGORIES[c][0]) for c in shown],
                   loc="lower right", fontsize=7, framealpha=0.8)
-        self.ax = ax
-        self.now_line = None
         if timespace:
             ts = self.fig.add_axes([0.6, 0.16, 0.37, 0.74])
             f = self.frames
             ts.scatter(np.repeat(f.times, np.diff(f.first)), f.path_x, s=1.5,
-                       c=appearance.rgba(f.code), linewidths=0, rasterized=True)
+                       c=appearance.rgba(f.code), linewidths=0)
             ts.set_xlim(self.start, self.end)
             ts.set_xlabel("time (s)")
             ts.set_ylabel("x along the path (m)")
             ts.set_title(f"{self.sc.name} [{res.summary.get('controller', '')}]", fontsize=9)
-            self.now_line = ts.axvline(self.start, color="k", lw=0.8)
+        # What moves is drawn over a copy of the rest, rendered once (blitting): a frame
+        # costs the vehicles, not the lanes and the time-space scatter.
+        self.vehicles = PolyCollection([], edgecolors="none", antialiased=False, zorder=4,
+                                       animated=True)
+        ax.add_collection(self.vehicles)
+        self.clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left",
+                             fontsize=9, family="monospace", animated=True,
+                             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
+        self.ax = ax
+        self.now_line = ts.axvline(self.start, color="k", lw=0.8, animated=True) \
+            if timespace else None
+        self.fig.canvas.draw()
+        self._background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
 
-    def draw(self, i: int) -> list:
-        """Draw frame ``i`` (the recorded step at or just before its time)."""
+    def draw(self, i: int) -> np.ndarray:
+        """Frame ``i`` (the recorded step at or just before its time) as an RGB array."""
         t = float(self.frame_times[i])
         f = self.frames
         k = int(np.clip(np.searchsorted(f.times, t + 1e-9, side="right") - 1, 0,
@@ -152,9 +161,14 @@ class Animator:
         ocbf = int(counts[appearance.TRACKING:appearance.INFEASIBLE + 1].sum())
         self.clock.set_text(f"t = {f.times[k]:7.1f} s\nin CZ {len(codes):4d}\n"
                             f"OCBF  {ocbf:4d}\ninfeas{counts[appearance.INFEASIBLE]:4d}")
+        canvas = self.fig.canvas
+        canvas.restore_region(self._background)
+        self.ax.draw_artist(self.vehicles)
+        self.ax.draw_artist(self.clock)
         if self.now_line is not None:
             self.now_line.set_xdata([t, t])
-        return [self.vehicles, self.clock]
+            self.now_line.axes.draw_artist(self.now_line)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def rectangles(self, rows: slice) -> np.ndarray:
         """(n, 4, 2) corners of the vehicles of ``rows``: the front bumper at the recorded
@@ -174,26 +188,47 @@ class Animator:
             raise UserError(f"--out {str(out)!r}: the file must end in {' or '.join(FORMATS)}")
         if not out.parent.exists():
             raise UserError(f"--out {str(out)!r}: folder {str(out.parent)!r} does not exist")
-        if out.suffix.lower() == ".gif":
-            writer: animation.AbstractMovieWriter = animation.PillowWriter(fps=self.fps)
-        else:
-            import imageio_ffmpeg
-
-            matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-            writer = animation.FFMpegWriter(fps=self.fps, codec="libx264",
-                                            extra_args=["-pix_fmt", "yuv420p"])
-        anim = animation.FuncAnimation(self.fig, self.draw, frames=len(self.frame_times),
-                                       blit=False)
-        # a hidden partial file renamed when complete (the writers pick the format by suffix)
+        if out.suffix.lower() == ".gif" and len(self.frame_times) > MAX_GIF_FRAMES:
+            raise UserError(f"--out {str(out)!r}: {len(self.frame_times)} frames, a GIF holds "
+                            f"at most {MAX_GIF_FRAMES} (all in memory); write an .mp4, or "
+                            "shorten --start/--end or lower --fps")
+        # a hidden partial file, renamed when complete
         part = out.with_name(f".{out.stem}.{os.getpid()}.partial{out.suffix}")
+        n = len(self.frame_times)
         try:
-            with _bar(progress, len(self.frame_times)) as tick:
-                anim.save(str(part), writer=writer, progress_callback=lambda i, n: tick())
+            with _bar(progress, n) as tick:
+                if out.suffix.lower() == ".gif":
+                    # 256 colours a frame: a GIF holds all frames until it is written
+                    frames = []
+                    for i in range(n):
+                        frames.append(Image.fromarray(self.draw(i)).quantize(256))
+                        tick()
+                    frames[0].save(part, format="GIF", save_all=True, append_images=frames[1:],
+                                   duration=round(1000 / self.fps), loop=0)
+                else:
+                    import imageio_ffmpeg
+
+                    first = _even(self.draw(0))
+                    h, w = first.shape[:2]
+                    video = imageio_ffmpeg.write_frames(
+                        str(part), (w, h), fps=self.fps, codec="libx264",
+                        pix_fmt_out="yuv420p", macro_block_size=2, output_params=["-f", "mp4"])
+                    video.send(None)
+                    for i in range(n):
+                        video.send((first if i == 0 else _even(self.draw(i))).tobytes())
+                        tick()
+                    video.close()
             os.replace(part, out)
         finally:
             part.unlink(missing_ok=True)
             plt.close(self.fig)
         return out
+
+
+def _even(rgb: np.ndarray) -> np.ndarray:
+    """Pad a frame to even width and height (H.264 in yuv420p needs them)."""
+    h, w = rgb.shape[:2]
+    return np.ascontiguousarray(np.pad(rgb, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge"))
 
 
 def _place(steps, geom, shapes, dt: float) -> Frames:

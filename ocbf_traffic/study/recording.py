@@ -17,8 +17,11 @@ next to this file (``cache=True``).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -122,9 +125,16 @@ class StepWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered rows as one row group."""
+        """Write the buffered rows as one row group.
+
+        SIGINT and SIGTERM wait until it is done: a signal handled between the write and
+        the reset of the buffer made ``close`` write the same rows twice."""
         if not self.rows:
             return
+        with _signals_deferred():
+            self._flush()
+
+    def _flush(self) -> None:
         arrays = []
         for field in self.schema:
             b, row = self.where[field.name]
@@ -144,6 +154,22 @@ class StepWriter:
         self.flush()
         self._writer.close()
         os.replace(self.tmp, self.path)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT and SIGTERM back for the block (delivered when it ends); main thread of
+    a POSIX process only, elsewhere a no-op."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+            signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 _DICT = pa.dictionary(pa.int32(), pa.string())
