@@ -36,7 +36,7 @@ from ocbf_traffic.control.noise import robust_margin
 from ocbf_traffic.control.qp import QPStatus, solve_one
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import entry_gap
-from ocbf_traffic.sim.geometry import Geometry
+from ocbf_traffic.sim.geometry import Geometry, speed_limit
 from ocbf_traffic.sim.traffic import PathTable
 
 #: Float step columns, in the order of the controller's column block.
@@ -90,11 +90,11 @@ class OCBFController:
         self.coordinator_ns = 0
         self.infeasible_steps = 0
         self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
-        # Speed-limit segments per path, padded: the limit each lane has in SUMO (curves keep
-        # netconvert's curve speed, capped at v_max; the rest is v_max).
+        # Speed-limit segments per path, padded: the limit each lane has in SUMO
+        # (geometry.speed_limit, as the session sets them).
         names = table.names
         segs = [geom.paths[n].speed_limits for n in names]
-        design = max(s[2] for p in segs for s in p)
+        design = geom.design_speed
         m = max(len(p) for p in segs)
         self.seg_start = np.full((len(names), m), np.inf)
         self.seg_end = np.full((len(names), m), np.inf)
@@ -102,7 +102,7 @@ class OCBFController:
         for i, p in enumerate(segs):
             for j, (a, b, v) in enumerate(p):
                 self.seg_start[i, j], self.seg_end[i, j] = a, b
-                self.seg_v[i, j] = min(v, veh.v_max) if v < design - 1e-6 else veh.v_max
+                self.seg_v[i, j] = speed_limit(v, design, veh.v_max, sc.lane_speeds)
         o = sc.ocbf
         # The kernels' parameter vectors, by the names their layouts list.
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,

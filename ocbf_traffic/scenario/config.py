@@ -20,7 +20,7 @@ from types import MappingProxyType
 from typing import Any
 
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.paths import SCENARIOS_DIR
+from ocbf_traffic.paths import NETWORKS_DIR, SCENARIOS_DIR
 
 CONTROLLERS = ("ocbf", "sumo")
 
@@ -35,29 +35,48 @@ def _opt(default: Any, doc: str, source: str, lo: float | None = None, hi: float
 
 @dataclass(frozen=True)
 class ControlZone:
-    """The control zone (CZ) of the scenario's junction."""
+    """The control zone (CZ): the junctions OCBF coordinates and how far it reaches."""
 
+    junctions: tuple[str, ...] = field(default=(), metadata={
+        "doc": "ids of the junctions whose conflicts OCBF coordinates (a joined cluster is one "
+               "id); empty: the net's only junction with conflicting vehicle movements",
+        "source": "scenario file (`ocbf-traffic inspect NET` lists the candidates)",
+        "lo": None, "hi": None, "lo_open": False, "hi_open": False, "choices": None})
     length_m: float = _opt(
-        400.0, "distance from the CZ entry to the junction's stop line (end of the approach lane)",
-        "design brief sect. 2 (L = 400 m, merging papers); capped by the network's approach "
-        "length", lo=0.0, hi=2000.0, lo_open=True)
+        400.0, "distance from the CZ entry to the stop line of each approach of the CZ "
+        "junctions, along every upstream branch (through junctions whose every movement leads "
+        "into the CZ); shorter where the network ends first or a junction with movements "
+        "that leave the CZ comes first (reported by `inspect` and in run.json)",
+        "design brief sect. 2 (L = 400 m, merging papers)", lo=0.0, hi=5000.0, lo_open=True)
     exit_length_m: float = _opt(
-        50.0, "how far into the exit edge the CZ extends (the CZ exit point)",
+        50.0, "how far into each exit edge the CZ extends (the CZ exit point); at most the "
+        "exit edge's length",
         "project choice: long enough to keep the post-merge rear-end constraint in the CZ",
         lo=0.0, hi=1000.0)
 
 
 @dataclass(frozen=True)
 class Demand:
-    """Traffic demand: Poisson arrivals per path, written once to a route file both arms use."""
+    """Traffic demand: Poisson arrivals per path or a SUMO route file; written once to the
+    route file both arms use."""
+
+    routes: str = _opt(
+        "", "a SUMO route file (vehicles, trips, flows, route distributions) used instead of "
+        "demand.flows, relative to the scenario file's folder (a --set value: to the current "
+        "folder); expanded once by SUMO's duarouter into explicit vehicles both arms get",
+        "issue 13 (empty: the Poisson demand.flows)")
+    begin_s: float = _opt(0.0, "with demand.routes: the simulation starts here, and "
+                          "departures before it are dropped", "issue 13", lo=0.0, hi=1e7)
+    end_s: float = _opt(0.0, "with demand.routes: departures at or after it are dropped "
+                        "(0: begin_s + duration)", "issue 13", lo=0.0, hi=1e7)
 
     flows: Mapping[str, float] = field(
         default_factory=lambda: MappingProxyType({}),
         metadata={"doc": "mean arrival rate per path (veh/h), keyed by path name",
                   "source": "scenario file", "lo": 0.0, "hi": 3600.0, "lo_open": False,
                   "hi_open": False, "choices": None})
-    scale: float = _opt(1.0, "multiplier on every flow", "project convention (1 = nominal)",
-                        lo=0.0, hi=20.0)
+    scale: float = _opt(1.0, "multiplier on every flow (with demand.routes: duarouter's "
+                        "--scale)", "project convention (1 = nominal)", lo=0.0, hi=20.0)
     speed_min_mps: float = _opt(10.0, "lower bound of the uniform entry-speed distribution",
                                 "design brief sect. 9 (entry speeds uniform in [10, 18] m/s)",
                                 lo=0.0, hi=70.0, lo_open=True)
@@ -173,6 +192,16 @@ class Noise:
 
 
 @dataclass(frozen=True)
+class Baseline:
+    """The SUMO arm (``controller = "sumo"``)."""
+
+    signals: str = _opt(
+        "keep", "traffic lights at the CZ junctions in the SUMO arm: keep their programs (the "
+        "real baseline) or off (SUMO's priority rules); the OCBF arm always switches them off",
+        "issue 13", choices=("keep", "off"))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One fully resolved scenario."""
 
@@ -181,11 +210,15 @@ class Scenario:
     description: str = field(default="", metadata={"doc": "one line for `scenarios`",
                                                    "source": "scenario file"})
     network: str = field(default="", metadata={
-        "doc": "network folder under networks/", "source": "scenario file",
-        "choices": ("merging", "roundabout", "intersection")})
-    network_file: str = field(default="", metadata={
-        "doc": "path of the .net.xml to use instead of networks/<network>/<network>.net.xml "
-               "(same edge names required)", "source": "project convention (empty = shipped net)"})
+        "doc": "a built-in network (merging, roundabout, intersection) or a SUMO .net.xml, "
+               "relative to the scenario file's folder (a --set value: to the current folder)",
+        "source": "scenario file"})
+    lane_speeds: str = _opt(
+        "net", "speed limits in both arms: net (every lane keeps the net's limit, capped at "
+        "vehicle.v_max) or v_max (lanes at the net's fastest speed get vehicle.v_max, slower "
+        "ones, the curves, keep theirs capped at v_max)",
+        "project choice: a user's net keeps its limits; the built-in scenarios use v_max "
+        "(design brief sect. 9)", choices=("net", "v_max"))
     controller: str = _opt("ocbf", "controller of the CAVs: ocbf or sumo (SUMO's Krauss)",
                            "issue 2/4 (ocbf is the default of `run`)", choices=CONTROLLERS)
     dt: float = _opt(0.1, "simulation step (s)", "design brief sect. 5 (dt = 0.1 s)",
@@ -199,6 +232,14 @@ class Scenario:
     vehicle: Vehicle = field(default_factory=Vehicle)
     ocbf: OCBF = field(default_factory=OCBF)
     noise: Noise = field(default_factory=Noise)
+    baseline: Baseline = field(default_factory=Baseline)
+
+    @property
+    def net_file(self) -> Path:
+        """The SUMO net: ``networks/<name>/<name>.net.xml`` of a built-in, or the file."""
+        if self.network in BUILTIN_NETWORKS:
+            return NETWORKS_DIR / self.network / f"{self.network}.net.xml"
+        return Path(self.network)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as plain nested dicts (for run.json and hashing)."""
@@ -207,6 +248,8 @@ class Scenario:
                 return {f.name: conv(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
             if isinstance(obj, Mapping):
                 return {k: conv(v) for k, v in obj.items()}
+            if isinstance(obj, tuple):
+                return list(obj)
             return obj
 
         return conv(self)
@@ -217,7 +260,7 @@ class Scenario:
 
 
 _SECTIONS: dict[str, type] = {"cz": ControlZone, "demand": Demand, "vehicle": Vehicle,
-                              "ocbf": OCBF, "noise": Noise}
+                              "ocbf": OCBF, "noise": Noise, "baseline": Baseline}
 
 
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
@@ -232,8 +275,8 @@ def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
     if meta.get("choices"):
         return "one of " + ", ".join(meta["choices"])
     lo, hi = meta.get("lo"), meta.get("hi")
-    kind = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(
-        typ, str(typ))
+    kind = {int: "an integer", float: "a number", bool: "true or false", str: "a string",
+            "tuple[str, ...]": "a list of strings"}.get(typ, str(typ))
     if lo is None and hi is None:
         return kind
     left = "(" if meta.get("lo_open") else "["
@@ -250,6 +293,13 @@ def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) ->
         if not isinstance(raw, bool):
             raise bad
         return raw
+    if typ == "tuple[str, ...]":
+        if isinstance(raw, str):  # --set cz.junctions=J1,J2
+            raw = [p.strip() for p in raw.split(",") if p.strip()]
+        if not isinstance(raw, list | tuple) or not all(isinstance(r, str) for r in raw):
+            raise UserError(f"{where}: {key} = {raw!r} is not allowed; expected a list of "
+                            "strings, e.g. [\"J1\", \"J2\"]")
+        return tuple(raw)
     if typ is str:
         if not isinstance(raw, str):
             raise bad
@@ -306,8 +356,28 @@ def _build_section(cls: type, values: Mapping[str, Any], prefix: str, where: str
     return cls(**kwargs)
 
 
+#: The networks shipped in ``networks/`` (``network = "<name>"``).
+BUILTIN_NETWORKS = ("merging", "roundabout", "intersection")
+
+
+def _resolve_files(data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """``network`` and ``demand.routes`` as absolute paths, relative ones taken from ``base``
+    (a built-in network name stays a name)."""
+    out = dict(data)
+    net = out.get("network")
+    if isinstance(net, str) and net and net not in BUILTIN_NETWORKS:
+        out["network"] = str((base / net).resolve())
+    demand = out.get("demand")
+    if isinstance(demand, Mapping) and isinstance(demand.get("routes"), str) and \
+            demand["routes"]:
+        out["demand"] = {**demand, "routes": str((base / demand["routes"]).resolve())}
+    return out
+
+
 def scenario_from_dict(data: Mapping[str, Any], name: str, where: str) -> Scenario:
-    """Build and validate a :class:`Scenario` from nested TOML-like data."""
+    """Build and validate a :class:`Scenario` from nested TOML-like data (relative file
+    names are taken from the current folder)."""
+    data = _resolve_files(dict(data), Path.cwd())
     top = {f.name: f for f in dataclasses.fields(Scenario)}
     kwargs: dict[str, Any] = {"name": name}
     for key, value in data.items():
@@ -321,9 +391,13 @@ def scenario_from_dict(data: Mapping[str, Any], name: str, where: str) -> Scenar
             allowed = [k for k in top if k != "name"]
             raise UserError(f"{where}: unknown key {key!r}; allowed top-level keys: "
                             + ", ".join(allowed))
-    if "network" not in kwargs:
-        raise UserError(f"{where}: missing key 'network' (one of merging, roundabout, "
-                        "intersection)")
+    if not kwargs.get("network"):
+        raise UserError(f"{where}: missing key 'network' (one of "
+                        f"{', '.join(BUILTIN_NETWORKS)}, or the path of a SUMO .net.xml)")
+    net = kwargs["network"]
+    if net not in BUILTIN_NETWORKS and not Path(net).is_file():
+        raise UserError(f"{where}: network = {net!r} is neither a built-in network "
+                        f"({', '.join(BUILTIN_NETWORKS)}) nor an existing .net.xml file")
     sc = Scenario(**kwargs)
     _check_consistency(sc, where)
     return sc
@@ -341,6 +415,13 @@ def _check_consistency(sc: Scenario, where: str) -> None:
     if v.v_min >= v.v_max:
         raise UserError(f"{where}: vehicle.v_min = {v.v_min:g} must be below vehicle.v_max = "
                         f"{v.v_max:g}")
+    if d.routes and d.flows:
+        raise UserError(f"{where}: demand.routes and demand.flows are alternatives; give one")
+    if d.routes and not Path(d.routes).is_file():
+        raise UserError(f"{where}: demand.routes = {d.routes!r} does not exist")
+    if d.end_s and d.end_s <= d.begin_s:
+        raise UserError(f"{where}: demand.end_s = {d.end_s:g} must be after demand.begin_s = "
+                        f"{d.begin_s:g} (or 0: begin_s + duration)")
     steps = sc.duration / sc.dt
     if abs(steps - round(steps)) > 1e-6:
         raise UserError(f"{where}: duration = {sc.duration:g} must be a whole number of steps "
@@ -431,7 +512,7 @@ def load_scenario(name_or_path: str | Path, overrides: Overrides = (), **cli: An
     value raises :class:`~ocbf_traffic.errors.UserError` naming it.
     """
     path = scenario_path(str(name_or_path))
-    data = read_toml(path)
+    data = _resolve_files(read_toml(path), path.parent.resolve())
     if not isinstance(overrides, Mapping):
         overrides = list(overrides)  # read twice below
     pairs = override_pairs(overrides)

@@ -34,20 +34,6 @@ from types import MappingProxyType
 import numpy as np
 
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.paths import NETWORKS_DIR
-
-#: CZ entry edges and exit edges per network; paths go from every entry to every exit
-#: except the excluded U-turn pairs.
-NETWORK_EDGES: Mapping[str, tuple[tuple[str, ...], tuple[str, ...]]] = MappingProxyType({
-    "merging": (("main", "ramp"), ("out",)),
-    "roundabout": (("Nin", "Ein", "Sin", "Win"), ("Nout", "Eout", "Sout", "Wout")),
-    "intersection": (("Nin", "Ein", "Sin", "Win"), ("Nout", "Eout", "Sout", "Wout")),
-})
-
-
-def _is_u_turn(entry_edge: str, exit_edge: str) -> bool:
-    # arms are named <arm>in / <arm>out
-    return entry_edge.endswith("in") and exit_edge == entry_edge[:-2] + "out"
 
 
 @dataclass(frozen=True)
@@ -107,6 +93,8 @@ class Geometry:
     conflict_partners: Mapping[str, tuple[tuple[str, float], ...]]
     cz_length_m: float = 0.0
     exit_length_m: float = 0.0
+    zone: ZoneReport | None = None
+    design_speed: float = math.inf  # the net's fastest normal lane (m/s)
     _offset_index: Mapping[tuple[str, str], float] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -137,9 +125,299 @@ class Geometry:
         )
         return offsets + np.asarray(lane_pos, dtype=float)
 
-    def path_for(self, entry_edge: str, exit_edge: str) -> PathGeometry:
-        """The path from ``entry_edge`` to ``exit_edge`` (KeyError if none)."""
-        return self.paths[f"{entry_edge}_{exit_edge}"]
+
+def speed_limit(speed: float, design: float, v_max: float, lane_speeds: str) -> float:
+    """The limit a lane of the net's limit ``speed`` has in both arms.
+
+    ``lane_speeds = "net"``: its own, capped at ``v_max``. ``"v_max"``: ``v_max`` where it
+    is the net's fastest (``design``), else (a curve) its own capped at ``v_max``.
+    """
+    if lane_speeds == "v_max" and speed >= design - 1e-6:
+        return v_max
+    return min(speed, v_max)
+
+
+# --------------------------------------------------------------------------- the control zone
+
+#: Paths that turn by more than this between the CZ approach and the exit (degrees) are
+#: U-turns (a turnaround, or once round a roundabout) and are not coordinated.
+U_TURN_DEG = 160.0
+
+#: The vehicle class whose lanes make up the CZ (SUMO's ``passenger``).
+VCLASS = "passenger"
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One upstream branch of the CZ: where it starts and how far it is from the stop line."""
+
+    lane: str           # the lane the CZ starts on
+    entry_pos_m: float  # lane position of the CZ entry on it
+    stop_lane: str      # the approach lane of a CZ junction it leads to
+    length_m: float     # distance from the CZ entry to that stop line
+    shortened: str = ""  # why it is shorter than cz.length_m ("" if it is not)
+
+
+@dataclass(frozen=True)
+class ZoneReport:
+    """What the CZ is made of, and what was left out (for ``inspect`` and run.json)."""
+
+    junctions: tuple[str, ...]
+    approaches: tuple[Approach, ...]
+    exits: tuple[tuple[str, float, str], ...]   # (exit lane, CZ length on it, why shorter)
+    signals: tuple[str, ...]                     # traffic lights at the CZ junctions
+    ignored_lanes: Mapping[str, int]             # non-passenger lanes at the CZ junctions
+    u_turns: int                                 # lane routes left out as U-turns
+
+
+def conflict_junctions(net) -> list[str]:
+    """Ids of the junctions where two passenger-car movements conflict: SUMO's foes, or
+    (at an unregulated junction, which has none) two movements into the same lane or whose
+    internal lanes cross."""
+    out = []
+    for node in net.getNodes():
+        if node.getType() in ("internal", "dead_end"):
+            continue
+        conns = [c for c in node.getConnections()
+                 if not c.getFromLane().getID().startswith(":")
+                 and c.getFromLane().allows(VCLASS) and c.getToLane().allows(VCLASS)]
+        links = [c.getJunctionIndex() for c in conns if c.getJunctionIndex() >= 0]
+        try:
+            foes = any(node.areFoes(a, b) for a in links for b in links if a != b)
+        except (KeyError, IndexError):  # a node without a request table
+            foes = False
+        if foes or (node.getType() == "unregulated" and _geometric_conflict(net, conns)):
+            out.append(node.getID())
+    return sorted(out)
+
+
+def _geometric_conflict(net, conns) -> bool:
+    """Two connections from different lanes into the same lane, or crossing."""
+    shapes = []
+    for c in conns:
+        via = c.getViaLaneID()
+        shape = ([(float(x), float(y)) for x, y, *_ in net.getLane(via).getShape()]
+                 if via else [])
+        shapes.append((c.getFromLane().getID(), c.getToLane().getID(), shape))
+    for i, (fa, ta, sa) in enumerate(shapes):
+        for fb, tb, sb in shapes[i + 1:]:
+            if fa == fb:
+                continue
+            if ta == tb:
+                return True
+            if len(sa) > 1 and len(sb) > 1 and _segment_intersections(sa, sb):
+                return True
+    return False
+
+
+def _heading(shape, at_end: bool) -> float:
+    (x0, y0), (x1, y1) = (shape[-2][:2], shape[-1][:2]) if at_end else (shape[0][:2],
+                                                                         shape[1][:2])
+    return math.degrees(math.atan2(y1 - y0, x1 - x0))
+
+
+def _turn_deg(net, approach_lane: str, exit_lane: str) -> float:
+    a = _heading(net.getLane(approach_lane).getShape(), True)
+    b = _heading(net.getLane(exit_lane).getShape(), False)
+    return abs((b - a + 180.0) % 360.0 - 180.0)
+
+
+def _control_zone(net, junctions: Sequence[str], cz_length_m: float, exit_length_m: float,
+                  min_approach_m: float, where: str):
+    """Entries (lane -> entry position), the CZ lanes, the exit lanes and the report."""
+    jset = set(junctions)
+
+    def vehicle_lane(lane) -> bool:
+        return lane.allows(VCLASS)
+
+    def node_of(lane, end: bool) -> str:
+        e = lane.getEdge()
+        return (e.getToNode() if end else e.getFromNode()).getID()
+
+    approaches_in: list = []
+    exits: list = []
+    ignored: dict[str, int] = {}
+    for jid in sorted(jset):
+        node = net.getNode(jid)
+        for edge in node.getIncoming():
+            if edge.getFunction() == "internal" or edge.getFromNode().getID() in jset:
+                continue
+            for ln in edge.getLanes():
+                if vehicle_lane(ln):
+                    approaches_in.append(ln)
+                else:
+                    kind = "sidewalk" if ln.allows("pedestrian") and not ln.allows(
+                        "bicycle") else "bike" if ln.allows("bicycle") else "other"
+                    ignored[kind] = ignored.get(kind, 0) + 1
+        for edge in node.getOutgoing():
+            if edge.getFunction() == "internal" or edge.getToNode().getID() in jset:
+                continue
+            exits.extend(ln for ln in edge.getLanes() if vehicle_lane(ln))
+    for edge in net.getEdges(withInternal=True):
+        if edge.getFunction() in ("crossing", "walkingarea"):
+            node = edge.getID()[1:].rsplit("_", 1)[0]
+            if node in jset:
+                ignored[edge.getFunction()] = ignored.get(edge.getFunction(), 0) + 1
+    if not approaches_in:
+        raise UserError(f"{where}: cz.junctions {list(junctions)} have no incoming lane a "
+                        "passenger car may use")
+
+    def predecessors(lane):
+        """(upstream normal lane, length of the internal lanes between) pairs."""
+        out = []
+        for inc in lane.getIncoming():
+            if inc.getID().startswith(":"):
+                continue
+            for conn in inc.getOutgoing():
+                if conn.getToLane().getID() != lane.getID():
+                    continue
+                gap, via = 0.0, conn.getViaLaneID()
+                while via:
+                    vl = net.getLane(via)
+                    gap += vl.getLength()
+                    nxt = vl.getOutgoing()
+                    via = nxt[0].getViaLaneID() if nxt else ""
+                out.append((inc, gap))
+        return out
+
+    def passable(node_id: str, edge_id: str) -> bool:
+        """A junction the walk may pass upstream: every vehicle movement through it leads
+        into ``edge_id`` (a merge, or a plain continuation)."""
+        node = net.getNode(node_id)
+        for c in node.getConnections():
+            fl = c.getFromLane()
+            if fl.getID().startswith(":") or not fl.allows(VCLASS):
+                continue
+            if c.getToLane().allows(VCLASS) and c.getTo().getID() != edge_id:
+                return False
+        return True
+
+    entries: dict[str, float] = {}
+    upstream: set[str] = set()
+    report: dict[str, tuple[str, float, str, float]] = {}  # entry lane -> (stop lane, ...)
+
+    def walk(lane, remaining: float, stop_lane: str, seen: frozenset) -> None:
+        lid = lane.getID()
+        upstream.add(lid)
+        length = lane.getLength()
+        if remaining <= length + 1e-9:
+            _add_entry(lid, length - remaining, stop_lane, cz_length_m, "")
+            return
+        node = node_of(lane, end=False)
+        preds = [(p, g) for p, g in predecessors(lane) if vehicle_lane(p)
+                 and p.getID() not in seen]
+        why = ""
+        if not preds:
+            why = "the network ends"
+        elif node in jset:
+            why = f"junction {node} is a CZ junction"
+        elif not passable(node, lane.getEdge().getID()):
+            why = f"junction {node} has movements that do not lead into the CZ"
+        if why:
+            _add_entry(lid, 0.0, stop_lane, cz_length_m - (remaining - length), why)
+            return
+        for p, gap in preds:
+            walk(p, remaining - length - gap, stop_lane, seen | {lid})
+
+    def _add_entry(lid: str, pos: float, stop_lane: str, length: float, why: str) -> None:
+        pos = max(pos, 0.0)
+        if lid not in entries or pos < entries[lid]:
+            entries[lid] = pos
+        prev = report.get(lid)
+        if prev is None or length > prev[1]:
+            report[lid] = (stop_lane, length, why, pos)
+
+    for ln in approaches_in:
+        walk(ln, cz_length_m, ln.getID(), frozenset())
+    approaches = tuple(Approach(lid, entries[lid], r[0], r[1], r[2])
+                       for lid, r in sorted(report.items()))
+    for a in approaches:
+        if a.length_m < min_approach_m:
+            raise UserError(
+                f"{where}: cz.length_m = {cz_length_m:g} leaves approach {a.stop_lane!r} "
+                f"only {a.length_m:.2f} m ({a.shortened or 'as asked'}); an approach needs "
+                f"at least {min_approach_m:g} m (one vehicle)")
+    return entries, upstream, approaches, exits, ignored
+
+
+def load_geometry(
+    net_file: str | pathlib.Path,
+    junctions: Sequence[str],
+    cz_length_m: float,
+    exit_length_m: float = 0.0,
+    *,
+    name: str = "",
+    min_approach_m: float = 1.0,
+) -> Geometry:
+    """The CZ of ``junctions`` in the SUMO net ``net_file``: its paths and conflict points.
+
+    ``cz_length_m`` (L) is measured upstream from each approach's stop line at the CZ
+    junctions along every upstream branch, through junctions whose every movement leads
+    into the CZ (a merge); the CZ starts earlier where the network ends or at a junction
+    with movements that leave the CZ (reported in :attr:`Geometry.zone`).
+    ``exit_length_m`` is how far into each exit edge the CZ ends (at most the edge's
+    length). ``name`` labels messages (the scenario's network). Raises :class:`UserError`
+    for a file that is not a SUMO net, unknown junctions (listing the candidates), a
+    junction without conflicts, or an approach left shorter than ``min_approach_m``.
+    """
+    path = pathlib.Path(net_file)
+    label = name or str(path)
+    if not path.is_file():
+        raise UserError(f"network {label!r}: net file {str(path)!r} does not exist")
+    net = _read_net(path)
+    if not math.isfinite(cz_length_m) or cz_length_m <= 0:
+        raise UserError(f"cz_length_m = {cz_length_m!r} must be a positive number of metres")
+    if not math.isfinite(exit_length_m) or exit_length_m < 0:
+        raise UserError(f"exit_length_m = {exit_length_m!r} must be a number >= 0")
+    candidates = conflict_junctions(net)
+    if not junctions:
+        if len(candidates) == 1:
+            junctions = candidates
+        else:
+            raise UserError(
+                f"network {label!r} has {len(candidates)} junctions with conflicting vehicle "
+                f"movements: set cz.junctions to some of {_listing(candidates)}")
+    nodes = {n.getID() for n in net.getNodes()}
+    for j in junctions:
+        if j not in nodes:
+            raise UserError(f"cz.junctions: junction {j!r} is not in network {label!r}; "
+                            f"junctions with conflicts: {_listing(candidates)}")
+    if not any(j in candidates for j in junctions):
+        raise UserError(f"cz.junctions {list(junctions)}: no conflicting vehicle movements "
+                        f"there in network {label!r}; junctions with conflicts: "
+                        f"{_listing(candidates)}")
+    where = f"network {label!r}"
+    entries, upstream, approaches, exit_lanes, ignored = _control_zone(
+        net, junctions, float(cz_length_m), float(exit_length_m), min_approach_m, where)
+    exit_ids = {ln.getID() for ln in exit_lanes}
+    jset = set(junctions)
+    links = {ln.getID() for e in net.getEdges() if e.getFromNode().getID() in jset
+             and e.getToNode().getID() in jset for ln in e.getLanes() if ln.allows(VCLASS)}
+    raw, u_turns = _enumerate_paths(net, entries, upstream | links, exit_ids, jset)
+    if not raw:
+        raise UserError(f"{where}: no lane route leads through cz.junctions "
+                        f"{list(junctions)} (U-turns left out: {u_turns})")
+    return _build(net, path, label, junctions, raw, entries, approaches, exit_length_m,
+                  ignored, u_turns, float(cz_length_m))
+
+
+def _listing(ids: Sequence[str], limit: int = 30) -> str:
+    shown = ", ".join(ids[:limit])
+    return (shown + f" ... ({len(ids)} in all)") if len(ids) > limit else (shown or "none")
+
+
+def _read_net(path: pathlib.Path):
+    """sumolib's net, or a one-line :class:`UserError` for a file that is not one."""
+    import sumolib
+
+    try:
+        net = sumolib.net.readNet(str(path), withInternal=True)
+    except Exception as exc:  # sumolib's parse errors come in many types
+        raise UserError(f"{str(path)!r} cannot be read as a SUMO network "
+                        f"({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    if not net.getEdges():
+        raise UserError(f"{str(path)!r} is not a SUMO network (no edges)")
+    return net
 
 
 # --------------------------------------------------------------------------- internals
@@ -152,43 +430,68 @@ class _RawPath:
     lanes: list[str]  # entry lane, internal/normal lanes ..., first lane of the exit edge
 
 
-def _enumerate_paths(net, entry_edges: Sequence[str], exit_edges: Sequence[str]) -> list[_RawPath]:
-    """Depth-first over lane connections (following via chains) from each entry lane."""
-    exits = set(exit_edges)
-    found: list[_RawPath] = []
+def _via_chain(net, conn) -> list[str]:
+    """The internal lanes of a connection (a left turn split by an internal junction has
+    two), then its destination lane."""
+    chain = []
+    via = conn.getViaLaneID()
+    while via:
+        chain.append(via)
+        nxt = net.getLane(via).getOutgoing()
+        via = nxt[0].getViaLaneID() if nxt else ""
+    chain.append(conn.getToLane().getID())
+    return chain
 
-    def successors(lane) -> list[list[str]]:
-        """For each outgoing connection: the via lanes then the destination lane."""
-        out = []
-        for conn in lane.getOutgoing():
-            chain = []
-            via = conn.getViaLaneID()
-            while via:
-                chain.append(via)
-                nxt = [c for c in net.getLane(via).getOutgoing()]
-                via = nxt[0].getViaLaneID() if nxt else ""
-            chain.append(conn.getToLane().getID())
-            out.append(chain)
-        return out
+
+def _enumerate_paths(net, entries: Mapping[str, float], inner: set[str], exits: set[str],
+                     jset: set[str]) -> tuple[list[_RawPath], int]:
+    """Depth-first over lane connections from each entry lane, through the CZ's lanes
+    (``inner``) to an exit lane; U-turns left out (and counted)."""
+    found: list[_RawPath] = []
+    u_turns = 0
 
     def walk(entry_edge: str, lanes: list[str]) -> None:
-        last = net.getLane(lanes[-1])
-        for chain in successors(last):
+        nonlocal u_turns
+        for conn in net.getLane(lanes[-1]).getOutgoing():
+            if not (conn.getToLane().allows(VCLASS)):
+                continue
+            chain = _via_chain(net, conn)
             dest = chain[-1]
             if dest in lanes:  # ring closed: a full loop is not a path
                 continue
             new = lanes + chain
-            dest_edge = net.getLane(dest).getEdge().getID()
-            if dest_edge in exits:
-                if not _is_u_turn(entry_edge, dest_edge):
-                    found.append(_RawPath(entry_edge, dest_edge, new))
+            if dest in exits:
+                approach = next(ln for ln in new if not ln.startswith(":")
+                                and net.getLane(ln).getEdge().getToNode().getID() in jset)
+                if _turn_deg(net, approach, dest) > U_TURN_DEG:
+                    u_turns += 1
+                else:
+                    found.append(_RawPath(entry_edge, net.getLane(dest).getEdge().getID(), new))
                 continue
-            walk(entry_edge, new)
+            if dest in inner:
+                walk(entry_edge, new)
 
-    for entry in entry_edges:
-        for lane in net.getEdge(entry).getLanes():
-            walk(entry, [lane.getID()])
-    return found
+    for lane_id in sorted(entries):
+        walk(net.getLane(lane_id).getEdge().getID(), [lane_id])
+    return found, u_turns
+
+
+def _path_names(raw: Sequence[_RawPath]) -> list[str]:
+    """``<entry edge>_<exit edge>``; where a movement has several lane routes,
+    ``<entry lane>_<exit lane>`` (``_v2``, ``_v3`` ... after the first, in lane order, where
+    even those repeat)."""
+    base = [f"{rp.entry_edge}_{rp.exit_edge}" for rp in raw]
+    names = []
+    for rp, b in zip(raw, base, strict=True):
+        names.append(b if base.count(b) == 1 else f"{rp.lanes[0]}_{rp.lanes[-1]}")
+    seen: dict[str, list[int]] = {}
+    for i, n in enumerate(names):
+        seen.setdefault(n, []).append(i)
+    for n, idx in seen.items():
+        if len(idx) > 1:
+            for k, i in enumerate(sorted(idx, key=lambda i: raw[i].lanes)):
+                names[i] = n if k == 0 else f"{n}_v{k + 1}"
+    return names
 
 
 def _segment_intersections(
@@ -223,78 +526,44 @@ def _shape_length(shape: Sequence[tuple[float, float]]) -> float:
     return sum(math.dist(shape[k], shape[k + 1]) for k in range(len(shape) - 1))
 
 
-def default_net_file(network: str) -> pathlib.Path:
-    """The committed net of a named network."""
-    return NETWORKS_DIR / network / f"{network}.net.xml"
+def _bbox_apart(a: Sequence[tuple[float, float]], b: Sequence[tuple[float, float]]) -> bool:
+    ax, ay = zip(*a, strict=True)
+    bx, by = zip(*b, strict=True)
+    return (max(ax) < min(bx) or max(bx) < min(ax) or max(ay) < min(by)
+            or max(by) < min(ay))
 
 
-def load_geometry(
-    network: str,
-    cz_length_m: float,
-    exit_length_m: float = 0.0,
-    net_file: pathlib.Path | None = None,
-) -> Geometry:
-    """Read ``network``'s net and compute its paths and conflict points for CZ length L.
+def _signals(net, jset: set[str]) -> tuple[str, ...]:
+    """Traffic lights that control a movement into a CZ junction."""
+    out = set()
+    for tls in net.getTrafficLights():
+        for in_lane, _out_lane, _link in tls.getConnections():
+            if in_lane.getEdge().getToNode().getID() in jset:
+                out.add(tls.getID())
+    return tuple(sorted(out))
 
-    ``cz_length_m`` (L) is measured upstream from the stop line on every approach lane;
-    ``exit_length_m`` is how far into the exit edge the CZ ends. Raises :class:`UserError`
-    for an unknown network, a missing net file, or an L / exit length that does not fit.
-    """
-    import sumolib
 
-    if network not in NETWORK_EDGES:
-        raise UserError(
-            f"unknown network {network!r}; allowed: {', '.join(NETWORK_EDGES)}"
-        )
-    path = pathlib.Path(net_file) if net_file is not None else default_net_file(network)
-    if not path.exists():
-        raise UserError(
-            f"net file {path} for network {network!r} does not exist; "
-            "run 'ocbf-traffic build-networks'"
-        )
-    net = sumolib.net.readNet(str(path), withInternal=True)
-    entry_edges, exit_edges = NETWORK_EDGES[network]
+def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
+           raw: list[_RawPath], entries: Mapping[str, float], approaches, exit_length_m: float,
+           ignored: Mapping[str, int], u_turns: int, cz_length_m: float) -> Geometry:
+    """Offsets, conflict points and the paths' geometry from the lane routes."""
+    jset = set(junctions)
     lengths: dict[str, float] = {}
     speeds: dict[str, float] = {}
     shapes: dict[str, list[tuple[float, float]]] = {}
-
-    def lane_info(lane_id: str) -> None:
-        if lane_id not in lengths:
-            ln = net.getLane(lane_id)
-            lengths[lane_id] = float(ln.getLength())
-            speeds[lane_id] = float(ln.getSpeed())
-            shapes[lane_id] = [(float(x), float(y)) for x, y, *_ in ln.getShape()]
-
-    raw = _enumerate_paths(net, entry_edges, exit_edges)
     for rp in raw:
         for lane_id in rp.lanes:
-            lane_info(lane_id)
-
-    if not math.isfinite(cz_length_m) or cz_length_m <= 0:
-        raise UserError(f"cz_length_m = {cz_length_m!r} must be a positive number of metres")
-    max_l = min(lengths[rp.lanes[0]] for rp in raw)
-    if cz_length_m > max_l + 1e-9:
-        raise UserError(
-            f"cz_length_m = {cz_length_m:g} m is longer than the approach lanes of network "
-            f"{network!r}; allowed maximum: {max_l:.2f} m"
-        )
-    max_exit = min(lengths[rp.lanes[-1]] for rp in raw)
-    if not math.isfinite(exit_length_m) or not 0 <= exit_length_m <= max_exit + 1e-9:
-        raise UserError(
-            f"exit_length_m = {exit_length_m!r} m must lie in [0, {max_exit:.2f}] "
-            f"(the shortest exit lane of network {network!r})"
-        )
-
-    names = [f"{rp.entry_edge}_{rp.exit_edge}" for rp in raw]
-    dupes = sorted({n for n in names if names.count(n) > 1})
-    if dupes:  # the networks are built so that every movement has one lane sequence
-        raise UserError(f"network {network!r} ({path}) has several lane routes for {dupes}")
+            if lane_id not in lengths:
+                ln = net.getLane(lane_id)
+                lengths[lane_id] = float(ln.getLength())
+                speeds[lane_id] = float(ln.getSpeed())
+                shapes[lane_id] = [(float(x), float(y)) for x, y, *_ in ln.getShape()]
+    names = _path_names(raw)
 
     # offsets: x of each lane's start on each path
     offsets: dict[str, dict[str, float]] = {}
     for name, rp in zip(names, raw, strict=True):
-        entry_pos = lengths[rp.lanes[0]] - cz_length_m
-        acc = 0.0 - entry_pos  # (not -entry_pos: avoids -0.0)
+        acc = 0.0 - entries[rp.lanes[0]]  # (not -entry_pos: avoids -0.0)
         off: dict[str, float] = {}
         for lane_id in rp.lanes:
             off[lane_id] = acc
@@ -320,7 +589,6 @@ def load_geometry(
                 add_cp(f"merge:{lane_id}", "merge", pname, lane_id, 0.0)
 
     # crossings between internal lanes of different paths
-    internal_pairs: dict[tuple[str, str], None] = {}
     lane_paths: dict[str, list[int]] = {}
     for idx, rp in enumerate(raw):
         for lane_id in rp.lanes:
@@ -342,24 +610,30 @@ def load_geometry(
                 continue
             if set(lane_paths[la]) & set(lane_paths[lb]):  # consecutive lanes of one path
                 continue
-            internal_pairs[(la, lb)] = None
-    for la, lb in internal_pairs:
-        hits = _segment_intersections(shapes[la], shapes[lb])
-        scale_a = lengths[la] / max(_shape_length(shapes[la]), 1e-9)
-        scale_b = lengths[lb] / max(_shape_length(shapes[lb]), 1e-9)
-        for k, (sa_, sb_) in enumerate(sorted(hits)):
-            cp_id = f"cross:{la}|{lb}" + (f"#{k + 1}" if k else "")
-            for idx in lane_paths[la]:
-                add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a)
-            for idx in lane_paths[lb]:
-                add_cp(cp_id, "cross", names[idx], lb, sb_ * scale_b)
+            if _bbox_apart(shapes[la], shapes[lb]):
+                continue
+            hits = _segment_intersections(shapes[la], shapes[lb])
+            scale_a = lengths[la] / max(_shape_length(shapes[la]), 1e-9)
+            scale_b = lengths[lb] / max(_shape_length(shapes[lb]), 1e-9)
+            for k, (sa_, sb_) in enumerate(sorted(hits)):
+                cp_id = f"cross:{la}|{lb}" + (f"#{k + 1}" if k else "")
+                for idx in lane_paths[la]:
+                    add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a)
+                for idx in lane_paths[lb]:
+                    add_cp(cp_id, "cross", names[idx], lb, sb_ * scale_b)
 
     paths: dict[str, PathGeometry] = {}
     offset_index: dict[tuple[str, str], float] = {}
+    exits: dict[str, tuple[str, float, str]] = {}
     for name, rp in zip(names, raw, strict=True):
         off = offsets[name]
         exit_lane = rp.lanes[-1]
-        exit_dist = off[exit_lane] + exit_length_m
+        on_exit = min(exit_length_m, lengths[exit_lane])
+        if on_exit < exit_length_m:
+            exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")
+        else:
+            exits.setdefault(exit_lane, (exit_lane, on_exit, ""))
+        exit_dist = off[exit_lane] + on_exit
         segs: list[list[float]] = []
         for lane_id in rp.lanes:
             start = max(off[lane_id], 0.0)
@@ -370,23 +644,25 @@ def load_geometry(
                 segs[-1][1] = end
             else:
                 segs.append([start, end, speeds[lane_id]])
-        if not segs:  # exit_length 0 and the path ends at the stop line: cannot happen
+        if not segs:
             segs.append([0.0, exit_dist, speeds[rp.lanes[0]]])
         route_edges: list[str] = []
         for lane_id in rp.lanes:
             if not lane_id.startswith(":"):
                 route_edges.append(net.getLane(lane_id).getEdge().getID())
+        stop = next(ln for ln in rp.lanes if not ln.startswith(":")
+                    and net.getLane(ln).getEdge().getToNode().getID() in jset)
         paths[name] = PathGeometry(
             name=name,
             entry_edge=rp.entry_edge,
             entry_lane=rp.lanes[0],
             exit_edge=rp.exit_edge,
             route_edges=tuple(route_edges),
-            entry_pos_m=lengths[rp.lanes[0]] - cz_length_m,
+            entry_pos_m=entries[rp.lanes[0]],
             lane_offsets=MappingProxyType(dict(off)),
             lane_sequence=tuple(rp.lanes),
             conflict_points=tuple(sorted(cps[name], key=lambda c: (c.distance_m, c.cp_id))),
-            junction_entry_m=float(cz_length_m),
+            junction_entry_m=off[stop] + lengths[stop],
             exit_distance_m=exit_dist,
             speed_limits=tuple((s, e, v) for s, e, v in segs),
             exit_lane=exit_lane,
@@ -394,16 +670,21 @@ def load_geometry(
         for lane_id, o in off.items():
             offset_index[(name, lane_id)] = o
 
+    zone = ZoneReport(tuple(junctions), tuple(approaches), tuple(sorted(exits.values())),
+                      _signals(net, jset), MappingProxyType(dict(sorted(ignored.items()))),
+                      u_turns)
     ordered = dict(sorted(paths.items()))
     return Geometry(
-        network=network,
+        network=label,
         net_file=path,
         paths=MappingProxyType(ordered),
         conflict_partners=MappingProxyType(
             {cp: tuple(sorted(v)) for cp, v in sorted(partners.items())}
         ),
-        cz_length_m=float(cz_length_m),
+        cz_length_m=cz_length_m,
         exit_length_m=float(exit_length_m),
+        zone=zone,
+        design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
         _offset_index=MappingProxyType(offset_index),
     )
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ocbf_traffic.errors import Interrupted, SumoError
+from ocbf_traffic.sim.geometry import speed_limit
 
 #: Speed mode of externally controlled CAVs: every check off (the controller is responsible
 #: for safety); bit 5 has inverted meaning, so 32 also ignores right of way in junctions.
@@ -68,7 +69,8 @@ class SumoSession:
     def __init__(self, net_file: Path, route_file: Path, dt: float, seed: int, *,
                  v_max: float, backend: str = "libsumo", tripinfo_file: Path | None = None,
                  log_file: Path | None = None, extra_args: Sequence[str] = (),
-                 gui: bool = False, gui_delay_ms: float = 0.0):
+                 gui: bool = False, gui_delay_ms: float = 0.0, lane_speeds: str = "v_max",
+                 signals_off: Sequence[str] = ()):
         if backend not in ("libsumo", "traci"):
             raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
         if gui and backend != "traci":
@@ -77,6 +79,8 @@ class SumoSession:
         self.gui = gui
         self.dt = dt
         self.v_max = v_max
+        self.lane_speeds = lane_speeds
+        self.signals_off = tuple(signals_off)
         self.args = [
             "-n", str(net_file), "-r", str(route_file),
             "--step-length", f"{dt:g}",
@@ -127,6 +131,8 @@ class SumoSession:
         self._get = _Getters.of(s, self.backend)
         self.version = s.getVersion()[1]
         self._set_speed_limits()
+        for tls in self.signals_off:
+            s.trafficlight.setProgram(tls, "off")
 
     def close(self) -> None:
         """Close SUMO (idempotent); flushes SUMO's own outputs such as tripinfo."""
@@ -138,16 +144,17 @@ class SumoSession:
                 pass
 
     def _set_speed_limits(self) -> None:
-        # Lanes at the network's design speed (its fastest normal lane) get v_max, so both
-        # arms share the same limits. Slower lanes are curves (a turn, the roundabout ring):
-        # they keep netconvert's curve speed, capped at v_max.
+        # Both arms share the same limits (geometry.speed_limit): with "v_max", lanes at the
+        # network's design speed (its fastest normal lane) get v_max and the curves keep
+        # netconvert's curve speed; with "net" every lane keeps its own; capped at v_max.
         s = self._s
         lanes = s.lane.getIDList()
         design = max(s.lane.getMaxSpeed(ln) for ln in lanes if not ln.startswith(":"))
         for ln in lanes:
             speed = s.lane.getMaxSpeed(ln)
-            s.lane.setMaxSpeed(ln, min(speed, self.v_max) if speed < design - 1e-6
-                               else self.v_max)
+            limit = speed_limit(speed, design, self.v_max, self.lane_speeds)
+            if limit != speed:
+                s.lane.setMaxSpeed(ln, limit)
 
     # -- stepping ----------------------------------------------------------------------------
     def step(self) -> StepState:

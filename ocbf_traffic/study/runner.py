@@ -49,18 +49,17 @@ def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
 
 
 def geometry_of(sc: Scenario) -> Geometry:
-    """The scenario's CZ geometry; an unreadable network file is bad input, not a crash."""
-    net = Path(sc.network_file) if sc.network_file else None
-    if net is not None and not net.is_file():
-        raise UserError(f"network_file = {str(net)!r} does not exist")
-    try:
-        return load_geometry(sc.network, sc.cz.length_m, sc.cz.exit_length_m, net_file=net)
-    except UserError:
-        raise
-    except Exception as exc:  # sumolib's parse errors come in many types
-        where = net or f"networks/{sc.network}"
-        raise UserError(f"network file {str(where)!r} cannot be read as a SUMO network "
-                        f"({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    """The scenario's CZ geometry (bad input raises a one-line :class:`UserError`)."""
+    return load_geometry(sc.net_file, sc.cz.junctions, sc.cz.length_m, sc.cz.exit_length_m,
+                         name=sc.network, min_approach_m=sc.vehicle.length_m)
+
+
+def signals_off(sc: Scenario, geom: Geometry) -> tuple[str, ...]:
+    """Traffic lights switched off: the CZ junctions' in the OCBF arm, and in the SUMO arm
+    with ``baseline.signals = "off"``."""
+    if sc.controller == "ocbf" or sc.baseline.signals == "off":
+        return geom.zone.signals if geom.zone else ()
+    return ()
 
 
 def versions(sumo_version: str = "") -> dict[str, str]:
@@ -141,7 +140,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     write_json_atomic(meta, out / "run.json")
     sim = SumoSession(geom.net_file, routes, sc.dt, sc.seed, v_max=sc.vehicle.v_max,
                       backend=backend, log_file=out / "sumo.log", gui=gui,
-                      gui_delay_ms=gui_delay_ms,
+                      gui_delay_ms=gui_delay_ms, lane_speeds=sc.lane_speeds,
+                      signals_off=signals_off(sc, geom),
                       tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
     bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
     noise = NoiseModel(sc.noise, sc.seed)
