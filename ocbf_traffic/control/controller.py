@@ -58,8 +58,13 @@ class OCBFController:
         "speed_margin_mps": "float64",
     }
 
-    def __init__(self, sc: Scenario, geom: Geometry, table: PathTable, demand: pd.DataFrame):
+    def __init__(self, sc: Scenario, geom: Geometry, table: PathTable, demand: pd.DataFrame,
+                 admit: bool = True):
+        """``admit``: hold CAVs inserted at their CZ entry outside their rear-end safe set
+        (:meth:`admission`; the generated demand). A route file's vehicles reach the CZ
+        under SUMO with the CAV's headway and are never held."""
         self.sc = sc
+        self.admit = admit
         self.table = table
         veh = sc.vehicle
         policy = fifo_entry if sc.ocbf.sequencing == "fifo_entry" else fifo_cp(veh.v_max)
@@ -71,9 +76,10 @@ class OCBFController:
         self.robust_margin = robust_margin(sc.noise, sc.ocbf.phi, sc.dt)
         self.delta = sc.ocbf.delta + sc.ocbf.sampling_margin_m + self.robust_margin
         self.infeasible_x: list[np.ndarray] = []  # where infeasible QPs happened
-        self.veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
+        paths = demand["path"] if admit else [table.names[0]] * len(demand)
+        self.veh_path = np.array([table.code[p] for p in paths], dtype=np.int64)
         self.entry_lane_code = np.array([table.lane_code[geom.paths[p].entry_lane]
-                                         for p in demand["path"]], dtype=np.int64)
+                                         for p in paths], dtype=np.int64)
         # A writable copy: a read-only array would be a second kernel signature (compiled
         # inside the timed loop).
         self.depart_v = demand["depart_speed_mps"].to_numpy(float, copy=True)
@@ -128,6 +134,8 @@ class OCBFController:
         take out of the network now, demand indices to insert now).
         """
         tb, c = self.table, self.coord
+        if not self.admit:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
         new = np.flatnonzero(c.status[s.veh] == 0)
         if not self.pending and not len(new):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)

@@ -207,7 +207,7 @@ class Coordinator:
 def cz_transitions(t, x, path, veh, exit_m, status, entry_t):
     """CZ entries and exits of one step (:meth:`Coordinator.update`).
 
-    A located vehicle (finite ``x``) is in the CZ while ``x <= exit_m[path]``; ``status``
+    A located vehicle (finite ``x``) is in the CZ while ``0 <= x <= exit_m[path]``; ``status``
     (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place. Returns
     positions in the step arrays: ``(entered, exited, cavs, located)``.
     """
@@ -222,7 +222,8 @@ def cz_transitions(t, x, path, veh, exit_m, status, entry_t):
         if known:
             located[nl] = i
             nl += 1
-        in_cz = known and x[i] <= exit_m[path[i]]
+        # -1 cm: a generated vehicle is inserted at its entry, rounded to the millimetre
+        in_cz = known and x[i] >= -0.01 and x[i] <= exit_m[path[i]]
         st = status[veh[i]]
         if in_cz and st == 0:
             entered[ne] = i

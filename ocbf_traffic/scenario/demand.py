@@ -27,9 +27,12 @@ VTYPE = "cav"
 class DemandTable:
     """The vehicles of one run, sorted by departure; one row per vehicle."""
 
-    #: veh_id, path, depart_s, poisson_s, depart_lane, depart_pos_m, depart_speed_mps
+    #: veh_id, path, depart_s, poisson_s, depart_lane, depart_pos_m, depart_speed_mps;
+    #: from a route file (``source == "routes"``): veh_id, path ("": found when the vehicle
+    #: reaches the CZ), depart_s, route (edge ids) and the depart attributes as written
     vehicles: pd.DataFrame
     shifted: int            # arrivals delayed to keep the entry headway
+    source: str = "flows"   # "flows" (generated at the CZ entries) or "routes"
 
     def __len__(self) -> int:
         return len(self.vehicles)
@@ -60,17 +63,27 @@ def entry_headway_s(v_leader: float, v_new: float, sc: Scenario) -> float:
                      float(sc.vehicle.u_min), float(sc.demand.entry_buffer_m)) / v_leader
 
 
-def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
-    """Poisson arrivals per path, entry speeds uniform, headways kept per entry lane."""
-    unknown = sorted(set(sc.demand.flows) - set(geometry.paths))
+def path_flows(sc: Scenario, geometry: Geometry) -> dict[str, float]:
+    """``demand.flows`` by path (veh/h); the key ``"*"`` gives every path not named."""
+    flows = dict(sc.demand.flows)
+    unknown = sorted(set(flows) - set(geometry.paths) - {"*"})
     if unknown:
         raise UserError(f"scenario {sc.name!r}: demand.flows.{unknown[0]} names no path of network "
                         f"{sc.network!r}; paths: {', '.join(sorted(geometry.paths))}")
+    every = flows.pop("*", None)
+    if every is not None:
+        flows = {p: flows.get(p, every) for p in geometry.paths}
+    return flows
+
+
+def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
+    """Poisson arrivals per path, entry speeds uniform, headways kept per entry lane."""
+    flows = path_flows(sc, geometry)
     rng = np.random.default_rng(sc.seed)
     d = sc.demand
     rows: list[tuple[str, float, float]] = []  # (path, time, speed)
-    for path in sorted(d.flows):  # sorted: the draw order must not depend on dict order
-        rate = d.flows[path] * d.scale / 3600.0
+    for path in sorted(flows):  # sorted: the draw order must not depend on dict order
+        rate = flows[path] * d.scale / 3600.0
         if rate <= 0:
             continue
         # Enough draws to cover the duration with overwhelming probability, then cut.
@@ -115,6 +128,22 @@ def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
     return DemandTable(df, shifted)
 
 
+def from_routes(sc: Scenario, net_file: Path) -> DemandTable:
+    """The vehicles of the scenario's route file (:func:`ocbf_traffic.scenario.routes.expand`)."""
+    from ocbf_traffic.scenario.routes import expand
+
+    df = expand(sc, net_file)
+    df.insert(1, "path", "")
+    df["poisson_s"] = df["depart_s"]
+    df["depart_speed_mps"] = np.nan
+    return DemandTable(df, 0, "routes")
+
+
+def demand_of(sc: Scenario, geometry: Geometry) -> DemandTable:
+    """The scenario's demand: its route file, or Poisson arrivals per path."""
+    return from_routes(sc, geometry.net_file) if sc.demand.routes else generate(sc, geometry)
+
+
 def explicit(geometry: Geometry, vehicles: list[tuple[str, float, float]]) -> DemandTable:
     """A demand of explicit vehicles: (path, departure time s, entry speed m/s) each."""
     for path, t, v in vehicles:
@@ -149,6 +178,19 @@ def write_routes(sc: Scenario, geometry: Geometry, demand: DemandTable, path: Pa
     for name in sorted(geometry.paths):
         edges = " ".join(geometry.paths[name].route_edges)
         lines.append(f"    <route id={quoteattr(name)} edges={quoteattr(edges)}/>")
+    if demand.source == "routes":
+        from ocbf_traffic.scenario.routes import DEPART_ATTRS
+
+        for r in demand.vehicles.itertuples(index=False):
+            attrs = "".join(f" {a}={quoteattr(getattr(r, a))}" for a in DEPART_ATTRS
+                            if getattr(r, a))
+            lines.append(f'    <vehicle id={quoteattr(r.veh_id)} type="{VTYPE}" '
+                         f'depart="{r.depart_s:.2f}"{attrs}>')
+            lines.append(f'        <route edges={quoteattr(" ".join(r.route))}/>')
+            lines.append("    </vehicle>")
+        lines.append("</routes>")
+        write_text_atomic("\n".join(lines) + "\n", path)
+        return path
     for r in demand.vehicles.itertuples(index=False):
         lines.append(
             f'    <vehicle id={quoteattr(r.veh_id)} type="{VTYPE}" route={quoteattr(r.path)} '

@@ -70,7 +70,7 @@ class SumoSession:
                  v_max: float, backend: str = "libsumo", tripinfo_file: Path | None = None,
                  log_file: Path | None = None, extra_args: Sequence[str] = (),
                  gui: bool = False, gui_delay_ms: float = 0.0, lane_speeds: str = "v_max",
-                 signals_off: Sequence[str] = ()):
+                 signals_off: Sequence[str] = (), begin: float = 0.0):
         if backend not in ("libsumo", "traci"):
             raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
         if gui and backend != "traci":
@@ -84,6 +84,7 @@ class SumoSession:
         self.args = [
             "-n", str(net_file), "-r", str(route_file),
             "--step-length", f"{dt:g}",
+            *(("--begin", f"{begin:g}") if begin else ()),
             "--step-method.ballistic", "true",
             "--collision.action", "warn",
             "--collision.check-junctions", "true",
@@ -227,6 +228,31 @@ class SumoSession:
             v.setSpeed(i, -1)
             v.setSpeedMode(i, SPEED_MODE_DEFAULT)
             v.setLaneChangeMode(i, LANE_CHANGE_MODE_DEFAULT)
+
+    def set_headway(self, ids: Sequence[str], tau: float, min_gap: float) -> None:
+        """Give vehicles SUMO's car-following headway ``tau`` (s) and standstill gap
+        ``min_gap`` (m)."""
+        v = self._s.vehicle
+        for i in ids:
+            v.setTau(i, tau)
+            v.setMinGap(i, min_gap)
+
+    def reroute(self, veh_id: str, via: Sequence[str], lane: str, destination: str) -> None:
+        """Send a vehicle along the edges ``via`` (from the edge of its ``lane`` on), then by
+        SUMO's fastest route to ``destination``; where that cannot be reached, its route
+        ends with ``via``."""
+        v = self._s.vehicle
+        edge = lane.rsplit("_", 1)[0]
+        edges = list(via[list(via).index(edge):]) if edge in via else list(via)
+        v.setRoute(veh_id, edges)
+        if destination not in edges:
+            try:
+                v.setVia(veh_id, edges[1:])
+                v.changeTarget(veh_id, destination)
+                if list(v.getRoute(veh_id)[:len(edges)]) != edges:
+                    v.setRoute(veh_id, edges)
+            except Exception:  # no route from the path's exit to the destination
+                v.setRoute(veh_id, edges)
 
     def remove(self, ids: Sequence[str]) -> None:
         """Take vehicles out of the network (an OCBF admission hold at the CZ entry)."""

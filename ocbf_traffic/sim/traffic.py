@@ -455,3 +455,92 @@ def warm_up() -> None:
     order_predecessors(i, i, f)
     _cp_rows(np.ones(1, dtype=np.int64), i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i,
              f, i)
+
+
+class RouteMatcher:
+    """The path of each vehicle of a route file, found from its route and lane.
+
+    A vehicle is on no path (``x`` NaN, driven by SUMO) until it is on a lane of the CZ's
+    paths. There its path is the one through its lane whose remaining edges are the rest
+    of its route (the furthest along where several are; the one it is on while it still
+    fits). Upstream of the CZ entry this is re-evaluated every step, as SUMO may change its
+    lane. A vehicle that reaches the CZ entry on a lane none of whose paths continue its
+    route (a lane mismatch) takes the path of its lane that follows its route longest (then
+    the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
+    change lanes under control), the SUMO arm lets SUMO's lane changing handle it.
+    """
+
+    def __init__(self, geom: Geometry, table: PathTable, routes: list[tuple[str, ...]]):
+        self.table = table
+        unique: dict[tuple[str, ...], int] = {}
+        self.route_idx = np.array([unique.setdefault(tuple(r), len(unique)) for r in routes],
+                                  dtype=np.int64)
+        self.routes = list(unique)
+        n = len(routes)
+        self.assigned = np.zeros(n, dtype=bool)
+        self.mismatch = np.zeros(n, dtype=bool)
+        self.n_lanes = len(table.lane_code)
+        # per lane code: (path code, the path's edges from that lane's edge on)
+        self._on_lane: dict[int, list[tuple[int, tuple[str, ...]]]] = {}
+        for name, p in geom.paths.items():
+            pc = table.code[name]
+            k = -1
+            for ln in p.lane_sequence:
+                if not ln.startswith(":"):
+                    k += 1
+                self._on_lane.setdefault(table.lane_code[ln], []).append(
+                    (pc, p.route_edges[max(k, 0):]))
+        self._cache: dict[tuple[int, int], list[tuple[int, int, bool]]] = {}
+
+    def _candidates(self, r: int, ln: int) -> list[tuple[int, int, bool]]:
+        """(path, route edges it follows, whether it follows all of them) for route ``r``
+        on lane code ``ln``."""
+        key = (r, ln)
+        got = self._cache.get(key)
+        if got is None:
+            route = self.routes[r]
+            got = []
+            for pc, rest in self._on_lane.get(ln, ()):
+                score = 0
+                if rest and rest[0] in route:
+                    j = route.index(rest[0])
+                    while (score < len(rest) and j + score < len(route)
+                           and route[j + score] == rest[score]):
+                        score += 1
+                got.append((pc, score, score == len(rest)))
+            self._cache[key] = got
+        return got
+
+    def update(self, veh: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray,
+               veh_path: np.ndarray) -> tuple[np.ndarray, list[int]]:
+        """Assign paths (``veh_path`` in place) for this step; returns ``x`` along each
+        vehicle's path (NaN where none) and the positions of the vehicles found on a lane
+        mismatch at their CZ entry this step."""
+        tb = self.table
+        path = veh_path[veh]
+        x = tb.locate(path, lane, lane_pos)
+        x[~self.assigned[veh]] = np.nan
+        need = np.flatnonzero((lane < self.n_lanes)
+                              & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)))
+        mismatched = []
+        for i in need.tolist():
+            q, ln = int(veh[i]), int(lane[i])
+            cands = self._candidates(int(self.route_idx[q]), ln)
+            if not cands:
+                continue
+            xs = [tb.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]
+            fit = [c for c, (pc, _, full) in enumerate(cands) if full]
+            if fit:
+                cur = [c for c in fit if cands[c][0] == veh_path[q] and self.assigned[q]]
+                best = cur[0] if cur else max(fit, key=lambda c: (xs[c], -cands[c][0]))
+            elif max(xs) >= -0.01:  # entering the CZ on a lane that leaves its route
+                best = max(range(len(cands)), key=lambda c: (cands[c][1], -cands[c][0]))
+                if not self.mismatch[q]:
+                    self.mismatch[q] = True
+                    mismatched.append(i)
+            else:
+                continue
+            veh_path[q] = cands[best][0]
+            self.assigned[q] = True
+            x[i] = xs[best]
+        return x, mismatched

@@ -216,6 +216,15 @@ def _minimum(a, b):
 
 
 @njit(cache=True)
+def _remaining(state, vi, exit_x, dt):
+    """Time from the last step seen to the exit, at the speed then, within one step."""
+    pv = state[PREV_V, vi]
+    pv = 1e-3 if pv < 1e-3 else pv
+    rem = (exit_x - state[PREV_X, vi]) / pv
+    return 0.0 if rem < 0.0 else (dt if rem > dt else rem)
+
+
+@njit(cache=True)
 def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
             row_d, b_lat, exit_m, veh_path, state, cp_prev, floats, codes, at):
     """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows.
@@ -247,6 +256,12 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
                 frac = (ex - px) / (step if step > 1e-12 else 1e-12)
                 w = frac * dt
                 state[EXIT_T, vi] = t - dt + frac * dt
+            elif math.isnan(x[i]):
+                # It left its path's lanes (a route file's vehicle going on past an exit
+                # lane shorter than cz.exit_length_m): the exit as for a vehicle that left
+                # the network.
+                w = _remaining(state, vi, ex, dt)
+                state[EXIT_T, vi] = state[PREV_T, vi] + w
         state[ENERGY, vi] += 0.5 * a[i] * a[i] * w
         state[FUEL, vi] += fuel[i] * w
 
@@ -254,11 +269,9 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
     # (np.maximum / np.clip, NaN propagating).
     for vi in arrived:
         if math.isnan(state[EXIT_T, vi]) and math.isfinite(state[PREV_X, vi]):
-            pv = state[PREV_V, vi]
-            pv = 1e-3 if pv < 1e-3 else pv
-            rem = (exit_m[veh_path[vi]] - state[PREV_X, vi]) / pv
-            rem = 0.0 if rem < 0.0 else (dt if rem > dt else rem)
-            state[EXIT_T, vi] = state[PREV_T, vi] + rem
+            state[EXIT_T, vi] = state[PREV_T, vi] + _remaining(state, vi, exit_m[veh_path[vi]],
+                                                               dt)
+
 
     # Lateral margins, per (vehicle, CP) row: at the CP, the margin interpolated to the
     # instant the vehicle reaches it; over the CZ, the smallest over the CPs not yet reached
@@ -316,13 +329,18 @@ class Recorder:
     """
 
     def __init__(self, out_dir: Path, sc: Scenario, table: PathTable, demand: pd.DataFrame,
+                 veh_path: np.ndarray, free_flow_s: np.ndarray,
                  extra_step_columns: Mapping[str, str] | None = None):
+        """``veh_path``: each vehicle's path code (the runner's array, read as it changes
+        when a route file's vehicles are matched to paths); ``free_flow_s``: per path, the
+        time through the CZ at the speed limits (for the delay)."""
         self.out = out_dir
         self.sc = sc
         self.table = table
         self.demand = demand
         n = len(demand)
-        self.veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
+        self.veh_path = veh_path
+        self.free_flow_s = np.asarray(free_flow_s, dtype=float)
         lanes = sorted(table.lane_code, key=table.lane_code.get) + ["(off path)"]
         self.extra = dict(extra_step_columns or {})
         fields = [
@@ -443,16 +461,20 @@ class Recorder:
             a = a[entered]
             return np.where(np.isfinite(a), a, np.nan)
 
+        path = self.veh_path[entered]
+        travel = self.exit_t[entered] - self.entry_t[entered]
         df = pd.DataFrame({
             "veh_id": d["veh_id"].to_numpy(),
-            "path": d["path"].to_numpy(),
+            "path": np.array(self.table.names, dtype=object)[path],
             "scheduled_depart_s": d["depart_s"].to_numpy(),
             "entry_time_s": self.entry_t[entered],
             # SUMO places a vehicle at its depart position one step after its depart time.
             "entry_delay_s": self.entry_t[entered] - d["depart_s"].to_numpy() - self.sc.dt,
             "entry_speed_mps": self.entry_v[entered],
             "exit_time_s": self.exit_t[entered],
-            "travel_time_s": self.exit_t[entered] - self.entry_t[entered],
+            "travel_time_s": travel,
+            # the time lost against driving the path at its speed limits
+            "delay_s": travel - self.free_flow_s[path],
             "energy": self.energy[entered],
             "fuel_mg": self.fuel[entered],
             "min_rear_end_margin_m": fin(self.min_re),
@@ -496,6 +518,7 @@ class Recorder:
             "vehicles_exited": len(done),
             "mean_travel_time_s": mean(done["travel_time_s"]),
             "mean_entry_delay_s": mean(veh["entry_delay_s"]),
+            "mean_delay_s": mean(done["delay_s"]),
             "mean_energy": mean(done["energy"]),
             "mean_fuel_mg": mean(done["fuel_mg"]),
             "throughput_veh_per_h": len(done) / sc.duration * 3600.0,

@@ -27,10 +27,10 @@ from ocbf_traffic.control.interface import Controller, StepInput
 from ocbf_traffic.control.noise import NoiseModel
 from ocbf_traffic.errors import Interrupted, UserError
 from ocbf_traffic.scenario.config import Scenario
-from ocbf_traffic.scenario.demand import VTYPE, DemandTable, generate, write_routes
-from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry
+from ocbf_traffic.scenario.demand import VTYPE, DemandTable, demand_of, write_routes
+from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry, speed_limit
 from ocbf_traffic.sim.session import SumoSession
-from ocbf_traffic.sim.traffic import PathTable
+from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
 from ocbf_traffic.study.appearance import GuiPainter, categories, cz_marks
 from ocbf_traffic.study.recording import Recorder
 
@@ -39,12 +39,13 @@ TIMING_PHASES = ("sumo_step", "state_read", "coordinator", "qp", "command", "rec
 
 
 def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
-                    demand) -> Controller | None:
+                    demand: DemandTable) -> Controller | None:
     """The controller of the scenario's arm (None for SUMO's own car-following)."""
     if sc.controller == "sumo":
         return None
     if sc.controller == "ocbf":
-        return OCBFController(sc, geom, table, demand)
+        return OCBFController(sc, geom, table, demand.vehicles,
+                              admit=demand.source == "flows")
     raise UserError(f"controller {sc.controller!r}: allowed ocbf, sumo")
 
 
@@ -52,6 +53,17 @@ def geometry_of(sc: Scenario) -> Geometry:
     """The scenario's CZ geometry (bad input raises a one-line :class:`UserError`)."""
     return load_geometry(sc.net_file, sc.cz.junctions, sc.cz.length_m, sc.cz.exit_length_m,
                          name=sc.network, min_approach_m=sc.vehicle.length_m)
+
+
+def free_flow_s(sc: Scenario, geom: Geometry, table: PathTable) -> np.ndarray:
+    """Per path code: the time from the CZ entry to its exit at the lanes' speed limits
+    (those both arms drive with, :func:`ocbf_traffic.sim.geometry.speed_limit`)."""
+    out = np.empty(len(table.names))
+    for code, name in enumerate(table.names):
+        out[code] = sum((e - s_) / speed_limit(v, geom.design_speed, sc.vehicle.v_max,
+                                                sc.lane_speeds)
+                        for s_, e, v in geom.paths[name].speed_limits)
+    return out
 
 
 def signals_off(sc: Scenario, geom: Geometry) -> tuple[str, ...]:
@@ -124,13 +136,25 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     geom = geometry_of(sc)
     # A leader that took another branch at a split counts until its rear has cleared it.
     table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
-    demand = generate(sc, geom) if demand is None else demand
+    demand = demand_of(sc, geom) if demand is None else demand
     routes = write_routes(sc, geom, demand, out / "routes.rou.xml")
-    controller = make_controller(sc, geom, table, demand.vehicles)
+    controller = make_controller(sc, geom, table, demand)
     vid = {v: i for i, v in enumerate(demand.vehicles["veh_id"])}
-    veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
-    recorder = Recorder(out, sc, table, demand.vehicles,
+    # Each vehicle's path code, shared with the recorder; a route file's vehicles get
+    # theirs when they reach the CZ (RouteMatcher), until then they are on none (x NaN).
+    matcher = None
+    if demand.source == "routes":
+        matcher = RouteMatcher(geom, table, list(demand.vehicles["route"]))
+        veh_path = np.zeros(len(demand), dtype=np.int64)
+    else:
+        veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
+    recorder = Recorder(out, sc, table, demand.vehicles, veh_path, free_flow_s(sc, geom, table),
                         controller.step_columns if controller else None)
+    # Outside the CZ the OCBF arm's vehicles are CAVs driven by SUMO's car-following with
+    # the CAV's headway, so that they reach the CZ entry inside their rear-end safe set.
+    approach_headway = (controller is not None and demand.source == "routes")
+    approach_gap = (sc.ocbf.delta + sc.ocbf.sampling_margin_m + sc.demand.entry_buffer_m
+                    - sc.vehicle.length_m)
     n_steps = round(sc.duration / sc.dt)
     started = time.perf_counter()
     status = "failed"
@@ -142,6 +166,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                       backend=backend, log_file=out / "sumo.log", gui=gui,
                       gui_delay_ms=gui_delay_ms, lane_speeds=sc.lane_speeds,
                       signals_off=signals_off(sc, geom),
+                      begin=sc.demand.begin_s if demand.source == "routes" else 0.0,
                       tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
     bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
     noise = NoiseModel(sc.noise, sc.seed)
@@ -176,9 +201,19 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                 t1 = ns()
                 st = sim.read()
                 veh = np.fromiter(map(vid_of, st.ids), np.int64, len(st.ids))
-                path = veh_path[veh]
                 lane = table.lane_codes(st.lane)
-                x = table.locate(path, lane, st.lane_pos)
+                if matcher is None:
+                    path = veh_path[veh]
+                    x = table.locate(path, lane, st.lane_pos)
+                else:
+                    x, mismatched = matcher.update(veh, lane, st.lane_pos, veh_path)
+                    path = veh_path[veh]
+                    if controller is not None:
+                        for i in mismatched:  # it cannot change lanes under OCBF
+                            sim.reroute(st.ids[i], geom.paths[table.names[path[i]]].route_edges,
+                                        st.lane[i], demand.vehicles["route"].iat[veh[i]][-1])
+                    if approach_headway and st.departed:
+                        sim.set_headway(st.departed, sc.ocbf.phi, approach_gap)
                 arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
                 extra = None
                 t2 = tc = ns()
@@ -257,11 +292,15 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         timings = {"steps": steps_done, "wall_s": wall, "loop_s": loop_s,
                    **{f"{p}_s": a / 1e9 for p, a in zip(TIMING_PHASES, acc, strict=True)}}
         timings["other_s"] = loop_s - sum(a / 1e9 for a in acc)
+        veh_extra = controller.vehicle_columns() if controller else {}
+        sum_extra = {"teleports": sim.teleports, "demand_shifted": demand.shifted,
+                     "demand_source": demand.source}
+        if matcher is not None:
+            veh_extra["entry_lane_mismatch"] = matcher.mismatch
+            sum_extra["entry_lane_mismatches"] = int(matcher.mismatch.sum())
         summary = recorder.finish(
-            status, wall,
-            vehicles_extra=controller.vehicle_columns() if controller else None,
-            summary_extra={"teleports": sim.teleports, "demand_shifted": demand.shifted,
-                           **(controller.summary() if controller else {})})
+            status, wall, vehicles_extra=veh_extra or None,
+            summary_extra={**sum_extra, **(controller.summary() if controller else {})})
         summary["timings"] = timings  # run.json and the returned row, not summary.parquet
         meta.update(status=status, wall_time_s=wall, summary=summary, timings=timings,
                     files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
