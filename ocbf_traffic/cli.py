@@ -135,6 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance (default 0)")
     p.set_defaults(func=_cmd_diff)
 
+    p = sub.add_parser("inspect", help="the control zone of a scenario or a SUMO net: "
+                       "printed, cz.png and cz.json")
+    from ocbf_traffic.study import zone
+
+    zone.add_arguments(p)
+    p.set_defaults(func=zone.cmd_inspect)
+
     p = sub.add_parser("animate", help="a recorded run as a top-down animation (GIF or MP4)")
     from ocbf_traffic.study import animate
 

@@ -48,9 +48,9 @@ ROW_GROUP_ROWS = 50_000
 
 #: Rows of :attr:`Recorder.state`, the per-vehicle accumulators, and their initial values.
 (ENTRY_T, ENTRY_V, EXIT_T, ENERGY, FUEL, MIN_RE, MIN_LAT, MIN_LAT_X, LAT_CP, PREV_T, PREV_X,
- PREV_V) = range(12)
+ PREV_V, ENTRY_RE) = range(13)
 _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf, np.nan,
-               np.nan, np.nan)
+               np.nan, np.nan, np.nan)
 
 #: The recorder's own step columns, as :func:`_update` writes them: the first rows of the
 #: step writer's float64 block (block 0) and of its int32 block of codes (block 1).
@@ -295,6 +295,8 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         vi = veh[i]
         if math.isfinite(b_re[k]) and b_re[k] < state[MIN_RE, vi]:
             state[MIN_RE, vi] = b_re[k]
+        if state[ENTRY_T, vi] == t:  # the margin it entered the CZ with
+            state[ENTRY_RE, vi] = b_re[k]
         if lat[i] < state[MIN_LAT, vi]:
             state[MIN_LAT, vi] = lat[i]
             state[MIN_LAT_X, vi] = x[i]
@@ -362,7 +364,7 @@ class Recorder:
         self.state[:] = np.array(_STATE_INIT)[:, None]
         (self.entry_t, self.entry_v, self.exit_t, self.energy, self.fuel, self.min_re,
          self.min_lat, self.min_lat_x, self.lat_cp, self.prev_t, self.prev_x,
-         self.prev_v) = self.state
+         self.prev_v, self.entry_re) = self.state
         # Previous step's distance to go and lateral margin per vehicle and CP slot.
         self.cp_prev = np.full((2, n, table.max_cps), np.nan)
         self.prev_d, self.prev_b = self.cp_prev
@@ -478,6 +480,9 @@ class Recorder:
             "energy": self.energy[entered],
             "fuel_mg": self.fuel[entered],
             "min_rear_end_margin_m": fin(self.min_re),
+            # < 0: it entered outside its rear-end safe set (a route file's vehicle that
+            # SUMO brought in too close); NaN: no leader then
+            "entry_rear_end_margin_m": self.entry_re[entered],
             "min_lateral_margin_m": fin(self.min_lat),
             "min_lateral_margin_x_m": self.min_lat_x[entered],
             "lateral_margin_at_cp_m": fin(self.lat_cp),
@@ -524,6 +529,7 @@ class Recorder:
             "throughput_veh_per_h": len(done) / sc.duration * 3600.0,
             "collisions": len(self.collisions),
             "min_rear_end_margin_m": nanmin(veh["min_rear_end_margin_m"]),
+            "entered_unsafe": int((veh["entry_rear_end_margin_m"] < -0.05).sum()),
             "min_lateral_margin_m": nanmin(veh["min_lateral_margin_m"]),
             "min_lateral_margin_at_cp_m": nanmin(veh["lateral_margin_at_cp_m"]),
             "vehicle_steps": self.vehicle_steps,
