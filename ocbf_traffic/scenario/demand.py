@@ -161,6 +161,18 @@ def explicit(geometry: Geometry, vehicles: list[tuple[str, float, float]]) -> De
     return DemandTable(df, 0)
 
 
+def _arrival_lanes(geometry: Geometry) -> dict[str, str]:
+    """``arrivalLane`` attributes for the paths that share their entry lane and edges with
+    another (a lane with two connections into the same edge): SUMO then takes the
+    connection to the path's exit lane (its strategic lane choice aims at the arrival
+    lane), so a generated vehicle drives the lanes of its path."""
+    groups: dict[tuple, list[str]] = {}
+    for name, p in geometry.paths.items():
+        groups.setdefault((p.entry_lane, p.route_edges), []).append(name)
+    return {n: f' arrivalLane="{_lane_index(geometry.paths[n].exit_lane)}"'
+            for names in groups.values() if len(names) > 1 for n in names}
+
+
 def write_routes(sc: Scenario, geometry: Geometry, demand: DemandTable, path: Path) -> Path:
     """Write the route file (vehicle type, one route per path, explicit vehicles) atomically."""
     veh = sc.vehicle
@@ -191,11 +203,13 @@ def write_routes(sc: Scenario, geometry: Geometry, demand: DemandTable, path: Pa
         lines.append("</routes>")
         write_text_atomic("\n".join(lines) + "\n", path)
         return path
+    arrival = _arrival_lanes(geometry)
     for r in demand.vehicles.itertuples(index=False):
         lines.append(
             f'    <vehicle id={quoteattr(r.veh_id)} type="{VTYPE}" route={quoteattr(r.path)} '
             f'depart="{r.depart_s:.2f}" departLane="{r.depart_lane}" '
-            f'departPos="{r.depart_pos_m:.3f}" departSpeed="{r.depart_speed_mps:.3f}"/>')
+            f'departPos="{r.depart_pos_m:.3f}" departSpeed="{r.depart_speed_mps:.3f}"'
+            f'{arrival.get(r.path, "")}/>')
     lines.append("</routes>")
     write_text_atomic("\n".join(lines) + "\n", path)
     return path

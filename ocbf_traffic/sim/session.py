@@ -229,6 +229,14 @@ class SumoSession:
             v.setSpeedMode(i, SPEED_MODE_DEFAULT)
             v.setLaneChangeMode(i, LANE_CHANGE_MODE_DEFAULT)
 
+    def lanes_ahead(self, veh_id: str, lane: str) -> tuple[str, ...]:
+        """The normal lanes SUMO means the vehicle to drive after ``lane`` (its current
+        lane): the continuation of its best lanes (empty if SUMO has none)."""
+        for best in self._s.vehicle.getBestLanes(veh_id):
+            if best[0] == lane:
+                return tuple(best[5][1:])
+        return ()
+
     def set_headway(self, ids: Sequence[str], tau: float, min_gap: float) -> None:
         """Give vehicles SUMO's car-following headway ``tau`` (s) and standstill gap
         ``min_gap`` (m)."""

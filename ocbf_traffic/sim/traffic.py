@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from collections.abc import Callable
 from itertools import repeat
 
 import numpy as np
@@ -457,6 +458,16 @@ def warm_up() -> None:
              f, i)
 
 
+def _continues(lanes: tuple[str, ...], here: str, ahead: tuple[str, ...]) -> bool:
+    """Whether a path's normal ``lanes`` go on after ``here`` as ``ahead`` does (as far as
+    both go); False off the path's normal lanes or without a continuation."""
+    if here not in lanes:
+        return False
+    rest = lanes[lanes.index(here) + 1:]
+    n = min(len(rest), len(ahead))
+    return n > 0 and rest[:n] == ahead[:n]
+
+
 class RouteMatcher:
     """The path of each vehicle of a route file, found from its route and lane.
 
@@ -468,6 +479,11 @@ class RouteMatcher:
     route (a lane mismatch) takes the path of its lane that follows its route longest (then
     the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
     change lanes under control), the SUMO arm lets SUMO's lane changing handle it.
+
+    Where a lane has several connections into the same edge and more than one path fits
+    (a turn into either lane of a two-lane edge), SUMO picks the connection: the path is
+    the one through the lanes SUMO means to take (``lanes_ahead``, its best lanes), asked
+    every step until the vehicle is past the split.
     """
 
     def __init__(self, geom: Geometry, table: PathTable, routes: list[tuple[str, ...]]):
@@ -479,7 +495,11 @@ class RouteMatcher:
         n = len(routes)
         self.assigned = np.zeros(n, dtype=bool)
         self.mismatch = np.zeros(n, dtype=bool)
+        self.ambiguous = np.zeros(n, dtype=bool)  # SUMO still has a lane choice to make
         self.n_lanes = len(table.lane_code)
+        self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
+                                   if not ln.startswith(":")) for name in table.names]
+        self.lane_id = {c: ln for ln, c in table.lane_code.items()}
         # per lane code: (path code, the path's edges from that lane's edge on)
         self._on_lane: dict[int, list[tuple[int, tuple[str, ...]]]] = {}
         for name, p in geom.paths.items():
@@ -512,16 +532,19 @@ class RouteMatcher:
         return got
 
     def update(self, veh: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray,
-               veh_path: np.ndarray) -> tuple[np.ndarray, list[int]]:
+               veh_path: np.ndarray,
+               lanes_ahead: Callable[[int], tuple[str, ...]]) -> tuple[np.ndarray, list[int]]:
         """Assign paths (``veh_path`` in place) for this step; returns ``x`` along each
         vehicle's path (NaN where none) and the positions of the vehicles found on a lane
-        mismatch at their CZ entry this step."""
+        mismatch at their CZ entry this step. ``lanes_ahead(i)``: the normal lanes SUMO
+        means the vehicle at position ``i`` to take after its current lane."""
         tb = self.table
         path = veh_path[veh]
         x = tb.locate(path, lane, lane_pos)
         x[~self.assigned[veh]] = np.nan
         need = np.flatnonzero((lane < self.n_lanes)
-                              & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)))
+                              & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
+                                 | self.ambiguous[veh]))
         mismatched = []
         for i in need.tolist():
             q, ln = int(veh[i]), int(lane[i])
@@ -530,6 +553,13 @@ class RouteMatcher:
                 continue
             xs = [tb.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]
             fit = [c for c, (pc, _, full) in enumerate(cands) if full]
+            self.ambiguous[q] = len(fit) > 1
+            if len(fit) > 1:  # SUMO picks the connection: follow its lanes
+                ahead = lanes_ahead(i)
+                here = self.lane_id[ln]
+                agree = [c for c in fit if _continues(self.normal_lanes[cands[c][0]], here,
+                                                      ahead)]
+                fit = agree or fit
             if fit:
                 cur = [c for c in fit if cands[c][0] == veh_path[q] and self.assigned[q]]
                 best = cur[0] if cur else max(fit, key=lambda c: (xs[c], -cands[c][0]))

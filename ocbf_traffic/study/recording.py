@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numba import njit
 
@@ -42,6 +43,11 @@ from ocbf_traffic.sim.traffic import (
     rear_end_leaders,
     rear_end_margin,
 )
+
+#: A vehicle in the CZ at the end that moved less than STUCK_M over the last
+#: STUCK_WINDOW_S of the run counts as stuck (``stuck_at_end``).
+STUCK_WINDOW_S = 60.0
+STUCK_M = 1.0
 
 #: Rows buffered before a row group is written (a few MB of columns).
 ROW_GROUP_ROWS = 50_000
@@ -491,10 +497,30 @@ class Recorder:
             df[k] = arr[entered]
         return df
 
+    def _stuck(self) -> tuple[int, int]:
+        """Vehicles in the CZ at the last recorded step, and those of them that moved less
+        than :data:`STUCK_M` over the last :data:`STUCK_WINDOW_S` (a deadlock or a queue
+        that never clears: what a run must not end with)."""
+        if not self.steps.total_rows:
+            return 0, 0
+        t = pq.read_table(self.steps.path, columns=["time_s"]).column(0)
+        t_end = float(pc.max(t).as_py())
+        last = pq.read_table(self.steps.path, columns=["veh_id", "time_s", "x_m"],
+                             filters=[("time_s", ">=", t_end - STUCK_WINDOW_S - 1e-9)])
+        df = last.to_pandas()
+        df["veh_id"] = df["veh_id"].astype(str)
+        end = set(df.loc[df["time_s"] == t_end, "veh_id"])
+        g = df[df["veh_id"].isin(end)].groupby("veh_id")
+        span = g["time_s"].min()
+        moved = g["x_m"].max() - g["x_m"].min()
+        window = t_end - span >= STUCK_WINDOW_S - 1e-6
+        return len(end), int(((moved < STUCK_M) & window).sum())
+
     def finish(self, status: str, wall_time_s: float, vehicles_extra=None,
                summary_extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Close the step stream, write vehicles/summary/collisions; return the summary row."""
         self.steps.close()
+        in_cz_end, stuck = self._stuck()
         veh = self.vehicles_frame(vehicles_extra)
         write_parquet_atomic(veh, self.out / "vehicles.parquet")
         coll = pd.DataFrame(self.collisions, columns=[
@@ -532,6 +558,8 @@ class Recorder:
             "entered_unsafe": int((veh["entry_rear_end_margin_m"] < -0.05).sum()),
             "min_lateral_margin_m": nanmin(veh["min_lateral_margin_m"]),
             "min_lateral_margin_at_cp_m": nanmin(veh["lateral_margin_at_cp_m"]),
+            "vehicles_in_cz_at_end": in_cz_end,
+            "stuck_at_end": stuck,
             "vehicle_steps": self.vehicle_steps,
             "wall_time_s": wall_time_s,
             "vehicle_steps_per_s": self.vehicle_steps / wall_time_s if wall_time_s else 0.0,

@@ -206,7 +206,9 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                     path = veh_path[veh]
                     x = table.locate(path, lane, st.lane_pos)
                 else:
-                    x, mismatched = matcher.update(veh, lane, st.lane_pos, veh_path)
+                    x, mismatched = matcher.update(
+                        veh, lane, st.lane_pos, veh_path,
+                        lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]))
                     path = veh_path[veh]
                     if controller is not None:
                         for i in mismatched:  # it cannot change lanes under OCBF
