@@ -33,12 +33,15 @@ class OrderPolicy(Protocol):
     """A crossing-order policy: order keys per (vehicle, CP) row (smaller crosses first).
 
     Keys are only compared between rows of the same CP; ``entry_t`` is indexed by demand
-    index (NaN before the CZ entry), ``veh`` maps step positions to demand indices and
-    ``cp_is_merge`` tells per global CP code whether it is a merging point.
+    index (NaN before the CZ entry), ``veh`` and ``path`` map step positions to demand
+    indices and path codes, ``leader`` is the rear-end leader of each of ``cavs``, and
+    ``cp_arrival`` tells per global CP code whether it is a merging point that no path
+    with a crossing point passes (where an order by arrival can be used, see :class:`Fifo`).
     """
 
-    def keys(self, rows: CPRows, veh: np.ndarray, entry_t: np.ndarray,
-             cp_is_merge: np.ndarray) -> np.ndarray: ...
+    def keys(self, rows: CPRows, veh: np.ndarray, path: np.ndarray, entry_t: np.ndarray,
+             cavs: np.ndarray, leader: np.ndarray, table: PathTable,
+             cp_arrival: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -50,18 +53,30 @@ class Fifo:
     it at that speed: where all paths have the same distance to the point (the merging
     road) this is FIFO by entry; where they do not (a roundabout entry against ring traffic
     that entered one or two arms upstream) it orders the pair the way they would meet there,
-    instead of making a new CAV fall back behind a vehicle still far away. Crossing points
-    keep FIFO by entry: per-point keys there can order three or more movements cyclically
-    (A before B before C before A) and deadlock the junction, which one global order cannot
-    (measured: intersection seed 6). Ties are broken by departure order.
+    instead of making a new CAV fall back behind a vehicle still far away. That per-point
+    key is used only at merging points that no path with a crossing point passes
+    (:func:`arrival_points`). Everywhere else a vehicle has one key per junction: the time
+    it would reach the junction at ``v_nominal`` from its CZ entry (entry time plus the
+    distance to the junction over ``v_nominal``), raised to just after that of the vehicle
+    ahead of it in its lane, which it cannot pass (:func:`stream_keys`). Per-point keys at
+    crossings ordered three or more movements cyclically (A before B before C before A)
+    and deadlocked the junction (measured: intersection seed 6); a merge key next to
+    crossing keys, or a vehicle ordered before its own leader's predecessor, deadlocked a
+    CZ of two junctions; and plain entry times there gave a vehicle 280 m from the
+    junction precedence over one 120 m from it. One key per vehicle and junction that
+    grows along every wait (behind a leader, after a predecessor) cannot close a cycle of
+    waits inside a junction. Ties are broken by departure order.
     """
 
     v_nominal: float = math.inf
 
-    def keys(self, rows: CPRows, veh: np.ndarray, entry_t: np.ndarray,
-             cp_is_merge: np.ndarray) -> np.ndarray:
-        return fifo_keys(rows.veh, rows.L, rows.cp, veh, entry_t, cp_is_merge,
-                         float(self.v_nominal))
+    def keys(self, rows: CPRows, veh: np.ndarray, path: np.ndarray, entry_t: np.ndarray,
+             cavs: np.ndarray, leader: np.ndarray, table: PathTable,
+             cp_arrival: np.ndarray) -> np.ndarray:
+        v = float(self.v_nominal)
+        stream = stream_keys(cavs, leader, veh, path, entry_t, table.junction_m, v)
+        return fifo_keys(rows.veh, rows.L, rows.cp, veh, entry_t, stream, table.cp_junction,
+                         cp_arrival, v)
 
 
 #: FIFO by CZ entry time at every CP (the design brief's order).
@@ -73,17 +88,80 @@ def fifo_cp(v_nominal: float) -> Fifo:
     return Fifo(v_nominal)
 
 
+def arrival_points(table: PathTable) -> np.ndarray:
+    """Per CP code (plus a False for padding): a merging point none of whose paths has a
+    crossing point. Only there does :class:`Fifo` order by nominal arrival; where merges
+    and crossings meet, per-point keys of both kinds ordered three vehicles cyclically (A
+    before B at a merge, B before C and C before A at crossings of one junction) and
+    deadlocked a CZ of two junctions, which one key per vehicle cannot."""
+    crossing = np.zeros(len(table.names), dtype=bool)
+    for p in range(len(table.names)):
+        for s in range(table.cp_count[p]):
+            if table.cp_kind[table.cp_index[p, s]] == "cross":
+                crossing[p] = True
+    out = np.array([k == "merge" for k in table.cp_kind] + [False])
+    for p in np.flatnonzero(crossing):
+        for s in range(table.cp_count[p]):
+            out[table.cp_index[p, s]] = False
+    return out
+
+
 @njit(cache=True)
-def fifo_keys(rows_veh, L, cp, veh, entry_t, cp_is_merge, v_nominal):
-    """:class:`Fifo`'s keys: ``entry time + L / v_nominal`` at merging points (0 with
-    ``v_nominal = inf``), ``+ 1e-9 * demand index`` to break ties."""
+def fifo_keys(rows_veh, L, cp, veh, entry_t, stream, cp_junction, cp_arrival, v_nominal):
+    """:class:`Fifo`'s keys: ``entry time + L / v_nominal`` at arrival points (0 with
+    ``v_nominal = inf``), elsewhere the stream key of the CP's junction (``stream`` by step
+    position and junction, :func:`stream_keys`); ``+ 1e-9 * demand index`` to break ties."""
     m = cp.shape[0]
     key = np.empty(m)
     for r in range(m):
-        q = veh[rows_veh[r]]
-        merge = (L[r] / v_nominal) if cp_is_merge[cp[r]] else 0.0
-        key[r] = entry_t[q] + merge + 1e-9 * q
+        i = rows_veh[r]
+        q = veh[i]
+        if cp_arrival[cp[r]]:
+            key[r] = entry_t[q] + L[r] / v_nominal + 1e-9 * q
+        else:
+            key[r] = stream[i, cp_junction[cp[r]]] + 1e-9 * q
     return key
+
+
+#: How much later than its leader's a follower's stream key is at least (s): more than
+#: the tie-break of :func:`fifo_keys` can reorder.
+STREAM_GAP_S = 1e-6
+
+
+@njit(cache=True)
+def stream_keys(cavs, leader, veh, path, entry_t, junction_m, v_nominal):
+    """Per step position and junction: entry time plus the distance to the junction over
+    ``v_nominal`` (NaN where the path does not cross it), raised for the CAVs to just after
+    that of the vehicle ahead in their lane (``leader``, per CAV) where that is later,
+    along the whole chain of leaders."""
+    n, nj = veh.shape[0], junction_m.shape[1]
+    k = np.empty((n, nj))
+    for i in range(n):
+        for j in range(nj):
+            d = junction_m[path[i], j]
+            k[i, j] = entry_t[veh[i]] + (d / v_nominal if d > 0.0 else 0.0 * d)
+    lead = np.full(n, -1, dtype=np.int64)
+    for r in range(cavs.shape[0]):
+        lead[cavs[r]] = leader[r]
+    state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 done
+    chain = np.empty(n, dtype=np.int64)
+    for r in range(cavs.shape[0]):
+        top = 0
+        i = cavs[r]
+        while i >= 0 and state[i] == 0:  # walk to the front (or a vehicle already done)
+            state[i] = 1
+            chain[top] = i
+            top += 1
+            i = lead[i]
+        for c in range(top - 1, -1, -1):  # back again, each after its leader
+            f = chain[c]
+            ld = lead[f]
+            if ld >= 0 and state[ld] == 2:
+                for j in range(nj):
+                    if k[ld, j] + STREAM_GAP_S > k[f, j]:  # False where either is NaN
+                        k[f, j] = k[ld, j] + STREAM_GAP_S
+            state[f] = 2
+    return k
 
 
 @dataclass
@@ -105,7 +183,7 @@ class Coordinator:
         self.table = table
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
-        self.cp_is_merge = np.array([k == "merge" for k in table.cp_kind] + [False])
+        self.cp_arrival = arrival_points(table)
         n = n_vehicles
         self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
         self.entry_t = np.full(n, np.nan)
@@ -144,8 +222,8 @@ class Coordinator:
             self.entry_L[vi] = self.ref_L[vi]
         leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
         rows = cp_rows(tb, path, x, located)
-        pred = conflict_predecessors(rows, self.policy.keys(rows, veh, self.entry_t,
-                                                            self.cp_is_merge))
+        pred = conflict_predecessors(rows, self.policy.keys(
+            rows, veh, path, self.entry_t, cavs, leader, tb, self.cp_arrival))
         return entered, exited, Relations(cavs, leader, gap, rows, pred)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
@@ -288,6 +366,7 @@ def warm_up() -> None:
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     t = np.array([1.0])
     cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy())
-    fifo_keys(i, f, i, i, f, np.zeros(1, dtype=np.bool_), 1.0)
+    fifo_keys(i, f, i, i, f, f.reshape(1, 1), i, np.zeros(1, dtype=np.bool_), 1.0)
+    stream_keys(i, i, i, i, f, f.reshape(1, 1), 1.0)
     ref = [np.ones(1) for _ in range(9)]
     track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())

@@ -45,6 +45,7 @@ class ConflictPoint:
     distance_m: float
     lane: str = ""  # the lane of this path on which the CP lies (merge: the joined lane)
     lane_pos_m: float = 0.0  # lane position of the CP on ``lane``
+    junction: str = ""  # the junction it belongs to (a merge on a normal lane: the one before)
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,8 @@ class PathGeometry:
     exit_distance_m: float
     speed_limits: tuple[tuple[float, float, float], ...]
     exit_lane: str = ""
+    #: (junction id, distance at which the path enters it) of every junction it crosses
+    junctions: tuple[tuple[str, float], ...] = ()
 
     def locate(self, lane_id: str, lane_pos: float) -> float:
         """Path coordinate x of a vehicle at ``lane_pos`` on ``lane_id`` (KeyError if off-path)."""
@@ -575,7 +578,8 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
 
     def add_cp(cp_id: str, kind: str, pname: str, lane: str, lane_pos: float) -> None:
         dist = offsets[pname][lane] + lane_pos
-        cps[pname].append(ConflictPoint(cp_id, kind, dist, lane, lane_pos))
+        node = net.getLane(lane).getEdge().getFromNode().getID()
+        cps[pname].append(ConflictPoint(cp_id, kind, dist, lane, lane_pos, node))
         partners.setdefault(cp_id, []).append((pname, dist))
 
     # merges: lanes entered from >= 2 different predecessor lanes
@@ -652,6 +656,11 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
                 route_edges.append(net.getLane(lane_id).getEdge().getID())
         stop = next(ln for ln in rp.lanes if not ln.startswith(":")
                     and net.getLane(ln).getEdge().getToNode().getID() in jset)
+        crossed: dict[str, float] = {}
+        for lane_id in rp.lanes:
+            if lane_id.startswith(":"):
+                crossed.setdefault(net.getLane(lane_id).getEdge().getFromNode().getID(),
+                                   off[lane_id])
         paths[name] = PathGeometry(
             name=name,
             entry_edge=rp.entry_edge,
@@ -666,6 +675,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             exit_distance_m=exit_dist,
             speed_limits=tuple((s, e, v) for s, e, v in segs),
             exit_lane=exit_lane,
+            junctions=tuple(crossed.items()),
         )
         for lane_id, o in off.items():
             offset_index[(name, lane_id)] = o

@@ -12,9 +12,9 @@ costs about 1 µs whatever its size, and a step of a few dozen vehicles made hun
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from collections.abc import Callable
 from itertools import repeat
 
 import numpy as np
@@ -74,6 +74,9 @@ class PathTable:
     cp_branch: np.ndarray            # (n_paths, max_cps) lane code of the path at the CP
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
+    junctions: tuple[str, ...]       # junction code -> id (the junctions with CPs)
+    cp_junction: np.ndarray          # (n_cps,) junction code of each CP
+    junction_m: np.ndarray           # (n_paths, n_junctions) where a path enters it, NaN
     join: np.ndarray                 # (n_paths, n_paths, n_lanes + 1), see from_geometry
     # offsets extended to the other lanes of the path's normal edges (same x as the path's
     # lane): where :meth:`locate` finds a vehicle that changed lanes on a multi-lane edge
@@ -189,8 +192,19 @@ class PathTable:
         for (a, b), items in splits.items():
             for k, (g, e_a, e_b) in enumerate(items):
                 div[:, a, b, k] = g, e_a, e_b
+        cp_node = {cp.cp_id: cp.junction for p in geom.paths.values()
+                   for cp in p.conflict_points}
+        junctions = tuple(sorted(set(cp_node.values())))
+        j_code = {j: i for i, j in enumerate(junctions)}
+        junction_m = np.full((len(names), max(len(junctions), 1)), np.nan)
+        for n, p in geom.paths.items():
+            for j, dist in p.junctions:
+                if j in j_code:
+                    junction_m[code[n], j_code[j]] = dist
+        cp_junction = np.array([j_code[cp_node[c]] for c in cp_ids] + [0], dtype=np.int64)
         return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
-                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), join,
+                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junctions,
+                   cp_junction, junction_m, join,
                    locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
