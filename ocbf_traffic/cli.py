@@ -33,6 +33,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, args.set, controller=args.controller,
                        duration=args.duration, seed=args.seed)
     out = Path(args.out) if args.out else Path("results") / f"{sc.name}-{sc.controller}-s{sc.seed}"
+    from ocbf_traffic.study.runner import geometry_of
+
+    zone = geometry_of(sc).zone
+    short = [a for a in zone.approaches if a.shortened]
+    if short:
+        print(f"ocbf-traffic: note: {len(short)} of {len(zone.approaches)} approaches are "
+              f"shorter than cz.length_m = {sc.cz.length_m:g} ({short[0].shortened}; "
+              "`ocbf-traffic inspect` shows them, run.json lists them)", file=sys.stderr)
     summary = run(sc, out, progress=sys.stderr.isatty() and not args.no_progress,
                   gui=args.gui, gui_delay_ms=args.gui_delay_ms,
                   screenshot=Path(args.gui_screenshot) if args.gui_screenshot else None)

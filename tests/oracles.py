@@ -197,3 +197,17 @@ def ocbf_step_np(*args):
     bits = (groups @ weights[:7] + (res.u <= u_min + 1e-9) * weights[7]
             + (res.u >= u_max - 1e-9) * weights[8])
     return res.u, res.s, res.status, bits, re_h, lat_h, v_lim, groups
+
+
+#: The CZ junctions of the built-in networks (as their scenario files declare them).
+BUILTIN_JUNCTIONS = {"merging": ("M",), "intersection": ("C",),
+                     "roundabout": ("Ee", "Ex", "Ne", "Nx", "Se", "Sx", "We", "Wx")}
+
+
+def builtin_geometry(network: str, cz_length_m: float, exit_length_m: float = 0.0):
+    """The CZ geometry of a built-in network around its scenario's junctions."""
+    from ocbf_traffic.paths import NETWORKS_DIR
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    return load_geometry(NETWORKS_DIR / network / f"{network}.net.xml",
+                         BUILTIN_JUNCTIONS[network], cz_length_m, exit_length_m, name=network)

@@ -14,7 +14,6 @@ from ocbf_traffic.errors import UserError
 from ocbf_traffic.paths import NETWORKS_DIR
 from ocbf_traffic.scenario import networks
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.sim.geometry import NETWORK_EDGES
 from ocbf_traffic.study import bench
 
 
@@ -22,6 +21,12 @@ from ocbf_traffic.study import bench
 def variants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("variants")
     return bench.build_variants(list(bench.SCENARIOS), root, log=lambda *_: None)
+
+
+def load_scenario_geometry(name: str):
+    from ocbf_traffic.study.runner import geometry_of
+
+    return geometry_of(load_scenario(name))
 
 
 def _lanes(path: Path) -> dict[str, float]:
@@ -58,7 +63,7 @@ def test_variant_has_same_ids_and_only_longer_approaches(variants: dict[str, Pat
     assert _ids(path) == _ids(committed)
     old, new = _lanes(committed), _lanes(path)
     assert set(old) == set(new)
-    entry_edges = set(NETWORK_EDGES[name][0])
+    entry_edges = {p.entry_edge for p in load_scenario_geometry(name).paths.values()}
     approach = bench.VARIANTS[name].approach_m
     for lane, length in new.items():
         if lane.rsplit("_", 1)[0] in entry_edges:
@@ -84,8 +89,8 @@ def test_merging_variant_keeps_merge_geometry(variants: dict[str, Path]) -> None
     from ocbf_traffic.sim.geometry import load_geometry
 
     v = bench.VARIANTS["merging"]
-    ref = load_geometry("merging", 384.64, 50.0)
-    var = load_geometry("merging", v.cz_length_m, 50.0, net_file=variants["merging"])
+    ref = load_geometry(NETWORKS_DIR / "merging" / "merging.net.xml", ["M"], 384.64, 50.0)
+    var = load_geometry(variants["merging"], ["M"], v.cz_length_m, 50.0)
     (ref_cp,), (var_cp,) = ref.conflict_partners.values(), var.conflict_partners.values()
     for (p0, x0), (p1, x1) in zip(ref_cp, var_cp, strict=True):
         assert p0 == p1 and x1 - v.cz_length_m == pytest.approx(x0 - 384.64, abs=1e-6)
@@ -113,7 +118,7 @@ def test_levels_use_the_variant_only_where_the_committed_net_is_full() -> None:
     # both arms of a level get the same network and CZ overrides
     net = Path("/x/merging.net.xml")
     assert bench.variant_overrides("merging", net) == [
-        f"network_file={net.resolve()}", "cz.length_m=2000.0"]
+        f"network={net.resolve()}", "cz.length_m=2000.0"]
     assert bench.variant_overrides("merging", None) == []
 
 

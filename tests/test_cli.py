@@ -36,8 +36,11 @@ def test_scenarios_lists_each_with_a_description():
      "demand.flows.nowhere names no path"),
     (["run", "merging", "--set", "demand.scale=-2"], "demand.scale = -2 is not allowed"),
     (["run", "merging", "--set", "ocbf.scale_delta=maybe"], "expected true or false"),
-    (["run", "merging", "--controller", "sumo", "--set", "cz.length_m=999", "--duration", "1"],
-     "cz_length_m = 999"),
+    (["run", "merging", "--controller", "sumo", "--set", "cz.junctions=nope",
+      "--duration", "1"], "junction 'nope' is not in network 'merging'; junctions with "
+     "conflicts: M"),
+    (["run", "merging", "--controller", "sumo", "--set", "cz.junctions=main_start",
+      "--duration", "1"], "no conflicting vehicle movements there"),
 ])
 def test_bad_input_one_line_exit_2(args, fragment, tmp_path):
     r = cli(*args, "--out", str(tmp_path / "o"))
@@ -54,11 +57,11 @@ def test_malformed_toml_and_missing_network(tmp_path):
     missing = tmp_path / "missing.toml"
     missing.write_text("network = 'merging'\n")
     r = cli("run", str(missing), "--controller", "sumo", "--duration", "1",
-            "--set", f"network_file='{tmp_path}/nothere.net.xml'", "--out", str(tmp_path / "o2"))
+            "--set", f"network='{tmp_path}/nothere.net.xml'", "--out", str(tmp_path / "o2"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "nothere.net.xml" in r.stderr
     corrupt = tmp_path / "corrupt.net.xml"
     corrupt.write_text("<net><edge id='x'")
     r = cli("run", str(missing), "--controller", "sumo", "--duration", "1",
-            "--set", f"network_file='{corrupt}'", "--out", str(tmp_path / "o3"))
+            "--set", f"network='{corrupt}'", "--out", str(tmp_path / "o3"))
     assert r.returncode == 2 and "corrupt.net.xml" in r.stderr and "Traceback" not in r.stderr

@@ -10,21 +10,22 @@ import sumolib
 
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.sim.geometry import Geometry, load_geometry
+from tests.oracles import builtin_geometry
 
 
 @pytest.fixture(scope="module")
 def merging() -> Geometry:
-    return load_geometry("merging", 400.0, exit_length_m=100.0)
+    return builtin_geometry("merging", 400.0, exit_length_m=100.0)
 
 
 @pytest.fixture(scope="module")
 def roundabout() -> Geometry:
-    return load_geometry("roundabout", 250.0, exit_length_m=50.0)
+    return builtin_geometry("roundabout", 250.0, exit_length_m=50.0)
 
 
 @pytest.fixture(scope="module")
 def intersection() -> Geometry:
-    return load_geometry("intersection", 300.0, exit_length_m=50.0)
+    return builtin_geometry("intersection", 300.0, exit_length_m=50.0)
 
 
 def _lane_len(geo: Geometry, lane: str) -> float:
@@ -55,13 +56,32 @@ def test_merging_merge_point_by_hand(merging: Geometry) -> None:
     }
 
 
-def test_cz_length_longer_than_approach_is_rejected() -> None:
-    with pytest.raises(UserError, match=r"cz_length_m = 999 m.*allowed maximum: 449\.99 m"):
-        load_geometry("merging", 999.0)
-    with pytest.raises(UserError, match="exit_length_m"):
-        load_geometry("merging", 400.0, exit_length_m=500.0)
-    with pytest.raises(UserError, match="unknown network"):
-        load_geometry("bridge", 100.0)
+def test_cz_longer_than_the_network_starts_at_its_edge_and_says_so() -> None:
+    g = builtin_geometry("merging", 999.0, 50.0)
+    for a in g.zone.approaches:  # the approach lanes (450 m) have no predecessor
+        assert a.shortened == "the network ends" and a.entry_pos_m == 0.0
+        assert a.length_m == pytest.approx(450.0, abs=0.02)
+    for p in g.paths.values():
+        assert p.entry_pos_m == 0.0 and p.lane_offsets[p.entry_lane] == 0.0
+    short = builtin_geometry("merging", 100.0, 500.0)  # the exit edge is 200 m long
+    assert all(why == "the exit edge ends" and length == pytest.approx(200.0)
+               for _, length, why in short.zone.exits)
+    with pytest.raises(UserError, match=r"only 384\.64 m .* at least 400 m"):
+        load_geometry(g.net_file, ["M"], 384.64, min_approach_m=400.0)
+
+
+def test_bad_junctions_and_files_are_one_line_errors(tmp_path) -> None:
+    net = builtin_geometry("intersection", 300.0).net_file
+    with pytest.raises(UserError, match=r"junction 'X' is not in network .*conflicts: C$"):
+        load_geometry(net, ["X"], 100.0)
+    with pytest.raises(UserError, match=r"\['N_in_end'\]: no conflicting vehicle movements"):
+        load_geometry(net, ["N_in_end"], 100.0)
+    bad = tmp_path / "no.net.xml"
+    bad.write_text("<routes><vehicle id='v' depart='0'/></routes>")
+    with pytest.raises(UserError, match="is not a SUMO network"):
+        load_geometry(bad, ["C"], 100.0)
+    with pytest.raises(UserError, match="does not exist"):
+        load_geometry(tmp_path / "missing.net.xml", ["C"], 100.0)
 
 
 def test_roundabout_paths_and_merges(roundabout: Geometry) -> None:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocbf_traffic.sim.geometry import load_geometry
 from ocbf_traffic.sim.traffic import PathTable, conflict_predecessors, cp_rows, rear_end_leaders
 from tests.oracles import (
+    builtin_geometry,
     conflict_predecessors_reference,
     ocbf_rows_np,
     ocbf_step_np,
@@ -25,7 +25,7 @@ SCENARIOS = {"merging": (384.64, 50.0), "intersection": (300.0, 50.0),
 @pytest.fixture(scope="module", params=sorted(SCENARIOS))
 def table(request) -> PathTable:
     cz, exit_m = SCENARIOS[request.param]
-    return PathTable.from_geometry(load_geometry(request.param, cz, exit_m))
+    return PathTable.from_geometry(builtin_geometry(request.param, cz, exit_m))
 
 
 def _random_state(table: PathTable, rng: np.random.Generator, n: int):
@@ -223,7 +223,7 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
     its rear is still at the split: it stays the follower's leader (gap measured as if the
     branches went straight on) until its front is diverge_clear_m past the split, and both
     implementations agree."""
-    geom = load_geometry("roundabout", *SCENARIOS["roundabout"])
+    geom = builtin_geometry("roundabout", *SCENARIOS["roundabout"])
     table = PathTable.from_geometry(geom, diverge_clear_m=7.0)
     p, q, k = (int(i) for i in np.argwhere(np.isfinite(table.div_end_q))[0])
     e_p, e_q = table.div_end_p[p, q, k], table.div_end_q[p, q, k]

@@ -18,7 +18,6 @@ import pyarrow.parquet as pq
 import pytest
 
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.sim.geometry import load_geometry
 from ocbf_traffic.sim.traffic import (
     PathTable,
     conflict_predecessors,
@@ -29,6 +28,7 @@ from ocbf_traffic.sim.traffic import (
 )
 from ocbf_traffic.study import recording
 from ocbf_traffic.study.recording import Recorder, StepWriter
+from tests.oracles import builtin_geometry
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
 pytestmark = pytest.mark.numerics
@@ -58,6 +58,11 @@ class NumpyRecorder(Recorder):
         frac[crossed] = (exit_m[crossed] - px[crossed]) / np.maximum(x[crossed] - px[crossed],
                                                                      1e-12)
         w = np.where(was_in, frac, 0.0) * dt
+        # Gone on past the end of the exit lane: the exit as for a vehicle that left the
+        # network (at the speed of the step before).
+        left = was_in & np.isnan(x) & (px >= tb.exit_start_m[path])
+        rem = np.clip((exit_m - px) / np.maximum(self.prev_v[veh], 1e-3), 0.0, dt)
+        w = np.where(left, rem, w)
         if callable(fuel):
             need = np.flatnonzero(was_in | in_cz)
             fuel_all = np.zeros(len(veh))
@@ -66,6 +71,7 @@ class NumpyRecorder(Recorder):
         np.add.at(self.energy, veh, 0.5 * a * a * w)
         np.add.at(self.fuel, veh, fuel * w)
         self.exit_t[veh[crossed]] = t - dt + frac[crossed] * dt
+        self.exit_t[veh[left]] = self.prev_t[veh[left]] + rem[left]
 
         if len(arrived):
             gone = arrived[np.isnan(self.exit_t[arrived]) & np.isfinite(self.prev_x[arrived])]
@@ -98,6 +104,8 @@ class NumpyRecorder(Recorder):
         re_ok = np.isfinite(b_re)
         better = re_ok & (b_re < self.min_re[vc])
         self.min_re[vc[better]] = b_re[better]
+        first = self.entry_t[vc] == t
+        self.entry_re[vc[first]] = b_re[first]
         better = lat_cz < self.min_lat[vc]
         self.min_lat[vc[better]] = lat_cz[better]
         self.min_lat_x[vc[better]] = x[cz][better]
@@ -175,8 +183,8 @@ def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path
                                                           monkeypatch):
     monkeypatch.setattr(recording, "ROW_GROUP_ROWS", 700)  # several row groups
     sc = load_scenario(network, [])
-    table = PathTable.from_geometry(load_geometry(network, sc.cz.length_m,
-                                                  sc.cz.exit_length_m))
+    table = PathTable.from_geometry(builtin_geometry(network, sc.cz.length_m,
+                                                     sc.cz.exit_length_m))
     n_veh = 150
     path = np.random.default_rng(7).integers(0, len(table.names), n_veh)
     demand = pd.DataFrame({"veh_id": [f"v{i}" for i in range(n_veh)],
@@ -186,7 +194,9 @@ def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path
     for cls in (NumpyRecorder, Recorder):
         out = tmp_path / cls.__name__
         out.mkdir()
-        rec = cls(out, sc, table, demand, {"u": "float64", "qp_status": "int8"})
+        veh_path = np.array([table.code[p] for p in demand["path"]], dtype=np.int64)
+        rec = cls(out, sc, table, demand, veh_path, np.full(len(table.names), 20.0),
+                  {"u": "float64", "qp_status": "int8"})
         for k, (t, veh, lane, x, v, a, fuel, arrived, coll) in enumerate(
                 _synthetic_steps(table, path, 800, seed=len(network))):
             extra = {"u": a * 0.5, "qp_status": (veh % 3).astype(np.int8)}

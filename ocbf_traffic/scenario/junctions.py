@@ -7,6 +7,8 @@ edited by hand afterwards. Each builder writes ``<name>.net.xml`` into a folder 
 a :class:`Junction`: the net and the ids OCBF coordinates.
 
 - ``t`` (netconvert, 3 nodes): a T-junction, one lane per direction, a priority road.
+- ``merge_upstream`` (netconvert, 6 nodes): a T-junction whose west approach is fed by a
+  merge node 60 m upstream.
 - ``cross2`` (netgenerate grid 3x3): 4 arms, two-lane approaches with shared lanes
   (right+through, through+left), internal junctions for the left turns.
 - ``spider5`` (netgenerate spider): 5 arms, two lanes each.
@@ -94,6 +96,18 @@ def t_junction(folder: Path) -> Junction:
     edges = (_two_way("W", "C", 1, 13.89, 2) + _two_way("C", "E", 1, 13.89, 2)
              + _two_way("S", "C", 1, 13.89, 1))
     return Junction("t", _plain(folder, "t", nodes, edges, []), ("C",), 200.0)
+
+
+def merge_upstream(folder: Path) -> Junction:
+    """A T-junction whose west approach is fed by a merge node 60 m upstream (two roads
+    join there): the CZ goes on through the merge, whose merging point becomes a CP."""
+    nodes = [("C", 0, 0, "priority"), ("M", -60, 0, "priority"), ("W1", -300, 40),
+             ("W2", -300, -40), ("E", 250, 0), ("S", 0, -250)]
+    edges = [("W1M", "W1", "M", 1, 13.89, 2), ("W2M", "W2", "M", 1, 13.89, 1),
+             ("MC", "M", "C", 1, 13.89, 2), ("CW", "C", "W1", 1, 13.89, 2),
+             *_two_way("C", "E", 1, 13.89, 2), *_two_way("S", "C", 1, 13.89, 1)]
+    return Junction("merge_upstream", _plain(folder, "merge_upstream", nodes, edges, []),
+                    ("C",), 150.0)
 
 
 def cross2(folder: Path) -> Junction:
@@ -188,7 +202,7 @@ def city(folder: Path) -> Junction:
     return Junction("city", folder / "city.net.xml", ("C2",), 300.0)
 
 
-BUILDERS = {"t": t_junction, "cross2": cross2, "spider5": spider5, "cluster": cluster,
+BUILDERS = {"t": t_junction, "merge_upstream": merge_upstream, "cross2": cross2, "spider5": spider5, "cluster": cluster,
             "pair": pair, "roundabout2": roundabout2, "city": city}
 
 

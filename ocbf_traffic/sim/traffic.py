@@ -67,6 +67,7 @@ class PathTable:
     lane_code: dict[str, int]        # lane id -> lane code (unknown lanes -> n_lanes)
     offsets: np.ndarray              # (n_paths, n_lanes + 1): x at lane start, NaN off path
     exit_m: np.ndarray               # (n_paths,) CZ exit distance
+    exit_start_m: np.ndarray         # (n_paths,) where the exit lane starts
     # CP slots per path, padded to the largest number of CPs on a path:
     cp_count: np.ndarray             # (n_paths,)
     cp_index: np.ndarray             # (n_paths, max_cps) global CP code, -1 padding
@@ -124,6 +125,8 @@ class PathTable:
             for ln, off in p.lane_offsets.items():
                 offsets[code[n], lane_code[ln]] = off
         exit_m = np.array([geom.paths[n].exit_distance_m for n in names])
+        exit_start = np.array([geom.paths[n].lane_offsets[geom.paths[n].exit_lane]
+                               for n in names])
 
         cp_ids = sorted({cp.cp_id for p in geom.paths.values() for cp in p.conflict_points})
         cp_code = {c: i for i, c in enumerate(cp_ids)}
@@ -202,7 +205,7 @@ class PathTable:
                 if j in j_code:
                     junction_m[code[n], j_code[j]] = dist
         cp_junction = np.array([j_code[cp_node[c]] for c in cp_ids] + [0], dtype=np.int64)
-        return cls(names, code, lane_code, offsets, exit_m, cp_count, cp_index, cp_dist,
+        return cls(names, code, lane_code, offsets, exit_m, exit_start, cp_count, cp_index, cp_dist,
                    cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junctions,
                    cp_junction, junction_m, join,
                    locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
@@ -510,6 +513,8 @@ class RouteMatcher:
         self.assigned = np.zeros(n, dtype=bool)
         self.mismatch = np.zeros(n, dtype=bool)
         self.ambiguous = np.zeros(n, dtype=bool)  # SUMO still has a lane choice to make
+        self.entered = np.zeros(n, dtype=bool)    # seen at x >= 0 on its path
+        self.switches = np.zeros(n, dtype=np.int64)  # path changes after that
         self.n_lanes = len(table.lane_code)
         self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
                                    if not ln.startswith(":")) for name in table.names]
@@ -584,7 +589,11 @@ class RouteMatcher:
                     mismatched.append(i)
             else:
                 continue
+            if self.assigned[q] and self.entered[q] and veh_path[q] != cands[best][0]:
+                self.switches[q] += 1  # SUMO took another connection than foreseen
             veh_path[q] = cands[best][0]
             self.assigned[q] = True
             x[i] = xs[best]
+            if x[i] >= 0.0:
+                self.entered[q] = True
         return x, mismatched

@@ -17,7 +17,7 @@ The committed networks cannot hold much more (their CZs are 250-385 m long: at
 86; entry headways and the merge or the ring limit what fits). The levels they cannot reach
 run on a variant of the same network with longer approach lanes (:data:`VARIANTS`: same node
 and edge ids and junction, built by :func:`ocbf_traffic.scenario.networks.build_variant` into the
-bench's output folder, once per bench run) with a 2000 m CZ (``network_file`` and
+bench's output folder, once per bench run) with a 2000 m CZ (``network`` and
 ``cz.length_m`` overrides, both arms alike) and longer runs: a CZ that long takes 100-220 s
 to fill from empty, and an entry lane admits at most about 0.4 vehicles per second. Their
 scales are :data:`LONG_SCALES`. Where a count cannot be reached on the variant either, the
@@ -114,7 +114,7 @@ def _peak_rss_mb() -> float:
 
 def worker_main(payload: str) -> int:
     """Body of the worker subprocess: one run; prints one JSON line with its results."""
-    from ocbf_traffic.scenario.config import load_scenario
+    from ocbf_traffic.scenario.config import BUILTIN_NETWORKS, load_scenario
     from ocbf_traffic.study.runner import run
 
     spec = json.loads(payload)
@@ -126,7 +126,8 @@ def worker_main(payload: str) -> int:
     res = {"summary": {k: v for k, v in summary.items() if k != "timings"},
            "timings": summary["timings"], "peak_rss_mb": _peak_rss_mb(),
            "sumo_version": meta["versions"].get("sumo", ""),
-           "cz_length_m": sc.cz.length_m, "network_file": sc.network_file}
+           "cz_length_m": sc.cz.length_m,
+           "network_file": "" if sc.network in BUILTIN_NETWORKS else sc.network}
     print("BENCH-RESULT " + json.dumps(res, default=float), flush=True)
     return 0
 
@@ -135,7 +136,7 @@ def variant_overrides(scenario: str, net: Path | None) -> list[str]:
     """Scenario overrides running ``scenario`` on its variant net ``net`` (None: committed)."""
     if net is None:
         return []
-    return [f"network_file={Path(net).resolve()}",
+    return [f"network={Path(net).resolve()}",
             f"cz.length_m={VARIANTS[scenario].cz_length_m!r}"]
 
 

@@ -232,7 +232,7 @@ def _remaining(state, vi, exit_x, dt):
 
 @njit(cache=True)
 def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
-            row_d, b_lat, exit_m, veh_path, state, cp_prev, floats, codes, at):
+            row_d, b_lat, exit_m, exit_start, veh_path, state, cp_prev, floats, codes, at):
     """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows.
 
     ``state`` (rows :data:`ENTRY_T`...) and ``cp_prev`` (previous distance to go and
@@ -262,8 +262,8 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
                 frac = (ex - px) / (step if step > 1e-12 else 1e-12)
                 w = frac * dt
                 state[EXIT_T, vi] = t - dt + frac * dt
-            elif math.isnan(x[i]):
-                # It left its path's lanes (a route file's vehicle going on past an exit
+            elif math.isnan(x[i]) and px >= exit_start[path[i]]:
+                # It went on past the end of its exit lane (a route file's vehicle, the exit
                 # lane shorter than cz.exit_length_m): the exit as for a vehicle that left
                 # the network.
                 w = _remaining(state, vi, ex, dt)
@@ -402,7 +402,8 @@ class Recorder:
         codes, *_ = _classify(none, none, f, self.prev_x, self.veh_path, tb.exit_m, tb.offsets)
         index = codes[:0]
         _update(0.0, self.sc.dt, none, index, none, f, f, f, f, index, none, f, none, none, f,
-                f, tb.exit_m, self.veh_path, self.state, self.cp_prev, np.zeros((1, 0)),
+                f, tb.exit_m, tb.exit_start_m, self.veh_path, self.state, self.cp_prev,
+                np.zeros((1, 0)),
                 np.zeros((1, 0), np.int32), 0)
         dtypes = [np.dtype(t) for t in self.extra.values()]
         for dt in set(dtypes):  # the controller's columns, a tuple per dtype
@@ -444,7 +445,8 @@ class Recorder:
         at = self.steps.reserve(nc)
         blocks = self.steps.blocks
         _update(t, self.sc.dt, veh, path, lane, x, v, a, fuel_all, cz, arrived, b_re,
-                rows.veh, rows.slot, rows.d, b_lat, tb.exit_m, self.veh_path, self.state,
+                rows.veh, rows.slot, rows.d, b_lat, tb.exit_m, tb.exit_start_m, self.veh_path,
+                self.state,
                 self.cp_prev, blocks[0], blocks[1], at)
         for b, first, names, dt in self._extra_groups:  # the controller's columns
             if nc == 0:

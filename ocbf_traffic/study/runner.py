@@ -66,6 +66,22 @@ def free_flow_s(sc: Scenario, geom: Geometry, table: PathTable) -> np.ndarray:
     return out
 
 
+def zone_record(geom: Geometry) -> dict[str, Any]:
+    """What the CZ was made of (run.json ``cz``): junctions, approaches and where they are
+    shorter than asked, exits, signals switched off, lanes and U-turns left out, paths."""
+    z = geom.zone
+    return {
+        "junctions": list(z.junctions),
+        "approaches": [{"stop_lane": a.stop_lane, "entry_lane": a.lane,
+                        "entry_pos_m": a.entry_pos_m, "length_m": a.length_m,
+                        "shortened": a.shortened} for a in z.approaches],
+        "exits": [{"lane": ln, "length_m": length, "shortened": why}
+                  for ln, length, why in z.exits],
+        "signals": list(z.signals), "ignored_lanes": dict(z.ignored_lanes),
+        "u_turns_left_out": z.u_turns, "paths": list(geom.paths),
+    }
+
+
 def signals_off(sc: Scenario, geom: Geometry) -> tuple[str, ...]:
     """Traffic lights switched off: the CZ junctions' in the OCBF arm, and in the SUMO arm
     with ``baseline.signals = "off"``."""
@@ -160,7 +176,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     status = "failed"
     meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
                             "seed": sc.seed, "versions": versions(), "backend": backend,
-                            "gui": gui}
+                            "gui": gui, "cz": zone_record(geom)}
     write_json_atomic(meta, out / "run.json")
     sim = SumoSession(geom.net_file, routes, sc.dt, sc.seed, v_max=sc.vehicle.v_max,
                       backend=backend, log_file=out / "sumo.log", gui=gui,
@@ -299,7 +315,9 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                      "demand_source": demand.source}
         if matcher is not None:
             veh_extra["entry_lane_mismatch"] = matcher.mismatch
+            veh_extra["path_switches"] = matcher.switches
             sum_extra["entry_lane_mismatches"] = int(matcher.mismatch.sum())
+            sum_extra["path_switches"] = int(matcher.switches.sum())
         summary = recorder.finish(
             status, wall, vehicles_extra=veh_extra or None,
             summary_extra={**sum_extra, **(controller.summary() if controller else {})})
