@@ -202,8 +202,9 @@ def city(folder: Path) -> Junction:
     return Junction("city", folder / "city.net.xml", ("C2",), 300.0)
 
 
-BUILDERS = {"t": t_junction, "merge_upstream": merge_upstream, "cross2": cross2, "spider5": spider5, "cluster": cluster,
-            "pair": pair, "roundabout2": roundabout2, "city": city}
+BUILDERS = {"t": t_junction, "merge_upstream": merge_upstream, "cross2": cross2,
+            "spider5": spider5, "cluster": cluster, "pair": pair, "roundabout2": roundabout2,
+            "city": city}
 
 
 def build(name: str, folder: Path) -> Junction:

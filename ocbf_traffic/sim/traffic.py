@@ -495,7 +495,9 @@ class RouteMatcher:
     lane. A vehicle that reaches the CZ entry on a lane none of whose paths continue its
     route (a lane mismatch) takes the path of its lane that follows its route longest (then
     the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
-    change lanes under control), the SUMO arm lets SUMO's lane changing handle it.
+    change lanes under control), the SUMO arm lets SUMO's lane changing handle it. A
+    vehicle crosses the CZ under OCBF once: one whose route brings it back is located on
+    its new path (the CAVs see it) but driven by SUMO, and counted (``reentries``).
 
     Where a lane has several connections into the same edge and more than one path fits
     (a turn into either lane of a two-lane edge), SUMO picks the connection: the path is
@@ -515,6 +517,8 @@ class RouteMatcher:
         self.ambiguous = np.zeros(n, dtype=bool)  # SUMO still has a lane choice to make
         self.entered = np.zeros(n, dtype=bool)    # seen at x >= 0 on its path
         self.switches = np.zeros(n, dtype=np.int64)  # path changes after that
+        self.left = np.zeros(n, dtype=bool)       # off the CZ's lanes since it entered
+        self.reentries = np.zeros(n, dtype=np.int64)  # back on them (its route loops)
         self.n_lanes = len(table.lane_code)
         self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
                                    if not ln.startswith(":")) for name in table.names]
@@ -561,6 +565,8 @@ class RouteMatcher:
         path = veh_path[veh]
         x = tb.locate(path, lane, lane_pos)
         x[~self.assigned[veh]] = np.nan
+        off = lane >= self.n_lanes
+        self.left[veh[off & self.entered[veh]]] = True
         need = np.flatnonzero((lane < self.n_lanes)
                               & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
                                  | self.ambiguous[veh]))
@@ -589,7 +595,10 @@ class RouteMatcher:
                     mismatched.append(i)
             else:
                 continue
-            if self.assigned[q] and self.entered[q] and veh_path[q] != cands[best][0]:
+            if self.left[q]:  # back in the CZ: SUMO drives it this time (counted)
+                self.left[q] = False
+                self.reentries[q] += 1
+            elif self.assigned[q] and self.entered[q] and veh_path[q] != cands[best][0]:
                 self.switches[q] += 1  # SUMO took another connection than foreseen
             veh_path[q] = cands[best][0]
             self.assigned[q] = True

@@ -318,6 +318,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
             veh_extra["path_switches"] = matcher.switches
             sum_extra["entry_lane_mismatches"] = int(matcher.mismatch.sum())
             sum_extra["path_switches"] = int(matcher.switches.sum())
+            veh_extra["reentries"] = matcher.reentries
+            sum_extra["reentries"] = int(matcher.reentries.sum())
         summary = recorder.finish(
             status, wall, vehicles_extra=veh_extra or None,
             summary_extra={**sum_extra, **(controller.summary() if controller else {})})
