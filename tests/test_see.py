@@ -121,7 +121,8 @@ def test_lane_positions_agree_with_sumolib():
     import sumolib
     from sumolib.geomhelper import positionAtShapeOffset
 
-    from ocbf_traffic.sim.geometry import default_net_file, lane_shapes
+    from ocbf_traffic.scenario.networks import net_file as default_net_file
+    from ocbf_traffic.sim.geometry import lane_shapes
 
     rng = np.random.default_rng(1)
     for name in ("merging", "roundabout", "intersection"):

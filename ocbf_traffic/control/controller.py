@@ -68,8 +68,11 @@ class OCBFController:
         self.table = table
         veh = sc.vehicle
         policy = fifo_entry if sc.ocbf.sequencing == "fifo_entry" else fifo_cp(veh.v_max)
+        # -1 cm: rounding of a position near the entry (a route file's vehicle is located
+        # upstream of it, and enters when it gets there)
         self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
-                                 u_max=veh.u_max, policy=policy)
+                                 u_max=veh.u_max, policy=policy,
+                                 entry_x=-math.inf if admit else -0.01)
         self.infeasible = np.zeros(len(demand), dtype=np.int64)
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).

@@ -179,8 +179,13 @@ class Coordinator:
     """Keeps the CAVs of one run; arrays are indexed like the demand table."""
 
     def __init__(self, table: PathTable, n_vehicles: int, *, alpha: float, u_min: float,
-                 u_max: float, policy: OrderPolicy = fifo_entry):
+                 u_max: float, policy: OrderPolicy = fifo_entry, entry_x: float = -math.inf):
+        """``entry_x``: a located vehicle enters the CZ once its (measured) ``x`` is at least
+        this: ``-inf`` where vehicles are inserted at their CZ entry (the generated demand:
+        the first sight is the entry, whatever the sensing noise), about 0 where they come
+        from upstream (a route file's vehicles, located before they reach the CZ)."""
         self.table = table
+        self.entry_x = float(entry_x)
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
@@ -214,7 +219,7 @@ class Coordinator:
         """
         tb = self.table
         entered, exited, cavs, located = cz_transitions(
-            float(t), x, path, veh, tb.exit_m, self.status, self.entry_t)
+            float(t), x, path, veh, tb.exit_m, self.status, self.entry_t, self.entry_x)
         if len(entered):
             vi = veh[entered]
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
@@ -282,10 +287,11 @@ class Coordinator:
 
 
 @njit(cache=True)
-def cz_transitions(t, x, path, veh, exit_m, status, entry_t):
+def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x):
     """CZ entries and exits of one step (:meth:`Coordinator.update`).
 
-    A located vehicle (finite ``x``) is in the CZ while ``0 <= x <= exit_m[path]``; ``status``
+    A located vehicle (finite ``x``) is in the CZ while ``entry_x <= x <= exit_m[path]``;
+    ``status``
     (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place. Returns
     positions in the step arrays: ``(entered, exited, cavs, located)``.
     """
@@ -300,8 +306,7 @@ def cz_transitions(t, x, path, veh, exit_m, status, entry_t):
         if known:
             located[nl] = i
             nl += 1
-        # -1 cm: a generated vehicle is inserted at its entry, rounded to the millimetre
-        in_cz = known and x[i] >= -0.01 and x[i] <= exit_m[path[i]]
+        in_cz = known and x[i] >= entry_x and x[i] <= exit_m[path[i]]
         st = status[veh[i]]
         if in_cz and st == 0:
             entered[ne] = i
@@ -365,7 +370,7 @@ def warm_up() -> None:
     """Load (or compile) the coordinator's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     t = np.array([1.0])
-    cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy())
+    cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0)
     fifo_keys(i, f, i, i, f, f.reshape(1, 1), i, np.zeros(1, dtype=np.bool_), 1.0)
     stream_keys(i, i, i, i, f, f.reshape(1, 1), 1.0)
     ref = [np.ones(1) for _ in range(9)]
