@@ -320,3 +320,19 @@ def test_inspect_prints_and_draws_the_cz(junctions: dict[str, Junction], tmp_pat
     assert r.returncode == 2 and "--junctions" in r.stderr and "B1" in r.stderr
     r = cli("inspect", "intersection", "--out", str(tmp_path / "builtin"))
     assert r.returncode == 0 and "CZ junctions: C" in r.stdout
+
+
+def test_city_scenario_files_resolve_and_its_net_is_a_fresh_netgenerate_build(
+        junctions: dict[str, Junction], tmp_path: Path, monkeypatch) -> None:
+    from ocbf_traffic.paths import NETWORKS_DIR, SCENARIOS_DIR
+    from ocbf_traffic.scenario.config import load_scenario
+    from ocbf_traffic.scenario.networks import strip_header
+
+    sc = load_scenario("city")  # relative to the scenario file's folder
+    assert Path(sc.network) == (NETWORKS_DIR / "city" / "city.net.xml").resolve()
+    assert Path(sc.demand.routes) == (SCENARIOS_DIR / "routes" / "city.rou.xml").resolve()
+    fresh = junctions["city"].net_file.read_text()
+    assert strip_header(fresh) == strip_header(Path(sc.network).read_text())
+    monkeypatch.chdir(tmp_path)  # a --set value: relative to the current folder
+    (tmp_path / "n.net.xml").write_text(fresh)
+    assert load_scenario("city", ["network=n.net.xml"]).network == str(tmp_path / "n.net.xml")

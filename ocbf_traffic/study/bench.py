@@ -97,6 +97,10 @@ LONG_SCALES: dict[str, dict[int, float | None]] = {
 #: The largest demand.scale the configuration allows.
 MAX_SCALE = 20.0
 SCENARIOS = ("merging", "intersection", "roundabout")
+#: Scenarios of generated real-size junctions the bench runs at their own (default)
+#: demand, one level each (target 0 = "default"): ``city``, a signalised 3-lane junction of
+#: a netgenerate grid with route-file demand (scenarios/city.toml).
+JUNCTION_SCENARIOS = ("city",)
 PHASES = ("sumo_step", "state_read", "coordinator", "qp", "command", "recording")
 
 
@@ -170,7 +174,8 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "scale": float(scale), "duration_s": float(duration), "seed": seed,
         "network": "committed" if net is None else "variant",
         "approach_m": (VARIANTS[scenario].approach_m if net is not None
-                       else default_approach_m(scenario)),
+                       else default_approach_m(scenario) if scenario in SCENARIOS
+                       else float("nan")),
         "cz_length_m": float(res["cz_length_m"]), "network_file": res["network_file"],
         "steps": steps, "vehicle_steps": int(s["vehicle_steps"]),
         "mean_in_cz": s["vehicle_steps"] / steps,
@@ -244,6 +249,9 @@ def levels(scenarios: list[str], targets: list[int]) -> list[Level]:
     MAX_SCALE)."""
     out: list[Level] = []
     for s in scenarios:
+        if s in JUNCTION_SCENARIOS:
+            out.append(Level(s, 0, 1.0, False))
+            continue
         for t in sorted(targets):
             scale = SCALES.get(s, {}).get(t)
             variant = False
@@ -344,7 +352,8 @@ def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> s
         traci = (f"{r['traci_us_per_vs']:.1f} vs {r['traci_libsumo_us_per_vs']:.1f} "
                  f"({r['traci_speedup']:.1f}x)" if "traci_us_per_vs" in r else "-")
         scale = f"{r['scale']:g}" + ("" if r["reachable"] else " (max)")
-        target = f"{r['target_in_cz']}" if r["reachable"] else f"≥{r['target_in_cz']}"
+        target = (f"{r['target_in_cz']}" if r["reachable"] else f"≥{r['target_in_cz']}"
+                  ) if r["target_in_cz"] else "default"
         cz = f"{r['cz_length_m']:g}" + (" (variant)" if r["network"] == "variant" else "")
         lines.append(
             f"| {r['scenario']} | {target} | {scale} | {cz} | {r['duration_s']:g} | "
@@ -375,7 +384,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
 
     from ocbf_traffic.study.runner import prepare_out, versions
 
-    scenarios = scenarios or list(SCENARIOS)
+    scenarios = scenarios or [*SCENARIOS, *JUNCTION_SCENARIOS]
     targets = targets or list(TARGETS)
     cfg = plan(quick, scenarios, targets)
     if memory_duration is not None:
@@ -422,7 +431,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
                     f"{row['us_per_vehicle_step']:7.2f} us/veh-step")
     mem_rows = []
     if memory:
-        for scen in scenarios:
+        for scen in [s for s in scenarios if s in SCENARIOS]:
             n += 1
             row = measure(scen, "ocbf", 1.0, cfg["memory_duration_s"], seed, "libsumo",
                           runs / f"{n:03d}-{scen}-memory")
@@ -528,7 +537,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true",
                    help="fewer and shorter runs (one repetition, 30 s; memory over 300 s)")
     p.add_argument("--out", default="results/bench", help="output folder (default: %(default)s)")
-    p.add_argument("--scenarios", help=f"comma-separated (default: {','.join(SCENARIOS)})")
+    p.add_argument("--scenarios", help="comma-separated (default: "
+                   f"{','.join((*SCENARIOS, *JUNCTION_SCENARIOS))})")
     p.add_argument("--targets", help="vehicles in the CZ, comma-separated (default: "
                    f"{','.join(map(str, TARGETS))})")
     p.add_argument("--reps", type=int, help="repetitions per arm (default: 3, quick 1)")
@@ -553,7 +563,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     targets = _csv(args.targets, int)
     out = Path(args.out)
     if args.calibrate:
-        found = calibrate(scenarios or list(SCENARIOS), targets or list(TARGETS),
+        found = calibrate([s for s in scenarios or SCENARIOS if s in SCENARIOS],
+                          targets or list(TARGETS),
                           args.duration, out / "calibration")
         print(json.dumps({k: found[k] for k in ("SCALES", "LONG_SCALES")}, indent=2))
         print("measured counts (scale: mean in CZ):")

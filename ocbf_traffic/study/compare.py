@@ -31,6 +31,7 @@ ARMS = ("ocbf", "sumo")
 #: (summary key, label, format) of the metrics aggregated with confidence intervals.
 METRICS = [
     ("mean_travel_time_s", "mean CZ travel time (s)", "{:.2f}"),
+    ("mean_delay_s", "mean delay vs free flow (s)", "{:.2f}"),
     ("mean_energy", "mean energy ∫½u²dt (m²/s³)", "{:.3f}"),
     ("mean_fuel_mg", "mean fuel (mg)", "{:.0f}"),
     ("throughput_veh_per_h", "throughput (veh/h)", "{:.0f}"),
