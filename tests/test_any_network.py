@@ -336,3 +336,29 @@ def test_city_scenario_files_resolve_and_its_net_is_a_fresh_netgenerate_build(
     monkeypatch.chdir(tmp_path)  # a --set value: relative to the current folder
     (tmp_path / "n.net.xml").write_text(fresh)
     assert load_scenario("city", ["network=n.net.xml"]).network == str(tmp_path / "n.net.xml")
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_junctions_of_a_random_network(seed: int, tmp_path: Path) -> None:
+    """netgenerate --rand: every junction with conflicts gets a CZ; the two with the most
+    paths run 300 s under OCBF with the suite's thresholds."""
+    from ocbf_traffic.scenario.junctions import random_net
+
+    net_file = random_net(tmp_path, seed)
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    cands = conflict_junctions(net)
+    assert len(cands) > 20
+    geoms = sorted(((len(g.paths), j) for j in cands
+                    for g in [load_geometry(net_file, [j], 100.0, 30.0, min_approach_m=5.0)]),
+                   reverse=True)
+    for n_paths, jid in geoms[:2]:
+        sc = scenario_from_dict({
+            "network": str(net_file), "duration": 300.0,
+            "cz": {"junctions": [jid], "length_m": 100.0, "exit_length_m": 30.0},
+            "demand": {"flows": {"*": min(100.0, 600.0 / n_paths)}, "speed_min_mps": 6.0,
+                       "speed_max_mps": 10.0}}, "rand", "rand")
+        s = run(sc, tmp_path / jid)
+        assert s["vehicles_entered"] > 30 and s["collisions"] == 0
+        assert s["min_rear_end_margin_m"] >= -0.05
+        assert s["min_lateral_margin_at_cp_m"] >= -0.05
+        assert s["infeasible_fraction"] < 1e-3 and s["stuck_at_end"] == 0

@@ -202,6 +202,17 @@ def city(folder: Path) -> Junction:
     return Junction("city", folder / "city.net.xml", ("C2",), 300.0)
 
 
+def random_net(folder: Path, seed: int) -> Path:
+    """A random network (netgenerate --rand, 60 iterations, one to two lanes per edge,
+    priority junctions): junctions nobody here drew or chose. Returns the net file."""
+    folder.mkdir(parents=True, exist_ok=True)
+    name = f"rand{seed}.net.xml"
+    _run("netgenerate", ["--rand", "--rand.iterations", "60", "--seed", str(seed),
+                         "--default.lanenumber", "2", "--rand.random-lanenumber", "true",
+                         *_COMMON, "-o", name], folder)
+    return folder / name
+
+
 BUILDERS = {"t": t_junction, "merge_upstream": merge_upstream, "cross2": cross2,
             "spider5": spider5, "cluster": cluster, "pair": pair, "roundabout2": roundabout2,
             "city": city}
