@@ -362,3 +362,36 @@ def test_junctions_of_a_random_network(seed: int, tmp_path: Path) -> None:
         assert s["min_rear_end_margin_m"] >= -0.05
         assert s["min_lateral_margin_at_cp_m"] >= -0.05
         assert s["infeasible_fraction"] < 1e-3 and s["stuck_at_end"] == 0
+
+
+def test_route_file_kinds_are_expanded_by_duarouter(junctions: dict[str, Junction],
+                                                    tmp_path: Path) -> None:
+    """Vehicles with routes, trips, flows and route distributions: every vehicle comes out
+    with its full route, ids as SUMO names them (flow ``f`` -> ``f.0``, ``f.1`` ...)."""
+    from ocbf_traffic.scenario.routes import expand
+
+    j = junctions["city"]
+    routes = tmp_path / "kinds.rou.xml"
+    routes.write_text("""<routes>
+  <route id="r1" edges="A2B2 B2C2 C2D2"/>
+  <vehicle id="v" depart="1" route="r1"/>
+  <trip id="t" depart="2" from="C0C1" to="C3C4"/>
+  <flow id="f" begin="0" end="60" period="20" from="E2D2" to="B2A2"/>
+  <routeDistribution id="rd">
+    <route id="ra" edges="C4C3 C3C2 C2C1" probability="0.5"/>
+    <route id="rb" edges="C4C3 C3C2 C2B2" probability="0.5"/>
+  </routeDistribution>
+  <flow id="g" begin="0" end="100" period="10" route="rd"/>
+</routes>
+""")
+    sc = scenario_from_dict({"network": str(j.net_file), "duration": 100.0,
+                             "cz": {"junctions": ["C2"], "length_m": 300.0},
+                             "demand": {"routes": str(routes)}}, "k", "k")
+    df = expand(sc, j.net_file).set_index("veh_id")
+    assert df.loc["v", "route"] == ("A2B2", "B2C2", "C2D2")
+    assert df.loc["t", "route"][0] == "C0C1" and df.loc["t", "route"][-1] == "C3C4"
+    assert {f"f.{i}" for i in range(3)} <= set(df.index)
+    g = df[df.index.str.startswith("g.")]
+    assert len(g) == 10 and set(g["route"]) <= {("C4C3", "C3C2", "C2C1"),
+                                                 ("C4C3", "C3C2", "C2B2")}
+    assert df["depart_s"].is_monotonic_increasing

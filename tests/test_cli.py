@@ -41,6 +41,8 @@ def test_scenarios_lists_each_with_a_description():
      "conflicts: M"),
     (["run", "merging", "--controller", "sumo", "--set", "cz.junctions=main_start",
       "--duration", "1"], "no conflicting vehicle movements there"),
+    (["run", "merging", "--controller", "sumo", "--set", "cz.length_m=0.5",
+      "--duration", "1"], "leaves approach 'main_0' only 0.50 m"),
 ])
 def test_bad_input_one_line_exit_2(args, fragment, tmp_path):
     r = cli(*args, "--out", str(tmp_path / "o"))

@@ -1,8 +1,15 @@
-"""Control-zone geometry of a network: paths, lane offsets and conflict points.
+"""Control-zone geometry of any SUMO net: the CZ, its paths, lane offsets, conflict points.
 
 This is the one module that reads a SUMO net (``sumolib.net.readNet(..., withInternal=True)``).
 Everything downstream (coordinator, demand, recorder) works with the path coordinate ``x``:
 the distance driven along a path since the CZ entry, in SUMO lane-position units.
+
+The CZ (:func:`load_geometry`) is found from the net and the ids of the junctions OCBF
+coordinates (``cz.junctions``), for the lanes a passenger car may use; the procedure is in
+the README ("Your own network"): approaches walked ``cz.length_m`` upstream through merges
+(shortened, and said so, where the net ends or a junction lets traffic leave), exits
+``cz.exit_length_m`` into the edges leaving the CZ junctions, paths from every entry to
+every exit, U-turns (a turn of more than 160 degrees) left out.
 
 Conventions
 -----------
@@ -10,9 +17,8 @@ Conventions
   ``x = lane_offsets[lane] + lanePosition`` is continuous along a path. A lane's length can
   differ slightly from its shape length (netconvert rounds it and may scale it); positions
   measured on a shape (crossing points) are converted with ``length / shape length``.
-- Paths: every lane-level route from a CZ entry edge through the junction(s) to an exit
-  edge, U-turns excluded. Internal lanes split by an internal junction ("via" lanes, e.g.
-  the second half of a left turn) are followed.
+- Internal lanes split by an internal junction ("via" lanes, e.g. the second half of a left
+  turn) are followed.
 - Merge CP ``merge:<lane>``: a normal or internal lane entered by paths from at least two
   different predecessor lanes; it sits at that lane's start. Paths already sharing a lane
   before it are in rear-end relation and get no CP with each other there, but the CP is
@@ -21,6 +27,8 @@ Conventions
   crossing of the same pair): where the centre lines of two internal lanes of different
   paths cross. Lanes that start from the same lane (diverging) or lead into the same lane
   (merging, covered by the merge CP) are not tested.
+- Every CP belongs to a junction: that of its internal lane, or for a merge on a normal lane
+  the junction just before it.
 """
 
 from __future__ import annotations
