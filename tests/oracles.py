@@ -211,3 +211,19 @@ def builtin_geometry(network: str, cz_length_m: float, exit_length_m: float = 0.
 
     return load_geometry(NETWORKS_DIR / network / f"{network}.net.xml",
                          BUILTIN_JUNCTIONS[network], cz_length_m, exit_length_m, name=network)
+
+
+def rear_end_margin(gap: np.ndarray, v: np.ndarray, phi: float, delta: float) -> np.ndarray:
+    """b_re = (x_ip - x_i) - phi*v_i - delta, numpy (NaN without a leader)."""
+    return gap - phi * v - delta
+
+
+def lateral_margin(rows: CPRows, pred: np.ndarray, x: np.ndarray, v: np.ndarray,
+                   phi: float, delta: float, scale_delta: bool) -> np.ndarray:
+    """b_lat,k = d_i - d_j - phi*(x_i/L_ik)*v_i - delta' per row, numpy (NaN without a
+    predecessor); ``delta' = delta*x_i/L_ik`` when ``scale_delta``."""
+    has = pred >= 0
+    frac = x[rows.veh] / rows.L
+    d_j = np.where(has, rows.d[np.maximum(pred, 0)], np.nan)
+    dl = delta * frac if scale_delta else delta
+    return rows.d - d_j - phi * frac * v[rows.veh] - dl

@@ -109,7 +109,10 @@ def test_variant_rejects_bad_approach(tmp_path: Path) -> None:
 def test_levels_use_the_variant_only_where_the_committed_net_is_full() -> None:
     lv = {(x.scenario, x.target): x for x in bench.levels(list(bench.SCENARIOS),
                                                            list(bench.TARGETS))}
+    assert all(lv[(s, 0)].scale == 1.0 and not lv[(s, 0)].variant for s in bench.SCENARIOS)
     for (scen, target), x in lv.items():
+        if target == 0:  # the default demand
+            continue
         committed = bench.SCALES[scen].get(target)
         assert x.variant == (committed is None)
         assert x.scale == (committed if committed is not None

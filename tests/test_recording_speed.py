@@ -22,13 +22,11 @@ from ocbf_traffic.sim.traffic import (
     PathTable,
     conflict_predecessors,
     cp_rows,
-    lateral_margin,
     rear_end_leaders,
-    rear_end_margin,
 )
 from ocbf_traffic.study import recording
 from ocbf_traffic.study.recording import Recorder, StepWriter
-from tests.oracles import builtin_geometry
+from tests.oracles import builtin_geometry, lateral_margin, rear_end_margin
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
 pytestmark = pytest.mark.numerics

@@ -30,9 +30,10 @@ import pandas as pd
 from numba import njit
 
 from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows
-from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry
-from ocbf_traffic.control.interface import Commands, StepInput
+from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry, track
+from ocbf_traffic.control.interface import Commands, StepColumns, StepInput
 from ocbf_traffic.control.noise import robust_margin
+from ocbf_traffic.control.optimal import reference
 from ocbf_traffic.control.qp import QPStatus, solve_one
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import entry_gap
@@ -94,8 +95,9 @@ class OCBFController:
         self.sigma_pred = np.full((len(demand), table.max_cps), -1, dtype=np.int64)
         self.max_sigma = np.zeros(len(demand))
         self.controlled_steps = 0
-        #: Time spent in the coordinator (relations, references, re-plans), for the runner's
-        #: cost split; the rest of :meth:`step` is QP build and solve.
+        #: Time spent in the coordinator (entries, exits, relations, the order), for the
+        #: runner's cost split; the rest of :meth:`step` is :func:`control_step` (the
+        #: references and re-plans, the QPs).
         self.coordinator_ns = 0
         self.infeasible_steps = 0
         self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
@@ -176,50 +178,31 @@ class OCBFController:
             none, idx = np.zeros(0), np.zeros(0, np.int64)
             return Commands(take, release, cav, none, _columns(step_columns(
                 n_all, cav, *([none] * 9), idx, idx)))
-        t0 = time.perf_counter_ns()
-        vi, x, v, path = s.veh[cav], s.x[cav], s.v[cav], s.path[cav]
-        u_ref, v_ref, x_ref = self.coord.track(s.time, vi, x, v, tb.exit_m[path],
-                                               o.replan_tol_mps)
-        self.coordinator_ns += time.perf_counter_ns() - t0
-        u, slack, status, bits, re_h, lat_h, v_lim, groups = self._solve(s, rel, x, v, path,
-                                                                          u_ref, v_ref)
+        c = self.coord
+        relax = self.sc.ocbf.entry_relaxation
+        (u, status, groups, block, qp_status, active, u_ref, v_ref, ok_ref,
+         ok_qp) = control_step(
+            float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
+            rel.rows.veh, rel.rows.slot, rel.rows.d, rel.rows.L, rel.pred, tb.exit_m,
+            float(o.replan_tol_mps), c.beta, c.ref_t0, c.ref_tf, c.ref_a, c.ref_b, c.ref_v0,
+            c.ref_vf, c.ref_x0, c.ref_L, c.ref_cost, c.replans, self.sigma, self.sigma_pred,
+            self.max_sigma, self.relax_params, relax, self.seg_start, self.seg_end,
+            self.seg_v, self.step_params, self.bit_weights)
+        if not ok_ref:  # a re-plan's input was rejected: the planner names the bad value
+            c.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.exit_m[s.path[cav]],
+                    o.replan_tol_mps)
+        if not ok_qp:
+            raise ValueError(_bad_input(s, rel, u_ref, v_ref))
         self.controlled_steps += n
         if status.any():
+            vi, x = s.veh[cav], s.x[cav]
             bad = status != QPStatus.SOLVED
             self.infeasible[vi[bad]] += 1
             self.infeasible_x.append(x[bad])
             self.infeasible_steps += int(bad.sum())
             for name, count in zip(GROUPS, groups[bad].sum(axis=0), strict=True):
                 self.infeasible_by_constraint[name] += int(count)
-        extra = _columns(step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h,
-                                      v_lim, v, status, bits))
-        return Commands(take, release, cav, u, extra)
-
-    def _solve(self, s: StepInput, rel, x: np.ndarray, v: np.ndarray, path: np.ndarray,
-               u_ref: np.ndarray, v_ref: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Build and solve the CAVs' QPs.
-
-        Returns ``(u, s, status, bits, re_h, lat_h, v_lim, groups)``: control, CLF slack,
-        QP status, ``active_constraints`` bits, rear-end margin, smallest plain lateral
-        margin, speed limit, and per CAV which row groups (:data:`GROUPS`) are active.
-        """
-        # Lateral rows: every CP this CAV has not reached yet, against its predecessor in
-        # the crossing order; placed in the CAV's CP slot.
-        rows, pred = rel.rows, rel.pred
-        ri, pj, sig, new = lateral_pairs(len(s.ids), rel.cavs, rows.veh, rows.slot, rows.d,
-                                         pred, s.veh, self.sigma, self.sigma_pred)
-        if not self.sc.ocbf.entry_relaxation:
-            sig = np.zeros(len(ri))
-        else:
-            relax_pairs(ri, pj, sig, new, rows.veh, rows.slot, rows.d, rows.L, s.x, s.v, s.a,
-                        s.veh, self.sigma, self.sigma_pred, self.max_sigma, self.relax_params)
-        *out, ok = ocbf_step(s.x, s.v, s.a, s.path, rel.cavs, rel.leader, rel.gap, rows.veh,
-                             rows.slot, rows.d, rows.L, ri, pj, sig, self.seg_start,
-                             self.seg_end, self.seg_v, self.step_params, u_ref, v_ref,
-                             self.bit_weights)
-        if not ok:
-            raise ValueError(_bad_input(s, rel, u_ref, v_ref))
-        return tuple(out)
+        return Commands(take, release, cav, u, _columns((block, qp_status, active)))
 
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
@@ -273,11 +256,11 @@ def _bad_input(s: StepInput, rel, u_ref: np.ndarray, v_ref: np.ndarray) -> str:
     return f"OCBF step at t = {s.time:g} s: a QP row is not finite (a degenerate CP distance?)"
 
 
-def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
-    """The step columns of :func:`step_columns` by name."""
+def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
+    """The step columns of :func:`step_columns` by name, kept as their blocks."""
     block, qp_status, active = cols
-    return {**dict(zip(_FLOAT_COLUMNS, block, strict=True)), "qp_status": qp_status,
-            "active_constraints": active}
+    return StepColumns([(_FLOAT_COLUMNS, block), (("qp_status",), qp_status.reshape(1, -1)),
+                        (("active_constraints",), active.reshape(1, -1))])
 
 
 # --- compiled loops --------------------------------------------------------------------------
@@ -390,6 +373,46 @@ def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, 
     return block, qp_status, active
 
 
+@njit(cache=True)
+def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
+                 rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
+                 v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
+                 relax_params, relax, seg_s, seg_e, seg_v, params, weights):
+    """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
+    call: the references (:func:`ocbf_traffic.control.coordinator.track`, with its
+    event-triggered re-plans), the lateral pairs and their entry relaxation
+    (:func:`lateral_pairs`, :func:`relax_pairs`), the QPs (:func:`ocbf_step`) and the step
+    columns (:func:`step_columns`). Returns ``(u, status, groups, block, qp_status, active,
+    u_ref, v_ref, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input was rejected
+    (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name it),
+    ``ok_qp`` if a QP row was not finite."""
+    n_all = x_all.shape[0]
+    n = cav.shape[0]
+    vi, x, v, end = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n)
+    for r in range(n):
+        i = cav[r]
+        vi[r], x[r], v[r], end[r] = veh_all[i], x_all[i], v_all[i], exit_m[path_all[i]]
+    if tol > 0:
+        u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, tol, beta, t0, tf, ref_a, ref_b,
+                                            v0, vf, x0, ref_L, cost, replans)
+    else:
+        u_ref, v_ref, x_ref = reference(t, vi, t0, tf, ref_a, ref_b, v0, vf, x0)
+        ok_ref = True
+    ri, pj, sig, new = lateral_pairs(n_all, cav, rows_veh, rows_slot, rows_d, pred, veh_all,
+                                     sigma, sigma_pred)
+    if not relax:
+        sig = np.zeros(ri.shape[0])
+    else:
+        relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
+                    veh_all, sigma, sigma_pred, max_sigma, relax_params)
+    u, s, status, bits, re_h, lat_h, v_lim, groups, ok_qp = ocbf_step(
+        x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_ref, v_ref, weights)
+    block, qp_status, active = step_columns(n_all, cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h,
+                                            v_lim, v, status, bits)
+    return u, status, groups, block, qp_status, active, u_ref, v_ref, ok_ref, ok_qp
+
+
 #: Layout of the parameter vector of :func:`relax_pairs`.
 RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta")
 
@@ -489,3 +512,8 @@ def warm_up() -> None:
     admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
               -1.0)
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
+    ref = [np.full(1, np.nan) for _ in range(9)]
+    control_step(1.0, f, f, f, i, i, i, none, f, i, i, f, np.ones(1), none, np.ones(1), 1.0,
+                 1.0, *ref, i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(),
+                 f.copy(), np.zeros(len(RELAX_PARAMS)), True, seg, seg, seg, params,
+                 np.zeros(9, dtype=np.int64))

@@ -20,13 +20,7 @@ import numpy as np
 from numba import njit
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
-from ocbf_traffic.sim.traffic import (
-    CPRows,
-    PathTable,
-    conflict_predecessors,
-    cp_rows,
-    rear_end_leaders,
-)
+from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
 
 
 class OrderPolicy(Protocol):
@@ -218,17 +212,18 @@ class Coordinator:
         CZ (and need a reference) or left it this step.
         """
         tb = self.table
-        entered, exited, cavs, located = cz_transitions(
-            float(t), x, path, veh, tb.exit_m, self.status, self.entry_t, self.entry_x)
+        # One compiled call (:func:`relations`): transitions, leaders, CP rows, the order.
+        (entered, exited, cavs, leader, gap, r_veh, r_slot, r_cp, r_L, r_d, r_branch,
+         pred) = relations(float(t), x, path, veh, lane, lane_pos, self.status, self.entry_t,
+                           self.entry_x, tb.exit_m, *tb.margin_args[:8], tb.cp_count,
+                           tb.cp_index, tb.cp_dist, tb.cp_branch, tb.junction_m,
+                           tb.cp_junction, self.cp_arrival, float(self.policy.v_nominal))
         if len(entered):
             vi = veh[entered]
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
             self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
             self.entry_L[vi] = self.ref_L[vi]
-        leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cavs)
-        rows = cp_rows(tb, path, x, located)
-        pred = conflict_predecessors(rows, self.policy.keys(
-            rows, veh, path, self.entry_t, cavs, leader, tb, self.cp_arrival))
+        rows = CPRows(r_veh, r_slot, r_cp, r_L, r_d, r_branch)
         return entered, exited, Relations(cavs, leader, gap, rows, pred)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
@@ -366,6 +361,29 @@ def track(t, vi, x, v, end, tol, beta, t0, tf, a, b, v0, vf, x0, ref_L, cost, re
     return u_o, v_o, x_o, True
 
 
+@njit(cache=True)
+def relations(t, x, path, veh, lane, lane_pos, status, entry_t, entry_x, exit_m, combo_id,
+              combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
+              cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction, cp_arrival,
+              v_nominal):
+    """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
+    CAVs' rear-end leaders, the (vehicle, CP) rows of the located vehicles, the
+    :class:`Fifo` keys and the conflict predecessors (the kernels of
+    :mod:`ocbf_traffic.sim.traffic`). Returns ``(entered, exited, cavs, leader, gap, veh,
+    slot, cp, L, d, branch, pred)`` (the rows' columns in the middle)."""
+    entered, exited, cavs, located = cz_transitions(t, x, path, veh, exit_m, status, entry_t,
+                                                    entry_x)
+    leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
+                           div_end_q, clear, path, lane, lane_pos, x, cavs)
+    r_veh, r_slot, r_cp, r_L, r_d, r_branch = _cp_rows(cp_count, cp_index, cp_dist,
+                                                       cp_branch, path, x, located)
+    stream = stream_keys(cavs, leader, veh, path, entry_t, junction_m, v_nominal)
+    key = fifo_keys(r_veh, r_L, r_cp, veh, entry_t, stream, cp_junction, cp_arrival,
+                    v_nominal)
+    pred = order_predecessors(r_cp, r_branch, key)
+    return entered, exited, cavs, leader, gap, r_veh, r_slot, r_cp, r_L, r_d, r_branch, pred
+
+
 def warm_up() -> None:
     """Load (or compile) the coordinator's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
@@ -373,5 +391,9 @@ def warm_up() -> None:
     cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0)
     fifo_keys(i, f, i, i, f, f.reshape(1, 1), i, np.zeros(1, dtype=np.bool_), 1.0)
     stream_keys(i, i, i, i, f, f.reshape(1, 1), 1.0)
+    f2, i2, f3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
+    relations(0.0, f, i, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0, f,
+              i.reshape(1, 1, 1), np.array([0.0, math.inf]), f2, i2, f3, f3, f3, 7.0,
+              i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0)
     ref = [np.ones(1) for _ in range(9)]
     track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())

@@ -7,6 +7,7 @@ controller; the controller answers with :class:`Commands`, which the runner send
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -29,6 +30,33 @@ class StepInput:
     arrived: np.ndarray  # demand indices of vehicles that left the network this step
 
 
+class StepColumns(Mapping):
+    """Per-vehicle step columns by name, held as 2-D blocks (a row per column) so that the
+    recorder copies a block in one call instead of a column at a time."""
+
+    def __init__(self, blocks: Sequence[tuple[tuple[str, ...], np.ndarray]]):
+        self.blocks = list(blocks)
+        self._where = {name: (b, r) for b, (names, _) in enumerate(self.blocks)
+                       for r, name in enumerate(names)}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        b, r = self._where[name]
+        return self.blocks[b][1][r]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._where)
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def block(self, names: Sequence[str]) -> np.ndarray | None:
+        """The 2-D block whose rows are exactly ``names``, in order (None if there is none)."""
+        for have, arr in self.blocks:
+            if tuple(have) == tuple(names):
+                return arr
+        return None
+
+
 @dataclass
 class Commands:
     """Accelerations to hold over the next step for the controlled vehicles."""
@@ -37,7 +65,7 @@ class Commands:
     release: list[str]   # vehicles to hand back to SUMO now
     pos: np.ndarray      # positions (in the step arrays) of the vehicles commanded
     u: np.ndarray        # their accelerations (m/s^2)
-    extra: dict[str, np.ndarray]  # per-vehicle step columns (aligned with the step arrays)
+    extra: Mapping[str, np.ndarray]  # per-vehicle step columns (aligned with the step arrays)
 
 
 class Controller(Protocol):

@@ -108,6 +108,14 @@ class PathTable:
         return out
 
     @cached_property
+    def margin_args(self) -> tuple:
+        """The tables :func:`step_margins` (and the recorder's compiled step) take first."""
+        c = self.combos
+        return (c.id, c.start, self.offsets, self.path_lanes, self.div_start, self.div_end_p,
+                self.div_end_q, self.diverge_clear_m, self.cp_count, self.cp_index,
+                self.cp_dist, self.cp_branch)
+
+    @cached_property
     def combos(self) -> Combos:
         """The shared stretches of :attr:`join` as combos (built once, used every step)."""
         return Combos.from_join(self.join)
@@ -290,22 +298,26 @@ def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
     return order_predecessors(rows.cp, rows.branch, np.asarray(key, dtype=float))
 
 
-def lateral_margin(rows: CPRows, pred: np.ndarray, x: np.ndarray, v: np.ndarray,
-                   phi: float, delta: float, scale_delta: bool) -> np.ndarray:
-    """b_lat,k = d_i - d_j - phi*(x_i/L_ik)*v_i - delta' per row (NaN without predecessor).
+def margins(table: PathTable, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray,
+            x: np.ndarray, v: np.ndarray, followers: np.ndarray, located: np.ndarray,
+            phi: float, delta: float, scale_delta: bool):
+    """The safety margins of one step, both arms alike (compiled: :func:`step_margins`).
 
+    Rear-end, per follower: ``b_re = (x_ip - x_i) - phi*v_i - delta`` with its leader
+    (:func:`rear_end_leaders`; NaN without one). Lateral, per (vehicle, CP) row of the
+    ``located`` vehicles (:func:`cp_rows`): ``b_lat,k = d_i - d_j - phi*(x_i/L_ik)*v_i -
+    delta'`` against ``j``, the vehicle from another branch physically closest ahead of it
+    towards the CP (:func:`conflict_predecessors` by distance to go; NaN without one), with
     ``delta' = delta*x_i/L_ik`` when ``scale_delta`` (design brief sect. 9), else ``delta``.
+    Returns ``(b_re, rows, b_lat)``.
     """
-    has = pred >= 0
-    frac = x[rows.veh] / rows.L
-    d_j = np.where(has, rows.d[np.maximum(pred, 0)], np.nan)
-    dl = delta * frac if scale_delta else delta
-    return rows.d - d_j - phi * frac * v[rows.veh] - dl
-
-
-def rear_end_margin(gap: np.ndarray, v: np.ndarray, phi: float, delta: float) -> np.ndarray:
-    """b_re = (x_ip - x_i) - phi*v_i - delta (NaN without a leader)."""
-    return gap - phi * v - delta
+    b_re, *rows, b_lat = step_margins(*table.margin_args, np.asarray(path, np.int64),
+                                      np.asarray(lane, np.int64), np.asarray(lane_pos, float),
+                                      np.asarray(x, float), np.asarray(v, float),
+                                      np.asarray(followers, np.int64),
+                                      np.asarray(located, np.int64), float(phi), float(delta),
+                                      bool(scale_delta))
+    return b_re, CPRows(*rows), b_lat
 
 
 # --- compiled loops --------------------------------------------------------------------------
@@ -462,6 +474,29 @@ def _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
             d[r] = cp_dist[p, k] - x[v]
             r += 1
     return veh, slot, cp, L, d, branch
+
+
+@njit(cache=True)
+def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
+                 clear, cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v,
+                 followers, located, phi, delta, scale_delta):
+    """:func:`margins`: ``(b_re, veh, slot, cp, L, d, branch, b_lat)``, the margin formulas
+    evaluated in the order of their numpy formulation (``tests/oracles.py``)."""
+    leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
+                           div_end_q, clear, path, lane, lane_pos, x, followers)
+    b_re = np.empty(followers.shape[0])
+    for k in range(followers.shape[0]):
+        b_re[k] = gap[k] - phi * v[followers[k]] - delta
+    veh, slot, cp, L, d, branch = _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x,
+                                           located)
+    pred = order_predecessors(cp, branch, d)
+    b_lat = np.empty(d.shape[0])
+    for r in range(d.shape[0]):
+        frac = x[veh[r]] / L[r]
+        d_j = d[pred[r]] if pred[r] >= 0 else np.nan
+        dl = delta * frac if scale_delta else delta
+        b_lat[r] = d[r] - d_j - phi * frac * v[veh[r]] - dl
+    return b_re, veh, slot, cp, L, d, branch, b_lat
 
 
 def warm_up() -> None:

@@ -45,8 +45,9 @@ from ocbf_traffic.atomic import write_parquet_atomic, write_text_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.networks import default_approach_m
 
-#: Target mean numbers of vehicles in the CZ.
-TARGETS = (25, 50, 100, 200)
+#: Target mean numbers of vehicles in the CZ; 0 is each scenario's default demand (scale 1,
+#: "default" in the table): where the fixed cost of every step dominates.
+TARGETS = (0, 10, 25, 50, 100, 200)
 #: demand.scale per (scenario, target) on the committed network, from ``bench --calibrate``
 #: (OCBF arm, seed 1, the bench duration of 120 s). None: not reachable there (the level
 #: runs on the variant, LONG_SCALES). Measured counts at scale 1, 2, 3, 4, 5, 6, 8, 11, 15,
@@ -56,9 +57,9 @@ TARGETS = (25, 50, 100, 200)
 #: admission holds keep vehicles out of a full CZ; the SUMO arm's counts are higher at the
 #: same demand).
 SCALES: dict[str, dict[int, float | None]] = {
-    "merging": {25: 5.0, 50: None, 100: None, 200: None},
-    "intersection": {25: 3.0, 50: 5.7, 100: None, 200: None},
-    "roundabout": {25: 3.5, 50: None, 100: None, 200: None},
+    "merging": {10: 3.0, 25: 5.0, 50: None, 100: None, 200: None},
+    "intersection": {10: 1.6, 25: 3.0, 50: 5.7, 100: None, 200: None},
+    "roundabout": {10: 1.4, 25: 3.5, 50: None, 100: None, 200: None},
 }
 
 
@@ -249,10 +250,11 @@ def levels(scenarios: list[str], targets: list[int]) -> list[Level]:
     MAX_SCALE)."""
     out: list[Level] = []
     for s in scenarios:
+        if s in JUNCTION_SCENARIOS or 0 in targets:
+            out.append(Level(s, 0, 1.0, False))  # the scenario's default demand
         if s in JUNCTION_SCENARIOS:
-            out.append(Level(s, 0, 1.0, False))
             continue
-        for t in sorted(targets):
+        for t in sorted(t for t in targets if t > 0):
             scale = SCALES.get(s, {}).get(t)
             variant = False
             if scale is None and s in VARIANTS:

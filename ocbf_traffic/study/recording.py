@@ -35,14 +35,7 @@ from numba import njit
 
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.scenario.config import Scenario
-from ocbf_traffic.sim.traffic import (
-    PathTable,
-    conflict_predecessors,
-    cp_rows,
-    lateral_margin,
-    rear_end_leaders,
-    rear_end_margin,
-)
+from ocbf_traffic.sim.traffic import PathTable, step_margins
 
 #: A vehicle in the CZ at the end that moved less than STUCK_M over the last
 #: STUCK_WINDOW_S of the run counts as stuck (``stuck_at_end``).
@@ -319,6 +312,29 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
 
 
 @njit(cache=True)
+def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
+            clear, cp_count, cp_index, cp_dist, cp_branch, t, dt, veh, path, lane, lane_pos,
+            x, v, a, fuel, known, cz, arrived, phi, delta, scale_delta, exit_m, exit_start,
+            veh_path, state, cp_prev, floats, codes, at):
+    """One step after the fuel read: the margins of the vehicles in the CZ
+    (:func:`ocbf_traffic.sim.traffic.step_margins`), then :func:`_update`."""
+    b_re, row_veh, row_slot, _, _, row_d, _, b_lat = step_margins(
+        combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
+        cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known, phi,
+        delta, scale_delta)
+    _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
+            row_d, b_lat, exit_m, exit_start, veh_path, state, cp_prev, floats, codes, at)
+
+
+@njit(cache=True)
+def _gather_block(block, first, at, src, cz):
+    """``block[first + j, at:at + len(cz)] = src[j][cz]`` for each row ``j`` of ``src``."""
+    for j in range(src.shape[0]):
+        for k in range(len(cz)):
+            block[first + j, at + k] = src[j, cz[k]]
+
+
+@njit(cache=True)
 def _gather(block, first, at, cols, cz):
     """``block[first + j, at:at + len(cz)] = cols[j][cz]`` for each column ``j`` (a tuple of
     same-dtype arrays: the controller's step columns of one block)."""
@@ -401,13 +417,14 @@ class Recorder:
         tb, none, f = self.table, np.zeros(0, np.int64), np.zeros(0)
         codes, *_ = _classify(none, none, f, self.prev_x, self.veh_path, tb.exit_m, tb.offsets)
         index = codes[:0]
-        _update(0.0, self.sc.dt, none, index, none, f, f, f, f, index, none, f, none, none, f,
-                f, tb.exit_m, tb.exit_start_m, self.veh_path, self.state, self.cp_prev,
-                np.zeros((1, 0)),
-                np.zeros((1, 0), np.int32), 0)
+        _record(*tb.margin_args, 0.0, self.sc.dt, none, index, none, f, f, f, f, f, index,
+                index, none, 1.0, 1.0, True, tb.exit_m, tb.exit_start_m, self.veh_path,
+                self.state, self.cp_prev, np.zeros((1, 0)), np.zeros((1, 0), np.int32), 0)
         dtypes = [np.dtype(t) for t in self.extra.values()]
-        for dt in set(dtypes):  # the controller's columns, a tuple per dtype
+        for dt in set(dtypes):  # the controller's columns, a tuple or a block per dtype
             _gather(np.zeros((1, 0), dt), 0, 0, (np.zeros(0, dt),) * dtypes.count(dt), index)
+            _gather_block(np.zeros((1, 0), dt), 0, 0, np.zeros((dtypes.count(dt), 0), dt),
+                          index)
 
     def record(self, t: float, veh: np.ndarray, lane: np.ndarray, x: np.ndarray,
                v: np.ndarray, a: np.ndarray,
@@ -434,25 +451,22 @@ class Recorder:
         else:
             fuel_all = np.asarray(fuel, dtype=float)
 
-        # Margins for the vehicles in the CZ.
-        # Reuses the coordinator's relations of this step when it saw the same state.
-        _, gap = rear_end_leaders(tb, path, lane, lane_pos, x, cz)
-        b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
-        rows = cp_rows(tb, path, x, known)
-        b_lat = lateral_margin(rows, conflict_predecessors(rows, rows.d), x, v, o.phi, o.delta,
-                               o.scale_delta)
-
+        # Margins (sim.traffic.step_margins) and the accumulators, in one compiled call.
         at = self.steps.reserve(nc)
         blocks = self.steps.blocks
-        _update(t, self.sc.dt, veh, path, lane, x, v, a, fuel_all, cz, arrived, b_re,
-                rows.veh, rows.slot, rows.d, b_lat, tb.exit_m, tb.exit_start_m, self.veh_path,
-                self.state,
-                self.cp_prev, blocks[0], blocks[1], at)
+        _record(*tb.margin_args, t, self.sc.dt, veh, path, lane, lane_pos, x,
+                np.asarray(v, float), np.asarray(a, float), fuel_all, known, cz, arrived,
+                float(o.phi), float(o.delta), bool(o.scale_delta), tb.exit_m, tb.exit_start_m,
+                self.veh_path, self.state, self.cp_prev, blocks[0], blocks[1], at)
         for b, first, names, dt in self._extra_groups:  # the controller's columns
             if nc == 0:
                 break
             if extra is None:
                 blocks[b][first:first + len(names), at:at + nc] = np.nan
+                continue
+            src = extra.block(names) if hasattr(extra, "block") else None
+            if src is not None and src.dtype == dt:  # a block of these columns: one copy
+                _gather_block(blocks[b], first, at, src, cz)
             else:  # contiguous and of the block's dtype: one compiled specialisation
                 _gather(blocks[b], first, at,
                         tuple([np.ascontiguousarray(extra[k], dt) for k in names]), cz)
