@@ -139,8 +139,10 @@ class OCBFController:
         take out of the network now, demand indices to insert now).
         """
         tb, c = self.table, self.coord
-        if not self.admit:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if not self.admit or not (self.pending or s.departed):
+            # Generated vehicles enter the CZ at their first sight, the step SUMO inserts
+            # them (a departure): without one and nobody held, there is nobody to check.
+            return _NO_ROWS, _NO_ROWS
         new = np.flatnonzero(c.status[s.veh] == 0)
         if not self.pending and not len(new):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -256,11 +258,15 @@ def _bad_input(s: StepInput, rel, u_ref: np.ndarray, v_ref: np.ndarray) -> str:
     return f"OCBF step at t = {s.time:g} s: a QP row is not finite (a degenerate CP distance?)"
 
 
+_NO_ROWS = np.zeros(0, np.int64)
+_NO_ROWS.setflags(write=False)  # shared: nobody may write into it
+_BLOCK_NAMES = (_FLOAT_COLUMNS, ("qp_status",), ("active_constraints",))
+
+
 def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
     """The step columns of :func:`step_columns` by name, kept as their blocks."""
     block, qp_status, active = cols
-    return StepColumns([(_FLOAT_COLUMNS, block), (("qp_status",), qp_status.reshape(1, -1)),
-                        (("active_constraints",), active.reshape(1, -1))])
+    return StepColumns(_BLOCK_NAMES, (block, qp_status.reshape(1, -1), active.reshape(1, -1)))
 
 
 # --- compiled loops --------------------------------------------------------------------------

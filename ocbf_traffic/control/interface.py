@@ -34,14 +34,22 @@ class StepColumns(Mapping):
     """Per-vehicle step columns by name, held as 2-D blocks (a row per column) so that the
     recorder copies a block in one call instead of a column at a time."""
 
-    def __init__(self, blocks: Sequence[tuple[tuple[str, ...], np.ndarray]]):
-        self.blocks = list(blocks)
-        self._where = {name: (b, r) for b, (names, _) in enumerate(self.blocks)
-                       for r, name in enumerate(names)}
+    _where_cache: dict[tuple, dict[str, tuple[int, int]]] = {}
+
+    def __init__(self, names: Sequence[tuple[str, ...]], blocks: Sequence[np.ndarray]):
+        """``names[b]``: the columns that are the rows of ``blocks[b]``, in order."""
+        self.names = tuple(tuple(n) for n in names)
+        self.blocks = tuple(blocks)
+        where = StepColumns._where_cache.get(self.names)
+        if where is None:  # the layout is the same every step: built once
+            where = {name: (b, r) for b, group in enumerate(self.names)
+                     for r, name in enumerate(group)}
+            StepColumns._where_cache[self.names] = where
+        self._where = where
 
     def __getitem__(self, name: str) -> np.ndarray:
         b, r = self._where[name]
-        return self.blocks[b][1][r]
+        return self.blocks[b][r]
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._where)
@@ -51,8 +59,9 @@ class StepColumns(Mapping):
 
     def block(self, names: Sequence[str]) -> np.ndarray | None:
         """The 2-D block whose rows are exactly ``names``, in order (None if there is none)."""
-        for have, arr in self.blocks:
-            if tuple(have) == tuple(names):
+        names = tuple(names)
+        for have, arr in zip(self.names, self.blocks, strict=True):
+            if have == names:
                 return arr
         return None
 
