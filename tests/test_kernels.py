@@ -95,6 +95,8 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
     """Run a real high-demand scenario and keep the arguments of every ``every``-th call of
     the controller's step kernel (queues, merges, curves and infeasible steps)."""
     from ocbf_traffic.control import controller
+    from ocbf_traffic.control.coordinator import track
+    from ocbf_traffic.control.optimal import reference
     from ocbf_traffic.scenario.config import load_scenario
     from ocbf_traffic.study.runner import run
 
@@ -108,8 +110,36 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
         spy.n += 1
         return out
 
+    def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
+                     rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
+                     v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
+                     relax_params, relax, seg_s, seg_e, seg_v, params, weights):
+        """The compiled control_step's composition in Python, with ocbf_step spied on."""
+        vi, x, v = veh_all[cav], x_all[cav], v_all[cav]
+        end = exit_m[path_all[cav]]
+        if tol > 0:
+            u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, tol, beta, t0, tf, ref_a,
+                                                ref_b, v0, vf, x0, ref_L, cost, replans)
+        else:
+            (u_ref, v_ref, x_ref), ok_ref = reference(t, vi, t0, tf, ref_a, ref_b, v0, vf,
+                                                      x0), True
+        ri, pj, sig, new = controller.lateral_pairs(len(x_all), cav, rows_veh, rows_slot,
+                                                    rows_d, pred, veh_all, sigma, sigma_pred)
+        if not relax:
+            sig = np.zeros(len(ri))
+        else:
+            controller.relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L,
+                                   x_all, v_all, a_all, veh_all, sigma, sigma_pred, max_sigma,
+                                   relax_params)
+        u, s, status, bits, re_h, lat_h, v_lim, groups, ok_qp = spy(
+            x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
+            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_ref, v_ref, weights)
+        block, qp_status, active = controller.step_columns(
+            len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
+        return u, status, groups, block, qp_status, active, u_ref, v_ref, ok_ref, ok_qp
+
     spy.n = 0
-    monkeypatch.setattr(controller, "ocbf_step", spy)
+    monkeypatch.setattr(controller, "control_step", control_step)
     sc = load_scenario(scenario, [f"demand.scale={scale}"], controller="ocbf", duration=25.0,
                        seed=3)
     run(sc, tmp_path)

@@ -518,7 +518,7 @@ def warm_up() -> None:
     admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
               -1.0)
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
-    ref = [np.full(1, np.nan) for _ in range(9)]
+    ref = [np.ones(1) for _ in range(9)]  # a finite reference: a valid step
     control_step(1.0, f, f, f, i, i, i, none, f, i, i, f, np.ones(1), none, np.ones(1), 1.0,
                  1.0, *ref, i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(),
                  f.copy(), np.zeros(len(RELAX_PARAMS)), True, seg, seg, seg, params,
