@@ -110,6 +110,7 @@ class NumpyRecorder(Recorder):
 
         cols = {
             "time_s": np.full(len(cz), t), "veh_id": vc, "path": path[cz], "lane": lane[cz],
+            "vehicle_class": self.veh_class[vc],
             "x_m": x[cz], "speed_mps": v[cz], "accel_mps2": a[cz], "fuel_mg_s": fuel[cz],
             "rear_end_margin_m": b_re,
             "lateral_margin_m": np.where(np.isfinite(lat_cz), lat_cz, np.nan),

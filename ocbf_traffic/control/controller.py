@@ -60,7 +60,7 @@ class OCBFController:
     }
 
     def __init__(self, sc: Scenario, geom: Geometry, table: PathTable, demand: pd.DataFrame,
-                 admit: bool = True):
+                 admit: bool = True, is_cav: np.ndarray | None = None):
         """``admit``: hold CAVs inserted at their CZ entry outside their rear-end safe set
         (:meth:`admission`; the generated demand). A route file's vehicles reach the CZ
         under SUMO with the CAV's headway and are never held."""
@@ -73,7 +73,8 @@ class OCBFController:
         # upstream of it, and enters when it gets there)
         self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
                                  u_max=veh.u_max, policy=policy,
-                                 entry_x=-math.inf if admit else -0.01)
+                                 entry_x=-math.inf if admit else -0.01, is_cav=is_cav,
+                                 occupied_m=veh.length_m + 2.0)
         self.infeasible = np.zeros(len(demand), dtype=np.int64)
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).
@@ -143,7 +144,7 @@ class OCBFController:
             # Generated vehicles enter the CZ at their first sight, the step SUMO inserts
             # them (a departure): without one and nobody held, there is nobody to check.
             return _NO_ROWS, _NO_ROWS
-        new = np.flatnonzero(c.status[s.veh] == 0)
+        new = np.flatnonzero((c.status[s.veh] == 0) & c.is_cav[s.veh])  # HDVs: SUMO's
         if not self.pending and not len(new):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         cand = list(self.pending) + s.veh[new].tolist()

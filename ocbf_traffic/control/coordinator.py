@@ -14,28 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from numba import njit
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
 from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
-
-
-class OrderPolicy(Protocol):
-    """A crossing-order policy: order keys per (vehicle, CP) row (smaller crosses first).
-
-    Keys are only compared between rows of the same CP; ``entry_t`` is indexed by demand
-    index (NaN before the CZ entry), ``veh`` and ``path`` map step positions to demand
-    indices and path codes, ``leader`` is the rear-end leader of each of ``cavs``, and
-    ``cp_arrival`` tells per global CP code whether it is a merging point that no path
-    with a crossing point passes (where an order by arrival can be used, see :class:`Fifo`).
-    """
-
-    def keys(self, rows: CPRows, veh: np.ndarray, path: np.ndarray, entry_t: np.ndarray,
-             cavs: np.ndarray, leader: np.ndarray, table: PathTable,
-             cp_arrival: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -64,13 +48,6 @@ class Fifo:
 
     v_nominal: float = math.inf
 
-    def keys(self, rows: CPRows, veh: np.ndarray, path: np.ndarray, entry_t: np.ndarray,
-             cavs: np.ndarray, leader: np.ndarray, table: PathTable,
-             cp_arrival: np.ndarray) -> np.ndarray:
-        v = float(self.v_nominal)
-        stream = stream_keys(cavs, leader, veh, path, entry_t, table.junction_m, v)
-        return fifo_keys(rows.veh, rows.L, rows.cp, veh, entry_t, stream, table.cp_junction,
-                         cp_arrival, v)
 
 
 #: FIFO by CZ entry time at every CP (the design brief's order).
@@ -121,27 +98,130 @@ def fifo_keys(rows_veh, L, cp, veh, entry_t, stream, cp_junction, cp_arrival, v_
 #: the tie-break of :func:`fifo_keys` can reorder.
 STREAM_GAP_S = 1e-6
 
+#: The slowest speed the arrival prediction assumes (m/s): a vehicle standing at the stop
+#: line is predicted to take a while, not forever (it may go at any moment).
+PREDICT_V_MIN = 0.1
+
 
 @njit(cache=True)
-def stream_keys(cavs, leader, veh, path, entry_t, junction_m, v_nominal):
-    """Per step position and junction: entry time plus the distance to the junction over
-    ``v_nominal`` (NaN where the path does not cross it), raised for the CAVs to just after
-    that of the vehicle ahead in their lane (``leader``, per CAV) where that is later,
-    along the whole chain of leaders."""
+def predicted_arrival(t, d, v):
+    """When a vehicle ``d`` metres before a point, at speed ``v``, gets there at constant
+    speed (at least :data:`PREDICT_V_MIN`); ``t`` once it is there or past."""
+    return t + (d / max(v, PREDICT_V_MIN) if d > 0.0 else 0.0)
+
+
+#: The gap (s) by which a CAV must be predicted to reach a junction before an HDV that has
+#: the right of way over it, for the CAV to go first: SUMO's drivers on the major road do
+#: not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road gap
+#: acceptance (jmTimegapMinor, 1 s).
+PRIORITY_GAP_S = 2.0
+
+
+@njit(cache=True)
+def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_priority,
+                   decel):
+    """Whether an HDV (``d_h`` m before the junction, ``o_h`` before it has left it, at
+    ``v_h``) crosses it before a CAV (``d_c``, ``o_c``, ``v_c``), as SUMO's driver will.
+    Where either is in the junction, the one predicted to be out of it first goes first.
+    Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
+    one predicted there first); the HDV never goes first
+    while SUMO's right of way makes it yield to the CAV's
+    link (``hdv_must_yield``); where it has the right of way (``hdv_has_priority``) unless
+    the CAV is predicted there :data:`PRIORITY_GAP_S` earlier; else when it is predicted
+    there first (:func:`predicted_arrival`)."""
+    if d_h <= 0.0 or d_c <= 0.0:
+        return predicted_arrival(t, o_h, v_h) <= predicted_arrival(t, o_c, v_c)
+    # moving too fast to stop before the junction: committed
+    hdv_in, cav_in = d_h < v_h * v_h / (2.0 * decel), d_c < v_c * v_c / (2.0 * decel)
+    if hdv_in or cav_in:
+        if hdv_in and cav_in:
+            return predicted_arrival(t, d_h, v_h) <= predicted_arrival(t, d_c, v_c)
+        return hdv_in
+    if hdv_must_yield:
+        return False
+    p_h, p_c = predicted_arrival(t, d_h, v_h), predicted_arrival(t, d_c, v_c)
+    if hdv_has_priority:
+        return p_c + PRIORITY_GAP_S > p_h
+    return p_h <= p_c
+
+
+@njit(cache=True)
+def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is_cav, t, x,
+                v, junction_out, junction_link, prohibits, decel, decided):
+    """Per step position and junction: the time the vehicle reaches the junction, raised
+    for the ``followers`` to just after that of the vehicle ahead in their lane
+    (``leader``, per follower) where that is later, along the whole chain of leaders.
+
+    A CAV's time is the nominal one: entry time plus the distance to the junction over
+    ``v_nominal``. An HDV does not follow the order: it is placed among the CAVs of the
+    junction (in their order) just after the last one it will let go first
+    (:func:`hdv_goes_first`: SUMO's right of way, ``prohibits[j, a, b]`` where link ``a``
+    makes link ``b`` yield, and the predicted arrivals), re-placed every step, so that the
+    CAVs yield to an HDV that will not yield to them. NaN where the path does not cross the
+    junction."""
     n, nj = veh.shape[0], junction_m.shape[1]
     k = np.empty((n, nj))
+    any_hdv = False
     for i in range(n):
         for j in range(nj):
             d = junction_m[path[i], j]
             k[i, j] = entry_t[veh[i]] + (d / v_nominal if d > 0.0 else 0.0 * d)
+    for r in range(followers.shape[0]):
+        any_hdv = any_hdv or not is_cav[veh[followers[r]]]
+    if any_hdv:
+        cav_pos = np.empty(n, dtype=np.int64)
+        for j in range(nj):
+            nc = 0  # every located CAV of the junction, also those past it already
+            for i in range(n):
+                if is_cav[veh[i]] and math.isfinite(k[i, j]) and math.isfinite(x[i]):
+                    cav_pos[nc] = i
+                    nc += 1
+            cs = cav_pos[:nc][np.argsort(k[cav_pos[:nc], j])]  # the CAVs in their order
+            for r in range(followers.shape[0]):
+                h = followers[r]
+                if is_cav[veh[h]] or not math.isfinite(k[h, j]):
+                    continue
+                d_h = junction_m[path[h], j] - x[h]
+                lh = junction_link[path[h], j]
+                last = -1  # the last CAV (in the order) that goes before the HDV
+                for c in range(nc):
+                    i = cs[c]
+                    lc = junction_link[path[i], j]
+                    must = lh >= 0 and lc >= 0 and prohibits[j, lc, lh]
+                    prio = lh >= 0 and lc >= 0 and prohibits[j, lh, lc]
+                    d_c = junction_m[path[i], j] - x[i]
+                    first = hdv_goes_first(t, d_h, v[h], junction_out[path[h], j] - x[h],
+                                           d_c, v[i], junction_out[path[i], j] - x[i], must,
+                                           prio, decel)
+                    # Once the CAV cannot stop before the junction, the pair's order stays
+                    # as it was then: a late flip would leave it no way to yield.
+                    committed = d_c < v[i] * v[i] / (2.0 * decel)
+                    old = decided[veh[h], veh[i]]
+                    if committed and old != 0:
+                        first = old == 1
+                    else:
+                        decided[veh[h], veh[i]] = 1 if first else 2
+                    if not first:
+                        last = c
+                p_h = predicted_arrival(t, d_h, v[h]) - t
+                tie = 1e-7 * p_h / (1.0 + p_h)  # HDVs in one slot: by their prediction
+                if nc == 0:
+                    k[h, j] = t + p_h
+                elif last < 0:
+                    k[h, j] = k[cs[0], j] - 1e-3 + tie
+                elif last == nc - 1:
+                    k[h, j] = k[cs[last], j] + 1e-3 + tie
+                else:
+                    lo, hi = k[cs[last], j], k[cs[last + 1], j]
+                    k[h, j] = lo + min(1e-3, 0.5 * (hi - lo)) * (0.5 + tie)
     lead = np.full(n, -1, dtype=np.int64)
-    for r in range(cavs.shape[0]):
-        lead[cavs[r]] = leader[r]
+    for r in range(followers.shape[0]):
+        lead[followers[r]] = leader[r]
     state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 done
     chain = np.empty(n, dtype=np.int64)
-    for r in range(cavs.shape[0]):
+    for r in range(followers.shape[0]):
         top = 0
-        i = cavs[r]
+        i = followers[r]
         while i >= 0 and state[i] == 0:  # walk to the front (or a vehicle already done)
             state[i] = 1
             chain[top] = i
@@ -173,13 +253,26 @@ class Coordinator:
     """Keeps the CAVs of one run; arrays are indexed like the demand table."""
 
     def __init__(self, table: PathTable, n_vehicles: int, *, alpha: float, u_min: float,
-                 u_max: float, policy: OrderPolicy = fifo_entry, entry_x: float = -math.inf):
+                 u_max: float, policy: Fifo = fifo_entry, entry_x: float = -math.inf,
+                 is_cav: np.ndarray | None = None, occupied_m: float = 7.0):
         """``entry_x``: a located vehicle enters the CZ once its (measured) ``x`` is at least
         this: ``-inf`` where vehicles are inserted at their CZ entry (the generated demand:
         the first sight is the entry, whatever the sensing noise), about 0 where they come
         from upstream (a route file's vehicles, located before they reach the CZ)."""
         self.table = table
         self.entry_x = float(entry_x)
+        # Braking of the HDVs' SUMO type (the CAVs' limit): within that distance of a
+        # junction an HDV can no longer stop before it.
+        self.hdv_decel = -float(u_min)
+        # An HDV within this of a CP's far side (its length and 2 m) still occupies it.
+        self.occupied_m = float(occupied_m)
+        # Per demand index: True for a CAV (the others are SUMO's drivers).
+        self.is_cav = (np.ones(n_vehicles, dtype=np.bool_) if is_cav is None
+                       else np.asarray(is_cav, dtype=np.bool_).copy())
+        # Per (HDV, CAV) by demand index: who goes first at their junction (1 the HDV, 2 the
+        # CAV, 0 not decided yet), kept once the CAV is committed. Empty without HDVs.
+        m = 0 if self.is_cav.all() else n_vehicles
+        self.decided = np.zeros((m, m), dtype=np.int8)
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
@@ -214,10 +307,13 @@ class Coordinator:
         tb = self.table
         # One compiled call (:func:`relations`): transitions, leaders, CP rows, the order.
         (entered, exited, cavs, leader, gap, r_veh, r_slot, r_cp, r_L, r_d, r_branch,
-         pred) = relations(float(t), x, path, veh, lane, lane_pos, self.status, self.entry_t,
-                           self.entry_x, tb.exit_m, *tb.margin_args[:8], tb.cp_count,
-                           tb.cp_index, tb.cp_dist, tb.cp_branch, tb.junction_m,
-                           tb.cp_junction, self.cp_arrival, float(self.policy.v_nominal))
+         pred) = relations(float(t), x, v, path, veh, lane, lane_pos, self.status,
+                           self.entry_t, self.entry_x, self.is_cav, tb.exit_m,
+                           *tb.margin_args[:8], tb.cp_count, tb.cp_index, tb.cp_dist,
+                           tb.cp_branch, tb.junction_m, tb.cp_junction, self.cp_arrival,
+                           float(self.policy.v_nominal), tb.junction_out_m,
+                           tb.junction_link, tb.prohibits, self.hdv_decel, self.occupied_m,
+                           self.decided)
         if len(entered):
             vi = veh[entered]
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
@@ -282,40 +378,50 @@ class Coordinator:
 
 
 @njit(cache=True)
-def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x):
+def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x, is_cav):
     """CZ entries and exits of one step (:meth:`Coordinator.update`).
 
     A located vehicle (finite ``x``) is in the CZ while ``entry_x <= x <= exit_m[path]``;
-    ``status``
-    (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place. Returns
-    positions in the step arrays: ``(entered, exited, cavs, located)``.
+    ``status`` (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place
+    for every vehicle, CAV or not (``is_cav`` per demand index). Returns positions in the
+    step arrays: ``(entered, exited, cavs, located, hdvs)``: the CAVs that entered, left,
+    are in the CZ, every located vehicle, the HDVs in the CZ.
     """
     n = x.shape[0]
     entered = np.empty(n, dtype=np.int64)
     exited = np.empty(n, dtype=np.int64)
     cavs = np.empty(n, dtype=np.int64)
     located = np.empty(n, dtype=np.int64)
-    ne = nx = nc = nl = 0
+    hdvs = np.empty(n, dtype=np.int64)
+    ne = nx = nc = nl = nh = 0
     for i in range(n):
         known = math.isfinite(x[i])
         if known:
             located[nl] = i
             nl += 1
         in_cz = known and x[i] >= entry_x and x[i] <= exit_m[path[i]]
-        st = status[veh[i]]
+        q = veh[i]
+        st = status[q]
+        cav = is_cav[q]
         if in_cz and st == 0:
-            entered[ne] = i
-            ne += 1
-            status[veh[i]] = 1
-            entry_t[veh[i]] = t
+            if cav:
+                entered[ne] = i
+                ne += 1
+            status[q] = 1
+            entry_t[q] = t
         elif st == 1 and not in_cz:
-            exited[nx] = i
-            nx += 1
-            status[veh[i]] = 2
-        if status[veh[i]] == 1:
-            cavs[nc] = i
-            nc += 1
-    return entered[:ne], exited[:nx], cavs[:nc], located[:nl]
+            if cav:
+                exited[nx] = i
+                nx += 1
+            status[q] = 2
+        if status[q] == 1:
+            if cav:
+                cavs[nc] = i
+                nc += 1
+            else:
+                hdvs[nh] = i
+                nh += 1
+    return entered[:ne], exited[:nx], cavs[:nc], located[:nl], hdvs[:nh]
 
 
 @njit(cache=True)
@@ -361,39 +467,83 @@ def track(t, vi, x, v, end, tol, beta, t0, tf, a, b, v0, vf, x0, ref_L, cost, re
     return u_o, v_o, x_o, True
 
 
+#: How close (m) before a CP an HDV already counts as occupying it.
+OCCUPY_AHEAD_M = 2.0
+
+
 @njit(cache=True)
-def relations(t, x, path, veh, lane, lane_pos, status, entry_t, entry_x, exit_m, combo_id,
-              combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
-              cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction, cp_arrival,
-              v_nominal):
+def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
+    """A CAV never passes a CP that an HDV from another branch occupies (its front within
+    :data:`OCCUPY_AHEAD_M` before the point, or its rear not yet past it: ``d`` down to
+    ``-occupied_m``), whatever the order says: that HDV becomes the CAV's predecessor
+    there (in place), where it is the more restrictive one. An HDV may stop on a point
+    (a left turn waiting inside the junction) or go against its predicted place."""
+    m = r_cp.shape[0]
+    for r in range(m):
+        if not is_cav[veh[r_veh[r]]] or r_d[r] <= 0.0:
+            continue
+        best = -1
+        for s in range(m):
+            if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or is_cav[veh[r_veh[s]]]
+                    or r_d[s] > OCCUPY_AHEAD_M or r_d[s] < -occupied_m):
+                continue
+            if best < 0 or r_d[s] > r_d[best]:
+                best = s
+        if best >= 0 and (pred[r] < 0 or r_d[best] > r_d[pred[r]]):
+            pred[r] = best
+
+
+@njit(cache=True)
+def relations(t, x, v, path, veh, lane, lane_pos, status, entry_t, entry_x, is_cav, exit_m,
+              combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
+              clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
+              cp_arrival, v_nominal, junction_out, junction_link, prohibits, decel,
+              occupied_m, decided):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
-    CAVs' rear-end leaders, the (vehicle, CP) rows of the located vehicles, the
-    :class:`Fifo` keys and the conflict predecessors (the kernels of
-    :mod:`ocbf_traffic.sim.traffic`). Returns ``(entered, exited, cavs, leader, gap, veh,
-    slot, cp, L, d, branch, pred)`` (the rows' columns in the middle)."""
-    entered, exited, cavs, located = cz_transitions(t, x, path, veh, exit_m, status, entry_t,
-                                                    entry_x)
+    rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
+    the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
+    predecessors (the kernels of :mod:`ocbf_traffic.sim.traffic`). Returns ``(entered,
+    exited, cavs, leader, gap, veh, slot, cp, L, d, branch, pred)`` (the rows' columns in the
+    middle; ``leader`` and ``gap`` per CAV)."""
+    entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, exit_m, status,
+                                                          entry_t, entry_x, is_cav)
+    followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
     leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
-                           div_end_q, clear, path, lane, lane_pos, x, cavs)
+                           div_end_q, clear, path, lane, lane_pos, x, followers)
     r_veh, r_slot, r_cp, r_L, r_d, r_branch = _cp_rows(cp_count, cp_index, cp_dist,
                                                        cp_branch, path, x, located)
-    stream = stream_keys(cavs, leader, veh, path, entry_t, junction_m, v_nominal)
-    key = fifo_keys(r_veh, r_L, r_cp, veh, entry_t, stream, cp_junction, cp_arrival,
+    stream = stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal,
+                         is_cav, t, x, v, junction_out, junction_link, prohibits, decel,
+                         decided)
+    # With HDVs in the CZ every point is ordered by the junction keys: those are the ones
+    # kept behind each vehicle's leader, HDVs included (an HDV placed by prediction at a
+    # merge could otherwise be ordered behind the CAV queued behind it).
+    arrival = cp_arrival if hdvs.shape[0] == 0 else np.zeros_like(cp_arrival)
+    key = fifo_keys(r_veh, r_L, r_cp, veh, entry_t, stream, cp_junction, arrival,
                     v_nominal)
+    if hdvs.shape[0]:
+        # The HDVs move in the order, and with them the CAVs behind them: a vehicle that
+        # has passed a point must stay before those still coming (the most recent last).
+        for r in range(key.shape[0]):
+            if r_d[r] <= 0.0:
+                key[r] = -1e12 + r_d[r]
     pred = order_predecessors(r_cp, r_branch, key)
-    return entered, exited, cavs, leader, gap, r_veh, r_slot, r_cp, r_L, r_d, r_branch, pred
+    if hdvs.shape[0]:
+        occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m)
+    nc = cavs.shape[0]
+    return (entered, exited, cavs, leader[:nc], gap[:nc], r_veh, r_slot, r_cp, r_L, r_d,
+            r_branch, pred)
 
 
 def warm_up() -> None:
     """Load (or compile) the coordinator's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     t = np.array([1.0])
-    cz_transitions(0.0, f, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0)
-    fifo_keys(i, f, i, i, f, f.reshape(1, 1), i, np.zeros(1, dtype=np.bool_), 1.0)
-    stream_keys(i, i, i, i, f, f.reshape(1, 1), 1.0)
     f2, i2, f3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
-    relations(0.0, f, i, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0, f,
-              i.reshape(1, 1, 1), np.array([0.0, math.inf]), f2, i2, f3, f3, f3, 7.0,
-              i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0)
+    relations(0.0, f, f, i, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0,
+              np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
+              f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
+              f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), 3.0, 7.0,
+              np.zeros((1, 1), dtype=np.int8))
     ref = [np.ones(1) for _ in range(9)]
     track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())

@@ -82,6 +82,10 @@ class Demand:
                                 lo=0.0, hi=70.0, lo_open=True)
     speed_max_mps: float = _opt(18.0, "upper bound of the uniform entry-speed distribution",
                                 "design brief sect. 9", lo=0.0, hi=70.0, lo_open=True)
+    cav_share: float = _opt(
+        1.0, "share of CAVs: each vehicle is a CAV with this probability, drawn per vehicle "
+        "from the seed (nested: a higher share only turns HDVs into CAVs); the others are "
+        "human-driven ([hdv])", "issue 15 (1: every vehicle is a CAV)", lo=0.0, hi=1.0)
     entry_buffer_m: float = _opt(
         2.0, "extra spacing beyond the rear-end safe headway phi*v + delta required at entry "
         "(same entry lane, leader assumed at its entry speed)",
@@ -105,10 +109,27 @@ class Vehicle:
                            lo=0.5, hi=30.0)
     min_gap_m: float = _opt(2.5, "SUMO minGap (m): standstill gap of Krauss",
                             "SUMO's passenger default (2.5 m)", lo=0.0, hi=20.0)
-    sigma: float = _opt(0.5, "Krauss driver imperfection of the SUMO-default arm",
-                        "SUMO's default (0.5)", lo=0.0, hi=1.0)
-    tau_s: float = _opt(1.0, "Krauss desired time headway of the SUMO-default arm (s)",
+    sigma: float = _opt(0.5, "Krauss driver imperfection of a CAV while SUMO drives it "
+                        "(before the CZ, after it)", "SUMO's default (0.5)", lo=0.0, hi=1.0)
+    tau_s: float = _opt(1.0, "Krauss desired time headway of a CAV while SUMO drives it (s)",
                         "SUMO's default (1 s)", lo=0.0, hi=10.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class HDV:
+    """Human-driven vehicles: SUMO's drivers, in the OCBF arm (``demand.cav_share < 1``) and
+    in the SUMO arm (all of its vehicles). Length and limits are those of [vehicle]."""
+
+    model: str = _opt("Krauss", "SUMO car-following model of the human drivers",
+                      "SUMO's default (Krauss)", choices=("Krauss", "IDM"))
+    sigma: float = _opt(0.5, "driver imperfection (SUMO's sigma)", "SUMO's default (0.5)",
+                        lo=0.0, hi=1.0)
+    tau_s: float = _opt(1.0, "desired time headway (s)", "SUMO's default (1 s)", lo=0.0,
+                        hi=10.0, lo_open=True)
+    speed_factor_dev: float = _opt(
+        0.0, "spread of the drivers' desired speed around the limit (SUMO's speedDev)",
+        "project choice: 0, every driver wants the speed limit, as the SUMO arm's drivers "
+        "always did (SUMO's own default is 0.1)", lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)
@@ -233,6 +254,7 @@ class Scenario:
     ocbf: OCBF = field(default_factory=OCBF)
     noise: Noise = field(default_factory=Noise)
     baseline: Baseline = field(default_factory=Baseline)
+    hdv: HDV = field(default_factory=HDV)
 
     @property
     def net_file(self) -> Path:
@@ -260,7 +282,7 @@ class Scenario:
 
 
 _SECTIONS: dict[str, type] = {"cz": ControlZone, "demand": Demand, "vehicle": Vehicle,
-                              "ocbf": OCBF, "noise": Noise, "baseline": Baseline}
+                              "ocbf": OCBF, "noise": Noise, "baseline": Baseline, "hdv": HDV}
 
 
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:

@@ -75,6 +75,10 @@ class PathGeometry:
     exit_lane: str = ""
     #: (junction id, distance at which the path enters it) of every junction it crosses
     junctions: tuple[tuple[str, float], ...] = ()
+    #: (junction id, distance at which the path leaves it) per junction crossed
+    junction_exits: tuple[tuple[str, float], ...] = ()
+    #: (junction id, SUMO link index of the path's connection there) per junction crossed
+    links: tuple[tuple[str, int], ...] = ()
 
     def locate(self, lane_id: str, lane_pos: float) -> float:
         """Path coordinate x of a vehicle at ``lane_pos`` on ``lane_id`` (KeyError if off-path)."""
@@ -106,6 +110,9 @@ class Geometry:
     exit_length_m: float = 0.0
     zone: ZoneReport | None = None
     design_speed: float = math.inf  # the net's fastest normal lane (m/s)
+    #: per junction: ``prohibits[a][b]`` is True where SUMO's right of way makes link ``b``
+    #: yield to link ``a`` (the request's response bits)
+    prohibits: Mapping[str, np.ndarray] = field(default_factory=dict, compare=False)
     _offset_index: Mapping[tuple[str, str], float] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -665,10 +672,18 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         stop = next(ln for ln in rp.lanes if not ln.startswith(":")
                     and net.getLane(ln).getEdge().getToNode().getID() in jset)
         crossed: dict[str, float] = {}
-        for lane_id in rp.lanes:
+        leaves: dict[str, float] = {}
+        links: dict[str, int] = {}
+        for k, lane_id in enumerate(rp.lanes):
             if lane_id.startswith(":"):
-                crossed.setdefault(net.getLane(lane_id).getEdge().getFromNode().getID(),
-                                   off[lane_id])
+                node = net.getLane(lane_id).getEdge().getFromNode().getID()
+                crossed.setdefault(node, off[lane_id])
+                leaves[node] = off[lane_id] + lengths[lane_id]
+                prev = rp.lanes[k - 1]
+                if not prev.startswith(":") and node not in links:
+                    conn = next(c for c in net.getLane(prev).getOutgoing()
+                                if c.getViaLaneID() == lane_id)
+                    links[node] = conn.getJunctionIndex()
         paths[name] = PathGeometry(
             name=name,
             entry_edge=rp.entry_edge,
@@ -684,10 +699,27 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             speed_limits=tuple((s, e, v) for s, e, v in segs),
             exit_lane=exit_lane,
             junctions=tuple(crossed.items()),
+            junction_exits=tuple(leaves.items()),
+            links=tuple(links.items()),
         )
         for lane_id, o in off.items():
             offset_index[(name, lane_id)] = o
 
+    prohibits = {}
+    for node_id in sorted({j for p in paths.values() for j, _ in p.links}):
+        node = net.getNode(node_id)
+        conns = {c.getJunctionIndex(): c for c in node.getConnections()
+                 if not c.getFromLane().getID().startswith(":") and c.getJunctionIndex() >= 0}
+        size = max(conns, default=-1) + 1
+        mat = np.zeros((size, size), dtype=bool)
+        for a, ca in conns.items():
+            for b, cb in conns.items():
+                if a != b:
+                    try:
+                        mat[a, b] = bool(node.forbids(ca, cb))
+                    except (KeyError, IndexError):  # a junction without a request table
+                        pass
+        prohibits[node_id] = mat
     zone = ZoneReport(tuple(junctions), tuple(approaches), tuple(sorted(exits.values())),
                       _signals(net, jset), MappingProxyType(dict(sorted(ignored.items()))),
                       u_turns)
@@ -703,6 +735,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         exit_length_m=float(exit_length_m),
         zone=zone,
         design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
+        prohibits=MappingProxyType(prohibits),
         _offset_index=MappingProxyType(offset_index),
     )
 

@@ -78,6 +78,9 @@ class PathTable:
     junctions: tuple[str, ...]       # junction code -> id (the junctions with CPs)
     cp_junction: np.ndarray          # (n_cps,) junction code of each CP
     junction_m: np.ndarray           # (n_paths, n_junctions) where a path enters it, NaN
+    junction_out_m: np.ndarray       # (n_paths, n_junctions) where a path leaves it, NaN
+    junction_link: np.ndarray        # (n_paths, n_junctions) its SUMO link index there, -1
+    prohibits: np.ndarray            # (n_junctions, n_links, n_links) link a makes b yield
     join: np.ndarray                 # (n_paths, n_paths, n_lanes + 1), see from_geometry
     # offsets extended to the other lanes of the path's normal edges (same x as the path's
     # lane): where :meth:`locate` finds a vehicle that changed lanes on a multi-lane edge
@@ -213,9 +216,24 @@ class PathTable:
                 if j in j_code:
                     junction_m[code[n], j_code[j]] = dist
         cp_junction = np.array([j_code[cp_node[c]] for c in cp_ids] + [0], dtype=np.int64)
+        junction_out_m = np.full(junction_m.shape, np.nan)
+        for n, p in geom.paths.items():
+            for j, dist in p.junction_exits:
+                if j in j_code:
+                    junction_out_m[code[n], j_code[j]] = dist
+        junction_link = np.full(junction_m.shape, -1, dtype=np.int64)
+        for n, p in geom.paths.items():
+            for j, link in p.links:
+                if j in j_code:
+                    junction_link[code[n], j_code[j]] = link
+        size = max([m.shape[0] for j, m in geom.prohibits.items() if j in j_code] + [1])
+        prohibits = np.zeros((max(len(junctions), 1), size, size), dtype=np.bool_)
+        for j, m in geom.prohibits.items():
+            if j in j_code:
+                prohibits[j_code[j], :m.shape[0], :m.shape[1]] = m
         return cls(names, code, lane_code, offsets, exit_m, exit_start, cp_count, cp_index, cp_dist,
                    cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junctions,
-                   cp_junction, junction_m, join,
+                   cp_junction, junction_m, junction_out_m, junction_link, prohibits, join,
                    locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:

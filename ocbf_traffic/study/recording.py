@@ -55,7 +55,9 @@ _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf,
 #: step writer's float64 block (block 0) and of its int32 block of codes (block 1).
 _FLOAT_COLUMNS = ("time_s", "x_m", "speed_mps", "accel_mps2", "fuel_mg_s",
                   "rear_end_margin_m", "lateral_margin_m")
-_CODE_COLUMNS = ("veh_id", "path", "lane")
+_CODE_COLUMNS = ("veh_id", "path", "lane", "vehicle_class")
+#: Codes of the ``vehicle_class`` column.
+CLASSES = ("cav", "hdv")
 
 
 class StepWriter:
@@ -225,7 +227,8 @@ def _remaining(state, vi, exit_x, dt):
 
 @njit(cache=True)
 def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
-            row_d, b_lat, exit_m, exit_start, veh_path, state, cp_prev, floats, codes, at):
+            row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
+            codes, at):
     """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows.
 
     ``state`` (rows :data:`ENTRY_T`...) and ``cp_prev`` (previous distance to go and
@@ -304,6 +307,7 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         floats[4, j], floats[5, j] = fuel[i], b_re[k]
         floats[6, j] = lat[i] if math.isfinite(lat[i]) else np.nan
         codes[0, j], codes[1, j], codes[2, j] = vi, path[i], lane[i]
+        codes[3, j] = veh_class[vi]
 
     for i in range(n):
         state[PREV_T, veh[i]] = t
@@ -315,7 +319,7 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
 def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
             clear, cp_count, cp_index, cp_dist, cp_branch, t, dt, veh, path, lane, lane_pos,
             x, v, a, fuel, known, cz, arrived, phi, delta, scale_delta, exit_m, exit_start,
-            veh_path, state, cp_prev, floats, codes, at):
+            veh_path, veh_class, state, cp_prev, floats, codes, at):
     """One step after the fuel read: the margins of the vehicles in the CZ
     (:func:`ocbf_traffic.sim.traffic.step_margins`), then :func:`_update`."""
     b_re, row_veh, row_slot, _, _, row_d, _, b_lat = step_margins(
@@ -323,7 +327,8 @@ def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, di
         cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known, phi,
         delta, scale_delta)
     _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
-            row_d, b_lat, exit_m, exit_start, veh_path, state, cp_prev, floats, codes, at)
+            row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
+            codes, at)
 
 
 @njit(cache=True)
@@ -354,7 +359,8 @@ class Recorder:
 
     def __init__(self, out_dir: Path, sc: Scenario, table: PathTable, demand: pd.DataFrame,
                  veh_path: np.ndarray, free_flow_s: np.ndarray,
-                 extra_step_columns: Mapping[str, str] | None = None):
+                 extra_step_columns: Mapping[str, str] | None = None,
+                 is_cav: np.ndarray | None = None):
         """``veh_path``: each vehicle's path code (the runner's array, read as it changes
         when a route file's vehicles are matched to paths); ``free_flow_s``: per path, the
         time through the CZ at the speed limits (for the delay)."""
@@ -365,6 +371,9 @@ class Recorder:
         n = len(demand)
         self.veh_path = veh_path
         self.free_flow_s = np.asarray(free_flow_s, dtype=float)
+        # Per vehicle: its class code (CLASSES; all CAVs unless told)
+        self.veh_class = (np.zeros(len(demand), dtype=np.int32) if is_cav is None
+                          else np.where(np.asarray(is_cav, bool), 0, 1).astype(np.int32))
         lanes = sorted(table.lane_code, key=table.lane_code.get) + ["(off path)"]
         self.extra = dict(extra_step_columns or {})
         fields = [
@@ -372,6 +381,7 @@ class Recorder:
             pa.field("veh_id", _DICT),
             pa.field("path", _DICT),
             pa.field("lane", _DICT),
+            pa.field("vehicle_class", _DICT),
             pa.field("x_m", pa.float64()),
             pa.field("speed_mps", pa.float64()),
             pa.field("accel_mps2", pa.float64()),
@@ -396,7 +406,8 @@ class Recorder:
         self._warm_up()
 
         self.steps = StepWriter(out_dir / "steps.parquet", pa.schema(fields), {
-            "veh_id": list(demand["veh_id"]), "path": list(table.names), "lane": lanes},
+            "veh_id": list(demand["veh_id"]), "path": list(table.names), "lane": lanes,
+            "vehicle_class": list(CLASSES)},
             repeating=["time_s"])
         where = self.steps.where
         assert [where[c] for c in _FLOAT_COLUMNS + _CODE_COLUMNS] == (
@@ -419,7 +430,8 @@ class Recorder:
         index = codes[:0]
         _record(*tb.margin_args, 0.0, self.sc.dt, none, index, none, f, f, f, f, f, index,
                 index, none, 1.0, 1.0, True, tb.exit_m, tb.exit_start_m, self.veh_path,
-                self.state, self.cp_prev, np.zeros((1, 0)), np.zeros((1, 0), np.int32), 0)
+                self.veh_class, self.state, self.cp_prev, np.zeros((1, 0)),
+                np.zeros((1, 0), np.int32), 0)
         dtypes = [np.dtype(t) for t in self.extra.values()]
         for dt in set(dtypes):  # the controller's columns, a tuple or a block per dtype
             _gather(np.zeros((1, 0), dt), 0, 0, (np.zeros(0, dt),) * dtypes.count(dt), index)
@@ -457,7 +469,8 @@ class Recorder:
         _record(*tb.margin_args, t, self.sc.dt, veh, path, lane, lane_pos, x,
                 np.asarray(v, float), np.asarray(a, float), fuel_all, known, cz, arrived,
                 float(o.phi), float(o.delta), bool(o.scale_delta), tb.exit_m, tb.exit_start_m,
-                self.veh_path, self.state, self.cp_prev, blocks[0], blocks[1], at)
+                self.veh_path, self.veh_class, self.state, self.cp_prev, blocks[0], blocks[1],
+                at)
         for b, first, names, dt in self._extra_groups:  # the controller's columns
             if nc == 0:
                 break
@@ -489,6 +502,7 @@ class Recorder:
         travel = self.exit_t[entered] - self.entry_t[entered]
         df = pd.DataFrame({
             "veh_id": d["veh_id"].to_numpy(),
+            "vehicle_class": np.array(CLASSES, dtype=object)[self.veh_class[entered]],
             "path": np.array(self.table.names, dtype=object)[path],
             "scheduled_depart_s": d["depart_s"].to_numpy(),
             "entry_time_s": self.entry_t[entered],
@@ -531,6 +545,31 @@ class Recorder:
         moved = g["x_m"].max() - g["x_m"].min()
         window = t_end - span >= STUCK_WINDOW_S - 1e-6
         return len(end), int(((moved < STUCK_M) & window).sum())
+
+    def _by_class(self, veh: pd.DataFrame, done: pd.DataFrame) -> dict[str, Any]:
+        """The summary's figures per vehicle class (``<figure>_cav``, ``<figure>_hdv``; NaN
+        for a class with no vehicle), and the collisions that involve a CAV and those
+        between two HDVs."""
+        out: dict[str, Any] = {}
+        for cls in CLASSES:
+            v, d = veh[veh["vehicle_class"] == cls], done[done["vehicle_class"] == cls]
+            out[f"vehicles_entered_{cls}"] = len(v)
+            for key, col in (("mean_travel_time_s", "travel_time_s"),
+                             ("mean_delay_s", "delay_s"), ("mean_energy", "energy"),
+                             ("mean_fuel_mg", "fuel_mg")):
+                out[f"{key}_{cls}"] = float(d[col].mean()) if len(d) else float("nan")
+            out[f"throughput_veh_per_h_{cls}"] = len(d) / self.sc.duration * 3600.0
+            for key, col in (("min_rear_end_margin_m", "min_rear_end_margin_m"),
+                             ("min_lateral_margin_at_cp_m", "lateral_margin_at_cp_m")):
+                x = v[col].dropna()
+                out[f"{key}_{cls}"] = float(x.min()) if len(x) else float("nan")
+        cls_of = dict(zip(self.demand["veh_id"], np.array(CLASSES)[self.veh_class],
+                          strict=True))
+        with_cav = sum(1 for c in self.collisions
+                       if "cav" in (cls_of.get(c["collider"]), cls_of.get(c["victim"])))
+        out["collisions_with_cav"] = with_cav
+        out["collisions_hdv_only"] = len(self.collisions) - with_cav
+        return out
 
     def finish(self, status: str, wall_time_s: float, vehicles_extra=None,
                summary_extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -580,6 +619,7 @@ class Recorder:
             "wall_time_s": wall_time_s,
             "vehicle_steps_per_s": self.vehicle_steps / wall_time_s if wall_time_s else 0.0,
         }
+        summary.update(self._by_class(veh, done))
         summary.update(summary_extra or {})
         write_parquet_atomic(pd.DataFrame([summary]), self.out / "summary.parquet")
         return summary

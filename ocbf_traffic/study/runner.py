@@ -27,7 +27,13 @@ from ocbf_traffic.control.interface import Controller, StepInput
 from ocbf_traffic.control.noise import NoiseModel
 from ocbf_traffic.errors import Interrupted, UserError
 from ocbf_traffic.scenario.config import Scenario
-from ocbf_traffic.scenario.demand import VTYPE, DemandTable, demand_of, write_routes
+from ocbf_traffic.scenario.demand import (
+    VTYPE,
+    DemandTable,
+    demand_of,
+    vehicle_classes,
+    write_routes,
+)
 from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry, speed_limit
 from ocbf_traffic.sim.session import SumoSession
 from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
@@ -45,7 +51,8 @@ def make_controller(sc: Scenario, geom: Geometry, table: PathTable,
         return None
     if sc.controller == "ocbf":
         return OCBFController(sc, geom, table, demand.vehicles,
-                              admit=demand.source == "flows")
+                              admit=demand.source == "flows",
+                              is_cav=vehicle_classes(sc, len(demand)))
     raise UserError(f"controller {sc.controller!r}: allowed ocbf, sumo")
 
 
@@ -153,7 +160,11 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     # A leader that took another branch at a split counts until its rear has cleared it.
     table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
     demand = demand_of(sc, geom) if demand is None else demand
-    routes = write_routes(sc, geom, demand, out / "routes.rou.xml")
+    # Who is a CAV (the same vehicles in every run of the seed); the SUMO arm's drivers are
+    # all human.
+    is_cav = (vehicle_classes(sc, len(demand)) if sc.controller == "ocbf"
+              else np.zeros(len(demand), dtype=bool))
+    routes = write_routes(sc, geom, demand, out / "routes.rou.xml", is_cav)
     controller = make_controller(sc, geom, table, demand)
     vid = {v: i for i, v in enumerate(demand.vehicles["veh_id"])}
     # Each vehicle's path code, shared with the recorder; a route file's vehicles get
@@ -165,10 +176,12 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     else:
         veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
     recorder = Recorder(out, sc, table, demand.vehicles, veh_path, free_flow_s(sc, geom, table),
-                        controller.step_columns if controller else None)
+                        controller.step_columns if controller else None, is_cav=is_cav)
     # Outside the CZ the OCBF arm's vehicles are CAVs driven by SUMO's car-following with
     # the CAV's headway, so that they reach the CZ entry inside their rear-end safe set.
     approach_headway = (controller is not None and demand.source == "routes")
+    cav_ids = ({v for v, c in zip(demand.vehicles["veh_id"], is_cav, strict=True) if c}
+               if approach_headway and not is_cav.all() else None)
     approach_gap = (sc.ocbf.delta + sc.ocbf.sampling_margin_m + sc.demand.entry_buffer_m
                     - sc.vehicle.length_m)
     n_steps = round(sc.duration / sc.dt)
@@ -227,11 +240,14 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                         lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]))
                     path = veh_path[veh]
                     if controller is not None:
-                        for i in mismatched:  # it cannot change lanes under OCBF
+                        for i in (i for i in mismatched if is_cav[veh[i]]):
+                            # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
                             sim.reroute(st.ids[i], geom.paths[table.names[path[i]]].route_edges,
                                         st.lane[i], demand.vehicles["route"].iat[veh[i]][-1])
                     if approach_headway and st.departed:
-                        sim.set_headway(st.departed, sc.ocbf.phi, approach_gap)
+                        sim.set_headway(st.departed if cav_ids is None else
+                                        [d for d in st.departed if d in cav_ids],
+                                        sc.ocbf.phi, approach_gap)
                 arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
                 extra = None
                 t2 = tc = ns()
