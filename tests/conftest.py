@@ -66,3 +66,13 @@ def display():
         del os.environ["DISPLAY"]
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def same_vehicles(routes: str) -> str:
+    """A run's route file without its vehicle types: the vehicles both arms get (ids,
+    routes, departures). The types say who drives them: the OCBF arm's CAVs and HDVs, the
+    SUMO arm's human drivers only."""
+    import re
+
+    lines = [ln for ln in routes.splitlines() if "<vType " not in ln]
+    return re.sub(r' type="[^"]*"', "", "\n".join(lines))

@@ -17,7 +17,7 @@ from ocbf_traffic.scenario.config import scenario_from_dict
 from ocbf_traffic.scenario.junctions import BUILDERS, Junction, build
 from ocbf_traffic.sim.geometry import _segment_intersections, conflict_junctions, load_geometry
 from ocbf_traffic.study.runner import run
-from tests.conftest import cli
+from tests.conftest import cli, same_vehicles
 
 #: The test suite of junctions (``city`` is the signalised one of the route-file tests).
 SUITE = [n for n in BUILDERS if n != "city"]
@@ -212,7 +212,8 @@ def city_runs(junctions: dict[str, Junction], tmp_path_factory) -> dict[str, Pat
 
 def test_route_file_signalised_junction_three_arms(city_runs: dict[str, Path]) -> None:
     s = {a: pd.read_parquet(p / "summary.parquet").iloc[0] for a, p in city_runs.items()}
-    routes = {a: (p / "routes.rou.xml").read_text() for a, p in city_runs.items()}
+    routes = {a: same_vehicles((p / "routes.rou.xml").read_text())
+              for a, p in city_runs.items()}
     assert routes["ocbf"] == routes["keep"] == routes["off"]  # the same vehicles
     assert "<flow" not in routes["ocbf"] and routes["ocbf"].count("<vehicle ") > 150
     meta = json.loads((city_runs["ocbf"] / "run.json").read_text())

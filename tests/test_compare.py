@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from ocbf_traffic.study.compare import METRICS, mean_ci, t_quantile
-from tests.conftest import cli
+from tests.conftest import cli, same_vehicles
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,8 @@ def test_compare_writes_table_plots_and_report(compared) -> None:
 
 def test_both_arms_run_identical_traffic(compared) -> None:
     out, _ = compared
-    routes = {d.name: (d / "routes.rou.xml").read_text() for d in (out / "runs").iterdir()}
+    routes = {d.name: same_vehicles((d / "routes.rou.xml").read_text())
+              for d in (out / "runs").iterdir()}
     assert set(routes) == {"ocbf-s1", "sumo-s1", "ocbf-s2", "sumo-s2"}
     assert routes["ocbf-s1"] == routes["sumo-s1"]
     assert routes["ocbf-s2"] == routes["sumo-s2"]

@@ -12,6 +12,7 @@ from ocbf_traffic.control.optimal import beta_from_alpha, unconstrained
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.scenario.demand import explicit
 from ocbf_traffic.study.runner import geometry_of, run
+from tests.conftest import same_vehicles
 
 LATERAL_BITS = 2 | 128  # lateral CBF row or its feasibility constraint active
 
@@ -104,8 +105,8 @@ def test_ocbf_beats_sumo_default_on_the_same_traffic(tmp_path, name):
         sc = load_scenario(name, controller=arm, duration=400.0, seed=2)
         out[arm] = run(sc, tmp_path / arm)
     o, s = out["ocbf"], out["sumo"]
-    assert (tmp_path / "ocbf" / "routes.rou.xml").read_text() == (
-        tmp_path / "sumo" / "routes.rou.xml").read_text()
+    assert same_vehicles((tmp_path / "ocbf" / "routes.rou.xml").read_text()) == same_vehicles(
+        (tmp_path / "sumo" / "routes.rou.xml").read_text())
     assert o["collisions"] == 0 and o["vehicles_entered"] == s["vehicles_entered"]
     assert o["mean_travel_time_s"] <= s["mean_travel_time_s"]
     assert o["mean_energy"] <= 0.5 * s["mean_energy"]
