@@ -56,6 +56,7 @@ def test_half_cavs_stay_collision_free(scenario: str, tmp_path: Path) -> None:
     assert steps.loc[hdv, "u"].isna().all() and steps.loc[~hdv, "u"].notna().mean() > 0.99
     assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
     assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
+    assert s["min_rear_end_margin_m_cav"] >= -0.05  # with any leader, CAV or HDV
     assert s["stuck_at_end"] == 0
     for cls in ("cav", "hdv"):
         assert np.isfinite(s[f"mean_travel_time_s_{cls}"])

@@ -120,7 +120,11 @@ class OCBFController:
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
                   "k_feas": o.k_feas, "scale_delta": o.scale_delta,
                   "feasibility": o.feasibility_constraint, "u_brake": veh.u_min,
-                  "phi_s": sc.dt, "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
+                  # the stopping-distance row's reaction time: one step; with HDVs about,
+                  # the CAV's full headway phi, so that it can stop behind a queue that an
+                  # HDV stopped abruptly and still keep its rear-end margin
+                  "phi_s": sc.dt if is_cav is None or np.all(is_cav) else o.phi,
+                  "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
                   "v_min": veh.v_min, "m_lat": table.max_cps, "epsilon": o.epsilon,
                   "p_s": o.p_s, "u_min": veh.u_min, "u_max": veh.u_max,
                   "entry_brake": o.entry_brake}
