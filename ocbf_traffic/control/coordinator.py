@@ -16,7 +16,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.typed import Dict
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
 from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
@@ -124,11 +125,10 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     ``v_h``) crosses it before a CAV (``d_c``, ``o_c``, ``v_c``), as SUMO's driver will.
     Where either is in the junction, the one predicted to be out of it first goes first.
     Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
-    one predicted there first); the HDV never goes first
-    while SUMO's right of way makes it yield to the CAV's
-    link (``hdv_must_yield``); where it has the right of way (``hdv_has_priority``) unless
-    the CAV is predicted there :data:`PRIORITY_GAP_S` earlier; else when it is predicted
-    there first (:func:`predicted_arrival`)."""
+    one predicted there first); the HDV never goes first while SUMO's right of way makes it
+    yield to the CAV's link (``hdv_must_yield``); where it has the right of way
+    (``hdv_has_priority``) only unless the CAV is predicted there :data:`PRIORITY_GAP_S`
+    earlier; else when it is predicted there first (:func:`predicted_arrival`)."""
     if d_h <= 0.0 or d_c <= 0.0:
         return predicted_arrival(t, o_h, v_h) <= predicted_arrival(t, o_c, v_c)
     # moving too fast to stop before the junction: committed
@@ -160,6 +160,7 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
     CAVs yield to an HDV that will not yield to them. NaN where the path does not cross the
     junction."""
     n, nj = veh.shape[0], junction_m.shape[1]
+    n_demand = entry_t.shape[0]
     k = np.empty((n, nj))
     any_hdv = False
     for i in range(n):
@@ -196,11 +197,12 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     # Once the CAV cannot stop before the junction, the pair's order stays
                     # as it was then: a late flip would leave it no way to yield.
                     committed = d_c < v[i] * v[i] / (2.0 * decel)
-                    old = decided[veh[h], veh[i]]
+                    pair = veh[h] * n_demand + veh[i]
+                    old = decided.get(pair, np.int8(0))
                     if committed and old != 0:
                         first = old == 1
                     else:
-                        decided[veh[h], veh[i]] = 1 if first else 2
+                        decided[pair] = np.int8(1) if first else np.int8(2)
                     if not first:
                         last = c
                 p_h = predicted_arrival(t, d_h, v[h]) - t
@@ -269,10 +271,10 @@ class Coordinator:
         # Per demand index: True for a CAV (the others are SUMO's drivers).
         self.is_cav = (np.ones(n_vehicles, dtype=np.bool_) if is_cav is None
                        else np.asarray(is_cav, dtype=np.bool_).copy())
-        # Per (HDV, CAV) by demand index: who goes first at their junction (1 the HDV, 2 the
-        # CAV, 0 not decided yet), kept once the CAV is committed. Empty without HDVs.
-        m = 0 if self.is_cav.all() else n_vehicles
-        self.decided = np.zeros((m, m), dtype=np.int8)
+        # Per (HDV, CAV) pair, keyed HDV * n + CAV by demand index: who goes first at their
+        # junction (1 the HDV, 2 the CAV), kept once the CAV is committed. A dict: only the
+        # pairs that meet, whatever the number of vehicles.
+        self.decided = Dict.empty(key_type=types.int64, value_type=types.int8)
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
@@ -544,6 +546,6 @@ def warm_up() -> None:
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), 3.0, 7.0,
-              np.zeros((1, 1), dtype=np.int8))
+              Dict.empty(key_type=types.int64, value_type=types.int8))
     ref = [np.ones(1) for _ in range(9)]
     track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())
