@@ -37,25 +37,20 @@ def diverges(geom: Geometry) -> dict[str, tuple[str, ...]]:
 
 
 def describe(geom: Geometry) -> dict[str, Any]:
-    """The CZ as plain data (``cz.json``)."""
-    z = geom.zone
+    """The CZ as plain data (``cz.json``): run.json's ``cz`` record
+    (:func:`ocbf_traffic.study.runner.zone_record`) with the paths in detail, the counts of
+    points by kind and the diverging points."""
+    from ocbf_traffic.study.runner import zone_record
+
     div = diverges(geom)
     kinds = Counter(cp.split(":", 1)[0] for cp in geom.conflict_partners)
     kinds["diverge"] = len(div)
     return {
         "network": geom.network,
         "net_file": str(geom.net_file),
-        "junctions": list(z.junctions),
         "cz_length_m": geom.cz_length_m,
         "exit_length_m": geom.exit_length_m,
-        "approaches": [{"entry_lane": a.lane, "entry_pos_m": a.entry_pos_m,
-                        "stop_lane": a.stop_lane, "length_m": a.length_m,
-                        "shortened": a.shortened} for a in z.approaches],
-        "exits": [{"lane": lane, "length_m": length, "shortened": why}
-                  for lane, length, why in z.exits],
-        "signals": list(z.signals),
-        "ignored_lanes": dict(z.ignored_lanes),
-        "u_turns_left_out": z.u_turns,
+        **zone_record(geom),
         "points": dict(sorted(kinds.items())),
         "paths": [{"name": n, "entry_lane": p.entry_lane, "exit_lane": p.exit_lane,
                    "route_edges": list(p.route_edges), "length_m": p.exit_distance_m,
