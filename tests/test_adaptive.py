@@ -327,3 +327,45 @@ def test_profile_parser_names_the_bad_value_and_what_is_allowed(text: str, bad: 
     assert msg.startswith(f"--cd-profile {text!r}: ") and bad in msg
     assert "allowed: 'X:VALUE,X:VALUE,...' with X increasing and 0 < VALUE <= 1" in msg
     assert "\n" not in msg
+
+
+# --- closed loop, m = 3 ---------------------------------------------------------------------
+
+
+def test_m3_closed_loop_with_piqp_is_feasible_and_safe() -> None:
+    """A jerk-controlled follower (z' = v_p - v, v' = a, a' = u, |u| <= j_max(t)) with
+    b = z - l0 (relative degree 3): PACBF with adaptive p1, p2 and constant p3, every row of
+    the core in one piqp QP per step. Feasible throughout, b >= 0 up to the sampling effect,
+    the penalties move and stay within their bounds."""
+    import piqp
+
+    pac = PACBF(m=3, p_star=(1.0, 1.0, 1.0), adaptive=(True, True, False), p_max=20.0)
+    weight = {"u1": 1.0, "nu1": 1e4, "nu2": 1e4, "delta1": 1e3, "delta2": 1e3}
+    Pd = np.asfortranarray(np.diag([2.0 * weight[nm] for nm in pac.names]))
+    j_max = Profile.parse("5:3,6:1", "j_max")
+    z, v, a, vp, l0, dt = 40.0, 15.0, 0.0, 10.0, 5.0, 0.02
+    aux, b_min, p_seen = pac.aux0(), math.inf, []
+    for k in range(1000):
+        rows, _ = pac.rows([z - l0, vp - v, -a, 0.0], -1.0, aux)
+        c = np.zeros(len(pac.names))
+        c[0] = -2.0 * (2.0 - a)  # u_ref = 2 - a: would accelerate into the leader
+        lo, hi = np.full(c.shape, -np.inf), np.full(c.shape, np.inf)
+        lo[0], hi[0] = -j_max(k * dt), j_max(k * dt)
+        solver = piqp.DenseSolver()
+        solver.settings.eps_abs, solver.settings.eps_rel = 1e-10, 1e-14
+        solver.setup(Pd, c, None, None, np.asfortranarray(rows.A), np.full(rows.B.shape, -np.inf),
+                     rows.B, lo, hi)
+        assert solver.solve() == piqp.PIQP_SOLVED, f"step {k}"
+        x = np.asarray(solver.result.x)
+        u = x[0]
+        assert (rows.A @ x <= rows.B + 1e-7 * (1 + np.abs(rows.B))).all()
+        z += (vp - v) * dt - a * dt**2 / 2 - u * dt**3 / 6  # exact under constant jerk
+        v += a * dt + u * dt**2 / 2
+        a += u * dt
+        aux = aux.step(pac.full_nu(x), dt)
+        b_min = min(b_min, z - l0)
+        p_seen.append(aux.p)
+    p_seen = np.array(p_seen)
+    assert b_min >= -1e-4
+    assert p_seen.min() >= -1e-9 and p_seen.max() <= 20.0 and p_seen.max() > 1.1
+    assert v == pytest.approx(vp, abs=0.05)
