@@ -443,7 +443,7 @@ def run_cli(args: argparse.Namespace) -> int:
           f"v_d = {P.v_d:g} m/s)")
     print(f"  final speed:      {s['final_v_mps']:.3f} m/s")
     if args.cbf == "pacbf":
-        print(f"  max p1:           {s['max_p1']:.3f}")
+        print(f"  max p1:           {s['max_p1']:.3f} (at the end {df['p1_t'].iloc[-1]:.3f})")
     print(f"  wrote {target}")
     if args.plot:
         other = one("pacbf" if args.cbf == "hocbf" else "hocbf")
