@@ -305,8 +305,10 @@ def test_profile_is_piecewise_linear_and_constant_beyond_the_ends() -> None:
     assert const(-5.0) == 0.4 and const(1e6) == 0.4 and const.lipschitz == 0.0
     assert Profile.constant(0.4) == const
     # along a path position, any sign
-    brake = Profile.parse("-50:-6,0:-3", "u_min")
+    brake = Profile.parse("-50:-6,0:-3", "vehicle.u_min", hi=0.0, hi_open=True)
     assert brake(-25.0) == pytest.approx(-4.5)
+    with pytest.raises(UserError, match=r"value 0 is out of range; allowed: .* VALUE < 0,"):
+        Profile.parse("-50:-6,0:0", "vehicle.u_min", hi=0.0, hi_open=True)
 
 
 @pytest.mark.parametrize("text,bad", [

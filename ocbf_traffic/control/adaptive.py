@@ -94,15 +94,16 @@ class Profile:
     @classmethod
     def parse(
         cls, text: str, name: str, lo: float | None = None, hi: float | None = None,
-        lo_open: bool = True,
+        lo_open: bool = True, hi_open: bool = False,
     ) -> Profile:
         """``"X:VALUE,X:VALUE,..."`` (X increasing strictly) or a single ``"VALUE"``.
 
-        Values must lie in ``(lo, hi]`` (``[lo, hi]`` if not ``lo_open``; either end may be
-        ``None``). Raises :class:`UserError` naming ``name``, the bad part and what is allowed.
+        Values must lie in ``(lo, hi]`` (either end closed or open by ``lo_open``,
+        ``hi_open``; either may be ``None``: unbounded). Raises :class:`UserError` naming
+        ``name``, the bad part and what is allowed, in one line.
         """
         low = "" if lo is None else f"{lo:g} {'<' if lo_open else '<='} "
-        high = "" if hi is None else f" <= {hi:g}"
+        high = "" if hi is None else f" {'<' if hi_open else '<='} {hi:g}"
         allowed = (f"allowed: 'X:VALUE,X:VALUE,...' with X increasing and {low}VALUE{high}, "
                    "or one VALUE")
 
@@ -129,7 +130,8 @@ class Profile:
             else:
                 raise UserError(f"{name} {text!r}: {part.strip()!r} is not 'X:VALUE'; {allowed}")
             y = number(y_text, "value")
-            if (lo is not None and (y <= lo if lo_open else y < lo)) or (hi is not None and y > hi):
+            too_low = lo is not None and (y <= lo if lo_open else y < lo)
+            if too_low or (hi is not None and (y >= hi if hi_open else y > hi)):
                 raise UserError(f"{name} {text!r}: value {y:g} is out of range; {allowed}")
             ys.append(y)
             if len(xs) > 1 and xs[-1] <= xs[-2]:
