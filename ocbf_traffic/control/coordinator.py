@@ -120,15 +120,21 @@ PRIORITY_GAP_S = 2.0
 
 @njit(cache=True)
 def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_priority,
-                   decel):
+                   crossing, decel):
     """Whether an HDV (``d_h`` m before the junction, ``o_h`` before it has left it, at
     ``v_h``) crosses it before a CAV (``d_c``, ``o_c``, ``v_c``), as SUMO's driver will.
-    Where either is in the junction, the one predicted to be out of it first goes first.
-    Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
+    An HDV in the junction whose link crosses (``crossing``) and has the right of way over
+    the CAV's goes first while the CAV is not yet in it: SUMO's driver waiting inside (a
+    left turn at its internal stop) checks the foe lanes inside the junction and the
+    approaches it must yield to, not a minor-road CAV still approaching. (Where they only
+    merge, the one ahead at the merge leads, which the order below keeps.) Otherwise, where either is in the junction, the one
+    predicted to be out of it first goes first. Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
     (``hdv_has_priority``) only unless the CAV is predicted there :data:`PRIORITY_GAP_S`
     earlier; else when it is predicted there first (:func:`predicted_arrival`)."""
+    if d_h <= 0.0 < d_c and hdv_has_priority and crossing:
+        return True
     if d_h <= 0.0 or d_c <= 0.0:
         return predicted_arrival(t, o_h, v_h) <= predicted_arrival(t, o_c, v_c)
     # moving too fast to stop before the junction: committed
@@ -147,7 +153,7 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
 
 @njit(cache=True)
 def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is_cav, t, x,
-                v, junction_out, junction_link, prohibits, decel, decided):
+                v, junction_out, junction_link, prohibits, foes, decel, decided):
     """Per step position and junction: the time the vehicle reaches the junction, raised
     for the ``followers`` to just after that of the vehicle ahead in their lane
     (``leader``, per follower) where that is later, along the whole chain of leaders.
@@ -157,7 +163,9 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
     junction (in their order) just after the last one it will let go first
     (:func:`hdv_goes_first`: SUMO's right of way, ``prohibits[j, a, b]`` where link ``a``
     makes link ``b`` yield, and the predicted arrivals), re-placed every step, so that the
-    CAVs yield to an HDV that will not yield to them. NaN where the path does not cross the
+    CAVs yield to an HDV that will not yield to them. Only the CAVs whose link meets the
+    HDV's at a CP of the junction (``foes``) place it: the others, its own lane followers
+    among them, do not cross its way there. NaN where the path does not cross the
     junction."""
     n, nj = veh.shape[0], junction_m.shape[1]
     n_demand = entry_t.shape[0]
@@ -188,18 +196,26 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                 for c in range(nc):
                     i = cs[c]
                     lc = junction_link[path[i], j]
+                    meet = foes[j, lh, lc] if lh >= 0 and lc >= 0 else np.int8(1)
+                    d_c = junction_m[path[i], j] - x[i]
+                    if meet == 0:
+                        continue  # they do not meet here (a lane follower: its chain)
                     must = lh >= 0 and lc >= 0 and prohibits[j, lc, lh]
                     prio = lh >= 0 and lc >= 0 and prohibits[j, lh, lc]
-                    d_c = junction_m[path[i], j] - x[i]
                     first = hdv_goes_first(t, d_h, v[h], junction_out[path[h], j] - x[h],
                                            d_c, v[i], junction_out[path[i], j] - x[i], must,
-                                           prio, decel)
+                                           prio, meet == 2, decel)
                     # Once the CAV cannot stop before the junction, the pair's order stays
-                    # as it was then: a late flip would leave it no way to yield.
+                    # as it was then: a late flip would leave it no way to yield. But a CAV
+                    # in the junction does not wait for an HDV standing before it (SUMO's
+                    # driver waits for the CAV there: a standoff).
                     committed = d_c < v[i] * v[i] / (2.0 * decel)
                     pair = veh[h] * n_demand + veh[i]
                     old = decided.get(pair, np.int8(0))
-                    if committed and old != 0:
+                    if d_c <= 0.0 < d_h and v[h] < PREDICT_V_MIN and old == 1:
+                        first = False
+                        decided[pair] = np.int8(2)
+                    elif committed and old != 0:
                         first = old == 1
                     else:
                         decided[pair] = np.int8(1) if first else np.int8(2)
@@ -314,8 +330,8 @@ class Coordinator:
                            *tb.margin_args[:8], tb.cp_count, tb.cp_index, tb.cp_dist,
                            tb.cp_branch, tb.junction_m, tb.cp_junction, self.cp_arrival,
                            float(self.policy.v_nominal), tb.junction_out_m,
-                           tb.junction_link, tb.prohibits, self.hdv_decel, self.occupied_m,
-                           self.decided)
+                           tb.junction_link, tb.prohibits, tb.foes, self.hdv_decel,
+                           self.occupied_m, self.decided)
         if len(entered):
             vi = veh[entered]
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
@@ -499,7 +515,7 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
 def relations(t, x, v, path, veh, lane, lane_pos, status, entry_t, entry_x, is_cav, exit_m,
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
-              cp_arrival, v_nominal, junction_out, junction_link, prohibits, decel,
+              cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
               occupied_m, decided):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
@@ -515,8 +531,8 @@ def relations(t, x, v, path, veh, lane, lane_pos, status, entry_t, entry_x, is_c
     r_veh, r_slot, r_cp, r_L, r_d, r_branch = _cp_rows(cp_count, cp_index, cp_dist,
                                                        cp_branch, path, x, located)
     stream = stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal,
-                         is_cav, t, x, v, junction_out, junction_link, prohibits, decel,
-                         decided)
+                         is_cav, t, x, v, junction_out, junction_link, prohibits, foes,
+                         decel, decided)
     # With HDVs in the CZ every point is ordered by the junction keys: those are the ones
     # kept behind each vehicle's leader, HDVs included (an HDV placed by prediction at a
     # merge could otherwise be ordered behind the CAV queued behind it).
@@ -545,7 +561,8 @@ def warm_up() -> None:
     relations(0.0, f, f, i, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0,
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
-              f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), 3.0, 7.0,
+              f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
+              3.0, 7.0,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     ref = [np.ones(1) for _ in range(9)]
     track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())

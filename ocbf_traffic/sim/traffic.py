@@ -81,6 +81,7 @@ class PathTable:
     junction_out_m: np.ndarray       # (n_paths, n_junctions) where a path leaves it, NaN
     junction_link: np.ndarray        # (n_paths, n_junctions) its SUMO link index there, -1
     prohibits: np.ndarray            # (n_junctions, n_links, n_links) link a makes b yield
+    foes: np.ndarray                 # (n_junctions, n_links, n_links) 1 merge, 2 cross, 0
     join: np.ndarray                 # (n_paths, n_paths, n_lanes + 1), see from_geometry
     # offsets extended to the other lanes of the path's normal edges (same x as the path's
     # lane): where :meth:`locate` finds a vehicle that changed lanes on a multi-lane edge
@@ -231,9 +232,28 @@ class PathTable:
         for j, m in geom.prohibits.items():
             if j in j_code:
                 prohibits[j_code[j], :m.shape[0], :m.shape[1]] = m
+        # Links that meet at a CP of their junction: the pairs whose order matters there,
+        # 2 where they cross (at some CP), else 1 where they merge.
+        cp_links: dict[str, set[int]] = {}
+        for n, p in geom.paths.items():
+            link_at = dict(p.links)
+            for cp in p.conflict_points:
+                if link_at.get(cp.junction, -1) >= 0:
+                    cp_links.setdefault(cp.cp_id, set()).add(link_at[cp.junction])
+        size = max([size] + [max(ls) + 1 for ls in cp_links.values()])
+        foes = np.zeros((prohibits.shape[0], size, size), dtype=np.int8)
+        prohibits = np.pad(prohibits, ((0, 0), (0, size - prohibits.shape[1]),
+                                       (0, size - prohibits.shape[2])))
+        for c, ls in cp_links.items():
+            meet = 2 if kinds[c] == "cross" else 1
+            for a in ls:
+                for b in ls:
+                    if a != b:
+                        j = j_code[cp_node[c]]
+                        foes[j, a, b] = max(foes[j, a, b], meet)
         return cls(names, code, lane_code, offsets, exit_m, exit_start, cp_count, cp_index, cp_dist,
                    cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junctions,
-                   cp_junction, junction_m, junction_out_m, junction_link, prohibits, join,
+                   cp_junction, junction_m, junction_out_m, junction_link, prohibits, foes, join,
                    locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
@@ -620,9 +640,12 @@ class RouteMatcher:
         x[~self.assigned[veh]] = np.nan
         off = lane >= self.n_lanes
         self.left[veh[off & self.entered[veh]]] = True
+        # Also a vehicle off its path's own lanes (located on a sibling lane): an HDV that
+        # SUMO's lane changing moved, whose path (and so its CPs) is the new lane's.
+        own = np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
         need = np.flatnonzero((lane < self.n_lanes)
                               & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
-                                 | self.ambiguous[veh]))
+                                 | self.ambiguous[veh] | ~own))
         mismatched = []
         for i in need.tolist():
             q, ln = int(veh[i]), int(lane[i])
