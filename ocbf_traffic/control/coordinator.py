@@ -123,12 +123,14 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
                    crossing, decel):
     """Whether an HDV (``d_h`` m before the junction, ``o_h`` before it has left it, at
     ``v_h``) crosses it before a CAV (``d_c``, ``o_c``, ``v_c``), as SUMO's driver will.
+
     An HDV in the junction whose link crosses (``crossing``) and has the right of way over
     the CAV's goes first while the CAV is not yet in it: SUMO's driver waiting inside (a
     left turn at its internal stop) checks the foe lanes inside the junction and the
     approaches it must yield to, not a minor-road CAV still approaching. (Where they only
-    merge, the one ahead at the merge leads, which the order below keeps.) Otherwise, where either is in the junction, the one
-    predicted to be out of it first goes first. Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
+    merge, the one ahead at the merge leads, which the rules below keep.) Otherwise, where
+    either is in the junction, the one predicted to be out of it first goes first.
+    Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
     (``hdv_has_priority``) only unless the CAV is predicted there :data:`PRIORITY_GAP_S`

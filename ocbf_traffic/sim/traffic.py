@@ -235,7 +235,7 @@ class PathTable:
         # Links that meet at a CP of their junction: the pairs whose order matters there,
         # 2 where they cross (at some CP), else 1 where they merge.
         cp_links: dict[str, set[int]] = {}
-        for n, p in geom.paths.items():
+        for p in geom.paths.values():
             link_at = dict(p.links)
             for cp in p.conflict_points:
                 if link_at.get(cp.junction, -1) >= 0:
