@@ -131,12 +131,13 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
             controller.relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L,
                                    x_all, v_all, a_all, veh_all, sigma, sigma_pred, max_sigma,
                                    relax_params)
-        u, s, status, bits, re_h, lat_h, v_lim, groups, ok_qp = spy(
+        u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
             rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_ref, v_ref, weights)
         block, qp_status, active = controller.step_columns(
             len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
-        return u, status, groups, block, qp_status, active, u_ref, v_ref, ok_ref, ok_qp
+        return (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
+                ok_qp)
 
     spy.n = 0
     monkeypatch.setattr(controller, "control_step", control_step)

@@ -45,6 +45,7 @@ __all__ = [
     "lateral",
     "lateral_feasibility",
     "ocbf_rows",
+    "ocbf_rows_h",
     "rear_end",
     "speed_max",
     "speed_min",
@@ -309,6 +310,17 @@ ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibil
 def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
               seg_s, seg_e, seg_v, params):
+    """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim)``."""
+    A, B, _, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
+                                              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+                                              seg_s, seg_e, seg_v, params)
+    return A, B, re_h, lat_h, v_lim
+
+
+@njit(cache=True)
+def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
+                rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+                seg_s, seg_e, seg_v, params):
     """The OCBF rows of the CAVs ``cav`` as the controller's ``(A, B)`` block, plus margins.
 
     ``*_all``: the step arrays (measured x, v, a; path codes); ``cav``: positions of the
@@ -316,9 +328,12 @@ def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
     ``rows_*``: the (vehicle, CP) rows; ``ri``/``pj``: the active lateral rows and their
     predecessors' rows, ``sig`` their entry relaxation. ``seg_*``: speed-limit segments per
     path; ``params``: :data:`ROW_PARAMS`. Columns: rear-end | lateral slots | feasibility
-    slots | speed max, speed min, comfort, stopping. Returns ``(A, B, re_h, lat_h, v_lim)``:
-    the rear-end margin (NaN without leader), the smallest plain lateral margin (inf
-    without rows) and the lane's speed limit.
+    slots | speed max, speed min, comfort, stopping. Returns ``(A, B, H, re_h, lat_h,
+    v_lim)``: ``H`` the barrier value in the rear-end, lateral and lateral feasibility
+    columns (the ``b`` of their ``k b`` term, relaxation included, and ``psi``; 0 elsewhere:
+    what a PACBF adapts), the rear-end
+    margin (NaN without leader), the smallest plain lateral margin (inf without rows) and
+    the lane's speed limit.
     """
     phi, delta, k, k_speed, k_feas = params[0], params[1], params[2], params[3], params[4]
     scale_delta, feasibility = params[5] != 0.0, params[6] != 0.0
@@ -328,6 +343,7 @@ def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
     c0 = 1 + 2 * m_lat
     A = np.zeros((n, c0 + 4))
     B = np.full((n, c0 + 4), _INF)
+    H = np.zeros((n, c0 + 4))
     re_h = np.full(n, np.nan)
     lat_h = np.full(n, _INF)
     v_lim_out = np.empty(n)
@@ -340,6 +356,7 @@ def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
         if li >= 0:
             vl = v_all[li]
             A[i, 0], B[i, 0], re_h[i] = rear_end(gap[i], vi, vl, phi, delta, k)
+            H[i, 0] = re_h[i]
             A[i, c0 + 3], B[i, c0 + 3], _ = stopping(gap[i], vi, vl, a_all[li], u_brake,
                                                      delta, phi_s, k)
         # Speed limit of the current segment (the smallest that applies), v_max elsewhere.
@@ -375,11 +392,12 @@ def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
                              phi, delta, k, scale_delta)
         A[i, col] = a
         B[i, col] = b
+        H[i, col] = h
         plain = h - sg * (1.0 - L ** -1 * x_i)  # the margin without relaxation
         if plain < lat_h[i]:
             lat_h[i] = plain
         if feasibility:
-            A[i, col + m_lat], B[i, col + m_lat], _ = lateral_feasibility(
+            A[i, col + m_lat], B[i, col + m_lat], H[i, col + m_lat] = lateral_feasibility(
                 b, D, x_i, L, v_i, a_all[rows_veh[rj]], sg, phi, delta, k, k_feas, scale_delta)
-    return A, B, re_h, lat_h, v_lim_out
+    return A, B, H, re_h, lat_h, v_lim_out
 

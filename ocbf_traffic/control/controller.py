@@ -29,12 +29,12 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows
+from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows_h
 from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry, track
 from ocbf_traffic.control.interface import Commands, StepColumns, StepInput
 from ocbf_traffic.control.noise import robust_margin
 from ocbf_traffic.control.optimal import reference
-from ocbf_traffic.control.qp import QPStatus, solve_one
+from ocbf_traffic.control.qp import QPStatus, solve_adaptive, solve_one
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import entry_gap
 from ocbf_traffic.sim.geometry import Geometry, speed_limit
@@ -101,6 +101,9 @@ class OCBFController:
         #: references and re-plans, the QPs).
         self.coordinator_ns = 0
         self.infeasible_steps = 0
+        # pacbf: vehicle-steps whose applied penalty left p* = k, and the largest one
+        self.pacbf_relaxed_steps = 0
+        self.pacbf_p_top = float(sc.ocbf.k)
         self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
         # Speed-limit segments per path, padded: the limit each lane has in SUMO
         # (geometry.speed_limit, as the session sets them).
@@ -127,7 +130,8 @@ class OCBFController:
                   "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
                   "v_min": veh.v_min, "m_lat": table.max_cps, "epsilon": o.epsilon,
                   "p_s": o.p_s, "u_min": veh.u_min, "u_max": veh.u_max,
-                  "entry_brake": o.entry_brake}
+                  "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
+                  "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
@@ -187,7 +191,7 @@ class OCBFController:
                 n_all, cav, *([none] * 9), idx, idx)))
         c = self.coord
         relax = self.sc.ocbf.entry_relaxation
-        (u, status, groups, block, qp_status, active, u_ref, v_ref, ok_ref,
+        (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
          ok_qp) = control_step(
             float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
             rel.rows.veh, rel.rows.slot, rel.rows.d, rel.rows.L, rel.pred, tb.exit_m,
@@ -201,6 +205,9 @@ class OCBFController:
         if not ok_qp:
             raise ValueError(_bad_input(s, rel, u_ref, v_ref))
         self.controlled_steps += n
+        if o.cbf == "pacbf":
+            self.pacbf_relaxed_steps += int(np.count_nonzero(p_top > o.k + 1e-9))
+            self.pacbf_p_top = max(self.pacbf_p_top, float(p_top.max()))
         if status.any():
             vi, x = s.veh[cav], s.x[cav]
             bad = status != QPStatus.SOLVED
@@ -245,6 +252,9 @@ class OCBFController:
                    infeasible_vehicles=int(np.count_nonzero(self.infeasible)))
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val
+        if o.cbf == "pacbf":  # only then: hocbf summaries stay as they were
+            out.update(pacbf_relaxed_steps=self.pacbf_relaxed_steps,
+                       pacbf_p_max_applied=self.pacbf_p_top)
         return out
 
 
@@ -277,7 +287,7 @@ def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
 # --- compiled loops --------------------------------------------------------------------------
 
 #: Layout of the parameter vector of :func:`ocbf_step` after :data:`ROW_PARAMS`.
-QP_PARAMS = ("epsilon", "p_s", "u_min", "u_max")
+QP_PARAMS = ("epsilon", "p_s", "u_min", "u_max", "pacbf", "pacbf_p_max", "pacbf_w_p")
 
 #: Row groups of :func:`ocbf_step`'s ``groups`` output and ``weights`` input, in order.
 GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min", "comfort",
@@ -292,31 +302,46 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
 
     ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``weights``: the active-constraint
     bit of each of :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s,
-    status, bits, re_h, lat_h, v_lim, groups, ok)``: ``groups[i, g]`` is True where a row of
+    status, bits, re_h, lat_h, v_lim, p_top, groups, ok)``: ``p_top[i]`` ``k`` plus the
+    largest excess of an applied penalty over its target on vehicle ``i``'s rear-end,
+    lateral and lateral feasibility rows (``k`` unless ``pacbf``:
+    :func:`ocbf_traffic.control.qp.solve_adaptive`), ``groups[i, g]`` True where a row of
     group ``g`` is active (or unfixable) at vehicle ``i``'s solution.
     """
-    A, B, re_h, lat_h, v_lim = ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
-                                         rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                         seg_s, seg_e, seg_v, params)
+    A, B, H, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
+                                              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+                                              seg_s, seg_e, seg_v, params)
     nr = len(ROW_PARAMS)
     eps, p_s, u_min, u_max = params[nr], params[nr + 1], params[nr + 2], params[nr + 3]
+    pacbf, p_max, w_p, k = params[nr + 4] != 0.0, params[nr + 5], params[nr + 6], params[2]
     m_lat = int(params[12])
     c0 = 1 + 2 * m_lat
     n, m = A.shape
+    # pacbf: the rear-end, lateral and lateral feasibility columns (0..c0-1) adapt, their
+    # penalties' targets the constant gains k and k_feas
+    P = np.full(m, k)
+    P[1 + m_lat:c0] = params[4]
     u_out, s_out = np.empty(n), np.empty(n)
     status = np.zeros(n, dtype=np.int64)
     bits = np.zeros(n, dtype=np.int64)
     groups = np.zeros((n, 7), dtype=np.bool_)
     active = np.zeros(m, dtype=np.bool_)
     unfix = np.zeros(m, dtype=np.bool_)
+    p_top = np.full(n, k)  # max_j (p_j - p*_j) + k
+    B_eff = np.empty(m)
     for i in range(n):
         c_u, c_b, _ = clf(v_all[cav[i]], v_ref[i], u_ref[i], eps)
         active[:] = False
         unfix[:] = False
-        u, sl, bad, viol, ok = solve_one(A[i], B[i], u_ref[i], c_u, c_b, p_s, u_min, u_max,
-                                         active, unfix)
+        if pacbf:
+            u, sl, bad, viol, ok, p_top[i] = solve_adaptive(
+                A[i], B[i], H[i], c0, P, p_max, w_p, u_ref[i], c_u, c_b, p_s, u_min,
+                u_max, B_eff, active, unfix)
+        else:
+            u, sl, bad, viol, ok = solve_one(A[i], B[i], u_ref[i], c_u, c_b, p_s, u_min,
+                                             u_max, active, unfix)
         if not ok:
-            return u_out, s_out, status, bits, re_h, lat_h, v_lim, groups, False
+            return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
         u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
         for j in range(m):
             if active[j] or unfix[j]:
@@ -331,7 +356,7 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
         if u >= u_max - 1e-9:
             b += weights[8]
         bits[i] = b
-    return u_out, s_out, status, bits, re_h, lat_h, v_lim, groups, True
+    return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, True
 
 
 @njit(cache=True)
@@ -394,7 +419,7 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     event-triggered re-plans), the lateral pairs and their entry relaxation
     (:func:`lateral_pairs`, :func:`relax_pairs`), the QPs (:func:`ocbf_step`) and the step
     columns (:func:`step_columns`). Returns ``(u, status, groups, block, qp_status, active,
-    u_ref, v_ref, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input was rejected
+    u_ref, v_ref, p_top, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input was rejected
     (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name it),
     ``ok_qp`` if a QP row was not finite."""
     n_all = x_all.shape[0]
@@ -416,12 +441,12 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     else:
         relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
                     veh_all, sigma, sigma_pred, max_sigma, relax_params)
-    u, s, status, bits, re_h, lat_h, v_lim, groups, ok_qp = ocbf_step(
+    u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, seg_s, seg_e, seg_v, params, u_ref, v_ref, weights)
     block, qp_status, active = step_columns(n_all, cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h,
                                             v_lim, v, status, bits)
-    return u, status, groups, block, qp_status, active, u_ref, v_ref, ok_ref, ok_qp
+    return u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref, ok_qp
 
 
 #: Layout of the parameter vector of :func:`relax_pairs`.
@@ -513,7 +538,7 @@ def warm_up() -> None:
     seg = np.full((1, 1), np.inf)
     params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
     params[7] = -1.0  # u_brake
-    params[len(ROW_PARAMS):] = (1.0, 1.0, -1.0, 1.0)
+    params[len(ROW_PARAMS):] = (1.0, 1.0, -1.0, 1.0, 0.0, 5.0, 1.0)
     ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
               f, f, np.zeros(9, dtype=np.int64))
     lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -50,6 +51,8 @@ __all__ = [
     "QPBatchResult",
     "QPStatus",
     "fallback_control",
+    "PACBF_MIN_B",
+    "solve_adaptive",
     "solve_ocbf_batch",
     "solve_one",
 ]
@@ -84,6 +87,8 @@ class QPBatchResult:
     active: BoolArray
     unfixable: BoolArray
     violation: FloatArray
+    #: (n,) largest applied penalty ``p_j`` of the adaptive rows (``adaptive`` batches only).
+    p_top: FloatArray | None = None
 
     @property
     def fell_back(self) -> BoolArray:
@@ -94,6 +99,19 @@ class QPBatchResult:
     def n_infeasible(self) -> int:
         """Number of vehicles whose QP was not solved."""
         return int(np.count_nonzero(self.fell_back))
+
+
+class Adaptive(NamedTuple):
+    """PACBF settings of a batch (:func:`solve_adaptive`): rows ``j < n_ad`` adapt, ``H``
+    (n, m) their barrier values (ignored for the other rows), ``p_star`` their constant gains
+    (one for all, or one per row), ``p_max`` the penalties' upper bound, ``w_p`` the weight
+    of ``(p_j - p*_j)^2``."""
+
+    H: FloatArray
+    n_ad: int
+    p_star: float | FloatArray
+    p_max: float
+    w_p: float
 
 
 def _prepare(
@@ -234,6 +252,152 @@ def solve_one(A_i, B_i, u_ref, c_u, c_b, p_s, u_min, u_max, active, unfixable):
     return u, sl, not feasible, viol, True
 
 
+# --- the PACBF QP: adaptive penalties on some rows (issue 17) -------------------------------
+
+#: Rows with a barrier value at or below this (m) keep the constant gain: relaxing them by
+#: ``(p_max - p*) b`` would buy nothing, and ``(A/b)^2`` would overflow the cost as b -> 0.
+PACBF_MIN_B = 1e-6
+
+
+@njit(cache=True)
+def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
+    """Unconstrained minimiser of ``1/2 (u - u_ref)^2 + 1/2 p_s max(0, c_u u - c_b)^2 +
+    sum_j 1/2 w_p max(0, (A_j u - B_j)/b_j)^2`` over the adaptive rows ``j < n_ad`` with
+    ``b_j = H_i[j] > PACBF_MIN_B`` (the targets ``p*`` do not enter). Its derivative
+    ``g(u) = u - u_ref + sum_t w_t a_t max(0, a_t u - c_t)`` is continuous, piecewise
+    linear and increasing (slope >= 1), so the root lies between the last breakpoint
+    ``c_t/a_t`` with ``g <= 0`` and the first with ``g > 0``, where the set of active terms
+    is fixed and ``g`` is linear."""
+    lo_bp, hi_bp = -_INF, _INF
+    for t in range(n_ad + 1):
+        if t == 0:
+            a, c = c_u, c_b
+        else:
+            j = t - 1
+            if not (H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j])):
+                continue
+            a, c = A_i[j] / H_i[j], B_i[j] / H_i[j]
+        if a == 0.0:
+            continue
+        z = c / a
+        g = _adaptive_slope(z, u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p)
+        if g <= 0.0:
+            if z > lo_bp:
+                lo_bp = z
+        elif z < hi_bp:
+            hi_bp = z
+    if math.isfinite(lo_bp) and math.isfinite(hi_bp):
+        tp = 0.5 * (lo_bp + hi_bp)
+    elif math.isfinite(lo_bp):
+        tp = lo_bp + 1.0
+    elif math.isfinite(hi_bp):
+        tp = hi_bp - 1.0
+    else:
+        tp = 0.0
+    num, den = u_ref, 1.0
+    if c_u * tp - c_b > 0.0:
+        num += p_s * c_u * c_b
+        den += p_s * c_u * c_u
+    for j in range(n_ad):
+        if H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j]):
+            a, c = A_i[j] / H_i[j], B_i[j] / H_i[j]
+            if a * tp - c > 0.0:
+                num += w_p * a * c
+                den += w_p * a * a
+    return num / den
+
+
+@njit(cache=True)
+def _adaptive_slope(u, u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
+    """The derivative ``g(u)`` of :func:`_adaptive_minimiser`'s cost."""
+    g = u - u_ref
+    sl = c_u * u - c_b
+    if sl > 0.0:
+        g += p_s * c_u * sl
+    for j in range(n_ad):
+        if H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j]):
+            r = (A_i[j] * u - B_i[j]) / H_i[j]
+            if r > 0.0:
+                g += w_p * (A_i[j] / H_i[j]) * r
+    return g
+
+
+@njit(cache=True)
+def solve_adaptive(A_i, B_i, H_i, n_ad, P_i, p_max, w_p, u_ref, c_u, c_b, p_s, u_min, u_max,
+                   B_eff, active, unfixable):
+    """One vehicle's QP with parameter-adaptive CBFs (PACBF, book Sect. 6.2) on the rows
+    ``j < n_ad``, exactly.
+
+    Those rows are relative-degree-one CBF conditions ``b' + p_j b >= 0`` written with the
+    constant gain ``p* = P_i[j]`` (``<= p_max``): ``A_j u <= B_j``, ``B_j = L_f b + p* b``,
+    ``b = H_i[j]``.
+    With ``p_j in [0, p_max]`` a decision variable and the cost ``1/2 w_p (p_j - p*)^2``
+    added to ``1/2 (u - u_ref)^2 + 1/2 p_s s^2``, the row reads ``A_j u <= B_j + (p_j - p*)
+    b``; for ``b > 0`` and a given ``u`` the best ``p_j`` is ``max(p*, p* + (A_j u - B_j)/b)``
+    (``p* >= 0``, so ``p_j >= 0`` holds), capped at ``p_max``. Eliminating ``p_j`` (and
+    ``s``) leaves a 1-D convex piecewise quadratic (:func:`_adaptive_minimiser`) on the
+    interval of the hard rows: the other rows, the adaptive ones at ``p_max`` (``A_j u <=
+    B_j + (p_max - p*) b``) and the control bounds; its minimiser over the interval is the
+    clip of the unconstrained one. Rows with ``b <= PACBF_MIN_B`` keep ``p = p*``: a
+    bounded ``p`` can relax them by nothing, and outside the safe set (``b < 0``) a smaller
+    ``p`` would only slow the return into it.
+
+    Fills ``B_eff`` with the rows at the applied penalties (the adaptive ones at ``p_j``),
+    ``active`` (against ``B_eff``) and ``unfixable``. Returns ``(u, s, infeasible,
+    violation, ok, p_top)``, ``p_top`` the largest applied excess over the target
+    reported on row 0's scale, ``max_j (p_j - p*_j) + P_i[0]`` (``P_i[0]`` if none adapts);
+    infeasible QPs get :func:`fallback_control` of the rows at ``p_max``.
+    """
+    _relaxed_rows(A_i, B_i, H_i, n_ad, P_i, p_max, B_eff)
+    if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
+        return 0.0, 0.0, False, 0.0, False, P_i[0]
+    lo_r, hi_r, bad_row, ok = _interval(A_i, B_eff, unfixable)
+    if not ok:
+        return 0.0, 0.0, False, 0.0, False, P_i[0]
+    lo = lo_r if lo_r > u_min else u_min
+    hi = hi_r if hi_r < u_max else u_max
+    feasible = (lo <= hi + FEAS_TOL) and not bad_row
+    mid = 0.5 * (lo + hi)
+    lo = lo if lo < mid else mid
+    hi = hi if hi > mid else mid
+    u_pref = _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p)
+    u = u_pref if u_pref > lo else lo
+    u = u if u < hi else hi
+    if not feasible:
+        u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
+    sl, viol, p_top = _adaptive_finish(A_i, B_i, H_i, n_ad, P_i, p_max, u, lo_r, hi_r, c_u,
+                                       c_b, B_eff, active)
+    return u, sl, not feasible, viol, True, p_top
+
+
+@njit(cache=True)
+def _relaxed_rows(A_i, B_i, H_i, n_ad, P_i, p_max, B_eff):
+    """``B_eff``: the rows with the adaptive ones at ``p_max``."""
+    for j in range(B_i.shape[0]):
+        B_eff[j] = B_i[j]
+        if j < n_ad and H_i[j] > PACBF_MIN_B:
+            B_eff[j] = B_i[j] + (p_max - P_i[j]) * H_i[j]
+
+
+@njit(cache=True)
+def _adaptive_finish(A_i, B_i, H_i, n_ad, P_i, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
+                     active):
+    """The penalties ``p_j`` that ``u`` needs (``max(p*, p* + (A_j u - B_j)/b)``, capped at
+    ``p_max``), the rows at them in ``B_eff``, the active rows, slack and violation (of the
+    rows at ``p_max``: ``lo_r``, ``hi_r``). Returns ``(s, violation, p_top)``."""
+    p_top = P_i[0]
+    for j in range(n_ad):
+        if H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j]):
+            r = (A_i[j] * u - B_i[j]) / H_i[j]
+            p = P_i[j] + r if r > 0.0 else P_i[j]
+            p = p if p < p_max else p_max
+            B_eff[j] = B_i[j] + (p - P_i[j]) * H_i[j]
+            if p - P_i[j] + P_i[0] > p_top:
+                p_top = p - P_i[j] + P_i[0]
+    sl, viol = _finish(A_i, B_eff, u, lo_r, hi_r, c_u, c_b, active)
+    return sl, viol, p_top
+
+
 @njit(cache=True)
 def _exact(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
     """:func:`solve_one` for every vehicle of a validated batch."""
@@ -247,6 +411,46 @@ def _exact(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
                                         u_min[i], u_max[i], active[i], unfixable[i])
         u_out[i], s_out[i], status[i], violation[i] = u, sl, 1 if bad else 0, viol
     return u_out, s_out, status, active, unfixable, violation
+
+
+@njit(cache=True)
+def _exact_adaptive(u_ref, A, B, c_u, c_b, p_s, u_min, u_max, H, n_ad, P, p_max, w_p):
+    """:func:`solve_adaptive` for every vehicle of a validated batch."""
+    n, m = A.shape
+    u_out, s_out, violation, p_top = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    status = np.zeros(n, dtype=np.int64)
+    active = np.zeros((n, m), dtype=np.bool_)
+    unfixable = np.zeros((n, m), dtype=np.bool_)
+    B_eff = np.empty(m)
+    for i in range(n):
+        u, sl, bad, viol, _, pt = solve_adaptive(
+            A[i], B[i], H[i], n_ad, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s[i],
+            u_min[i], u_max[i], B_eff, active[i], unfixable[i])
+        u_out[i], s_out[i], status[i], violation[i], p_top[i] = u, sl, 1 if bad else 0, viol, pt
+    return u_out, s_out, status, active, unfixable, violation, p_top
+
+
+@njit(cache=True)
+def _complete_adaptive(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, H, n_ad, P,
+                       p_max, w_p):
+    """:func:`_complete` for adaptive rows: fallback on the rows at ``p_max``, then the
+    penalties ``u`` needs (:func:`_adaptive_finish`)."""
+    n, m = A.shape
+    s_out, violation, p_top = np.empty(n), np.empty(n), np.empty(n)
+    active = np.zeros((n, m), dtype=np.bool_)
+    unfixable = np.zeros((n, m), dtype=np.bool_)
+    B_eff = np.empty(m)
+    for i in range(n):
+        _relaxed_rows(A[i], B[i], H[i], n_ad, P, p_max, B_eff)
+        lo, hi, _, _ = _interval(A[i], B_eff, unfixable[i])
+        if status[i] != 0:
+            u_pref = _adaptive_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i], A[i], B[i], H[i],
+                                         n_ad, w_p)
+            u[i] = _fallback(lo, hi, u_min[i], u_max[i], u_pref)
+        s_out[i], violation[i], p_top[i] = _adaptive_finish(
+            A[i], B[i], H[i], n_ad, P, p_max, u[i], lo, hi, c_u[i], c_b[i], B_eff,
+            active[i])
+    return s_out, active, unfixable, violation, p_top
 
 
 @njit(cache=True)
@@ -309,27 +513,48 @@ def solve_ocbf_batch(
     u_min: ArrayLike,
     u_max: ArrayLike,
     method: str = "exact",
+    adaptive: Adaptive | None = None,
 ) -> QPBatchResult:
     """Solve the OCBF QPs of ``n`` vehicles (module docstring) in one call.
 
     ``u_ref``, ``c_u``, ``c_b``: (n,); ``A``, ``B``: (n, m) CBF rows (``B = +inf`` pads);
     ``p_s``, ``u_min``, ``u_max``: scalars or (n,). ``method``: ``"exact"`` or ``"piqp"``.
+    ``adaptive``: PACBF rows (:class:`Adaptive`, :func:`solve_adaptive`); piqp then solves
+    for ``(u, s, p_1..p_n_ad)`` per vehicle.
     """
     u_ref, A, B, c_u, c_b, p_s, u_min, u_max = _prepare(u_ref, A, B, c_u, c_b, p_s, u_min, u_max)
+    p_top = None
+    if adaptive is not None:
+        H = np.ascontiguousarray(np.asarray(adaptive.H, dtype=float).reshape(A.shape))
+        P = np.ascontiguousarray(np.broadcast_to(np.asarray(adaptive.p_star, dtype=float),
+                                                 (A.shape[1],)))
+        ad = (H, int(adaptive.n_ad), P, float(adaptive.p_max), float(adaptive.w_p))
+        if not (0 <= ad[1] <= A.shape[1] and np.all((P >= 0) & (P <= ad[3])) and ad[4] > 0):
+            raise ValueError(f"bad adaptive settings {adaptive[1:]}")
     if method == "exact":
-        u, s, status, active, unfixable, violation = _exact(u_ref, A, B, c_u, c_b, p_s, u_min,
-                                                            u_max)
+        if adaptive is None:
+            u, s, status, active, unfixable, violation = _exact(u_ref, A, B, c_u, c_b, p_s,
+                                                                u_min, u_max)
+        else:
+            u, s, status, active, unfixable, violation, p_top = _exact_adaptive(
+                u_ref, A, B, c_u, c_b, p_s, u_min, u_max, *ad)
     elif method == "piqp":
         n = u_ref.shape[0]
         u = np.zeros(n)
         status = np.zeros(n, dtype=np.int64)
-        _piqp_recursive(np.arange(n), u_ref, A, B, c_u, c_b, p_s, u_min, u_max, u, status)
-        s, active, unfixable, violation = _complete(u, status, u_ref, A, B, c_u, c_b, p_s,
-                                                    u_min, u_max)
+        _piqp_recursive(np.arange(n), u_ref, A, B, c_u, c_b, p_s, u_min, u_max, u, status,
+                        None if adaptive is None else ad)
+        if adaptive is None:
+            s, active, unfixable, violation = _complete(u, status, u_ref, A, B, c_u, c_b, p_s,
+                                                        u_min, u_max)
+        else:
+            s, active, unfixable, violation, p_top = _complete_adaptive(
+                u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, *ad)
     else:
         raise ValueError(f"method must be 'exact' or 'piqp', got {method!r}")
     return QPBatchResult(
-        u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation
+        u=u, s=s, status=status, active=active, unfixable=unfixable, violation=violation,
+        p_top=p_top,
     )
 
 
@@ -352,27 +577,53 @@ def _piqp_solve_block(
     p_s: FloatArray,
     u_min: FloatArray,
     u_max: FloatArray,
+    ad: tuple | None = None,
 ) -> tuple[int, FloatArray]:
-    """One stacked piqp solve; variables ``z = [u_0, s_0, u_1, s_1, ...]``."""
+    """One stacked piqp solve; variables ``z = [u_0, s_0, (p_0j), u_1, s_1, ...]``, the
+    penalties ``p_j`` of the ``n_ad`` adaptive rows only with ``ad`` (:class:`Adaptive`'s
+    fields, ``H`` sliced to the block): row ``A_j u - b_j p_j <= B_j - p* b_j``, cost
+    ``1/2 w_p (p_j - p*)^2``, bounds ``[0, p_max]``; rows with ``b <= PACBF_MIN_B`` keep
+    ``p*`` (their ``p_j`` column is left out of the row, so it settles at ``p*``)."""
     import piqp
 
     n, m = A.shape
-    nz = 2 * n
-    P = sp.diags(np.column_stack([np.ones(n), p_s]).ravel(), format="csc")
-    c = np.column_stack([-u_ref, np.zeros(n)]).ravel()
+    n_ad = 0 if ad is None else ad[1]
+    w = 2 + n_ad  # variables per vehicle
+    nz = w * n
+    base = w * np.arange(n)
+    diag = np.ones((n, w))
+    diag[:, 1] = p_s
+    c = np.zeros((n, w))
+    c[:, 0] = -u_ref
+    x_l = np.full((n, w), -np.inf)
+    x_u = np.full((n, w), np.inf)
+    x_l[:, 0], x_u[:, 0] = u_min, u_max
     # CBF rows: keep real rows (finite B); zero rows with finite B stay in (piqp then
     # reports infeasibility for B < 0), padding rows (B = +inf) are dropped.
     keep = np.isfinite(B)
-    veh, _ = np.nonzero(keep)
+    veh, col = np.nonzero(keep)
     k = veh.shape[0]
-    rows = np.concatenate([np.arange(k), k + np.arange(n), k + np.arange(n)])
-    cols = np.concatenate([2 * veh, 2 * np.arange(n), 2 * np.arange(n) + 1])
-    vals = np.concatenate([A[keep], c_u, -np.ones(n)])
+    h_row = B[keep]
+    r_extra = c_extra = v_extra = np.zeros(0)
+    if ad is not None:
+        H, _, p_star, p_max, w_p = ad
+        diag[:, 2:] = w_p
+        c[:, 2:] = -w_p * p_star[:n_ad]
+        x_l[:, 2:], x_u[:, 2:] = 0.0, p_max
+        hk = H[keep]
+        on = (col < n_ad) & (hk > PACBF_MIN_B)
+        r_extra = np.flatnonzero(on)
+        c_extra = base[veh[on]] + 2 + col[on]
+        v_extra = -hk[on]
+        h_row = h_row - np.where(on, p_star[col] * hk, 0.0)
+    P = sp.diags(diag.ravel(), format="csc")
+    rows = np.concatenate([np.arange(k), k + np.arange(n), k + np.arange(n), r_extra])
+    cols = np.concatenate([base[veh], base, base + 1, c_extra])
+    vals = np.concatenate([A[keep], c_u, -np.ones(n), v_extra])
     G = sp.csc_matrix((vals, (rows, cols)), shape=(k + n, nz))
-    h_u = np.concatenate([B[keep], c_b])
+    h_u = np.concatenate([h_row, c_b])
     h_l = np.full(k + n, -np.inf)
-    x_l = np.column_stack([u_min, np.full(n, -np.inf)]).ravel()
-    x_u = np.column_stack([u_max, np.full(n, np.inf)]).ravel()
+    c, x_l, x_u = c.ravel(), x_l.ravel(), x_u.ravel()
     solver = piqp.SparseSolver()
     st = solver.settings
     # piqp's default duality-gap tolerance left u about 1e-3 off. Purely absolute 1e-10
@@ -385,7 +636,7 @@ def _piqp_solve_block(
     solver.setup(P, c, None, None, G, h_l, h_u, x_l, x_u)
     piqp_status = solver.solve()
     if piqp_status == piqp.PIQP_SOLVED:
-        return QPStatus.SOLVED, np.asarray(solver.result.x, dtype=float)[0::2]
+        return QPStatus.SOLVED, np.asarray(solver.result.x, dtype=float)[0::w]
     if piqp_status == piqp.PIQP_PRIMAL_INFEASIBLE:
         return QPStatus.INFEASIBLE, np.zeros(n)
     # piqp 0.6.4 does not always certify infeasibility of these tiny QPs: on about 1 in 5
@@ -409,12 +660,14 @@ def _piqp_recursive(
     u_max: FloatArray,
     u_out: FloatArray,
     status_out: IntArray,
+    ad: tuple | None = None,
 ) -> None:
     """Solve the blocks ``idx`` together; split in halves until infeasible ones are isolated."""
     if idx.size == 0:
         return
+    sub = None if ad is None else (ad[0][idx], *ad[1:])
     code, u = _piqp_solve_block(
-        u_ref[idx], A[idx], B[idx], c_u[idx], c_b[idx], p_s[idx], u_min[idx], u_max[idx]
+        u_ref[idx], A[idx], B[idx], c_u[idx], c_b[idx], p_s[idx], u_min[idx], u_max[idx], sub
     )
     if code == QPStatus.SOLVED or idx.size == 1:
         u_out[idx] = u
@@ -422,4 +675,4 @@ def _piqp_recursive(
         return
     half = idx.size // 2
     for part in (idx[:half], idx[half:]):
-        _piqp_recursive(part, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, u_out, status_out)
+        _piqp_recursive(part, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, u_out, status_out, ad)

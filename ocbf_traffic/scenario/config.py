@@ -193,6 +193,22 @@ class OCBF:
     comfort_decel: float = _opt(1.5, "comfortable deceleration a_c anticipating a turn's curve "
                                 "speed (m/s^2)", "design brief sect. 4 (comfort on turns)",
                                 lo=0.0, hi=15.0, lo_open=True)
+    cbf: str = _opt(
+        "hocbf", "form of the rear-end, lateral and lateral feasibility CBFs: hocbf (constant "
+        "gains k, k_feas) or pacbf (parameter-adaptive: b' + p*b >= 0 with each row's penalty "
+        "p in [0, pacbf_p_max] a decision variable of the QP, stabilised to p* = k (k_feas) "
+        "by the cost pacbf_w_p/2 (p - p*)^2; rows with b <= 1e-6 keep p*)",
+        "issue 17 (book Sect. 6.2, Remark 6.2); hocbf: the results before it",
+        choices=("hocbf", "pacbf"))
+    pacbf_w_p: float = _opt(
+        1e4, "pacbf: weight of (p - k)^2 in the QP cost, relative to (u - u_ref)^2 ((m/s^2)^2 "
+        "s^2): large, so p leaves k only where the constant-gain row would cost much control",
+        "project choice, measured on merging-tight-braking and merging-wet (README)",
+        lo=0.0, hi=1e12, lo_open=True)
+    pacbf_p_max: float = _opt(
+        5.0, "pacbf: upper bound of the adaptive penalty p (1/s, >= k)",
+        "book Remark 6.2 (a bounded p); 5: p*dt = 0.5, a sampled row may use at most half the "
+        "margin per step", lo=0.0, hi=100.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -444,6 +460,11 @@ def _check_consistency(sc: Scenario, where: str) -> None:
     if d.end_s and d.end_s <= d.begin_s:
         raise UserError(f"{where}: demand.end_s = {d.end_s:g} must be after demand.begin_s = "
                         f"{d.begin_s:g} (or 0: begin_s + duration)")
+    o = sc.ocbf
+    if o.cbf == "pacbf" and o.pacbf_p_max < max(o.k, o.k_feas):
+        raise UserError(f"{where}: ocbf.pacbf_p_max = {o.pacbf_p_max:g} must be at least "
+                        f"ocbf.k = {o.k:g} and ocbf.k_feas = {o.k_feas:g} (the penalties' "
+                        "targets)")
     steps = sc.duration / sc.dt
     if abs(steps - round(steps)) > 1e-6:
         raise UserError(f"{where}: duration = {sc.duration:g} must be a whole number of steps "

@@ -1,0 +1,124 @@
+"""PACBF in the traffic controller (issue 17, part 4): the exact adaptive QP solver against
+piqp on the full ``(u, s, p_1..p_n)`` QP, and real SUMO runs with ``ocbf.cbf = "pacbf"``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ocbf_traffic.control.qp import PACBF_MIN_B, Adaptive, QPStatus, solve_ocbf_batch
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.study.runner import run
+from tests.test_qp import ocbf_problem
+
+pytestmark = pytest.mark.numerics
+
+
+def pacbf_problem(seed: int, n: int, m: int, n_ad: int) -> tuple[dict, Adaptive]:
+    """:func:`tests.test_qp.ocbf_problem` with barrier values for the first ``n_ad`` rows:
+    mostly inside the safe set (0.01-30 m), some on or outside it (kept at p*)."""
+    P = ocbf_problem(seed, n, m)
+    rng = np.random.default_rng(seed + 1)
+    H = rng.uniform(0.01, 30.0, (n, m))
+    kind = rng.random((n, m))
+    H = np.where(kind < 0.1, -rng.uniform(0, 5, (n, m)), np.where(kind < 0.15, 0.0, H))
+    ad = Adaptive(H=H, n_ad=min(n_ad, m), p_star=1.0, p_max=float(rng.uniform(1.0, 10.0)),
+                  w_p=float(10.0 ** rng.uniform(-2, 4)))
+    return P, ad
+
+
+def cost(u: np.ndarray, P: dict, ad: Adaptive) -> np.ndarray:
+    """The QP's cost at ``u`` with the slack and the penalties at their best for that ``u``
+    (``p_j = max(p*, p* + (A u - B)/b)``), what both solvers minimise."""
+    s = np.maximum(0.0, P["c_u"] * u - P["c_b"])
+    out = 0.5 * (u - P["u_ref"]) ** 2 + 0.5 * P["p_s"] * s**2
+    A, B, H = P["A"][:, :ad.n_ad], P["B"][:, :ad.n_ad], ad.H[:, :ad.n_ad]
+    on = (H > PACBF_MIN_B) & np.isfinite(B)
+    r = np.where(on, (A * u[:, None] - np.where(on, B, 0.0)) / np.where(on, H, 1.0), 0.0)
+    return out + 0.5 * ad.w_p * np.sum(np.maximum(0.0, r) ** 2, axis=1)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), m=st.integers(1, 5),
+       n_ad=st.integers(0, 5))
+def test_exact_adaptive_solver_agrees_with_piqp(seed: int, n: int, m: int, n_ad: int) -> None:
+    P, ad = pacbf_problem(seed, n, m, n_ad)
+    ex = solve_ocbf_batch(**P, method="exact", adaptive=ad)
+    pq = solve_ocbf_batch(**P, method="piqp", adaptive=ad)
+    assert np.array_equal(ex.status, pq.status)
+    ok = ex.status == QPStatus.SOLVED
+    assert np.allclose(ex.u[ok], pq.u[ok], atol=1e-6, rtol=0)
+    # the same optimum: the exact cost is never above piqp's (it is the minimiser)
+    assert np.all(cost(ex.u, P, ad)[ok] <= cost(pq.u, P, ad)[ok] + 1e-9)
+    assert np.all((ex.p_top >= ad.p_star) & (ex.p_top <= ad.p_max + 1e-12))
+    # solved vehicles satisfy every row at its applied penalty (p <= p_max) and the bounds
+    assert np.all(ex.violation[ok] <= 1e-9)
+    assert np.all((ex.u >= P["u_min"] - 1e-12) & (ex.u <= P["u_max"] + 1e-12))
+    # fallbacks are flagged and identical between the two methods
+    assert np.array_equal(ex.fell_back, ~ok)
+    assert np.allclose(ex.u[~ok], pq.u[~ok])
+
+
+def test_adaptive_problems_include_infeasible_and_relaxed_ones() -> None:
+    """The random problems above exercise what matters: infeasible QPs, rows relaxed up to
+    p_max, and QPs that PACBF makes feasible where the constant gain has none."""
+    found = {"infeasible": 0, "at_p_max": 0, "rescued": 0}
+    for seed in range(200):
+        P, ad = pacbf_problem(seed, 10, 4, 2)
+        ex = solve_ocbf_batch(**P, adaptive=ad)
+        const = solve_ocbf_batch(**P)
+        found["infeasible"] += int(np.sum(ex.fell_back))
+        found["at_p_max"] += int(np.sum(np.isclose(ex.p_top, ad.p_max) & ~ex.fell_back))
+        found["rescued"] += int(np.sum(const.fell_back & ~ex.fell_back))
+        # a PACBF QP is never infeasible where the constant-gain one is solvable
+        assert not np.any(ex.fell_back & ~const.fell_back)
+    assert min(found.values()) > 10, found
+
+
+def test_one_rear_end_row_by_hand() -> None:
+    """b = 10 m, phi = 1.8, constant-gain row 1.8 u <= -18 + 1*10 (u <= -4.44, below
+    u_min = -3): with p <= p_max = 3 the row is u <= (-8 + 2*10)/1.8 = 6.67, so feasible;
+    u_ref = 0, no CLF: minimise u^2/2 + w_p/2 ((1.8 u + 8)/10)^2 ->
+    u = -w_p 1.8 * 8 / (100 + w_p 1.8^2), p = 1 + (1.8 u + 8)/10."""
+    w_p = 50.0
+    P = dict(u_ref=[0.0], A=[[1.8]], B=[[-8.0]], c_u=[0.0], c_b=[1.0], p_s=1.0, u_min=-3.0,
+             u_max=3.0)
+    ad = Adaptive(H=[[10.0]], n_ad=1, p_star=1.0, p_max=3.0, w_p=w_p)
+    res = solve_ocbf_batch(**P, adaptive=ad)
+    u = -w_p * 1.8 * 8.0 / (100.0 + w_p * 1.8**2)
+    assert res.status[0] == QPStatus.SOLVED and res.u[0] == pytest.approx(u, abs=1e-12)
+    assert res.p_top[0] == pytest.approx(1.0 + (1.8 * u + 8.0) / 10.0, abs=1e-12)
+    assert res.active[0, 0]  # the row holds with equality at the applied p
+    assert solve_ocbf_batch(**P).status[0] == QPStatus.INFEASIBLE  # constant gain: none
+    # outside the safe set the gain stays p*: the same row with b = -1 is infeasible
+    out = solve_ocbf_batch(**P, adaptive=ad._replace(H=[[-1.0]]))
+    assert out.status[0] == QPStatus.INFEASIBLE and out.p_top[0] == 1.0
+
+
+@pytest.fixture(scope="module")
+def tight_runs(tmp_path_factory) -> dict[str, dict]:
+    """merging-tight-braking, 600 s, seed 1, with both CBF forms."""
+    out = {}
+    for cbf in ("hocbf", "pacbf"):
+        path = tmp_path_factory.mktemp(cbf)
+        summ = run(load_scenario("merging-tight-braking", [f"ocbf.cbf={cbf}"]), path)
+        out[cbf] = {"summary": summ, "steps": pd.read_parquet(path / "steps.parquet")}
+    return out
+
+
+def test_pacbf_run_on_sumo_relaxes_rows_and_stays_safe(tight_runs) -> None:
+    hoc, pac = tight_runs["hocbf"]["summary"], tight_runs["pacbf"]["summary"]
+    assert hoc["status"] == pac["status"] == "completed"
+    assert "pacbf_relaxed_steps" not in hoc  # hocbf summaries unchanged
+    assert pac["pacbf_relaxed_steps"] > 0
+    sc = load_scenario("merging-tight-braking")
+    assert sc.ocbf.k < pac["pacbf_p_max_applied"] <= sc.ocbf.pacbf_p_max
+    # measured: 96 -> 13 (the rest: lateral feasibility rows at p_max or with psi <= 0)
+    assert pac["infeasible_qp_steps"] < hoc["infeasible_qp_steps"] / 2
+    steps = tight_runs["pacbf"]["steps"]
+    assert pac["collisions"] == 0
+    assert steps["ocbf_rear_end_margin_m"].min() >= -0.05
+    assert steps["u"].dropna().between(sc.vehicle.u_min - 1e-9, sc.vehicle.u_max + 1e-9).all()
