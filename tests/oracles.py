@@ -94,7 +94,7 @@ def rear_end_np(gap, v, v_l, phi, delta, k):
 
 
 def stopping_np(gap, v, v_l, a_l, u_brake, delta, phi_s, k):
-    ub = abs(float(u_brake))
+    ub = np.abs(np.asarray(u_brake, dtype=float))
     h = gap - delta - phi_s * v - (v**2 - v_l**2) / (2.0 * ub)
     return phi_s + v / ub, v_l - v + v_l * a_l / ub + k * h, h
 
@@ -120,10 +120,11 @@ def curve_speed_np(v, v_lim, d, a_c, k):
 
 
 def ocbf_rows_np(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-                 rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params):
-    """:func:`ocbf_traffic.control.barriers.ocbf_rows` in numpy: whole columns at a time."""
-    (phi, delta, k, k_speed, k_feas, scale_delta, feasibility, u_brake, phi_s, comfort_decel,
-     v_max, v_min, m_lat) = params[:13]
+                 rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_brake):
+    """:func:`ocbf_traffic.control.barriers.ocbf_rows` in numpy: whole columns at a time
+    (``u_brake``: per CAV its braking limit)."""
+    (phi, delta, k, k_speed, k_feas, scale_delta, feasibility, phi_s, comfort_decel,
+     v_max, v_min, m_lat) = params[:12]
     scale_delta, feasibility, m_lat = bool(scale_delta), bool(feasibility), int(m_lat)
     n = len(cav)
     c0 = 1 + 2 * m_lat
@@ -178,12 +179,12 @@ def ocbf_step_np(*args):
     row in numpy and the batch QP (``method``: the package's exact solver or piqp)."""
     from ocbf_traffic.control.qp import solve_ocbf_batch
 
-    *row_args, u_ref, v_ref, weights = args[:21]
-    method = args[21] if len(args) > 21 else "exact"
-    params = row_args[17]
+    *row_args, u_ref, v_ref, weights = args[:22]
+    method = args[22] if len(args) > 22 else "exact"
+    params, u_min = row_args[17], row_args[18]
     A, B, re_h, lat_h, v_lim = ocbf_rows_np(*row_args)
-    eps, p_s, u_min, u_max = params[13:17]
-    m_lat = int(params[12])
+    eps, p_s, u_max = params[12:15]
+    m_lat = int(params[11])
     c0 = 1 + 2 * m_lat
     e = row_args[1][row_args[4]] - v_ref
     res = solve_ocbf_batch(u_ref, A, B, 2.0 * e, 2.0 * e * u_ref - eps * e**2, p_s, u_min,

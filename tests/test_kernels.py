@@ -95,8 +95,6 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
     """Run a real high-demand scenario and keep the arguments of every ``every``-th call of
     the controller's step kernel (queues, merges, curves and infeasible steps)."""
     from ocbf_traffic.control import controller
-    from ocbf_traffic.control.coordinator import track
-    from ocbf_traffic.control.optimal import reference
     from ocbf_traffic.scenario.config import load_scenario
     from ocbf_traffic.study.runner import run
 
@@ -113,27 +111,16 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
     def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
                      rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
                      v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
-                     relax_params, relax, seg_s, seg_e, seg_v, params, weights):
+                     relax_params, relax, seg_s, seg_e, seg_v, params, weights, umin_x,
+                     umin_y):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
-        vi, x, v = veh_all[cav], x_all[cav], v_all[cav]
-        end = exit_m[path_all[cav]]
-        if tol > 0:
-            u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, tol, beta, t0, tf, ref_a,
-                                                ref_b, v0, vf, x0, ref_L, cost, replans)
-        else:
-            (u_ref, v_ref, x_ref), ok_ref = reference(t, vi, t0, tf, ref_a, ref_b, v0, vf,
-                                                      x0), True
-        ri, pj, sig, new = controller.lateral_pairs(len(x_all), cav, rows_veh, rows_slot,
-                                                    rows_d, pred, veh_all, sigma, sigma_pred)
-        if not relax:
-            sig = np.zeros(len(ri))
-        else:
-            controller.relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L,
-                                   x_all, v_all, a_all, veh_all, sigma, sigma_pred, max_sigma,
-                                   relax_params)
+        u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v = controller.step_inputs(
+            t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
+            rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost,
+            replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y)
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_ref, v_ref, weights)
+            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref, weights)
         block, qp_status, active = controller.step_columns(
             len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
         return (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
@@ -162,7 +149,7 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
     lateral = 0
     for args, (u, s, status, bits, *_, groups, ok) in calls:
         assert ok
-        got, want = ocbf_rows(*args[:18]), ocbf_rows_np(*args[:18])
+        got, want = ocbf_rows(*args[:19]), ocbf_rows_np(*args[:19])
         for g, w in zip(got, want, strict=True):
             np.testing.assert_allclose(g, w, rtol=0, atol=ROW_ATOL)
         ref = ocbf_step_np(*args)
@@ -235,9 +222,12 @@ def after(warm):
 control.warm_up = after(control.warm_up)
 recording.Recorder._warm_up = after(recording.Recorder._warm_up)
 new = {{}}
-for name, ctrl in (("intersection", "ocbf"), ("roundabout", "sumo"), ("merging", "ocbf")):
-    sc = load_scenario(name, ["demand.scale=4", "noise.position_std_m=0.1"], controller=ctrl,
-                       duration=20.0, seed=2)
+# merging-wet with piqp: a braking profile and the batch solver's kernels
+for name, ctrl, extra in (("intersection", "ocbf", []), ("roundabout", "sumo", []),
+                          ("merging", "ocbf", []),
+                          ("merging-wet", "ocbf", ["ocbf.qp_solver=piqp", "ocbf.cbf=pacbf"])):
+    sc = load_scenario(name, ["demand.scale=4", "noise.position_std_m=0.1", *extra],
+                       controller=ctrl, duration=20.0, seed=2)
     runner.run(sc, Path({str(tmp_path)!r}) / (name + ctrl))
     new.update({{n: (snap.get(n, 0), c) for n, c in counts().items() if c > snap.get(n, 0)}})
 print("SEEN", len(snap), "NEW", new)

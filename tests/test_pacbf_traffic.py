@@ -122,3 +122,65 @@ def test_pacbf_run_on_sumo_relaxes_rows_and_stays_safe(tight_runs) -> None:
     assert pac["collisions"] == 0
     assert steps["ocbf_rear_end_margin_m"].min() >= -0.05
     assert steps["u"].dropna().between(sc.vehicle.u_min - 1e-9, sc.vehicle.u_max + 1e-9).all()
+
+
+@pytest.mark.parametrize("cbf", ["hocbf", "pacbf"])
+def test_exact_and_piqp_solvers_give_the_same_controls_on_sumo_runs(cbf, tight_runs,
+                                                                     tmp_path) -> None:
+    """ocbf.qp_solver = piqp solves the same rows as one batch per step: over a whole
+    600 s run with infeasible steps, every vehicle-step's control within 1e-6 of the exact
+    solver's, the same QP status and active bits (measured: |du| <= 6e-7), the same
+    infeasible counts."""
+    summ = run(load_scenario("merging-tight-braking", [f"ocbf.cbf={cbf}",
+                                                       "ocbf.qp_solver=piqp"]), tmp_path)
+    ex = tight_runs[cbf]
+    assert summ["infeasible_qp_steps"] == ex["summary"]["infeasible_qp_steps"] > 0
+    assert summ["collisions"] == ex["summary"]["collisions"]
+    if cbf == "pacbf":  # p > p* + 1e-9 is decided on u's last digits: 6032 vs 6177 steps
+        assert summ["pacbf_relaxed_steps"] == pytest.approx(
+            ex["summary"]["pacbf_relaxed_steps"], rel=0.05)
+    pq = pd.read_parquet(tmp_path / "steps.parquet")
+    both = ex["steps"].merge(pq, on=["time_s", "veh_id"], suffixes=("_e", "_p"))
+    assert len(both) == len(pq) == len(ex["steps"])
+    ctl = both["u_e"].notna()
+    assert ctl.sum() > 10_000 and both["u_p"].notna().equals(ctl)
+    assert np.max(np.abs(both["u_e"][ctl] - both["u_p"][ctl])) <= 1e-6
+    assert both["qp_status_e"].equals(both["qp_status_p"])
+    assert both["active_constraints_e"].equals(both["active_constraints_p"])
+
+
+@pytest.fixture(scope="module")
+def wet_run(tmp_path_factory) -> tuple[dict, pd.DataFrame]:
+    """merging-wet at 1.5x demand, 600 s, seed 1 (pacbf): CAVs brake on and off the wet
+    stretch."""
+    path = tmp_path_factory.mktemp("wet")
+    summ = run(load_scenario("merging-wet", ["ocbf.cbf=pacbf", "demand.scale=1.5"]), path)
+    return summ, pd.read_parquet(path / "steps.parquet")
+
+
+def test_merging_wet_keeps_each_cav_within_its_local_braking_limit(wet_run) -> None:
+    summ, steps = wet_run
+    sc = load_scenario("merging-wet")
+    prof = sc.vehicle.u_min_profile
+    assert prof(275.0) == -1.0 and prof(0.0) == prof(400.0) == -3.0
+    assert summ["status"] == "completed" and summ["collisions"] == 0
+    assert summ["u_min_profile"] == sc.vehicle.u_min
+    assert summ["u_min_weakest_mps2"] == -1.0 and summ["u_min_strongest_mps2"] == -3.0
+    ctl = steps[steps["u"].notna()]
+    assert len(ctl) > 10_000
+    bound = prof(ctl["x_m"].to_numpy())
+    assert np.all(ctl["u"].to_numpy() >= bound - 1e-9)  # the local bound, every step
+    wet = (ctl["x_m"] >= 250.0) & (ctl["x_m"] <= 300.0)
+    assert wet.sum() > 1000 and ctl["u"][wet].min() >= -1.0 - 1e-9
+    # off the wet stretch CAVs brake harder than the weakest limit: the bound is local
+    assert ctl["u"][~wet].min() < -1.2
+
+
+def test_a_braking_profile_must_stay_negative() -> None:
+    from ocbf_traffic.errors import UserError
+
+    with pytest.raises(UserError) as err:
+        load_scenario("merging-wet", ["vehicle.u_min=240:-3,250:0,300:-1"])
+    msg = str(err.value)
+    assert "vehicle.u_min = '240:-3,250:0,300:-1': value 0 is out of range" in msg
+    assert "-15 <= VALUE < 0" in msg and "\n" not in msg

@@ -34,7 +34,13 @@ from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry, t
 from ocbf_traffic.control.interface import Commands, StepColumns, StepInput
 from ocbf_traffic.control.noise import robust_margin
 from ocbf_traffic.control.optimal import reference
-from ocbf_traffic.control.qp import QPStatus, solve_adaptive, solve_one
+from ocbf_traffic.control.qp import (
+    Adaptive,
+    QPStatus,
+    solve_adaptive,
+    solve_ocbf_batch,
+    solve_one,
+)
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import entry_gap
 from ocbf_traffic.sim.geometry import Geometry, speed_limit
@@ -71,7 +77,10 @@ class OCBFController:
         policy = fifo_entry if sc.ocbf.sequencing == "fifo_entry" else fifo_cp(veh.v_max)
         # -1 cm: rounding of a position near the entry (a route file's vehicle is located
         # upstream of it, and enters when it gets there)
-        self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha, u_min=veh.u_min,
+        # The coordinator needs one braking limit (beta, the HDVs' braking): with a u_min
+        # profile the weakest one, which every stretch of the road allows.
+        self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha,
+                                 u_min=veh.u_min_weakest,
                                  u_max=veh.u_max, policy=policy,
                                  entry_x=-math.inf if admit else -0.01, is_cav=is_cav,
                                  occupied_m=veh.length_m + 2.0)
@@ -122,19 +131,24 @@ class OCBFController:
         # The kernels' parameter vectors, by the names their layouts list.
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
                   "k_feas": o.k_feas, "scale_delta": o.scale_delta,
-                  "feasibility": o.feasibility_constraint, "u_brake": veh.u_min,
+                  "feasibility": o.feasibility_constraint,
                   # the stopping-distance row's reaction time: one step; with HDVs about,
                   # the CAV's full headway phi, so that it can stop behind a queue that an
                   # HDV stopped abruptly and still keep its rear-end margin
                   "phi_s": sc.dt if is_cav is None or np.all(is_cav) else o.phi,
                   "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
                   "v_min": veh.v_min, "m_lat": table.max_cps, "epsilon": o.epsilon,
-                  "p_s": o.p_s, "u_min": veh.u_min, "u_max": veh.u_max,
+                  "p_s": o.p_s, "u_max": veh.u_max,
                   "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
                   "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
+        # vehicle.u_min over the path position: each CAV's braking limit (lower control
+        # bound, stopping row, fallback) at its own x (a number: one breakpoint)
+        prof = veh.u_min_profile
+        self.umin_x, self.umin_y = np.array(prof.x), np.array(prof.y)
+        self.pacbf = o.cbf == "pacbf"
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -158,10 +172,12 @@ class OCBFController:
         cand = list(self.pending) + s.veh[new].tolist()
         cand_pos = np.concatenate((np.full(len(self.pending), -1, np.int64), new))
         o, veh = self.sc.ocbf, self.sc.vehicle
+        # one braking limit for the gap to a vehicle that may be anywhere downstream: with a
+        # u_min profile its weakest value (the generator's spacing assumes the same)
         hold, ready = admission(np.array(cand, np.int64), cand_pos, self.veh_path,
                                 self.entry_lane_code, tb.offsets, tb.join, s.path, s.lane, s.x,
                                 s.v, self.depart_v, float(o.phi), float(o.delta), float(o.k),
-                                float(veh.u_min))
+                                float(veh.u_min_weakest))
         if not len(hold) and not len(ready):
             return hold, ready
         ready_set = set(ready.tolist())
@@ -191,14 +207,18 @@ class OCBFController:
                 n_all, cav, *([none] * 9), idx, idx)))
         c = self.coord
         relax = self.sc.ocbf.entry_relaxation
-        (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
-         ok_qp) = control_step(
-            float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
-            rel.rows.veh, rel.rows.slot, rel.rows.d, rel.rows.L, rel.pred, tb.exit_m,
-            float(o.replan_tol_mps), c.beta, c.ref_t0, c.ref_tf, c.ref_a, c.ref_b, c.ref_v0,
-            c.ref_vf, c.ref_x0, c.ref_L, c.ref_cost, c.replans, self.sigma, self.sigma_pred,
-            self.max_sigma, self.relax_params, relax, self.seg_start, self.seg_end,
-            self.seg_v, self.step_params, self.bit_weights)
+        args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
+                rel.rows.veh, rel.rows.slot, rel.rows.d, rel.rows.L, rel.pred, tb.exit_m,
+                float(o.replan_tol_mps), c.beta, c.ref_t0, c.ref_tf, c.ref_a, c.ref_b,
+                c.ref_v0, c.ref_vf, c.ref_x0, c.ref_L, c.ref_cost, c.replans, self.sigma,
+                self.sigma_pred, self.max_sigma, self.relax_params, relax, self.seg_start,
+                self.seg_end, self.seg_v, self.step_params)
+        if o.qp_solver == "exact":
+            (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
+             ok_qp) = control_step(*args, self.bit_weights, self.umin_x, self.umin_y)
+        else:
+            (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
+             ok_qp) = self._step_batch(args, s, rel)
         if not ok_ref:  # a re-plan's input was rejected: the planner names the bad value
             c.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.exit_m[s.path[cav]],
                     o.replan_tol_mps)
@@ -217,6 +237,36 @@ class OCBFController:
             for name, count in zip(GROUPS, groups[bad].sum(axis=0), strict=True):
                 self.infeasible_by_constraint[name] += int(count)
         return Commands(take, release, cav, u, _columns((block, qp_status, active)))
+
+    def _step_batch(self, args: tuple, s: StepInput, rel) -> tuple:
+        """:func:`control_step`'s outputs with every CAV's QP solved by
+        :func:`ocbf_traffic.control.qp.solve_ocbf_batch` (``ocbf.qp_solver``, e.g. piqp) as
+        one batch, on the rows of :func:`control_rows` (the exact path's rows)."""
+        o, n_all = self.sc.ocbf, len(s.ids)
+        cav = rel.cavs
+        (A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v,
+         ok_ref) = control_rows(*args, self.umin_x, self.umin_y)
+        adaptive = None
+        if self.pacbf:
+            m_lat = int(self.table.max_cps)
+            adaptive = Adaptive(H=H, n_ad=1 + 2 * m_lat, p_star=pacbf_targets(
+                int(A.shape[1]), m_lat, float(o.k), float(o.k_feas)), p_max=o.pacbf_p_max,
+                w_p=o.pacbf_w_p)
+        try:
+            res = solve_ocbf_batch(u_ref, A, B, c_u, c_b, o.p_s, u_lo,
+                                   float(self.sc.vehicle.u_max), method=o.qp_solver,
+                                   adaptive=adaptive)
+        except ValueError:  # a non-finite input: named below, as the exact path does
+            n = len(cav)
+            return (np.zeros(n), np.zeros(n, np.int64), None, None, None, None, u_ref, v_ref,
+                    None, ok_ref, False)
+        status, bits, groups = batch_bits(res.u, res.status, res.active, res.unfixable, u_lo,
+                                          self.step_params, self.bit_weights)
+        block, qp_status, active = step_columns(n_all, cav, u_ref, res.u, v_ref, x_ref, res.s,
+                                                re_h, lat_h, v_lim, v, status, bits)
+        p_top = res.p_top if res.p_top is not None else np.full(len(cav), float(o.k))
+        return (res.u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
+                True)
 
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
@@ -252,6 +302,10 @@ class OCBFController:
                    infeasible_vehicles=int(np.count_nonzero(self.infeasible)))
         for k, val in self.infeasible_by_constraint.items():
             out[f"infeasible_with_{k}"] = val
+        veh = self.sc.vehicle
+        if isinstance(veh.u_min, str):  # a profile (a number: summaries as they were)
+            out.update(u_min_profile=veh.u_min, u_min_weakest_mps2=veh.u_min_weakest,
+                       u_min_strongest_mps2=min(veh.u_min_profile.y))
         if o.cbf == "pacbf":  # only then: hocbf summaries stay as they were
             out.update(pacbf_relaxed_steps=self.pacbf_relaxed_steps,
                        pacbf_p_max_applied=self.pacbf_p_top)
@@ -286,8 +340,9 @@ def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
 
 # --- compiled loops --------------------------------------------------------------------------
 
-#: Layout of the parameter vector of :func:`ocbf_step` after :data:`ROW_PARAMS`.
-QP_PARAMS = ("epsilon", "p_s", "u_min", "u_max", "pacbf", "pacbf_p_max", "pacbf_w_p")
+#: Layout of the parameter vector of :func:`ocbf_step` after :data:`ROW_PARAMS` (the
+#: braking limit is per CAV: ``u_lo``).
+QP_PARAMS = ("epsilon", "p_s", "u_max", "pacbf", "pacbf_p_max", "pacbf_w_p")
 
 #: Row groups of :func:`ocbf_step`'s ``groups`` output and ``weights`` input, in order.
 GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min", "comfort",
@@ -295,32 +350,67 @@ GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min"
 
 
 @njit(cache=True)
-def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
-              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-              seg_s, seg_e, seg_v, params, u_ref, v_ref, weights):
-    """Rows (:func:`ocbf_rows`), CLF row and QP of every CAV in one call.
-
-    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``weights``: the active-constraint
-    bit of each of :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s,
-    status, bits, re_h, lat_h, v_lim, p_top, groups, ok)``: ``p_top[i]`` ``k`` plus the
-    largest excess of an applied penalty over its target on vehicle ``i``'s rear-end,
-    lateral and lateral feasibility rows (``k`` unless ``pacbf``:
-    :func:`ocbf_traffic.control.qp.solve_adaptive`), ``groups[i, g]`` True where a row of
-    group ``g`` is active (or unfixable) at vehicle ``i``'s solution.
-    """
+def qp_rows(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
+            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref):
+    """Every CAV's QP data: its rows (:func:`ocbf_rows_h`) and its CLF row ``c_u u - s <=
+    c_b`` (:func:`clf`), for either solver. Returns ``(A, B, H, c_u, c_b, re_h, lat_h,
+    v_lim)``."""
     A, B, H, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
                                               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              seg_s, seg_e, seg_v, params)
+                                              seg_s, seg_e, seg_v, params, u_lo)
+    eps = params[len(ROW_PARAMS)]
+    n = cav.shape[0]
+    c_u, c_b = np.empty(n), np.empty(n)
+    for i in range(n):
+        c_u[i], c_b[i], _ = clf(v_all[cav[i]], v_ref[i], u_ref[i], eps)
+    return A, B, H, c_u, c_b, re_h, lat_h, v_lim
+
+
+@njit(cache=True)
+def _row_bits(active, unfix, u, u_lo, u_max, m_lat, weights, groups_i):
+    """Vehicle ``i``'s row groups (``groups_i[g]`` True where a row of group ``g`` is active
+    or unfixable) and its active-constraint bits, including the control bounds."""
+    c0 = 1 + 2 * m_lat
+    for j in range(active.shape[0]):
+        if active[j] or unfix[j]:
+            g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
+            groups_i[g] = True
+    b = 0
+    for g in range(7):
+        if groups_i[g]:
+            b += weights[g]
+    if u <= u_lo + 1e-9:
+        b += weights[7]
+    if u >= u_max - 1e-9:
+        b += weights[8]
+    return b
+
+
+@njit(cache=True)
+def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
+              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+              seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref, weights):
+    """Rows and CLF row (:func:`qp_rows`) and the exact QP of every CAV in one call.
+
+    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``u_lo``: per CAV its braking
+    limit (the lower control bound); ``weights``: the active-constraint bit of each of
+    :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s, status, bits,
+    re_h, lat_h, v_lim, p_top, groups, ok)``: ``p_top[i]`` ``k`` plus the largest excess of
+    an applied penalty over its target on vehicle ``i``'s rear-end, lateral and lateral
+    feasibility rows (``k`` unless ``pacbf``: :func:`ocbf_traffic.control.qp.
+    solve_adaptive`), ``groups[i, g]`` True where a row of group ``g`` is active (or
+    unfixable) at vehicle ``i``'s solution.
+    """
+    A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
+        x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref)
     nr = len(ROW_PARAMS)
-    eps, p_s, u_min, u_max = params[nr], params[nr + 1], params[nr + 2], params[nr + 3]
-    pacbf, p_max, w_p, k = params[nr + 4] != 0.0, params[nr + 5], params[nr + 6], params[2]
-    m_lat = int(params[12])
+    p_s, u_max = params[nr + 1], params[nr + 2]
+    pacbf, p_max, w_p, k = params[nr + 3] != 0.0, params[nr + 4], params[nr + 5], params[2]
+    m_lat = int(params[11])
     c0 = 1 + 2 * m_lat
     n, m = A.shape
-    # pacbf: the rear-end, lateral and lateral feasibility columns (0..c0-1) adapt, their
-    # penalties' targets the constant gains k and k_feas
-    P = np.full(m, k)
-    P[1 + m_lat:c0] = params[4]
+    P = pacbf_targets(m, m_lat, k, params[4])
     u_out, s_out = np.empty(n), np.empty(n)
     status = np.zeros(n, dtype=np.int64)
     bits = np.zeros(n, dtype=np.int64)
@@ -330,33 +420,45 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
     p_top = np.full(n, k)  # max_j (p_j - p*_j) + k
     B_eff = np.empty(m)
     for i in range(n):
-        c_u, c_b, _ = clf(v_all[cav[i]], v_ref[i], u_ref[i], eps)
         active[:] = False
         unfix[:] = False
         if pacbf:
             u, sl, bad, viol, ok, p_top[i] = solve_adaptive(
-                A[i], B[i], H[i], c0, P, p_max, w_p, u_ref[i], c_u, c_b, p_s, u_min,
+                A[i], B[i], H[i], c0, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s, u_lo[i],
                 u_max, B_eff, active, unfix)
         else:
-            u, sl, bad, viol, ok = solve_one(A[i], B[i], u_ref[i], c_u, c_b, p_s, u_min,
-                                             u_max, active, unfix)
+            u, sl, bad, viol, ok = solve_one(A[i], B[i], u_ref[i], c_u[i], c_b[i], p_s,
+                                             u_lo[i], u_max, active, unfix)
         if not ok:
             return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
         u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
-        for j in range(m):
-            if active[j] or unfix[j]:
-                g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
-                groups[i, g] = True
-        b = 0
-        for g in range(7):
-            if groups[i, g]:
-                b += weights[g]
-        if u <= u_min + 1e-9:
-            b += weights[7]
-        if u >= u_max - 1e-9:
-            b += weights[8]
-        bits[i] = b
+        bits[i] = _row_bits(active, unfix, u, u_lo[i], u_max, m_lat, weights, groups[i])
     return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, True
+
+
+@njit(cache=True)
+def pacbf_targets(m, m_lat, k, k_feas):
+    """The penalties' targets ``p*`` per column: the rear-end, lateral and lateral
+    feasibility columns (``0..2 m_lat``) adapt to ``k`` resp. ``k_feas`` (the other columns
+    do not adapt; ``k`` there is only a placeholder within ``[0, p_max]``)."""
+    P = np.full(m, k)
+    P[1 + m_lat:1 + 2 * m_lat] = k_feas
+    return P
+
+
+@njit(cache=True)
+def batch_bits(u, status, active, unfix, u_lo, params, weights):
+    """:func:`ocbf_step`'s ``bits`` and ``groups`` for the controls of another solver
+    (``ocbf.qp_solver = "piqp"``: :func:`ocbf_traffic.control.qp.solve_ocbf_batch`'s
+    ``active`` and ``unfixable``). Returns ``(status, bits, groups)``."""
+    n = u.shape[0]
+    m_lat, u_max = int(params[11]), params[len(ROW_PARAMS) + 2]
+    bits = np.zeros(n, dtype=np.int64)
+    groups = np.zeros((n, 7), dtype=np.bool_)
+    for i in range(n):
+        bits[i] = _row_bits(active[i], unfix[i], u[i], u_lo[i], u_max, m_lat, weights,
+                            groups[i])
+    return np.minimum(status, 1), bits, groups
 
 
 @njit(cache=True)
@@ -410,18 +512,15 @@ def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, 
 
 
 @njit(cache=True)
-def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
-                 rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
-                 v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
-                 relax_params, relax, seg_s, seg_e, seg_v, params, weights):
-    """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
-    call: the references (:func:`ocbf_traffic.control.coordinator.track`, with its
-    event-triggered re-plans), the lateral pairs and their entry relaxation
-    (:func:`lateral_pairs`, :func:`relax_pairs`), the QPs (:func:`ocbf_step`) and the step
-    columns (:func:`step_columns`). Returns ``(u, status, groups, block, qp_status, active,
-    u_ref, v_ref, p_top, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input was rejected
-    (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name it),
-    ``ok_qp`` if a QP row was not finite."""
+def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
+                rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost,
+                replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y):
+    """What the QPs of a step need besides the rows: the references
+    (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
+    lateral pairs and their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`)
+    and every CAV's braking limit ``u_lo`` (the ``vehicle.u_min`` profile ``umin_x``,
+    ``umin_y`` at its position; one breakpoint: the constant). Returns ``(u_ref, v_ref,
+    x_ref, ok_ref, ri, pj, sig, u_lo, v)``, ``v`` the CAVs' speeds."""
     n_all = x_all.shape[0]
     n = cav.shape[0]
     vi, x, v, end = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n)
@@ -441,12 +540,54 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     else:
         relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
                     veh_all, sigma, sigma_pred, max_sigma, relax_params)
+    u_lo = np.empty(n)
+    if umin_x.shape[0] == 1:
+        u_lo[:] = umin_y[0]
+    else:
+        for r in range(n):
+            u_lo[r] = np.interp(x[r], umin_x, umin_y)
+    return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v
+
+
+@njit(cache=True)
+def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
+                 rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
+                 v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
+                 relax_params, relax, seg_s, seg_e, seg_v, params, weights, umin_x, umin_y):
+    """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
+    call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`) and the
+    step columns (:func:`step_columns`). Returns ``(u, status, groups, block, qp_status,
+    active, u_ref, v_ref, p_top, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input
+    was rejected (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name
+    it), ``ok_qp`` if a QP row was not finite."""
+    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v = step_inputs(
+        t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
+        pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost, replans, sigma,
+        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y)
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_ref, v_ref, weights)
-    block, qp_status, active = step_columns(n_all, cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h,
-                                            v_lim, v, status, bits)
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref, weights)
+    block, qp_status, active = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s,
+                                            re_h, lat_h, v_lim, v, status, bits)
     return u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref, ok_qp
+
+
+@njit(cache=True)
+def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
+                 rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
+                 v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
+                 relax_params, relax, seg_s, seg_e, seg_v, params, umin_x, umin_y):
+    """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
+    "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
+    lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
+    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v = step_inputs(
+        t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
+        pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost, replans, sigma,
+        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y)
+    A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
+        x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref)
+    return A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref
 
 
 #: Layout of the parameter vector of :func:`relax_pairs`.
@@ -532,15 +673,17 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
 
 
 def warm_up() -> None:
-    """Load (or compile) the controller's kernels with the step loop's argument types."""
+    """Load (or compile) the controller's kernels with the step loop's argument types (both
+    ``ocbf.qp_solver`` paths)."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     none = np.full(1, -1, dtype=np.int64)
     seg = np.full((1, 1), np.inf)
     params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
-    params[7] = -1.0  # u_brake
-    params[len(ROW_PARAMS):] = (1.0, 1.0, -1.0, 1.0, 0.0, 5.0, 1.0)
+    params[len(ROW_PARAMS):] = (1.0, 1.0, 1.0, 0.0, 5.0, 1.0)
+    weights = np.zeros(9, dtype=np.int64)
+    u_lo = np.full(1, -1.0)
     ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
-              f, f, np.zeros(9, dtype=np.int64))
+              u_lo, f, f, weights)
     lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
     relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), f, f,
                 f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
@@ -549,7 +692,11 @@ def warm_up() -> None:
               -1.0)
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
     ref = [np.ones(1) for _ in range(9)]  # a finite reference: a valid step
-    control_step(1.0, f, f, f, i, i, i, none, f, i, i, f, np.ones(1), none, np.ones(1), 1.0,
-                 1.0, *ref, i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(),
-                 f.copy(), np.zeros(len(RELAX_PARAMS)), True, seg, seg, seg, params,
-                 np.zeros(9, dtype=np.int64))
+    args = (1.0, f, f, f, i, i, i, none, f, i, i, f, np.ones(1), none, np.ones(1), 1.0, 1.0,
+            *ref, i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
+            np.zeros(len(RELAX_PARAMS)), True, seg, seg, seg, params)
+    control_step(*args, weights, u_lo, u_lo)
+    control_rows(*args, u_lo, u_lo)
+    flags = np.zeros((1, 1), dtype=np.bool_)
+    batch_bits(f, i, flags, flags, u_lo, params, weights)
+    pacbf_targets(1, 0, 1.0, 1.0)

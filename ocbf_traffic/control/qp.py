@@ -526,8 +526,8 @@ def solve_ocbf_batch(
     p_top = None
     if adaptive is not None:
         H = np.ascontiguousarray(np.asarray(adaptive.H, dtype=float).reshape(A.shape))
-        P = np.ascontiguousarray(np.broadcast_to(np.asarray(adaptive.p_star, dtype=float),
-                                                 (A.shape[1],)))
+        # a fresh array: a read-only view (broadcast_to) would be a second kernel signature
+        P = np.array(np.broadcast_to(np.asarray(adaptive.p_star, dtype=float), (A.shape[1],)))
         ad = (H, int(adaptive.n_ad), P, float(adaptive.p_max), float(adaptive.w_p))
         if not (0 <= ad[1] <= A.shape[1] and np.all((P >= 0) & (P <= ad[3])) and ad[4] > 0):
             raise ValueError(f"bad adaptive settings {adaptive[1:]}")
@@ -560,9 +560,14 @@ def solve_ocbf_batch(
 
 def warm_up() -> None:
     """Load (or compile) the batch solver's kernels (:func:`solve_one` loads with the
-    controller's step kernel)."""
+    controller's step kernel), the piqp path's too (``ocbf.qp_solver = "piqp"``)."""
     f, one = np.zeros(1), np.ones((1, 1))
     _exact(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0)
+    ad = (np.ones((1, 1)), 1, np.ones(1), 5.0, 1.0)
+    _exact_adaptive(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0, *ad)
+    status = np.zeros(1, dtype=np.int64)
+    _complete(f.copy(), status, f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0)
+    _complete_adaptive(f.copy(), status, f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0, *ad)
 
 
 # --- piqp path ---------------------------------------------------------------------------

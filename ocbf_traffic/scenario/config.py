@@ -21,6 +21,7 @@ from typing import Any
 
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.paths import NETWORKS_DIR, SCENARIOS_DIR
+from ocbf_traffic.scenario.profile import Profile
 
 CONTROLLERS = ("ocbf", "sumo")
 
@@ -100,9 +101,13 @@ class Vehicle:
                         "design brief sect. 9 (v in [0, 20] m/s)", lo=0.0, hi=70.0, lo_open=True)
     v_min: float = _opt(0.0, "minimum speed (m/s)", "design brief sect. 4 (SUMO needs v >= 0)",
                         lo=0.0, hi=70.0)
-    u_min: float = _opt(-3.0, "maximum braking (m/s^2, negative)",
-                        "design brief sect. 9 (u in [-3, 3] m/s^2)", lo=-15.0, hi=0.0,
-                        hi_open=True)
+    u_min: float | str = _opt(
+        -3.0, "maximum braking (m/s^2, negative): a number, or a profile 'X:VALUE,...' over "
+        "the position along the path from the CZ entry (m), piecewise linear and constant "
+        "beyond its ends (a wet stretch); the controller uses each CAV's local value, what "
+        "needs one number (SUMO's decel, the admission check, the coordinator) the weakest "
+        "(the largest u_min)", "design brief sect. 9 (u in [-3, 3] m/s^2); profiles: issue 17",
+        lo=-15.0, hi=0.0, hi_open=True)
     u_max: float = _opt(3.0, "maximum acceleration (m/s^2, positive)", "design brief sect. 9",
                         lo=0.0, hi=15.0, lo_open=True)
     length_m: float = _opt(5.0, "vehicle length (m)", "SUMO's passenger default (5 m)",
@@ -113,6 +118,19 @@ class Vehicle:
                         "(before the CZ, after it)", "SUMO's default (0.5)", lo=0.0, hi=1.0)
     tau_s: float = _opt(1.0, "Krauss desired time headway of a CAV while SUMO drives it (s)",
                         "SUMO's default (1 s)", lo=0.0, hi=10.0, lo_open=True)
+
+    @property
+    def u_min_profile(self) -> Profile:
+        """``u_min`` as a :class:`Profile` over the path position (a number: constant)."""
+        if isinstance(self.u_min, str):
+            return Profile.parse(self.u_min, "vehicle.u_min")
+        return Profile.constant(self.u_min)
+
+    @property
+    def u_min_weakest(self) -> float:
+        """The largest ``u_min`` anywhere (the least braking): what a consumer that needs one
+        number for the whole road must assume to stay within every stretch's limit."""
+        return max(self.u_min_profile.y)
 
 
 @dataclass(frozen=True)
@@ -200,6 +218,12 @@ class OCBF:
         "by the cost pacbf_w_p/2 (p - p*)^2; rows with b <= 1e-6 keep p*)",
         "issue 17 (book Sect. 6.2, Remark 6.2); hocbf: the results before it",
         choices=("hocbf", "pacbf"))
+    qp_solver: str = _opt(
+        "exact", "solver of the per-CAV QPs (hocbf and pacbf): exact (the 1-D closed form, "
+        "inside the step kernel) or piqp (all CAVs' QPs of a step as one sparse batch, on the "
+        "same rows; slower, the design's general QP solver)",
+        "issue 17 item 5; exact: the results before it (both agree to 1e-6, tested)",
+        choices=("exact", "piqp"))
     pacbf_w_p: float = _opt(
         1e4, "pacbf: weight of (p - k)^2 in the QP cost, relative to (u - u_ref)^2 ((m/s^2)^2 "
         "s^2): large, so p leaves k only where the constant-gain row would cost much control",
@@ -314,7 +338,9 @@ def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
         return "one of " + ", ".join(meta["choices"])
     lo, hi = meta.get("lo"), meta.get("hi")
     kind = {int: "an integer", float: "a number", bool: "true or false", str: "a string",
-            "tuple[str, ...]": "a list of strings"}.get(typ, str(typ))
+            "tuple[str, ...]": "a list of strings",
+            _NUMBER_OR_PROFILE: "a profile 'X:VALUE,...' (X increasing) or a number, "
+                                "each value"}.get(typ, str(typ))
     if lo is None and hi is None:
         return kind
     left = "(" if meta.get("lo_open") else "["
@@ -338,6 +364,12 @@ def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) ->
             raise UserError(f"{where}: {key} = {raw!r} is not allowed; expected a list of "
                             "strings, e.g. [\"J1\", \"J2\"]")
         return tuple(raw)
+    if typ == _NUMBER_OR_PROFILE and isinstance(raw, str):
+        lo, hi = meta.get("lo"), meta.get("hi")
+        prof = Profile.parse(raw, f"{where}: {key} =", lo=lo, hi=hi,
+                             lo_open=bool(meta.get("lo_open")), hi_open=bool(meta.get("hi_open")))
+        # one value is a number: the scalar path, bit-identical to writing the number
+        return prof.y[0] if len(prof.y) == 1 else str(prof)
     if typ is str:
         if not isinstance(raw, str):
             raise bad
@@ -365,6 +397,8 @@ def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) ->
     return value
 
 
+#: The type of a key that takes a number or a :class:`Profile` string (``vehicle.u_min``).
+_NUMBER_OR_PROFILE = "float | str"
 _TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 
 
