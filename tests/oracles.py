@@ -122,7 +122,7 @@ def curve_speed_np(v, v_lim, d, a_c, k):
 def ocbf_rows_np(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
                  rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_brake):
     """:func:`ocbf_traffic.control.barriers.ocbf_rows` in numpy: whole columns at a time
-    (``u_brake``: per CAV its braking limit)."""
+    (``u_brake``: per CAV the stopping row's braking)."""
     (phi, delta, k, k_speed, k_feas, scale_delta, feasibility, phi_s, comfort_decel,
      v_max, v_min, m_lat) = params[:12]
     scale_delta, feasibility, m_lat = bool(scale_delta), bool(feasibility), int(m_lat)
@@ -179,9 +179,9 @@ def ocbf_step_np(*args):
     row in numpy and the batch QP (``method``: the package's exact solver or piqp)."""
     from ocbf_traffic.control.qp import solve_ocbf_batch
 
-    *row_args, u_ref, v_ref, weights = args[:22]
-    method = args[22] if len(args) > 22 else "exact"
-    params, u_min = row_args[17], row_args[18]
+    *row_args, u_min, u_ref, v_ref, weights = args[:23]
+    method = args[23] if len(args) > 23 else "exact"
+    params = row_args[17]
     A, B, re_h, lat_h, v_lim = ocbf_rows_np(*row_args)
     eps, p_s, u_max = params[12:15]
     m_lat = int(params[11])

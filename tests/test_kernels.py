@@ -114,13 +114,15 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
                      relax_params, relax, seg_s, seg_e, seg_v, params, weights, umin_x,
                      umin_y):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
-        u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v = controller.step_inputs(
+        u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = controller.step_inputs(
             t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
             rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost,
-            replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y)
+            replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y,
+            params[7])
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref, weights)
+            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref,
+            weights)
         block, qp_status, active = controller.step_columns(
             len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
         return (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,

@@ -301,8 +301,8 @@ def clf(v, v_ref, u_ref, eps):
 _INF = math.inf
 
 #: Layout of the parameter vector of :func:`ocbf_rows` (one array: numba's dispatcher
-#: costs about 0.5 µs per argument). The braking limit is not among them: it is per CAV
-#: (``u_lo``, the ``vehicle.u_min`` profile at its position).
+#: costs about 0.5 µs per argument). The stopping row's braking is not among them: it is
+#: per CAV (``u_brake``, from the ``vehicle.u_min`` profile).
 ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibility",
               "phi_s", "comfort_decel", "v_max", "v_min", "m_lat")
 
@@ -310,26 +310,26 @@ ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibil
 @njit(cache=True)
 def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-              seg_s, seg_e, seg_v, params, u_lo):
+              seg_s, seg_e, seg_v, params, u_brake):
     """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim)``."""
     A, B, _, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
                                               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              seg_s, seg_e, seg_v, params, u_lo)
+                                              seg_s, seg_e, seg_v, params, u_brake)
     return A, B, re_h, lat_h, v_lim
 
 
 @njit(cache=True)
 def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
                 rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                seg_s, seg_e, seg_v, params, u_lo):
+                seg_s, seg_e, seg_v, params, u_brake):
     """The OCBF rows of the CAVs ``cav`` as the controller's ``(A, B)`` block, plus margins.
 
     ``*_all``: the step arrays (measured x, v, a; path codes); ``cav``: positions of the
     CAVs in them; ``leader``/``gap``: per CAV its leader's position (-1: none) and gap.
     ``rows_*``: the (vehicle, CP) rows; ``ri``/``pj``: the active lateral rows and their
     predecessors' rows, ``sig`` their entry relaxation. ``seg_*``: speed-limit segments per
-    path; ``params``: :data:`ROW_PARAMS`; ``u_lo``: per CAV its braking limit (the stopping
-    row's ``u_brake``). Columns: rear-end | lateral slots | feasibility
+    path; ``params``: :data:`ROW_PARAMS`; ``u_brake``: per CAV the braking its stopping row
+    counts on. Columns: rear-end | lateral slots | feasibility
     slots | speed max, speed min, comfort, stopping. Returns ``(A, B, H, re_h, lat_h,
     v_lim)``: ``H`` the barrier value in the rear-end, lateral and lateral feasibility
     columns (the ``b`` of their ``k b`` term, relaxation included, and ``psi``; 0 elsewhere:
@@ -359,7 +359,7 @@ def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
             vl = v_all[li]
             A[i, 0], B[i, 0], re_h[i] = rear_end(gap[i], vi, vl, phi, delta, k)
             H[i, 0] = re_h[i]
-            A[i, c0 + 3], B[i, c0 + 3], _ = stopping(gap[i], vi, vl, a_all[li], u_lo[i],
+            A[i, c0 + 3], B[i, c0 + 3], _ = stopping(gap[i], vi, vl, a_all[li], u_brake[i],
                                                      delta, phi_s, k)
         # Speed limit of the current segment (the smallest that applies), v_max elsewhere.
         p = path_all[cav[i]]

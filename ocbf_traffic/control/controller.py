@@ -351,13 +351,13 @@ GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min"
 
 @njit(cache=True)
 def qp_rows(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref):
-    """Every CAV's QP data: its rows (:func:`ocbf_rows_h`) and its CLF row ``c_u u - s <=
-    c_b`` (:func:`clf`), for either solver. Returns ``(A, B, H, c_u, c_b, re_h, lat_h,
-    v_lim)``."""
+            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref):
+    """Every CAV's QP data: its rows (:func:`ocbf_rows_h`, ``u_stop`` the stopping row's
+    braking) and its CLF row ``c_u u - s <= c_b`` (:func:`clf`), for either solver.
+    Returns ``(A, B, H, c_u, c_b, re_h, lat_h, v_lim)``."""
     A, B, H, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
                                               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              seg_s, seg_e, seg_v, params, u_lo)
+                                              seg_s, seg_e, seg_v, params, u_stop)
     eps = params[len(ROW_PARAMS)]
     n = cav.shape[0]
     c_u, c_b = np.empty(n), np.empty(n)
@@ -389,11 +389,12 @@ def _row_bits(active, unfix, u, u_lo, u_max, m_lat, weights, groups_i):
 @njit(cache=True)
 def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-              seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref, weights):
+              seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref, weights):
     """Rows and CLF row (:func:`qp_rows`) and the exact QP of every CAV in one call.
 
-    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``u_lo``: per CAV its braking
-    limit (the lower control bound); ``weights``: the active-constraint bit of each of
+    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``u_stop``, ``u_lo``: per CAV
+    the stopping row's braking and its braking limit here (the lower control bound,
+    :func:`step_inputs`); ``weights``: the active-constraint bit of each of
     :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s, status, bits,
     re_h, lat_h, v_lim, p_top, groups, ok)``: ``p_top[i]`` ``k`` plus the largest excess of
     an applied penalty over its target on vehicle ``i``'s rear-end, lateral and lateral
@@ -403,7 +404,7 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
     """
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref)
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref)
     nr = len(ROW_PARAMS)
     p_s, u_max = params[nr + 1], params[nr + 2]
     pacbf, p_max, w_p, k = params[nr + 3] != 0.0, params[nr + 4], params[nr + 5], params[2]
@@ -514,13 +515,18 @@ def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, 
 @njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
                 rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost,
-                replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y):
+                replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y,
+                phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
     lateral pairs and their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`)
     and every CAV's braking limit ``u_lo`` (the ``vehicle.u_min`` profile ``umin_x``,
-    ``umin_y`` at its position; one breakpoint: the constant). Returns ``(u_ref, v_ref,
-    x_ref, ok_ref, ri, pj, sig, u_lo, v)``, ``v`` the CAVs' speeds."""
+    ``umin_y`` at its position; one breakpoint: the constant) and ``u_stop``, the braking its
+    stopping row may count on: the weakest limit over the distance a stop can take from
+    here (``phi_s v + v^2 / (2 |weakest u_min|)``). A stop started on the dry road ends on
+    the wet stretch: with the local limit the row let CAVs reach it too close behind their
+    leader (merging-wet, README). Returns ``(u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo,
+    u_stop, v)``, ``v`` the CAVs' speeds."""
     n_all = x_all.shape[0]
     n = cav.shape[0]
     vi, x, v, end = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n)
@@ -543,10 +549,18 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
     u_lo = np.empty(n)
     if umin_x.shape[0] == 1:
         u_lo[:] = umin_y[0]
-    else:
-        for r in range(n):
-            u_lo[r] = np.interp(x[r], umin_x, umin_y)
-    return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v
+        return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_lo, v
+    u_stop = np.empty(n)
+    weak = -umin_y.max()
+    for r in range(n):
+        u_lo[r] = np.interp(x[r], umin_x, umin_y)
+        end_r = x[r] + phi_s * v[r] + v[r] * v[r] / (2.0 * weak)
+        top = max(u_lo[r], np.interp(end_r, umin_x, umin_y))
+        for q in range(umin_x.shape[0]):  # the maximum of a piecewise-linear function
+            if x[r] < umin_x[q] < end_r and umin_y[q] > top:
+                top = umin_y[q]
+        u_stop[r] = top
+    return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v
 
 
 @njit(cache=True)
@@ -560,13 +574,13 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     active, u_ref, v_ref, p_top, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input
     was rejected (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name
     it), ``ok_qp`` if a QP row was not finite."""
-    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v = step_inputs(
+    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
         pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost, replans, sigma,
-        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y)
+        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y, params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref, weights)
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref, weights)
     block, qp_status, active = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s,
                                             re_h, lat_h, v_lim, v, status, bits)
     return u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref, ok_qp
@@ -580,13 +594,13 @@ def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
     "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
     lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
-    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, v = step_inputs(
+    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
         pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost, replans, sigma,
-        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y)
+        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y, params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_lo, u_ref, v_ref)
+        ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref)
     return A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref
 
 
@@ -683,7 +697,7 @@ def warm_up() -> None:
     weights = np.zeros(9, dtype=np.int64)
     u_lo = np.full(1, -1.0)
     ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
-              u_lo, f, f, weights)
+              u_lo, u_lo, f, f, weights)
     lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
     relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), f, f,
                 f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
