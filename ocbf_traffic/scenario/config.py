@@ -227,7 +227,8 @@ class OCBF:
     pacbf_w_p: float = _opt(
         1e4, "pacbf: weight of (p - k)^2 in the QP cost, relative to (u - u_ref)^2 ((m/s^2)^2 "
         "s^2): large, so p leaves k only where the constant-gain row would cost much control",
-        "project choice, measured on merging-tight-braking and merging-wet (README)",
+        "measured: merging-tight-braking seeds 1-5, w_p 1e2..1e6 give 70, 48, 47, 47, 47 "
+        "infeasible steps; 1e4 is the smallest on the plateau (README table)",
         lo=0.0, hi=1e12, lo_open=True)
     pacbf_p_max: float = _opt(
         5.0, "pacbf: upper bound of the adaptive penalty p (1/s, >= k)",

@@ -147,15 +147,17 @@ def variant_overrides(scenario: str, net: Path | None) -> list[str]:
 
 def measure(scenario: str, controller: str, scale: float, duration: float, seed: int,
             backend: str, out_dir: Path, keep: bool = False,
-            net: Path | None = None) -> dict[str, Any]:
+            net: Path | None = None, overrides: tuple[str, ...] = ()) -> dict[str, Any]:
     """Run one measurement in a fresh subprocess; returns its row (raises on failure).
 
-    ``net``: the scenario's variant net (:data:`VARIANTS`) instead of the committed one.
+    ``net``: the scenario's variant net (:data:`VARIANTS`) instead of the committed one;
+    ``overrides``: ``--set KEY=VALUE`` strings for every run (e.g. ``ocbf.cbf=pacbf``).
     """
     payload = json.dumps({
         "scenario": scenario, "controller": controller, "duration": duration, "seed": seed,
         "backend": backend, "out_dir": str(out_dir.resolve()),
-        "overrides": [f"demand.scale={scale!r}", *variant_overrides(scenario, net)]})
+        "overrides": [f"demand.scale={scale!r}", *variant_overrides(scenario, net),
+                      *overrides]})
     proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.study.bench", "--worker", payload],
                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH-RESULT ")]
@@ -378,10 +380,11 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
               targets: list[int] | None = None, reps: int | None = None,
               duration: float | None = None, memory: bool = True, traci: bool = True,
               traci_target: int = 100, memory_duration: float | None = None, seed: int = 1,
-              log=print) -> dict[str, Any]:
+              overrides: tuple[str, ...] = (), log=print) -> dict[str, Any]:
     """Run the bench into ``out`` (bench.json, bench.parquet; the variant nets it needs in
     ``out/networks``); returns bench.json's content. ``duration`` replaces every level's
-    simulated time (committed and variant networks)."""
+    simulated time (committed and variant networks); ``overrides`` (``--set``) apply to
+    every run."""
     import pandas as pd
 
     from ocbf_traffic.study.runner import prepare_out, versions
@@ -425,7 +428,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
                 n += 1
                 row = measure(scen, controller, lv.run_scale, d, seed, backend,
                               runs / f"{n:03d}-{scen}-{target}-{controller}-{backend}",
-                              net=net)
+                              net=net, overrides=overrides)
                 row.update(kind=kind, target=target, reachable=lv.scale is not None, rep=rep)
                 rows.append(row)
                 log(f"  {scen:<12} ~{target:<3} {controller:<4} {backend:<7} rep {rep}: "
@@ -436,7 +439,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         for scen in [s for s in scenarios if s in SCENARIOS]:
             n += 1
             row = measure(scen, "ocbf", 1.0, cfg["memory_duration_s"], seed, "libsumo",
-                          runs / f"{n:03d}-{scen}-memory")
+                          runs / f"{n:03d}-{scen}-memory", overrides=overrides)
             row.update(kind="memory", target=None, reachable=True, rep=0)
             rows.append(row)
             mem_rows.append(row)
@@ -449,7 +452,8 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     result = {
         "command": "ocbf-traffic bench" + (" --quick" if quick else ""),
         "quick": quick, "machine": info, "versions": versions(sumo_version),
-        "settings": {k: v for k, v in cfg.items() if k != "levels"} | {"seed": seed},
+        "settings": {k: v for k, v in cfg.items() if k != "levels"} | {
+            "seed": seed, "overrides": list(overrides)},
         "levels": [asdict(lv) for lv in cfg["levels"]],
         "variants": {s: asdict(VARIANTS[s]) | {"net_file": str(p)} for s, p in nets.items()},
         "bench_wall_s": time.time() - started,
@@ -551,6 +555,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--memory-duration", type=float,
                    help="simulated seconds of the memory runs (default: 3600, quick 300)")
     p.add_argument("--no-traci", action="store_true", help="skip the TraCI runs")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario override for every run, e.g. --set ocbf.cbf=pacbf (the "
+                        "PACBF's cost beside the default hocbf's)")
     p.add_argument("--calibrate", action="store_true",
                    help="only measure the demand scales of the targets and print them")
 
@@ -576,7 +583,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0
     res = run_bench(out, quick=args.quick, scenarios=scenarios, targets=targets,
                     reps=args.reps, duration=args.duration, memory=not args.no_memory,
-                    traci=not args.no_traci, memory_duration=args.memory_duration)
+                    traci=not args.no_traci, memory_duration=args.memory_duration,
+                    overrides=tuple(args.set))
     m = res["machine"]
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_start']}; "
           f"SUMO {res['versions']['sumo']}, Python {m['python']}, numpy "
