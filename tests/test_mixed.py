@@ -60,3 +60,59 @@ def test_half_cavs_stay_collision_free(scenario: str, tmp_path: Path) -> None:
     assert s["stuck_at_end"] == 0
     for cls in ("cav", "hdv"):
         assert np.isfinite(s[f"mean_travel_time_s_{cls}"])
+
+
+@pytest.mark.parametrize("scenario,share,seed", [
+    ("intersection", 0.75, 5),  # an HDV left-turner waiting inside the junction (was 9 collisions)
+    ("roundabout", 0.25, 4),    # a CAV in the junction waiting for a ring HDV (was a standoff)
+    ("merging", 0.5, 2),        # an HDV in the merge with the right of way (was a standoff)
+])
+def test_junction_cases_that_once_failed(scenario: str, share: float, seed: int,
+                                         tmp_path: Path) -> None:
+    """Whole 600 s runs of the penetration sweeps where the order with HDVs once went wrong."""
+    s = run(load_scenario(scenario, [f"demand.cav_share={share}"], seed=seed), tmp_path)
+    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
+    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
+    assert s["min_rear_end_margin_m_cav"] >= -0.05
+    assert s["stuck_at_end"] == 0
+
+
+def test_hdv_waiting_inside_the_junction_with_the_right_of_way_goes_first() -> None:
+    """SUMO's left-turner waiting at its internal stop does not look at a minor-road CAV
+    still approaching: where their links cross, the CAV yields to it, however slow it is."""
+    from ocbf_traffic.control.coordinator import hdv_goes_first
+
+    # HDV 4 m into the junction, standing; CAV 60 m before it at 15 m/s (not committed)
+    args = dict(t=0.0, d_h=-4.0, v_h=0.0, o_h=20.0, d_c=60.0, v_c=15.0, o_c=85.0,
+                hdv_must_yield=False, decel=3.0)
+    assert hdv_goes_first(**args, hdv_has_priority=True, crossing=True)
+    # where they only merge, or the CAV's link has the right of way: out of the junction
+    # first goes first (the CAV, at 15 m/s against a standing HDV)
+    assert not hdv_goes_first(**args, hdv_has_priority=True, crossing=False)
+    assert not hdv_goes_first(**args, hdv_has_priority=False, crossing=True)
+    # a CAV already in the junction is not held back by the rule
+    inside = {**args, "d_c": -1.0, "o_c": 10.0}
+    assert not hdv_goes_first(**inside, hdv_has_priority=True, crossing=True)
+
+
+def test_route_file_hdvs_that_change_lanes_take_their_new_lanes_path(tmp_path: Path) -> None:
+    """A user's network and route file with mixed traffic (`city`): SUMO's drivers change
+    lanes on the 3-lane approaches; the path the coordinator orders them by (and the CPs it
+    gives them) is always the one through the lane they are on, and no CAV changes lanes."""
+    from ocbf_traffic.study.runner import geometry_of
+
+    sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "city.toml"),
+                       ["demand.cav_share=0.5"], duration=200.0, seed=1)
+    s = run(sc, tmp_path)
+    assert s["vehicles_entered_cav"] > 20 and s["vehicles_entered_hdv"] > 20
+    steps = pd.read_parquet(tmp_path / "steps.parquet",
+                            columns=["veh_id", "vehicle_class", "path", "lane", "u"])
+    geom = geometry_of(sc)
+    lanes = {n: set(p.lane_sequence) for n, p in geom.paths.items()}
+    on = steps[steps["path"].notna() & steps["lane"].isin(set().union(*lanes.values()))]
+    assert len(on) > 10_000
+    assert all(ln in lanes[p] for p, ln in zip(on["path"], on["lane"], strict=True))
+    hdv = steps["vehicle_class"].astype(str) == "hdv"
+    assert steps.loc[hdv, "u"].isna().all()
+    # the HDVs did change lanes (the case is exercised): some have more than one path
+    assert (steps[hdv].groupby("veh_id")["path"].nunique() > 1).any()

@@ -578,8 +578,13 @@ class RouteMatcher:
     every step until the vehicle is past the split.
     """
 
-    def __init__(self, geom: Geometry, table: PathTable, routes: list[tuple[str, ...]]):
+    def __init__(self, geom: Geometry, table: PathTable, routes: list[tuple[str, ...]],
+                 is_cav: np.ndarray | None = None):
+        """``is_cav`` per vehicle (default none): a CAV keeps its path once on it (under
+        OCBF it changes no lanes); SUMO's drivers get the path of the lane they change to."""
         self.table = table
+        self.is_cav = (np.zeros(len(routes), dtype=bool) if is_cav is None
+                       else np.asarray(is_cav, dtype=bool))
         unique: dict[tuple[str, ...], int] = {}
         self.route_idx = np.array([unique.setdefault(tuple(r), len(unique)) for r in routes],
                                   dtype=np.int64)
@@ -640,9 +645,10 @@ class RouteMatcher:
         x[~self.assigned[veh]] = np.nan
         off = lane >= self.n_lanes
         self.left[veh[off & self.entered[veh]]] = True
-        # Also a vehicle off its path's own lanes (located on a sibling lane): an HDV that
-        # SUMO's lane changing moved, whose path (and so its CPs) is the new lane's.
-        own = np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
+        # Also an HDV off its path's own lanes (located on a sibling lane): SUMO's lane
+        # changing moved it, its path (and so its CPs) is the new lane's.
+        own = (np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
+               | self.is_cav[veh])
         need = np.flatnonzero((lane < self.n_lanes)
                               & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
                                  | self.ambiguous[veh] | ~own))

@@ -171,7 +171,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     # theirs when they reach the CZ (RouteMatcher), until then they are on none (x NaN).
     matcher = None
     if demand.source == "routes":
-        matcher = RouteMatcher(geom, table, list(demand.vehicles["route"]))
+        matcher = RouteMatcher(geom, table, list(demand.vehicles["route"]), is_cav)
         veh_path = np.zeros(len(demand), dtype=np.int64)
     else:
         veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
