@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -247,3 +248,26 @@ def test_shipped_sweep_files_parse() -> None:
         specs = sw.specs(Path("/nonexistent"))
         assert specs and all(s.error is None for s in specs), f
         assert len({s.run_id for s in specs}) == len(specs), f
+
+
+def test_report_table_means_with_student_t_intervals() -> None:
+    """The sweep report combines the seeds per grid point: means with their 95 % Student-t
+    interval (checked against scipy), collisions summed, margins at their minimum; the
+    per-class columns only where some run has them."""
+    from scipy import stats
+
+    from ocbf_traffic.study.sweep import report_table
+
+    tt = [30.0, 31.5, 29.0]
+    df = pd.DataFrame({"controller": ["ocbf"] * 3 + ["sumo"] * 3, "seed": [1, 2, 3] * 2,
+                       "status": "completed", "mean_travel_time_s": tt + [40.0, 41.0, 42.0],
+                       "collisions": [0, 1, 2, 0, 0, 0],
+                       "min_rear_end_margin_m": [0.2, -0.1, 0.3, 1.0, 2.0, 3.0],
+                       "mean_energy_cav": [float("nan")] * 6})
+    header, rows = report_table(df, ["controller"])
+    assert header == ["controller", "seeds", "mean_travel_time_s (mean [95 % CI])",
+                      "collisions (sum)", "min_rear_end_margin_m (min)"]
+    half = stats.t.ppf(0.975, 2) * np.std(tt, ddof=1) / np.sqrt(3)
+    m = np.mean(tt)
+    assert rows[0] == ["ocbf", "3", f"{m:.4g} [{m - half:.4g}, {m + half:.4g}]", "3", "-0.1"]
+    assert rows[1][3:] == ["0", "1"]

@@ -570,9 +570,48 @@ def aggregate(df: pd.DataFrame, grid_keys: Sequence[str]) -> pd.DataFrame:
     return agg.reset_index()
 
 
+#: The sweep report's table: (summary column, how the seeds are combined). ``ci``: mean and
+#: 95 % Student-t interval; ``sum``, ``min``, ``max`` over the seeds. The ``*_cav`` and
+#: ``*_hdv`` figures of mixed traffic appear where the runs have them.
+REPORT_TABLE = (
+    *[(f"{c}{cls}", "ci") for c in ("mean_travel_time_s", "mean_energy", "mean_fuel_mg",
+                                     "throughput_veh_per_h") for cls in ("", "_cav", "_hdv")],
+    ("collisions", "sum"), ("collisions_with_cav", "sum"), ("collisions_hdv_only", "sum"),
+    ("min_rear_end_margin_m", "min"), ("min_rear_end_margin_m_cav", "min"),
+    ("min_lateral_margin_at_cp_m", "min"), ("min_lateral_margin_at_cp_m_cav", "min"),
+    ("infeasible_fraction", "max"), ("stuck_at_end", "sum"),
+)
+
+
+def report_table(df: pd.DataFrame, grid_keys: Sequence[str]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of ``sweep.md``: one row per grid point over its completed seeds,
+    the columns of :data:`REPORT_TABLE` that some completed run has."""
+    from ocbf_traffic.study.compare import mean_ci
+
+    done = df[df["status"] == "completed"] if "status" in df else df
+    cols = [(c, how) for c, how in REPORT_TABLE if c in done and done[c].notna().any()]
+    header = [*grid_keys, "seeds"] + [f"{c} ({'mean [95 % CI]' if how == 'ci' else how})"
+                                      for c, how in cols]
+    rows = []
+    for point, g in done.groupby(list(grid_keys), dropna=False, sort=True):
+        point = point if isinstance(point, tuple) else (point,)
+        cells = [str(v) for v in point] + [str(len(g))]
+        for c, how in cols:
+            x = pd.to_numeric(g[c], errors="coerce")
+            if how == "ci":
+                m, lo, hi, n = mean_ci(x)
+                cells.append("–" if n == 0 else f"{m:.4g}" if n == 1
+                             else f"{m:.4g} [{lo:.4g}, {hi:.4g}]")
+            else:
+                v = getattr(x, how)()
+                cells.append("–" if pd.isna(v) else f"{v:.4g}")
+        rows.append(cells)
+    return header, rows
+
+
 def write_sweep_report(out: Path, df: pd.DataFrame, sweep: Sweep) -> None:
-    """``sweep.md`` (seed means per grid point) and ``sweep.png`` (metrics against the first
-    numeric grid key); skipped when no run completed."""
+    """``sweep.md`` (per grid point over the seeds: :func:`report_table`) and ``sweep.png``
+    (metrics against the first numeric grid key); skipped when no run completed."""
     from ocbf_traffic.study.plots import sweep_figure
     from ocbf_traffic.study.report import markdown_table
 
@@ -583,13 +622,13 @@ def write_sweep_report(out: Path, df: pd.DataFrame, sweep: Sweep) -> None:
     numeric = [k for k in keys if all(isinstance(v, int | float) and not isinstance(v, bool)
                                        for v in sweep.grid[k])]
     x_key = numeric[0] if numeric else keys[0]
-    metrics = [c for c in REPORT_METRICS if f"{c}_mean" in agg]
-    rows = [[str(r[k]) for k in keys] + [str(int(r["seeds"]))]
-            + [f"{r[f'{c}_mean']:.4g}" for c in metrics] for _, r in agg.iterrows()]
+    header, rows = report_table(df, keys)
     lines = [f"# Sweep {sweep.path.name}: {sweep.scenario}, seeds "
              f"{', '.join(map(str, sweep.seeds))}", "",
-             "Means over the completed seeds of each grid point.", "",
-             markdown_table([*keys, "seeds", *metrics], rows), ""]
+             "Per grid point over its completed seeds: means with their 95 % Student-t "
+             "interval, collisions summed, margins their minimum, infeasible fraction its "
+             "maximum.", "",
+             markdown_table(header, rows), ""]
     if numeric:
         sweep_figure(out, agg, x_key, [k for k in keys if k != x_key],
                      f"{sweep.path.name}: {sweep.scenario}")
