@@ -9,7 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ocbf_traffic.study.compare import METRICS, mean_ci, t_quantile
+from ocbf_traffic.study.compare import METRICS
+from ocbf_traffic.study.report import mean_ci
 from tests.conftest import cli, same_vehicles
 
 
@@ -94,8 +95,11 @@ def test_bad_override_is_a_user_error(tmp_path: Path) -> None:
 
 
 def test_student_t() -> None:
+    # 95 % half-widths of two samples against the t table (t_0.975 for 1, 2, 4, 9, 30 df)
     for df, q in [(1, 12.7062), (2, 4.3027), (4, 2.7764), (9, 2.2622), (30, 2.0423)]:
-        assert t_quantile(0.975, df) == pytest.approx(q, abs=2e-4)
+        x = np.arange(df + 1.0)
+        m, lo, hi, n = mean_ci(x)
+        assert hi - m == pytest.approx(q * x.std(ddof=1) / np.sqrt(n), rel=1e-4)
     m, lo, hi, n = mean_ci([1.0, 2.0, 3.0, np.nan])
     assert (m, n) == (2.0, 3)
     assert hi - m == pytest.approx(4.3027 * 1.0 / np.sqrt(3), abs=1e-3)

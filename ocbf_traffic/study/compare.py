@@ -11,7 +11,6 @@ the plots of :mod:`ocbf_traffic.study.plots` and ``report.md``.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from pathlib import Path
@@ -23,7 +22,7 @@ import pandas as pd
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study.report import markdown_table
+from ocbf_traffic.study.report import markdown_table, mean_ci
 from ocbf_traffic.study.sweep import RunSpec, execute_all, parse_seeds
 
 ARMS = ("ocbf", "sumo")
@@ -41,42 +40,6 @@ METRICS = [
     ("collisions", "collisions (SUMO)", "{:.1f}"),
     ("infeasible_fraction", "infeasible QP fraction", "{:.4%}"),
 ]
-
-
-# -- statistics ------------------------------------------------------------------------------
-def _t_cdf(x: float, df: int) -> float:
-    """CDF of Student's t (Simpson's rule on the density; |x| stays small for quantiles)."""
-    if x == 0:
-        return 0.5
-    c = math.exp(math.lgamma((df + 1) / 2) - math.lgamma(df / 2)) / math.sqrt(df * math.pi)
-    grid = np.linspace(0.0, abs(x), 2001)
-    pdf = c * (1 + grid ** 2 / df) ** (-(df + 1) / 2)
-    h = grid[1] - grid[0]
-    area = h / 3 * (pdf[0] + pdf[-1] + 4 * pdf[1:-1:2].sum() + 2 * pdf[2:-1:2].sum())
-    return 0.5 + math.copysign(area, x)
-
-
-def t_quantile(p: float, df: int) -> float:
-    """The ``p`` quantile of Student's t with ``df`` degrees of freedom (p > 0.5)."""
-    lo, hi = 0.0, 1000.0 if df == 1 else 50.0
-    for _ in range(80):  # bisection; the CDF is monotone
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if _t_cdf(mid, df) < p else (lo, mid)
-    return (lo + hi) / 2
-
-
-def mean_ci(values: Any, level: float = 0.95) -> tuple[float, float, float, int]:
-    """Mean and Student-t confidence interval (lo, hi) of the finite values; n used."""
-    x = np.asarray(values, dtype=float)
-    x = x[np.isfinite(x)]
-    n = len(x)
-    if n == 0:
-        return math.nan, math.nan, math.nan, 0
-    m = float(x.mean())
-    if n == 1:
-        return m, math.nan, math.nan, 1
-    half = t_quantile(0.5 + level / 2, n - 1) * float(x.std(ddof=1)) / math.sqrt(n)
-    return m, m - half, m + half, n
 
 
 def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:

@@ -1,10 +1,13 @@
-"""Human-readable output: the summary table printed after a run, Markdown tables."""
+"""Human-readable output: the summary table printed after a run, Markdown tables, the mean
+and confidence interval they quote."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -55,3 +58,19 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
     return "\n".join(lines)
+
+
+def mean_ci(values: Any, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Mean and Student-t confidence interval (lo, hi) of the finite values; n used."""
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    m = float(x.mean())
+    if n == 1:
+        return m, math.nan, math.nan, 1
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * float(x.std(ddof=1)) / math.sqrt(n)
+    return m, m - half, m + half, n

@@ -586,7 +586,7 @@ REPORT_TABLE = (
 def report_table(df: pd.DataFrame, grid_keys: Sequence[str]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of ``sweep.md``: one row per grid point over its completed seeds,
     the columns of :data:`REPORT_TABLE` that some completed run has."""
-    from ocbf_traffic.study.compare import mean_ci
+    from ocbf_traffic.study.report import mean_ci
 
     done = df[df["status"] == "completed"] if "status" in df else df
     cols = [(c, how) for c, how in REPORT_TABLE if c in done and done[c].notna().any()]
