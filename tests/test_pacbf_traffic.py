@@ -19,7 +19,7 @@ pytestmark = pytest.mark.numerics
 
 def pacbf_problem(seed: int, n: int, m: int, n_ad: int) -> tuple[dict, Adaptive]:
     """:func:`tests.test_qp.ocbf_problem` with barrier values for the first ``n_ad`` rows:
-    mostly inside the safe set (0.01-30 m), some on or outside it (kept at p*)."""
+    mostly inside the safe set (0.01-30 m), some on it (kept at p*) or outside it."""
     P = ocbf_problem(seed, n, m)
     rng = np.random.default_rng(seed + 1)
     H = rng.uniform(0.01, 30.0, (n, m))
@@ -32,12 +32,14 @@ def pacbf_problem(seed: int, n: int, m: int, n_ad: int) -> tuple[dict, Adaptive]
 
 def cost(u: np.ndarray, P: dict, ad: Adaptive) -> np.ndarray:
     """The QP's cost at ``u`` with the slack and the penalties at their best for that ``u``
-    (``p_j = max(p*, p* + (A u - B)/b)``), what both solvers minimise."""
+    (``p_j = p* + (A u - B)/b`` where the row binds, ``b > 0`` or ``b < 0``), what both
+    solvers minimise."""
     s = np.maximum(0.0, P["c_u"] * u - P["c_b"])
     out = 0.5 * (u - P["u_ref"]) ** 2 + 0.5 * P["p_s"] * s**2
     A, B, H = P["A"][:, :ad.n_ad], P["B"][:, :ad.n_ad], ad.H[:, :ad.n_ad]
-    on = (H > PACBF_MIN_B) & np.isfinite(B)
-    r = np.where(on, (A * u[:, None] - np.where(on, B, 0.0)) / np.where(on, H, 1.0), 0.0)
+    on = (np.abs(H) > PACBF_MIN_B) & np.isfinite(B)
+    r = np.where(on, (A * u[:, None] - np.where(on, B, 0.0)) / np.where(on, np.abs(H), 1.0),
+                 0.0)
     return out + 0.5 * ad.w_p * np.sum(np.maximum(0.0, r) ** 2, axis=1)
 
 
@@ -93,9 +95,29 @@ def test_one_rear_end_row_by_hand() -> None:
     assert res.p_top[0] == pytest.approx(1.0 + (1.8 * u + 8.0) / 10.0, abs=1e-12)
     assert res.active[0, 0]  # the row holds with equality at the applied p
     assert solve_ocbf_batch(**P).status[0] == QPStatus.INFEASIBLE  # constant gain: none
-    # outside the safe set the gain stays p*: the same row with b = -1 is infeasible
+    # outside the safe set a smaller p relaxes the row, down to p = 0 (b' >= 0): with
+    # b = -1 that is u <= (-8 + 1)/1.8 = -3.89, still below u_min, infeasible
     out = solve_ocbf_batch(**P, adaptive=ad._replace(H=[[-1.0]]))
     assert out.status[0] == QPStatus.INFEASIBLE and out.p_top[0] == 1.0
+
+
+def test_outside_the_safe_set_a_smaller_penalty_relaxes_the_row() -> None:
+    """b = -2 m (past the boundary), constant-gain row 1.8 u <= -6 (u <= -3.33, below u_min
+    = -3): with p in [0, 1] the row is 1.8 u <= -6 + (1 - p) 2, at p = 0 u <= -2.22, so
+    feasible; u_ref = 0: minimise u^2/2 + w_p/2 ((1.8 u + 6)/2)^2 -> u = -2.7 w_p / (1 +
+    0.81 w_p), inside [-3, -2.22] for w_p = 5, with p = 1 - (1.8 u + 6)/2."""
+    w_p = 5.0
+    P = dict(u_ref=[0.0], A=[[1.8]], B=[[-6.0]], c_u=[0.0], c_b=[1.0], p_s=1.0, u_min=-3.0,
+             u_max=3.0)
+    ad = Adaptive(H=[[-2.0]], n_ad=1, p_star=1.0, p_max=3.0, w_p=w_p)
+    assert solve_ocbf_batch(**P).status[0] == QPStatus.INFEASIBLE
+    for method in ("exact", "piqp"):
+        res = solve_ocbf_batch(**P, adaptive=ad, method=method)
+        u = -2.7 * w_p / (1.0 + 0.81 * w_p)
+        assert res.status[0] == QPStatus.SOLVED
+        assert res.u[0] == pytest.approx(u, abs=1e-12 if method == "exact" else 1e-7)
+    assert res.p_top[0] == 1.0  # p went down (to 1 - (1.8 u + 6)/2 = 0.41), not up
+    assert 0.0 < 1.0 - (1.8 * u + 6.0) / 2.0 < 1.0
 
 
 @pytest.fixture(scope="module")

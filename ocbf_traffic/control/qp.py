@@ -254,16 +254,16 @@ def solve_one(A_i, B_i, u_ref, c_u, c_b, p_s, u_min, u_max, active, unfixable):
 
 # --- the PACBF QP: adaptive penalties on some rows (issue 17) -------------------------------
 
-#: Rows with a barrier value at or below this (m) keep the constant gain: relaxing them by
-#: ``(p_max - p*) b`` would buy nothing, and ``(A/b)^2`` would overflow the cost as b -> 0.
+#: Rows with a barrier value within this of 0 (m) keep the constant gain: ``p`` can relax
+#: them by nothing (``(p - p*) b``), and ``(A/b)^2`` would overflow the cost as b -> 0.
 PACBF_MIN_B = 1e-6
 
 
 @njit(cache=True)
 def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
     """Unconstrained minimiser of ``1/2 (u - u_ref)^2 + 1/2 p_s max(0, c_u u - c_b)^2 +
-    sum_j 1/2 w_p max(0, (A_j u - B_j)/b_j)^2`` over the adaptive rows ``j < n_ad`` with
-    ``b_j = H_i[j] > PACBF_MIN_B`` (the targets ``p*`` do not enter). Its derivative
+    sum_j 1/2 w_p max(0, (A_j u - B_j)/|b_j|)^2`` over the adaptive rows ``j < n_ad`` with
+    ``|b_j| = |H_i[j]| > PACBF_MIN_B`` (the targets ``p*`` do not enter). Its derivative
     ``g(u) = u - u_ref + sum_t w_t a_t max(0, a_t u - c_t)`` is continuous, piecewise
     linear and increasing (slope >= 1), so the root lies between the last breakpoint
     ``c_t/a_t`` with ``g <= 0`` and the first with ``g > 0``, where the set of active terms
@@ -274,9 +274,10 @@ def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
             a, c = c_u, c_b
         else:
             j = t - 1
-            if not (H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j])):
+            h = abs(H_i[j])
+            if not (h > PACBF_MIN_B and math.isfinite(B_i[j])):
                 continue
-            a, c = A_i[j] / H_i[j], B_i[j] / H_i[j]
+            a, c = A_i[j] / h, B_i[j] / h
         if a == 0.0:
             continue
         z = c / a
@@ -299,8 +300,9 @@ def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
         num += p_s * c_u * c_b
         den += p_s * c_u * c_u
     for j in range(n_ad):
-        if H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j]):
-            a, c = A_i[j] / H_i[j], B_i[j] / H_i[j]
+        h = abs(H_i[j])
+        if h > PACBF_MIN_B and math.isfinite(B_i[j]):
+            a, c = A_i[j] / h, B_i[j] / h
             if a * tp - c > 0.0:
                 num += w_p * a * c
                 den += w_p * a * a
@@ -315,10 +317,11 @@ def _adaptive_slope(u, u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
     if sl > 0.0:
         g += p_s * c_u * sl
     for j in range(n_ad):
-        if H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j]):
-            r = (A_i[j] * u - B_i[j]) / H_i[j]
+        h = abs(H_i[j])
+        if h > PACBF_MIN_B and math.isfinite(B_i[j]):
+            r = (A_i[j] * u - B_i[j]) / h
             if r > 0.0:
-                g += w_p * (A_i[j] / H_i[j]) * r
+                g += w_p * (A_i[j] / h) * r
     return g
 
 
@@ -334,19 +337,23 @@ def solve_adaptive(A_i, B_i, H_i, n_ad, P_i, p_max, w_p, u_ref, c_u, c_b, p_s, u
     With ``p_j in [0, p_max]`` a decision variable and the cost ``1/2 w_p (p_j - p*)^2``
     added to ``1/2 (u - u_ref)^2 + 1/2 p_s s^2``, the row reads ``A_j u <= B_j + (p_j - p*)
     b``; for ``b > 0`` and a given ``u`` the best ``p_j`` is ``max(p*, p* + (A_j u - B_j)/b)``
-    (``p* >= 0``, so ``p_j >= 0`` holds), capped at ``p_max``. Eliminating ``p_j`` (and
-    ``s``) leaves a 1-D convex piecewise quadratic (:func:`_adaptive_minimiser`) on the
-    interval of the hard rows: the other rows, the adaptive ones at ``p_max`` (``A_j u <=
-    B_j + (p_max - p*) b``) and the control bounds; its minimiser over the interval is the
-    clip of the unconstrained one. Rows with ``b <= PACBF_MIN_B`` keep ``p = p*``: a
-    bounded ``p`` can relax them by nothing, and outside the safe set (``b < 0``) a smaller
-    ``p`` would only slow the return into it.
+    capped at ``p_max``. Outside the safe set (``b < 0``, after the inter-sampling effect)
+    a row is relaxed by a smaller ``p``: the best is ``min(p*, p* - (A_j u - B_j)/|b|)``,
+    at least 0, where ``p = 0`` asks only that ``b`` grow no more negative (``b' >= 0``)
+    and ``p*`` that it return at rate ``p* |b|``. Either way the cost is ``1/2 w_p ((A_j u -
+    B_j)/|b|)^2`` once the row binds, so eliminating ``p_j`` (and ``s``) leaves a 1-D
+    convex piecewise quadratic (:func:`_adaptive_minimiser`) on the interval of the hard
+    rows: the other rows, the adaptive ones at their most relaxed penalty (``A_j u <= B_j +
+    (p_max - p*) b`` for ``b > 0``, ``A_j u <= B_j + p* |b|`` for ``b < 0``) and the control
+    bounds; its minimiser over the interval is the clip of the unconstrained one. Rows with
+    ``|b| <= PACBF_MIN_B`` keep ``p = p*`` (``p`` relaxes them by nothing).
 
     Fills ``B_eff`` with the rows at the applied penalties (the adaptive ones at ``p_j``),
     ``active`` (against ``B_eff``) and ``unfixable``. Returns ``(u, s, infeasible,
     violation, ok, p_top)``, ``p_top`` the largest applied excess over the target
-    reported on row 0's scale, ``max_j (p_j - p*_j) + P_i[0]`` (``P_i[0]`` if none adapts);
-    infeasible QPs get :func:`fallback_control` of the rows at ``p_max``.
+    reported on row 0's scale, ``max_j (p_j - p*_j) + P_i[0]`` (``P_i[0]`` if none adapts
+    upwards); infeasible QPs get :func:`fallback_control` of the rows at their most
+    relaxed penalties.
     """
     _relaxed_rows(A_i, B_i, H_i, n_ad, P_i, p_max, B_eff)
     if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
@@ -372,25 +379,36 @@ def solve_adaptive(A_i, B_i, H_i, n_ad, P_i, p_max, w_p, u_ref, c_u, c_b, p_s, u
 
 @njit(cache=True)
 def _relaxed_rows(A_i, B_i, H_i, n_ad, P_i, p_max, B_eff):
-    """``B_eff``: the rows with the adaptive ones at ``p_max``."""
+    """``B_eff``: the rows with the adaptive ones at their most relaxed penalty (``p_max``
+    inside the safe set, 0 outside)."""
     for j in range(B_i.shape[0]):
         B_eff[j] = B_i[j]
         if j < n_ad and H_i[j] > PACBF_MIN_B:
             B_eff[j] = B_i[j] + (p_max - P_i[j]) * H_i[j]
+        elif j < n_ad and H_i[j] < -PACBF_MIN_B:
+            B_eff[j] = B_i[j] - P_i[j] * H_i[j]
 
 
 @njit(cache=True)
 def _adaptive_finish(A_i, B_i, H_i, n_ad, P_i, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
                      active):
     """The penalties ``p_j`` that ``u`` needs (``max(p*, p* + (A_j u - B_j)/b)``, capped at
-    ``p_max``), the rows at them in ``B_eff``, the active rows, slack and violation (of the
-    rows at ``p_max``: ``lo_r``, ``hi_r``). Returns ``(s, violation, p_top)``."""
+    ``p_max``, for ``b > 0``; ``min(p*, p* - (A_j u - B_j)/|b|)``, at least 0, for ``b <
+    0``), the rows at them in ``B_eff``, the active rows, slack and violation (of the rows
+    at their most relaxed penalties: ``lo_r``, ``hi_r``). Returns ``(s, violation,
+    p_top)``."""
     p_top = P_i[0]
     for j in range(n_ad):
-        if H_i[j] > PACBF_MIN_B and math.isfinite(B_i[j]):
-            r = (A_i[j] * u - B_i[j]) / H_i[j]
-            p = P_i[j] + r if r > 0.0 else P_i[j]
-            p = p if p < p_max else p_max
+        h = abs(H_i[j])
+        if h > PACBF_MIN_B and math.isfinite(B_i[j]):
+            r = (A_i[j] * u - B_i[j]) / h
+            r = r if r > 0.0 else 0.0
+            if H_i[j] > 0.0:
+                p = P_i[j] + r
+                p = p if p < p_max else p_max
+            else:
+                p = P_i[j] - r
+                p = p if p > 0.0 else 0.0
             B_eff[j] = B_i[j] + (p - P_i[j]) * H_i[j]
             if p - P_i[j] + P_i[0] > p_top:
                 p_top = p - P_i[j] + P_i[0]
@@ -587,7 +605,7 @@ def _piqp_solve_block(
     """One stacked piqp solve; variables ``z = [u_0, s_0, (p_0j), u_1, s_1, ...]``, the
     penalties ``p_j`` of the ``n_ad`` adaptive rows only with ``ad`` (:class:`Adaptive`'s
     fields, ``H`` sliced to the block): row ``A_j u - b_j p_j <= B_j - p* b_j``, cost
-    ``1/2 w_p (p_j - p*)^2``, bounds ``[0, p_max]``; rows with ``b <= PACBF_MIN_B`` keep
+    ``1/2 w_p (p_j - p*)^2``, bounds ``[0, p_max]``; rows with ``|b| <= PACBF_MIN_B`` keep
     ``p*`` (their ``p_j`` column is left out of the row, so it settles at ``p*``)."""
     import piqp
 
@@ -616,7 +634,7 @@ def _piqp_solve_block(
         c[:, 2:] = -w_p * p_star[:n_ad]
         x_l[:, 2:], x_u[:, 2:] = 0.0, p_max
         hk = H[keep]
-        on = (col < n_ad) & (hk > PACBF_MIN_B)
+        on = (col < n_ad) & (np.abs(hk) > PACBF_MIN_B)
         r_extra = np.flatnonzero(on)
         c_extra = base[veh[on]] + 2 + col[on]
         v_extra = -hk[on]
