@@ -288,26 +288,40 @@ SWEEP_METRICS = [
     ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)"),
     ("infeasible_fraction", "infeasible QP fraction"),
 ]
+#: Panels drawn per vehicle class where the runs have the class figures (mixed traffic):
+#: the means for all vehicles, CAVs and HDVs; the margins of the CAVs only (SUMO's own
+#: drivers run negative margins, which are not the controller's).
+_BY_CLASS = {"mean_travel_time_s": ("", "_cav", "_hdv"), "mean_energy": ("", "_cav", "_hdv"),
+             "min_rear_end_margin_m": ("_cav",), "min_lateral_margin_at_cp_m": ("_cav",)}
+_CLASS_NAME = {"": "all", "_cav": "CAV", "_hdv": "HDV"}
 
 
 def sweep_figure(out: Path, agg: pd.DataFrame, x_key: str, group_keys: list[str],
                  title: str) -> Path:
     """Seed means (error bars: min-max over seeds) of the key metrics against ``x_key``,
-    one line per combination of the other grid keys."""
+    one line per combination of the other grid keys (and per vehicle class, where the runs
+    are mixed traffic: :data:`_BY_CLASS`)."""
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     groups = agg.groupby(group_keys, dropna=False) if group_keys else [((), agg)]
     for key, g in groups:
         label = ", ".join(f"{k}={v}" for k, v in zip(group_keys, np.atleast_1d(key),
-                                                     strict=False)) or "all"
+                                                     strict=False))
         g = g.sort_values(x_key)
         for ax, (col, name) in zip(axes.flat, SWEEP_METRICS, strict=True):
-            if f"{col}_mean" not in g or g[f"{col}_mean"].isna().all():
-                continue
-            mean = g[f"{col}_mean"].to_numpy(float)
-            err = np.vstack([mean - g[f"{col}_min"], g[f"{col}_max"] - mean])
-            ax.errorbar(g[x_key].astype(float), mean, yerr=err, marker="o", capsize=3,
-                        label=label)
-            ax.set_title(name)
+            classes = [c for c in _BY_CLASS.get(col, ())
+                       if f"{col}{c}_mean" in g and g[f"{col}{c}_mean"].notna().any()]
+            for cls in classes or [""]:
+                c = f"{col}{cls}"
+                if f"{c}_mean" not in g or g[f"{c}_mean"].isna().all():
+                    continue
+                mean = g[f"{c}_mean"].to_numpy(float)
+                err = np.vstack([mean - g[f"{c}_min"], g[f"{c}_max"] - mean])
+                parts = [label] + ([_CLASS_NAME[cls]] if classes else [])
+                ax.errorbar(g[x_key].astype(float), mean, yerr=err, marker="o", capsize=3,
+                            label=", ".join(p for p in parts if p) or "all")
+                if classes:
+                    ax.legend(fontsize=8)
+            ax.set_title(name if classes != ["_cav"] else name.replace("min ", "min CAV "))
             ax.set_xlabel(x_key)
     axes.flat[0].legend(fontsize=8)
     fig.suptitle(title)
