@@ -215,7 +215,8 @@ class OCBF:
         "hocbf", "form of the rear-end, lateral and lateral feasibility CBFs: hocbf (constant "
         "gains k, k_feas) or pacbf (parameter-adaptive: b' + p*b >= 0 with each row's penalty "
         "p in [0, pacbf_p_max] a decision variable of the QP, stabilised to p* = k (k_feas) "
-        "by the cost pacbf_w_p/2 (p - p*)^2; rows with b <= 1e-6 keep p*)",
+        "by the cost pacbf_w_p/2 (p - p*)^2; a row outside its safe set (b < 0) relaxes "
+        "by a smaller p, down to 0; rows with |b| <= 1e-6 keep p*)",
         "issue 17 (book Sect. 6.2, Remark 6.2); hocbf: the results before it",
         choices=("hocbf", "pacbf"))
     qp_solver: str = _opt(
