@@ -99,9 +99,24 @@ class NumpyRecorder(Recorder):
         lat_cz = lat_veh[cz]
 
         vc = veh[cz]
+        # cut-ins: a new leader from another lane of the same edge, inside the safe distance
+        lc = np.maximum(leader, 0)
+        nl = np.where(leader >= 0, veh[lc], -1)
+        changed = nl != self.leader[vc]
+        pl = self.prev_lane[np.maximum(nl, 0)]
+        pli = np.where(np.isfinite(pl), pl, 0).astype(np.int64)
+        cl = lane[lc]
+        cut = (changed & (leader >= 0) & (b_re < 0) & np.isfinite(pl) & (pli != cl)
+               & (self.lane_edge[cl] >= 0) & (self.lane_edge[pli] == self.lane_edge[cl]))
+        cut_in = np.where(changed, cut, self.cut_in[vc] == 1.0) & (b_re < 0)
+        self.cut_ins[vc[cut]] += 1.0
+        self.leader[vc[changed]] = nl[changed]
+        self.cut_in[vc] = cut_in.astype(float)
         re_ok = np.isfinite(b_re)
-        better = re_ok & (b_re < self.min_re[vc])
+        better = re_ok & ~cut_in & (b_re < self.min_re[vc])
         self.min_re[vc[better]] = b_re[better]
+        worse = re_ok & cut_in & (b_re < self.min_re_cut[vc])
+        self.min_re_cut[vc[worse]] = b_re[worse]
         first = self.entry_t[vc] == t
         self.entry_re[vc[first]] = b_re[first]
         better = lat_cz < self.min_lat[vc]
@@ -127,6 +142,7 @@ class NumpyRecorder(Recorder):
         self.prev_t[veh] = t
         self.prev_x[veh] = x
         self.prev_v[veh] = v
+        self.prev_lane[veh] = lane
         for c in collisions:
             self.collisions.append({"time_s": t, **c})
 
@@ -292,3 +308,31 @@ def test_step_writer_grows_and_writes_row_groups(tmp_path: Path, monkeypatch):
     exp["veh_id"] = pd.Categorical.from_codes(exp["veh_id"], ["a", "b", "c"])
     exp["s"] = exp["s"].astype(np.int8)
     pd.testing.assert_frame_equal(got, exp, check_exact=True, check_categorical=False)
+
+
+def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch):
+    """A route file on 3-lane approaches with SUMO's drivers changing lanes (city, half
+    HDVs): the cut-ins (a leader from another lane of the same edge, inside the safe
+    distance) are counted, kept out of the follower's own margin, the same in both."""
+    from ocbf_traffic.study import runner
+
+    frames, summaries = [], []
+    for cls in (NumpyRecorder, Recorder):
+        monkeypatch.setattr(runner, "Recorder", cls)
+        sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "city.toml"),
+                           ["demand.cav_share=0.5"], duration=300.0, seed=1)
+        out = tmp_path / cls.__name__
+        summaries.append(runner.run(sc, out))
+        frames.append(_frames(out))
+    _assert_same(*frames)
+    s, veh = summaries[1], frames[1]["vehicles"]
+    assert s["cut_ins"] > 0 and s["cut_ins"] == veh["cut_ins"].sum()
+    cut = veh[veh["cut_ins"] > 0]
+    assert (cut["min_rear_end_margin_cut_in_m"] < 0).all()
+    # every step's margin is in one of the two minima: the cut-in's or the follower's own
+    steps = frames[1]["steps"]
+    lowest = steps.groupby(steps["veh_id"].astype(str))["rear_end_margin_m"].min()
+    both = np.fmin(cut["min_rear_end_margin_m"], cut["min_rear_end_margin_cut_in_m"])
+    np.testing.assert_array_equal(lowest[cut["veh_id"].astype(str)].to_numpy(), both)
+    own = cut["min_rear_end_margin_m"].to_numpy()
+    assert (np.isnan(own) | (own > cut["min_rear_end_margin_cut_in_m"].to_numpy())).any()

@@ -349,7 +349,7 @@ def margins(table: PathTable, path: np.ndarray, lane: np.ndarray, lane_pos: np.n
     ``delta' = delta*x_i/L_ik`` when ``scale_delta`` (design brief sect. 9), else ``delta``.
     Returns ``(b_re, rows, b_lat)``.
     """
-    b_re, *rows, b_lat = step_margins(*table.margin_args, np.asarray(path, np.int64),
+    b_re, *rows, b_lat, _ = step_margins(*table.margin_args, np.asarray(path, np.int64),
                                       np.asarray(lane, np.int64), np.asarray(lane_pos, float),
                                       np.asarray(x, float), np.asarray(v, float),
                                       np.asarray(followers, np.int64),
@@ -518,8 +518,9 @@ def _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
 def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
                  clear, cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v,
                  followers, located, phi, delta, scale_delta):
-    """:func:`margins`: ``(b_re, veh, slot, cp, L, d, branch, b_lat)``, the margin formulas
-    evaluated in the order of their numpy formulation (``tests/oracles.py``)."""
+    """:func:`margins`: ``(b_re, veh, slot, cp, L, d, branch, b_lat, leader)``, the margin
+    formulas evaluated in the order of their numpy formulation (``tests/oracles.py``);
+    ``leader``: per follower, the position of its rear-end leader (-1: none)."""
     leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
                            div_end_q, clear, path, lane, lane_pos, x, followers)
     b_re = np.empty(followers.shape[0])
@@ -534,7 +535,7 @@ def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_
         d_j = d[pred[r]] if pred[r] >= 0 else np.nan
         dl = delta * frac if scale_delta else delta
         b_lat[r] = d[r] - d_j - phi * frac * v[veh[r]] - dl
-    return b_re, veh, slot, cp, L, d, branch, b_lat
+    return b_re, veh, slot, cp, L, d, branch, b_lat, leader
 
 
 def warm_up() -> None:

@@ -46,10 +46,14 @@ STUCK_M = 1.0
 ROW_GROUP_ROWS = 50_000
 
 #: Rows of :attr:`Recorder.state`, the per-vehicle accumulators, and their initial values.
+#: A cut-in: a vehicle's new leader came sideways from another lane of the same edge (SUMO's
+#: lane changing) inside its safe distance (margin < 0). Until the margin is back to 0 (or
+#: the leader changes) the follower's margin is not its own doing: it goes to MIN_RE_CUT,
+#: not MIN_RE. LEADER: the demand index of the leader (-1 none); PREV_LANE: lane code.
 (ENTRY_T, ENTRY_V, EXIT_T, ENERGY, FUEL, MIN_RE, MIN_LAT, MIN_LAT_X, LAT_CP, PREV_T, PREV_X,
- PREV_V, ENTRY_RE) = range(13)
+ PREV_V, ENTRY_RE, PREV_LANE, LEADER, CUT_IN, MIN_RE_CUT, CUT_INS) = range(18)
 _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf, np.nan,
-               np.nan, np.nan, np.nan)
+               np.nan, np.nan, np.nan, np.nan, -1.0, 0.0, np.inf, 0.0)
 
 #: The recorder's own step columns, as :func:`_update` writes them: the first rows of the
 #: step writer's float64 block (block 0) and of its int32 block of codes (block 1).
@@ -228,7 +232,7 @@ def _remaining(state, vi, exit_x, dt):
 @njit(cache=True)
 def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
             row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
-            codes, at):
+            codes, at, leader, lane_edge):
     """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows.
 
     ``state`` (rows :data:`ENTRY_T`...) and ``cp_prev`` (previous distance to go and
@@ -295,8 +299,25 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
     for k in range(len(cz)):
         i = cz[k]
         vi = veh[i]
-        if math.isfinite(b_re[k]) and b_re[k] < state[MIN_RE, vi]:
-            state[MIN_RE, vi] = b_re[k]
+        ld = leader[k]
+        nl = veh[ld] if ld >= 0 else -1
+        if nl != state[LEADER, vi]:
+            cut = False
+            if ld >= 0 and b_re[k] < 0.0 and math.isfinite(state[PREV_LANE, nl]):
+                pl, cl = int(state[PREV_LANE, nl]), lane[ld]
+                cut = pl != cl and lane_edge[cl] >= 0 and lane_edge[pl] == lane_edge[cl]
+            state[CUT_IN, vi] = 1.0 if cut else 0.0
+            if cut:
+                state[CUT_INS, vi] += 1.0
+            state[LEADER, vi] = nl
+        if state[CUT_IN, vi] == 1.0 and not b_re[k] < 0.0:  # back to 0 (or no leader)
+            state[CUT_IN, vi] = 0.0
+        if math.isfinite(b_re[k]):
+            if state[CUT_IN, vi] == 1.0:
+                if b_re[k] < state[MIN_RE_CUT, vi]:
+                    state[MIN_RE_CUT, vi] = b_re[k]
+            elif b_re[k] < state[MIN_RE, vi]:
+                state[MIN_RE, vi] = b_re[k]
         if state[ENTRY_T, vi] == t:  # the margin it entered the CZ with
             state[ENTRY_RE, vi] = b_re[k]
         if lat[i] < state[MIN_LAT, vi]:
@@ -313,22 +334,23 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         state[PREV_T, veh[i]] = t
         state[PREV_X, veh[i]] = x[i]
         state[PREV_V, veh[i]] = v[i]
+        state[PREV_LANE, veh[i]] = lane[i]
 
 
 @njit(cache=True)
 def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
             clear, cp_count, cp_index, cp_dist, cp_branch, t, dt, veh, path, lane, lane_pos,
             x, v, a, fuel, known, cz, arrived, phi, delta, scale_delta, exit_m, exit_start,
-            veh_path, veh_class, state, cp_prev, floats, codes, at):
+            veh_path, veh_class, state, cp_prev, floats, codes, at, lane_edge):
     """One step after the fuel read: the margins of the vehicles in the CZ
     (:func:`ocbf_traffic.sim.traffic.step_margins`), then :func:`_update`."""
-    b_re, row_veh, row_slot, _, _, row_d, _, b_lat = step_margins(
+    b_re, row_veh, row_slot, _, _, row_d, _, b_lat, leader = step_margins(
         combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
         cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known, phi,
         delta, scale_delta)
     _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
             row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
-            codes, at)
+            codes, at, leader, lane_edge)
 
 
 @njit(cache=True)
@@ -396,7 +418,14 @@ class Recorder:
         self.state[:] = np.array(_STATE_INIT)[:, None]
         (self.entry_t, self.entry_v, self.exit_t, self.energy, self.fuel, self.min_re,
          self.min_lat, self.min_lat_x, self.lat_cp, self.prev_t, self.prev_x,
-         self.prev_v, self.entry_re) = self.state
+         self.prev_v, self.entry_re, self.prev_lane, self.leader, self.cut_in,
+         self.min_re_cut, self.cut_ins) = self.state
+        # Per lane code: a code of its edge (-1 for the off-path code), to tell a lane
+        # change (same edge, other lane) from moving on along the path.
+        edges: dict[str, int] = {}
+        self.lane_edge = np.full(len(table.lane_code) + 1, -1, dtype=np.int64)
+        for ln, c in table.lane_code.items():
+            self.lane_edge[c] = edges.setdefault(ln.rsplit("_", 1)[0], len(edges))
         # Previous step's distance to go and lateral margin per vehicle and CP slot.
         self.cp_prev = np.full((2, n, table.max_cps), np.nan)
         self.prev_d, self.prev_b = self.cp_prev
@@ -431,7 +460,7 @@ class Recorder:
         _record(*tb.margin_args, 0.0, self.sc.dt, none, index, none, f, f, f, f, f, index,
                 index, none, 1.0, 1.0, True, tb.exit_m, tb.exit_start_m, self.veh_path,
                 self.veh_class, self.state, self.cp_prev, np.zeros((1, 0)),
-                np.zeros((1, 0), np.int32), 0)
+                np.zeros((1, 0), np.int32), 0, self.lane_edge)
         dtypes = [np.dtype(t) for t in self.extra.values()]
         for dt in set(dtypes):  # the controller's columns, a tuple or a block per dtype
             _gather(np.zeros((1, 0), dt), 0, 0, (np.zeros(0, dt),) * dtypes.count(dt), index)
@@ -470,7 +499,7 @@ class Recorder:
                 np.asarray(v, float), np.asarray(a, float), fuel_all, known, cz, arrived,
                 float(o.phi), float(o.delta), bool(o.scale_delta), tb.exit_m, tb.exit_start_m,
                 self.veh_path, self.veh_class, self.state, self.cp_prev, blocks[0], blocks[1],
-                at)
+                at, self.lane_edge)
         for b, first, names, dt in self._extra_groups:  # the controller's columns
             if nc == 0:
                 break
@@ -515,7 +544,11 @@ class Recorder:
             "delay_s": travel - self.free_flow_s[path],
             "energy": self.energy[entered],
             "fuel_mg": self.fuel[entered],
+            # without the cut-ins (a leader changing lanes into its safe distance), which
+            # are counted and have their own minimum
             "min_rear_end_margin_m": fin(self.min_re),
+            "cut_ins": self.cut_ins[entered].astype(np.int64),
+            "min_rear_end_margin_cut_in_m": fin(self.min_re_cut),
             # < 0: it entered outside its rear-end safe set (a route file's vehicle that
             # SUMO brought in too close); NaN: no leader then
             "entry_rear_end_margin_m": self.entry_re[entered],
@@ -559,6 +592,7 @@ class Recorder:
                              ("mean_fuel_mg", "fuel_mg")):
                 out[f"{key}_{cls}"] = float(d[col].mean()) if len(d) else float("nan")
             out[f"throughput_veh_per_h_{cls}"] = len(d) / self.sc.duration * 3600.0
+            out[f"cut_ins_{cls}"] = int(v["cut_ins"].sum())
             for key, col in (("min_rear_end_margin_m", "min_rear_end_margin_m"),
                              ("min_lateral_margin_at_cp_m", "lateral_margin_at_cp_m")):
                 x = v[col].dropna()
@@ -610,6 +644,8 @@ class Recorder:
             "throughput_veh_per_h": len(done) / sc.duration * 3600.0,
             "collisions": len(self.collisions),
             "min_rear_end_margin_m": nanmin(veh["min_rear_end_margin_m"]),
+            "cut_ins": int(veh["cut_ins"].sum()),
+            "min_rear_end_margin_cut_in_m": nanmin(veh["min_rear_end_margin_cut_in_m"]),
             "entered_unsafe": int((veh["entry_rear_end_margin_m"] < -0.05).sum()),
             "min_lateral_margin_m": nanmin(veh["min_lateral_margin_m"]),
             "min_lateral_margin_at_cp_m": nanmin(veh["lateral_margin_at_cp_m"]),
