@@ -38,7 +38,7 @@ from scipy.integrate import solve_ivp
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.control.adaptive import PACBF, NormalisedCost, Profile
 from ocbf_traffic.control.feasibility import acc_feasibility_row, acc_hocbf_row, acc_speed_bound
-from ocbf_traffic.control.qp import PIQP_STUCK_RES, QPStatus, solve_ocbf_batch
+from ocbf_traffic.control.qp import PIQP_STUCK_RES, QPStatus, solve_ocbf_batch, tight_piqp
 from ocbf_traffic.errors import UserError
 
 __all__ = ["CBFS", "COLUMNS", "AccParams", "AccPacbf", "add_arguments", "parse_cd_profile",
@@ -141,6 +141,16 @@ def _cost_of(pac: PACBF, s: AccPacbf, P: AccParams) -> NormalisedCost:
     )
 
 
+def _plant_step(P: AccParams, z: float, v: float, u: float) -> tuple[float, float]:
+    """``(z, v)`` after ``dt`` under the held force ``u`` (``solve_ivp``; the book: ode45)."""
+
+    def rhs(_t: float, y: np.ndarray) -> list[float]:
+        return [P.v_p - y[1], (u - P.resistance(y[1])) / P.M]
+
+    sol = solve_ivp(rhs, (0.0, P.dt), [z, v], method="RK45", rtol=1e-10, atol=1e-10)
+    return float(sol.y[0, -1]), float(sol.y[1, -1])
+
+
 def _solve_dense(
     Pd: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 ) -> tuple[QPStatus, np.ndarray]:
@@ -149,11 +159,7 @@ def _solve_dense(
     import piqp
 
     solver = piqp.DenseSolver()
-    st = solver.settings
-    st.eps_abs = 1e-10
-    st.eps_rel = 1e-14
-    st.eps_duality_gap_abs = 1e-10
-    st.eps_duality_gap_rel = 1e-14
+    tight_piqp(solver)
     solver.setup(np.asfortranarray(Pd), c, None, None, np.asfortranarray(G),
                  np.full(h.shape, -np.inf), h, lo, hi)
     status = solver.solve()
@@ -222,12 +228,7 @@ def run_acc(
         out["c_d"][k] = c_d
         if k == n_steps:
             break
-
-        def rhs(_t: float, y: np.ndarray, u: float = u) -> list[float]:
-            return [P.v_p - y[1], (u - P.resistance(y[1])) / M]
-
-        sol = solve_ivp(rhs, (0.0, P.dt), [z, v], method="RK45", rtol=1e-10, atol=1e-10)
-        z, v = float(sol.y[0, -1]), float(sol.y[1, -1])
+        z, v = _plant_step(P, z, v, u)
     out["p1_t"] = np.full(n_steps + 1, float(p1))
     out["p2_t"] = np.full(n_steps + 1, float(p2))
     out["nu1"] = np.zeros(n_steps + 1)
@@ -292,12 +293,7 @@ def _run_pacbf(
         out["c_d"][k], out["p1_t"][k], out["p2_t"][k], out["nu1"][k] = c_d, aux.p[0], p2_k, nu1
         if k == n_steps:
             break
-
-        def rhs(_t: float, y: np.ndarray, u: float = u) -> list[float]:
-            return [P.v_p - y[1], (u - P.resistance(y[1])) / M]
-
-        sol = solve_ivp(rhs, (0.0, P.dt), [z, v], method="RK45", rtol=1e-10, atol=1e-10)
-        z, v = float(sol.y[0, -1]), float(sol.y[1, -1])
+        z, v = _plant_step(P, z, v, u)
         aux = aux.step([nu1], P.dt)
     return _frame(out, feas, P)
 

@@ -55,6 +55,7 @@ __all__ = [
     "solve_adaptive",
     "solve_ocbf_batch",
     "solve_one",
+    "tight_piqp",
 ]
 
 _INF = math.inf
@@ -648,14 +649,7 @@ def _piqp_solve_block(
     h_l = np.full(k + n, -np.inf)
     c, x_l, x_u = c.ravel(), x_l.ravel(), x_u.ravel()
     solver = piqp.SparseSolver()
-    st = solver.settings
-    # piqp's default duality-gap tolerance left u about 1e-3 off. Purely absolute 1e-10
-    # tolerances cannot be met when a large CLF slack makes the objective ~1e6 (max_iter
-    # was hit), so a 1e-14 relative part is added; measured: u, s within 2e-8 of exact.
-    st.eps_abs = 1e-10
-    st.eps_rel = 1e-14
-    st.eps_duality_gap_abs = 1e-10
-    st.eps_duality_gap_rel = 1e-14
+    tight_piqp(solver)
     solver.setup(P, c, None, None, G, h_l, h_u, x_l, x_u)
     piqp_status = solver.solve()
     if piqp_status == piqp.PIQP_SOLVED:
@@ -669,6 +663,18 @@ def _piqp_solve_block(
     if piqp_status == piqp.PIQP_MAX_ITER_REACHED and solver.result.info.primal_res > PIQP_STUCK_RES:
         return QPStatus.INFEASIBLE, np.zeros(n)
     return QPStatus.SOLVER_ERROR, np.zeros(n)
+
+
+def tight_piqp(solver) -> None:
+    """The tolerances every piqp solve of the project uses (sparse or dense solver)."""
+    st = solver.settings
+    # piqp's default duality-gap tolerance left u about 1e-3 off. Purely absolute 1e-10
+    # tolerances cannot be met when a large CLF slack makes the objective ~1e6 (max_iter
+    # was hit), so a 1e-14 relative part is added; measured: u, s within 2e-8 of exact.
+    st.eps_abs = 1e-10
+    st.eps_rel = 1e-14
+    st.eps_duality_gap_abs = 1e-10
+    st.eps_duality_gap_rel = 1e-14
 
 
 def _piqp_recursive(
