@@ -156,7 +156,12 @@ def test_exact_and_piqp_solvers_give_the_same_controls_on_sumo_runs(cbf, tight_r
     summ = run(load_scenario("merging-tight-braking", [f"ocbf.cbf={cbf}",
                                                        "ocbf.qp_solver=piqp"]), tmp_path)
     ex = tight_runs[cbf]
-    assert summ["infeasible_qp_steps"] == ex["summary"]["infeasible_qp_steps"] > 0
+    # The two solvers agree to ~1e-7 in u, not to the bit (piqp's interior point against a
+    # closed form), and SUMO carries that into the states: a verdict or an active bit taken
+    # at a tolerance (FEAS_TOL 1e-9, ACTIVE_TOL 1e-7) may flip on a vehicle-step where the
+    # row sits within that of its bound. Measured here: no flip at all.
+    n_ex = ex["summary"]["infeasible_qp_steps"]
+    assert n_ex > 0 and abs(summ["infeasible_qp_steps"] - n_ex) <= max(2, 0.02 * n_ex)
     assert summ["collisions"] == ex["summary"]["collisions"]
     if cbf == "pacbf":  # p > p* + 1e-9 is decided on u's last digits: 6032 vs 6177 steps
         assert summ["pacbf_relaxed_steps"] == pytest.approx(
@@ -167,8 +172,8 @@ def test_exact_and_piqp_solvers_give_the_same_controls_on_sumo_runs(cbf, tight_r
     ctl = both["u_e"].notna()
     assert ctl.sum() > 10_000 and both["u_p"].notna().equals(ctl)
     assert np.max(np.abs(both["u_e"][ctl] - both["u_p"][ctl])) <= 1e-6
-    assert both["qp_status_e"].equals(both["qp_status_p"])
-    assert both["active_constraints_e"].equals(both["active_constraints_p"])
+    assert (both["qp_status_e"] != both["qp_status_p"]).sum() <= max(2, 0.02 * n_ex)
+    assert (both["active_constraints_e"] != both["active_constraints_p"]).mean() <= 1e-3
 
 
 @pytest.fixture(scope="module")
