@@ -53,8 +53,10 @@ def test_exact_adaptive_solver_agrees_with_piqp(seed: int, n: int, m: int, n_ad:
     assert np.array_equal(ex.status, pq.status)
     ok = ex.status == QPStatus.SOLVED
     assert np.allclose(ex.u[ok], pq.u[ok], atol=1e-6, rtol=0)
-    # the same optimum: the exact cost is never above piqp's (it is the minimiser)
-    assert np.all(cost(ex.u, P, ad)[ok] <= cost(pq.u, P, ad)[ok] + 1e-9)
+    # the same optimum: the exact cost is never above piqp's (it is the minimiser), up to
+    # the rounding of evaluating a cost of that size (costs reach 1e4: relative 1e-12)
+    c_ex, c_pq = cost(ex.u, P, ad)[ok], cost(pq.u, P, ad)[ok]
+    assert np.all(c_ex <= c_pq + 1e-9 + 1e-12 * np.abs(c_pq))
     assert np.all((ex.p_top >= ad.p_star) & (ex.p_top <= ad.p_max + 1e-12))
     # solved vehicles satisfy every row at its applied penalty (p <= p_max) and the bounds
     assert np.all(ex.violation[ok] <= 1e-9)
