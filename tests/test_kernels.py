@@ -108,25 +108,27 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
         spy.n += 1
         return out
 
-    def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
-                     rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
-                     v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
-                     relax_params, relax, seg_s, seg_e, seg_v, params, weights, umin_x,
-                     umin_y):
+    def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
+                     rows_f, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+                     relax_params, relax, segs, params, weights, umin, infeasible, tally,
+                     p_top_max):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
+        rows_veh, rows_slot, pred, rows_L, rows_d = (rows_i[0], rows_i[1], rows_i[4],
+                                                     rows_f[0], rows_f[1])
         u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = controller.step_inputs(
             t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-            rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost,
-            replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y,
-            params[7])
+            rows_L, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+            relax_params, relax, umin[0], umin[1], params[7])
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref,
-            weights)
+            rows_L, ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref,
+            v_ref, weights)
         block, qp_status, active = controller.step_columns(
             len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
-        return (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
-                ok_qp)
+        if ok_ref and ok_qp:
+            controller.tally_step(cav, veh_all, status, groups, p_top, params, infeasible,
+                                  tally, p_top_max)
+        return u, block, qp_status, active, ok_ref, ok_qp
 
     spy.n = 0
     monkeypatch.setattr(controller, "control_step", control_step)

@@ -84,7 +84,7 @@ class OCBFController:
                                  u_max=veh.u_max, policy=policy,
                                  entry_x=-math.inf if admit else -0.01, is_cav=is_cav,
                                  occupied_m=veh.length_m + 2.0)
-        self.infeasible = np.zeros(len(demand), dtype=np.int64)
+        self.infeasible = np.zeros(len(demand), dtype=np.int64)  # per vehicle
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).
         self.robust_margin = robust_margin(sc.noise, sc.ocbf.phi, sc.dt)
@@ -104,29 +104,23 @@ class OCBFController:
         self.sigma = np.zeros((len(demand), table.max_cps))
         self.sigma_pred = np.full((len(demand), table.max_cps), -1, dtype=np.int64)
         self.max_sigma = np.zeros(len(demand))
-        self.controlled_steps = 0
         #: Time spent in the coordinator (entries, exits, relations, the order), for the
         #: runner's cost split; the rest of :meth:`step` is :func:`control_step` (the
         #: references and re-plans, the QPs).
         self.coordinator_ns = 0
-        self.infeasible_steps = 0
-        # pacbf: vehicle-steps whose applied penalty left p* = k, and the largest one
-        self.pacbf_relaxed_steps = 0
-        self.pacbf_p_top = float(sc.ocbf.k)
-        self.infeasible_by_constraint = {k: 0 for k in ACTIVE_BITS}
         # Speed-limit segments per path, padded: the limit each lane has in SUMO
         # (geometry.speed_limit, as the session sets them).
         names = table.names
         segs = [geom.paths[n].speed_limits for n in names]
         design = geom.design_speed
         m = max(len(p) for p in segs)
-        self.seg_start = np.full((len(names), m), np.inf)
-        self.seg_end = np.full((len(names), m), np.inf)
-        self.seg_v = np.full((len(names), m), veh.v_max)
+        # Rows start, end and limit (one argument for the compiled step).
+        self.segs = np.full((3, len(names), m), np.inf)
+        self.segs[2] = veh.v_max
         for i, p in enumerate(segs):
             for j, (a, b, v) in enumerate(p):
-                self.seg_start[i, j], self.seg_end[i, j] = a, b
-                self.seg_v[i, j] = speed_limit(v, design, veh.v_max, sc.lane_speeds)
+                self.segs[0, i, j], self.segs[1, i, j] = a, b
+                self.segs[2, i, j] = speed_limit(v, design, veh.v_max, sc.lane_speeds)
         o = sc.ocbf
         # The kernels' parameter vectors, by the names their layouts list.
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
@@ -147,8 +141,17 @@ class OCBFController:
         # vehicle.u_min over the path position: each CAV's braking limit (lower control
         # bound, stopping row, fallback) at its own x (a number: one breakpoint)
         prof = veh.u_min_profile
-        self.umin_x, self.umin_y = np.array(prof.x), np.array(prof.y)
+        self.umin = np.array([prof.x, prof.y], dtype=float)
         self.pacbf = o.cbf == "pacbf"
+        # What the compiled step counts (TALLY), and the largest applied PACBF penalty.
+        self.tally = np.zeros(len(TALLY), dtype=np.int64)
+        self.p_top_max = np.array([float(o.k)])
+        # The run-constant arguments of the compiled step, after the step's own: the
+        # arrays are updated in place, never replaced.
+        c = self.coord
+        self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
+                           self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
+                           o.entry_relaxation, self.segs, self.step_params)
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -190,62 +193,50 @@ class OCBFController:
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
-        o, tb = self.sc.ocbf, self.table
         t0 = time.perf_counter_ns()
-        lane_pos = s.x - tb.offsets[s.path, s.lane]
-        entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, lane_pos, s.x,
-                                                 s.v)
+        entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, s.x, s.v)
         self.coordinator_ns += time.perf_counter_ns() - t0
-        take = [s.ids[i] for i in entered]
-        release = [s.ids[i] for i in exited]
-        n_all = len(s.ids)
+        ids = s.ids
+        take = [ids[i] for i in entered] if len(entered) else []
+        release = [ids[i] for i in exited] if len(exited) else []
         cav = rel.cavs
-        n = len(cav)
-        if n == 0:
+        if not len(cav):
             none, idx = np.zeros(0), np.zeros(0, np.int64)
             return Commands(take, release, cav, none, _columns(step_columns(
-                n_all, cav, *([none] * 9), idx, idx)))
-        c = self.coord
-        relax = self.sc.ocbf.entry_relaxation
+                len(ids), cav, *([none] * 9), idx, idx)))
         args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
-                rel.rows.veh, rel.rows.slot, rel.rows.d, rel.rows.L, rel.pred, tb.exit_m,
-                float(o.replan_tol_mps), c.beta, c.ref_t0, c.ref_tf, c.ref_a, c.ref_b,
-                c.ref_v0, c.ref_vf, c.ref_x0, c.ref_L, c.ref_cost, c.replans, self.sigma,
-                self.sigma_pred, self.max_sigma, self.relax_params, relax, self.seg_start,
-                self.seg_end, self.seg_v, self.step_params)
-        if o.qp_solver == "exact":
-            (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
-             ok_qp) = control_step(*args, self.bit_weights, self.umin_x, self.umin_y)
+                rel.rows_i, rel.rows_f, *self._step_args)
+        bad_before = self.tally[1]
+        if self.sc.ocbf.qp_solver == "exact":
+            u, block, qp_status, active, ok_ref, ok_qp = control_step(
+                *args, self.bit_weights, self.umin, self.infeasible, self.tally,
+                self.p_top_max)
+            if not ok_ref:
+                self._replan_error(s, cav)
+            if not ok_qp:
+                raise ValueError(_bad_input(s, rel, block[0][cav], block[2][cav]))
         else:
-            (u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
-             ok_qp) = self._step_batch(args, s, rel)
-        if not ok_ref:  # a re-plan's input was rejected: the planner names the bad value
-            c.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.exit_m[s.path[cav]],
-                    o.replan_tol_mps)
-        if not ok_qp:
-            raise ValueError(_bad_input(s, rel, u_ref, v_ref))
-        self.controlled_steps += n
-        if o.cbf == "pacbf":
-            self.pacbf_relaxed_steps += int(np.count_nonzero(p_top > o.k + 1e-9))
-            self.pacbf_p_top = max(self.pacbf_p_top, float(p_top.max()))
-        if status.any():
-            vi, x = s.veh[cav], s.x[cav]
-            bad = status != QPStatus.SOLVED
-            self.infeasible[vi[bad]] += 1
-            self.infeasible_x.append(x[bad])
-            self.infeasible_steps += int(bad.sum())
-            for name, count in zip(GROUPS, groups[bad].sum(axis=0), strict=True):
-                self.infeasible_by_constraint[name] += int(count)
+            u, block, qp_status, active = self._step_batch(args, s, rel)
+        if self.tally[1] != bad_before:  # infeasible QPs this step: where they were
+            self.infeasible_x.append(s.x[cav][qp_status[0][cav] != QPStatus.SOLVED])
         return Commands(take, release, cav, u, _columns((block, qp_status, active)))
 
+    def _replan_error(self, s: StepInput, cav: np.ndarray) -> None:
+        """A re-plan's input was rejected: the planner names the bad value (raises)."""
+        o, tb = self.sc.ocbf, self.table
+        self.coord.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.exit_m[s.path[cav]],
+                         o.replan_tol_mps)
+
     def _step_batch(self, args: tuple, s: StepInput, rel) -> tuple:
-        """:func:`control_step`'s outputs with every CAV's QP solved by
+        """:func:`control_step`'s step columns and controls with every CAV's QP solved by
         :func:`ocbf_traffic.control.qp.solve_ocbf_batch` (``ocbf.qp_solver``, e.g. piqp) as
-        one batch, on the rows of :func:`control_rows` (the exact path's rows)."""
+        one batch, on the rows of :func:`control_rows` (the exact path's rows), counted by
+        :func:`tally_step` as the exact path counts. Returns ``(u, block, qp_status,
+        active)``."""
         o, n_all = self.sc.ocbf, len(s.ids)
         cav = rel.cavs
         (A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v,
-         ok_ref) = control_rows(*args, self.umin_x, self.umin_y)
+         ok_ref) = control_rows(*args, self.umin)
         adaptive = None
         if self.pacbf:
             m_lat = int(self.table.max_cps)
@@ -256,17 +247,20 @@ class OCBFController:
             res = solve_ocbf_batch(u_ref, A, B, c_u, c_b, o.p_s, u_lo,
                                    float(self.sc.vehicle.u_max), method=o.qp_solver,
                                    adaptive=adaptive)
-        except ValueError:  # a non-finite input: named below, as the exact path does
-            n = len(cav)
-            return (np.zeros(n), np.zeros(n, np.int64), None, None, None, None, u_ref, v_ref,
-                    None, ok_ref, False)
+        except ValueError:  # a non-finite input: named as the exact path does
+            if not ok_ref:
+                self._replan_error(s, cav)
+            raise ValueError(_bad_input(s, rel, u_ref, v_ref)) from None
+        if not ok_ref:
+            self._replan_error(s, cav)
         status, bits, groups = batch_bits(res.u, res.status, res.active, res.unfixable, u_lo,
                                           self.step_params, self.bit_weights)
         block, qp_status, active = step_columns(n_all, cav, u_ref, res.u, v_ref, x_ref, res.s,
                                                 re_h, lat_h, v_lim, v, status, bits)
         p_top = res.p_top if res.p_top is not None else np.full(len(cav), float(o.k))
-        return (res.u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref,
-                True)
+        tally_step(cav, s.veh, status, groups, p_top, self.step_params, self.infeasible,
+                   self.tally, self.p_top_max)
+        return res.u, block, qp_status, active
 
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
@@ -284,10 +278,11 @@ class OCBFController:
         }
 
     def summary(self) -> dict[str, Any]:
-        frac = self.infeasible_steps / self.controlled_steps if self.controlled_steps else 0.0
+        controlled, infeasible = int(self.tally[0]), int(self.tally[1])
+        frac = infeasible / controlled if controlled else 0.0
         out: dict[str, Any] = {
-            "controlled_steps": self.controlled_steps,
-            "infeasible_qp_steps": self.infeasible_steps,
+            "controlled_steps": controlled,
+            "infeasible_qp_steps": infeasible,
             "infeasible_fraction": frac,
             "beta": self.coord.beta,
             "replans": int(self.coord.replans.sum()),
@@ -300,15 +295,16 @@ class OCBFController:
                    infeasible_x_max_m=float(q[2]),
                    robust_margin_m=self.robust_margin, sampling_margin_m=o.sampling_margin_m,
                    infeasible_vehicles=int(np.count_nonzero(self.infeasible)))
-        for k, val in self.infeasible_by_constraint.items():
-            out[f"infeasible_with_{k}"] = val
+        for k in ACTIVE_BITS:  # the control bounds are never a QP's infeasible group
+            out[f"infeasible_with_{k}"] = (int(self.tally[3 + GROUPS.index(k)]) if k in GROUPS
+                                           else 0)
         veh = self.sc.vehicle
         if isinstance(veh.u_min, str):  # a profile (a number: summaries as they were)
             out.update(u_min_profile=veh.u_min, u_min_weakest_mps2=veh.u_min_weakest,
                        u_min_strongest_mps2=min(veh.u_min_profile.y))
         if o.cbf == "pacbf":  # only then: hocbf summaries stay as they were
-            out.update(pacbf_relaxed_steps=self.pacbf_relaxed_steps,
-                       pacbf_p_max_applied=self.pacbf_p_top)
+            out.update(pacbf_relaxed_steps=int(self.tally[2]),
+                       pacbf_p_max_applied=float(self.p_top_max[0]))
         return out
 
 
@@ -332,10 +328,9 @@ _NO_ROWS.setflags(write=False)  # shared: nobody may write into it
 _BLOCK_NAMES = (_FLOAT_COLUMNS, ("qp_status",), ("active_constraints",))
 
 
-def _columns(cols: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
+def _columns(blocks: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
     """The step columns of :func:`step_columns` by name, kept as their blocks."""
-    block, qp_status, active = cols
-    return StepColumns(_BLOCK_NAMES, (block, qp_status.reshape(1, -1), active.reshape(1, -1)))
+    return StepColumns(_BLOCK_NAMES, blocks)
 
 
 # --- compiled loops --------------------------------------------------------------------------
@@ -347,6 +342,10 @@ QP_PARAMS = ("epsilon", "p_s", "u_max", "pacbf", "pacbf_p_max", "pacbf_w_p")
 #: Row groups of :func:`ocbf_step`'s ``groups`` output and ``weights`` input, in order.
 GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min", "comfort",
           "stopping")
+
+#: What :func:`tally_step` counts over the run: vehicle-steps controlled, infeasible, with
+#: a PACBF penalty above its target, then the infeasible ones with a row of each group.
+TALLY = ("controlled", "infeasible", "pacbf_relaxed", *(f"infeasible_{g}" for g in GROUPS))
 
 
 @njit(cache=True)
@@ -497,26 +496,50 @@ def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, 
     """The controller's step columns over all ``n_all`` vehicles of the step (NaN, status
     -1 and no active bits for those not controlled): ``(floats, qp_status, active)`` with
     ``floats`` the rows u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin
-    and speed margin."""
+    and speed margin, ``qp_status`` and ``active`` blocks of one row each."""
     block = np.full((8, n_all), np.nan)
-    qp_status = np.full(n_all, -1, dtype=np.int8)
-    active = np.zeros(n_all, dtype=np.int16)
+    qp_status = np.full((1, n_all), -1, dtype=np.int8)
+    active = np.zeros((1, n_all), dtype=np.int16)
     for r in range(cav.shape[0]):
         i = cav[r]
         block[0, i], block[1, i], block[2, i], block[3, i] = u_ref[r], u[r], v_ref[r], x_ref[r]
         block[4, i], block[5, i] = slack[r], re_h[r]
         block[6, i] = lat_h[r] if math.isfinite(lat_h[r]) else np.nan
         block[7, i] = v_lim[r] - v[r]
-        qp_status[i] = status[r]
-        active[i] = bits[r]
+        qp_status[0, i] = status[r]
+        active[0, i] = bits[r]
     return block, qp_status, active
 
 
 @njit(cache=True)
+def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p_top_max):
+    """Count one step's QPs into the run's totals, in place: :data:`TALLY` in ``tally``,
+    the infeasible steps per demand index in ``infeasible`` and the largest applied PACBF
+    penalty ``p_top`` in ``p_top_max`` (``params``: :data:`ROW_PARAMS` then
+    :data:`QP_PARAMS`; PACBF figures only with ``pacbf``)."""
+    nr = len(ROW_PARAMS)
+    k, pacbf = params[2], params[nr + 3] != 0.0
+    n = cav.shape[0]
+    tally[0] += n
+    if pacbf:
+        for r in range(n):
+            if p_top[r] > k + 1e-9:
+                tally[2] += 1
+            if p_top[r] > p_top_max[0]:
+                p_top_max[0] = p_top[r]
+    for r in range(n):
+        if status[r] != 0:
+            infeasible[veh_all[cav[r]]] += 1
+            tally[1] += 1
+            for g in range(groups.shape[1]):
+                if groups[r, g]:
+                    tally[3 + g] += 1
+
+
+@njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-                rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost,
-                replans, sigma, sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y,
-                phi_s):
+                rows_L, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+                relax_params, relax, umin_x, umin_y, phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
     lateral pairs and their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`)
@@ -534,10 +557,10 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
         i = cav[r]
         vi[r], x[r], v[r], end[r] = veh_all[i], x_all[i], v_all[i], exit_m[path_all[i]]
     if tol > 0:
-        u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, tol, beta, t0, tf, ref_a, ref_b,
-                                            v0, vf, x0, ref_L, cost, replans)
-    else:
-        u_ref, v_ref, x_ref = reference(t, vi, t0, tf, ref_a, ref_b, v0, vf, x0)
+        u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, tol, beta, ref, replans)
+    else:  # ref: the rows of Coordinator.ref (REF_ROWS)
+        u_ref, v_ref, x_ref = reference(t, vi, ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
+                                        ref[6])
         ok_ref = True
     ri, pj, sig, new = lateral_pairs(n_all, cav, rows_veh, rows_slot, rows_d, pred, veh_all,
                                      sigma, sigma_pred)
@@ -564,43 +587,52 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
 
 
 @njit(cache=True)
-def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
-                 rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
-                 v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
-                 relax_params, relax, seg_s, seg_e, seg_v, params, weights, umin_x, umin_y):
+def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
+                 exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
+                 relax, segs, params, weights, umin, infeasible, tally, p_top_max):
     """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
-    call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`) and the
-    step columns (:func:`step_columns`). Returns ``(u, status, groups, block, qp_status,
-    active, u_ref, v_ref, p_top, ok_ref, ok_qp)``; ``ok_ref`` is False if a re-plan's input
-    was rejected (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name
-    it), ``ok_qp`` if a QP row was not finite."""
+    call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`), the step
+    columns (:func:`step_columns`) and the run's counts (:func:`tally_step`, in place).
+
+    ``rows_i``, ``rows_f``: the CP rows packed as :class:`ocbf_traffic.control.coordinator.
+    Relations` holds them; ``ref``: the coordinator's references (rows ``REF_ROWS``);
+    ``segs``: the speed-limit segments (rows start, end, limit); ``umin``: the ``vehicle.
+    u_min`` profile (rows x, u_min). Returns ``(u, block, qp_status, active, ok_ref,
+    ok_qp)``; ``ok_ref`` is False if a re-plan's input was rejected (nothing of it stored:
+    the caller re-runs :meth:`Coordinator.track` to name it), ``ok_qp`` if a QP row was not
+    finite (nothing is counted then)."""
+    rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
+    rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost, replans, sigma,
-        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y, params[7])
+        pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
+        relax, umin[0], umin[1], params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref, weights)
+        ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref, weights)
     block, qp_status, active = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s,
                                             re_h, lat_h, v_lim, v, status, bits)
-    return u, status, groups, block, qp_status, active, u_ref, v_ref, p_top, ok_ref, ok_qp
+    if ok_ref and ok_qp:
+        tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p_top_max)
+    return u, block, qp_status, active, ok_ref, ok_qp
 
 
 @njit(cache=True)
-def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_veh,
-                 rows_slot, rows_d, rows_L, pred, exit_m, tol, beta, t0, tf, ref_a, ref_b,
-                 v0, vf, x0, ref_L, cost, replans, sigma, sigma_pred, max_sigma,
-                 relax_params, relax, seg_s, seg_e, seg_v, params, umin_x, umin_y):
+def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
+                 exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
+                 relax, segs, params, umin):
     """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
     "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
     lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
+    rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
+    rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        pred, exit_m, tol, beta, t0, tf, ref_a, ref_b, v0, vf, x0, ref_L, cost, replans, sigma,
-        sigma_pred, max_sigma, relax_params, relax, umin_x, umin_y, params[7])
+        pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
+        relax, umin[0], umin[1], params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref)
+        ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)
     return A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref
 
 
@@ -705,12 +737,17 @@ def warm_up() -> None:
     admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
               -1.0)
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
-    ref = [np.ones(1) for _ in range(9)]  # a finite reference: a valid step
-    args = (1.0, f, f, f, i, i, i, none, f, i, i, f, np.ones(1), none, np.ones(1), 1.0, 1.0,
-            *ref, i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-            np.zeros(len(RELAX_PARAMS)), True, seg, seg, seg, params)
-    control_step(*args, weights, u_lo, u_lo)
-    control_rows(*args, u_lo, u_lo)
+    ref = np.ones((12, 1))  # a finite reference: a valid step
+    rows_i = np.array([[0], [0], [0], [0], [-1]], dtype=np.int64)
+    rows_f = np.ones((2, 1))
+    args = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, np.ones(1), 1.0, 1.0, ref,
+            i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
+            np.zeros(len(RELAX_PARAMS)), True, np.full((3, 1, 1), np.inf), params)
+    control_step(*args, weights, np.full((2, 1), -1.0), np.zeros(1, np.int64),
+                 np.zeros(len(TALLY), np.int64), np.ones(1))
+    control_rows(*args, np.full((2, 1), -1.0))
     flags = np.zeros((1, 1), dtype=np.bool_)
-    batch_bits(f, i, flags, flags, u_lo, params, weights)
+    status, _, groups = batch_bits(f, i, flags, flags, u_lo, params, weights)
+    tally_step(i, i, status, groups, f, params, i.copy(), np.zeros(len(TALLY), np.int64),
+               np.ones(1))
     pacbf_targets(1, 0, 1.0, 1.0)

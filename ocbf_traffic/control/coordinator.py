@@ -260,13 +260,38 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
 
 @dataclass
 class Relations:
-    """One step's relations for the controlled CAVs (positions index the step arrays)."""
+    """One step's relations for the controlled CAVs (positions index the step arrays), as
+    :func:`relations` packs them (one array per dtype and length: each array a compiled
+    call returns costs about 0.35 us)."""
 
     cavs: np.ndarray       # positions of the controlled CAVs in the step arrays
     leader: np.ndarray     # per CAV: position of its rear-end leader or -1
     gap: np.ndarray        # per CAV: front-to-front gap to that leader (m) or NaN
-    rows: CPRows           # (vehicle, CP) rows of every located vehicle
-    pred: np.ndarray       # per row: row of its conflict predecessor (crossing order) or -1
+    rows_i: np.ndarray     # (ROW_INT, m): the (vehicle, CP) rows of every located vehicle
+    rows_f: np.ndarray     # (ROW_FLOAT, m): their CP distance L and distance to go d
+
+    @property
+    def rows(self) -> CPRows:
+        """The rows as :class:`ocbf_traffic.sim.traffic.CPRows`."""
+        veh, slot, cp, branch, _ = self.rows_i
+        return CPRows(veh, slot, cp, self.rows_f[0], self.rows_f[1], branch)
+
+    @property
+    def pred(self) -> np.ndarray:
+        """Per row: the row of its conflict predecessor (crossing order) or -1."""
+        return self.rows_i[4]
+
+
+#: Rows of :attr:`Relations.rows_i` and :attr:`Relations.rows_f`.
+ROW_INT = ("veh", "slot", "cp", "branch", "pred")
+ROW_FLOAT = ("L", "d")
+
+#: Rows of :attr:`Coordinator.ref`: the live reference (plan start time and position,
+#: u* = a tau + b on [0, tf], then cruise at vf; its length and cost), then the entry
+#: reference kept for the records.
+REF_ROWS = ("t0", "tf", "a", "b", "v0", "vf", "x0", "L", "cost", "entry_tf", "entry_cost",
+            "entry_L")
+_REF_INIT = (np.nan, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, np.nan, np.nan, np.nan, np.nan, np.nan)
 
 
 class Coordinator:
@@ -299,48 +324,40 @@ class Coordinator:
         n = n_vehicles
         self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
         self.entry_t = np.full(n, np.nan)
-        # Reference u*(t) = a t + b on [0, tf], then cruise at v_f (t since entry).
-        self.ref_a = np.zeros(n)
-        self.ref_b = np.zeros(n)
-        self.ref_v0 = np.zeros(n)
-        self.ref_tf = np.full(n, np.nan)
-        self.ref_vf = np.zeros(n)
-        self.ref_L = np.full(n, np.nan)
-        self.ref_cost = np.full(n, np.nan)
-        # The entry reference is kept for the records; re-plans restart the live one from
-        # the current state (plan start time t0 and position x0).
-        self.entry_tf = np.full(n, np.nan)
-        self.entry_cost = np.full(n, np.nan)
-        self.entry_L = np.full(n, np.nan)
-        self.ref_t0 = np.full(n, np.nan)
-        self.ref_x0 = np.zeros(n)
+        # The references (REF_ROWS): rows of one array, one argument for the compiled step,
+        # each also an attribute. Re-plans restart the live one from the current state.
+        self.ref = np.array(_REF_INIT)[:, None].repeat(n, axis=1)
+        (self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0, self.ref_vf,
+         self.ref_x0, self.ref_L, self.ref_cost, self.entry_tf, self.entry_cost,
+         self.entry_L) = self.ref
         self.replans = np.zeros(n, dtype=np.int64)
+        # The run-constant arguments of :func:`relations`, built once.
+        self._tables = (self.entry_x, self.is_cav, table.exit_m, *table.margin_args,
+                        table.junction_m, table.cp_junction, self.cp_arrival,
+                        float(policy.v_nominal), table.junction_out_m, table.junction_link,
+                        table.prohibits, table.foes, self.hdv_decel, self.occupied_m,
+                        self.decided)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
-               lane_pos: np.ndarray, x: np.ndarray,
-               v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
+               x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
         """Register entries and exits; return (entered, exited, relations).
 
         ``entered``/``exited`` are positions in the step arrays of the CAVs that entered the
         CZ (and need a reference) or left it this step.
         """
-        tb = self.table
         # One compiled call (:func:`relations`): transitions, leaders, CP rows, the order.
-        (entered, exited, cavs, leader, gap, r_veh, r_slot, r_cp, r_L, r_d, r_branch,
-         pred) = relations(float(t), x, v, path, veh, lane, lane_pos, self.status,
-                           self.entry_t, self.entry_x, self.is_cav, tb.exit_m,
-                           *tb.margin_args[:8], tb.cp_count, tb.cp_index, tb.cp_dist,
-                           tb.cp_branch, tb.junction_m, tb.cp_junction, self.cp_arrival,
-                           float(self.policy.v_nominal), tb.junction_out_m,
-                           tb.junction_link, tb.prohibits, tb.foes, self.hdv_decel,
-                           self.occupied_m, self.decided)
-        if len(entered):
+        idx, ne, nx, nc, rows_i, rows_f, gap = relations(float(t), x, v, path, veh, lane,
+                                                         self.status, self.entry_t,
+                                                         *self._tables)
+        entered, exited = idx[:ne], idx[ne:ne + nx]
+        if ne:
+            tb = self.table
             vi = veh[entered]
             self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
             self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
             self.entry_L[vi] = self.ref_L[vi]
-        rows = CPRows(r_veh, r_slot, r_cp, r_L, r_d, r_branch)
-        return entered, exited, Relations(cavs, leader, gap, rows, pred)
+        c = ne + nx
+        return entered, exited, Relations(idx[c:c + nc], idx[c + nc:], gap, rows_i, rows_f)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
               end: np.ndarray) -> None:
@@ -373,10 +390,8 @@ class Coordinator:
         are more than 1 m before their plan's end point ``end``."""
         if tol <= 0:
             return self.reference(t, vi)
-        u, v_ref, x_ref, ok = track(
-            float(t), vi, x, v, end, float(tol), self.beta, self.ref_t0, self.ref_tf,
-            self.ref_a, self.ref_b, self.ref_v0, self.ref_vf, self.ref_x0, self.ref_L,
-            self.ref_cost, self.replans)
+        u, v_ref, x_ref, ok = track(float(t), vi, x, v, end, float(tol), self.beta, self.ref,
+                                    self.replans)
         if not ok:  # a re-plan's input was rejected: the planner names the bad value
             u, v_ref, x_ref, lost = reference_lost(
                 float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0,
@@ -461,11 +476,13 @@ def reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol):
 
 
 @njit(cache=True)
-def track(t, vi, x, v, end, tol, beta, t0, tf, a, b, v0, vf, x0, ref_L, cost, replans):
+def track(t, vi, x, v, end, tol, beta, ref, replans):
     """:func:`reference_lost`, then :func:`plan` from the current state for the lost CAVs,
-    stored in place (their reference restarts at ``t``), and their new reference. Returns
-    ``(u*, v*, x*, ok)``; ``ok`` is False if a re-plan's input was rejected (nothing of that
-    CAV is stored then)."""
+    stored in place in ``ref`` (rows :data:`REF_ROWS`; their reference restarts at ``t``),
+    and their new reference. Returns ``(u*, v*, x*, ok)``; ``ok`` is False if a re-plan's
+    input was rejected (nothing of that CAV is stored then)."""
+    t0, tf, a, b, v0, vf, x0, ref_L, cost = (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
+                                             ref[6], ref[7], ref[8])
     u_o, v_o, x_o, lost = reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol)
     if lost.shape[0] == 0:
         return u_o, v_o, x_o, True
@@ -514,7 +531,7 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
 
 
 @njit(cache=True)
-def relations(t, x, v, path, veh, lane, lane_pos, status, entry_t, entry_x, is_cav, exit_m,
+def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m,
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
@@ -522,9 +539,16 @@ def relations(t, x, v, path, veh, lane, lane_pos, status, entry_t, entry_x, is_c
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
-    predecessors (the kernels of :mod:`ocbf_traffic.sim.traffic`). Returns ``(entered,
-    exited, cavs, leader, gap, veh, slot, cp, L, d, branch, pred)`` (the rows' columns in the
-    middle; ``leader`` and ``gap`` per CAV)."""
+    predecessors (the kernels of :mod:`ocbf_traffic.sim.traffic`). Returns ``(idx, ne, nx,
+    nc, rows_i, rows_f, gap)``: ``idx`` the positions of the CAVs that entered (``ne``),
+    left (``nx``), are in the CZ (``nc``) and of those CAVs' leaders, back to back;
+    ``rows_i`` and ``rows_f`` the rows' columns :data:`ROW_INT` and :data:`ROW_FLOAT`;
+    ``gap`` per CAV. The lane positions are ``x`` less the lane's offset on the path, as the
+    recorder computes them."""
+    n = x.shape[0]
+    lane_pos = np.empty(n)
+    for i in range(n):
+        lane_pos[i] = x[i] - offsets[path[i], lane[i]]
     entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, exit_m, status,
                                                           entry_t, entry_x, is_cav)
     followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
@@ -550,9 +574,18 @@ def relations(t, x, v, path, veh, lane, lane_pos, status, entry_t, entry_x, is_c
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m)
-    nc = cavs.shape[0]
-    return (entered, exited, cavs, leader[:nc], gap[:nc], r_veh, r_slot, r_cp, r_L, r_d,
-            r_branch, pred)
+    ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
+    idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
+    idx[:ne] = entered
+    idx[ne:ne + nx] = exited
+    idx[ne + nx:ne + nx + nc] = cavs
+    idx[ne + nx + nc:] = leader[:nc]
+    m = r_veh.shape[0]
+    rows_i = np.empty((len(ROW_INT), m), dtype=np.int64)
+    rows_i[0], rows_i[1], rows_i[2], rows_i[3], rows_i[4] = r_veh, r_slot, r_cp, r_branch, pred
+    rows_f = np.empty((len(ROW_FLOAT), m))
+    rows_f[0], rows_f[1] = r_L, r_d
+    return idx, ne, nx, nc, rows_i, rows_f, gap[:nc]
 
 
 def warm_up() -> None:
@@ -560,11 +593,10 @@ def warm_up() -> None:
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     t = np.array([1.0])
     f2, i2, f3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
-    relations(0.0, f, f, i, i, i, f, np.zeros(1, dtype=np.int8), f.copy(), 0.0,
+    relations(0.0, f, f, i, i, i, np.zeros(1, dtype=np.int8), f.copy(), 0.0,
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
               3.0, 7.0,
               Dict.empty(key_type=types.int64, value_type=types.int8))
-    ref = [np.ones(1) for _ in range(9)]
-    track(1.0, i, f, f, t, 1.0, 1.0, *ref, i.copy())
+    track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
