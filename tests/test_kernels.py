@@ -123,12 +123,12 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
             rows_L, ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref,
             v_ref, weights)
-        block, qp_status, active = controller.step_columns(
+        block, ints = controller.step_columns(
             len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
         if ok_ref and ok_qp:
             controller.tally_step(cav, veh_all, status, groups, p_top, params, infeasible,
                                   tally, p_top_max)
-        return u, block, qp_status, active, ok_ref, ok_qp
+        return u, block, ints, ok_ref, ok_qp
 
     spy.n = 0
     monkeypatch.setattr(controller, "control_step", control_step)

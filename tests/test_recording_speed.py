@@ -271,11 +271,10 @@ print("SIGS", sigs)
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     sigs = ast.literal_eval(proc.stdout.split("SIGS", 1)[1].strip())
-    assert {"_classify", "_record", "_gather", "_gather_block"} <= set(sigs), sigs
-    # _update runs inside _record only; _gather and _gather_block: one signature per dtype
-    # of the controller's columns (float64, int8, int16)
+    assert {"_classify", "_record"} <= set(sigs), sigs
+    # _update runs inside _record only; _record writes the controller's columns too, with
+    # the same argument types in both arms (blocks of no rows in the SUMO arm)
     assert sigs["_classify"] == sigs["_record"] == 1 and sigs["_update"] == 0, sigs
-    assert sigs["_gather"] == sigs["_gather_block"] == 3, sigs
 
 
 def test_step_writer_grows_and_writes_row_groups(tmp_path: Path, monkeypatch):

@@ -208,7 +208,7 @@ class OCBFController:
                 rel.rows_i, rel.rows_f, *self._step_args)
         bad_before = self.tally[1]
         if self.sc.ocbf.qp_solver == "exact":
-            u, block, qp_status, active, ok_ref, ok_qp = control_step(
+            u, block, ints, ok_ref, ok_qp = control_step(
                 *args, self.bit_weights, self.umin, self.infeasible, self.tally,
                 self.p_top_max)
             if not ok_ref:
@@ -216,10 +216,10 @@ class OCBFController:
             if not ok_qp:
                 raise ValueError(_bad_input(s, rel, block[0][cav], block[2][cav]))
         else:
-            u, block, qp_status, active = self._step_batch(args, s, rel)
+            u, block, ints = self._step_batch(args, s, rel)
         if self.tally[1] != bad_before:  # infeasible QPs this step: where they were
-            self.infeasible_x.append(s.x[cav][qp_status[0][cav] != QPStatus.SOLVED])
-        return Commands(take, release, cav, u, _columns((block, qp_status, active)))
+            self.infeasible_x.append(s.x[cav][ints[0][cav] != QPStatus.SOLVED])
+        return Commands(take, release, cav, u, _columns((block, ints)))
 
     def _replan_error(self, s: StepInput, cav: np.ndarray) -> None:
         """A re-plan's input was rejected: the planner names the bad value (raises)."""
@@ -231,8 +231,7 @@ class OCBFController:
         """:func:`control_step`'s step columns and controls with every CAV's QP solved by
         :func:`ocbf_traffic.control.qp.solve_ocbf_batch` (``ocbf.qp_solver``, e.g. piqp) as
         one batch, on the rows of :func:`control_rows` (the exact path's rows), counted by
-        :func:`tally_step` as the exact path counts. Returns ``(u, block, qp_status,
-        active)``."""
+        :func:`tally_step` as the exact path counts. Returns ``(u, block, ints)``."""
         o, n_all = self.sc.ocbf, len(s.ids)
         cav = rel.cavs
         (A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v,
@@ -255,12 +254,12 @@ class OCBFController:
             self._replan_error(s, cav)
         status, bits, groups = batch_bits(res.u, res.status, res.active, res.unfixable, u_lo,
                                           self.step_params, self.bit_weights)
-        block, qp_status, active = step_columns(n_all, cav, u_ref, res.u, v_ref, x_ref, res.s,
-                                                re_h, lat_h, v_lim, v, status, bits)
+        block, ints = step_columns(n_all, cav, u_ref, res.u, v_ref, x_ref, res.s, re_h, lat_h,
+                                   v_lim, v, status, bits)
         p_top = res.p_top if res.p_top is not None else np.full(len(cav), float(o.k))
         tally_step(cav, s.veh, status, groups, p_top, self.step_params, self.infeasible,
                    self.tally, self.p_top_max)
-        return res.u, block, qp_status, active
+        return res.u, block, ints
 
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
@@ -325,10 +324,10 @@ def _bad_input(s: StepInput, rel, u_ref: np.ndarray, v_ref: np.ndarray) -> str:
 
 _NO_ROWS = np.zeros(0, np.int64)
 _NO_ROWS.setflags(write=False)  # shared: nobody may write into it
-_BLOCK_NAMES = (_FLOAT_COLUMNS, ("qp_status",), ("active_constraints",))
+_BLOCK_NAMES = (_FLOAT_COLUMNS, ("qp_status", "active_constraints"))
 
 
-def _columns(blocks: tuple[np.ndarray, np.ndarray, np.ndarray]) -> StepColumns:
+def _columns(blocks: tuple[np.ndarray, np.ndarray]) -> StepColumns:
     """The step columns of :func:`step_columns` by name, kept as their blocks."""
     return StepColumns(_BLOCK_NAMES, blocks)
 
@@ -494,21 +493,21 @@ def lateral_pairs(n_all, cavs, rows_veh, rows_slot, rows_d, pred, veh, sigma, si
 def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, v, status,
                  bits):
     """The controller's step columns over all ``n_all`` vehicles of the step (NaN, status
-    -1 and no active bits for those not controlled): ``(floats, qp_status, active)`` with
-    ``floats`` the rows u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin
-    and speed margin, ``qp_status`` and ``active`` blocks of one row each."""
+    -1 and no active bits for those not controlled): ``(floats, ints)`` with ``floats`` the
+    rows u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin and speed margin,
+    ``ints`` the rows qp_status and active_constraints."""
     block = np.full((8, n_all), np.nan)
-    qp_status = np.full((1, n_all), -1, dtype=np.int8)
-    active = np.zeros((1, n_all), dtype=np.int16)
+    ints = np.zeros((2, n_all), dtype=np.int64)
+    ints[0] = -1
     for r in range(cav.shape[0]):
         i = cav[r]
         block[0, i], block[1, i], block[2, i], block[3, i] = u_ref[r], u[r], v_ref[r], x_ref[r]
         block[4, i], block[5, i] = slack[r], re_h[r]
         block[6, i] = lat_h[r] if math.isfinite(lat_h[r]) else np.nan
         block[7, i] = v_lim[r] - v[r]
-        qp_status[0, i] = status[r]
-        active[0, i] = bits[r]
-    return block, qp_status, active
+        ints[0, i] = status[r]
+        ints[1, i] = bits[r]
+    return block, ints
 
 
 @njit(cache=True)
@@ -597,10 +596,10 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     ``rows_i``, ``rows_f``: the CP rows packed as :class:`ocbf_traffic.control.coordinator.
     Relations` holds them; ``ref``: the coordinator's references (rows ``REF_ROWS``);
     ``segs``: the speed-limit segments (rows start, end, limit); ``umin``: the ``vehicle.
-    u_min`` profile (rows x, u_min). Returns ``(u, block, qp_status, active, ok_ref,
-    ok_qp)``; ``ok_ref`` is False if a re-plan's input was rejected (nothing of it stored:
-    the caller re-runs :meth:`Coordinator.track` to name it), ``ok_qp`` if a QP row was not
-    finite (nothing is counted then)."""
+    u_min`` profile (rows x, u_min). Returns ``(u, block, ints, ok_ref, ok_qp)`` (the step
+    columns: :func:`step_columns`); ``ok_ref`` is False if a re-plan's input was rejected
+    (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name it),
+    ``ok_qp`` if a QP row was not finite (nothing is counted then)."""
     rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
@@ -610,11 +609,11 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref, weights)
-    block, qp_status, active = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s,
-                                            re_h, lat_h, v_lim, v, status, bits)
+    block, ints = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h,
+                               v_lim, v, status, bits)
     if ok_ref and ok_qp:
         tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p_top_max)
-    return u, block, qp_status, active, ok_ref, ok_qp
+    return u, block, ints, ok_ref, ok_qp
 
 
 @njit(cache=True)

@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 from numba import njit
 
 from ocbf_traffic.atomic import write_parquet_atomic
+from ocbf_traffic.control.interface import StepColumns
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.sim.traffic import PathTable, step_margins
 
@@ -67,11 +68,14 @@ CLASSES = ("cav", "hdv")
 class StepWriter:
     """Stream of ``steps.parquet`` row groups; ``close`` renames it into place.
 
-    Rows are buffered in column blocks, one 2-D array per numpy dtype with one column per
-    row (:attr:`blocks`, :attr:`where`): the hot loop writes a step's rows in place
-    (:meth:`reserve`, then :meth:`commit`), and a row group goes to arrow without copying.
-    String columns are dictionary-encoded with fixed dictionaries (vehicle ids, paths,
-    lanes): their buffers hold int32 codes.
+    Rows are buffered in two column blocks (:attr:`blocks`, :attr:`where`): one float64 2-D
+    array for the float columns and one int64 array for all the others, one column per row;
+    the hot loop writes a step's rows in place (:meth:`reserve`, then :meth:`commit`), and a
+    row group goes to arrow without copying the floats (the integers are cast to their
+    field's type there). One block per kind, not per dtype: the controller's int8 and int16
+    columns go in with the codes, in the same compiled call. String columns are
+    dictionary-encoded with fixed dictionaries (vehicle ids, paths, lanes): their buffers
+    hold the codes.
 
     Parquet's own dictionary encoding is used only where values repeat: the non-float
     columns and the float columns named in ``repeating`` (the step time). On the other float
@@ -88,17 +92,12 @@ class StepWriter:
         encode = [f.name for f in schema
                   if f.name in repeating or not pa.types.is_floating(f.type)]
         self._writer = pq.ParquetWriter(self.tmp, schema, use_dictionary=encode)
-        #: field name -> (block, row); blocks in the order their dtype first appears
+        #: field name -> (block, row): block 0 the floats, block 1 the others
         self.where: dict[str, tuple[int, int]] = {}
-        dtypes: list[np.dtype] = []
-        widths: list[int] = []
+        dtypes = (np.dtype(np.float64), np.dtype(np.int64))
+        widths = [0, 0]
         for f in schema:
-            t = f.type.index_type if pa.types.is_dictionary(f.type) else f.type
-            dt = np.dtype(t.to_pandas_dtype())
-            if dt not in dtypes:
-                dtypes.append(dt)
-                widths.append(0)
-            b = dtypes.index(dt)
+            b = 0 if pa.types.is_floating(f.type) else 1
             self.where[f.name] = (b, widths[b])
             widths[b] += 1
         # A row group and a step of slack: no growing in the hot loop (np.empty only maps
@@ -144,7 +143,7 @@ class StepWriter:
         for field in self.schema:
             b, row = self.where[field.name]
             data = self.blocks[b][row, :self.rows]
-            if pa.types.is_dictionary(field.type):
+            if pa.types.is_dictionary(field.type):  # the codes, cast to the index type
                 arrays.append(pa.DictionaryArray.from_arrays(
                     pa.array(data, type=field.type.index_type), self.dictionaries[field.name]))
             else:
@@ -178,6 +177,8 @@ def _signals_deferred():
 
 
 _DICT = pa.dictionary(pa.int32(), pa.string())
+#: No controller columns (the SUMO arm): blocks of no rows for _record.
+_NO_EXTRA = (np.zeros((0, 0)), np.zeros((0, 0), np.int64))
 
 
 @njit(cache=True)
@@ -341,9 +342,13 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
 def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
             clear, cp_count, cp_index, cp_dist, cp_branch, t, dt, veh, path, lane, lane_pos,
             x, v, a, fuel, known, cz, arrived, phi, delta, scale_delta, exit_m, exit_start,
-            veh_path, veh_class, state, cp_prev, floats, codes, at, lane_edge):
+            veh_path, veh_class, state, cp_prev, floats, codes, at, lane_edge, extra_f,
+            first_f, extra_i, first_i):
     """One step after the fuel read: the margins of the vehicles in the CZ
-    (:func:`ocbf_traffic.sim.traffic.step_margins`), then :func:`_update`."""
+    (:func:`ocbf_traffic.sim.traffic.step_margins`), then :func:`_update`, then the
+    controller's step columns of the CZ vehicles: the rows of ``extra_f`` (over all
+    vehicles of the step) to the rows from ``first_f`` of ``floats``, those of ``extra_i``
+    from ``first_i`` of ``codes`` (none: blocks of no rows)."""
     b_re, row_veh, row_slot, _, _, row_d, _, b_lat, leader = step_margins(
         combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
         cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known, phi,
@@ -351,24 +356,12 @@ def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, di
     _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
             row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
             codes, at, leader, lane_edge)
-
-
-@njit(cache=True)
-def _gather_block(block, first, at, src, cz):
-    """``block[first + j, at:at + len(cz)] = src[j][cz]`` for each row ``j`` of ``src``."""
-    for j in range(src.shape[0]):
+    for j in range(extra_f.shape[0]):
         for k in range(len(cz)):
-            block[first + j, at + k] = src[j, cz[k]]
-
-
-@njit(cache=True)
-def _gather(block, first, at, cols, cz):
-    """``block[first + j, at:at + len(cz)] = cols[j][cz]`` for each column ``j`` (a tuple of
-    same-dtype arrays: the controller's step columns of one block)."""
-    for j in range(len(cols)):
-        c = cols[j]
+            floats[first_f + j, at + k] = extra_f[j, cz[k]]
+    for j in range(extra_i.shape[0]):
         for k in range(len(cz)):
-            block[first + j, at + k] = c[cz[k]]
+            codes[first_i + j, at + k] = extra_i[j, cz[k]]
 
 
 class Recorder:
@@ -442,13 +435,14 @@ class Recorder:
         assert [where[c] for c in _FLOAT_COLUMNS + _CODE_COLUMNS] == (
             [(0, j) for j in range(len(_FLOAT_COLUMNS))]
             + [(1, j) for j in range(len(_CODE_COLUMNS))]), "the layout _update writes"
-        # The controller's columns, by block: they have consecutive rows in each (schema
-        # order), so a step's values go in with one compiled call per block.
-        groups: dict[int, list[str]] = {}
-        for k in self.extra:
-            groups.setdefault(where[k][0], []).append(k)
-        self._extra_groups = [(b, where[names[0]][1], names, self.steps.blocks[b].dtype)
-                              for b, names in groups.items()]
+        # The controller's columns: consecutive rows of each block (schema order), which
+        # _record fills from the controller's float and integer blocks.
+        self._extra_names = tuple(tuple(k for k in self.extra if where[k][0] == b)
+                                  for b in (0, 1))
+        self._extra_first = tuple(where[names[0]][1] if names else 0
+                                  for names in self._extra_names)
+        for names, first in zip(self._extra_names, self._extra_first, strict=True):
+            assert [where[k][1] for k in names] == list(range(first, first + len(names)))
 
     def _warm_up(self) -> None:
         """Load the compiled functions now, with the step's argument types, so that the first
@@ -460,12 +454,8 @@ class Recorder:
         _record(*tb.margin_args, 0.0, self.sc.dt, none, index, none, f, f, f, f, f, index,
                 index, none, 1.0, 1.0, True, tb.exit_m, tb.exit_start_m, self.veh_path,
                 self.veh_class, self.state, self.cp_prev, np.zeros((1, 0)),
-                np.zeros((1, 0), np.int32), 0, self.lane_edge)
-        dtypes = [np.dtype(t) for t in self.extra.values()]
-        for dt in set(dtypes):  # the controller's columns, a tuple or a block per dtype
-            _gather(np.zeros((1, 0), dt), 0, 0, (np.zeros(0, dt),) * dtypes.count(dt), index)
-            _gather_block(np.zeros((1, 0), dt), 0, 0, np.zeros((dtypes.count(dt), 0), dt),
-                          index)
+                np.zeros((1, 0), np.int64), 0, self.lane_edge, _NO_EXTRA[0], 0,
+                _NO_EXTRA[1], 0)
 
     def record(self, t: float, veh: np.ndarray, lane: np.ndarray, x: np.ndarray,
                v: np.ndarray, a: np.ndarray,
@@ -492,30 +482,36 @@ class Recorder:
         else:
             fuel_all = np.asarray(fuel, dtype=float)
 
-        # Margins (sim.traffic.step_margins) and the accumulators, in one compiled call.
+        # Margins (sim.traffic.step_margins), the accumulators and the controller's
+        # columns, in one compiled call.
         at = self.steps.reserve(nc)
         blocks = self.steps.blocks
+        ef, ei = self._extra_blocks(extra, n) if self.extra and nc else _NO_EXTRA
         _record(*tb.margin_args, t, self.sc.dt, veh, path, lane, lane_pos, x,
                 np.asarray(v, float), np.asarray(a, float), fuel_all, known, cz, arrived,
                 float(o.phi), float(o.delta), bool(o.scale_delta), tb.exit_m, tb.exit_start_m,
                 self.veh_path, self.veh_class, self.state, self.cp_prev, blocks[0], blocks[1],
-                at, self.lane_edge)
-        for b, first, names, dt in self._extra_groups:  # the controller's columns
-            if nc == 0:
-                break
-            if extra is None:
-                blocks[b][first:first + len(names), at:at + nc] = np.nan
-                continue
-            src = extra.block(names) if hasattr(extra, "block") else None
-            if src is not None and src.dtype == dt:  # a block of these columns: one copy
-                _gather_block(blocks[b], first, at, src, cz)
-            else:  # contiguous and of the block's dtype: one compiled specialisation
-                _gather(blocks[b], first, at,
-                        tuple([np.ascontiguousarray(extra[k], dt) for k in names]), cz)
+                at, self.lane_edge, ef, self._extra_first[0], ei, self._extra_first[1])
         self.steps.commit(nc)
         self.vehicle_steps += nc
         for c in collisions:
             self.collisions.append({"time_s": t, **c})
+
+    def _extra_blocks(self, extra: Mapping[str, np.ndarray] | None,
+                      n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The controller's step columns as a float64 and an int64 block over the step's
+        ``n`` vehicles (rows in the writer's order): the controller's own blocks where they
+        are exactly these (:class:`ocbf_traffic.control.interface.StepColumns`), else
+        stacked; none given: NaN floats and zero integers."""
+        out = []
+        for names, dt in zip(self._extra_names, (np.float64, np.int64), strict=True):
+            src = extra.block(names) if isinstance(extra, StepColumns) else None
+            if src is None or src.dtype != dt or not src.flags.c_contiguous:
+                src = (np.full((len(names), n), np.nan if dt is np.float64 else 0, dt)
+                       if extra is None else
+                       np.array([np.asarray(extra[k]) for k in names], dt).reshape(-1, n))
+            out.append(src)
+        return out[0], out[1]
 
     # -- results -----------------------------------------------------------------------------
     def vehicles_frame(self, extra: Mapping[str, np.ndarray] | None = None) -> pd.DataFrame:
