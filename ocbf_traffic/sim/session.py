@@ -104,6 +104,9 @@ class SumoSession:
         self.args += list(extra_args)
         self._s: Any = None
         self._get: _Getters | None = None
+        # The speed each externally controlled vehicle was last told (SUMO keeps it until it
+        # is told another; released and removed vehicles are forgotten).
+        self._held: dict[str, float] = {}
         self._collisions: list[dict[str, Any]] = []
         self.version = ""
         self.collision_total = 0
@@ -226,6 +229,7 @@ class SumoSession:
         v = self._s.vehicle
         for i in ids:
             v.setSpeed(i, -1)
+            self._held.pop(i, None)
             v.setSpeedMode(i, SPEED_MODE_DEFAULT)
             v.setLaneChangeMode(i, LANE_CHANGE_MODE_DEFAULT)
 
@@ -266,6 +270,7 @@ class SumoSession:
         """Take vehicles out of the network (an OCBF admission hold at the CZ entry)."""
         for i in ids:
             self._s.vehicle.remove(i)
+            self._held.pop(i, None)
 
     def add(self, veh_id: str, route: str, type_id: str, lane: int, pos: float,
             speed: float) -> None:
@@ -298,10 +303,16 @@ class SumoSession:
         self._s.gui.screenshot(self._s.gui.DEFAULT_VIEW, str(path), width, height)
 
     def apply(self, ids: Sequence[str], speed_now: np.ndarray, u: np.ndarray) -> None:
-        """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0)."""
-        target = np.maximum(speed_now + u * self.dt, 0.0)
-        for _ in map(self._get.set_speed, ids, target.tolist()):  # no per-call Python frame
-            pass
+        """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0).
+
+        A vehicle whose target is exactly the speed it was last told is not told again:
+        SUMO holds a commanded speed until it is told another (a third of the commands of
+        CAVs cruising at their reference speed), so the step is the same."""
+        held, set_speed = self._held, self._get.set_speed
+        for i, v in zip(ids, np.maximum(speed_now + u * self.dt, 0.0).tolist(), strict=True):
+            if held.get(i) != v:
+                set_speed(i, v)
+                held[i] = v
 
 
 @dataclass(frozen=True)
