@@ -38,13 +38,17 @@ class StepColumns(Mapping):
 
     def __init__(self, names: Sequence[tuple[str, ...]], blocks: Sequence[np.ndarray]):
         """``names[b]``: the columns that are the rows of ``blocks[b]``, in order."""
-        self.names = tuple(tuple(n) for n in names)
-        self.blocks = tuple(blocks)
-        where = StepColumns._where_cache.get(self.names)
-        if where is None:  # the layout is the same every step: built once
-            where = {name: (b, r) for b, group in enumerate(self.names)
+        try:  # the layout is the same every step: looked up, built once
+            where = StepColumns._where_cache.get(names)
+        except TypeError:  # lists: not a key
+            where = None
+        if where is None:
+            names = tuple(tuple(n) for n in names)
+            where = {name: (b, r) for b, group in enumerate(names)
                      for r, name in enumerate(group)}
-            StepColumns._where_cache[self.names] = where
+            StepColumns._where_cache[names] = where
+        self.names = names
+        self.blocks = tuple(blocks)
         self._where = where
 
     def __getitem__(self, name: str) -> np.ndarray:

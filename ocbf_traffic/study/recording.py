@@ -443,6 +443,8 @@ class Recorder:
                                   for names in self._extra_names)
         for names, first in zip(self._extra_names, self._extra_first, strict=True):
             assert [where[k][1] for k in names] == list(range(first, first + len(names)))
+        # Per layout of the controller's StepColumns: its blocks that are these rows.
+        self._extra_fast: dict[tuple, tuple[int | None, int | None]] = {}
 
     def _warm_up(self) -> None:
         """Load the compiled functions now, with the step's argument types, so that the first
@@ -503,9 +505,16 @@ class Recorder:
         ``n`` vehicles (rows in the writer's order): the controller's own blocks where they
         are exactly these (:class:`ocbf_traffic.control.interface.StepColumns`), else
         stacked; none given: NaN floats and zero integers."""
+        fast: tuple = (None, None)
+        if isinstance(extra, StepColumns):
+            fast = self._extra_fast.get(extra.names)
+            if fast is None:  # which of its blocks are exactly these rows, per layout
+                fast = self._extra_fast[extra.names] = tuple(
+                    next((j for j, have in enumerate(extra.names) if have == names), None)
+                    for names in self._extra_names)
         out = []
-        for names, dt in zip(self._extra_names, (np.float64, np.int64), strict=True):
-            src = extra.block(names) if isinstance(extra, StepColumns) else None
+        for names, dt, j in zip(self._extra_names, (np.float64, np.int64), fast, strict=True):
+            src = extra.blocks[j] if j is not None else None
             if src is None or src.dtype != dt or not src.flags.c_contiguous:
                 src = (np.full((len(names), n), np.nan if dt is np.float64 else 0, dt)
                        if extra is None else
