@@ -103,6 +103,9 @@ SCENARIOS = ("merging", "intersection", "roundabout")
 #: a netgenerate grid with route-file demand (scenarios/city.toml).
 JUNCTION_SCENARIOS = ("city",)
 PHASES = ("sumo_step", "state_read", "coordinator", "qp", "command", "recording")
+#: demand.scale levels the full bench adds on the committed networks (issue 14's targets are
+#: per simulated step at the default demand and at 1.6; ``--scales`` chooses others).
+SCALE_LEVELS = (1.6,)
 
 
 # -- one measurement in a fresh process ------------------------------------------------------
@@ -194,9 +197,9 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "collisions": int(s["collisions"]),
         "peak_rss_mb": res["peak_rss_mb"], "sumo_version": res["sumo_version"],
     }
-    for p in PHASES:
+    for p in (*PHASES, "other"):
         row[f"{p}_us_per_vehicle_step"] = 1e6 * t[f"{p}_s"] / vs
-    row["other_us_per_vehicle_step"] = 1e6 * t["other_s"] / vs
+        row[f"{p}_us_per_step"] = 1e6 * t[f"{p}_s"] / steps
     return row
 
 
@@ -204,13 +207,19 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
 def machine() -> dict[str, Any]:
     """CPU model, cores, load, OS (the numbers are only comparable on the same machine)."""
     cpu = platform.processor() or "unknown"
-    try:
+    ids: dict[str, str] = {}
+    try:  # the first CPU's name, and its family and model (a generic name hides the model)
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
+            key, _, value = (part.strip() for part in line.partition(":"))
+            if not key:
                 break
+            ids.setdefault(key, value)
     except OSError:
         pass
+    if "model name" in ids:
+        cpu = ids["model name"]
+        if "cpu family" in ids and "model" in ids:
+            cpu += f" (family {ids['cpu family']}, model {ids['model']})"
     return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
             "python": sys.version.split()[0],
             "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
@@ -225,13 +234,25 @@ class Level:
     target: int
     scale: float | None  #: calibrated demand.scale; None: not reachable, run at MAX_SCALE
     variant: bool        #: on the scenario's longer-approach variant (VARIANTS)
+    by_scale: bool = False  #: a given demand.scale (SCALE_LEVELS), not a target count
 
     @property
     def run_scale(self) -> float:
         return self.scale if self.scale is not None else MAX_SCALE
 
+    @property
+    def label(self) -> str:
+        """How the tables name it: ``default``, ``scale 1.6``, the target (``≥`` where it
+        is not reached)."""
+        if self.by_scale:
+            return f"scale {self.scale:g}"
+        if self.target == 0:
+            return "default"
+        return f"{self.target}" if self.scale is not None else f"≥{self.target}"
 
-def plan(quick: bool, scenarios: list[str], targets: list[int]) -> dict[str, Any]:
+
+def plan(quick: bool, scenarios: list[str], targets: list[int],
+         scales: tuple[float, ...] = ()) -> dict[str, Any]:
     """Durations, repetitions and demand levels of a bench run."""
     return {
         "duration_s": 30.0 if quick else 120.0,
@@ -241,21 +262,24 @@ def plan(quick: bool, scenarios: list[str], targets: list[int]) -> dict[str, Any
         "traci_duration_s": 10.0 if quick else 30.0,
         "traci_reps": 1 if quick else 3,
         "memory_duration_s": 300.0 if quick else 3600.0,
-        "levels": levels(scenarios, targets),
+        "levels": levels(scenarios, targets, scales),
     }
 
 
-def levels(scenarios: list[str], targets: list[int]) -> list[Level]:
+def levels(scenarios: list[str], targets: list[int],
+           scales: tuple[float, ...] = ()) -> list[Level]:
     """The levels to measure. A target the committed network cannot reach (None in
     :data:`SCALES`) runs on the scenario's variant at its :data:`LONG_SCALES` scale; of the
     targets the variant cannot reach either only the first is kept (they would all run at
-    MAX_SCALE)."""
+    MAX_SCALE). ``scales``: levels at these demand scales on the committed networks (after
+    the default demand)."""
     out: list[Level] = []
     for s in scenarios:
         if s in JUNCTION_SCENARIOS or 0 in targets:
             out.append(Level(s, 0, 1.0, False))  # the scenario's default demand
         if s in JUNCTION_SCENARIOS:
             continue
+        out += [Level(s, 0, float(k), False, by_scale=True) for k in scales]
         for t in sorted(t for t in targets if t > 0):
             scale = SCALES.get(s, {}).get(t)
             variant = False
@@ -287,23 +311,27 @@ def _median(rows: list[dict[str, Any]], key: str) -> float:
 
 
 def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One table row per (scenario, target): medians over repetitions of each arm."""
+    """One table row per (scenario, level): medians over repetitions of each arm, in the
+    order the levels ran."""
     table = []
-    keys = sorted({(r["scenario"], r["target"]) for r in rows if r["kind"] == "speed"},
-                  key=lambda k: (SCENARIOS.index(k[0]) if k[0] in SCENARIOS else 99, k[1]))
-    for scen, target in keys:
+    keys = list(dict.fromkeys((r["scenario"], r["level"]) for r in rows
+                              if r["kind"] == "speed"))
+    keys.sort(key=lambda k: SCENARIOS.index(k[0]) if k[0] in SCENARIOS else 99)  # stable
+    for scen, level in keys:
         sel = [r for r in rows if r["kind"] == "speed" and r["scenario"] == scen
-               and r["target"] == target]
+               and r["level"] == level]
         sumo = [r for r in sel if r["controller"] == "sumo" and r["backend"] == "libsumo"]
         ocbf = [r for r in sel if r["controller"] == "ocbf" and r["backend"] == "libsumo"]
+        target = ocbf[0]["target"] if ocbf else None
         tr = [r for r in rows if r["kind"] == "traci" and r["scenario"] == scen
-              and r["target"] == target]
+              and r["level"] == level]
         traci = [r for r in tr if r["backend"] == "traci"]
         traci_lib = [r for r in tr if r["backend"] == "libsumo"]
         if not ocbf or not sumo:
             continue
         row: dict[str, Any] = {
-            "scenario": scen, "target_in_cz": target, "scale": ocbf[0]["scale"],
+            "scenario": scen, "level": level, "target_in_cz": target,
+            "scale": ocbf[0]["scale"],
             "reachable": ocbf[0]["reachable"], "reps": len(ocbf),
             "network": ocbf[0]["network"], "approach_m": ocbf[0]["approach_m"],
             "cz_length_m": ocbf[0]["cz_length_m"], "duration_s": ocbf[0]["duration_s"],
@@ -324,9 +352,15 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row["ocbf_over_sumo_per_step"] = (_median(ocbf, "us_per_step")
                                           / _median(sumo, "us_per_step"))
         row["ocbf_sumo_step_realtime_factor"] = _median(ocbf, "sumo_step_realtime_factor")
-        for p in (*PHASES, "other"):
-            row[f"ocbf_{p}_us"] = _median(ocbf, f"{p}_us_per_vehicle_step")
-            row[f"sumo_{p}_us"] = _median(sumo, f"{p}_us_per_vehicle_step")
+        # The OCBF arm's whole loop against SUMO's own step alone in it (issue 14: at most
+        # 2 at ~100 CAVs).
+        row["ocbf_loop_over_sumo_step"] = (row["ocbf_sumo_step_realtime_factor"]
+                                           / row["ocbf_realtime_factor"])
+        for arm, sel_arm in (("ocbf", ocbf), ("sumo", sumo)):
+            row[f"{arm}_us_per_step"] = _median(sel_arm, "us_per_step")
+            for p in (*PHASES, "other"):
+                row[f"{arm}_{p}_us"] = _median(sel_arm, f"{p}_us_per_vehicle_step")
+                row[f"{arm}_{p}_us_per_step"] = _median(sel_arm, f"{p}_us_per_step")
         row["ocbf_controller_us"] = row["ocbf_coordinator_us"] + row["ocbf_qp_us"]
         if traci and traci_lib:
             row["traci_duration_s"] = traci[0]["duration_s"]
@@ -356,17 +390,16 @@ def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> s
         traci = (f"{r['traci_us_per_vs']:.1f} vs {r['traci_libsumo_us_per_vs']:.1f} "
                  f"({r['traci_speedup']:.1f}x)" if "traci_us_per_vs" in r else "-")
         scale = f"{r['scale']:g}" + ("" if r["reachable"] else " (max)")
-        target = (f"{r['target_in_cz']}" if r["reachable"] else f"≥{r['target_in_cz']}"
-                  ) if r["target_in_cz"] else "default"
         cz = f"{r['cz_length_m']:g}" + (" (variant)" if r["network"] == "variant" else "")
         lines.append(
-            f"| {r['scenario']} | {target} | {scale} | {cz} | {r['duration_s']:g} | "
+            f"| {r['scenario']} | {r['level']} | {scale} | {cz} | {r['duration_s']:g} | "
             f"{r['mean_in_cz_ocbf']:.1f} / {r['mean_in_cz_sumo']:.1f} | "
             f"{r['sumo_us_per_vs']:.2f} | {r['ocbf_us_per_vs']:.2f} | "
             f"{r['ocbf_over_sumo']:.2f} ({r['ocbf_over_sumo_per_step']:.2f}) | "
             f"{r['ocbf_controller_us']:.2f} | {r['ocbf_realtime_factor']:.0f}x "
             f"({r['ocbf_sumo_step_realtime_factor']:.0f}x) | {split} | {traci} | "
             f"{r['infeasible_qp_steps']} | {r['collisions_ocbf']} / {r['collisions_sumo']} |")
+    lines += ["", per_step_table(table)]
     if memory:
         lines += ["", "| scenario | simulated | demand | peak RSS (MB) | wall (s) |",
                   "|---|---|---|---|---|"]
@@ -376,22 +409,45 @@ def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> s
     return "\n".join(lines)
 
 
+def per_step_table(table: list[dict[str, Any]]) -> str:
+    """The split per simulated step of both arms and the ratios issue 14's targets use
+    (Markdown): per step, per vehicle-step, and the OCBF arm's loop over its own SUMO step."""
+    lines = ["| scenario | level | in CZ (OCBF / SUMO) | SUMO arm µs per step: SUMO step / "
+             "read / recording / other = loop | OCBF arm µs per step: SUMO step / read / "
+             "coordinator / QP / command / recording / other = loop | OCBF/SUMO per step "
+             "| OCBF/SUMO per veh-step | OCBF loop / its SUMO step |", "|" + "---|" * 8]
+    for r in table:
+        sumo = " / ".join(f"{r[f'sumo_{p}_us_per_step']:.1f}"
+                          for p in ("sumo_step", "state_read", "recording", "other"))
+        ocbf = " / ".join(f"{r[f'ocbf_{p}_us_per_step']:.1f}" for p in (*PHASES, "other"))
+        lines.append(
+            f"| {r['scenario']} | {r['level']} | {r['mean_in_cz_ocbf']:.1f} / "
+            f"{r['mean_in_cz_sumo']:.1f} | {sumo} = {r['sumo_us_per_step']:.1f} | {ocbf} = "
+            f"{r['ocbf_us_per_step']:.1f} | {r['ocbf_over_sumo_per_step']:.2f} | "
+            f"{r['ocbf_over_sumo']:.2f} | {r['ocbf_loop_over_sumo_step']:.2f} |")
+    return "\n".join(lines)
+
+
 def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = None,
               targets: list[int] | None = None, reps: int | None = None,
               duration: float | None = None, memory: bool = True, traci: bool = True,
               traci_target: int = 100, memory_duration: float | None = None, seed: int = 1,
-              overrides: tuple[str, ...] = (), log=print) -> dict[str, Any]:
+              overrides: tuple[str, ...] = (), scales: tuple[float, ...] | None = None,
+              log=print) -> dict[str, Any]:
     """Run the bench into ``out`` (bench.json, bench.parquet; the variant nets it needs in
     ``out/networks``); returns bench.json's content. ``duration`` replaces every level's
     simulated time (committed and variant networks); ``overrides`` (``--set``) apply to
-    every run."""
+    every run; ``scales``: demand-scale levels (default: :data:`SCALE_LEVELS` with the
+    default targets, none with targets given)."""
     import pandas as pd
 
     from ocbf_traffic.study.runner import prepare_out, versions
 
     scenarios = scenarios or [*SCENARIOS, *JUNCTION_SCENARIOS]
+    if scales is None:
+        scales = SCALE_LEVELS if targets is None else ()
     targets = targets or list(TARGETS)
-    cfg = plan(quick, scenarios, targets)
+    cfg = plan(quick, scenarios, targets, scales)
     if memory_duration is not None:
         cfg["memory_duration_s"] = memory_duration
     if reps is not None:
@@ -416,7 +472,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         dur = cfg["variant_duration_s"][scen] if lv.variant else cfg["duration_s"]
         jobs = [("speed", "sumo", "libsumo", dur, cfg["reps"]),
                 ("speed", "ocbf", "libsumo", dur, cfg["reps"])]
-        if traci and target == traci_at:
+        if traci and target == traci_at and not lv.by_scale:
             # TraCI costs ~100 us per call: a shorter run, against libsumo over the same run.
             tdur = min(cfg["traci_duration_s"], dur)
             jobs += [("traci", "ocbf", "libsumo", tdur, cfg["traci_reps"]),
@@ -429,9 +485,10 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
                 row = measure(scen, controller, lv.run_scale, d, seed, backend,
                               runs / f"{n:03d}-{scen}-{target}-{controller}-{backend}",
                               net=net, overrides=overrides)
-                row.update(kind=kind, target=target, reachable=lv.scale is not None, rep=rep)
+                row.update(kind=kind, target=target, level=lv.label,
+                           reachable=lv.scale is not None, rep=rep)
                 rows.append(row)
-                log(f"  {scen:<12} ~{target:<3} {controller:<4} {backend:<7} rep {rep}: "
+                log(f"  {scen:<12} {lv.label:<9} {controller:<4} {backend:<7} rep {rep}: "
                     f"{row['mean_in_cz']:6.1f} in CZ ({row['cz_length_m']:g} m, {d:g} s), "
                     f"{row['us_per_vehicle_step']:7.2f} us/veh-step")
     mem_rows = []
@@ -440,7 +497,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
             n += 1
             row = measure(scen, "ocbf", 1.0, cfg["memory_duration_s"], seed, "libsumo",
                           runs / f"{n:03d}-{scen}-memory", overrides=overrides)
-            row.update(kind="memory", target=None, reachable=True, rep=0)
+            row.update(kind="memory", target=None, level="memory", reachable=True, rep=0)
             rows.append(row)
             mem_rows.append(row)
             log(f"  {scen:<12} {cfg['memory_duration_s']:.0f} s at default demand: "
@@ -547,6 +604,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    f"{','.join((*SCENARIOS, *JUNCTION_SCENARIOS))})")
     p.add_argument("--targets", help="vehicles in the CZ, comma-separated (default: "
                    f"{','.join(map(str, TARGETS))})")
+    p.add_argument("--scales", help="levels at these demand scales on the committed "
+                   "networks, comma-separated (default: "
+                   f"{','.join(map(str, SCALE_LEVELS))} with the default targets, none with "
+                   "--targets)")
     p.add_argument("--reps", type=int, help="repetitions per arm (default: 3, quick 1)")
     p.add_argument("--duration", type=float,
                    help="simulated seconds per run, every level (default: 120 on the committed "
@@ -584,7 +645,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     res = run_bench(out, quick=args.quick, scenarios=scenarios, targets=targets,
                     reps=args.reps, duration=args.duration, memory=not args.no_memory,
                     traci=not args.no_traci, memory_duration=args.memory_duration,
-                    overrides=tuple(args.set))
+                    overrides=tuple(args.set),
+                    scales=None if args.scales is None else tuple(_csv(args.scales, float) or ()))
     m = res["machine"]
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_start']}; "
           f"SUMO {res['versions']['sumo']}, Python {m['python']}, numpy "
