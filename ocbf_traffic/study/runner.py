@@ -281,7 +281,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                     t5 = ns()
                     sim.take_control(cmd.take)
                     sim.release(cmd.release)
-                    sim.apply([st.ids[i] for i in cmd.pos], st.speed[cmd.pos],
+                    sim.apply(list(map(st.ids.__getitem__, cmd.pos.tolist())), st.speed[cmd.pos],
                               noise.actuate(cmd.u))
                     extra = cmd.extra
                     tc = ns()
