@@ -187,8 +187,11 @@ class SumoSession:
     def read(self) -> StepState:
         """The state of every vehicle in the network after the last :meth:`advance`.
 
-        Four getters per vehicle (measured: cheaper than libsumo subscriptions, which add
-        more to ``simulationStep`` than they save here); fuel is read on demand by
+        Four getters per vehicle. Variable subscriptions of the same four values (made at
+        departure, read with ``getAllSubscriptionResults``) were measured dearer again
+        (issue 14, merging at ``demand.scale = 1.6``, SUMO arm, per step: ``simulationStep``
+        14.5-15.4 -> 19.9-20.2 us, this read 21.1-22.9 -> 24.7-25.0 us; README,
+        Performance); fuel is read on demand by
         :meth:`fuel`, only for the vehicles that are recorded (its getter evaluates the
         emission model, the dearest of all).
         """
