@@ -22,7 +22,9 @@ from tests.conftest import ROOT, cli
 def test_interrupted_run_stops_and_keeps_readable_outputs(tmp_path, sig, code):
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ocbf_traffic.cli", "run", "merging", "--duration", "3600",
+        # ten simulated hours, so that the signal lands mid-run: one hour of merging now
+        # runs in about 3.5 s, close to the 3 s this waits
+        [sys.executable, "-m", "ocbf_traffic.cli", "run", "merging", "--duration", "36000",
          "--no-progress", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     deadline = time.monotonic() + 60
@@ -36,7 +38,7 @@ def test_interrupted_run_stops_and_keeps_readable_outputs(tmp_path, sig, code):
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "interrupted"
     steps = pd.read_parquet(out / "steps.parquet")
-    assert 0 < steps["time_s"].max() < 3600 and len(steps) > 100
+    assert 0 < steps["time_s"].max() < 36000 and len(steps) > 100
     summ = pd.read_parquet(out / "summary.parquet").iloc[0]
     assert summ["status"] == "interrupted" and summ["vehicle_steps"] == len(steps)
     assert len(pd.read_parquet(out / "vehicles.parquet")) == summ["vehicles_entered"]
