@@ -127,10 +127,12 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     An HDV in the junction whose link crosses (``crossing``) and has the right of way over
     the CAV's goes first while the CAV is not yet in it: SUMO's driver waiting inside (a
     left turn at its internal stop) checks the foe lanes inside the junction and the
-    approaches it must yield to, not a minor-road CAV still approaching. (Where they only
-    merge, the one ahead at the merge leads, which the rules below keep.) Otherwise, where
-    either is in the junction, the one predicted to be out of it first goes first.
-    Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
+    approaches it must yield to, not a minor-road CAV still approaching. Otherwise, where
+    either is in the junction: where they only merge, the one nearer the merge (its way
+    out, ``o``) goes first, as no vehicle can pass another there; where they cross, the one
+    predicted to be out of it first. (A constant-speed prediction put an HDV creeping into
+    a merge after a CAV 5 m behind it: the CAV drove on into its side, high-demand merging,
+    README.) Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
     (``hdv_has_priority``) only unless the CAV is predicted there :data:`PRIORITY_GAP_S`
@@ -138,6 +140,8 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     if d_h <= 0.0 < d_c and hdv_has_priority and crossing:
         return True
     if d_h <= 0.0 or d_c <= 0.0:
+        if not crossing:
+            return o_h <= o_c
         return predicted_arrival(t, o_h, v_h) <= predicted_arrival(t, o_c, v_c)
     # moving too fast to stop before the junction: committed
     hdv_in, cav_in = d_h < v_h * v_h / (2.0 * decel), d_c < v_c * v_c / (2.0 * decel)
@@ -158,7 +162,8 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                 v, junction_out, junction_link, prohibits, foes, decel, decided):
     """Per step position and junction: the time the vehicle reaches the junction, raised
     for the ``followers`` to just after that of the vehicle ahead in their lane
-    (``leader``, per follower) where that is later, along the whole chain of leaders.
+    (``leader``, per follower) where that is later, along the whole chain of leaders
+    (where an HDV is leader or follower, only while the leader has not left the junction).
 
     A CAV's time is the nominal one: entry time plus the distance to the junction over
     ``v_nominal``. An HDV does not follow the order: it is placed among the CAVs of the
@@ -214,7 +219,12 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     committed = d_c < v[i] * v[i] / (2.0 * decel)
                     pair = veh[h] * n_demand + veh[i]
                     old = decided.get(pair, np.int8(0))
-                    if d_c <= 0.0 < d_h and v[h] < PREDICT_V_MIN and old == 1:
+                    if meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
+                        # In a merge the order is where they are (nothing to keep): a CAV
+                        # held to an HDV now behind it stopped in the junction, and the HDV
+                        # waited for it (a deadlock, high-demand merging).
+                        decided[pair] = np.int8(1) if first else np.int8(2)
+                    elif d_c <= 0.0 < d_h and v[h] < PREDICT_V_MIN and old == 1:
                         first = False
                         decided[pair] = np.int8(2)
                     elif committed and old != 0:
@@ -251,7 +261,16 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
             f = chain[c]
             ld = lead[f]
             if ld >= 0 and state[ld] == 2:
+                # A leader that has left the junction raises no HDV there, and no vehicle
+                # behind an HDV: its key there is moot (an HDV is placed by the CAVs it met,
+                # also those it has passed), and it put a main-road HDV after the whole
+                # ramp queue, whose CAVs then drove into the merge in front of it
+                # (high-demand merging). Among CAVs the chain stays (their keys are
+                # nominal: all-CAV runs are unchanged).
+                human = not (is_cav[veh[ld]] and is_cav[veh[f]])
                 for j in range(nj):
+                    if human and x[ld] >= junction_out[path[ld], j]:
+                        continue
                     if k[ld, j] + STREAM_GAP_S > k[f, j]:  # False where either is NaN
                         k[f, j] = k[ld, j] + STREAM_GAP_S
             state[f] = 2
