@@ -110,15 +110,15 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
 
     def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
                      rows_f, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-                     relax_params, relax, segs, params, weights, umin, infeasible, tally,
-                     p_top_max):
+                     relax_params, cp_merge, relax, segs, params, weights, umin, infeasible,
+                     tally, p_top_max):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
         rows_veh, rows_slot, pred, rows_L, rows_d = (rows_i[0], rows_i[1], rows_i[4],
                                                      rows_f[0], rows_f[1])
         u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = controller.step_inputs(
             t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-            rows_L, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-            relax_params, relax, umin[0], umin[1], params[7])
+            rows_L, rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
+            max_sigma, relax_params, cp_merge, relax, umin[0], umin[1], params[7])
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
             rows_L, ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref,

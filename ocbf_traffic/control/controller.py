@@ -134,9 +134,12 @@ class OCBFController:
                   "v_min": veh.v_min, "m_lat": table.max_cps, "epsilon": o.epsilon,
                   "p_s": o.p_s, "u_max": veh.u_max,
                   "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
-                  "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p}
+                  "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p,
+                  "late_merge_relaxation": o.late_merge_relaxation}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
+        # Per CP code: a merging point (relax_pairs relaxes only pairs formed at the entry)
+        self.cp_merge = np.array([k == "merge" for k in table.cp_kind] or [False])
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
         # vehicle.u_min over the path position: each CAV's braking limit (lower control
         # bound, stopping row, fallback) at its own x (a number: one breakpoint)
@@ -151,7 +154,7 @@ class OCBFController:
         c = self.coord
         self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
                            self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
-                           o.entry_relaxation, self.segs, self.step_params)
+                           self.cp_merge, o.entry_relaxation, self.segs, self.step_params)
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -537,8 +540,8 @@ def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p
 
 @njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-                rows_L, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-                relax_params, relax, umin_x, umin_y, phi_s):
+                rows_L, rows_cp, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
+                max_sigma, relax_params, cp_merge, relax, umin_x, umin_y, phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
     lateral pairs and their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`)
@@ -566,8 +569,8 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
     if not relax:
         sig = np.zeros(ri.shape[0])
     else:
-        relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
-                    veh_all, sigma, sigma_pred, max_sigma, relax_params)
+        relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all,
+                    v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_merge)
     u_lo = np.empty(n)
     if umin_x.shape[0] == 1:
         u_lo[:] = umin_y[0]
@@ -588,7 +591,7 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
 @njit(cache=True)
 def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
                  exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 relax, segs, params, weights, umin, infeasible, tally, p_top_max):
+                 cp_merge, relax, segs, params, weights, umin, infeasible, tally, p_top_max):
     """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
     call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`), the step
     columns (:func:`step_columns`) and the run's counts (:func:`tally_step`, in place).
@@ -604,8 +607,8 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-        relax, umin[0], umin[1], params[7])
+        rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+        relax_params, cp_merge, relax, umin[0], umin[1], params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref, weights)
@@ -619,7 +622,7 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
 @njit(cache=True)
 def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
                  exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 relax, segs, params, umin):
+                 cp_merge, relax, segs, params, umin):
     """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
     "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
     lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
@@ -627,26 +630,43 @@ def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-        relax, umin[0], umin[1], params[7])
+        rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+        relax_params, cp_merge, relax, umin[0], umin[1], params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)
     return A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref
 
 
+#: A lateral pair counts as formed at the CZ entry while one of the two is at most this far
+#: past its own entry (m): about a second at the design speeds.
+ENTRY_PAIR_M = 20.0
+
 #: Layout of the parameter vector of :func:`relax_pairs`.
-RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta")
+RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta",
+                "late_merge_relaxation")
 
 
 @njit(cache=True)
-def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_all, a_all,
-                veh, sigma, sigma_pred, max_sigma, params):
+def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all, v_all,
+                a_all, veh, sigma, sigma_pred, max_sigma, params, cp_merge):
     """:func:`ocbf_traffic.control.barriers.entry_relaxation` for the ``new`` pairs of
     :func:`lateral_pairs`, stored in place (``sigma``/``sigma_pred`` per vehicle and CP slot,
-    ``max_sigma`` per vehicle) and written into ``sig``."""
+    ``max_sigma`` per vehicle) and written into ``sig``.
+
+    With ``ocbf.late_merge_relaxation`` false (``params[6] == 0``) only a pair that forms
+    at the CZ entry is relaxed at a merging point (``cp_merge`` per CP code): one of the two
+    is within :data:`ENTRY_PAIR_M` of its entry. A pair that forms later there comes from a
+    change of the order (an HDV that did not do as predicted), and a relaxation sized to
+    the deficit let the CAV creep on beside a vehicle it had to let go first, into the
+    merge (high-demand merging, README); without it the CAV brakes back into its safe set
+    (the fallback where braking cannot). But the same happens when the predecessor ahead
+    passes and the next one in the order was already close: at default demand the
+    roundabout's CAVs then reached the point 0.2 m short, hence the default true. At
+    crossings, where a CAV that lets a vehicle cross first needs no distance behind it
+    afterwards, pairs are always relaxed."""
     phi, delta, k, k_f, u_entry = params[0], params[1], params[2], params[3], params[4]
-    scale_delta = params[5] != 0.0
+    scale_delta, late_ok = params[5] != 0.0, params[6] != 0.0
     for q in range(ri.shape[0]):
         if not new[q]:
             continue
@@ -654,6 +674,8 @@ def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, x_all, v_
         i_r, i_j = rows_veh[r], rows_veh[j]
         s = entry_relaxation(rows_d[r], rows_d[j], x_all[i_r], rows_L[r], v_all[i_r],
                              v_all[i_j], a_all[i_j], phi, delta, k, k_f, u_entry, scale_delta)
+        if not late_ok and cp_merge[rows_cp[r]] and min(x_all[i_r], x_all[i_j]) > ENTRY_PAIR_M:
+            s = 0.0
         vi, sl = veh[i_r], rows_slot[r]
         sigma[vi, sl] = s
         sigma_pred[vi, sl] = veh[i_j]
@@ -730,9 +752,10 @@ def warm_up() -> None:
     ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
               u_lo, u_lo, f, f, weights)
     lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
-    relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), f, f,
-                f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-                np.zeros(len(RELAX_PARAMS)))
+    merge = np.zeros(1, dtype=np.bool_)
+    relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), i, f,
+                f, f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
+                np.zeros(len(RELAX_PARAMS)), merge)
     admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
               -1.0)
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
@@ -741,7 +764,7 @@ def warm_up() -> None:
     rows_f = np.ones((2, 1))
     args = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, np.ones(1), 1.0, 1.0, ref,
             i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-            np.zeros(len(RELAX_PARAMS)), True, np.full((3, 1, 1), np.inf), params)
+            np.zeros(len(RELAX_PARAMS)), merge, True, np.full((3, 1, 1), np.inf), params)
     control_step(*args, weights, np.full((2, 1), -1.0), np.zeros(1, np.int64),
                  np.zeros(len(TALLY), np.int64), np.ones(1))
     control_rows(*args, np.full((2, 1), -1.0))

@@ -205,6 +205,13 @@ class OCBF:
                "nothing is relaxed at the CP",
         "source": "project choice: design brief sect. 9 (entry dips), generalising the "
                   "delta*x/L_k scaling"})
+    late_merge_relaxation: bool = field(default=True, metadata={
+        "doc": "relax also the pairs that form at a merging point once both vehicles are "
+               "more than 20 m into the CZ (a change of the order: an HDV re-placed); false: "
+               "such a CAV brakes back into its safe set instead",
+        "source": "project choice (README, mixed traffic): false has no collision in the "
+                  "high-demand merging and roundabout sweeps but CAV margins down to -0.2 m "
+                  "at default demand; true keeps every default-demand margin"})
     entry_brake: float = _opt(-1.0, "braking (m/s^2, <= 0) the feasibility constraint may ask "
                               "for at the moment the relaxation is set", "project choice",
                               lo=-15.0, hi=0.0)
