@@ -207,6 +207,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     insert_args: list[tuple] | None = None
     loop_start = ns()
     steps_done = 0
+    caught: list[BaseException] = []  # interruptions seen by the signal handler
 
     def fuel_of(ids: list[str]):
         def read(pos: np.ndarray) -> np.ndarray:  # the recorder asks only for what it uses
@@ -217,7 +218,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         return read
 
     try:
-        with sim, _signals_interrupt():
+        with sim, _signals_interrupt(caught):
             meta["versions"] = versions(sim.version)
             control.warm_up()  # compiled kernels loaded before the step loop (both arms)
             painter = _start_gui(sim, geom) if gui else None
@@ -296,6 +297,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                 acc[1] += fuel_ns[0]
                 acc[5] += t6 - tc - fuel_ns[0]
                 steps_done = k + 1
+                if caught:  # one that a compiled call swallowed: stop here all the same
+                    raise caught[0]
                 if painter is not None:  # outside the timed phases
                     codes = (categories(extra["qp_status"], extra["active_constraints"])
                              if extra is not None else np.zeros(len(st.ids), np.int8))
@@ -306,18 +309,16 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     except (KeyboardInterrupt, Interrupted):
         status = "interrupted"
         raise
-    except SystemError as exc:
-        # A signal that lands inside a compiled kernel's call surfaces as a SystemError
-        # ("returned a result with an exception set") chained to the interruption.
-        cause = _interruption(exc)
+    except Exception as exc:
+        # A signal that lands inside a compiled kernel's call surfaces as another error
+        # chained to the interruption: a SystemError ("returned a result with an exception
+        # set"), or a TypeError while numba unboxes a typed Dict argument ("can't unbox").
+        cause = _interruption(exc) or (caught[0] if caught else None)
         if cause is None:
             meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
             raise
         status = "interrupted"
         raise cause from None
-    except Exception as exc:
-        meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-        raise
     finally:
         if bar is not None:
             bar[0].stop()
@@ -372,24 +373,31 @@ def _interruption(exc: BaseException) -> BaseException | None:
 
 
 @contextlib.contextmanager
-def _signals_interrupt():
-    """Turn SIGTERM into :class:`Interrupted` for the duration of a run (main thread only).
+def _signals_interrupt(caught: list[BaseException]):
+    """Turn SIGTERM into :class:`Interrupted` and SIGINT into KeyboardInterrupt for the
+    duration of a run (main thread only), and note each in ``caught``.
 
-    Python runs the handler between two SUMO steps, so a run stops within a step and the
-    ``finally`` of :func:`run` closes SUMO and writes what was recorded.
+    Python runs the handler between two bytecodes, so a run stops within a step and the
+    ``finally`` of :func:`run` closes SUMO and writes what was recorded. Where the handler
+    runs inside a compiled kernel's argument unboxing, numba replaces the exception by its
+    own (or drops it): ``caught`` keeps the interruption for :func:`run` to honour.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):
-        raise Interrupted(signal.Signals(signum).name)
+        exc = (KeyboardInterrupt() if signum == signal.SIGINT
+               else Interrupted(signal.Signals(signum).name))
+        caught.append(exc)
+        raise exc
 
-    old = signal.signal(signal.SIGTERM, handler)
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 def _progress(enabled: bool, total: int, label: str):
