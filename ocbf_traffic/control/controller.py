@@ -672,10 +672,11 @@ def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, 
             continue
         r, j = ri[q], pj[q]
         i_r, i_j = rows_veh[r], rows_veh[j]
-        s = entry_relaxation(rows_d[r], rows_d[j], x_all[i_r], rows_L[r], v_all[i_r],
-                             v_all[i_j], a_all[i_j], phi, delta, k, k_f, u_entry, scale_delta)
-        if not late_ok and cp_merge[rows_cp[r]] and min(x_all[i_r], x_all[i_j]) > ENTRY_PAIR_M:
-            s = 0.0
+        s = 0.0
+        if late_ok or not cp_merge[rows_cp[r]] or min(x_all[i_r], x_all[i_j]) <= ENTRY_PAIR_M:
+            s = entry_relaxation(rows_d[r], rows_d[j], x_all[i_r], rows_L[r], v_all[i_r],
+                                 v_all[i_j], a_all[i_j], phi, delta, k, k_f, u_entry,
+                                 scale_delta)
         vi, sl = veh[i_r], rows_slot[r]
         sigma[vi, sl] = s
         sigma_pred[vi, sl] = veh[i_j]
