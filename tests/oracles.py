@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ocbf_traffic.control.barriers import ROW_PARAMS, YIELD_MARGIN_M
 from ocbf_traffic.sim.traffic import CPRows, PathTable
 
 
@@ -28,10 +29,17 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
         valid = np.flatnonzero(np.isfinite(on_p))
         sel = np.flatnonzero(fpath == p)
         # A follower off its path's lanes (x from another lane of the edge) has no leader.
-        xf = np.where(np.isfinite(lane_pos[followers[sel]]), x[followers[sel]], np.nan)
+        fs = followers[sel]
+        xf = np.where(np.isfinite(lane_pos[fs]) & np.isfinite(table.offsets[p, lane[fs]]),
+                      x[fs], np.nan)
         join = table.join[p, path[valid], lane[valid]]
+        # A candidate off its own path's lanes, on one of p's: a group of its own, last,
+        # reached from anywhere (strictly nearer ones only, as every group after the first).
+        off = ~np.isfinite(table.offsets[path[valid], lane[valid]])
+        join = np.where(off, np.inf, join)
         for j in np.unique(join):  # one group per branch joining p (few)
             grp = valid[join == j]
+            j = -np.inf if j == np.inf else j
             order = grp[np.argsort(on_p[grp], kind="stable")]
             xs = on_p[order]
             k = np.searchsorted(xs, xf + 1e-6, side="right")
@@ -120,11 +128,12 @@ def curve_speed_np(v, v_lim, d, a_c, k):
 
 
 def ocbf_rows_np(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-                 rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_brake):
+                 rows_L, ri, pj, sig, stop_at, seg_s, seg_e, seg_v, params, u_brake):
     """:func:`ocbf_traffic.control.barriers.ocbf_rows` in numpy: whole columns at a time
-    (``u_brake``: per CAV the stopping row's braking)."""
+    (``u_brake``: per CAV the stopping row's braking; the stopping column holds the bound
+    that is lowest of the leader's and the yield points')."""
     (phi, delta, k, k_speed, k_feas, scale_delta, feasibility, phi_s, comfort_decel,
-     v_max, v_min, m_lat) = params[:12]
+     v_max, v_min, m_lat, dt) = params[:13]
     scale_delta, feasibility, m_lat = bool(scale_delta), bool(feasibility), int(m_lat)
     n = len(cav)
     c0 = 1 + 2 * m_lat
@@ -171,6 +180,15 @@ def ocbf_rows_np(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows
             a, b, _ = lateral_feasibility_np(b, D, x_i, L, v_i, a_all[rows_veh[pj]], sig, phi,
                                              delta, k, k_feas, scale_delta)
             A[i_r, col + m_lat], B[i_r, col + m_lat] = a, b
+        # a standing obstacle at each yield point, one step of reaction: the lowest bound
+        y = np.isfinite(stop_at)
+        a, b, _ = stopping_np(stop_at[y], v_i[y], 0.0, 0.0, u_brake[i_r[y]], YIELD_MARGIN_M,
+                              dt, k)
+        for q, iq in enumerate(i_r[y]):
+            old = (B[iq, c0 + 3] / A[iq, c0 + 3] if A[iq, c0 + 3] > 0
+                   else np.inf if B[iq, c0 + 3] >= 0 else -np.inf)
+            if b[q] / a[q] < old:
+                A[iq, c0 + 3], B[iq, c0 + 3] = a[q], b[q]
     return A, B, re_h, lat_h, v_lim
 
 
@@ -179,11 +197,12 @@ def ocbf_step_np(*args):
     row in numpy and the batch QP (``method``: the package's exact solver or piqp)."""
     from ocbf_traffic.control.qp import solve_ocbf_batch
 
-    *row_args, u_min, u_ref, v_ref, weights = args[:23]
-    method = args[23] if len(args) > 23 else "exact"
-    params = row_args[17]
+    *row_args, u_min, u_ref, v_ref, weights = args[:24]
+    method = args[24] if len(args) > 24 else "exact"
+    params = row_args[18]
     A, B, re_h, lat_h, v_lim = ocbf_rows_np(*row_args)
-    eps, p_s, u_max = params[12:15]
+    nr = len(ROW_PARAMS)
+    eps, p_s, u_max = params[nr:nr + 3]
     m_lat = int(params[11])
     c0 = 1 + 2 * m_lat
     e = row_args[1][row_args[4]] - v_ref

@@ -110,19 +110,20 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
 
     def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
                      rows_f, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-                     relax_params, cp_merge, relax, segs, params, weights, umin, infeasible,
+                     relax_params, cp_clear, relax, segs, params, weights, umin, infeasible,
                      tally, p_top_max):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
         rows_veh, rows_slot, pred, rows_L, rows_d = (rows_i[0], rows_i[1], rows_i[4],
                                                      rows_f[0], rows_f[1])
-        u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = controller.step_inputs(
+        (u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop,
+         v) = controller.step_inputs(
             t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
             rows_L, rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
-            max_sigma, relax_params, cp_merge, relax, umin[0], umin[1], params[7])
+            max_sigma, relax_params, cp_clear, relax, umin[0], umin[1], params[7])
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref,
-            v_ref, weights)
+            rows_L, ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo,
+            u_ref, v_ref, weights)
         block, ints = controller.step_columns(
             len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
         if ok_ref and ok_qp:
@@ -153,7 +154,7 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
     lateral = 0
     for args, (u, s, status, bits, *_, groups, ok) in calls:
         assert ok
-        got, want = ocbf_rows(*args[:19]), ocbf_rows_np(*args[:19])
+        got, want = ocbf_rows(*args[:20]), ocbf_rows_np(*args[:20])
         for g, w in zip(got, want, strict=True):
             np.testing.assert_allclose(g, w, rtol=0, atol=ROW_ATOL)
         ref = ocbf_step_np(*args)

@@ -35,6 +35,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ROW_PARAMS",
+    "YIELD_MARGIN_M",
     "ClassK",
     "Row",
     "clf",
@@ -50,6 +51,7 @@ __all__ = [
     "speed_max",
     "speed_min",
     "stopping",
+    "yield_stop",
 ]
 
 
@@ -256,6 +258,28 @@ def entry_relaxation(d_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f, u_entr
     return max(0.0, max(s1, s2))
 
 
+#: How far before a conflict area a CAV that yields is to be able to stop (m): the
+#: inter-sampling overshoot (u dt^2 / 2, 1.5 cm at 3 m/s^2 and 0.1 s) with room to spare.
+YIELD_MARGIN_M = 0.5
+
+
+@njit(cache=True)
+def yield_stop(d, v, u_brake, dt, k):
+    """The CAV can stop before a conflict area ``d`` m ahead (its edge: the CP's distance
+    less the crossing's clearance) that its conflict predecessor has not cleared yet: the
+    stopping row (:func:`stopping`) against a vehicle standing there, with
+    :data:`YIELD_MARGIN_M` and one step ``dt`` of reaction (the QP's own: the row keeps a
+    coefficient on ``u`` at standstill, where it limits the start to ``u <= k h / dt``; with
+    none a CAV standing at the line started and was stopped on alternate steps, creeping).
+
+    ``h = d - YIELD_MARGIN_M - dt v - v^2 / (2 |u_brake|)``; the row
+    ``(dt + v/|u_brake|) u <= -v + k h`` is met by ``u = u_brake`` wherever ``h >= 0``. The
+    relaxed lateral constraint alone let a CAV whose pair formed late creep on to within a
+    metre of the point, beside a vehicle standing in the junction (high-demand
+    intersection, README)."""
+    return stopping(d, v, 0.0, 0.0, u_brake, YIELD_MARGIN_M, dt, k)
+
+
 @njit(cache=True)
 def speed_max(v, v_max, k):
     """``h = v_max - v >= 0``: ``h' = -u``, row ``u <= k h``."""
@@ -304,30 +328,32 @@ _INF = math.inf
 #: costs about 0.5 µs per argument). The stopping row's braking is not among them: it is
 #: per CAV (``u_brake``, from the ``vehicle.u_min`` profile).
 ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibility",
-              "phi_s", "comfort_decel", "v_max", "v_min", "m_lat")
+              "phi_s", "comfort_decel", "v_max", "v_min", "m_lat", "dt")
 
 
 @njit(cache=True)
 def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
-              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
               seg_s, seg_e, seg_v, params, u_brake):
     """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim)``."""
     A, B, _, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
                                               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              seg_s, seg_e, seg_v, params, u_brake)
+                                              stop_at, seg_s, seg_e, seg_v, params, u_brake)
     return A, B, re_h, lat_h, v_lim
 
 
 @njit(cache=True)
 def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
-                rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+                rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
                 seg_s, seg_e, seg_v, params, u_brake):
     """The OCBF rows of the CAVs ``cav`` as the controller's ``(A, B)`` block, plus margins.
 
     ``*_all``: the step arrays (measured x, v, a; path codes); ``cav``: positions of the
     CAVs in them; ``leader``/``gap``: per CAV its leader's position (-1: none) and gap.
     ``rows_*``: the (vehicle, CP) rows; ``ri``/``pj``: the active lateral rows and their
-    predecessors' rows, ``sig`` their entry relaxation. ``seg_*``: speed-limit segments per
+    predecessors' rows, ``sig`` their entry relaxation, ``stop_at`` where the CAV must be
+    able to stop for that pair (:func:`yield_stop`: inf for none; the stopping column takes
+    the lowest bound of these and the leader's). ``seg_*``: speed-limit segments per
     path; ``params``: :data:`ROW_PARAMS`; ``u_brake``: per CAV the braking its stopping row
     counts on. Columns: rear-end | lateral slots | feasibility
     slots | speed max, speed min, comfort, stopping. Returns ``(A, B, H, re_h, lat_h,
@@ -340,7 +366,7 @@ def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
     phi, delta, k, k_speed, k_feas = params[0], params[1], params[2], params[3], params[4]
     scale_delta, feasibility = params[5] != 0.0, params[6] != 0.0
     phi_s, comfort_decel = params[7], params[8]
-    v_max, v_min, m_lat = params[9], params[10], int(params[11])
+    v_max, v_min, m_lat, dt = params[9], params[10], int(params[11]), params[12]
     n = cav.shape[0]
     c0 = 1 + 2 * m_lat
     A = np.zeros((n, c0 + 4))
@@ -401,5 +427,17 @@ def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
         if feasibility:
             A[i, col + m_lat], B[i, col + m_lat], H[i, col + m_lat] = lateral_feasibility(
                 b, D, x_i, L, v_i, a_all[rows_veh[rj]], sg, phi, delta, k, k_feas, scale_delta)
+        if math.isfinite(stop_at[r]):  # the stopping column: the nearest obstacle
+            a, b, _ = yield_stop(stop_at[r], v_i, u_brake[i], dt, k)
+            if _bound(a, b) < _bound(A[i, c0 + 3], B[i, c0 + 3]):
+                A[i, c0 + 3], B[i, c0 + 3] = a, b
     return A, B, H, re_h, lat_h, v_lim_out
+
+
+@njit(cache=True)
+def _bound(a, b):
+    """The upper bound on ``u`` of the row ``a u <= b`` (``a >= 0``)."""
+    if a > 0.0:
+        return b / a
+    return _INF if b >= 0.0 else -_INF
 

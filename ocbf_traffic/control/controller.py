@@ -123,23 +123,28 @@ class OCBFController:
                 self.segs[2, i, j] = speed_limit(v, design, veh.v_max, sc.lane_speeds)
         o = sc.ocbf
         # The kernels' parameter vectors, by the names their layouts list.
+        mixed = is_cav is not None and not np.all(is_cav)
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
                   "k_feas": o.k_feas, "scale_delta": o.scale_delta,
                   "feasibility": o.feasibility_constraint,
                   # the stopping-distance row's reaction time: one step; with HDVs about,
                   # the CAV's full headway phi, so that it can stop behind a queue that an
                   # HDV stopped abruptly and still keep its rear-end margin
-                  "phi_s": sc.dt if is_cav is None or np.all(is_cav) else o.phi,
+                  "phi_s": o.phi if mixed else sc.dt,
                   "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
-                  "v_min": veh.v_min, "m_lat": table.max_cps, "epsilon": o.epsilon,
+                  "v_min": veh.v_min, "m_lat": table.max_cps, "dt": sc.dt,
+                  "epsilon": o.epsilon,
                   "p_s": o.p_s, "u_max": veh.u_max,
                   "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
                   "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p,
-                  "late_merge_relaxation": o.late_merge_relaxation}
+                  "late_merge_relaxation": o.late_merge_relaxation, "length": veh.length_m,
+                  # with HDVs about, where a predecessor may stand in the junction
+                  "yield_points": mixed}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
-        # Per CP code: a merging point (relax_pairs relaxes only pairs formed at the entry)
-        self.cp_merge = np.array([k == "merge" for k in table.cp_kind] or [False])
+        # Per CP code: a crossing's clearance, NaN at a merging point (relax_pairs,
+        # yield_points)
+        self.cp_clear = table.cp_clear
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
         # vehicle.u_min over the path position: each CAV's braking limit (lower control
         # bound, stopping row, fallback) at its own x (a number: one breakpoint)
@@ -154,7 +159,7 @@ class OCBFController:
         c = self.coord
         self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
                            self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
-                           self.cp_merge, o.entry_relaxation, self.segs, self.step_params)
+                           self.cp_clear, o.entry_relaxation, self.segs, self.step_params)
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -352,13 +357,13 @@ TALLY = ("controlled", "infeasible", "pacbf_relaxed", *(f"infeasible_{g}" for g 
 
 @njit(cache=True)
 def qp_rows(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref):
+            rows_L, ri, pj, sig, stop_at, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref):
     """Every CAV's QP data: its rows (:func:`ocbf_rows_h`, ``u_stop`` the stopping row's
     braking) and its CLF row ``c_u u - s <= c_b`` (:func:`clf`), for either solver.
     Returns ``(A, B, H, c_u, c_b, re_h, lat_h, v_lim)``."""
     A, B, H, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
                                               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              seg_s, seg_e, seg_v, params, u_stop)
+                                              stop_at, seg_s, seg_e, seg_v, params, u_stop)
     eps = params[len(ROW_PARAMS)]
     n = cav.shape[0]
     c_u, c_b = np.empty(n), np.empty(n)
@@ -389,7 +394,7 @@ def _row_bits(active, unfix, u, u_lo, u_max, m_lat, weights, groups_i):
 
 @njit(cache=True)
 def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
-              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
+              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
               seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref, weights):
     """Rows and CLF row (:func:`qp_rows`) and the exact QP of every CAV in one call.
 
@@ -405,7 +410,7 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
     """
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref)
+        ri, pj, sig, stop_at, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref)
     nr = len(ROW_PARAMS)
     p_s, u_max = params[nr + 1], params[nr + 2]
     pacbf, p_max, w_p, k = params[nr + 3] != 0.0, params[nr + 4], params[nr + 5], params[2]
@@ -541,17 +546,18 @@ def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p
 @njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
                 rows_L, rows_cp, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
-                max_sigma, relax_params, cp_merge, relax, umin_x, umin_y, phi_s):
+                max_sigma, relax_params, cp_clear, relax, umin_x, umin_y, phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
-    lateral pairs and their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`)
-    and every CAV's braking limit ``u_lo`` (the ``vehicle.u_min`` profile ``umin_x``,
+    lateral pairs, their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`) and
+    where the CAV must be able to stop for them (:func:`yield_points`), and every CAV's
+    braking limit ``u_lo`` (the ``vehicle.u_min`` profile ``umin_x``,
     ``umin_y`` at its position; one breakpoint: the constant) and ``u_stop``, the braking its
     stopping row may count on: the weakest limit over the distance a stop can take from
     here (``phi_s v + v^2 / (2 |weakest u_min|)``). A stop started on the dry road ends on
     the wet stretch: with the local limit the row let CAVs reach it too close behind their
-    leader (merging-wet, README). Returns ``(u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo,
-    u_stop, v)``, ``v`` the CAVs' speeds."""
+    leader (merging-wet, README). Returns ``(u_ref, v_ref, x_ref, ok_ref, ri, pj, sig,
+    stop_at, u_lo, u_stop, v)``, ``v`` the CAVs' speeds."""
     n_all = x_all.shape[0]
     n = cav.shape[0]
     vi, x, v, end = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n)
@@ -570,11 +576,13 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
         sig = np.zeros(ri.shape[0])
     else:
         relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all,
-                    v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_merge)
+                    v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_clear)
+    stop_at = (yield_points(ri, pj, sig, rows_d, rows_cp, cp_clear, relax_params[7])
+               if relax_params[8] != 0.0 else np.full(ri.shape[0], math.inf))
     u_lo = np.empty(n)
     if umin_x.shape[0] == 1:
         u_lo[:] = umin_y[0]
-        return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_lo, v
+        return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_lo, v
     u_stop = np.empty(n)
     weak = -umin_y.max()
     for r in range(n):
@@ -585,13 +593,37 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
             if x[r] < umin_x[q] < end_r and umin_y[q] > top:
                 top = umin_y[q]
         u_stop[r] = top
-    return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v
+    return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v
+
+
+@njit(cache=True)
+def yield_points(ri, pj, sig, rows_d, rows_cp, cp_clear, length):
+    """Per lateral pair: how far ahead the CAV must be able to stop
+    (:func:`ocbf_traffic.control.barriers.yield_stop`), inf where it need not.
+
+    At a crossing (``cp_clear`` finite: its clearance ``c``) whose relaxed pair (``sig >
+    0``) has a predecessor that has not cleared the conflict area (its rear, ``length``
+    behind its front, less than ``c`` past the point), the CAV is to be able to stop before
+    that area: ``d - c``. (Only with HDVs about, RELAX_PARAMS ``yield_points``: CAVs among
+    themselves cross as planned, and all-CAV runs are as before.) The relaxation lowers the
+    lateral requirement towards the point (about ``sigma (1 - x/L)``); with a predecessor
+    that stood or started late the CAV crept on to within a metre of the point, into the
+    side of a vehicle still there (or stopped in the junction where the next one then drove
+    into it; high-demand intersection, README). An unrelaxed pair keeps the CAV ``delta`` behind the
+    predecessor's distance to the point, clear of the area."""
+    out = np.full(ri.shape[0], math.inf)
+    for q in range(ri.shape[0]):
+        r, j = ri[q], pj[q]
+        c = cp_clear[rows_cp[r]]
+        if sig[q] > 0.0 and math.isfinite(c) and rows_d[j] > -(length + c):
+            out[q] = rows_d[r] - c
+    return out
 
 
 @njit(cache=True)
 def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
                  exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 cp_merge, relax, segs, params, weights, umin, infeasible, tally, p_top_max):
+                 cp_clear, relax, segs, params, weights, umin, infeasible, tally, p_top_max):
     """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
     call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`), the step
     columns (:func:`step_columns`) and the run's counts (:func:`tally_step`, in place).
@@ -605,13 +637,14 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     ``ok_qp`` if a QP row was not finite (nothing is counted then)."""
     rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
     rows_L, rows_d = rows_f[0], rows_f[1]
-    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
+    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
         rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-        relax_params, cp_merge, relax, umin[0], umin[1], params[7])
+        relax_params, cp_clear, relax, umin[0], umin[1], params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref, weights)
+        ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref,
+        weights)
     block, ints = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h,
                                v_lim, v, status, bits)
     if ok_ref and ok_qp:
@@ -622,19 +655,19 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
 @njit(cache=True)
 def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
                  exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 cp_merge, relax, segs, params, umin):
+                 cp_clear, relax, segs, params, umin):
     """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
     "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
     lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
     rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
     rows_L, rows_d = rows_f[0], rows_f[1]
-    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, u_lo, u_stop, v = step_inputs(
+    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
         rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-        relax_params, cp_merge, relax, umin[0], umin[1], params[7])
+        relax_params, cp_clear, relax, umin[0], umin[1], params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)
+        ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)
     return A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref
 
 
@@ -644,18 +677,18 @@ ENTRY_PAIR_M = 20.0
 
 #: Layout of the parameter vector of :func:`relax_pairs`.
 RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta",
-                "late_merge_relaxation")
+                "late_merge_relaxation", "length", "yield_points")
 
 
 @njit(cache=True)
 def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all, v_all,
-                a_all, veh, sigma, sigma_pred, max_sigma, params, cp_merge):
+                a_all, veh, sigma, sigma_pred, max_sigma, params, cp_clear):
     """:func:`ocbf_traffic.control.barriers.entry_relaxation` for the ``new`` pairs of
     :func:`lateral_pairs`, stored in place (``sigma``/``sigma_pred`` per vehicle and CP slot,
     ``max_sigma`` per vehicle) and written into ``sig``.
 
     With ``ocbf.late_merge_relaxation`` false (``params[6] == 0``) only a pair that forms
-    at the CZ entry is relaxed at a merging point (``cp_merge`` per CP code): one of the two
+    at the CZ entry is relaxed at a merging point (``cp_clear`` NaN, per CP code): one of the two
     is within :data:`ENTRY_PAIR_M` of its entry. A pair that forms later there comes from a
     change of the order (an HDV that did not do as predicted), and a relaxation sized to
     the deficit let the CAV creep on beside a vehicle it had to let go first, into the
@@ -673,7 +706,8 @@ def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, 
         r, j = ri[q], pj[q]
         i_r, i_j = rows_veh[r], rows_veh[j]
         s = 0.0
-        if late_ok or not cp_merge[rows_cp[r]] or min(x_all[i_r], x_all[i_j]) <= ENTRY_PAIR_M:
+        if (late_ok or math.isfinite(cp_clear[rows_cp[r]])
+                or min(x_all[i_r], x_all[i_j]) <= ENTRY_PAIR_M):
             s = entry_relaxation(rows_d[r], rows_d[j], x_all[i_r], rows_L[r], v_all[i_r],
                                  v_all[i_j], a_all[i_j], phi, delta, k, k_f, u_entry,
                                  scale_delta)
@@ -750,10 +784,10 @@ def warm_up() -> None:
     params[len(ROW_PARAMS):] = (1.0, 1.0, 1.0, 0.0, 5.0, 1.0)
     weights = np.zeros(9, dtype=np.int64)
     u_lo = np.full(1, -1.0)
-    ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], seg, seg, seg, params,
-              u_lo, u_lo, f, f, weights)
+    ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], f[:0], seg, seg, seg,
+              params, u_lo, u_lo, f, f, weights)
     lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
-    merge = np.zeros(1, dtype=np.bool_)
+    merge = np.full(1, np.nan)
     relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), i, f,
                 f, f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
                 np.zeros(len(RELAX_PARAMS)), merge)

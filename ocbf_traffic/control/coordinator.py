@@ -355,7 +355,7 @@ class Coordinator:
                         table.junction_m, table.cp_junction, self.cp_arrival,
                         float(policy.v_nominal), table.junction_out_m, table.junction_link,
                         table.prohibits, table.foes, self.hdv_decel, self.occupied_m,
-                        self.decided)
+                        table.locate_offsets, self.decided)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -554,7 +554,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              occupied_m, decided):
+              occupied_m, locate_offsets, decided):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -562,12 +562,13 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     nc, rows_i, rows_f, gap)``: ``idx`` the positions of the CAVs that entered (``ne``),
     left (``nx``), are in the CZ (``nc``) and of those CAVs' leaders, back to back;
     ``rows_i`` and ``rows_f`` the rows' columns :data:`ROW_INT` and :data:`ROW_FLOAT`;
-    ``gap`` per CAV. The lane positions are ``x`` less the lane's offset on the path, as the
-    recorder computes them."""
+    ``gap`` per CAV. The lane positions are ``x`` less the lane's offset on the path (or,
+    on another lane of one of its edges, that lane's: ``locate_offsets``), as the recorder
+    computes them."""
     n = x.shape[0]
     lane_pos = np.empty(n)
     for i in range(n):
-        lane_pos[i] = x[i] - offsets[path[i], lane[i]]
+        lane_pos[i] = x[i] - locate_offsets[path[i], lane[i]]
     entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, exit_m, status,
                                                           entry_t, entry_x, is_cav)
     followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
@@ -616,6 +617,6 @@ def warm_up() -> None:
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
-              3.0, 7.0,
+              3.0, 7.0, f2,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())

@@ -54,6 +54,10 @@ class ConflictPoint:
     lane: str = ""  # the lane of this path on which the CP lies (merge: the joined lane)
     lane_pos_m: float = 0.0  # lane position of the CP on ``lane``
     junction: str = ""  # the junction it belongs to (a merge on a normal lane: the one before)
+    #: A crossing: how far before the point a vehicle's front corner enters the other path's
+    #: swept strip, and how far past it its rear corner leaves it (:func:`crossing_clearance`;
+    #: 0 at a merge).
+    clearance_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -540,6 +544,31 @@ def _segment_intersections(
     return out
 
 
+#: Width of every vehicle (m): SUMO's passenger default (the vTypes set none).
+VEHICLE_WIDTH_M = 1.8
+
+#: The shallowest crossing angle :func:`crossing_clearance` assumes (sine): about 11 degrees.
+MIN_CROSSING_SIN = 0.2
+
+
+def crossing_clearance(sin_a: float, cos_a: float, width: float = VEHICLE_WIDTH_M) -> float:
+    """How far before a crossing point (m) the front corner of a vehicle of ``width``
+    touches the strip another one of the same width sweeps, at crossing angle ``a``:
+    ``(w/2)(1 + |cos a|) / sin a``. (0.9 m square on, 2.2 m at 45 degrees.)"""
+    return 0.5 * width * (1.0 + abs(cos_a)) / max(abs(sin_a), MIN_CROSSING_SIN)
+
+
+def _direction_at(shape: Sequence[tuple[float, float]], s: float) -> tuple[float, float]:
+    """Unit direction of the polyline ``shape`` at shape distance ``s``."""
+    for k in range(len(shape) - 1):
+        (x1, y1), (x2, y2) = shape[k][:2], shape[k + 1][:2]
+        d = math.hypot(x2 - x1, y2 - y1)
+        if s <= d + 1e-9 or k == len(shape) - 2:
+            return ((x2 - x1) / d, (y2 - y1) / d) if d > 0 else (1.0, 0.0)
+        s -= d
+    return (1.0, 0.0)
+
+
 def _shape_length(shape: Sequence[tuple[float, float]]) -> float:
     return sum(math.dist(shape[k], shape[k + 1]) for k in range(len(shape) - 1))
 
@@ -591,10 +620,11 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
     cps: dict[str, list[ConflictPoint]] = {n: [] for n in names}
     partners: dict[str, list[tuple[str, float]]] = {}
 
-    def add_cp(cp_id: str, kind: str, pname: str, lane: str, lane_pos: float) -> None:
+    def add_cp(cp_id: str, kind: str, pname: str, lane: str, lane_pos: float,
+               clearance: float = 0.0) -> None:
         dist = offsets[pname][lane] + lane_pos
         node = net.getLane(lane).getEdge().getFromNode().getID()
-        cps[pname].append(ConflictPoint(cp_id, kind, dist, lane, lane_pos, node))
+        cps[pname].append(ConflictPoint(cp_id, kind, dist, lane, lane_pos, node, clearance))
         partners.setdefault(cp_id, []).append((pname, dist))
 
     # merges: lanes entered from >= 2 different predecessor lanes
@@ -636,10 +666,12 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             scale_b = lengths[lb] / max(_shape_length(shapes[lb]), 1e-9)
             for k, (sa_, sb_) in enumerate(sorted(hits)):
                 cp_id = f"cross:{la}|{lb}" + (f"#{k + 1}" if k else "")
+                (ax, ay), (bx, by) = _direction_at(shapes[la], sa_), _direction_at(shapes[lb], sb_)
+                clear = crossing_clearance(ax * by - ay * bx, ax * bx + ay * by)
                 for idx in lane_paths[la]:
-                    add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a)
+                    add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a, clear)
                 for idx in lane_paths[lb]:
-                    add_cp(cp_id, "cross", names[idx], lb, sb_ * scale_b)
+                    add_cp(cp_id, "cross", names[idx], lb, sb_ * scale_b, clear)
 
     paths: dict[str, PathGeometry] = {}
     offset_index: dict[tuple[str, str], float] = {}

@@ -75,6 +75,7 @@ class PathTable:
     cp_branch: np.ndarray            # (n_paths, max_cps) lane code of the path at the CP
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
+    cp_clear: np.ndarray             # (n_cps + 1,) a crossing's clearance (m), NaN: a merge
     junctions: tuple[str, ...]       # junction code -> id (the junctions with CPs)
     cp_junction: np.ndarray          # (n_cps,) junction code of each CP
     junction_m: np.ndarray           # (n_paths, n_junctions) where a path enters it, NaN
@@ -251,8 +252,12 @@ class PathTable:
                     if a != b:
                         j = j_code[cp_node[c]]
                         foes[j, a, b] = max(foes[j, a, b], meet)
+        clearance = {cp.cp_id: cp.clearance_m for p in geom.paths.values()
+                     for cp in p.conflict_points}
+        cp_clear = np.array([clearance[c] if kinds[c] == "cross" else np.nan for c in cp_ids]
+                            + [np.nan])  # padded like cp_junction: never an empty array
         return cls(names, code, lane_code, offsets, exit_m, exit_start, cp_count, cp_index, cp_dist,
-                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junctions,
+                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), cp_clear, junctions,
                    cp_junction, junction_m, junction_out_m, junction_link, prohibits, foes, join,
                    locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
 
@@ -289,8 +294,10 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     leader when the follower passes that merge point too; before, the two are in a lateral
     relation at the merge CP. Leaders thus change as vehicles merge in or diverge. Returns
     (leader position in the arrays or -1, front-to-front gap along the follower's path or NaN).
-    A follower (or candidate) whose ``lane_pos`` is NaN, off its path's own lanes (located on
-    another lane of the edge), has (or is) no leader.
+    A follower off its path's own lanes (located on another lane of one of its edges) has no
+    leader; as a candidate it is on the lane it is on (``lane_pos``: its position there), the
+    leader of a follower whose path has that lane (an HDV that changed lanes in front of a
+    CAV, or stands there waiting to change back). A vehicle with a NaN ``lane_pos`` is none.
 
     Candidates are grouped per (follower path p, start of the shared stretch), a *combo*
     (:attr:`PathTable.combos`); the closest vehicle ahead on a combo whose stretch the
@@ -363,6 +370,11 @@ def margins(table: PathTable, path: np.ndarray, lane: np.ndarray, lane_pos: np.n
 _INF = math.inf
 
 
+#: The combo rank :func:`_leaders` gives a candidate off its own path's lanes: after every
+#: combo, so that one of them at the same position wins.
+OFF_PATH = 1 << 62
+
+
 @njit(cache=True)
 def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
             clear, path, lane, lane_pos, x, followers):
@@ -403,8 +415,8 @@ def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, d
     for r in range(n):
         f = followers[r]
         p, xf = path[f], x[f]
-        if not math.isfinite(lane_pos[f]):  # off its path's lanes: no rear-end leader
-            continue
+        if not math.isfinite(lane_pos[f]) or not math.isfinite(offsets[p, lane[f]]):
+            continue  # off its path's lanes: no rear-end leader
         if not d_seen[p]:  # vehicles just past a split of a stretch shared with p
             d_seen[p] = True
             splits = False
@@ -443,7 +455,11 @@ def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, d
                 if bj >= 0 and on > best_on:
                     break
                 c = combo_id[p, path[j], ln]
-                if c < 0 or not combo_start[c] <= xf or not math.isfinite(on):
+                if c < 0:  # off its own path, on p's lane: ahead on it (strictly nearer)
+                    if math.isfinite(on) and (bj < 0 or on < best_on):
+                        best_on, bc, bj = on, OFF_PATH, j
+                    continue
+                if not combo_start[c] <= xf or not math.isfinite(on):
                     continue
                 if bj < 0 or on < best_on or c < bc or (c == bc and j < bj):
                     best_on, bc, bj = on, c, j

@@ -189,7 +189,8 @@ def _classify(veh, lane, x, prev_x, veh_path, exit_m, offsets):
     positions: the vehicles whose ``x`` is known, those in the CZ, and those whose fuel is
     needed (in the CZ now or at the start of the step); one array, as each returned array
     costs about a microsecond. ``lane_pos`` = ``x - offset`` is the leaders' input, computed
-    as the coordinator computes it.
+    as the coordinator computes it (``offsets``: the table's ``locate_offsets``, so that a
+    vehicle on another lane of its path's edge has its lane position there).
     """
     n = len(veh)
     codes = np.empty(4 * n, np.int64)
@@ -474,7 +475,7 @@ class Recorder:
         veh, lane, arrived = (np.asarray(veh, np.int64), np.asarray(lane, np.int64),
                               np.asarray(arrived, np.int64))
         codes, lane_pos, nk, nc, nn = _classify(veh, lane, x, self.prev_x, self.veh_path,
-                                                tb.exit_m, tb.offsets)
+                                                tb.exit_m, tb.locate_offsets)
         n = len(veh)
         path, known = codes[:n], codes[n:n + nk]
         cz, need = codes[n + nk:n + nk + nc], codes[n + nk + nc:n + nk + nc + nn]
