@@ -597,8 +597,9 @@ class RouteMatcher:
 
     def __init__(self, geom: Geometry, table: PathTable, routes: list[tuple[str, ...]],
                  is_cav: np.ndarray | None = None):
-        """``is_cav`` per vehicle (default none): a CAV keeps its path once on it (under
-        OCBF it changes no lanes); SUMO's drivers get the path of the lane they change to."""
+        """``is_cav`` per vehicle (default none): a CAV keeps its path once it has entered
+        the CZ on its lanes (under OCBF it changes no lanes); SUMO's drivers get the path of
+        the lane they change to."""
         self.table = table
         self.is_cav = (np.zeros(len(routes), dtype=bool) if is_cav is None
                        else np.asarray(is_cav, dtype=bool))
@@ -611,6 +612,7 @@ class RouteMatcher:
         self.mismatch = np.zeros(n, dtype=bool)
         self.ambiguous = np.zeros(n, dtype=bool)  # SUMO still has a lane choice to make
         self.entered = np.zeros(n, dtype=bool)    # seen at x >= 0 on its path
+        self.settled = np.zeros(n, dtype=bool)    # a CAV seen at x >= 0 on its path's lanes
         self.switches = np.zeros(n, dtype=np.int64)  # path changes after that
         self.left = np.zeros(n, dtype=bool)       # off the CZ's lanes since it entered
         self.reentries = np.zeros(n, dtype=np.int64)  # back on them (its route loops)
@@ -663,9 +665,14 @@ class RouteMatcher:
         off = lane >= self.n_lanes
         self.left[veh[off & self.entered[veh]]] = True
         # Also an HDV off its path's own lanes (located on a sibling lane): SUMO's lane
-        # changing moved it, its path (and so its CPs) is the new lane's.
-        own = (np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
-               | self.is_cav[veh])
+        # changing moved it, its path (and so its CPs) is the new lane's. So is a CAV's
+        # until it has entered the CZ on its path (SUMO drives it up to there: a CAV that
+        # SUMO moved to another lane as it entered kept the old path, with no leader on
+        # the lane it was on, and drove into a queue there; city, README).
+        own = np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
+        cav = self.is_cav[veh]
+        self.settled[veh[cav & own & (x >= 0)]] = True  # NaN x compares False
+        own |= cav & self.settled[veh]
         need = np.flatnonzero((lane < self.n_lanes)
                               & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
                                  | self.ambiguous[veh] | ~own))
