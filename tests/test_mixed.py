@@ -184,7 +184,7 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
     def sigma(x_i: float, x_j: float, merge: bool, late: bool = False) -> float:
         # row 0: the CAV, 30 m before the CP at 15 m/s; row 1: its predecessor 25 m before
         # it at 10 m/s (5 m ahead: far inside the CAV's lateral safe distance)
-        params = np.array([1.8, 7.5, 1.0, 1.0, -1.0, 0.0, float(late)])
+        params = np.array([1.8, 7.5, 1.0, 1.0, -1.0, 0.0, float(late), 5.0, 1.0, 0.1])
         assert len(params) == len(RELAX_PARAMS)
         sig = np.zeros(1)
         relax_pairs(np.array([0]), np.array([1]), sig, np.array([True]), np.array([0, 1]),
@@ -192,7 +192,7 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
                     np.array([0, 0]), np.array([x_i, x_j]), np.array([15.0, 10.0]),
                     np.zeros(2), np.array([0, 1]), np.zeros((2, 1)),
                     np.full((2, 1), -1, dtype=np.int64), np.zeros(2), params,
-                    np.array([merge]))
+                    np.array([np.nan if merge else 1.0]))  # a crossing's clearance
         return float(sig[0])
 
     assert sigma(5.0, 200.0, True) > 0.0          # the CAV has just entered
@@ -202,3 +202,125 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
     assert sigma(late, late + 100.0, False) > 0.0  # the same at a crossing
     # the default: relaxed like any other pair
     assert sigma(late, late + 100.0, True, late=True) == sigma(late, late + 100.0, False)
+
+
+@pytest.mark.parametrize("scenario,share,seed,sets", [
+    # a CAV crept on the relaxation of a late crossing pair into the side of an HDV
+    # left-turner standing in the junction (was 4367 collisions)
+    ("intersection", 0.25, 3, ("demand.scale=2",)),
+    # an HDV standing on the CAV's lane off its own path, waiting to change back to its
+    # turning lane, was no CAV's leader (was 2291 collisions)
+    ("intersection", 0.75, 2, ("demand.scale=2",)),
+    # a CAV that SUMO moved to another lane as it entered kept its old path, with no leader
+    # on the lane it was on (was 3306 collisions, -7.4 m)
+    ("scenarios/city.toml", 0.75, 2, ()),
+])
+def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed: int,
+                                              sets: tuple[str, ...], tmp_path: Path) -> None:
+    """Whole 600 s runs near capacity where a CAV collided. No CAV collides and its margins
+    hold (vehicles do end stuck in these: the README's open point)."""
+    if scenario.endswith(".toml"):
+        scenario = str(Path(__file__).parents[1] / scenario)
+    s = run(load_scenario(scenario, [f"demand.cav_share={share}", *sets], seed=seed,
+                          duration=600.0), tmp_path)
+    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
+    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
+    assert s["min_rear_end_margin_m_cav"] >= -0.05
+
+
+def test_yield_points_are_the_uncleared_areas_of_relaxed_crossing_pairs() -> None:
+    """A relaxed pair at a crossing whose predecessor has not cleared the conflict area
+    (its rear less than the clearance past the point) makes the CAV able to stop before the
+    area; a cleared predecessor, an unrelaxed pair or a merge do not."""
+    from ocbf_traffic.control.barriers import YIELD_MARGIN_M
+    from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
+
+    c, length, dt = 1.6, 5.0, 0.1
+    params = np.zeros(len(RELAX_PARAMS))
+    params[RELAX_PARAMS.index("length")], params[RELAX_PARAMS.index("dt")] = length, dt
+    d_j = np.array([3.0, -(length + c) + 0.1, -(length + c) - 0.1, 3.0, 3.0, 3.0])
+    sig = np.array([10.0, 10.0, 10.0, 0.0, 10.0, 10.0])
+    # rows 0-5 the CAVs' (30 m before the CP, the junction 10 m before it), 6-11 the
+    # predecessors'; the last CAV too fast to stop before the junction
+    cp = np.array([0, 0, 0, 0, 1, 0] * 2)
+    rows_d = np.concatenate([np.full(6, 30.0), d_j])
+    rows_L = np.full(12, 300.0)
+    rows_J = rows_L - 10.0
+    v = np.array([5.0] * 5 + [15.0] + [5.0] * 6)
+
+    def can_stop(d: float, v: float) -> bool:
+        return d - YIELD_MARGIN_M - dt * v - v * v / 6.0 >= 0.0
+
+    assert can_stop(20.0, 5.0) and not can_stop(20.0, 15.0)
+    out = yield_points(np.arange(6), np.arange(6, 12), sig, np.arange(12), rows_d, rows_L,
+                       rows_J, cp, np.array([c, np.nan]), v, -3.0, params)
+    assert out[0] == out[1] == 20.0                # not cleared yet: stop at the junction
+    assert out[5] == 30.0 - c                      # too fast for that: before the area
+    assert np.isinf(out[2])                        # its rear is past the area
+    assert np.isinf(out[3])                        # an unrelaxed pair keeps its delta
+    assert np.isinf(out[4])                        # a merge (NaN clearance)
+
+
+@pytest.mark.parametrize("v0", [0.0, 4.0, 9.0])
+def test_the_yield_row_stops_the_cav_before_the_area(v0: float) -> None:
+    """Stepped as the controller steps (u held for dt, the row's bound taken when it binds),
+    a CAV that wants to accelerate stops before a yield point it could stop for, and a CAV
+    standing at the line does not creep: the row keeps a coefficient on u at standstill."""
+    from ocbf_traffic.control.barriers import YIELD_MARGIN_M, yield_stop
+
+    dt, u_min, k, d = 0.1, -3.0, 1.0, 20.0
+    x, v = 0.0, v0
+    assert d - YIELD_MARGIN_M - dt * v0 - v0 ** 2 / (2 * -u_min) >= 0  # it can stop
+    for _ in range(600):
+        a, b, _ = yield_stop(d - x, v, u_min, dt, k)
+        u = 2.0 if a == 0.0 else min(2.0, b / a)
+        u = max(u, u_min)
+        v_next = max(v + u * dt, 0.0)
+        x += 0.5 * (v + v_next) * dt
+        v = v_next
+        assert x <= d - YIELD_MARGIN_M + 0.02  # the inter-sampling overshoot, a few cm
+    assert v < 0.05 and x > d - YIELD_MARGIN_M - 1.0  # it waits at the line
+
+
+def test_an_hdv_off_its_path_is_the_leader_on_the_lane_it_is_on() -> None:
+    """An HDV standing on a CAV's lane that is not its own path's (SUMO moved it there, it
+    waits to change back) is that CAV's rear-end leader; as a follower it has none."""
+    from ocbf_traffic.sim.traffic import PathTable, rear_end_leaders
+    from tests.oracles import builtin_geometry
+
+    tb = PathTable.from_geometry(builtin_geometry("intersection", 300.0, 50.0))
+    p, q = tb.code["Win_Eout"], tb.code["Win_Nout"]  # Win_1 straight, Win_2 left
+    ln = tb.lane_code["Win_1"]
+    assert np.isfinite(tb.offsets[p, ln]) and not np.isfinite(tb.offsets[q, ln])
+    path, lane = np.array([p, q]), np.array([ln, ln])
+    lane_pos = np.array([100.0, 150.0])
+    x = tb.locate(path, lane, lane_pos)
+    leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, np.array([0, 1]))
+    assert leader[0] == 1 and gap[0] == pytest.approx(50.0)
+    assert leader[1] == -1
+
+
+def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> None:
+    """The junction's one order can put an HDV after a CAV that pairwise lets it go first
+    (a CAV later in the order was already through); at a crossing that HDV is the CAV's
+    predecessor all the same, at a merge the order stands."""
+    from numba import types
+    from numba.typed import Dict
+
+    from ocbf_traffic.control.coordinator import hdv_first_points
+
+    def pred_of_cav(decision: int, clear: float) -> int:
+        # rows: 0 the CAV (12 m before the CP), 1 the HDV (30 m before it, other branch),
+        # 2 a vehicle that passed the CP long ago (the CAV's predecessor by the keys)
+        veh, is_cav = np.array([0, 1, 2]), np.array([True, False, True])
+        decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+        decided[1 * 3 + 0] = np.int8(decision)  # HDV 1, CAV 0 (n_demand 3)
+        pred = np.array([2, 0, -1])
+        hdv_first_points(pred, np.array([1.0, 2.0, -1e12]), np.arange(3), np.zeros(3, np.int64),
+                         np.array([0, 1, 1]), np.array([12.0, 30.0, -100.0]), veh, is_cav,
+                         decided, 3, np.array([clear]))
+        return int(pred[0])
+
+    assert pred_of_cav(1, 1.6) == 1        # the HDV goes first: it is the predecessor
+    assert pred_of_cav(2, 1.6) == 2        # the CAV goes first: the keys stand
+    assert pred_of_cav(1, np.nan) == 2     # a merge: the order is the keys'

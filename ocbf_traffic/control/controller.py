@@ -29,7 +29,13 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows_h
+from ocbf_traffic.control.barriers import (
+    ROW_PARAMS,
+    YIELD_MARGIN_M,
+    clf,
+    entry_relaxation,
+    ocbf_rows_h,
+)
 from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry, track
 from ocbf_traffic.control.interface import Commands, StepColumns, StepInput
 from ocbf_traffic.control.noise import robust_margin
@@ -545,7 +551,7 @@ def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p
 
 @njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-                rows_L, rows_cp, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
+                rows_L, rows_J, rows_cp, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
                 max_sigma, relax_params, cp_clear, relax, umin_x, umin_y, phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
@@ -577,7 +583,8 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
     else:
         relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all,
                     v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_clear)
-    stop_at = (yield_points(ri, pj, sig, rows_d, rows_cp, cp_clear, relax_params[7])
+    stop_at = (yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_clear,
+                            v_all, umin_y.max(), relax_params)
                if relax_params[8] != 0.0 else np.full(ri.shape[0], math.inf))
     u_lo = np.empty(n)
     if umin_x.shape[0] == 1:
@@ -597,26 +604,38 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
 
 
 @njit(cache=True)
-def yield_points(ri, pj, sig, rows_d, rows_cp, cp_clear, length):
+def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_clear, v_all,
+                 u_brake, params):
     """Per lateral pair: how far ahead the CAV must be able to stop
     (:func:`ocbf_traffic.control.barriers.yield_stop`), inf where it need not.
 
     At a crossing (``cp_clear`` finite: its clearance ``c``) whose relaxed pair (``sig >
     0``) has a predecessor that has not cleared the conflict area (its rear, ``length``
-    behind its front, less than ``c`` past the point), the CAV is to be able to stop before
-    that area: ``d - c``. (Only with HDVs about, RELAX_PARAMS ``yield_points``: CAVs among
-    themselves cross as planned, and all-CAV runs are as before.) The relaxation lowers the
-    lateral requirement towards the point (about ``sigma (1 - x/L)``); with a predecessor
-    that stood or started late the CAV crept on to within a metre of the point, into the
-    side of a vehicle still there (or stopped in the junction where the next one then drove
-    into it; high-demand intersection, README). An unrelaxed pair keeps the CAV ``delta`` behind the
-    predecessor's distance to the point, clear of the area."""
+    behind its front, less than ``c`` past the point), the CAV is to be able to stop: at
+    the junction's entry (``J``) while it can still stop there (at ``u_brake``, the weakest
+    braking), where SUMO's drivers do not take it for a vehicle in the junction (one
+    standing inside before a crossing blocked the HDVs whose way it was on, which waited
+    for it: a gridlock); else before the area, ``d - c``. (Only with HDVs about, the
+    ``yield_points`` parameter: CAVs among themselves cross as planned, and all-CAV runs
+    are as before.) The relaxation lowers the lateral requirement towards the point (about
+    ``sigma (1 - x/L)``); with a predecessor that stood or started late the CAV crept on to
+    within a metre of the point, into the side of a vehicle still there (or stopped in the
+    junction where the next one then drove into it; high-demand intersection, README). An
+    unrelaxed pair keeps the CAV ``delta`` behind the predecessor's distance to the point,
+    clear of the area. ``params``: :data:`RELAX_PARAMS`."""
+    length, dt = params[7], params[9]
+    ub = abs(u_brake)
     out = np.full(ri.shape[0], math.inf)
     for q in range(ri.shape[0]):
         r, j = ri[q], pj[q]
         c = cp_clear[rows_cp[r]]
         if sig[q] > 0.0 and math.isfinite(c) and rows_d[j] > -(length + c):
-            out[q] = rows_d[r] - c
+            v = v_all[rows_veh[r]]
+            d_in = rows_d[r] - (rows_L[r] - rows_J[r])  # to the junction's entry
+            if d_in - YIELD_MARGIN_M - dt * v - v * v / (2.0 * ub) >= 0.0:
+                out[q] = d_in
+            else:
+                out[q] = rows_d[r] - c
     return out
 
 
@@ -639,7 +658,7 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
         relax_params, cp_clear, relax, umin[0], umin[1], params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
@@ -663,7 +682,7 @@ def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
+        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
         relax_params, cp_clear, relax, umin[0], umin[1], params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
@@ -677,7 +696,7 @@ ENTRY_PAIR_M = 20.0
 
 #: Layout of the parameter vector of :func:`relax_pairs`.
 RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta",
-                "late_merge_relaxation", "length", "yield_points")
+                "late_merge_relaxation", "length", "yield_points", "dt")
 
 
 @njit(cache=True)
@@ -796,7 +815,7 @@ def warm_up() -> None:
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
     ref = np.ones((12, 1))  # a finite reference: a valid step
     rows_i = np.array([[0], [0], [0], [0], [-1]], dtype=np.int64)
-    rows_f = np.ones((2, 1))
+    rows_f = np.ones((3, 1))
     args = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, np.ones(1), 1.0, 1.0, ref,
             i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
             np.zeros(len(RELAX_PARAMS)), merge, True, np.full((3, 1, 1), np.inf), params)

@@ -287,7 +287,7 @@ class Relations:
     leader: np.ndarray     # per CAV: position of its rear-end leader or -1
     gap: np.ndarray        # per CAV: front-to-front gap to that leader (m) or NaN
     rows_i: np.ndarray     # (ROW_INT, m): the (vehicle, CP) rows of every located vehicle
-    rows_f: np.ndarray     # (ROW_FLOAT, m): their CP distance L and distance to go d
+    rows_f: np.ndarray     # (ROW_FLOAT, m): CP distance L, distance to go d, junction entry J
 
     @property
     def rows(self) -> CPRows:
@@ -303,7 +303,7 @@ class Relations:
 
 #: Rows of :attr:`Relations.rows_i` and :attr:`Relations.rows_f`.
 ROW_INT = ("veh", "slot", "cp", "branch", "pred")
-ROW_FLOAT = ("L", "d")
+ROW_FLOAT = ("L", "d", "J")
 
 #: Rows of :attr:`Coordinator.ref`: the live reference (plan start time and position,
 #: u* = a tau + b on [0, tf], then cruise at vf; its length and cost), then the entry
@@ -355,7 +355,7 @@ class Coordinator:
                         table.junction_m, table.cp_junction, self.cp_arrival,
                         float(policy.v_nominal), table.junction_out_m, table.junction_link,
                         table.prohibits, table.foes, self.hdv_decel, self.occupied_m,
-                        table.locate_offsets, self.decided)
+                        table.locate_offsets, table.cp_clear, self.decided)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -550,11 +550,38 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
 
 
 @njit(cache=True)
+def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided, n_demand,
+                     cp_clear):
+    """A CAV's predecessor at a crossing is an HDV that goes first there
+    (:func:`hdv_goes_first`, this step's ``decided``) though the junction's single order put
+    it after the CAV, where it is the more restrictive one (in place).
+
+    The order is one key per vehicle and junction; an HDV is placed after the last CAV
+    (in the CAVs' order) that goes first, so before that one every CAV goes first too. But
+    CAVs whose ways do not cross pass in any order: a CAV late in the order but already in
+    the junction put a major-road HDV after a CAV still waiting at the stop line, which
+    then drove into the junction in front of it (high-demand intersection, README)."""
+    m = r_cp.shape[0]
+    for s in range(m):
+        if is_cav[veh[r_veh[s]]] or not math.isfinite(cp_clear[r_cp[s]]):
+            continue
+        h = veh[r_veh[s]]
+        for r in range(m):
+            if (r_cp[r] != r_cp[s] or r_branch[r] == r_branch[s] or r_d[r] <= 0.0
+                    or not is_cav[veh[r_veh[r]]] or not key[s] > key[r]):
+                continue
+            if decided.get(h * n_demand + veh[r_veh[r]], np.int8(0)) != 1:
+                continue
+            if pred[r] < 0 or r_d[s] > r_d[pred[r]]:
+                pred[r] = s
+
+
+@njit(cache=True)
 def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m,
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              occupied_m, locate_offsets, decided):
+              occupied_m, locate_offsets, cp_clear, decided):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -593,6 +620,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                 key[r] = -1e12 + r_d[r]
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
+        hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
+                         entry_t.shape[0], cp_clear)
         occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m)
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
@@ -605,6 +634,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     rows_i[0], rows_i[1], rows_i[2], rows_i[3], rows_i[4] = r_veh, r_slot, r_cp, r_branch, pred
     rows_f = np.empty((len(ROW_FLOAT), m))
     rows_f[0], rows_f[1] = r_L, r_d
+    for r in range(m):  # where the row's path enters the CP's junction
+        rows_f[2, r] = junction_m[path[r_veh[r]], cp_junction[r_cp[r]]]
     return idx, ne, nx, nc, rows_i, rows_f, gap[:nc]
 
 
@@ -617,6 +648,6 @@ def warm_up() -> None:
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
-              3.0, 7.0, f2,
+              3.0, 7.0, f2, f,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
