@@ -96,7 +96,7 @@ def test_hdv_waiting_inside_the_junction_with_the_right_of_way_goes_first() -> N
 
     # HDV 4 m into the junction, standing; CAV 60 m before it at 15 m/s (not committed)
     args = dict(t=0.0, d_h=-4.0, v_h=0.0, o_h=20.0, d_c=60.0, v_c=15.0, o_c=85.0,
-                hdv_must_yield=False, decel=3.0)
+                hdv_must_yield=False, decel=3.0, accel=1.5, v_top=15.0)
     assert hdv_goes_first(**args, hdv_has_priority=True, crossing=True)
     # where the CAV's link has the right of way: out of the junction first goes first (the
     # CAV, at 15 m/s against a standing HDV)
@@ -114,7 +114,8 @@ def test_in_a_merge_the_one_nearer_the_merge_goes_first() -> None:
 
     # HDV 1 m into the merge at 1.2 m/s (14 m to go), CAV 4 m before it at 3.1 m/s (19 m)
     args = dict(t=0.0, d_h=-1.0, v_h=1.2, o_h=14.0, d_c=4.0, v_c=3.1, o_c=19.0,
-                hdv_must_yield=True, hdv_has_priority=False, decel=3.0)
+                hdv_must_yield=True, hdv_has_priority=False, decel=3.0, accel=1.5,
+                v_top=15.0)
     assert hdv_goes_first(**args, crossing=False)
     assert not hdv_goes_first(**args, crossing=True)  # crossing: the prediction decides
     # the CAV in the merge ahead of a standing HDV: the CAV
@@ -142,7 +143,7 @@ def test_a_leader_past_the_junction_no_longer_places_the_hdv_behind_it() -> None
                            np.array([leader_cav, False, True]), 40.0, x,
                            np.array([10.0, 10.0, 10.0]), np.array([[120.0], [120.0]]),
                            np.array([0, 1]).reshape(2, 1),
-                           np.zeros((1, 2, 2), dtype=np.bool_), foes, 3.0,
+                           np.zeros((1, 2, 2), dtype=np.bool_), foes, 3.0, 1.5,
                            Dict.empty(key_type=types.int64, value_type=types.int8))
 
     for cav in (True, False):
@@ -324,3 +325,26 @@ def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> No
     assert pred_of_cav(1, 1.6) == 1        # the HDV goes first: it is the predecessor
     assert pred_of_cav(2, 1.6) == 2        # the CAV goes first: the keys stand
     assert pred_of_cav(1, np.nan) == 2     # a merge: the order is the keys'
+
+
+def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() -> None:
+    """A CAV is predicted as it can go (accelerating), not at constant speed: standing at
+    the stop line it goes before an HDV with the right of way still far enough away for the
+    CAV to be out of the junction 2 s before it arrives, and after a nearer one."""
+    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
+
+    # accelerating at 1.5 m/s^2 from rest over the junction's 27 m: out after 6 s
+    out = cav_arrival(0.0, 27.0, 0.0, 1.5, 15.0)
+    assert out == pytest.approx(6.0)
+    assert cav_arrival(0.0, 200.0, 15.0, 1.5, 15.0) == pytest.approx(200.0 / 15.0)
+    args = dict(t=0.0, v_h=15.0, o_h=120.0, d_c=0.5, v_c=0.0, o_c=27.0,
+                hdv_must_yield=False, hdv_has_priority=True, crossing=True, decel=3.0,
+                accel=1.5, v_top=15.0)
+    far = 15.0 * (out + PRIORITY_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
+    near = 15.0 * (out + PRIORITY_GAP_S) - 15.0
+    assert not hdv_goes_first(d_h=far, **args)
+    assert hdv_goes_first(d_h=near, **args)
+    # without the right of way the HDV goes first only if predicted there first
+    equal = {**args, "hdv_has_priority": False}
+    assert hdv_goes_first(d_h=0.3 * 15.0, **equal)
+    assert not hdv_goes_first(d_h=3.0 * 15.0, **equal)  # 3 s away, and it can still stop

@@ -111,16 +111,36 @@ def predicted_arrival(t, d, v):
     return t + (d / max(v, PREDICT_V_MIN) if d > 0.0 else 0.0)
 
 
-#: The gap (s) by which a CAV must be predicted to reach a junction before an HDV that has
-#: the right of way over it, for the CAV to go first: SUMO's drivers on the major road do
-#: not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road gap
-#: acceptance (jmTimegapMinor, 1 s).
+#: The gap (s) by which a CAV must be predicted out of a junction before an HDV that has
+#: the right of way over it gets there, for the CAV to go first: SUMO's drivers on the
+#: major road do not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road
+#: gap acceptance (jmTimegapMinor, 1 s).
 PRIORITY_GAP_S = 2.0
+
+#: The share of its acceleration limit a CAV is predicted to use on its way to and through
+#: a junction (its reference accelerates more gently than the limit; a CAV is not a
+#: driver: it goes when the order lets it).
+CAV_PREDICT_ACCEL = 0.5
+
+
+@njit(cache=True)
+def cav_arrival(t, d, v, accel, v_top):
+    """When a CAV ``d`` metres before a point, at ``v``, gets there accelerating at
+    ``accel`` up to ``v_top`` (``t`` once there): a CAV standing at the stop line can go at
+    once, where a constant-speed prediction (:func:`predicted_arrival`) had it there only
+    in ``d / PREDICT_V_MIN`` seconds, after every HDV still coming."""
+    if d <= 0.0:
+        return t
+    v = min(v, v_top)
+    d_acc = (v_top * v_top - v * v) / (2.0 * accel)
+    if d <= d_acc:
+        return t + (math.sqrt(v * v + 2.0 * accel * d) - v) / accel
+    return t + (v_top - v) / accel + (d - d_acc) / v_top
 
 
 @njit(cache=True)
 def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_priority,
-                   crossing, decel):
+                   crossing, decel, accel, v_top):
     """Whether an HDV (``d_h`` m before the junction, ``o_h`` before it has left it, at
     ``v_h``) crosses it before a CAV (``d_c``, ``o_c``, ``v_c``), as SUMO's driver will.
 
@@ -135,14 +155,19 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     README.) Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
-    (``hdv_has_priority``) only unless the CAV is predicted there :data:`PRIORITY_GAP_S`
-    earlier; else when it is predicted there first (:func:`predicted_arrival`)."""
+    (``hdv_has_priority``) unless the CAV is predicted out of the junction
+    :data:`PRIORITY_GAP_S` before the HDV gets there; else when it is predicted there first.
+    The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
+    committed) :func:`cav_arrival` (``accel``, ``v_top``): a CAV waiting at the stop line,
+    predicted at constant speed, was after every HDV still coming and waited there for
+    good; one standing in the junction before an HDV waiting at its internal stop was
+    after it, and the HDV waited for the CAV (a gridlock; high-demand intersection)."""
     if d_h <= 0.0 < d_c and hdv_has_priority and crossing:
         return True
     if d_h <= 0.0 or d_c <= 0.0:
         if not crossing:
             return o_h <= o_c
-        return predicted_arrival(t, o_h, v_h) <= predicted_arrival(t, o_c, v_c)
+        return predicted_arrival(t, o_h, v_h) <= cav_arrival(t, o_c, v_c, accel, v_top)
     # moving too fast to stop before the junction: committed
     hdv_in, cav_in = d_h < v_h * v_h / (2.0 * decel), d_c < v_c * v_c / (2.0 * decel)
     if hdv_in or cav_in:
@@ -151,15 +176,15 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
         return hdv_in
     if hdv_must_yield:
         return False
-    p_h, p_c = predicted_arrival(t, d_h, v_h), predicted_arrival(t, d_c, v_c)
+    p_h = predicted_arrival(t, d_h, v_h)
     if hdv_has_priority:
-        return p_c + PRIORITY_GAP_S > p_h
-    return p_h <= p_c
+        return cav_arrival(t, o_c, v_c, accel, v_top) + PRIORITY_GAP_S > p_h
+    return p_h <= cav_arrival(t, d_c, v_c, accel, v_top)
 
 
 @njit(cache=True)
 def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is_cav, t, x,
-                v, junction_out, junction_link, prohibits, foes, decel, decided):
+                v, junction_out, junction_link, prohibits, foes, decel, accel, decided):
     """Per step position and junction: the time the vehicle reaches the junction, raised
     for the ``followers`` to just after that of the vehicle ahead in their lane
     (``leader``, per follower) where that is later, along the whole chain of leaders
@@ -211,11 +236,12 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     prio = lh >= 0 and lc >= 0 and prohibits[j, lh, lc]
                     first = hdv_goes_first(t, d_h, v[h], junction_out[path[h], j] - x[h],
                                            d_c, v[i], junction_out[path[i], j] - x[i], must,
-                                           prio, meet == 2, decel)
+                                           prio, meet == 2, decel, accel, v_nominal)
                     # Once the CAV cannot stop before the junction, the pair's order stays
                     # as it was then: a late flip would leave it no way to yield. But a CAV
                     # in the junction does not wait for an HDV standing before it (SUMO's
-                    # driver waits for the CAV there: a standoff).
+                    # driver waits for the CAV there: a standoff), nor for one standing in
+                    # it that the prediction now puts after it.
                     committed = d_c < v[i] * v[i] / (2.0 * decel)
                     pair = veh[h] * n_demand + veh[i]
                     old = decided.get(pair, np.int8(0))
@@ -224,7 +250,11 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                         # held to an HDV now behind it stopped in the junction, and the HDV
                         # waited for it (a deadlock, high-demand merging).
                         decided[pair] = np.int8(1) if first else np.int8(2)
-                    elif d_c <= 0.0 < d_h and v[h] < PREDICT_V_MIN and old == 1:
+                    elif (d_c <= 0.0 and v[h] < PREDICT_V_MIN and old == 1
+                          and (d_h > 0.0 or not first)):
+                        # Both in the junction, the HDV standing: the prediction again
+                        # (a standing CAV, held to an HDV waiting at its internal stop that
+                        # waited for it, was a gridlock: high-demand intersection).
                         first = False
                         decided[pair] = np.int8(2)
                     elif committed and old != 0:
@@ -354,7 +384,8 @@ class Coordinator:
         self._tables = (self.entry_x, self.is_cav, table.exit_m, *table.margin_args,
                         table.junction_m, table.cp_junction, self.cp_arrival,
                         float(policy.v_nominal), table.junction_out_m, table.junction_link,
-                        table.prohibits, table.foes, self.hdv_decel, self.occupied_m,
+                        table.prohibits, table.foes, self.hdv_decel,
+                        CAV_PREDICT_ACCEL * float(u_max), self.occupied_m,
                         table.locate_offsets, table.cp_clear, self.decided)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
@@ -581,7 +612,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              occupied_m, locate_offsets, cp_clear, decided):
+              accel, occupied_m, locate_offsets, cp_clear, decided):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -605,7 +636,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                                                        cp_branch, path, x, located)
     stream = stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal,
                          is_cav, t, x, v, junction_out, junction_link, prohibits, foes,
-                         decel, decided)
+                         decel, accel, decided)
     # With HDVs in the CZ every point is ordered by the junction keys: those are the ones
     # kept behind each vehicle's leader, HDVs included (an HDV placed by prediction at a
     # merge could otherwise be ordered behind the CAV queued behind it).
@@ -648,6 +679,6 @@ def warm_up() -> None:
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
-              3.0, 7.0, f2, f,
+              3.0, 1.5, 7.0, f2, f,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
