@@ -311,8 +311,13 @@ class SumoSession:
         A vehicle whose target is exactly the speed it was last told is not told again:
         SUMO holds a commanded speed until it is told another (a third of the commands of
         CAVs cruising at their reference speed), so the step is the same."""
-        held, set_speed = self._held, self._get.set_speed
-        for i, v in zip(ids, np.maximum(speed_now + u * self.dt, 0.0).tolist(), strict=True):
+        held, set_speed, dt = self._held, self._get.set_speed, self.dt
+        # Python floats for the few CAVs of a step (numpy's ufuncs cost ~1 us each here):
+        # the same IEEE operations as ``np.maximum(v + u * dt, 0.0)``, NaN kept, -0.0 -> 0.0.
+        for i, v, a in zip(ids, speed_now.tolist(), u.tolist(), strict=True):
+            v = v + a * dt
+            if v <= 0.0:
+                v = 0.0
             if held.get(i) != v:
                 set_speed(i, v)
                 held[i] = v

@@ -280,10 +280,14 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                     c0 = controller.coordinator_ns
                     cmd = controller.step(inp)
                     t5 = ns()
-                    sim.take_control(cmd.take)
-                    sim.release(cmd.release)
-                    sim.apply(list(map(st.ids.__getitem__, cmd.pos.tolist())), st.speed[cmd.pos],
-                              noise.actuate(cmd.u))
+                    if cmd.take:
+                        sim.take_control(cmd.take)
+                    if cmd.release:
+                        sim.release(cmd.release)
+                    if len(cmd.pos):
+                        ids = st.ids
+                        sim.apply([ids[i] for i in cmd.pos.tolist()], st.speed[cmd.pos],
+                                  noise.actuate(cmd.u))
                     extra = cmd.extra
                     tc = ns()
                     c = controller.coordinator_ns - c0
