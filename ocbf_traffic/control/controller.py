@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from numba import njit
+from numba.experimental import structref
 
 from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows_h
 from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry, track
@@ -41,6 +42,7 @@ from ocbf_traffic.control.qp import (
     solve_ocbf_batch,
     solve_one,
 )
+from ocbf_traffic.kernel_args import ArgsType
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import entry_gap
 from ocbf_traffic.sim.geometry import Geometry, speed_limit
@@ -155,6 +157,15 @@ class OCBFController:
         self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
                            self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
                            self.cp_merge, o.entry_relaxation, self.segs, self.step_params)
+        # The same and the exact path's own as one object for :func:`control_step_of`
+        # (:data:`CONTROL_ARGS`), loaded here with the step arrays' types (no CAV).
+        self._control = ControlArgs(*self._step_args, self.bit_weights, self.umin,
+                                    self.infeasible, self.tally, self.p_top_max)
+        self._exact = o.qp_solver == "exact"
+        if self._exact:
+            e_f, e_i = np.zeros(0), np.zeros(0, np.int64)
+            control_step_of(0.0, e_f, e_f, e_f, e_i, e_i, e_i, e_i, e_f,
+                            np.zeros((5, 0), np.int64), np.zeros((2, 0)), self._control)
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -207,18 +218,18 @@ class OCBFController:
             none, idx = np.zeros(0), np.zeros(0, np.int64)
             return Commands(take, release, cav, none, _columns(step_columns(
                 len(ids), cav, *([none] * 9), idx, idx)))
-        args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
-                rel.rows_i, rel.rows_f, *self._step_args)
         bad_before = self.tally[1]
-        if self.sc.ocbf.qp_solver == "exact":
-            u, block, ints, ok_ref, ok_qp = control_step(
-                *args, self.bit_weights, self.umin, self.infeasible, self.tally,
-                self.p_top_max)
+        if self._exact:
+            u, block, ints, ok_ref, ok_qp = control_step_of(
+                float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
+                rel.rows_i, rel.rows_f, self._control)
             if not ok_ref:
                 self._replan_error(s, cav)
             if not ok_qp:
                 raise ValueError(_bad_input(s, rel, block[0][cav], block[2][cav]))
         else:
+            args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
+                    rel.rows_i, rel.rows_f, *self._step_args)
             u, block, ints = self._step_batch(args, s, rel)
         if self.tally[1] != bad_before:  # infeasible QPs this step: where they were
             self.infeasible_x.append(s.x[cav][ints[0][cav] != QPStatus.SOLVED])
@@ -617,6 +628,37 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     if ok_ref and ok_qp:
         tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p_top_max)
     return u, block, ints, ok_ref, ok_qp
+
+
+#: Fields of :class:`ControlArgs`: the arguments of :func:`control_step` after ``rows_f``.
+CONTROL_ARGS = ("exit_m", "tol", "beta", "ref", "replans", "sigma", "sigma_pred",
+                "max_sigma", "relax_params", "cp_merge", "relax", "segs", "params", "weights",
+                "umin", "infeasible", "tally", "p_top_max")
+
+
+@structref.register
+class ControlArgsType(ArgsType):
+    """numba's type of :class:`ControlArgs`."""
+
+
+class ControlArgs(structref.StructRefProxy):
+    """The run-constant arguments of :func:`control_step` (:data:`CONTROL_ARGS`) as one
+    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 18."""
+
+
+structref.define_proxy(ControlArgs, ControlArgsType, CONTROL_ARGS)
+
+
+@njit(cache=True)
+def control_step_of(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
+                    rows_f, c):
+    """:func:`control_step` of one step with its run-constant arguments ``c``
+    (:class:`ControlArgs`)."""
+    return control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
+                        rows_f, c.exit_m, c.tol, c.beta, c.ref, c.replans, c.sigma,
+                        c.sigma_pred, c.max_sigma, c.relax_params, c.cp_merge, c.relax,
+                        c.segs, c.params, c.weights, c.umin, c.infeasible, c.tally,
+                        c.p_top_max)
 
 
 @njit(cache=True)

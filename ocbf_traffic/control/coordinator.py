@@ -17,9 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, types
+from numba.experimental import structref
 from numba.typed import Dict
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
+from ocbf_traffic.kernel_args import ArgsType
 from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
 
 
@@ -350,12 +352,15 @@ class Coordinator:
          self.ref_x0, self.ref_L, self.ref_cost, self.entry_tf, self.entry_cost,
          self.entry_L) = self.ref
         self.replans = np.zeros(n, dtype=np.int64)
-        # The run-constant arguments of :func:`relations`, built once.
-        self._tables = (self.entry_x, self.is_cav, table.exit_m, *table.margin_args,
-                        table.junction_m, table.cp_junction, self.cp_arrival,
-                        float(policy.v_nominal), table.junction_out_m, table.junction_link,
-                        table.prohibits, table.foes, self.hdv_decel, self.occupied_m,
-                        self.decided)
+        # The run-constant arguments of :func:`relations`, built once, as one object
+        # (:data:`RELATIONS_ARGS`), loaded here with the step arrays' types (an empty step).
+        self._tables = RelationsArgs(
+            self.status, self.entry_t, self.entry_x, self.is_cav, table.exit_m,
+            *table.margin_args, table.junction_m, table.cp_junction, self.cp_arrival,
+            float(policy.v_nominal), table.junction_out_m, table.junction_link,
+            table.prohibits, table.foes, self.hdv_decel, self.occupied_m, self.decided)
+        e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
+        relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -365,9 +370,8 @@ class Coordinator:
         CZ (and need a reference) or left it this step.
         """
         # One compiled call (:func:`relations`): transitions, leaders, CP rows, the order.
-        idx, ne, nx, nc, rows_i, rows_f, gap = relations(float(t), x, v, path, veh, lane,
-                                                         self.status, self.entry_t,
-                                                         *self._tables)
+        idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(float(t), x, v, path, veh, lane,
+                                                            self._tables)
         entered, exited = idx[:ne], idx[ne:ne + nx]
         if ne:
             tb = self.table
@@ -605,6 +609,39 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     rows_f = np.empty((len(ROW_FLOAT), m))
     rows_f[0], rows_f[1] = r_L, r_d
     return idx, ne, nx, nc, rows_i, rows_f, gap[:nc]
+
+
+#: Fields of :class:`RelationsArgs`: the arguments of :func:`relations` after ``lane``.
+RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id",
+                  "combo_start", "offsets", "path_lanes", "div_start", "div_end_p",
+                  "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch",
+                  "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
+                  "junction_link", "prohibits", "foes", "decel", "occupied_m", "decided")
+
+
+@structref.register
+class RelationsArgsType(ArgsType):
+    """numba's type of :class:`RelationsArgs`."""
+
+
+class RelationsArgs(structref.StructRefProxy):
+    """The run-constant arguments of :func:`relations` (:data:`RELATIONS_ARGS`) as one
+    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 28."""
+
+
+structref.define_proxy(RelationsArgs, RelationsArgsType, RELATIONS_ARGS)
+
+
+@njit(cache=True)
+def relations_of(t, x, v, path, veh, lane, c):
+    """:func:`relations` of one step with its run-constant arguments ``c``
+    (:class:`RelationsArgs`)."""
+    return relations(t, x, v, path, veh, lane, c.status, c.entry_t, c.entry_x, c.is_cav,
+                     c.exit_m, c.combo_id, c.combo_start, c.offsets, c.path_lanes,
+                     c.div_start, c.div_end_p, c.div_end_q, c.clear, c.cp_count, c.cp_index,
+                     c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
+                     c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
+                     c.decel, c.occupied_m, c.decided)
 
 
 def warm_up() -> None:

@@ -1,0 +1,29 @@
+"""Run-constant arguments of a compiled step kernel, held as one numba object.
+
+Each array argument of a compiled call costs about 0.1 us per call (numba's type dispatch,
+then the array's unboxing) and a typed ``Dict`` about 0.9 us; the kernels of the step loop
+take some 20-30 tables that stay the same all run (updated in place, never replaced). A
+StructRef holding them is one argument (about 0.6 us, whatever it holds), and its fields are
+the same arrays and dict as the Python objects it was built from: what a kernel writes into
+them the Python side sees, and the other way round.
+
+A module defines its own (cached kernels need the type at module level):
+
+    @structref.register
+    class FooArgsType(ArgsType): pass
+
+    class FooArgs(structref.StructRefProxy): ...
+
+    structref.define_proxy(FooArgs, FooArgsType, FIELD_NAMES)
+"""
+
+from __future__ import annotations
+
+from numba import types
+
+
+class ArgsType(types.StructRef):
+    """Base of the StructRef types of kernel arguments (fields typed by their values)."""
+
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
