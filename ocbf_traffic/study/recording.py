@@ -32,9 +32,11 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numba import njit
+from numba.experimental import structref
 
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.control.interface import StepColumns
+from ocbf_traffic.kernel_args import ArgsType
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.sim.traffic import PathTable, step_margins
 
@@ -364,6 +366,38 @@ def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, di
             codes[first_i + j, at + k] = extra_i[j, cz[k]]
 
 
+#: Fields of :class:`RecordArgs`: the run-constant arguments of :func:`_record`.
+RECORD_ARGS = ("combo_id", "combo_start", "offsets", "path_lanes", "div_start", "div_end_p",
+               "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch", "dt",
+               "phi", "delta", "scale_delta", "exit_m", "exit_start", "veh_path", "veh_class",
+               "state", "cp_prev", "lane_edge")
+
+
+@structref.register
+class RecordArgsType(ArgsType):
+    """numba's type of :class:`RecordArgs`."""
+
+
+class RecordArgs(structref.StructRefProxy):
+    """The run-constant arguments of :func:`_record` (:data:`RECORD_ARGS`) as one object
+    (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 23."""
+
+
+structref.define_proxy(RecordArgs, RecordArgsType, RECORD_ARGS)
+
+
+@njit(cache=True)
+def _record_of(c, t, veh, path, lane, lane_pos, x, v, a, fuel, known, cz, arrived, floats,
+               codes, at, extra_f, first_f, extra_i, first_i):
+    """:func:`_record` of one step with its run-constant arguments ``c``
+    (:class:`RecordArgs`)."""
+    _record(c.combo_id, c.combo_start, c.offsets, c.path_lanes, c.div_start, c.div_end_p,
+            c.div_end_q, c.clear, c.cp_count, c.cp_index, c.cp_dist, c.cp_branch, t, c.dt,
+            veh, path, lane, lane_pos, x, v, a, fuel, known, cz, arrived, c.phi, c.delta,
+            c.scale_delta, c.exit_m, c.exit_start, c.veh_path, c.veh_class, c.state,
+            c.cp_prev, floats, codes, at, c.lane_edge, extra_f, first_f, extra_i, first_i)
+
+
 class Recorder:
     """Measures and records one run, both arms alike.
 
@@ -424,6 +458,11 @@ class Recorder:
         self.prev_d, self.prev_b = self.cp_prev
         self.vehicle_steps = 0
         self.collisions: list[dict[str, Any]] = []
+        o = sc.ocbf
+        self._record_args = RecordArgs(
+            *table.margin_args, sc.dt, float(o.phi), float(o.delta), bool(o.scale_delta),
+            table.exit_m, table.exit_start_m, self.veh_path, self.veh_class, self.state,
+            self.cp_prev, self.lane_edge)
         # Before steps.parquet.part appears: a run is interruptible once that file exists.
         self._warm_up()
 
@@ -453,11 +492,9 @@ class Recorder:
         tb, none, f = self.table, np.zeros(0, np.int64), np.zeros(0)
         codes, *_ = _classify(none, none, f, self.prev_x, self.veh_path, tb.exit_m, tb.offsets)
         index = codes[:0]
-        _record(*tb.margin_args, 0.0, self.sc.dt, none, index, none, f, f, f, f, f, index,
-                index, none, 1.0, 1.0, True, tb.exit_m, tb.exit_start_m, self.veh_path,
-                self.veh_class, self.state, self.cp_prev, np.zeros((1, 0)),
-                np.zeros((1, 0), np.int64), 0, self.lane_edge, _NO_EXTRA[0], 0,
-                _NO_EXTRA[1], 0)
+        _record_of(self._record_args, 0.0, none, index, none, f, f, f, f, f, index, index,
+                   none, np.zeros((1, 0)), np.zeros((1, 0), np.int64), 0, _NO_EXTRA[0], 0,
+                   _NO_EXTRA[1], 0)
 
     def record(self, t: float, veh: np.ndarray, lane: np.ndarray, x: np.ndarray,
                v: np.ndarray, a: np.ndarray,
@@ -469,7 +506,7 @@ class Recorder:
         ``fuel`` may be a function of positions in the arrays returning their fuel (mg/s):
         then only the vehicles that need it are read from SUMO.
         """
-        tb, o = self.table, self.sc.ocbf
+        tb = self.table
         # Integer positions as int64 (an empty ``arrived`` may come as float).
         veh, lane, arrived = (np.asarray(veh, np.int64), np.asarray(lane, np.int64),
                               np.asarray(arrived, np.int64))
@@ -489,11 +526,9 @@ class Recorder:
         at = self.steps.reserve(nc)
         blocks = self.steps.blocks
         ef, ei = self._extra_blocks(extra, n) if self.extra and nc else _NO_EXTRA
-        _record(*tb.margin_args, t, self.sc.dt, veh, path, lane, lane_pos, x,
-                np.asarray(v, float), np.asarray(a, float), fuel_all, known, cz, arrived,
-                float(o.phi), float(o.delta), bool(o.scale_delta), tb.exit_m, tb.exit_start_m,
-                self.veh_path, self.veh_class, self.state, self.cp_prev, blocks[0], blocks[1],
-                at, self.lane_edge, ef, self._extra_first[0], ei, self._extra_first[1])
+        _record_of(self._record_args, t, veh, path, lane, lane_pos, x, np.asarray(v, float),
+                   np.asarray(a, float), fuel_all, known, cz, arrived, blocks[0], blocks[1],
+                   at, ef, self._extra_first[0], ei, self._extra_first[1])
         self.steps.commit(nc)
         self.vehicle_steps += nc
         for c in collisions:
