@@ -12,7 +12,8 @@ A module defines its own (cached kernels need the type at module level):
     @structref.register
     class FooArgsType(ArgsType): pass
 
-    class FooArgs(structref.StructRefProxy): ...
+    class FooArgs(ArgsProxy):
+        FIELDS = FIELD_NAMES
 
     structref.define_proxy(FooArgs, FooArgsType, FIELD_NAMES)
 """
@@ -20,6 +21,7 @@ A module defines its own (cached kernels need the type at module level):
 from __future__ import annotations
 
 from numba import types
+from numba.experimental import structref
 
 
 class ArgsType(types.StructRef):
@@ -27,3 +29,15 @@ class ArgsType(types.StructRef):
 
     def preprocess_fields(self, fields):
         return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class ArgsProxy(structref.StructRefProxy):
+    """The Python side of kernel arguments: built from the values of ``FIELDS`` (in order),
+    which stay readable as attributes (the same objects the compiled side holds)."""
+
+    FIELDS: tuple[str, ...] = ()
+
+    def __new__(cls, *args):
+        self = super().__new__(cls, *args)
+        self.__dict__.update(zip(cls.FIELDS, args, strict=True))
+        return self

@@ -102,6 +102,8 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
 
     def spy(*args):
         out = real(*args)
+        if not len(args[4]):  # a step without CAVs (the oracle takes none)
+            return out
         if len(calls) < 10_000 and (spy.n % every == 0):
             calls.append(([np.array(a, copy=True) if isinstance(a, np.ndarray) else a
                            for a in args], out))
@@ -130,8 +132,24 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
                                   tally, p_top_max)
         return u, block, ints, ok_ref, ok_qp
 
+    def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
+        """The compiled coordinate_control's composition in Python, with the above."""
+        from ocbf_traffic.control import coordinator
+
+        idx, ne, nx, nc, rows_i, rows_f, gap = coordinator.relations_of(t, x, v, path, veh,
+                                                                        lane, rc)
+        if ne:
+            e = idx[:ne]
+            assert coordinator.store_plans(t, veh[e], x[e], v[e], c.exit_m[path[e]], c.beta,
+                                           c.ref, True)
+        k = ne + nx
+        u, block, ints, ok_ref, ok_qp = control_step(
+            t, x, v, a, path, veh, idx[k:k + nc], idx[k + nc:], gap, rows_i, rows_f,
+            *(getattr(c, f) for f in controller.CONTROL_ARGS))
+        return idx, ne, nx, nc, u, block, ints, True, ok_ref, ok_qp, 0.5
+
     spy.n = 0
-    monkeypatch.setattr(controller, "control_step", control_step)
+    monkeypatch.setattr(controller, "coordinate_control", coordinate_control)
     sc = load_scenario(scenario, [f"demand.scale={scale}"], controller="ocbf", duration=25.0,
                        seed=3)
     run(sc, tmp_path)
@@ -149,7 +167,9 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
     from ocbf_traffic.control.qp import QPStatus
 
     calls = _recorded_steps(scenario, scale, tmp_path, monkeypatch)
-    assert sum(len(args[4]) for args, _ in calls) > 300  # CAVs were controlled
+    # CAVs were controlled (every 5th step with CAVs: 297-306 CAV-steps in the roundabout's;
+    # the warm-up's one-CAV call no longer passes the spy, which shifts the sample)
+    assert sum(len(args[4]) for args, _ in calls) > 250
     lateral = 0
     for args, (u, s, status, bits, *_, groups, ok) in calls:
         assert ok

@@ -27,11 +27,21 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
 from numba.experimental import structref
+from numba.extending import intrinsic
 
 from ocbf_traffic.control.barriers import ROW_PARAMS, clf, entry_relaxation, ocbf_rows_h
-from ocbf_traffic.control.coordinator import Coordinator, fifo_cp, fifo_entry, track
+from ocbf_traffic.control.coordinator import (
+    Coordinator,
+    fifo_cp,
+    fifo_entry,
+    relations_of,
+    store_plans,
+    track,
+)
 from ocbf_traffic.control.interface import Commands, StepColumns, StepInput
 from ocbf_traffic.control.noise import robust_margin
 from ocbf_traffic.control.optimal import reference
@@ -42,7 +52,7 @@ from ocbf_traffic.control.qp import (
     solve_ocbf_batch,
     solve_one,
 )
-from ocbf_traffic.kernel_args import ArgsType
+from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.scenario.demand import entry_gap
 from ocbf_traffic.sim.geometry import Geometry, speed_limit
@@ -164,8 +174,8 @@ class OCBFController:
         self._exact = o.qp_solver == "exact"
         if self._exact:
             e_f, e_i = np.zeros(0), np.zeros(0, np.int64)
-            control_step_of(0.0, e_f, e_f, e_f, e_i, e_i, e_i, e_i, e_f,
-                            np.zeros((5, 0), np.int64), np.zeros((2, 0)), self._control)
+            coordinate_control(0.0, e_f, e_f, e_f, e_i, e_i, e_i, self.coord._tables,
+                               self._control)
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -207,6 +217,8 @@ class OCBFController:
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
+        if self._exact:
+            return self._step_exact(s)
         t0 = time.perf_counter_ns()
         entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, s.x, s.v)
         self.coordinator_ns += time.perf_counter_ns() - t0
@@ -219,18 +231,35 @@ class OCBFController:
             return Commands(take, release, cav, none, _columns(step_columns(
                 len(ids), cav, *([none] * 9), idx, idx)))
         bad_before = self.tally[1]
-        if self._exact:
-            u, block, ints, ok_ref, ok_qp = control_step_of(
-                float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
-                rel.rows_i, rel.rows_f, self._control)
-            if not ok_ref:
-                self._replan_error(s, cav)
-            if not ok_qp:
-                raise ValueError(_bad_input(s, rel, block[0][cav], block[2][cav]))
-        else:
-            args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
-                    rel.rows_i, rel.rows_f, *self._step_args)
-            u, block, ints = self._step_batch(args, s, rel)
+        args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
+                rel.rows_i, rel.rows_f, *self._step_args)
+        u, block, ints = self._step_batch(args, s, rel)
+        if self.tally[1] != bad_before:  # infeasible QPs this step: where they were
+            self.infeasible_x.append(s.x[cav][ints[0][cav] != QPStatus.SOLVED])
+        return Commands(take, release, cav, u, _columns((block, ints)))
+
+    def _step_exact(self, s: StepInput) -> Commands:
+        """:meth:`step` with the exact solver: the coordinator's part and the QPs in one
+        compiled call (:func:`coordinate_control`), its time split between
+        :attr:`coordinator_ns` and the rest by the cycles it counted in each."""
+        bad_before = self.tally[1]
+        t0 = time.perf_counter_ns()
+        idx, ne, nx, nc, u, block, ints, ok_plan, ok_ref, ok_qp, part = coordinate_control(
+            float(s.time), s.x, s.v, s.a, s.path, s.veh, s.lane, self.coord._tables,
+            self._control)
+        self.coordinator_ns += int((time.perf_counter_ns() - t0) * part)
+        ids = s.ids
+        if not ok_plan:  # an entering CAV's plan rejected its input: named (raises)
+            e = idx[:ne]
+            self.coord.plan_error(s.x[e], s.v[e], self.table.exit_m[s.path[e]])
+        c = ne + nx
+        cav = idx[c:c + nc]
+        if not ok_ref:
+            self._replan_error(s, cav)
+        if not ok_qp:
+            raise ValueError(_bad_input(s, cav, idx[c + nc:], block[0][cav], block[2][cav]))
+        take = [ids[i] for i in idx[:ne].tolist()] if ne else []
+        release = [ids[i] for i in idx[ne:c].tolist()] if nx else []
         if self.tally[1] != bad_before:  # infeasible QPs this step: where they were
             self.infeasible_x.append(s.x[cav][ints[0][cav] != QPStatus.SOLVED])
         return Commands(take, release, cav, u, _columns((block, ints)))
@@ -263,7 +292,7 @@ class OCBFController:
         except ValueError:  # a non-finite input: named as the exact path does
             if not ok_ref:
                 self._replan_error(s, cav)
-            raise ValueError(_bad_input(s, rel, u_ref, v_ref)) from None
+            raise ValueError(_bad_input(s, cav, rel.leader, u_ref, v_ref)) from None
         if not ok_ref:
             self._replan_error(s, cav)
         status, bits, groups = batch_bits(res.u, res.status, res.active, res.unfixable, u_lo,
@@ -321,10 +350,11 @@ class OCBFController:
         return out
 
 
-def _bad_input(s: StepInput, rel, u_ref: np.ndarray, v_ref: np.ndarray) -> str:
-    """Name the first non-finite value that made a CAV's QP unsolvable."""
-    cav = rel.cavs
-    lead = rel.leader[rel.leader >= 0]
+def _bad_input(s: StepInput, cav: np.ndarray, leader: np.ndarray, u_ref: np.ndarray,
+               v_ref: np.ndarray) -> str:
+    """Name the first non-finite value that made a CAV's QP unsolvable (``cav``: their
+    positions in the step arrays, ``leader`` per CAV or -1)."""
+    lead = leader[leader >= 0]
     for name, values, where in (("speed", s.v[cav], cav), ("position", s.x[cav], cav),
                                 ("acceleration", s.a[cav], cav), ("u_ref", u_ref, cav),
                                 ("v_ref", v_ref, cav), ("leader speed", s.v[lead], lead),
@@ -641,9 +671,11 @@ class ControlArgsType(ArgsType):
     """numba's type of :class:`ControlArgs`."""
 
 
-class ControlArgs(structref.StructRefProxy):
+class ControlArgs(ArgsProxy):
     """The run-constant arguments of :func:`control_step` (:data:`CONTROL_ARGS`) as one
     object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 18."""
+
+    FIELDS = CONTROL_ARGS
 
 
 structref.define_proxy(ControlArgs, ControlArgsType, CONTROL_ARGS)
@@ -659,6 +691,45 @@ def control_step_of(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap,
                         c.sigma_pred, c.max_sigma, c.relax_params, c.cp_merge, c.relax,
                         c.segs, c.params, c.weights, c.umin, c.infeasible, c.tally,
                         c.p_top_max)
+
+
+@intrinsic
+def _cycles(typingctx):
+    """The CPU's cycle counter (``llvm.readcyclecounter``: the TSC on x86; 0 where there
+    is none), for the time split inside :func:`coordinate_control`."""
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return types.int64(), codegen
+
+
+@njit(cache=True)
+def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
+    """One step of the exact path in one call: the coordinator's relations
+    (:func:`ocbf_traffic.control.coordinator.relations_of`, ``rc`` its
+    :class:`~ocbf_traffic.control.coordinator.RelationsArgs`), the entering CAVs'
+    references (:func:`~ocbf_traffic.control.coordinator.store_plans`) and
+    :func:`control_step` (``c``: :class:`ControlArgs`). Returns ``(idx, ne, nx, nc, u, block,
+    ints, ok_plan, ok_ref, ok_qp, part)``: ``idx``, ``ne``, ``nx``, ``nc`` as
+    :func:`~ocbf_traffic.control.coordinator.relations` returns them, then what
+    :func:`control_step` returns (no CAV: its columns of nobody), ``ok_plan`` False (and
+    nothing after it done) if a plan rejected its input, ``part`` the share of the call's
+    cycles spent before the QP step (0.5 without a cycle counter)."""
+    c0 = _cycles()
+    idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(t, x, v, path, veh, lane, rc)
+    if ne:
+        e = idx[:ne]
+        if not store_plans(t, veh[e], x[e], v[e], c.exit_m[path[e]], c.beta, c.ref, True):
+            return (idx, ne, nx, nc, np.zeros(0), np.zeros((len(_FLOAT_COLUMNS), 0)),
+                    np.zeros((2, 0), np.int64), False, True, True, 0.5)
+    c1 = _cycles()
+    k = ne + nx
+    u, block, ints, ok_ref, ok_qp = control_step_of(t, x, v, a, path, veh, idx[k:k + nc],
+                                                    idx[k + nc:], gap, rows_i, rows_f, c)
+    c2 = _cycles()
+    part = (c1 - c0) / (c2 - c0) if c2 > c0 else 0.5
+    return idx, ne, nx, nc, u, block, ints, True, ok_ref, ok_qp, part
 
 
 @njit(cache=True)

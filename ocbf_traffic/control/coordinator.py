@@ -21,7 +21,7 @@ from numba.experimental import structref
 from numba.typed import Dict
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
-from ocbf_traffic.kernel_args import ArgsType
+from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
 
 
@@ -375,25 +375,25 @@ class Coordinator:
         entered, exited = idx[:ne], idx[ne:ne + nx]
         if ne:
             tb = self.table
-            vi = veh[entered]
-            self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
-            self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
-            self.entry_L[vi] = self.ref_L[vi]
+            self._plan(t, veh[entered], x[entered], v[entered], tb.exit_m[path[entered]],
+                       entry=True)
         c = ne + nx
         return entered, exited, Relations(idx[c:c + nc], idx[c + nc:], gap, rows_i, rows_f)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
-              end: np.ndarray) -> None:
-        """Unconstrained optimal reference from the current state to the end point ``end``."""
-        L = np.maximum(end - x, 1e-3)
-        v0 = np.maximum(v, 0.0)
-        a, b, tf, vf, cost, ok = plan(L, v0, self.beta)
-        if not ok:
-            unconstrained(L, v0, self.beta)  # raises, naming the bad value
-        self.ref_a[vi], self.ref_b[vi] = a, b
-        self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = v0, tf, vf
-        self.ref_L[vi], self.ref_cost[vi] = L, cost
-        self.ref_t0[vi], self.ref_x0[vi] = t, x
+              end: np.ndarray, entry: bool = False) -> None:
+        """Unconstrained optimal reference from the current state to the end point ``end``
+        (:func:`store_plans`; ``entry``: also the entry reference)."""
+        x, v, end = (np.asarray(a, dtype=float) for a in (x, v, end))
+        if not store_plans(float(t), np.asarray(vi, dtype=np.int64), x, v, end, self.beta,
+                           self.ref, entry):
+            self.plan_error(x, v, end)
+
+    def plan_error(self, x: np.ndarray, v: np.ndarray, end: np.ndarray) -> None:
+        """A plan's input was rejected (:func:`store_plans`): the planner names the bad
+        value (raises)."""
+        unconstrained(np.maximum(end - x, 1e-3), np.maximum(v, 0.0), self.beta)
+        raise AssertionError("plan rejected an input that unconstrained accepts")
 
     def replan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
                end: np.ndarray) -> None:
@@ -527,6 +527,31 @@ def track(t, vi, x, v, end, tol, beta, ref, replans):
     return u_o, v_o, x_o, True
 
 
+@njit(cache=True)
+def store_plans(t, vi, x, v, end, beta, ref, entry):
+    """:func:`plan` for the vehicles ``vi`` (demand indices) from ``(x, v)`` to ``end``
+    (``L = max(end - x, 1e-3)``, ``v0 = max(v, 0)``), stored in ``ref`` (rows
+    :data:`REF_ROWS`) as their live reference starting at ``t`` and, with ``entry``, as
+    their entry reference too. Returns False (nothing stored) for input :func:`plan`
+    rejects."""
+    n = vi.shape[0]
+    L, v0 = np.empty(n), np.empty(n)
+    for q in range(n):
+        d, w = end[q] - x[q], v[q]
+        L[q] = 1e-3 if d <= 1e-3 else d  # np.maximum's: NaN kept, and v0 -0.0 -> 0.0
+        v0[q] = 0.0 if w <= 0.0 else w
+    a, b, tf, vf, cost, ok = plan(L, v0, beta)
+    if not ok:
+        return False
+    for q in range(n):
+        i = vi[q]
+        ref[0, i], ref[1, i], ref[2, i], ref[3, i] = t, tf[q], a[q], b[q]
+        ref[4, i], ref[5, i], ref[6, i], ref[7, i], ref[8, i] = v0[q], vf[q], x[q], L[q], cost[q]
+        if entry:
+            ref[9, i], ref[10, i], ref[11, i] = tf[q], cost[q], L[q]
+    return True
+
+
 #: How close (m) before a CP an HDV already counts as occupying it.
 OCCUPY_AHEAD_M = 2.0
 
@@ -624,9 +649,11 @@ class RelationsArgsType(ArgsType):
     """numba's type of :class:`RelationsArgs`."""
 
 
-class RelationsArgs(structref.StructRefProxy):
+class RelationsArgs(ArgsProxy):
     """The run-constant arguments of :func:`relations` (:data:`RELATIONS_ARGS`) as one
     object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 28."""
+
+    FIELDS = RELATIONS_ARGS
 
 
 structref.define_proxy(RelationsArgs, RelationsArgsType, RELATIONS_ARGS)
@@ -656,3 +683,4 @@ def warm_up() -> None:
               3.0, 7.0,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
+    store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)

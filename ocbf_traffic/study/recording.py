@@ -36,7 +36,7 @@ from numba.experimental import structref
 
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.control.interface import StepColumns
-from ocbf_traffic.kernel_args import ArgsType
+from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.sim.traffic import PathTable, step_margins
 
@@ -378,9 +378,11 @@ class RecordArgsType(ArgsType):
     """numba's type of :class:`RecordArgs`."""
 
 
-class RecordArgs(structref.StructRefProxy):
+class RecordArgs(ArgsProxy):
     """The run-constant arguments of :func:`_record` (:data:`RECORD_ARGS`) as one object
     (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 23."""
+
+    FIELDS = RECORD_ARGS
 
 
 structref.define_proxy(RecordArgs, RecordArgsType, RECORD_ARGS)
