@@ -271,10 +271,12 @@ print("SIGS", sigs)
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     sigs = ast.literal_eval(proc.stdout.split("SIGS", 1)[1].strip())
-    assert {"_classify", "_record"} <= set(sigs), sigs
-    # _update runs inside _record only; _record writes the controller's columns too, with
-    # the same argument types in both arms (blocks of no rows in the SUMO arm)
-    assert sigs["_classify"] == sigs["_record"] == 1 and sigs["_update"] == 0, sigs
+    assert {"_classify", "_record_of"} <= set(sigs), sigs
+    # _record runs inside _record_of only (its run-constant tables as one RecordArgs), and
+    # _update inside _record; _record writes the controller's columns too, with the same
+    # argument types in both arms (blocks of no rows in the SUMO arm)
+    assert sigs["_classify"] == sigs["_record_of"] == 1, sigs
+    assert sigs["_record"] == sigs["_update"] == 0, sigs
 
 
 def test_step_writer_grows_and_writes_row_groups(tmp_path: Path, monkeypatch):
