@@ -17,9 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, types
+from numba.experimental import structref
 from numba.typed import Dict
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
+from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
 
 
@@ -380,13 +382,16 @@ class Coordinator:
          self.ref_x0, self.ref_L, self.ref_cost, self.entry_tf, self.entry_cost,
          self.entry_L) = self.ref
         self.replans = np.zeros(n, dtype=np.int64)
-        # The run-constant arguments of :func:`relations`, built once.
-        self._tables = (self.entry_x, self.is_cav, table.exit_m, *table.margin_args,
-                        table.junction_m, table.cp_junction, self.cp_arrival,
-                        float(policy.v_nominal), table.junction_out_m, table.junction_link,
-                        table.prohibits, table.foes, self.hdv_decel,
-                        CAV_PREDICT_ACCEL * float(u_max), self.occupied_m,
-                        table.locate_offsets, table.cp_clear, self.decided)
+        # The run-constant arguments of :func:`relations`, built once, as one object
+        # (:data:`RELATIONS_ARGS`), loaded here with the step arrays' types (an empty step).
+        self._tables = RelationsArgs(
+            self.status, self.entry_t, self.entry_x, self.is_cav, table.exit_m,
+            *table.margin_args, table.junction_m, table.cp_junction, self.cp_arrival,
+            float(policy.v_nominal), table.junction_out_m, table.junction_link,
+            table.prohibits, table.foes, self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max),
+            self.occupied_m, table.locate_offsets, table.cp_clear, self.decided)
+        e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
+        relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -396,31 +401,30 @@ class Coordinator:
         CZ (and need a reference) or left it this step.
         """
         # One compiled call (:func:`relations`): transitions, leaders, CP rows, the order.
-        idx, ne, nx, nc, rows_i, rows_f, gap = relations(float(t), x, v, path, veh, lane,
-                                                         self.status, self.entry_t,
-                                                         *self._tables)
+        idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(float(t), x, v, path, veh, lane,
+                                                            self._tables)
         entered, exited = idx[:ne], idx[ne:ne + nx]
         if ne:
             tb = self.table
-            vi = veh[entered]
-            self._plan(t, vi, x[entered], v[entered], tb.exit_m[path[entered]])
-            self.entry_tf[vi], self.entry_cost[vi] = self.ref_tf[vi], self.ref_cost[vi]
-            self.entry_L[vi] = self.ref_L[vi]
+            self._plan(t, veh[entered], x[entered], v[entered], tb.exit_m[path[entered]],
+                       entry=True)
         c = ne + nx
         return entered, exited, Relations(idx[c:c + nc], idx[c + nc:], gap, rows_i, rows_f)
 
     def _plan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
-              end: np.ndarray) -> None:
-        """Unconstrained optimal reference from the current state to the end point ``end``."""
-        L = np.maximum(end - x, 1e-3)
-        v0 = np.maximum(v, 0.0)
-        a, b, tf, vf, cost, ok = plan(L, v0, self.beta)
-        if not ok:
-            unconstrained(L, v0, self.beta)  # raises, naming the bad value
-        self.ref_a[vi], self.ref_b[vi] = a, b
-        self.ref_v0[vi], self.ref_tf[vi], self.ref_vf[vi] = v0, tf, vf
-        self.ref_L[vi], self.ref_cost[vi] = L, cost
-        self.ref_t0[vi], self.ref_x0[vi] = t, x
+              end: np.ndarray, entry: bool = False) -> None:
+        """Unconstrained optimal reference from the current state to the end point ``end``
+        (:func:`store_plans`; ``entry``: also the entry reference)."""
+        x, v, end = (np.asarray(a, dtype=float) for a in (x, v, end))
+        if not store_plans(float(t), np.asarray(vi, dtype=np.int64), x, v, end, self.beta,
+                           self.ref, entry):
+            self.plan_error(x, v, end)
+
+    def plan_error(self, x: np.ndarray, v: np.ndarray, end: np.ndarray) -> None:
+        """A plan's input was rejected (:func:`store_plans`): the planner names the bad
+        value (raises)."""
+        unconstrained(np.maximum(end - x, 1e-3), np.maximum(v, 0.0), self.beta)
+        raise AssertionError("plan rejected an input that unconstrained accepts")
 
     def replan(self, t: float, vi: np.ndarray, x: np.ndarray, v: np.ndarray,
                end: np.ndarray) -> None:
@@ -554,6 +558,31 @@ def track(t, vi, x, v, end, tol, beta, ref, replans):
     return u_o, v_o, x_o, True
 
 
+@njit(cache=True)
+def store_plans(t, vi, x, v, end, beta, ref, entry):
+    """:func:`plan` for the vehicles ``vi`` (demand indices) from ``(x, v)`` to ``end``
+    (``L = max(end - x, 1e-3)``, ``v0 = max(v, 0)``), stored in ``ref`` (rows
+    :data:`REF_ROWS`) as their live reference starting at ``t`` and, with ``entry``, as
+    their entry reference too. Returns False (nothing stored) for input :func:`plan`
+    rejects."""
+    n = vi.shape[0]
+    L, v0 = np.empty(n), np.empty(n)
+    for q in range(n):
+        d, w = end[q] - x[q], v[q]
+        L[q] = 1e-3 if d <= 1e-3 else d  # np.maximum's: NaN kept, and v0 -0.0 -> 0.0
+        v0[q] = 0.0 if w <= 0.0 else w
+    a, b, tf, vf, cost, ok = plan(L, v0, beta)
+    if not ok:
+        return False
+    for q in range(n):
+        i = vi[q]
+        ref[0, i], ref[1, i], ref[2, i], ref[3, i] = t, tf[q], a[q], b[q]
+        ref[4, i], ref[5, i], ref[6, i], ref[7, i], ref[8, i] = v0[q], vf[q], x[q], L[q], cost[q]
+        if entry:
+            ref[9, i], ref[10, i], ref[11, i] = tf[q], cost[q], L[q]
+    return True
+
+
 #: How close (m) before a CP an HDV already counts as occupying it.
 OCCUPY_AHEAD_M = 2.0
 
@@ -670,6 +699,42 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     return idx, ne, nx, nc, rows_i, rows_f, gap[:nc]
 
 
+#: Fields of :class:`RelationsArgs`: the arguments of :func:`relations` after ``lane``.
+RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id",
+                  "combo_start", "offsets", "path_lanes", "div_start", "div_end_p",
+                  "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch",
+                  "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
+                  "junction_link", "prohibits", "foes", "decel", "accel", "occupied_m",
+                  "locate_offsets", "cp_clear", "decided")
+
+
+@structref.register
+class RelationsArgsType(ArgsType):
+    """numba's type of :class:`RelationsArgs`."""
+
+
+class RelationsArgs(ArgsProxy):
+    """The run-constant arguments of :func:`relations` (:data:`RELATIONS_ARGS`) as one
+    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 31."""
+
+    FIELDS = RELATIONS_ARGS
+
+
+structref.define_proxy(RelationsArgs, RelationsArgsType, RELATIONS_ARGS)
+
+
+@njit(cache=True)
+def relations_of(t, x, v, path, veh, lane, c):
+    """:func:`relations` of one step with its run-constant arguments ``c``
+    (:class:`RelationsArgs`)."""
+    return relations(t, x, v, path, veh, lane, c.status, c.entry_t, c.entry_x, c.is_cav,
+                     c.exit_m, c.combo_id, c.combo_start, c.offsets, c.path_lanes,
+                     c.div_start, c.div_end_p, c.div_end_q, c.clear, c.cp_count, c.cp_index,
+                     c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
+                     c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
+                     c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.decided)
+
+
 def warm_up() -> None:
     """Load (or compile) the coordinator's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
@@ -682,3 +747,4 @@ def warm_up() -> None:
               3.0, 1.5, 7.0, f2, f,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
+    store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)
