@@ -120,8 +120,9 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
         (u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop,
          v) = controller.step_inputs(
             t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-            rows_L, rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
-            max_sigma, relax_params, cp_clear, relax, umin[0], umin[1], params[7])
+            rows_L, rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans,
+            sigma, sigma_pred, max_sigma, relax_params, cp_clear, relax, umin[0], umin[1],
+            params[7])
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
             rows_L, ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo,

@@ -231,8 +231,9 @@ def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed:
 
 def test_yield_points_are_the_uncleared_areas_of_relaxed_crossing_pairs() -> None:
     """A relaxed pair at a crossing whose predecessor has not cleared the conflict area
-    (its rear less than the clearance past the point) makes the CAV able to stop before the
-    area; a cleared predecessor, an unrelaxed pair or a merge do not."""
+    (its rear less than the clearance past the point) makes the CAV able to stop: at the
+    junction's entry while it can, else before the area; a cleared predecessor, an
+    unrelaxed pair or a merge do not."""
     from ocbf_traffic.control.barriers import YIELD_MARGIN_M
     from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
 
@@ -329,8 +330,8 @@ def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> No
 
 def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() -> None:
     """A CAV is predicted as it can go (accelerating), not at constant speed: standing at
-    the stop line it goes before an HDV with the right of way still far enough away for the
-    CAV to be out of the junction 2 s before it arrives, and after a nearer one."""
+    the stop line it goes before an HDV with the right of way that it is predicted to reach
+    the junction 2 s before, and after a nearer one."""
     from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
 
     # accelerating at 1.5 m/s^2 from rest over the junction's 27 m: out after 6 s
@@ -340,11 +341,30 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
     args = dict(t=0.0, v_h=15.0, o_h=120.0, d_c=0.5, v_c=0.0, o_c=27.0,
                 hdv_must_yield=False, hdv_has_priority=True, crossing=True, decel=3.0,
                 accel=1.5, v_top=15.0)
-    far = 15.0 * (out + PRIORITY_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
-    near = 15.0 * (out + PRIORITY_GAP_S) - 15.0
+    there = cav_arrival(0.0, 0.5, 0.0, 1.5, 15.0)  # at the junction: 0.8 s
+    far = 15.0 * (there + PRIORITY_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
+    near = 15.0 * (there + PRIORITY_GAP_S) - 15.0
     assert not hdv_goes_first(d_h=far, **args)
     assert hdv_goes_first(d_h=near, **args)
     # without the right of way the HDV goes first only if predicted there first
     equal = {**args, "hdv_has_priority": False}
     assert hdv_goes_first(d_h=0.3 * 15.0, **equal)
     assert not hdv_goes_first(d_h=3.0 * 15.0, **equal)  # 3 s away, and it can still stop
+
+
+def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> None:
+    """With HDVs about the keys move; a CAV 3 m before a crossing at 4 m/s (it cannot stop
+    before the area) is not put after a CAV of another branch that still can stop: their
+    order flipped there once, and the first braked to a stop inside the area."""
+    from ocbf_traffic.control.coordinator import committed_first
+
+    def keys(d_s: float, v_s: float, clear: float) -> np.ndarray:
+        key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
+        committed_first(key, np.arange(2), np.zeros(2, np.int64), np.array([0, 1]),
+                        np.array([3.0, d_s]), np.arange(2), np.array([True, True]),
+                        np.array([4.0, v_s]), np.array([clear]), 3.0)
+        return key
+
+    assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop
+    assert keys(3.5, 6.0, 1.6)[0] == 2.0               # neither can stop: the keys stand
+    assert keys(14.0, 3.7, np.nan)[0] == 2.0           # a merge: the keys stand

@@ -592,8 +592,9 @@ def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p
 
 @njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-                rows_L, rows_J, rows_cp, pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred,
-                max_sigma, relax_params, cp_clear, relax, umin_x, umin_y, phi_s):
+                rows_L, rows_J, rows_cp, pred, exit_m, tol, beta, ref, replans,
+                sigma, sigma_pred, max_sigma, relax_params, cp_clear, relax, umin_x, umin_y,
+                phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
     lateral pairs, their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`) and
@@ -656,7 +657,9 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_clea
     the junction's entry (``J``) while it can still stop there (at ``u_brake``, the weakest
     braking), where SUMO's drivers do not take it for a vehicle in the junction (one
     standing inside before a crossing blocked the HDVs whose way it was on, which waited
-    for it: a gridlock); else before the area, ``d - c``. (Only with HDVs about, the
+    for it: a gridlock; waiting there only for HDVs, CAVs stopped inside behind a CAV that
+    itself waited in the junction, and collisions came back at the x2 intersection); else
+    before the area, ``d - c``. (Only with HDVs about, the
     ``yield_points`` parameter: CAVs among themselves cross as planned, and all-CAV runs
     are as before.) The relaxation lowers the lateral requirement towards the point (about
     ``sigma (1 - x/L)``); with a predecessor that stood or started late the CAV crept on to
@@ -699,8 +702,8 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-        relax_params, cp_clear, relax, umin[0], umin[1], params[7])
+        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma,
+        sigma_pred, max_sigma, relax_params, cp_clear, relax, umin[0], umin[1], params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref,
@@ -795,8 +798,8 @@ def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     rows_L, rows_d = rows_f[0], rows_f[1]
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-        relax_params, cp_clear, relax, umin[0], umin[1], params[7])
+        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma,
+        sigma_pred, max_sigma, relax_params, cp_clear, relax, umin[0], umin[1], params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)

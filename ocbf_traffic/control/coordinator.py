@@ -113,10 +113,10 @@ def predicted_arrival(t, d, v):
     return t + (d / max(v, PREDICT_V_MIN) if d > 0.0 else 0.0)
 
 
-#: The gap (s) by which a CAV must be predicted out of a junction before an HDV that has
-#: the right of way over it gets there, for the CAV to go first: SUMO's drivers on the
-#: major road do not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road
-#: gap acceptance (jmTimegapMinor, 1 s).
+#: The gap (s) by which a CAV must be predicted to reach a junction before an HDV that has
+#: the right of way over it, for the CAV to go first: SUMO's drivers on the major road do
+#: not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road gap
+#: acceptance (jmTimegapMinor, 1 s).
 PRIORITY_GAP_S = 2.0
 
 #: The share of its acceleration limit a CAV is predicted to use on its way to and through
@@ -157,8 +157,10 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     README.) Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
-    (``hdv_has_priority``) unless the CAV is predicted out of the junction
-    :data:`PRIORITY_GAP_S` before the HDV gets there; else when it is predicted there first.
+    (``hdv_has_priority``) unless the CAV is predicted there :data:`PRIORITY_GAP_S`
+    earlier; else when it is predicted there first. (Out of the junction 2 s before the HDV
+    arrives was too late a test: the order flipped as a roundabout CAV could just stop, it
+    crept into the merge and went first again, in front of the ring HDV.)
     The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
     committed) :func:`cav_arrival` (``accel``, ``v_top``): a CAV waiting at the stop line,
     predicted at constant speed, was after every HDV still coming and waited there for
@@ -179,9 +181,14 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     if hdv_must_yield:
         return False
     p_h = predicted_arrival(t, d_h, v_h)
+    # a CAV at a merge is predicted as an HDV is: there the one that comes goes, and a CAV
+    # that counted on its acceleration was put after the ring HDV only as it could just
+    # stop, then crept into the merge and went first again (roundabout, README)
+    p_c = cav_arrival(t, d_c, v_c, accel, v_top) if crossing else predicted_arrival(t, d_c,
+                                                                                    v_c)
     if hdv_has_priority:
-        return cav_arrival(t, o_c, v_c, accel, v_top) + PRIORITY_GAP_S > p_h
-    return p_h <= cav_arrival(t, d_c, v_c, accel, v_top)
+        return p_c + PRIORITY_GAP_S > p_h
+    return p_h <= p_c
 
 
 @njit(cache=True)
@@ -610,6 +617,32 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
 
 
 @njit(cache=True)
+def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_clear, decel):
+    """At a crossing, a CAV that can no longer stop before the conflict area (at ``decel``,
+    ``cp_clear`` its clearance) goes before every CAV of another branch that still can: its
+    key is moved just before theirs (in place; the rows' keys before the predecessors).
+
+    With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
+    raising the CAVs behind it once through), and two CAVs' order flipped when one of
+    them was already 3 m before the point at 4 m/s: it braked to a stop inside the area,
+    and the other, first now, drove into it (intersection, default demand, README)."""
+    m = r_cp.shape[0]
+    for r in range(m):
+        c = cp_clear[r_cp[r]]
+        i = r_veh[r]
+        if (not is_cav[veh[i]] or r_d[r] <= 0.0 or not math.isfinite(c)
+                or r_d[r] - c >= v[i] * v[i] / (2.0 * decel)):
+            continue
+        for s in range(m):
+            j = r_veh[s]
+            if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or not is_cav[veh[j]]
+                    or r_d[s] <= 0.0 or not key[s] < key[r]
+                    or r_d[s] - c < v[j] * v[j] / (2.0 * decel)):
+                continue
+            key[r] = key[s] - 1e-6
+
+
+@njit(cache=True)
 def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided, n_demand,
                      cp_clear):
     """A CAV's predecessor at a crossing is an HDV that goes first there
@@ -678,6 +711,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         for r in range(key.shape[0]):
             if r_d[r] <= 0.0:
                 key[r] = -1e12 + r_d[r]
+        committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_clear, decel)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
