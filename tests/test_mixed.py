@@ -368,3 +368,32 @@ def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> No
     assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop
     assert keys(3.5, 6.0, 1.6)[0] == 2.0               # neither can stop: the keys stand
     assert keys(14.0, 3.7, np.nan)[0] == 2.0           # a merge: the keys stand
+
+
+def test_a_cav_waiting_at_its_stop_line_for_a_waiting_hdv_goes_after_a_while() -> None:
+    """Both standing at their stop lines, the CAV letting the HDV go first: after
+    STANDOFF_STEPS steps the CAV goes (the HDV waits for someone else; through the CAVs'
+    own order that was the CAV itself: a standoff of the four stop lines)."""
+    from numba import types
+    from numba.typed import Dict
+
+    from ocbf_traffic.control.coordinator import STANDOFF_STEPS, stream_keys
+
+    # one junction at 100 m; vehicle 0 an HDV with the right of way standing 0.1 m before
+    # it (predicted there in 1 s), vehicle 1 a CAV standing 0.3 m before it; links cross
+    decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+    prohibits = np.zeros((1, 2, 2), dtype=np.bool_)
+    prohibits[0, 0, 1] = True  # link 0 (the HDV's) makes link 1 yield
+    foes = np.array([[[0, 2], [2, 0]]], dtype=np.int8)
+
+    def hdv_first() -> bool:
+        k = stream_keys(np.array([0, 1]), np.array([-1, -1]), np.arange(2), np.array([0, 1]),
+                        np.array([0.0, 0.0]), np.array([[100.0], [100.0]]), 10.0,
+                        np.array([False, True]), 50.0, np.array([99.9, 99.7]),
+                        np.array([0.0, 0.0]), np.array([[120.0], [120.0]]),
+                        np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
+        return bool(k[0, 0] < k[1, 0])
+
+    firsts = [hdv_first() for _ in range(STANDOFF_STEPS + 10)]
+    assert all(firsts[:STANDOFF_STEPS - 1])
+    assert not any(firsts[STANDOFF_STEPS:])  # and it keeps going while the HDV waits

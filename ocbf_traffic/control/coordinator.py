@@ -101,6 +101,12 @@ def fifo_keys(rows_veh, L, cp, veh, entry_t, stream, cp_junction, cp_arrival, v_
 #: the tie-break of :func:`fifo_keys` can reorder.
 STREAM_GAP_S = 1e-6
 
+#: How near its junction's entry (m) a vehicle counts as waiting at the stop line, and for
+#: how many steps a CAV waits there for an HDV standing at its own (3 s at the default dt)
+#: before it goes (:func:`stream_keys`).
+STOP_LINE_M = 1.0
+STANDOFF_STEPS = 30
+
 #: The slowest speed the arrival prediction assumes (m/s): a vehicle standing at the stop
 #: line is predicted to take a while, not forever (it may go at any moment).
 PREDICT_V_MIN = 0.1
@@ -259,15 +265,32 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                         # held to an HDV now behind it stopped in the junction, and the HDV
                         # waited for it (a deadlock, high-demand merging).
                         decided[pair] = np.int8(1) if first else np.int8(2)
-                    elif (d_c <= 0.0 and v[h] < PREDICT_V_MIN and old == 1
+                    elif (d_c <= 0.0 and v[h] < PREDICT_V_MIN and old != 0 and old != 2
                           and (d_h > 0.0 or not first)):
                         # Both in the junction, the HDV standing: the prediction again
                         # (a standing CAV, held to an HDV waiting at its internal stop that
                         # waited for it, was a gridlock: high-demand intersection).
                         first = False
                         decided[pair] = np.int8(2)
+                    elif (old != 2 and first and 0.0 < d_c < STOP_LINE_M
+                          and 0.0 < d_h < STOP_LINE_M and v[i] < PREDICT_V_MIN
+                          and v[h] < PREDICT_V_MIN):
+                        # Both waiting at their stop lines, the CAV for the HDV: after
+                        # STANDOFF_STEPS the CAV goes (the HDV waits for someone else, and
+                        # through the CAVs' own order that was the CAV; a standoff of the
+                        # four stop lines for 240 s, default-demand intersection). The
+                        # value counts the steps from 3 on (still the HDV first).
+                        waited = (old - 2 if old >= 3 else 0) + 1
+                        if waited >= STANDOFF_STEPS:
+                            first = False
+                            decided[pair] = np.int8(2)
+                        else:
+                            decided[pair] = np.int8(waited + 2)
+                    elif (old == 2 and first and v[h] < PREDICT_V_MIN
+                          and 0.0 < d_h < STOP_LINE_M):
+                        first = False  # the HDV still waits at its line: the CAV goes on
                     elif committed and old != 0:
-                        first = old == 1
+                        first = old != 2
                     else:
                         decided[pair] = np.int8(1) if first else np.int8(2)
                     if not first:
@@ -373,7 +396,8 @@ class Coordinator:
         self.is_cav = (np.ones(n_vehicles, dtype=np.bool_) if is_cav is None
                        else np.asarray(is_cav, dtype=np.bool_).copy())
         # Per (HDV, CAV) pair, keyed HDV * n + CAV by demand index: who goes first at their
-        # junction (1 the HDV, 2 the CAV), kept once the CAV is committed. A dict: only the
+        # junction (1 the HDV, 2 the CAV; 3 on: the HDV, both waiting at their stop lines
+        # for that many steps less 2), kept once the CAV is committed. A dict: only the
         # pairs that meet, whatever the number of vehicles.
         self.decided = Dict.empty(key_type=types.int64, value_type=types.int8)
         self.policy = policy
@@ -663,7 +687,8 @@ def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided
             if (r_cp[r] != r_cp[s] or r_branch[r] == r_branch[s] or r_d[r] <= 0.0
                     or not is_cav[veh[r_veh[r]]] or not key[s] > key[r]):
                 continue
-            if decided.get(h * n_demand + veh[r_veh[r]], np.int8(0)) != 1:
+            got = decided.get(h * n_demand + veh[r_veh[r]], np.int8(0))
+            if got == 0 or got == 2:  # not the HDV first (1, or 3 on: waiting)
                 continue
             if pred[r] < 0 or r_d[s] > r_d[pred[r]]:
                 pred[r] = s
