@@ -79,7 +79,8 @@ class NumpyRecorder(Recorder):
                 self.exit_t[gone] = self.prev_t[gone] + np.clip(rem, 0.0, dt)
 
         cz = np.flatnonzero(in_cz)
-        leader, gap = rear_end_leaders(tb, path, lane, x - tb.offsets[path, lane], x, cz)
+        leader, gap = rear_end_leaders(tb, path, lane, x - tb.locate_offsets[path, lane], x,
+                                       cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
         rows = cp_rows(tb, path, x, np.flatnonzero(known))
         pred = conflict_predecessors(rows, rows.d)
