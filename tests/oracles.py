@@ -56,7 +56,7 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
                 continue
             for k in range(table.div_start.shape[2]):
                 e_q = table.div_end_q[p, q, k]
-                if not (e_q < x[jv] <= e_q + table.diverge_clear_m):
+                if not (e_q < x[jv] <= e_q + table.div_clear[p, q, k]):
                     continue
                 on = x[jv] + (table.div_end_p[p, q, k] - e_q)
                 g = np.where((table.div_start[p, q, k] <= xf) & (on > xf + 1e-6), on - xf,

@@ -112,7 +112,7 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
 
     def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
                      rows_f, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-                     relax_params, cp_clear, relax, segs, params, weights, umin, infeasible,
+                     relax_params, cp_geom, relax, segs, params, weights, umin, infeasible,
                      tally, p_top_max):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
         rows_veh, rows_slot, pred, rows_L, rows_d = (rows_i[0], rows_i[1], rows_i[4],
@@ -121,7 +121,7 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
          v) = controller.step_inputs(
             t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
             rows_L, rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans,
-            sigma, sigma_pred, max_sigma, relax_params, cp_clear, relax, umin[0], umin[1],
+            sigma, sigma_pred, max_sigma, relax_params, cp_geom, relax, umin[0], umin[1],
             params[7])
         u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
             x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
@@ -268,19 +268,22 @@ print("SEEN", len(snap), "NEW", new)
 def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
     """At a roundabout split the vehicle ahead leaves the follower's lanes with its front;
     its rear is still at the split: it stays the follower's leader (gap measured as if the
-    branches went straight on) until its front is diverge_clear_m past the split, and both
-    implementations agree."""
+    branches went straight on) until its front is diverge_clear_m past where the branches
+    are a car's width apart, and both implementations agree."""
     geom = builtin_geometry("roundabout", *SCENARIOS["roundabout"])
     table = PathTable.from_geometry(geom, diverge_clear_m=7.0)
     p, q, k = (int(i) for i in np.argwhere(np.isfinite(table.div_end_q))[0])
     e_p, e_q = table.div_end_p[p, q, k], table.div_end_q[p, q, k]
+    # the exit and the ring lanes: 1.8 m apart 4-5 m past the split (sampled at 0.1 m)
+    apart = table.div_clear[p, q, k] - 7.0
+    assert 3.0 < apart < 6.0
 
     def lane_at(path: int, x: float) -> tuple[int, float]:
         offs = {ln: off for ln, off in geom.paths[table.names[path]].lane_offsets.items()}
         ln = max((ln for ln, off in offs.items() if off <= x), key=offs.get)
         return table.lane_code[ln], x - offs[ln]
 
-    for past, expect in ((3.0, True), (6.9, True), (7.5, False)):
+    for past, expect in ((3.0, True), (apart + 6.9, True), (apart + 7.5, False)):
         xf, xj = e_p - 10.0, e_q + past
         (lf, pf), (lj, pj) = lane_at(p, xf), lane_at(q, xj)
         path, lane = np.array([p, q]), np.array([lf, lj])

@@ -232,38 +232,50 @@ def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed:
         assert s["min_rear_end_margin_m_cav"] >= -0.05
 
 
-def test_yield_points_are_the_uncleared_areas_of_relaxed_crossing_pairs() -> None:
-    """A relaxed pair at a crossing whose predecessor has not cleared the conflict area
-    (its rear less than the clearance past the point) makes the CAV able to stop: at the
-    junction's entry while it can, else before the area; a cleared predecessor, an
-    unrelaxed pair or a merge do not."""
+def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
+    """A pair whose predecessor has not cleared the point (its rear less than a crossing's
+    clearance past it) makes the CAV able to stop, at the junction's entry while it can,
+    else where the two cars could first touch, if it counts on being let in: relaxed, or at
+    a merge inside the plain lateral safe distance. A cleared predecessor, an unrelaxed
+    crossing pair or a merge pair that keeps its distance do not."""
     from ocbf_traffic.control.barriers import YIELD_MARGIN_M
     from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
 
-    c, length, dt = 1.6, 5.0, 0.1
+    c, touch, length, dt, phi, delta = 1.6, 4.0, 5.0, 0.1, 1.0, 2.0
     params = np.zeros(len(RELAX_PARAMS))
-    params[RELAX_PARAMS.index("length")], params[RELAX_PARAMS.index("dt")] = length, dt
-    d_j = np.array([3.0, -(length + c) + 0.1, -(length + c) - 0.1, 3.0, 3.0, 3.0])
-    sig = np.array([10.0, 10.0, 10.0, 0.0, 10.0, 10.0])
-    # rows 0-5 the CAVs' (30 m before the CP, the junction 10 m before it), 6-11 the
-    # predecessors'; the last CAV too fast to stop before the junction
-    cp = np.array([0, 0, 0, 0, 1, 0] * 2)
-    rows_d = np.concatenate([np.full(6, 30.0), d_j])
-    rows_L = np.full(12, 300.0)
+    for k, val in (("length", length), ("dt", dt), ("phi", phi), ("delta", delta)):
+        params[RELAX_PARAMS.index(k)] = val
+    # rows 0-9 the CAVs' (30 m before the CP, the junction 10 m before it, at x = 270 m),
+    # rows 10-19 their predecessors'; code 0 a crossing, 1 a merge
+    d_j = np.array([3.0, -(length + c) + 0.1, -(length + c) - 0.1, 3.0, 3.0,
+                    3.0, 28.0, 3.0, -length + 0.1, 28.0])
+    sig = np.array([10.0, 10.0, 10.0, 0.0, 10.0, 10.0, 0.0, 0.0, 10.0, 0.0])
+    cp = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 1] * 2)
+    rows_d = np.concatenate([np.full(10, 30.0), d_j])
+    rows_L = np.full(20, 300.0)
     rows_J = rows_L - 10.0
-    v = np.array([5.0] * 5 + [15.0] + [5.0] * 6)
+    v = np.array([5.0] * 4 + [15.0] + [5.0] * 4 + [15.0] + [5.0] * 10)
+    x = rows_L - rows_d
+    geom = np.array([[c, np.nan, np.nan], [c, touch, 0.0]])
 
     def can_stop(d: float, v: float) -> bool:
         return d - YIELD_MARGIN_M - dt * v - v * v / 6.0 >= 0.0
 
+    def h_plain(d_i: float, d_j: float, v: float) -> float:  # barriers.lateral, sigma 0
+        return d_i - d_j - phi * (300.0 - d_i) / 300.0 * v - delta
+
     assert can_stop(20.0, 5.0) and not can_stop(20.0, 15.0)
-    out = yield_points(np.arange(6), np.arange(6, 12), sig, np.arange(12), rows_d, rows_L,
-                       rows_J, cp, np.array([c, np.nan]), v, -3.0, params)
+    assert h_plain(30.0, 28.0, 5.0) < 0.0 < h_plain(30.0, 3.0, 5.0)
+    out = yield_points(np.arange(10), np.arange(10, 20), sig, np.arange(20), rows_d, rows_L,
+                       rows_J, cp, geom, x, v, -3.0, params)
     assert out[0] == out[1] == 20.0                # not cleared yet: stop at the junction
-    assert out[5] == 30.0 - c                      # too fast for that: before the area
     assert np.isinf(out[2])                        # its rear is past the area
-    assert np.isinf(out[3])                        # an unrelaxed pair keeps its delta
-    assert np.isinf(out[4])                        # a merge (NaN clearance)
+    assert np.isinf(out[3])                        # an unrelaxed crossing pair keeps delta
+    assert out[4] == 30.0 - c                      # too fast for that: before the area
+    assert out[5] == out[6] == 20.0                # a merge: relaxed, or inside the distance
+    assert np.isinf(out[7])                        # keeps its distance unrelaxed
+    assert out[8] == 20.0                          # its rear not yet past the merge
+    assert out[9] == 30.0 - touch                  # too fast: before the cars can touch
 
 
 @pytest.mark.parametrize("v0", [0.0, 4.0, 9.0])

@@ -38,6 +38,7 @@ from ocbf_traffic.control.barriers import (
     YIELD_MARGIN_M,
     clf,
     entry_relaxation,
+    lateral,
     ocbf_rows_h,
 )
 from ocbf_traffic.control.coordinator import (
@@ -161,8 +162,8 @@ class OCBFController:
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
         # Per CP code: a crossing's clearance, NaN at a merging point (relax_pairs,
-        # yield_points)
-        self.cp_clear = table.cp_clear
+        # yield_points); how far before the point two cars can touch (yield_points)
+        self.cp_geom = np.vstack((table.cp_clear, table.cp_touch))
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
         # vehicle.u_min over the path position: each CAV's braking limit (lower control
         # bound, stopping row, fallback) at its own x (a number: one breakpoint)
@@ -177,7 +178,7 @@ class OCBFController:
         c = self.coord
         self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
                            self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
-                           self.cp_clear, o.entry_relaxation, self.segs, self.step_params)
+                           self.cp_geom, o.entry_relaxation, self.segs, self.step_params)
         # The same and the exact path's own as one object for :func:`control_step_of`
         # (:data:`CONTROL_ARGS`), loaded here with the step arrays' types (no CAV).
         self._control = ControlArgs(*self._step_args, self.bit_weights, self.umin,
@@ -593,7 +594,7 @@ def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p
 @njit(cache=True)
 def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
                 rows_L, rows_J, rows_cp, pred, exit_m, tol, beta, ref, replans,
-                sigma, sigma_pred, max_sigma, relax_params, cp_clear, relax, umin_x, umin_y,
+                sigma, sigma_pred, max_sigma, relax_params, cp_geom, relax, umin_x, umin_y,
                 phi_s):
     """What the QPs of a step need besides the rows: the references
     (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
@@ -624,9 +625,9 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
         sig = np.zeros(ri.shape[0])
     else:
         relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all,
-                    v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_clear)
-    stop_at = (yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_clear,
-                            v_all, umin_y.max(), relax_params)
+                    v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_geom[0])
+    stop_at = (yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom,
+                            x_all, v_all, umin_y.max(), relax_params)
                if relax_params[8] != 0.0 else np.full(ri.shape[0], math.inf))
     u_lo = np.empty(n)
     if umin_x.shape[0] == 1:
@@ -646,47 +647,59 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
 
 
 @njit(cache=True)
-def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_clear, v_all,
-                 u_brake, params):
+def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom, x_all,
+                 v_all, u_brake, params):
     """Per lateral pair: how far ahead the CAV must be able to stop
     (:func:`ocbf_traffic.control.barriers.yield_stop`), inf where it need not.
 
-    At a crossing (``cp_clear`` finite: its clearance ``c``) whose relaxed pair (``sig >
-    0``) has a predecessor that has not cleared the conflict area (its rear, ``length``
-    behind its front, less than ``c`` past the point), the CAV is to be able to stop: at
-    the junction's entry (``J``) while it can still stop there (at ``u_brake``, the weakest
-    braking), where SUMO's drivers do not take it for a vehicle in the junction (one
-    standing inside before a crossing blocked the HDVs whose way it was on, which waited
-    for it: a gridlock; waiting there only for HDVs, CAVs stopped inside behind a CAV that
-    itself waited in the junction, and collisions came back at the x2 intersection); else
-    before the area, ``d - c``. (Only with HDVs about, the
-    ``yield_points`` parameter: CAVs among themselves cross as planned, and all-CAV runs
-    are as before.) The relaxation lowers the lateral requirement towards the point (about
-    ``sigma (1 - x/L)``); with a predecessor that stood or started late the CAV crept on to
-    within a metre of the point, into the side of a vehicle still there (or stopped in the
-    junction where the next one then drove into it; high-demand intersection, README). An
-    unrelaxed pair keeps the CAV ``delta`` behind the predecessor's distance to the point,
-    clear of the area. ``params``: :data:`RELAX_PARAMS`."""
+    A pair yields while its predecessor has not cleared the point (its rear, ``length``
+    behind its front, less than a crossing's clearance past it) and the CAV counts on being
+    let in: at a crossing its pair is relaxed (``sig > 0``); at a merge it is relaxed or the
+    CAV is outside the plain lateral safe set (``h < 0`` without relaxation). The CAV is then
+    to be able to stop at the junction's entry (``J``) while it can still stop there (at
+    ``u_brake``, the weakest braking), where SUMO's drivers do not take it for a vehicle in
+    the junction (one standing inside before a crossing blocked the HDVs whose way it was
+    on, which waited for it: a gridlock); else before the point less ``cp_geom[1]``, where
+    the two cars can first touch (a crossing's clearance; at a merge where the lanes are a
+    car's width apart). (Only with HDVs about, the ``yield_points`` parameter: CAVs among
+    themselves cross as planned, and all-CAV runs are as before.)
+
+    Why: the relaxation lowers the lateral requirement towards the point (about ``sigma
+    (1 - x/L)``); with a predecessor that stood or started late the CAV crept on to within
+    a metre of a crossing, into the side of a vehicle still there (high-demand
+    intersection), and beside the vehicle it was to follow into a merge (high-demand
+    merging and roundabout; README). At a merge a CAV outside the safe set is let go by the
+    lateral row while its predecessor is faster; entering the junction there it made a
+    ring HDV brake, and it reached the merge 0.5 m short behind it. ``cp_geom``: per CP code
+    the crossing's clearance (NaN: a merge) and where two cars can touch; ``params``:
+    :data:`RELAX_PARAMS`."""
+    phi, delta, scale_delta = params[0], params[1], params[5] != 0.0
     length, dt = params[7], params[9]
     ub = abs(u_brake)
     out = np.full(ri.shape[0], math.inf)
     for q in range(ri.shape[0]):
         r, j = ri[q], pj[q]
-        c = cp_clear[rows_cp[r]]
-        if sig[q] > 0.0 and math.isfinite(c) and rows_d[j] > -(length + c):
-            v = v_all[rows_veh[r]]
-            d_in = rows_d[r] - (rows_L[r] - rows_J[r])  # to the junction's entry
-            if d_in - YIELD_MARGIN_M - dt * v - v * v / (2.0 * ub) >= 0.0:
-                out[q] = d_in
-            else:
-                out[q] = rows_d[r] - c
+        i, c = rows_veh[r], cp_geom[0, rows_cp[r]]
+        cross = math.isfinite(c)
+        if rows_d[j] <= -(length + (c if cross else 0.0)):
+            continue  # the predecessor is clear of the point
+        if sig[q] <= 0.0 and (cross or lateral(
+                rows_d[r], rows_d[j], x_all[i], rows_L[r], v_all[i], v_all[rows_veh[j]], 0.0,
+                phi, delta, 0.0, scale_delta)[2] >= 0.0):
+            continue
+        v = v_all[i]
+        d_in = rows_d[r] - (rows_L[r] - rows_J[r])  # to the junction's entry
+        if d_in - YIELD_MARGIN_M - dt * v - v * v / (2.0 * ub) >= 0.0:
+            out[q] = d_in
+        else:
+            out[q] = rows_d[r] - cp_geom[1, rows_cp[r]]
     return out
 
 
 @njit(cache=True)
 def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
                  exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 cp_clear, relax, segs, params, weights, umin, infeasible, tally, p_top_max):
+                 cp_geom, relax, segs, params, weights, umin, infeasible, tally, p_top_max):
     """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
     call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`), the step
     columns (:func:`step_columns`) and the run's counts (:func:`tally_step`, in place).
@@ -703,7 +716,7 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
         rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma,
-        sigma_pred, max_sigma, relax_params, cp_clear, relax, umin[0], umin[1], params[7])
+        sigma_pred, max_sigma, relax_params, cp_geom, relax, umin[0], umin[1], params[7])
     u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref,
@@ -717,7 +730,7 @@ def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
 
 #: Fields of :class:`ControlArgs`: the arguments of :func:`control_step` after ``rows_f``.
 CONTROL_ARGS = ("exit_m", "tol", "beta", "ref", "replans", "sigma", "sigma_pred",
-                "max_sigma", "relax_params", "cp_clear", "relax", "segs", "params", "weights",
+                "max_sigma", "relax_params", "cp_geom", "relax", "segs", "params", "weights",
                 "umin", "infeasible", "tally", "p_top_max")
 
 
@@ -743,7 +756,7 @@ def control_step_of(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap,
     (:class:`ControlArgs`)."""
     return control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
                         rows_f, c.exit_m, c.tol, c.beta, c.ref, c.replans, c.sigma,
-                        c.sigma_pred, c.max_sigma, c.relax_params, c.cp_clear, c.relax,
+                        c.sigma_pred, c.max_sigma, c.relax_params, c.cp_geom, c.relax,
                         c.segs, c.params, c.weights, c.umin, c.infeasible, c.tally,
                         c.p_top_max)
 
@@ -790,7 +803,7 @@ def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
 @njit(cache=True)
 def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
                  exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 cp_clear, relax, segs, params, umin):
+                 cp_geom, relax, segs, params, umin):
     """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
     "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
     lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
@@ -799,7 +812,7 @@ def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, ro
     u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
         t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
         rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma,
-        sigma_pred, max_sigma, relax_params, cp_clear, relax, umin[0], umin[1], params[7])
+        sigma_pred, max_sigma, relax_params, cp_geom, relax, umin[0], umin[1], params[7])
     A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
         x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
         ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)
@@ -934,7 +947,8 @@ def warm_up() -> None:
     rows_f = np.ones((3, 1))
     args = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, np.ones(1), 1.0, 1.0, ref,
             i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-            np.zeros(len(RELAX_PARAMS)), merge, True, np.full((3, 1, 1), np.inf), params)
+            np.zeros(len(RELAX_PARAMS)), np.full((2, 1), np.nan), True,
+            np.full((3, 1, 1), np.inf), params)
     control_step(*args, weights, np.full((2, 1), -1.0), np.zeros(1, np.int64),
                  np.zeros(len(TALLY), np.int64), np.ones(1))
     control_rows(*args, np.full((2, 1), -1.0))

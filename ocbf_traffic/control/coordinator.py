@@ -801,7 +801,7 @@ def warm_up() -> None:
     f2, i2, f3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
     relations(0.0, f, f, i, i, i, np.zeros(1, dtype=np.int8), f.copy(), 0.0,
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
-              f2, i2, f3, f3, f3, 7.0, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
+              f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
               3.0, 1.5, 7.0, f2, f,
               Dict.empty(key_type=types.int64, value_type=types.int8))

@@ -55,8 +55,9 @@ class ConflictPoint:
     lane_pos_m: float = 0.0  # lane position of the CP on ``lane``
     junction: str = ""  # the junction it belongs to (a merge on a normal lane: the one before)
     #: A crossing: how far before the point a vehicle's front corner enters the other path's
-    #: swept strip, and how far past it its rear corner leaves it (:func:`crossing_clearance`;
-    #: 0 at a merge).
+    #: swept strip, and how far past it its rear corner leaves it (:func:`crossing_clearance`);
+    #: at a merge how far before it two cars side by side can first touch
+    #: (:func:`merge_clearance`).
     clearance_m: float = 0.0
 
 
@@ -117,6 +118,11 @@ class Geometry:
     #: per junction: ``prohibits[a][b]`` is True where SUMO's right of way makes link ``b``
     #: yield to link ``a`` (the request's response bits)
     prohibits: Mapping[str, np.ndarray] = field(default_factory=dict, compare=False)
+    #: per pair of lanes that start from the same lane (a split of two paths): how far past
+    #: their start their centrelines are a car's width apart (:func:`merge_clearance` on
+    #: the reversed shapes)
+    split_apart_m: Mapping[tuple[str, str], float] = field(default_factory=dict,
+                                                           compare=False)
     _offset_index: Mapping[tuple[str, str], float] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -558,6 +564,45 @@ def crossing_clearance(sin_a: float, cos_a: float, width: float = VEHICLE_WIDTH_
     return 0.5 * width * (1.0 + abs(cos_a)) / max(abs(sin_a), MIN_CROSSING_SIN)
 
 
+def _point_before_end(shape: Sequence[tuple[float, float]], s: float) -> tuple[float, float]:
+    """The point of the polyline ``shape`` at shape distance ``s`` before its end (its start
+    if it is shorter)."""
+    for k in range(len(shape) - 1, 0, -1):
+        (x1, y1), (x2, y2) = shape[k - 1][:2], shape[k][:2]
+        d = math.hypot(x2 - x1, y2 - y1)
+        if s <= d:
+            f = s / d if d > 0 else 0.0
+            return (x2 + (x1 - x2) * f, y2 + (y1 - y2) * f)
+        s -= d
+    return shape[0][:2]
+
+
+#: Step of :func:`merge_clearance`'s walk back along the lanes (m).
+MERGE_STEP_M = 0.1
+
+
+def merge_clearance(shape_a: Sequence[tuple[float, float]], length_a: float,
+                    shape_b: Sequence[tuple[float, float]], length_b: float,
+                    width: float = VEHICLE_WIDTH_M) -> float:
+    """How far before a merging point (m) two vehicles of ``width`` on the lanes ``a`` and
+    ``b`` that end there can first touch side by side: walking back from the lanes' common
+    end, the first distance at which their centrelines are ``width`` apart (at most the
+    shorter lane's length: the junction's entry). Two cars side by side collided 5 m
+    before the merging road's point, inside the junction (high-demand merging, README).
+    With the shapes reversed: how far past a split (lanes that start together) they are
+    apart."""
+    top = min(length_a, length_b)
+    sc_a = _shape_length(shape_a) / max(length_a, 1e-9)
+    sc_b = _shape_length(shape_b) / max(length_b, 1e-9)
+    s = 0.0
+    while s < top:
+        if math.dist(_point_before_end(shape_a, s * sc_a),
+                     _point_before_end(shape_b, s * sc_b)) >= width:
+            return s
+        s += MERGE_STEP_M
+    return top
+
+
 def _direction_at(shape: Sequence[tuple[float, float]], s: float) -> tuple[float, float]:
     """Unit direction of the polyline ``shape`` at shape distance ``s``."""
     for k in range(len(shape) - 1):
@@ -633,9 +678,26 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         for k in range(1, len(rp.lanes)):
             preds.setdefault(rp.lanes[k], {})[name] = rp.lanes[k - 1]
     for lane_id, by_path in preds.items():
-        if len(set(by_path.values())) >= 2:
+        joining = sorted(set(by_path.values()))
+        if len(joining) >= 2:
+            touch = max(merge_clearance(shapes[a], lengths[a], shapes[b], lengths[b])
+                        for k, a in enumerate(joining) for b in joining[k + 1:])
             for pname in by_path:
-                add_cp(f"merge:{lane_id}", "merge", pname, lane_id, 0.0)
+                add_cp(f"merge:{lane_id}", "merge", pname, lane_id, 0.0, touch)
+
+    # splits: lanes of different paths that start from the same lane, and how far past their
+    # start they are a car's width apart
+    apart: dict[tuple[str, str], float] = {}
+    starts: dict[str, set[str]] = {}
+    for rp in raw:
+        for k in range(1, len(rp.lanes)):
+            starts.setdefault(rp.lanes[k - 1], set()).add(rp.lanes[k])
+    for nxt in starts.values():
+        for a in nxt:
+            for b in nxt:
+                if a != b:
+                    apart[(a, b)] = merge_clearance(shapes[a][::-1], lengths[a],
+                                                    shapes[b][::-1], lengths[b])
 
     # crossings between internal lanes of different paths
     lane_paths: dict[str, list[int]] = {}
@@ -768,6 +830,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         zone=zone,
         design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
         prohibits=MappingProxyType(prohibits),
+        split_apart_m=MappingProxyType(apart),
         _offset_index=MappingProxyType(offset_index),
     )
 

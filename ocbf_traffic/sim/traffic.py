@@ -76,6 +76,7 @@ class PathTable:
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
     cp_clear: np.ndarray             # (n_cps + 1,) a crossing's clearance (m), NaN: a merge
+    cp_touch: np.ndarray             # (n_cps + 1,) how far before the CP two cars can touch (m)
     junctions: tuple[str, ...]       # junction code -> id (the junctions with CPs)
     cp_junction: np.ndarray          # (n_cps,) junction code of each CP
     junction_m: np.ndarray           # (n_paths, n_junctions) where a path enters it, NaN
@@ -90,11 +91,15 @@ class PathTable:
     locate_offsets: np.ndarray
     # Diverges: per (p, q) and shared stretch k, where the stretch starts (on p) and ends,
     # the split, on p and on q (NaN padding). A leader of q that has just taken its own
-    # branch stays the p-follower's leader until its front is ``diverge_clear_m`` past the
-    # split (its rear has then cleared it), measured as if the branches were straight.
+    # branch stays the p-follower's leader, measured as if the branches were straight,
+    # until its front is ``div_clear`` past the split: ``diverge_clear_m`` past where the
+    # two branches are a car's width apart (``Geometry.split_apart_m``), its rear then
+    # clear of the p-lane. (With the split's point alone, a CAV turning right out of a
+    # lane drove into the side of one standing 2.6 m into the straight branch; city.)
     div_start: np.ndarray            # (n_paths, n_paths, K)
     div_end_p: np.ndarray            # (n_paths, n_paths, K)
     div_end_q: np.ndarray            # (n_paths, n_paths, K)
+    div_clear: np.ndarray            # (n_paths, n_paths, K)
     diverge_clear_m: float
 
     @property
@@ -117,7 +122,7 @@ class PathTable:
         """The tables :func:`step_margins` (and the recorder's compiled step) take first."""
         c = self.combos
         return (c.id, c.start, self.offsets, self.path_lanes, self.div_start, self.div_end_p,
-                self.div_end_q, self.diverge_clear_m, self.cp_count, self.cp_index,
+                self.div_end_q, self.div_clear, self.cp_count, self.cp_index,
                 self.cp_dist, self.cp_branch)
 
     @cached_property
@@ -200,14 +205,16 @@ class PathTable:
                     last = seq_a[i]
                     j = seq_b.index(last)
                     if i + 1 < len(seq_a) and j + 1 < len(seq_b):  # both go on: a split
+                        apart = geom.split_apart_m.get((seq_a[i + 1], seq_b[j + 1]), 0.0)
                         splits.setdefault((a, b), []).append(
-                            (off_a[seq_a[i0]], off_a[seq_a[i + 1]], off_b[seq_b[j + 1]]))
+                            (off_a[seq_a[i0]], off_a[seq_a[i + 1]], off_b[seq_b[j + 1]],
+                             apart + diverge_clear_m))
                     i += 1
         k_max = max([len(v) for v in splits.values()] + [1])
-        div = np.full((3, len(names), len(names), k_max), np.nan)
+        div = np.full((4, len(names), len(names), k_max), np.nan)
         for (a, b), items in splits.items():
-            for k, (g, e_a, e_b) in enumerate(items):
-                div[:, a, b, k] = g, e_a, e_b
+            for k, item in enumerate(items):
+                div[:, a, b, k] = item
         cp_node = {cp.cp_id: cp.junction for p in geom.paths.values()
                    for cp in p.conflict_points}
         junctions = tuple(sorted(set(cp_node.values())))
@@ -256,10 +263,12 @@ class PathTable:
                      for cp in p.conflict_points}
         cp_clear = np.array([clearance[c] if kinds[c] == "cross" else np.nan for c in cp_ids]
                             + [np.nan])  # padded like cp_junction: never an empty array
+        cp_touch = np.array([clearance[c] for c in cp_ids] + [0.0])
         return cls(names, code, lane_code, offsets, exit_m, exit_start, cp_count, cp_index, cp_dist,
-                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), cp_clear, junctions,
+                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), cp_clear, cp_touch,
+                   junctions,
                    cp_junction, junction_m, junction_out_m, junction_link, prohibits, foes, join,
-                   locate_offsets, div[0], div[1], div[2], float(diverge_clear_m))
+                   locate_offsets, div[0], div[1], div[2], div[3], float(diverge_clear_m))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -307,7 +316,7 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     cmb = table.combos
     return _leaders(cmb.id, cmb.start, table.offsets, table.path_lanes,
                           table.div_start, table.div_end_p, table.div_end_q,
-                          table.diverge_clear_m, np.asarray(path, np.int64),
+                          table.div_clear, np.asarray(path, np.int64),
                           np.asarray(lane, np.int64), np.asarray(lane_pos, float),
                           np.asarray(x, float), np.asarray(followers, np.int64))
 
@@ -385,9 +394,9 @@ def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, d
     (1 µm slack) on a stretch it has reached (combo start ``<= x``). On equal positions the
     earlier stretch, then the lower vehicle index wins, as in the reference loop. A vehicle
     that has just left a shared stretch at a split (``div_*``: start, split on p, split on
-    its own path q) is a candidate too while its front is at most ``clear`` past the split,
-    at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer (lowest index on
-    ties among such).
+    its own path q) is a candidate too while its front is at most ``clear[p, q, k]`` past
+    the split, at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer
+    (lowest index on ties among such).
     """
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
@@ -429,7 +438,7 @@ def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, d
                     continue
                 for k in range(n_k):
                     e_q = div_end_q[p, q, k]
-                    if e_q < x[j] and x[j] <= e_q + clear:
+                    if e_q < x[j] and x[j] <= e_q + clear[p, q, k]:
                         c = d_count[p]
                         d_on[p, c] = x[j] + (div_end_p[p, q, k] - e_q)
                         d_g[p, c] = div_start[p, q, k]
@@ -559,7 +568,7 @@ def warm_up() -> None:
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     nan3 = np.full((1, 1, 1), np.nan)
     _leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1),
-             i.reshape(1, 1), nan3, nan3, nan3, 7.0, i, i, f, f, i)
+             i.reshape(1, 1), nan3, nan3, nan3, nan3, i, i, f, f, i)
     order_predecessors(i, i, f)
     _cp_rows(np.ones(1, dtype=np.int64), i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i,
              f, i)
