@@ -113,12 +113,18 @@ class NumpyRecorder(Recorder):
         self.cut_ins[vc[cut]] += 1.0
         self.leader[vc[changed]] = nl[changed]
         self.cut_in[vc] = cut_in.astype(float)
+        # a CAV that entered inside its safe distance, until back to 0 or a new leader
+        first = self.entry_t[vc] == t
+        ent = np.where(first, (self.veh_class[vc] == 0) & ~cut_in,
+                       (self.entry_in[vc] == 1.0) & ~changed) & (b_re < 0)
+        self.entry_in[vc] = ent.astype(float)
         re_ok = np.isfinite(b_re)
-        better = re_ok & ~cut_in & (b_re < self.min_re[vc])
+        better = re_ok & ~cut_in & ~ent & (b_re < self.min_re[vc])
         self.min_re[vc[better]] = b_re[better]
         worse = re_ok & cut_in & (b_re < self.min_re_cut[vc])
         self.min_re_cut[vc[worse]] = b_re[worse]
-        first = self.entry_t[vc] == t
+        worse = re_ok & ent & (b_re < self.min_re_entry[vc])
+        self.min_re_entry[vc[worse]] = b_re[worse]
         self.entry_re[vc[first]] = b_re[first]
         better = lat_cz < self.min_lat[vc]
         self.min_lat[vc[better]] = lat_cz[better]
@@ -313,16 +319,18 @@ def test_step_writer_grows_and_writes_row_groups(tmp_path: Path, monkeypatch):
 
 
 def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch):
-    """A route file on 3-lane approaches with SUMO's drivers changing lanes (city, half
-    HDVs): the cut-ins (a leader from another lane of the same edge, inside the safe
-    distance) are counted, kept out of the follower's own margin, the same in both."""
+    """A route file on 3-lane approaches with SUMO's drivers changing lanes (city, a
+    quarter HDVs): the cut-ins (a leader from another lane of the same edge, inside the
+    safe distance) are counted, kept out of the follower's own margin, the same in both;
+    so is a CAV's recovery after SUMO brought it into the CZ inside its safe distance (a
+    late lane change upstream, wn.3 at 151.8 s), which the CAV does not let grow."""
     from ocbf_traffic.study import runner
 
     frames, summaries = [], []
     for cls in (NumpyRecorder, Recorder):
         monkeypatch.setattr(runner, "Recorder", cls)
         sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "city.toml"),
-                           ["demand.cav_share=0.5"], duration=300.0, seed=1)
+                           ["demand.cav_share=0.75"], duration=300.0, seed=1)
         out = tmp_path / cls.__name__
         summaries.append(runner.run(sc, out))
         frames.append(_frames(out))
@@ -331,10 +339,19 @@ def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch)
     assert s["cut_ins"] > 0 and s["cut_ins"] == veh["cut_ins"].sum()
     cut = veh[veh["cut_ins"] > 0]
     assert (cut["min_rear_end_margin_cut_in_m"] < 0).all()
-    # every step's margin is in one of the two minima: the cut-in's or the follower's own
+    # every step's margin is in one of the three minima: the cut-in's, the unsafe entry's
+    # or the follower's own
     steps = frames[1]["steps"]
     lowest = steps.groupby(steps["veh_id"].astype(str))["rear_end_margin_m"].min()
-    both = np.fmin(cut["min_rear_end_margin_m"], cut["min_rear_end_margin_cut_in_m"])
-    np.testing.assert_array_equal(lowest[cut["veh_id"].astype(str)].to_numpy(), both)
+    all3 = np.fmin(np.fmin(veh["min_rear_end_margin_m"], veh["min_rear_end_margin_cut_in_m"]),
+                   veh["min_rear_end_margin_entry_m"])
+    np.testing.assert_array_equal(lowest[veh["veh_id"].astype(str)].to_numpy(), all3)
     own = cut["min_rear_end_margin_m"].to_numpy()
     assert (np.isnan(own) | (own > cut["min_rear_end_margin_cut_in_m"].to_numpy())).any()
+    # the unsafe entries: CAVs only (an HDV keeps its margin as SUMO drives it)
+    ent = veh[veh["min_rear_end_margin_entry_m"].notna()]
+    assert len(ent) and (ent["vehicle_class"] == "cav").all()
+    assert (ent["entry_rear_end_margin_m"] < -1.0).any()
+    assert (ent["min_rear_end_margin_entry_m"] >= ent["entry_rear_end_margin_m"] - 0.05).all()
+    assert s["min_rear_end_margin_entry_m"] == ent["min_rear_end_margin_entry_m"].min()
+    assert not (veh.loc[veh["vehicle_class"] == "cav", "min_rear_end_margin_m"] < -0.05).any()

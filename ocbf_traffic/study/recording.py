@@ -52,11 +52,15 @@ ROW_GROUP_ROWS = 50_000
 #: A cut-in: a vehicle's new leader came sideways from another lane of the same edge (SUMO's
 #: lane changing) inside its safe distance (margin < 0). Until the margin is back to 0 (or
 #: the leader changes) the follower's margin is not its own doing: it goes to MIN_RE_CUT,
-#: not MIN_RE. LEADER: the demand index of the leader (-1 none); PREV_LANE: lane code.
+#: not MIN_RE. The same for a CAV that entered the CZ inside its safe distance (SUMO drove
+#: it there: a route file's vehicle after a late lane change upstream): ENTRY_IN until its
+#: margin is back to 0 (or the leader changes), MIN_RE_ENTRY its minimum meanwhile.
+#: LEADER: the demand index of the leader (-1 none); PREV_LANE: lane code.
 (ENTRY_T, ENTRY_V, EXIT_T, ENERGY, FUEL, MIN_RE, MIN_LAT, MIN_LAT_X, LAT_CP, PREV_T, PREV_X,
- PREV_V, ENTRY_RE, PREV_LANE, LEADER, CUT_IN, MIN_RE_CUT, CUT_INS) = range(18)
+ PREV_V, ENTRY_RE, PREV_LANE, LEADER, CUT_IN, MIN_RE_CUT, CUT_INS, ENTRY_IN,
+ MIN_RE_ENTRY) = range(20)
 _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf, np.nan,
-               np.nan, np.nan, np.nan, np.nan, -1.0, 0.0, np.inf, 0.0)
+               np.nan, np.nan, np.nan, np.nan, -1.0, 0.0, np.inf, 0.0, 0.0, np.inf)
 
 #: The recorder's own step columns, as :func:`_update` writes them: the first rows of the
 #: step writer's float64 block (block 0) and of its int32 block of codes (block 1).
@@ -314,16 +318,24 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
             if cut:
                 state[CUT_INS, vi] += 1.0
             state[LEADER, vi] = nl
+            state[ENTRY_IN, vi] = 0.0
         if state[CUT_IN, vi] == 1.0 and not b_re[k] < 0.0:  # back to 0 (or no leader)
             state[CUT_IN, vi] = 0.0
+        if state[ENTRY_T, vi] == t:  # the margin it entered the CZ with
+            state[ENTRY_RE, vi] = b_re[k]
+            if veh_class[vi] == 0 and b_re[k] < 0.0 and state[CUT_IN, vi] == 0.0:
+                state[ENTRY_IN, vi] = 1.0
+        if state[ENTRY_IN, vi] == 1.0 and not b_re[k] < 0.0:
+            state[ENTRY_IN, vi] = 0.0
         if math.isfinite(b_re[k]):
             if state[CUT_IN, vi] == 1.0:
                 if b_re[k] < state[MIN_RE_CUT, vi]:
                     state[MIN_RE_CUT, vi] = b_re[k]
+            elif state[ENTRY_IN, vi] == 1.0:
+                if b_re[k] < state[MIN_RE_ENTRY, vi]:
+                    state[MIN_RE_ENTRY, vi] = b_re[k]
             elif b_re[k] < state[MIN_RE, vi]:
                 state[MIN_RE, vi] = b_re[k]
-        if state[ENTRY_T, vi] == t:  # the margin it entered the CZ with
-            state[ENTRY_RE, vi] = b_re[k]
         if lat[i] < state[MIN_LAT, vi]:
             state[MIN_LAT, vi] = lat[i]
             state[MIN_LAT_X, vi] = x[i]
@@ -449,7 +461,7 @@ class Recorder:
         (self.entry_t, self.entry_v, self.exit_t, self.energy, self.fuel, self.min_re,
          self.min_lat, self.min_lat_x, self.lat_cp, self.prev_t, self.prev_x,
          self.prev_v, self.entry_re, self.prev_lane, self.leader, self.cut_in,
-         self.min_re_cut, self.cut_ins) = self.state
+         self.min_re_cut, self.cut_ins, self.entry_in, self.min_re_entry) = self.state
         # Per lane code: a code of its edge (-1 for the off-path code), to tell a lane
         # change (same edge, other lane) from moving on along the path.
         edges: dict[str, int] = {}
@@ -588,13 +600,15 @@ class Recorder:
             "energy": self.energy[entered],
             "fuel_mg": self.fuel[entered],
             # without the cut-ins (a leader changing lanes into its safe distance), which
-            # are counted and have their own minimum
+            # are counted and have their own minimum, and without a CAV's steps after it
+            # entered inside its safe distance, until back to 0 (their own minimum)
             "min_rear_end_margin_m": fin(self.min_re),
             "cut_ins": self.cut_ins[entered].astype(np.int64),
             "min_rear_end_margin_cut_in_m": fin(self.min_re_cut),
             # < 0: it entered outside its rear-end safe set (a route file's vehicle that
             # SUMO brought in too close); NaN: no leader then
             "entry_rear_end_margin_m": self.entry_re[entered],
+            "min_rear_end_margin_entry_m": fin(self.min_re_entry),
             "min_lateral_margin_m": fin(self.min_lat),
             "min_lateral_margin_x_m": self.min_lat_x[entered],
             "lateral_margin_at_cp_m": fin(self.lat_cp),
@@ -637,6 +651,7 @@ class Recorder:
             out[f"throughput_veh_per_h_{cls}"] = len(d) / self.sc.duration * 3600.0
             out[f"cut_ins_{cls}"] = int(v["cut_ins"].sum())
             for key, col in (("min_rear_end_margin_m", "min_rear_end_margin_m"),
+                             ("min_rear_end_margin_entry_m", "min_rear_end_margin_entry_m"),
                              ("min_lateral_margin_at_cp_m", "lateral_margin_at_cp_m")):
                 x = v[col].dropna()
                 out[f"{key}_{cls}"] = float(x.min()) if len(x) else float("nan")
@@ -690,6 +705,7 @@ class Recorder:
             "cut_ins": int(veh["cut_ins"].sum()),
             "min_rear_end_margin_cut_in_m": nanmin(veh["min_rear_end_margin_cut_in_m"]),
             "entered_unsafe": int((veh["entry_rear_end_margin_m"] < -0.05).sum()),
+            "min_rear_end_margin_entry_m": nanmin(veh["min_rear_end_margin_entry_m"]),
             "min_lateral_margin_m": nanmin(veh["min_lateral_margin_m"]),
             "min_lateral_margin_at_cp_m": nanmin(veh["lateral_margin_at_cp_m"]),
             "vehicles_in_cz_at_end": in_cz_end,
