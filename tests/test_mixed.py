@@ -412,3 +412,34 @@ def test_a_cav_waiting_at_its_stop_line_for_a_waiting_hdv_goes_after_a_while() -
     firsts = [hdv_first() for _ in range(STANDOFF_STEPS + 10)]
     assert all(firsts[:STANDOFF_STEPS - 1])
     assert not any(firsts[STANDOFF_STEPS:])  # and it keeps going while the HDV waits
+
+
+def test_a_cav_in_the_junction_goes_before_one_standing_before_it() -> None:
+    """At a crossing, a CAV inside the junction ordered after a CAV standing before it goes
+    first (a CAV at its stop line waited for an HDV that waited, in the junction, for the
+    CAV inside, which waited for the one at the stop line: a gridlock), and stays first
+    whatever the other does next; a moving CAV before the junction keeps its place."""
+    from numba import types
+    from numba.typed import Dict
+
+    from ocbf_traffic.control.coordinator import inside_first
+
+    decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+
+    def keys(x_in: float, v_out: float, x_out: float = 95.0) -> np.ndarray:
+        # row 0: the CAV on path 0 at x_in (its junction from 100 m), 16 m before the CP;
+        # row 1: the CAV on path 1 at x_out (its junction from 100 m), first in the order
+        key = np.array([2.0, 1.0])
+        inside_first(key, np.arange(2), np.zeros(2, np.int64), np.array([0, 1]),
+                     np.array([16.0, 9.0]), np.arange(2), np.array([True, True]),
+                     np.array([0.0, v_out]), np.array([x_in, x_out]), np.arange(2),
+                     np.array([[100.0], [100.0]]), np.zeros(1, np.int64), np.array([1.6]),
+                     decided, 2)
+        return key
+
+    assert keys(99.0, 0.0)[0] == 2.0          # not in the junction yet: the keys stand
+    assert keys(101.0, 3.0)[0] == 2.0         # the other is moving: the keys stand
+    assert not len(decided)
+    assert keys(101.0, 0.0)[0] < 1.0          # inside, the other standing: it goes first
+    assert keys(101.0, 3.0)[0] < 1.0          # and stays first once the other moves
+    assert keys(101.0, 3.0, 101.0)[0] < 1.0   # whatever the other does: no flip back

@@ -107,8 +107,11 @@ class NumpyRecorder(Recorder):
         pl = self.prev_lane[np.maximum(nl, 0)]
         pli = np.where(np.isfinite(pl), pl, 0).astype(np.int64)
         cl = lane[lc]
+        fl = lane[cz]
         cut = (changed & (leader >= 0) & (b_re < 0) & np.isfinite(pl) & (pli != cl)
-               & (self.lane_edge[cl] >= 0) & (self.lane_edge[pli] == self.lane_edge[cl]))
+               & (pli != fl) & (self.lane_edge[pli] >= 0)
+               & ((self.lane_edge[pli] == self.lane_edge[cl])
+                  | (self.lane_edge[pli] == self.lane_edge[fl])))
         cut_in = np.where(changed, cut, self.cut_in[vc] == 1.0) & (b_re < 0)
         self.cut_ins[vc[cut]] += 1.0
         self.leader[vc[changed]] = nl[changed]

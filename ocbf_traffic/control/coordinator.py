@@ -667,6 +667,39 @@ def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_clear, d
 
 
 @njit(cache=True)
+def inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
+                 cp_junction, cp_clear, decided, n_demand):
+    """At a crossing, a CAV in the junction goes before a CAV of another branch that
+    stands before the junction (slower than :data:`PREDICT_V_MIN`) though the order put
+    that one first: its key is moved just before the other's (in place), and stays so until
+    it has passed the point (``decided``, under the negative key ``-(s n + r) - 1`` of the
+    two demand indices: once the standing CAV moves it still yields to the one inside, at
+    its junction's entry; no flip of the two).
+
+    With HDVs about, a CAV stood at its stop line waiting for an HDV left-turner to clear
+    its area; the HDV waited, inside the junction, for a CAV going straight, and that CAV,
+    inside too, waited for the one at the stop line: 66 vehicles stuck to the end
+    (intersection x2, share 0.75, seed 3, README)."""
+    m = r_cp.shape[0]
+    for s in range(m):
+        j = r_veh[s]
+        if not is_cav[veh[j]] or r_d[s] <= 0.0 or not math.isfinite(cp_clear[r_cp[s]]):
+            continue
+        jc = cp_junction[r_cp[s]]
+        inside = x[j] >= junction_m[path[j], jc]
+        for r in range(m):
+            i = r_veh[r]
+            if (r_cp[r] != r_cp[s] or r_branch[r] == r_branch[s] or not is_cav[veh[i]]
+                    or r_d[r] <= 0.0 or not key[r] < key[s]):
+                continue
+            pair = -(veh[j] * n_demand + veh[i]) - 1
+            if pair in decided or (inside and v[i] < PREDICT_V_MIN
+                                   and x[i] < junction_m[path[i], jc]):
+                decided[pair] = np.int8(1)
+                key[s] = key[r] - 1e-6
+
+
+@njit(cache=True)
 def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided, n_demand,
                      cp_clear):
     """A CAV's predecessor at a crossing is an HDV that goes first there
@@ -736,6 +769,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         for r in range(key.shape[0]):
             if r_d[r] <= 0.0:
                 key[r] = -1e12 + r_d[r]
+        inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
+                     cp_junction, cp_clear, decided, entry_t.shape[0])
         committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_clear, decel)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
