@@ -106,6 +106,23 @@ def test_hdv_waiting_inside_the_junction_with_the_right_of_way_goes_first() -> N
     assert not hdv_goes_first(**inside, hdv_has_priority=True, crossing=True)
 
 
+def test_an_hdv_moving_off_its_internal_stop_is_predicted_as_a_cav() -> None:
+    """Both in the junction at a crossing: an HDV that moves is predicted accelerating as
+    the CAV is (once it has left its internal stop it goes on), so the order flips to it
+    while the CAV can still stop; a standing one keeps the 0.1 m/s floor."""
+    from ocbf_traffic.control.coordinator import cav_arrival, hdv_goes_first, predicted_arrival
+
+    # HDV 1 m into the junction, 6 m from leaving it, at 1.5 m/s; CAV 5 m in, 11 m from
+    # leaving it, at 3.8 m/s; accelerating at 1.5 m/s^2 up to 13.9 m/s
+    args = dict(t=0.0, d_h=-1.0, o_h=6.0, d_c=-5.0, v_c=3.8, o_c=11.0,
+                hdv_must_yield=True, hdv_has_priority=False, crossing=True, decel=3.0,
+                accel=1.5, v_top=13.9)
+    t_c = cav_arrival(0.0, 11.0, 3.8, 1.5, 13.9)
+    assert cav_arrival(0.0, 6.0, 1.5, 1.5, 13.9) < t_c < predicted_arrival(0.0, 6.0, 1.5)
+    assert hdv_goes_first(**args, v_h=1.5)          # accelerating, it is out first
+    assert not hdv_goes_first(**args, v_h=0.05)     # standing: the floor, after the CAV
+
+
 def test_in_a_merge_the_one_nearer_the_merge_goes_first() -> None:
     """Once either is in a merging junction nobody passes anybody: the one with less way to
     its exit goes first, however fast the other comes (a constant-speed prediction put an

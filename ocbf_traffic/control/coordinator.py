@@ -177,7 +177,12 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     if d_h <= 0.0 or d_c <= 0.0:
         if not crossing:
             return o_h <= o_c
-        return predicted_arrival(t, o_h, v_h) <= cav_arrival(t, o_c, v_c, accel, v_top)
+        # an HDV moving in the junction is predicted as the CAV is (one that had waited
+        # at its internal stop goes on once it moves: at constant speed it was first only
+        # as the CAV could no longer stop before the area, city)
+        p_h = (cav_arrival(t, o_h, v_h, accel, v_top) if v_h >= PREDICT_V_MIN
+               else predicted_arrival(t, o_h, v_h))
+        return p_h <= cav_arrival(t, o_c, v_c, accel, v_top)
     # moving too fast to stop before the junction: committed
     hdv_in, cav_in = d_h < v_h * v_h / (2.0 * decel), d_c < v_c * v_c / (2.0 * decel)
     if hdv_in or cav_in:
