@@ -252,9 +252,10 @@ def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed:
 def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     """A pair whose predecessor has not cleared the point (its rear less than a crossing's
     clearance past it) makes the CAV able to stop, at the junction's entry while it can,
-    else where the two cars could first touch, if it counts on being let in: relaxed, or at
-    a merge inside the plain lateral safe distance. A cleared predecessor, an unrelaxed
-    crossing pair or a merge pair that keeps its distance do not."""
+    else where the two cars could first touch, if it counts on being let in: relaxed, at a
+    crossing whose predecessor stands there, or at a merge inside the plain lateral safe
+    distance. A cleared predecessor, an unrelaxed crossing pair with a moving predecessor or
+    a merge pair that keeps its distance do not."""
     from ocbf_traffic.control.barriers import YIELD_MARGIN_M
     from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
 
@@ -293,6 +294,12 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     assert np.isinf(out[7])                        # keeps its distance unrelaxed
     assert out[8] == 20.0                          # its rear not yet past the merge
     assert out[9] == 30.0 - touch                  # too fast: before the cars can touch
+    # an unrelaxed crossing pair whose predecessor stands at the point: at the junction
+    v_stand = v.copy()
+    v_stand[13] = 0.05
+    out = yield_points(np.arange(10), np.arange(10, 20), sig, np.arange(20), rows_d, rows_L,
+                       rows_J, cp, geom, x, v_stand, -3.0, params)
+    assert out[3] == 20.0
 
 
 @pytest.mark.parametrize("v0", [0.0, 4.0, 9.0])

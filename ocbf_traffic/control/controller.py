@@ -646,6 +646,11 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
     return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v
 
 
+#: Slower than this (m/s) a predecessor at a crossing counts as standing there
+#: (:func:`yield_points`): the prediction's floor.
+STANDING_V = 0.1
+
+
 @njit(cache=True)
 def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom, x_all,
                  v_all, u_brake, params):
@@ -654,8 +659,9 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom
 
     A pair yields while its predecessor has not cleared the point (its rear, ``length``
     behind its front, less than a crossing's clearance past it) and the CAV counts on being
-    let in: at a crossing its pair is relaxed (``sig > 0``); at a merge it is relaxed or the
-    CAV is outside the plain lateral safe set (``h < 0`` without relaxation). The CAV is then
+    let in: at a crossing its pair is relaxed (``sig > 0``) or the predecessor stands there
+    (slower than :data:`STANDING_V`); at a merge it is relaxed or the CAV is outside the
+    plain lateral safe set (``h < 0`` without relaxation). The CAV is then
     to be able to stop at the junction's entry (``J``) while it can still stop there (at
     ``u_brake``, the weakest braking), where SUMO's drivers do not take it for a vehicle in
     the junction (one standing inside before a crossing blocked the HDVs whose way it was
@@ -670,7 +676,10 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom
     intersection), and beside the vehicle it was to follow into a merge (high-demand
     merging and roundabout; README). At a merge a CAV outside the safe set is let go by the
     lateral row while its predecessor is faster; entering the junction there it made a
-    ring HDV brake, and it reached the merge 0.5 m short behind it. ``cp_geom``: per CP code
+    ring HDV brake, and it reached the merge 0.5 m short behind it. Unrelaxed, the lateral
+    row let a CAV into the junction to within ``delta`` of the point of an HDV left-turner
+    standing at its internal stop; it stood on the major road's crossing, whose HDVs waited
+    for it (city: a gridlock, 81 stuck). ``cp_geom``: per CP code
     the crossing's clearance (NaN: a merge) and where two cars can touch; ``params``:
     :data:`RELAX_PARAMS`."""
     phi, delta, scale_delta = params[0], params[1], params[5] != 0.0
@@ -683,8 +692,9 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom
         cross = math.isfinite(c)
         if rows_d[j] <= -(length + (c if cross else 0.0)):
             continue  # the predecessor is clear of the point
-        if sig[q] <= 0.0 and (cross or lateral(
-                rows_d[r], rows_d[j], x_all[i], rows_L[r], v_all[i], v_all[rows_veh[j]], 0.0,
+        v_j = v_all[rows_veh[j]]
+        if sig[q] <= 0.0 and (v_j >= STANDING_V if cross else lateral(
+                rows_d[r], rows_d[j], x_all[i], rows_L[r], v_all[i], v_j, 0.0,
                 phi, delta, 0.0, scale_delta)[2] >= 0.0):
             continue
         v = v_all[i]
