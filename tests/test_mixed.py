@@ -230,23 +230,45 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
     # turning lane, was no CAV's leader (was 2291 collisions)
     ("intersection", 0.75, 2, ("demand.scale=2",)),
     # a CAV that SUMO moved to another lane as it entered kept its old path, with no leader
-    # on the lane it was on (was 3306 collisions, -7.4 m; a CAV's rear-end minimum of
-    # -5.8 m there, as before, is open: README)
+    # on the lane it was on (was 3306 collisions, -7.4 m; the -5.8 m there was an unsafe
+    # entry, now counted apart)
     ("scenarios/city.toml", 0.75, 2, ()),
+    # a ramp CAV on a late relaxed pair beside the main-road CAV it was to follow, into the
+    # merge (was 7 collision steps): the merge's yield point
+    ("merging", 0.5, 1, ("demand.scale=2.5",)),
+    # a roundabout CAV inside the safe distance of a faster ring HDV entered, the HDV braked
+    # and the CAV reached the merge short behind it (was 8 collision steps; share 0.5,
+    # seed 5: -0.46 m)
+    ("roundabout", 0.75, 3, ("demand.scale=1.75",)),
+    ("roundabout", 0.5, 5, ("demand.scale=1.75",)),
+    # a right-turner into the side of a CAV standing 2.6 m into the straight branch of the
+    # same lane (was 14 collision steps): leaders past a split
+    ("scenarios/city.toml", 0.75, 3, ()),
 ])
 def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed: int,
                                               sets: tuple[str, ...], tmp_path: Path) -> None:
-    """Whole 600 s runs near capacity where a CAV collided. No CAV collides and its margins
-    hold (vehicles do end stuck in these, and on city a CAV's rear-end minimum: the README's
-    open points)."""
+    """Whole 600 s runs near capacity where a CAV collided or came too close. No CAV
+    collides and its margins hold (the rear-end one without cut-ins and unsafe entries,
+    counted apart; vehicles do end stuck in some: the README's open points)."""
     if scenario.endswith(".toml"):
         scenario = str(Path(__file__).parents[1] / scenario)
     s = run(load_scenario(scenario, [f"demand.cav_share={share}", *sets], seed=seed,
                           duration=600.0), tmp_path)
     assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
     assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
-    if not scenario.endswith("city.toml"):
-        assert s["min_rear_end_margin_m_cav"] >= -0.05
+    assert s["min_rear_end_margin_m_cav"] >= -0.05
+
+
+def test_the_gridlock_through_the_cavs_own_order_clears(tmp_path: Path) -> None:
+    """x2 intersection, share 0.75, seed 3: a CAV at its stop line waited for an HDV
+    left-turner, which waited inside the junction for a CAV, which waited for the one at
+    the stop line (66 vehicles stuck to the end). With a CAV inside the junction first
+    (`inside_first`) the queues clear."""
+    s = run(load_scenario("intersection", ["demand.cav_share=0.75", "demand.scale=2"],
+                          seed=3, duration=600.0), tmp_path)
+    assert s["collisions_with_cav"] == 0
+    assert s["stuck_at_end"] <= 5
+    assert s["throughput_veh_per_h"] > 1400  # was 1056 in the gridlock
 
 
 def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
