@@ -402,8 +402,9 @@ class Coordinator:
                        else np.asarray(is_cav, dtype=np.bool_).copy())
         # Per (HDV, CAV) pair, keyed HDV * n + CAV by demand index: who goes first at their
         # junction (1 the HDV, 2 the CAV; 3 on: the HDV, both waiting at their stop lines
-        # for that many steps less 2), kept once the CAV is committed. A dict: only the
-        # pairs that meet, whatever the number of vehicles.
+        # for that many steps less 2), kept once the CAV is committed; under negative keys
+        # -(s n + r) - 1 the CAV pairs of :func:`inside_first` (CAV s inside the junction
+        # before CAV r). A dict: only the pairs that meet, whatever the number of vehicles.
         self.decided = Dict.empty(key_type=types.int64, value_type=types.int8)
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
