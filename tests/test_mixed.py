@@ -259,16 +259,22 @@ def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed:
     assert s["min_rear_end_margin_m_cav"] >= -0.05
 
 
-def test_the_gridlock_through_the_cavs_own_order_clears(tmp_path: Path) -> None:
-    """x2 intersection, share 0.75, seed 3: a CAV at its stop line waited for an HDV
+@pytest.mark.parametrize("seed,stuck,throughput", [(3, 5, 1400), (1, 8, 1450)])
+def test_the_gridlock_through_the_cavs_own_order_clears(seed: int, stuck: int,
+                                                        throughput: float,
+                                                        tmp_path: Path) -> None:
+    """x2 intersection, share 0.75. Seed 3: a CAV at its stop line waited for an HDV
     left-turner, which waited inside the junction for a CAV, which waited for the one at
-    the stop line (66 vehicles stuck to the end). With a CAV inside the junction first
-    (`inside_first`) the queues clear."""
+    the stop line (66 vehicles stuck to the end, 1056 veh/h); with a CAV inside the
+    junction first (`inside_first`) the queues clear. Seed 1: a minor-road CAV standing 5 m
+    before its line waited for an HDV at its own with the right of way over it, the HDV
+    (SUMO's driver) for a major-road CAV standing 16 m before the junction, and that CAV,
+    later in the order, for the first (23 stuck, 1332 veh/h); now the standoff there too."""
     s = run(load_scenario("intersection", ["demand.cav_share=0.75", "demand.scale=2"],
-                          seed=3, duration=600.0), tmp_path)
+                          seed=seed, duration=600.0), tmp_path)
     assert s["collisions_with_cav"] == 0
-    assert s["stuck_at_end"] <= 5
-    assert s["throughput_veh_per_h"] > 1400  # was 1056 in the gridlock
+    assert s["stuck_at_end"] <= stuck
+    assert s["throughput_veh_per_h"] > throughput
 
 
 def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
@@ -391,9 +397,9 @@ def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> No
 
 def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() -> None:
     """A CAV is predicted as it can go (accelerating), not at constant speed: standing at
-    the stop line it goes before an HDV with the right of way that it is predicted to reach
-    the junction 2 s before, and after a nearer one."""
-    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
+    the stop line it goes before an HDV with the right of way that it is predicted to be
+    out of the junction 1 s before it gets there, and after a nearer one."""
+    from ocbf_traffic.control.coordinator import CROSS_GAP_S, cav_arrival, hdv_goes_first
 
     # accelerating at 1.5 m/s^2 from rest over the junction's 27 m: out after 6 s
     out = cav_arrival(0.0, 27.0, 0.0, 1.5, 15.0)
@@ -402,11 +408,14 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
     args = dict(t=0.0, v_h=15.0, o_h=120.0, d_c=0.5, v_c=0.0, o_c=27.0,
                 hdv_must_yield=False, hdv_has_priority=True, crossing=True, decel=3.0,
                 accel=1.5, v_top=15.0)
-    there = cav_arrival(0.0, 0.5, 0.0, 1.5, 15.0)  # at the junction: 0.8 s
-    far = 15.0 * (there + PRIORITY_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
-    near = 15.0 * (there + PRIORITY_GAP_S) - 15.0
+    far = 15.0 * (out + CROSS_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
+    near = 15.0 * (out + CROSS_GAP_S) - 15.0
     assert not hdv_goes_first(d_h=far, **args)
     assert hdv_goes_first(d_h=near, **args)
+    # its arrival at the junction's entry is not enough (a left-turner went in front of
+    # the opposing straight HDV that way; both reached the CP together)
+    there = cav_arrival(0.0, 0.5, 0.0, 1.5, 15.0)  # at the junction: 0.8 s
+    assert hdv_goes_first(d_h=15.0 * (there + 2.0) + 15.0, **args)
     # without the right of way the HDV goes first only if predicted there first
     equal = {**args, "hdv_has_priority": False}
     assert hdv_goes_first(d_h=0.3 * 15.0, **equal)
@@ -460,6 +469,44 @@ def test_a_cav_waiting_at_its_stop_line_for_a_waiting_hdv_goes_after_a_while() -
     assert not any(firsts[STANDOFF_STEPS:])  # and it keeps going while the HDV waits
 
 
+@pytest.mark.parametrize("v_later", [0.0, 8.0])
+def test_a_cav_before_its_line_goes_if_the_hdv_waits_for_a_standing_later_cav(
+        v_later: float) -> None:
+    """An HDV at its stop line with the right of way over CAV B (standing 5 m before its
+    line), which goes first there, lets CAV A, later in the order than B, go first (A has
+    the right of way over it). Standing, A waits for B and the HDV for A: after
+    STANDOFF_STEPS B goes (x2 intersection, share 0.75, seed 1: 23 vehicles stuck). With A
+    moving there is no standoff: the HDV goes after A and B waits for it."""
+    from numba import types
+    from numba.typed import Dict
+
+    from ocbf_traffic.control.coordinator import STANDOFF_STEPS, stream_keys
+
+    # one junction at 100 m; vehicle 0 the HDV 0.1 m before it, 1 CAV B 5 m before it
+    # (entered first), 2 CAV A 16 m before it (entered 5 s later); every pair of links
+    # crosses; the HDV's link makes B's yield, A's link makes the HDV's yield
+    decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+    prohibits = np.zeros((1, 3, 3), dtype=np.bool_)
+    prohibits[0, 0, 1] = True
+    prohibits[0, 2, 0] = True
+    foes = np.full((1, 3, 3), 2, dtype=np.int8)
+    hdv_b = 0 * 3 + 1  # the (HDV, B) pair's key in ``decided``
+
+    def hdv_before_b() -> bool:
+        stream_keys(np.array([0, 1, 2]), np.array([-1, -1, -1]), np.arange(3),
+                    np.arange(3), np.array([0.0, 0.0, 5.0]), np.full((3, 1), 100.0), 10.0,
+                    np.array([False, True, True]), 50.0, np.array([99.9, 95.0, 84.0]),
+                    np.array([0.0, 0.0, v_later]), np.full((3, 1), 120.0),
+                    np.array([[0], [1], [2]]), prohibits, foes, 3.0, 1.5, decided)
+        return decided[hdv_b] != 2
+    firsts = [hdv_before_b() for _ in range(STANDOFF_STEPS + 10)]
+    assert all(firsts[:STANDOFF_STEPS - 1])
+    if v_later == 0.0:
+        assert not any(firsts[STANDOFF_STEPS:])  # and it keeps going while the HDV waits
+    else:
+        assert all(firsts)
+
+
 def test_a_cav_in_the_junction_goes_before_one_standing_before_it() -> None:
     """At a crossing, a CAV inside the junction ordered after a CAV standing before it goes
     first (a CAV at its stop line waited for an HDV that waited, in the junction, for the
@@ -489,3 +536,47 @@ def test_a_cav_in_the_junction_goes_before_one_standing_before_it() -> None:
     assert keys(101.0, 0.0)[0] < 1.0          # inside, the other standing: it goes first
     assert keys(101.0, 3.0)[0] < 1.0          # and stays first once the other moves
     assert keys(101.0, 3.0, 101.0)[0] < 1.0   # whatever the other does: no flip back
+
+
+@pytest.mark.parametrize("creep", [False, True])
+def test_a_cav_braking_to_a_stop_stands_and_sumo_drivers_go(creep: bool,
+                                                            tmp_path: Path) -> None:
+    """SUMO's minor-road driver 20 m before the intersection, and a CAV on the major road
+    braking to a stop about 17 m before it: told its braking through
+    :meth:`SumoSession.apply`, the CAV stands (below HOLD_V it is told 0) and the driver
+    goes. Creeping on at 1 mm/s, as the barrier functions stop a CAV asymptotically, it
+    keeps the driver waiting (the SUMO fact that the hold is for)."""
+    from ocbf_traffic.sim.session import HOLD_V, SumoSession
+    from tests.oracles import builtin_geometry
+
+    routes = tmp_path / "r.rou.xml"
+    routes.write_text(
+        '<routes><route id="NS" edges="Nin Sout"/><route id="WE" edges="Win Eout"/>'
+        '<vehicle id="hdv" route="WE" depart="0" departPos="280" departLane="1" '
+        'departSpeed="0"/><vehicle id="cav" route="NS" depart="0" departPos="279" '
+        'departLane="1" departSpeed="2"/></routes>')
+    net = builtin_geometry("intersection", 300.0, exit_length_m=50.0).net_file
+    went, speeds = None, []
+    with SumoSession(net, routes, 0.1, 1, v_max=15.0) as sim:
+        sim.start()
+        st = sim.step()
+        sim.take_control(["cav"])
+        for _ in range(200):
+            v = float(st.speed[st.ids.index("cav")])
+            speeds.append(v)
+            # brake to a stop asymptotically, as the barrier functions do (v falls 5 % a
+            # step; held at 0 below HOLD_V); creeping: then on at 1 mm/s
+            u = -v / 2.0 if v > 0.0 and v != 0.001 else 0.0
+            if creep and v == 0.0:
+                u = 0.001 / 0.1
+            sim.apply(["cav"], np.array([v]), np.array([u]))
+            st = sim.step()
+            if went is None and st.lane[st.ids.index("hdv")].startswith(":"):
+                went = st.time
+        cav_pos = float(st.lane_pos[st.ids.index("cav")])
+    assert 0.001 < HOLD_V and min(speeds) == 0.0  # stood (held at 0) at least once
+    assert cav_pos < 285.0  # it stopped 15 m or more before the junction
+    if creep:
+        assert went is None
+    else:
+        assert went is not None and went < 12.0

@@ -119,11 +119,19 @@ def predicted_arrival(t, d, v):
     return t + (d / max(v, PREDICT_V_MIN) if d > 0.0 else 0.0)
 
 
-#: The gap (s) by which a CAV must be predicted to reach a junction before an HDV that has
+#: The gap (s) by which a CAV must be predicted to reach a merge before an HDV that has
 #: the right of way over it, for the CAV to go first: SUMO's drivers on the major road do
 #: not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road gap
 #: acceptance (jmTimegapMinor, 1 s).
 PRIORITY_GAP_S = 2.0
+#: Where they cross, the gap (s) by which the CAV must be predicted out of the junction
+#: before the HDV gets there; the HDV's way from the junction's entry to the CP is the
+#: margin. (The CAV's arrival at the junction 2 s before the HDV's let a left-turner, 0.5 m
+#: before the junction at 1.2 m/s, go in front of the opposing straight HDV at 15 m/s 40 m
+#: away; both reached the CP 3.6 s later: x2 intersection, share 0.25, seed 4. With 1 s,
+#: SUMO's jmTimegapMinor, minor-road CAVs waited longer: 78 vehicles stuck in the 15 x2
+#: runs against 44.)
+CROSS_GAP_S = 0.0
 
 #: The share of its acceleration limit a CAV is predicted to use on its way to and through
 #: a junction (its reference accelerates more gently than the limit; a CAV is not a
@@ -163,8 +171,9 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     README.) Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
-    (``hdv_has_priority``) unless the CAV is predicted there :data:`PRIORITY_GAP_S`
-    earlier; else when it is predicted there first. (Out of the junction 2 s before the HDV
+    (``hdv_has_priority``) unless the CAV is predicted at a merge :data:`PRIORITY_GAP_S`
+    earlier, or out of a junction where they cross :data:`CROSS_GAP_S` before the HDV gets
+    there; else when it is predicted there first. (Out of the junction 2 s before the HDV
     arrives was too late a test: the order flipped as a roundabout CAV could just stop, it
     crept into the merge and went first again, in front of the ring HDV.)
     The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
@@ -198,6 +207,8 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     p_c = cav_arrival(t, d_c, v_c, accel, v_top) if crossing else predicted_arrival(t, d_c,
                                                                                     v_c)
     if hdv_has_priority:
+        if crossing:
+            return cav_arrival(t, o_c, v_c, accel, v_top) + CROSS_GAP_S > p_h
         return p_c + PRIORITY_GAP_S > p_h
     return p_h <= p_c
 
@@ -245,7 +256,10 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                 d_h = junction_m[path[h], j] - x[h]
                 lh = junction_link[path[h], j]
                 last = -1  # the last CAV (in the order) that goes before the HDV
-                for c in range(nc):
+                # From the last CAV of the order to the first: ``waits_later`` once a CAV
+                # later in the order, standing before the junction, goes before the HDV.
+                waits_later = False
+                for c in range(nc - 1, -1, -1):
                     i = cs[c]
                     lc = junction_link[path[i], j]
                     meet = foes[j, lh, lc] if lh >= 0 and lc >= 0 else np.int8(1)
@@ -277,14 +291,19 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                         # waited for it, was a gridlock: high-demand intersection).
                         first = False
                         decided[pair] = np.int8(2)
-                    elif (old != 2 and first and 0.0 < d_c < STOP_LINE_M
+                    elif (old != 2 and first and 0.0 < d_c
+                          and (d_c < STOP_LINE_M or waits_later)
                           and 0.0 < d_h < STOP_LINE_M and v[i] < PREDICT_V_MIN
                           and v[h] < PREDICT_V_MIN):
-                        # Both waiting at their stop lines, the CAV for the HDV: after
-                        # STANDOFF_STEPS the CAV goes (the HDV waits for someone else, and
-                        # through the CAVs' own order that was the CAV; a standoff of the
-                        # four stop lines for 240 s, default-demand intersection). The
-                        # value counts the steps from 3 on (still the HDV first).
+                        # Both waiting, the HDV at its stop line, the CAV for the HDV at
+                        # its own, or anywhere before the junction where the HDV lets a
+                        # standing CAV later in the order go first: after STANDOFF_STEPS
+                        # the CAV goes (the HDV waits for someone else, and through the
+                        # CAVs' own order that was the CAV; a standoff of the four stop
+                        # lines for 240 s, default-demand intersection; the later CAV
+                        # waited for this one, a gridlock of 23, high-demand
+                        # intersection). The value counts the steps from 3 on (still the
+                        # HDV first).
                         waited = (old - 2 if old >= 3 else 0) + 1
                         if waited >= STANDOFF_STEPS:
                             first = False
@@ -299,7 +318,8 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     else:
                         decided[pair] = np.int8(1) if first else np.int8(2)
                     if not first:
-                        last = c
+                        last = max(last, c)
+                        waits_later = waits_later or (v[i] < PREDICT_V_MIN and d_c > 0.0)
                 p_h = predicted_arrival(t, d_h, v[h]) - t
                 tie = 1e-7 * p_h / (1.0 + p_h)  # HDVs in one slot: by their prediction
                 if nc == 0:
