@@ -307,3 +307,34 @@ def test_path_table_locates_a_vehicle_on_another_lane_of_its_edge(intersection: 
     lane_pos[0] += 20.0
     leader, gap = rear_end_leaders(tb, p, lanes, lane_pos, x2, np.arange(3))
     assert leader[1] == -1 and np.isnan(gap[1])
+
+
+@pytest.mark.parametrize("angle_deg", [90.0, 60.0, 45.0, 30.0, 135.0])
+def test_crossing_touch_on_straight_lanes_is_the_closed_form(angle_deg: float) -> None:
+    """Two straight lanes crossing at angle a: the front edge walked back along one first
+    clears the other's strip where the closed form of its front corner says,
+    ``(w/2)(1 + |cos a|) / sin a``, to the walk's step."""
+    from ocbf_traffic.sim.geometry import MERGE_STEP_M, crossing_clearance, crossing_touch
+
+    a = math.radians(angle_deg)
+    lane_a = [(-50.0, 0.0), (50.0, 0.0)]  # crosses lane b at its 50 m
+    lane_b = [(-50.0 * math.cos(a), -50.0 * math.sin(a)),
+              (50.0 * math.cos(a), 50.0 * math.sin(a))]
+    closed = crossing_clearance(math.sin(a), math.cos(a))
+    walked = crossing_touch(lane_a, 50.0, [lane_b])
+    assert closed <= walked <= closed + MERGE_STEP_M + 1e-9
+
+
+def test_a_turn_swings_its_front_corner_out_beyond_the_angles_clearance() -> None:
+    """On city the left turn D2C2 -> C2C1 crosses the straight B2C2 -> C2D2 on a curve: its
+    front corner touches the straight lane's strip 3.4 m before the point, where the
+    crossing angle's closed form says 2.2 m (a CAV yielding there was hit, README)."""
+    from pathlib import Path
+
+    from ocbf_traffic.scenario.config import load_scenario
+    from ocbf_traffic.study.runner import geometry_of
+
+    g = geometry_of(load_scenario(str(Path(__file__).parents[1] / "scenarios/city.toml"), []))
+    cp = next(c for c in g.paths["D2C2_C2C1"].conflict_points
+              if c.cp_id == "cross::C2_16_2|:C2_21_0")
+    assert cp.clearance_m == pytest.approx(3.4, abs=0.1)  # the closed form there: 2.17

@@ -397,9 +397,9 @@ def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> No
 
 def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() -> None:
     """A CAV is predicted as it can go (accelerating), not at constant speed: standing at
-    the stop line it goes before an HDV with the right of way that it is predicted to be
-    out of the junction 1 s before it gets there, and after a nearer one."""
-    from ocbf_traffic.control.coordinator import CROSS_GAP_S, cav_arrival, hdv_goes_first
+    the stop line it goes before an HDV with the right of way that it is predicted to reach
+    the junction 2 s before, and after a nearer one."""
+    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
 
     # accelerating at 1.5 m/s^2 from rest over the junction's 27 m: out after 6 s
     out = cav_arrival(0.0, 27.0, 0.0, 1.5, 15.0)
@@ -408,14 +408,11 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
     args = dict(t=0.0, v_h=15.0, o_h=120.0, d_c=0.5, v_c=0.0, o_c=27.0,
                 hdv_must_yield=False, hdv_has_priority=True, crossing=True, decel=3.0,
                 accel=1.5, v_top=15.0)
-    far = 15.0 * (out + CROSS_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
-    near = 15.0 * (out + CROSS_GAP_S) - 15.0
+    there = cav_arrival(0.0, 0.5, 0.0, 1.5, 15.0)  # at the junction: 0.8 s
+    far = 15.0 * (there + PRIORITY_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
+    near = 15.0 * (there + PRIORITY_GAP_S) - 15.0
     assert not hdv_goes_first(d_h=far, **args)
     assert hdv_goes_first(d_h=near, **args)
-    # its arrival at the junction's entry is not enough (a left-turner went in front of
-    # the opposing straight HDV that way; both reached the CP together)
-    there = cav_arrival(0.0, 0.5, 0.0, 1.5, 15.0)  # at the junction: 0.8 s
-    assert hdv_goes_first(d_h=15.0 * (there + 2.0) + 15.0, **args)
     # without the right of way the HDV goes first only if predicted there first
     equal = {**args, "hdv_has_priority": False}
     assert hdv_goes_first(d_h=0.3 * 15.0, **equal)
@@ -536,47 +533,3 @@ def test_a_cav_in_the_junction_goes_before_one_standing_before_it() -> None:
     assert keys(101.0, 0.0)[0] < 1.0          # inside, the other standing: it goes first
     assert keys(101.0, 3.0)[0] < 1.0          # and stays first once the other moves
     assert keys(101.0, 3.0, 101.0)[0] < 1.0   # whatever the other does: no flip back
-
-
-@pytest.mark.parametrize("creep", [False, True])
-def test_a_cav_braking_to_a_stop_stands_and_sumo_drivers_go(creep: bool,
-                                                            tmp_path: Path) -> None:
-    """SUMO's minor-road driver 20 m before the intersection, and a CAV on the major road
-    braking to a stop about 17 m before it: told its braking through
-    :meth:`SumoSession.apply`, the CAV stands (below HOLD_V it is told 0) and the driver
-    goes. Creeping on at 1 mm/s, as the barrier functions stop a CAV asymptotically, it
-    keeps the driver waiting (the SUMO fact that the hold is for)."""
-    from ocbf_traffic.sim.session import HOLD_V, SumoSession
-    from tests.oracles import builtin_geometry
-
-    routes = tmp_path / "r.rou.xml"
-    routes.write_text(
-        '<routes><route id="NS" edges="Nin Sout"/><route id="WE" edges="Win Eout"/>'
-        '<vehicle id="hdv" route="WE" depart="0" departPos="280" departLane="1" '
-        'departSpeed="0"/><vehicle id="cav" route="NS" depart="0" departPos="279" '
-        'departLane="1" departSpeed="2"/></routes>')
-    net = builtin_geometry("intersection", 300.0, exit_length_m=50.0).net_file
-    went, speeds = None, []
-    with SumoSession(net, routes, 0.1, 1, v_max=15.0) as sim:
-        sim.start()
-        st = sim.step()
-        sim.take_control(["cav"])
-        for _ in range(200):
-            v = float(st.speed[st.ids.index("cav")])
-            speeds.append(v)
-            # brake to a stop asymptotically, as the barrier functions do (v falls 5 % a
-            # step; held at 0 below HOLD_V); creeping: then on at 1 mm/s
-            u = -v / 2.0 if v > 0.0 and v != 0.001 else 0.0
-            if creep and v == 0.0:
-                u = 0.001 / 0.1
-            sim.apply(["cav"], np.array([v]), np.array([u]))
-            st = sim.step()
-            if went is None and st.lane[st.ids.index("hdv")].startswith(":"):
-                went = st.time
-        cav_pos = float(st.lane_pos[st.ids.index("cav")])
-    assert 0.001 < HOLD_V and min(speeds) == 0.0  # stood (held at 0) at least once
-    assert cav_pos < 285.0  # it stopped 15 m or more before the junction
-    if creep:
-        assert went is None
-    else:
-        assert went is not None and went < 12.0

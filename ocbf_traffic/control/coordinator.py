@@ -119,19 +119,11 @@ def predicted_arrival(t, d, v):
     return t + (d / max(v, PREDICT_V_MIN) if d > 0.0 else 0.0)
 
 
-#: The gap (s) by which a CAV must be predicted to reach a merge before an HDV that has
+#: The gap (s) by which a CAV must be predicted to reach a junction before an HDV that has
 #: the right of way over it, for the CAV to go first: SUMO's drivers on the major road do
 #: not brake for a vehicle that should yield; 2 s is twice SUMO's minor-road gap
 #: acceptance (jmTimegapMinor, 1 s).
 PRIORITY_GAP_S = 2.0
-#: Where they cross, the gap (s) by which the CAV must be predicted out of the junction
-#: before the HDV gets there; the HDV's way from the junction's entry to the CP is the
-#: margin. (The CAV's arrival at the junction 2 s before the HDV's let a left-turner, 0.5 m
-#: before the junction at 1.2 m/s, go in front of the opposing straight HDV at 15 m/s 40 m
-#: away; both reached the CP 3.6 s later: x2 intersection, share 0.25, seed 4. With 1 s,
-#: SUMO's jmTimegapMinor, minor-road CAVs waited longer: 78 vehicles stuck in the 15 x2
-#: runs against 44.)
-CROSS_GAP_S = 0.0
 
 #: The share of its acceleration limit a CAV is predicted to use on its way to and through
 #: a junction (its reference accelerates more gently than the limit; a CAV is not a
@@ -171,9 +163,8 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     README.) Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
-    (``hdv_has_priority``) unless the CAV is predicted at a merge :data:`PRIORITY_GAP_S`
-    earlier, or out of a junction where they cross :data:`CROSS_GAP_S` before the HDV gets
-    there; else when it is predicted there first. (Out of the junction 2 s before the HDV
+    (``hdv_has_priority``) unless the CAV is predicted there :data:`PRIORITY_GAP_S`
+    earlier; else when it is predicted there first. (Out of the junction 2 s before the HDV
     arrives was too late a test: the order flipped as a roundabout CAV could just stop, it
     crept into the merge and went first again, in front of the ring HDV.)
     The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
@@ -207,8 +198,6 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     p_c = cav_arrival(t, d_c, v_c, accel, v_top) if crossing else predicted_arrival(t, d_c,
                                                                                     v_c)
     if hdv_has_priority:
-        if crossing:
-            return cav_arrival(t, o_c, v_c, accel, v_top) + CROSS_GAP_S > p_h
         return p_c + PRIORITY_GAP_S > p_h
     return p_h <= p_c
 

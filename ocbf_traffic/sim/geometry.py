@@ -55,7 +55,8 @@ class ConflictPoint:
     lane_pos_m: float = 0.0  # lane position of the CP on ``lane``
     junction: str = ""  # the junction it belongs to (a merge on a normal lane: the one before)
     #: A crossing: how far before the point a vehicle's front corner enters the other path's
-    #: swept strip, and how far past it its rear corner leaves it (:func:`crossing_clearance`);
+    #: swept strip, and how far past it its rear corner leaves it (:func:`crossing_clearance`,
+    #: :func:`crossing_touch`: the larger);
     #: at a merge how far before it two cars side by side can first touch
     #: (:func:`merge_clearance`).
     clearance_m: float = 0.0
@@ -603,6 +604,49 @@ def merge_clearance(shape_a: Sequence[tuple[float, float]], length_a: float,
     return top
 
 
+def _segments_distance(a1: tuple[float, float], a2: tuple[float, float],
+                       b1: tuple[float, float], b2: tuple[float, float]) -> float:
+    """Distance between the segments a1-a2 and b1-b2 (0 where they cross)."""
+    def side(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    if side(a1, a2, b1) * side(a1, a2, b2) < 0 and side(b1, b2, a1) * side(b1, b2, a2) < 0:
+        return 0.0
+
+    def to_seg(p, q1, q2):
+        dx, dy = q2[0] - q1[0], q2[1] - q1[1]
+        den = dx * dx + dy * dy
+        f = 0.0 if den == 0 else min(1.0, max(0.0, ((p[0] - q1[0]) * dx
+                                                     + (p[1] - q1[1]) * dy) / den))
+        return math.hypot(p[0] - q1[0] - f * dx, p[1] - q1[1] - f * dy)
+
+    return min(to_seg(a1, b1, b2), to_seg(a2, b1, b2), to_seg(b1, a1, a2), to_seg(b2, a1, a2))
+
+
+def crossing_touch(shape_a: Sequence[tuple[float, float]], s_a: float,
+                   strip: Sequence[Sequence[tuple[float, float]]],
+                   width: float = VEHICLE_WIDTH_M) -> float:
+    """How far before its crossing point at shape distance ``s_a`` on ``shape_a`` (m) the
+    front edge of a vehicle of ``width`` on it first touches the strip of that width along
+    the polylines ``strip`` (the other path's lanes there): walking back from the point,
+    the first distance at which the front edge, square to the lane's direction there, is
+    more than ``width / 2`` from every segment (at most ``s_a``). On a turn the front
+    corner swings out: on city a left-turner that stood 2.9 m before the point, outside
+    the 2.2 m the crossing angle gives, was hit by the straight CAV it yielded to (3.4 m
+    from the shapes)."""
+    segs = [(ln[k], ln[k + 1]) for ln in strip for k in range(len(ln) - 1)]
+    half = 0.5 * width
+    s = 0.0
+    while s < s_a:
+        (px, py) = _point_before_end(shape_a, _shape_length(shape_a) - (s_a - s))
+        dx, dy = _direction_at(shape_a, s_a - s)
+        c1, c2 = (px - dy * half, py + dx * half), (px + dy * half, py - dx * half)
+        if all(_segments_distance(c1, c2, b1, b2) > half for b1, b2 in segs):
+            return s
+        s += MERGE_STEP_M
+    return s_a
+
+
 def _direction_at(shape: Sequence[tuple[float, float]], s: float) -> tuple[float, float]:
     """Unit direction of the polyline ``shape`` at shape distance ``s``."""
     for k in range(len(shape) - 1):
@@ -713,6 +757,18 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             if k + 1 < len(rp.lanes):
                 s.add(rp.lanes[k + 1])
     internal = sorted(lid for lid in lane_paths if lid.startswith(":"))
+
+    def _front_touch(la: str, s_a: float, lb: str) -> float:
+        # lane la with its one predecessor, if it has one (a walk past the lane's start);
+        # the strip: lane lb and the lanes before and after it
+        pre = neighbours[la][0]
+        shape, s0 = list(shapes[la]), 0.0
+        if len(pre) == 1:
+            p_shape = shapes[next(iter(pre))]
+            shape, s0 = p_shape + shape[1:], _shape_length(p_shape)
+        strip = [shapes[lb], *(shapes[n] for n in sorted(neighbours[lb][0] | neighbours[lb][1]))]
+        return crossing_touch(shape, s0 + s_a, strip)
+
     for i, la in enumerate(internal):
         for lb in internal[i + 1:]:
             pa, sa = neighbours[la]
@@ -729,7 +785,11 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             for k, (sa_, sb_) in enumerate(sorted(hits)):
                 cp_id = f"cross:{la}|{lb}" + (f"#{k + 1}" if k else "")
                 (ax, ay), (bx, by) = _direction_at(shapes[la], sa_), _direction_at(shapes[lb], sb_)
-                clear = crossing_clearance(ax * by - ay * bx, ax * bx + ay * by)
+                # the angle's closed form (the rear corner leaving the strip past the point,
+                # the front one on straight lanes), and the front edge walked back along
+                # either lane, from the shapes (on a turn it swings out)
+                clear = max(crossing_clearance(ax * by - ay * bx, ax * bx + ay * by),
+                            _front_touch(la, sa_, lb), _front_touch(lb, sb_, la))
                 for idx in lane_paths[la]:
                     add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a, clear)
                 for idx in lane_paths[lb]:
