@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
+from sumolib import geomhelper
 
 from ocbf_traffic.errors import UserError
 
@@ -604,25 +605,6 @@ def merge_clearance(shape_a: Sequence[tuple[float, float]], length_a: float,
     return top
 
 
-def _segments_distance(a1: tuple[float, float], a2: tuple[float, float],
-                       b1: tuple[float, float], b2: tuple[float, float]) -> float:
-    """Distance between the segments a1-a2 and b1-b2 (0 where they cross)."""
-    def side(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-
-    if side(a1, a2, b1) * side(a1, a2, b2) < 0 and side(b1, b2, a1) * side(b1, b2, a2) < 0:
-        return 0.0
-
-    def to_seg(p, q1, q2):
-        dx, dy = q2[0] - q1[0], q2[1] - q1[1]
-        den = dx * dx + dy * dy
-        f = 0.0 if den == 0 else min(1.0, max(0.0, ((p[0] - q1[0]) * dx
-                                                     + (p[1] - q1[1]) * dy) / den))
-        return math.hypot(p[0] - q1[0] - f * dx, p[1] - q1[1] - f * dy)
-
-    return min(to_seg(a1, b1, b2), to_seg(a2, b1, b2), to_seg(b1, a1, a2), to_seg(b2, a1, a2))
-
-
 def crossing_touch(shape_a: Sequence[tuple[float, float]], s_a: float,
                    strip: Sequence[Sequence[tuple[float, float]]],
                    width: float = VEHICLE_WIDTH_M) -> float:
@@ -634,14 +616,23 @@ def crossing_touch(shape_a: Sequence[tuple[float, float]], s_a: float,
     corner swings out: on city a left-turner that stood 2.9 m before the point, outside
     the 2.2 m the crossing angle gives, was hit by the straight CAV it yielded to (3.4 m
     from the shapes)."""
-    segs = [(ln[k], ln[k + 1]) for ln in strip for k in range(len(ln) - 1)]
     half = 0.5 * width
+
+    def touches(c1: tuple[float, float], c2: tuple[float, float]) -> bool:
+        # the front edge c1-c2 within ``half`` of a polyline: crossing it, an end near it,
+        # or one of its vertices near the edge
+        return any(geomhelper.intersectsPolygon([c1, c2], ln)
+                   or geomhelper.distancePointToPolygon(c1, ln) <= half
+                   or geomhelper.distancePointToPolygon(c2, ln) <= half
+                   or any(geomhelper.distancePointToLine(v, c1, c2) <= half for v in ln)
+                   for ln in strip)
+
     s = 0.0
     while s < s_a:
-        (px, py) = _point_before_end(shape_a, _shape_length(shape_a) - (s_a - s))
-        dx, dy = _direction_at(shape_a, s_a - s)
-        c1, c2 = (px - dy * half, py + dx * half), (px + dy * half, py - dx * half)
-        if all(_segments_distance(c1, c2, b1, b2) > half for b1, b2 in segs):
+        px, py = geomhelper.positionAtShapeOffset(shape_a, s_a - s)
+        h = geomhelper.rotationAtShapeOffset(shape_a, s_a - s)
+        dx, dy = math.cos(h), math.sin(h)
+        if not touches((px - dy * half, py + dx * half), (px + dy * half, py - dx * half)):
             return s
         s += MERGE_STEP_M
     return s_a
