@@ -533,3 +533,84 @@ def test_a_cav_in_the_junction_goes_before_one_standing_before_it() -> None:
     assert keys(101.0, 0.0)[0] < 1.0          # inside, the other standing: it goes first
     assert keys(101.0, 3.0)[0] < 1.0          # and stays first once the other moves
     assert keys(101.0, 3.0, 101.0)[0] < 1.0   # whatever the other does: no flip back
+
+
+@pytest.mark.parametrize("v_hdv,v_cav,hdv_first", [
+    (1.0, 0.0, True),    # the CAV stands, the HDV moves off its line: the HDV goes
+    (0.0, 0.0, False),   # both stand: the CAV's right of way
+    (1.0, 5.0, False),   # the CAV moves: the prediction and the right of way
+])
+def test_an_hdv_moving_off_its_line_goes_before_a_standing_cav(v_hdv: float, v_cav: float,
+                                                                hdv_first: bool) -> None:
+    """A CAV that stands is told 0 (``HOLD_V``): SUMO's driver then goes even where it
+    should yield, and the CAV waits for it once it moves (city: an HDV left its internal
+    stop as a held CAV started to cross). A CAV moving keeps its right of way."""
+    from numba import types
+    from numba.typed import Dict
+
+    from ocbf_traffic.control.coordinator import stream_keys
+
+    # one junction at 100 m; vehicle 0 an HDV 0.5 m before it, vehicle 1 a CAV 0.3 m
+    # before it whose link has the right of way over the HDV's; the links cross
+    decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+    prohibits = np.zeros((1, 2, 2), dtype=np.bool_)
+    prohibits[0, 1, 0] = True  # link 1 (the CAV's) makes link 0 yield
+    foes = np.array([[[0, 2], [2, 0]]], dtype=np.int8)
+    k = stream_keys(np.array([0, 1]), np.array([-1, -1]), np.arange(2), np.array([0, 1]),
+                    np.array([0.0, 0.0]), np.array([[100.0], [100.0]]), 10.0,
+                    np.array([False, True]), 50.0, np.array([99.5, 99.7]),
+                    np.array([v_hdv, v_cav]), np.array([[120.0], [120.0]]),
+                    np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
+    assert bool(k[0, 0] < k[1, 0]) == hdv_first
+    assert decided[0 * 2 + 1] == (1 if hdv_first else 2)
+
+
+def test_a_slow_cav_goes_before_a_crossing_hdv_only_if_out_of_the_junction_first() -> None:
+    """Against an HDV with the right of way where they cross, a CAV that reaches the
+    junction 2 s before it also has to be out of it before the HDV is: a left-turner 0.5 m
+    before the junction at 1.2 m/s, 2.3 s before the opposing HDV at 15 m/s 40 m away,
+    needs 4.5 s to leave it, the HDV 4 s (x2 intersection, share 0.25, seed 4: -5.5 m at
+    the CP). A CAV at speed clears the junction long before such an HDV."""
+    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
+
+    common = dict(t=0.0, hdv_must_yield=False, hdv_has_priority=True, decel=3.0,
+                  accel=1.5, v_top=15.0)
+    slow = dict(d_h=40.0, v_h=15.0, o_h=60.0, d_c=0.5, v_c=1.2, o_c=20.5)
+    # the junction-entry test alone puts the CAV first ...
+    assert cav_arrival(0.0, 0.5, 1.2, 1.5, 15.0) + PRIORITY_GAP_S < 40.0 / 15.0
+    # ... but it leaves the junction after the HDV
+    assert cav_arrival(0.0, 20.5, 1.2, 1.5, 15.0) > 60.0 / 15.0
+    assert hdv_goes_first(**slow, **common, crossing=True)
+    assert not hdv_goes_first(**slow, **common, crossing=False)  # a merge: as before
+    fast = dict(d_h=70.0, v_h=15.0, o_h=90.0, d_c=20.0, v_c=10.0, o_c=40.0)
+    assert not hdv_goes_first(**fast, **common, crossing=True)
+
+
+def test_a_cav_braking_to_a_crawl_is_told_to_stand(tmp_path: Path) -> None:
+    """SUMO's drivers wait for good for a CAV creeping towards the junction, not for one
+    standing: a CAV braking to below HOLD_V is told 0; one starting from rest is not held
+    back (real SUMO through libsumo)."""
+    from ocbf_traffic.scenario.demand import explicit, write_routes
+    from ocbf_traffic.sim.session import HOLD_V, SumoSession
+    from ocbf_traffic.study.runner import geometry_of
+
+    sc = load_scenario("merging")
+    geom = geometry_of(sc)
+    path = sorted(geom.paths)[0]
+    demand = explicit(geom, [(path, 0.5, 5.0)])
+    routes = write_routes(sc, geom, demand, tmp_path / "r.rou.xml", np.ones(1, bool))
+    with SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max) as sim:
+        vid = demand.vehicles["veh_id"].iat[0]
+        while vid not in sim.read().ids:
+            sim.advance()
+        sim.take_control([vid])
+
+        def told(v_now: float, u: float) -> float:
+            sim.apply([vid], np.array([v_now]), np.array([u]))
+            sim.advance()
+            st = sim.read()
+            return float(st.speed[st.ids.index(vid)])
+
+        assert told(5.0, -3.0) == pytest.approx(4.7)
+        assert told(HOLD_V + 0.01, -0.5) == 0.0      # braking to 0.01 m/s: held at 0
+        assert told(0.0, 0.3) == pytest.approx(0.03)  # from rest: not held back

@@ -164,7 +164,8 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
     (``hdv_has_priority``) unless the CAV is predicted there :data:`PRIORITY_GAP_S`
-    earlier; else when it is predicted there first. (Out of the junction 2 s before the HDV
+    earlier and, where they cross, out of it before the HDV is; else when it is predicted
+    there first. (Out of the junction 2 s before the HDV
     arrives was too late a test: the order flipped as a roundabout CAV could just stop, it
     crept into the merge and went first again, in front of the ring HDV.)
     The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
@@ -198,6 +199,12 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     p_c = cav_arrival(t, d_c, v_c, accel, v_top) if crossing else predicted_arrival(t, d_c,
                                                                                     v_c)
     if hdv_has_priority:
+        # where they cross, also out of the junction before the HDV is (a left-turner
+        # 0.5 m before it at 1.2 m/s, there 2 s before the opposing HDV at 15 m/s 40 m
+        # away, took 3.6 s to the CP, as the HDV did: x2 intersection, share 0.25, seed 4)
+        if crossing and cav_arrival(t, o_c, v_c, accel, v_top) > predicted_arrival(t, o_h,
+                                                                                   v_h):
+            return True
         return p_c + PRIORITY_GAP_S > p_h
     return p_h <= p_c
 
@@ -268,7 +275,15 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     committed = d_c < v[i] * v[i] / (2.0 * decel)
                     pair = veh[h] * n_demand + veh[i]
                     old = decided.get(pair, np.int8(0))
-                    if meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
+                    if (meet == 2 and v[i] < PREDICT_V_MIN <= v[h] and d_h < STOP_LINE_M
+                            and junction_out[path[h], j] > x[h]):
+                        # A CAV standing, an HDV moving off its stop line or in the
+                        # junction: SUMO's driver goes as it sees the CAV stand (it is
+                        # told 0: HOLD_V), and the CAV waits until it is through (city:
+                        # an HDV left its internal stop as a held CAV started to cross).
+                        first = True
+                        decided[pair] = np.int8(1)
+                    elif meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
                         # In a merge the order is where they are (nothing to keep): a CAV
                         # held to an HDV now behind it stopped in the junction, and the HDV
                         # waited for it (a deadlock, high-demand merging).

@@ -24,6 +24,14 @@ SPEED_MODE_DEFAULT = 31
 #: Lane-change mode 0: no lane changes at all (vehicles are inserted on their path's lane).
 LANE_CHANGE_MODE_CONTROLLED = 0
 LANE_CHANGE_MODE_DEFAULT = 1621
+#: A CAV braking to below this speed (m/s) is told 0: it stands. SUMO's drivers yield to a
+#: vehicle with the right of way that creeps towards the junction, at any speed above
+#: about 3e-5 m/s within some 25 m of it, and not to one standing (measured on the
+#: intersection, SUMO 1.28: a minor-road driver waited for good for a CAV at 5e-5 m/s 16 m
+#: before the junction, and went at once with it at 0). The barrier functions stop a CAV
+#: asymptotically, at 1e-13 to 2e-2 m/s for minutes; there the HDV waited for the CAV and
+#: the CAV for the HDV (high-demand intersection, city).
+HOLD_V = 0.05
 
 
 @dataclass
@@ -306,7 +314,8 @@ class SumoSession:
         self._s.gui.screenshot(self._s.gui.DEFAULT_VIEW, str(path), width, height)
 
     def apply(self, ids: Sequence[str], speed_now: np.ndarray, u: np.ndarray) -> None:
-        """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0).
+        """Hold acceleration ``u`` over the next step: speed ``v + u*dt`` (never below 0;
+        0 when braking to below :data:`HOLD_V`).
 
         A vehicle whose target is exactly the speed it was last told is not told again:
         SUMO holds a commanded speed until it is told another (a third of the commands of
@@ -316,7 +325,7 @@ class SumoSession:
         # the same IEEE operations as ``np.maximum(v + u * dt, 0.0)``, NaN kept, -0.0 -> 0.0.
         for i, v, a in zip(ids, speed_now.tolist(), u.tolist(), strict=True):
             v = v + a * dt
-            if v <= 0.0:
+            if v <= 0.0 or (v < HOLD_V and a < 0.0):
                 v = 0.0
             if held.get(i) != v:
                 set_speed(i, v)
