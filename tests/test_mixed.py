@@ -277,6 +277,21 @@ def test_the_gridlock_through_the_cavs_own_order_clears(seed: int, stuck: int,
     assert s["throughput_veh_per_h"] > throughput
 
 
+@pytest.mark.parametrize("seed,stuck", [(1, 10), (2, 0)])
+def test_the_city_gridlocks_clear(seed: int, stuck: int, tmp_path: Path) -> None:
+    """City, share 0.5. Seed 1: an HDV left-turner at its internal stop waited for the CAVs
+    creeping towards it at 1e-13 m/s, and they for it (27 vehicles stuck, 1734 veh/h); a
+    CAV that stops now stands. Seed 2: a straight CAV standing 11 m into the junction
+    waited at the merge for an HDV right-turner at its line, which took it for its leader
+    (27 stuck, 1608 veh/h). What remains in seed 1 is a minor-road left-turner finding no
+    gap, as SUMO's own drivers do there."""
+    city = str(Path(__file__).parents[1] / "scenarios" / "city.toml")
+    s = run(load_scenario(city, ["demand.cav_share=0.5"], seed=seed), tmp_path)
+    assert s["collisions_with_cav"] == 0
+    assert s["stuck_at_end"] <= stuck
+    assert s["throughput_veh_per_h"] > 1900
+
+
 def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     """A pair whose predecessor has not cleared the point (its rear less than a crossing's
     clearance past it) makes the CAV able to stop, at the junction's entry while it can,
@@ -614,3 +629,30 @@ def test_a_cav_braking_to_a_crawl_is_told_to_stand(tmp_path: Path) -> None:
         assert told(5.0, -3.0) == pytest.approx(4.7)
         assert told(HOLD_V + 0.01, -0.5) == 0.0      # braking to 0.01 m/s: held at 0
         assert told(0.0, 0.3) == pytest.approx(0.03)  # from rest: not held back
+
+
+@pytest.mark.parametrize("v_hdv,hdv_first", [(0.0, False), (2.0, True)])
+def test_in_a_merge_an_hdv_standing_before_the_junction_waits_for_a_cav_in_it(
+        v_hdv: float, hdv_first: bool) -> None:
+    """Where they merge the one nearer the merge goes first, but not an HDV standing at its
+    line before a CAV in the junction: SUMO's driver takes the CAV for its leader and waits
+    (city, share 0.5, seed 2: a right-turner at its line, a straight CAV standing 11 m into
+    the junction for it, 4 vehicles stuck). One moving off its line goes first."""
+    from numba import types
+    from numba.typed import Dict
+
+    from ocbf_traffic.control.coordinator import stream_keys
+
+    # one junction entered at 100 m; vehicle 0 the HDV 0.1 m before it (out 9 m after the
+    # entry: nearer the merge), vehicle 1 a CAV 11 m into it (out 30 m after the entry);
+    # the HDV's link has the right of way; the links merge
+    decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+    prohibits = np.zeros((1, 2, 2), dtype=np.bool_)
+    prohibits[0, 0, 1] = True
+    foes = np.array([[[0, 1], [1, 0]]], dtype=np.int8)
+    k = stream_keys(np.array([0, 1]), np.array([-1, -1]), np.arange(2), np.array([0, 1]),
+                    np.array([0.0, 0.0]), np.array([[100.0], [100.0]]), 10.0,
+                    np.array([False, True]), 50.0, np.array([99.9, 111.0]),
+                    np.array([v_hdv, 0.0]), np.array([[109.0], [130.0]]),
+                    np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
+    assert bool(k[0, 0] < k[1, 0]) == hdv_first

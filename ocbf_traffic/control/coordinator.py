@@ -286,7 +286,12 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     elif meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
                         # In a merge the order is where they are (nothing to keep): a CAV
                         # held to an HDV now behind it stopped in the junction, and the HDV
-                        # waited for it (a deadlock, high-demand merging).
+                        # waited for it (a deadlock, high-demand merging). An HDV standing
+                        # before the junction waits for a CAV in it: SUMO's driver takes it
+                        # for its leader there (city: a right-turner nearer the merge at its
+                        # line, a straight CAV standing 11 m into the junction for it).
+                        if d_c <= 0.0 < d_h and v[h] < PREDICT_V_MIN:
+                            first = False
                         decided[pair] = np.int8(1) if first else np.int8(2)
                     elif (d_c <= 0.0 and v[h] < PREDICT_V_MIN and old != 0 and old != 2
                           and (d_h > 0.0 or not first)):
