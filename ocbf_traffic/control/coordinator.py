@@ -165,9 +165,9 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
     (``hdv_has_priority``) unless the CAV is predicted there :data:`PRIORITY_GAP_S`
     earlier and, where they cross, out of it before the HDV is; else when it is predicted
-    there first. (Out of the junction 2 s before the HDV
-    arrives was too late a test: the order flipped as a roundabout CAV could just stop, it
-    crept into the merge and went first again, in front of the ring HDV.)
+    there first. (At a merge, out of the junction 2 s before the HDV arrives was too late
+    a test: the order flipped as a roundabout CAV could just stop, it crept into the merge
+    and went first again, in front of the ring HDV.)
     The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
     committed) :func:`cav_arrival` (``accel``, ``v_top``): a CAV waiting at the stop line,
     predicted at constant speed, was after every HDV still coming and waited there for
