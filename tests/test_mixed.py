@@ -437,19 +437,25 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
 def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> None:
     """With HDVs about the keys move; a CAV 3 m before a crossing at 4 m/s (it cannot stop
     before the area) is not put after a CAV of another branch that still can stop: their
-    order flipped there once, and the first braked to a stop inside the area."""
+    order flipped there once, and the first braked to a stop inside the area. The same at
+    a merge (city: a right-turner stopped 3.6 m before the point, inside the 5 m where two
+    cars touch, and the straight CAV first now drove into its side)."""
     from ocbf_traffic.control.coordinator import committed_first
 
-    def keys(d_s: float, v_s: float, clear: float) -> np.ndarray:
+    def keys(d_s: float, v_s: float, touch: float, d_r: float = 3.0) -> np.ndarray:
         key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
         committed_first(key, np.arange(2), np.zeros(2, np.int64), np.array([0, 1]),
-                        np.array([3.0, d_s]), np.arange(2), np.array([True, True]),
-                        np.array([4.0, v_s]), np.array([clear]), 3.0)
+                        np.array([d_r, d_s]), np.arange(2), np.array([True, True]),
+                        np.array([4.0, v_s]), np.array([touch]), 3.0)
         return key
 
     assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop
     assert keys(3.5, 6.0, 1.6)[0] == 2.0               # neither can stop: the keys stand
-    assert keys(14.0, 3.7, np.nan)[0] == 2.0           # a merge: the keys stand
+    assert keys(14.0, 3.7, np.nan)[0] == 2.0           # no touch distance: the keys stand
+    # a merge's touch distance reaches further back (city: 5 m): 6.5 m before the point at
+    # 4 m/s (2.7 m to stop) it can stop before a crossing's 1.6 m, not before the merge's
+    assert keys(20.0, 3.7, 1.6, d_r=6.5)[0] == 2.0
+    assert keys(20.0, 3.7, 5.0, d_r=6.5)[0] < 1.0
 
 
 def test_a_cav_waiting_at_its_stop_line_for_a_waiting_hdv_goes_after_a_while() -> None:
@@ -656,3 +662,63 @@ def test_in_a_merge_an_hdv_standing_before_the_junction_waits_for_a_cav_in_it(
                     np.array([v_hdv, 0.0]), np.array([[109.0], [130.0]]),
                     np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
     assert bool(k[0, 0] < k[1, 0]) == hdv_first
+
+
+def test_a_demand_that_ends_early_has_the_same_vehicles() -> None:
+    """``demand.end_s``: the departures of a 900 s run whose demand ends at 600 s are those
+    of the 600 s run (the drain test compares the same traffic), and a flows scenario takes
+    no ``demand.begin_s``."""
+    from ocbf_traffic.scenario.demand import generate
+    from ocbf_traffic.study.runner import geometry_of
+
+    short = load_scenario("intersection", ["demand.scale=2"], duration=600.0, seed=2)
+    drain = load_scenario("intersection", ["demand.scale=2", "demand.end_s=600"],
+                          duration=900.0, seed=2)
+    longer = load_scenario("intersection", ["demand.scale=2"], duration=900.0, seed=2)
+    g = geometry_of(short)
+    a, b, c = (generate(sc, g).vehicles for sc in (short, drain, longer))
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    assert len(a) > 250 and a["depart_s"].max() < 600.0
+    assert c["depart_s"].max() > 800.0  # without the end the demand goes on
+    with pytest.raises(UserError, match=r"demand.begin_s = 100 applies to demand.routes only"):
+        load_scenario("intersection", ["demand.begin_s=100"])
+
+
+def _longest_standstill(steps: pd.DataFrame, dt: float) -> pd.Series:
+    """Per vehicle, its longest run of consecutive steps slower than 0.1 m/s (s): pandas,
+    independent of the recorder's compiled accumulator."""
+    out = {}
+    for vid, g in steps.groupby("veh_id", observed=True):
+        slow = (g["speed_mps"] < 0.1).to_numpy()
+        step = np.rint(g["time_s"].to_numpy() / dt).astype(np.int64)
+        best = run_len = 0
+        for k in range(len(slow)):
+            consecutive = k > 0 and step[k] == step[k - 1] + 1 and slow[k - 1]
+            run_len = (run_len + 1 if consecutive else 1) if slow[k] else 0
+            best = max(best, run_len)
+        out[str(vid)] = best * dt
+    return pd.Series(out)
+
+
+def test_the_high_demand_queues_drain_when_the_demand_ends(tmp_path: Path) -> None:
+    """x2 intersection, share 0.5, seed 2: at 600 s nine vehicles stand behind two HDV
+    left-turners that find no gap in the major road (the queue the README's high-demand
+    table counts as stuck). With no departure after 600 s every vehicle leaves the CZ by
+    900 s: a queue, not a deadlock. The first 600 s are those of the 600 s run."""
+    sets = ["demand.cav_share=0.5", "demand.scale=2"]
+    s = run(load_scenario("intersection", [*sets, "demand.end_s=600"], seed=2,
+                          duration=900.0), tmp_path)
+    assert s["vehicles_scheduled"] == s["vehicles_entered"] == s["vehicles_exited"] > 300
+    assert s["stuck_at_end"] == 0 and s["vehicles_in_cz_at_end"] == 0
+    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
+    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
+    assert s["min_rear_end_margin_m_cav"] >= -0.05
+    steps = pd.read_parquet(tmp_path / "steps.parquet",
+                            columns=["time_s", "veh_id", "speed_mps"])
+    v = pd.read_parquet(tmp_path / "vehicles.parquet").set_index("veh_id")
+    expect = _longest_standstill(steps, 0.1)
+    np.testing.assert_allclose(v.loc[expect.index, "max_standstill_s"], expect, atol=1e-9)
+    # it was a real queue: a left-turner stood for minutes before a gap came
+    assert s["max_standstill_s"] == v["max_standstill_s"].max() > 120.0
+    assert s["max_standstill_s_hdv"] > 120.0
+    assert (v.loc[v["exit_time_s"] > 600.0, "max_standstill_s"] > 60.0).any()

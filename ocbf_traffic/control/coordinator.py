@@ -455,7 +455,8 @@ class Coordinator:
             *table.margin_args, table.junction_m, table.cp_junction, self.cp_arrival,
             float(policy.v_nominal), table.junction_out_m, table.junction_link,
             table.prohibits, table.foes, self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max),
-            self.occupied_m, table.locate_offsets, table.cp_clear, self.decided)
+            self.occupied_m, table.locate_offsets, table.cp_clear, table.cp_touch,
+            self.decided)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
@@ -676,18 +677,23 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
 
 
 @njit(cache=True)
-def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_clear, decel):
-    """At a crossing, a CAV that can no longer stop before the conflict area (at ``decel``,
-    ``cp_clear`` its clearance) goes before every CAV of another branch that still can: its
-    key is moved just before theirs (in place; the rows' keys before the predecessors).
+def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel):
+    """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
+    how far before the point two cars can touch, at crossings and merges) goes before every
+    CAV of another branch that still can: its key is moved just before theirs (in place;
+    the rows' keys before the predecessors).
 
     With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
     raising the CAVs behind it once through), and two CAVs' order flipped when one of
     them was already 3 m before the point at 4 m/s: it braked to a stop inside the area,
-    and the other, first now, drove into it (intersection, default demand, README)."""
+    and the other, first now, drove into it (intersection, default demand, README). The
+    same at a merge: on city a right-turner CAV 4 m before the junction at 7.3 m/s was put
+    after a straight CAV behind an HDV that changed lanes (its key no longer raised behind
+    the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
+    the straight one drove into its side (share 0.75, seed 2, the drain after 600 s)."""
     m = r_cp.shape[0]
     for r in range(m):
-        c = cp_clear[r_cp[r]]
+        c = cp_touch[r_cp[r]]
         i = r_veh[r]
         if (not is_cav[veh[i]] or r_d[r] <= 0.0 or not math.isfinite(c)
                 or r_d[r] - c >= v[i] * v[i] / (2.0 * decel)):
@@ -767,7 +773,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              accel, occupied_m, locate_offsets, cp_clear, decided):
+              accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -806,7 +812,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                 key[r] = -1e12 + r_d[r]
         inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
                      cp_junction, cp_clear, decided, entry_t.shape[0])
-        committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_clear, decel)
+        committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
@@ -834,7 +840,7 @@ RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id"
                   "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch",
                   "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
                   "junction_link", "prohibits", "foes", "decel", "accel", "occupied_m",
-                  "locate_offsets", "cp_clear", "decided")
+                  "locate_offsets", "cp_clear", "cp_touch", "decided")
 
 
 @structref.register
@@ -844,7 +850,7 @@ class RelationsArgsType(ArgsType):
 
 class RelationsArgs(ArgsProxy):
     """The run-constant arguments of :func:`relations` (:data:`RELATIONS_ARGS`) as one
-    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 31."""
+    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 32."""
 
     FIELDS = RELATIONS_ARGS
 
@@ -861,7 +867,8 @@ def relations_of(t, x, v, path, veh, lane, c):
                      c.div_start, c.div_end_p, c.div_end_q, c.clear, c.cp_count, c.cp_index,
                      c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
                      c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
-                     c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.decided)
+                     c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.cp_touch,
+                     c.decided)
 
 
 def warm_up() -> None:
@@ -873,7 +880,7 @@ def warm_up() -> None:
               np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
               f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
-              3.0, 1.5, 7.0, f2, f,
+              3.0, 1.5, 7.0, f2, f, f,
               Dict.empty(key_type=types.int64, value_type=types.int8))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)

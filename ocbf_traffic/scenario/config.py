@@ -68,8 +68,11 @@ class Demand:
         "issue 13 (empty: the Poisson demand.flows)")
     begin_s: float = _opt(0.0, "with demand.routes: the simulation starts here, and "
                           "departures before it are dropped", "issue 13", lo=0.0, hi=1e7)
-    end_s: float = _opt(0.0, "with demand.routes: departures at or after it are dropped "
-                        "(0: begin_s + duration)", "issue 13", lo=0.0, hi=1e7)
+    end_s: float = _opt(0.0, "departures at or after it are dropped (0: begin_s + "
+                        "duration); before the run's end, the rest of the run drains the "
+                        "network (a queue clears, a deadlock stays)",
+                        "issue 13 (route files); issue 15 (flows: the drain test of a "
+                        "deadlock)", lo=0.0, hi=1e7)
 
     flows: Mapping[str, float] = field(
         default_factory=lambda: MappingProxyType({}),
@@ -500,6 +503,9 @@ def _check_consistency(sc: Scenario, where: str) -> None:
         raise UserError(f"{where}: demand.routes and demand.flows are alternatives; give one")
     if d.routes and not Path(d.routes).is_file():
         raise UserError(f"{where}: demand.routes = {d.routes!r} does not exist")
+    if d.begin_s and not d.routes:
+        raise UserError(f"{where}: demand.begin_s = {d.begin_s:g} applies to demand.routes "
+                        "only; generated flows start at 0")
     if d.end_s and d.end_s <= d.begin_s:
         raise UserError(f"{where}: demand.end_s = {d.end_s:g} must be after demand.begin_s = "
                         f"{d.begin_s:g} (or 0: begin_s + duration)")

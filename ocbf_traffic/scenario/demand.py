@@ -97,15 +97,19 @@ def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
     flows = path_flows(sc, geometry)
     rng = np.random.default_rng(sc.seed)
     d = sc.demand
+    # Departures until demand.end_s (0: the run's end). The draws depend on this horizon
+    # only: a run that goes on past it (the drain) has the same vehicles as one that ends
+    # there.
+    horizon = min(d.end_s or sc.duration, sc.duration)
     rows: list[tuple[str, float, float]] = []  # (path, time, speed)
     for path in sorted(flows):  # sorted: the draw order must not depend on dict order
         rate = flows[path] * d.scale / 3600.0
         if rate <= 0:
             continue
-        # Enough draws to cover the duration with overwhelming probability, then cut.
-        n = int(rate * sc.duration + 10 * math.sqrt(rate * sc.duration + 1) + 10)
+        # Enough draws to cover the horizon with overwhelming probability, then cut.
+        n = int(rate * horizon + 10 * math.sqrt(rate * horizon + 1) + 10)
         times = np.cumsum(rng.exponential(1.0 / rate, size=n))
-        times = times[times < sc.duration]
+        times = times[times < horizon]
         speeds = rng.uniform(d.speed_min_mps, d.speed_max_mps, size=len(times))
         rows.extend(zip([path] * len(times), times.tolist(), speeds.tolist(), strict=True))
 
@@ -125,7 +129,7 @@ def generate(sc: Scenario, geometry: Geometry) -> DemandTable:
             t_dep = max(1, math.ceil(t_dep / dt - 1e-9)) * dt
             if t_dep > t + dt:
                 shifted += 1
-            if t_dep >= sc.duration:
+            if t_dep >= horizon:
                 continue
             out.append((path, round(t_dep, 6), t, v))
             prev_t, prev_v = t_dep, v

@@ -56,12 +56,18 @@ ROW_GROUP_ROWS = 50_000
 #: not MIN_RE. The same for a CAV that entered the CZ inside its safe distance (SUMO drove
 #: it there: a route file's vehicle after a late lane change upstream): ENTRY_IN until its
 #: margin is back to 0 (or the leader changes), MIN_RE_ENTRY its minimum meanwhile.
-#: LEADER: the demand index of the leader (-1 none); PREV_LANE: lane code.
+#: LEADER: the demand index of the leader (-1 none); PREV_LANE: lane code. STAND_T: the
+#: time of the first step of the vehicle's current standstill in the CZ (NaN: moving),
+#: MAX_STAND its longest standstill there (s, counted in steps).
 (ENTRY_T, ENTRY_V, EXIT_T, ENERGY, FUEL, MIN_RE, MIN_LAT, MIN_LAT_X, LAT_CP, PREV_T, PREV_X,
  PREV_V, ENTRY_RE, PREV_LANE, LEADER, CUT_IN, MIN_RE_CUT, CUT_INS, ENTRY_IN,
- MIN_RE_ENTRY) = range(20)
+ MIN_RE_ENTRY, STAND_T, MAX_STAND) = range(22)
 _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf, np.nan,
-               np.nan, np.nan, np.nan, np.nan, -1.0, 0.0, np.inf, 0.0, 0.0, np.inf)
+               np.nan, np.nan, np.nan, np.nan, -1.0, 0.0, np.inf, 0.0, 0.0, np.inf, np.nan,
+               0.0)
+
+#: Slower than this a vehicle stands (SUMO's waiting time counts below 0.1 m/s).
+STAND_V = 0.1
 
 #: The recorder's own step columns, as :func:`_update` writes them: the first rows of the
 #: step writer's float64 block (block 0) and of its int32 block of codes (block 1).
@@ -343,6 +349,12 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         if lat[i] < state[MIN_LAT, vi]:
             state[MIN_LAT, vi] = lat[i]
             state[MIN_LAT_X, vi] = x[i]
+        if v[i] < STAND_V:
+            if math.isnan(state[STAND_T, vi]):
+                state[STAND_T, vi] = t
+            state[MAX_STAND, vi] = max(state[MAX_STAND, vi], t - state[STAND_T, vi] + dt)
+        else:
+            state[STAND_T, vi] = np.nan
         j = at + k
         floats[0, j], floats[1, j], floats[2, j], floats[3, j] = t, x[i], v[i], a[i]
         floats[4, j], floats[5, j] = fuel[i], b_re[k]
@@ -465,7 +477,8 @@ class Recorder:
         (self.entry_t, self.entry_v, self.exit_t, self.energy, self.fuel, self.min_re,
          self.min_lat, self.min_lat_x, self.lat_cp, self.prev_t, self.prev_x,
          self.prev_v, self.entry_re, self.prev_lane, self.leader, self.cut_in,
-         self.min_re_cut, self.cut_ins, self.entry_in, self.min_re_entry) = self.state
+         self.min_re_cut, self.cut_ins, self.entry_in, self.min_re_entry, self.stand_t,
+         self.max_stand) = self.state
         # Per lane code: a code of its edge (-1 for the off-path code), to tell a lane
         # change (same edge, other lane) from moving on along the path.
         edges: dict[str, int] = {}
@@ -476,6 +489,7 @@ class Recorder:
         self.cp_prev = np.full((2, n, table.max_cps), np.nan)
         self.prev_d, self.prev_b = self.cp_prev
         self.vehicle_steps = 0
+        self.t_last = -math.inf  # the time of the last step recorded
         self.collisions: list[dict[str, Any]] = []
         o = sc.ocbf
         self._record_args = RecordArgs(
@@ -550,6 +564,7 @@ class Recorder:
                    at, ef, self._extra_first[0], ei, self._extra_first[1])
         self.steps.commit(nc)
         self.vehicle_steps += nc
+        self.t_last = t
         for c in collisions:
             self.collisions.append({"time_s": t, **c})
 
@@ -616,6 +631,8 @@ class Recorder:
             "min_lateral_margin_m": fin(self.min_lat),
             "min_lateral_margin_x_m": self.min_lat_x[entered],
             "lateral_margin_at_cp_m": fin(self.lat_cp),
+            # the longest it stood (slower than STAND_V) in the CZ: a queue's wait
+            "max_standstill_s": self.max_stand[entered],
         })
         for k, arr in (extra or {}).items():
             df[k] = arr[entered]
@@ -629,6 +646,8 @@ class Recorder:
             return 0, 0
         t = pq.read_table(self.steps.path, columns=["time_s"]).column(0)
         t_end = float(pc.max(t).as_py())
+        if t_end < self.t_last - 1e-9:  # the CZ was empty at the last step
+            return 0, 0
         last = pq.read_table(self.steps.path, columns=["veh_id", "time_s", "x_m"],
                              filters=[("time_s", ">=", t_end - STUCK_WINDOW_S - 1e-9)])
         df = last.to_pandas()
@@ -654,6 +673,8 @@ class Recorder:
                 out[f"{key}_{cls}"] = float(d[col].mean()) if len(d) else float("nan")
             out[f"throughput_veh_per_h_{cls}"] = len(d) / self.sc.duration * 3600.0
             out[f"cut_ins_{cls}"] = int(v["cut_ins"].sum())
+            out[f"max_standstill_s_{cls}"] = float(v["max_standstill_s"].max()) if len(v) \
+                else float("nan")
             for key, col in (("min_rear_end_margin_m", "min_rear_end_margin_m"),
                              ("min_rear_end_margin_entry_m", "min_rear_end_margin_entry_m"),
                              ("min_lateral_margin_at_cp_m", "lateral_margin_at_cp_m")):
@@ -714,6 +735,7 @@ class Recorder:
             "min_lateral_margin_at_cp_m": nanmin(veh["lateral_margin_at_cp_m"]),
             "vehicles_in_cz_at_end": in_cz_end,
             "stuck_at_end": stuck,
+            "max_standstill_s": float(veh["max_standstill_s"].max()) if len(veh) else 0.0,
             "vehicle_steps": self.vehicle_steps,
             "wall_time_s": wall_time_s,
             "vehicle_steps_per_s": self.vehicle_steps / wall_time_s if wall_time_s else 0.0,

@@ -33,6 +33,7 @@ SUMMARY_ROWS = [
     ("infeasible_qp_steps", "infeasible QP steps", "{}"),
     ("infeasible_fraction", "infeasible fraction", "{:.4%}"),
     ("stuck_at_end", "stuck in the CZ at the end", "{}"),
+    ("max_standstill_s", "longest standstill in the CZ (s)", "{:.1f}"),
     ("vehicle_steps", "vehicle-steps in CZ", "{}"),
     ("wall_time_s", "wall time (s)", "{:.1f}"),
     ("vehicle_steps_per_s", "vehicle-steps per wall second", "{:.0f}"),
