@@ -904,15 +904,21 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
     one entry per entry lane per step, in schedule order (a lane is blocked after a held or
     a released candidate). Returns ``(hold, ready)``: positions to take out of the network
     now and demand indices to insert now.
+
+    A vehicle SUMO inserted this step with its gap kept stays, and a held one released
+    on its lane this step waits on: taking it out again to let the held one in gave SUMO's
+    own queue on that lane back to the held ones one vehicle per step, and nobody entered
+    (merging x2.5 after its demand ended: 34 vehicles, the network empty, for 200 s).
     """
     n = cand.shape[0]
     blocked = np.zeros(offsets.shape[1], dtype=np.bool_)
+    released = np.full(offsets.shape[1], -1, dtype=np.int64)  # the lane's entry in ready
     hold = np.empty(n, dtype=np.int64)
     ready = np.empty(n, dtype=np.int64)
     nh = nr = 0
     for r in range(n):
         q, pos, ln = cand[r], cand_pos[r], entry_lane[cand[r]]
-        if blocked[ln]:
+        if blocked[ln] and not (pos >= 0 and released[ln] >= 0):
             if pos >= 0:
                 hold[nh] = pos
                 nh += 1
@@ -921,7 +927,16 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
         ok = True
         if j >= 0:
             ok = gap >= entry_gap(v[j], depart_v[q], phi, delta, k, u_min, 0.0) - 1e-6
+        if pos >= 0 and released[ln] >= 0:
+            if ok:  # it stays; the held one released on its lane waits on
+                ready[released[ln]] = -1
+            else:
+                hold[nh] = pos
+                nh += 1
+            released[ln] = -1
+            continue
         if ok and pos < 0:
+            released[ln] = nr
             ready[nr] = q
             nr += 1
         if not ok and pos >= 0:
@@ -929,7 +944,8 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
             nh += 1
         if not ok or pos < 0:
             blocked[ln] = True
-    return hold[:nh], ready[:nr]
+    out = ready[:nr]
+    return hold[:nh], out[out >= 0]
 
 
 def warm_up() -> None:
