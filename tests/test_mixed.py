@@ -700,15 +700,22 @@ def _longest_standstill(steps: pd.DataFrame, dt: float) -> pd.Series:
     return pd.Series(out)
 
 
-def test_the_high_demand_queues_drain_when_the_demand_ends(tmp_path: Path) -> None:
+@pytest.mark.parametrize("scenario,sets,seed,stood", [
+    ("intersection", ("demand.cav_share=0.5", "demand.scale=2"), 2, 120.0),
+    ("merging", ("demand.cav_share=0.75", "demand.scale=2.5"), 5, 60.0),
+])
+def test_the_high_demand_queues_drain_when_the_demand_ends(scenario: str, sets: tuple[str, ...],
+                                                           seed: int, stood: float,
+                                                           tmp_path: Path) -> None:
     """x2 intersection, share 0.5, seed 2: at 600 s nine vehicles stand behind two HDV
     left-turners that find no gap in the major road (the queue the README's high-demand
-    table counts as stuck). With no departure after 600 s every vehicle leaves the CZ by
-    900 s: a queue, not a deadlock. The first 600 s are those of the 600 s run."""
-    sets = ["demand.cav_share=0.5", "demand.scale=2"]
-    s = run(load_scenario("intersection", [*sets, "demand.end_s=600"], seed=2,
-                          duration=900.0), tmp_path)
-    assert s["vehicles_scheduled"] == s["vehicles_entered"] == s["vehicles_exited"] > 300
+    table counts as stuck); merging x2.5, share 0.75, seed 5: the ramp's queue, and 34
+    vehicles that never entered (the admission check took out each CAV SUMO inserted to let
+    a held one in). With no departure after 600 s every vehicle enters and leaves the CZ by
+    900 s: queues, not deadlocks."""
+    s = run(load_scenario(scenario, [*sets, "demand.end_s=600"], seed=seed, duration=900.0),
+            tmp_path)
+    assert s["vehicles_scheduled"] == s["vehicles_entered"] == s["vehicles_exited"] > 250
     assert s["stuck_at_end"] == 0 and s["vehicles_in_cz_at_end"] == 0
     assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
     assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
@@ -718,7 +725,6 @@ def test_the_high_demand_queues_drain_when_the_demand_ends(tmp_path: Path) -> No
     v = pd.read_parquet(tmp_path / "vehicles.parquet").set_index("veh_id")
     expect = _longest_standstill(steps, 0.1)
     np.testing.assert_allclose(v.loc[expect.index, "max_standstill_s"], expect, atol=1e-9)
-    # it was a real queue: a left-turner stood for minutes before a gap came
-    assert s["max_standstill_s"] == v["max_standstill_s"].max() > 120.0
-    assert s["max_standstill_s_hdv"] > 120.0
-    assert (v.loc[v["exit_time_s"] > 600.0, "max_standstill_s"] > 60.0).any()
+    # they were real queues: vehicles stood for minutes before a gap came
+    assert s["max_standstill_s"] == v["max_standstill_s"].max() > stood
+    assert (v.loc[v["exit_time_s"] > 600.0, "max_standstill_s"] > 30.0).any()

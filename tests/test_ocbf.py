@@ -112,3 +112,25 @@ def test_ocbf_beats_sumo_default_on_the_same_traffic(tmp_path, name):
     assert o["mean_energy"] <= 0.5 * s["mean_energy"]
     assert o["min_rear_end_margin_m"] >= -0.05 and o["min_lateral_margin_at_cp_m"] >= -0.05
     assert o["infeasible_fraction"] < 1e-3
+
+
+def test_admission_keeps_a_vehicle_sumo_inserted_over_releasing_a_held_one() -> None:
+    """One entry lane, a CAV held outside the network (demand index 0) and one SUMO has
+    just inserted at the entry (1). Both have their gap: the inserted one stays and the
+    held one waits on (taking the inserted one out to let the held one in handed SUMO's
+    queue to the hold one vehicle per step, and nobody entered). A leader 10 m past the
+    entry: neither has its gap, both wait, in schedule order."""
+    from ocbf_traffic.control.controller import admission
+
+    def check(x_ahead: float | None) -> tuple[list[int], list[int]]:
+        xs = [0.0] + ([x_ahead] if x_ahead is not None else [])
+        n = len(xs)
+        return tuple(a.tolist() for a in admission(
+            np.array([0, 1]), np.array([-1, 0]), np.zeros(3, np.int64),
+            np.zeros(3, np.int64), np.zeros((1, 1)), np.zeros((1, 1, 1)),
+            np.zeros(n, np.int64), np.zeros(n, np.int64), np.array(xs),
+            np.full(n, 15.0), np.full(3, 15.0), 1.8, 7.5, 1.0, -3.0))
+
+    assert check(None) == ([], [])            # inserted one stays, the held one waits
+    assert check(10.0) == ([0], [])           # no gap: the inserted one is held too
+    assert check(200.0) == ([], [])           # a far leader: as with none
