@@ -132,6 +132,11 @@ class NumpyRecorder(Recorder):
         better = lat_cz < self.min_lat[vc]
         self.min_lat[vc[better]] = lat_cz[better]
         self.min_lat_x[vc[better]] = x[cz][better]
+        slow = v[cz] < 0.1  # standing: since when, and the longest
+        self.stand_t[vc[slow & np.isnan(self.stand_t[vc])]] = t
+        self.max_stand[vc[slow]] = np.maximum(self.max_stand[vc[slow]],
+                                              t - self.stand_t[vc[slow]] + dt)
+        self.stand_t[vc[~slow]] = np.nan
 
         cols = {
             "time_s": np.full(len(cz), t), "veh_id": vc, "path": path[cz], "lane": lane[cz],
@@ -148,6 +153,7 @@ class NumpyRecorder(Recorder):
             self.steps.blocks[b][row, at:at + len(cz)] = col
         self.steps.commit(len(cz))
         self.vehicle_steps += len(cz)
+        self.t_last = t
 
         self.prev_t[veh] = t
         self.prev_x[veh] = x
@@ -233,6 +239,7 @@ def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path
     np.testing.assert_array_equal(ref.state, new.state)
     np.testing.assert_array_equal(ref.cp_prev, new.cp_prev)
     assert np.isfinite(new.exit_t).sum() > 20 and np.isfinite(new.lat_cp).sum() > 5
+    assert (new.max_stand > 0).sum() > 0  # standstills happen
     _assert_same(_frames(tmp_path / "NumpyRecorder"), _frames(tmp_path / "Recorder"))
 
 
