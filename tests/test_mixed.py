@@ -724,7 +724,10 @@ def test_the_high_demand_queues_drain_when_the_demand_ends(scenario: str, sets: 
                             columns=["time_s", "veh_id", "speed_mps"])
     v = pd.read_parquet(tmp_path / "vehicles.parquet").set_index("veh_id")
     expect = _longest_standstill(steps, 0.1)
-    np.testing.assert_allclose(v.loc[expect.index, "max_standstill_s"], expect, atol=1e-9)
+    # steps x dt against the recorder's t_end - t_start + dt: times of at most 900 s on the
+    # 0.1 s grid agree to about 1e-13, so 1e-9 allows rounding and nothing else
+    np.testing.assert_allclose(v.loc[expect.index, "max_standstill_s"], expect, rtol=0,
+                               atol=1e-9)
     # they were real queues: vehicles stood for minutes before a gap came
     assert s["max_standstill_s"] == v["max_standstill_s"].max() > stood
     assert (v.loc[v["exit_time_s"] > 600.0, "max_standstill_s"] > 30.0).any()
