@@ -1,12 +1,19 @@
 """The SUMO session: the one module that talks to SUMO (libsumo in-process, or TraCI).
 
 SUMO state comes in as numpy arrays once per step; commands for the controlled vehicles go
-out once per step. Everything else in the package works on those arrays.
+out once per step. Everything else in the package works on those arrays. With libsumo the
+per-vehicle calls are made in C++ (``sumo_bridge.cpp``, built on first use).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.machinery
+import importlib.util
 import os
+import subprocess
+import sys
+import sysconfig
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,6 +119,11 @@ class SumoSession:
         self.args += list(extra_args)
         self._s: Any = None
         self._get: _Getters | None = None
+        self._bridge: _Bridge | None = None
+        #: How the per-vehicle state and commands cross to SUMO: "bridge" (libsumo's C++
+        #: functions called from sumo_bridge.cpp), "swig" (libsumo's Python getters) or
+        #: "traci"; "swig" says why when the bridge was not available.
+        self.exchange = backend
         # The speed each externally controlled vehicle was last told (SUMO keeps it until it
         # is told another; released and removed vehicles are forgotten).
         self._held: dict[str, float] = {}
@@ -141,6 +153,8 @@ class SumoSession:
             raise SumoError(f"SUMO failed to start: {_sumo_message(exc)}") from None
         self._s = s
         self._get = _Getters.of(s, self.backend)
+        if self.backend == "libsumo":
+            self._bridge, self.exchange = _Bridge.load()
         self.version = s.getVersion()[1]
         self._set_speed_limits()
         for tls in self.signals_off:
@@ -195,8 +209,10 @@ class SumoSession:
     def read(self) -> StepState:
         """The state of every vehicle in the network after the last :meth:`advance`.
 
-        Four getters per vehicle. Variable subscriptions of the same four values (made at
-        departure, read with ``getAllSubscriptionResults``) were measured dearer again
+        Four getters per vehicle, called in C++ by the bridge (:class:`_Bridge`: one call
+        per step), else through libsumo's Python getters or TraCI. Variable subscriptions
+        of the same four values (made at departure, read with
+        ``getAllSubscriptionResults``) were measured dearer than the Python getters
         (issue 14, merging at ``demand.scale = 1.6``, SUMO arm, per step: ``simulationStep``
         14.5-15.4 -> 19.9-20.2 us, this read 21.1-22.9 -> 24.7-25.0 us; README,
         Performance); fuel is read on demand by
@@ -204,6 +220,10 @@ class SumoSession:
         emission model, the dearest of all).
         """
         s, g = self._s, self._get
+        if self._bridge is not None:
+            t, ids, lane, (lane_pos, speed, accel), departed, arrived = self._bridge.read()
+            return StepState(t, ids, lane, lane_pos, speed, accel, None, departed, arrived,
+                             self._collisions)
         ids = list(s.vehicle.getIDList())
         n = len(ids)
         return StepState(
@@ -221,6 +241,8 @@ class SumoSession:
 
     def fuel(self, ids: Sequence[str]) -> np.ndarray:
         """Fuel consumption (mg/s) of ``ids`` in the current step."""
+        if self._bridge is not None:
+            return self._bridge.fuel(ids)
         return np.fromiter(map(self._get.fuel, ids), float, len(ids))
 
     def min_expected(self) -> int:
@@ -319,7 +341,11 @@ class SumoSession:
 
         A vehicle whose target is exactly the speed it was last told is not told again:
         SUMO holds a commanded speed until it is told another (a third of the commands of
-        CAVs cruising at their reference speed), so the step is the same."""
+        CAVs cruising at their reference speed), so the step is the same. Through the
+        bridge every CAV is told (a call there costs less than the check)."""
+        if self._bridge is not None:
+            self._bridge.command(ids, speed_now, u, self.dt)
+            return
         held, set_speed, dt = self._held, self._get.set_speed, self.dt
         # Python floats for the few CAVs of a step (numpy's ufuncs cost ~1 us each here):
         # the same IEEE operations as ``np.maximum(v + u * dt, 0.0)``, NaN kept, -0.0 -> 0.0.
@@ -363,6 +389,141 @@ class _Getters:
                        raw.vehicle_getFuelConsumption, raw.vehicle_setSpeed)
         except (ImportError, AttributeError):  # another libsumo build: the wrappers work
             return public
+
+
+#: Compiler flags of the bridge: no contraction of ``v + u*dt`` into an FMA (the same IEEE
+#: operations as the Python path).
+_BRIDGE_FLAGS = ("-O2", "-ffp-contract=off", "-shared", "-fPIC", "-std=c++17")
+#: The libsumo functions the bridge calls, in the order of its NAMES.
+_BRIDGE_CALLS = ("Vehicle::getIDList", "Vehicle::getLaneID", "Vehicle::getLanePosition",
+                 "Vehicle::getSpeed", "Vehicle::getAcceleration",
+                 "Vehicle::getFuelConsumption", "Vehicle::setSpeed", "Simulation::getTime",
+                 "Simulation::getDepartedIDList", "Simulation::getArrivedIDList")
+
+
+class _Bridge:
+    """The step loop's per-vehicle libsumo calls made in C++ (``sumo_bridge.cpp``, a Python
+    extension module): the state read, the fuel read and the speed commands, one call each
+    per step.
+
+    The C++ functions are libsumo's own, found in the library the Python module loaded, so
+    the values are the same doubles and strings as through its Python getters. The module
+    is built with the system's C++ compiler the first time (next to this one, in
+    ``__pycache__``, named by a hash of the source, the flags, Python and libsumo)."""
+
+    def __init__(self, mod: Any):
+        self._mod = mod
+        self._grow(256)
+
+    def _grow(self, cap: int) -> None:
+        # Buffers at fixed addresses (a numpy array's ``.ctypes`` costs ~2 us per call).
+        self._cap = cap
+        self._out = np.zeros((3, cap))
+        self._v, self._u = np.zeros(cap), np.zeros(cap)
+        self._out_p, self._v_p, self._u_p = (a.ctypes.data for a in (self._out, self._v, self._u))
+
+    @classmethod
+    def load(cls) -> tuple[_Bridge | None, str]:
+        """The bridge and ``"bridge"``, or None and ``"swig (why not)"`` when it cannot be
+        built or does not match this libsumo (``OCBF_SUMO_BRIDGE=0`` turns it off)."""
+        if os.environ.get("OCBF_SUMO_BRIDGE", "1") == "0":
+            return None, "swig (OCBF_SUMO_BRIDGE=0)"
+        try:
+            from libsumo import _libsumo
+
+            sumo_lib = os.path.realpath(_libsumo.__file__)
+            path = _build_bridge(sumo_lib)
+            loader = importlib.machinery.ExtensionFileLoader("sumo_bridge", str(path))
+            mod = importlib.util.module_from_spec(
+                importlib.util.spec_from_file_location("sumo_bridge", path, loader=loader))
+            loader.exec_module(mod)
+            code = mod.init(sumo_lib)
+        except (ImportError, OSError, subprocess.SubprocessError) as exc:
+            return _no_bridge(" ".join(str(exc).split())[:200])
+        if code:
+            return _no_bridge(f"libsumo::{_BRIDGE_CALLS[code - 1]} not found in "
+                              f"{sumo_lib}" if code > 0 else "libsumo's library is not loaded")
+        return cls(mod), "bridge"
+
+    def read(self) -> tuple[float, list[str], list[str], np.ndarray, list[str], list[str]]:
+        """The time, every vehicle's id and lane, a fresh (3, n) block of lane position,
+        speed and acceleration (in ``getIDList``'s order), the ids departed and arrived."""
+        try:
+            got = self._mod.read(self._out_p, self._cap)
+            if isinstance(got, int):  # more vehicles than the buffer holds: nothing read
+                self._grow(2 * got)
+                got = self._mod.read(self._out_p, self._cap)
+        except RuntimeError as exc:
+            raise SumoError(f"SUMO read failed: {_sumo_message(exc)}") from None
+        t, ids, lanes, departed, arrived = got
+        return t, ids, lanes, self._out[:, :len(ids)].copy(), departed, arrived
+
+    def fuel(self, ids: list[str]) -> np.ndarray:
+        """Fuel consumption (mg/s) of ``ids`` in the current step."""
+        n = len(ids)
+        if n > self._cap:
+            self._grow(2 * n)
+        try:
+            self._mod.fuel(ids, self._v_p)
+        except RuntimeError as exc:
+            raise SumoError(f"SUMO fuel read failed: {_sumo_message(exc)}") from None
+        return self._v[:n].copy()
+
+    def command(self, ids: list[str], speed_now: np.ndarray, u: np.ndarray,
+                dt: float) -> None:
+        """``setSpeed`` of each of ``ids`` to ``v + u*dt`` (:meth:`SumoSession.apply`)."""
+        n = len(ids)
+        if n > self._cap:
+            self._grow(2 * n)
+        self._v[:n] = speed_now
+        self._u[:n] = u
+        try:
+            self._mod.command(ids, self._v_p, self._u_p, dt, HOLD_V)
+        except RuntimeError as exc:
+            raise SumoError(f"SUMO command failed: {_sumo_message(exc)}") from None
+
+
+def _no_bridge(why: str) -> tuple[None, str]:
+    print(f"ocbf-traffic: libsumo's Python getters are used, the C++ bridge is not available "
+          f"({why}): same results, slower", file=sys.stderr)
+    return None, f"swig ({why})"
+
+
+def _build_bridge(sumo_lib: str) -> Path:
+    """The bridge's shared library for this source, flags and libsumo, built once."""
+    src = Path(__file__).with_name("sumo_bridge.cpp")
+    st = os.stat(sumo_lib)
+    inc = sysconfig.get_paths()["include"]
+    key = hashlib.sha256(src.read_bytes() + repr((_BRIDGE_FLAGS, inc, sys.version, sumo_lib,
+                                                  st.st_size, st.st_mtime_ns)).encode())
+    key = key.hexdigest()[:16]
+    name = f"sumo_bridge-{key}.so"
+    for where in (src.parent / "__pycache__",  # as numba's cache; else the user's cache
+                  Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ocbf-traffic"):
+        if (where / name).exists():
+            return where / name
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(where, os.W_OK):
+            break
+    out = where / name
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")  # workers may build at once
+    cxx = os.environ.get("CXX", "c++")
+    try:
+        done = subprocess.run([cxx, *_BRIDGE_FLAGS, f"-I{inc}", "-o", str(tmp), str(src), "-ldl"],
+                              capture_output=True, text=True, timeout=120)
+        if done.returncode:
+            lines = done.stderr.strip().splitlines() or ["?"]
+            raise subprocess.SubprocessError(
+                f"{cxx} failed: {next((ln for ln in lines if 'error' in ln), lines[0])}")
+        os.replace(tmp, out)
+    except FileNotFoundError:
+        raise subprocess.SubprocessError(f"no C++ compiler ({cxx})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
 
 
 def _sumo_message(exc: BaseException) -> str:

@@ -134,6 +134,7 @@ def worker_main(payload: str) -> int:
     res = {"summary": {k: v for k, v in summary.items() if k != "timings"},
            "timings": summary["timings"], "peak_rss_mb": _peak_rss_mb(),
            "sumo_version": meta["versions"].get("sumo", ""),
+           "state_exchange": meta.get("state_exchange", ""),
            "cz_length_m": sc.cz.length_m,
            "network_file": "" if sc.network in BUILTIN_NETWORKS else sc.network}
     print("BENCH-RESULT " + json.dumps(res, default=float), flush=True)
@@ -196,6 +197,7 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "admission_holds": int(s.get("admission_holds", 0) or 0),
         "collisions": int(s["collisions"]),
         "peak_rss_mb": res["peak_rss_mb"], "sumo_version": res["sumo_version"],
+        "state_exchange": res["state_exchange"],
     }
     for p in (*PHASES, "other"):
         row[f"{p}_us_per_vehicle_step"] = 1e6 * t[f"{p}_s"] / vs
@@ -506,9 +508,11 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     table = aggregate(rows)
     info["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     sumo_version = next((r["sumo_version"] for r in rows if r.get("sumo_version")), "")
+    exchange = sorted({r["state_exchange"] for r in rows if r.get("state_exchange")})
     result = {
         "command": "ocbf-traffic bench" + (" --quick" if quick else ""),
         "quick": quick, "machine": info, "versions": versions(sumo_version),
+        "state_exchange": exchange,  # of the libsumo runs: "bridge", or why not
         "settings": {k: v for k, v in cfg.items() if k != "levels"} | {
             "seed": seed, "overrides": list(overrides)},
         "levels": [asdict(lv) for lv in cfg["levels"]],
@@ -650,7 +654,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     m = res["machine"]
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_start']}; "
           f"SUMO {res['versions']['sumo']}, Python {m['python']}, numpy "
-          f"{res['versions']['numpy']}; medians of {res['settings']['reps']} repetitions, "
+          f"{res['versions']['numpy']}; state exchange "
+          f"{' / '.join(x for x in res['state_exchange'] if x != 'traci') or '-'}; "
+          f"medians of {res['settings']['reps']} repetitions, "
           f"{res['settings']['duration_s']:.0f} s simulated each on the committed networks"
           + "".join(f", {d:.0f} s on the {sc} variant"
                     for sc, d in res["settings"]["variant_duration_s"].items()

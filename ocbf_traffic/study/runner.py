@@ -220,6 +220,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     try:
         with sim, _signals_interrupt(caught):
             meta["versions"] = versions(sim.version)
+            meta["state_exchange"] = sim.exchange
             control.warm_up()  # compiled kernels loaded before the step loop (both arms)
             painter = _start_gui(sim, geom) if gui else None
             loop_start = ns()
