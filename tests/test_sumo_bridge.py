@@ -90,25 +90,28 @@ def test_a_commanded_speed_is_the_same_through_either_exchange(
             assert st.speed[st.ids.index(vid)] == want
 
 
-def test_a_run_is_the_same_through_either_exchange(tmp_path: Path,
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    """An OCBF run with CAVs and HDVs, read and commanded through the bridge and through
-    libsumo's getters: the same steps, vehicles and summary; run.json says which."""
-    sc = load_scenario("intersection", ["duration=60", "demand.cav_share=0.5",
+def test_a_run_is_the_same_through_every_exchange(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """An OCBF run with CAVs and HDVs, read and commanded through the bridge, through
+    libsumo's Python getters and through TraCI: the same steps and vehicles; run.json says
+    which."""
+    sc = load_scenario("intersection", ["duration=40", "demand.cav_share=0.5",
                                         "demand.scale=1.6"])
     frames = {}
-    for bridge in ("1", "0"):
+    for how, bridge, backend in (("bridge", "1", "libsumo"),
+                                 ("swig (OCBF_SUMO_BRIDGE=0)", "0", "libsumo"),
+                                 ("traci", "1", "traci")):
         monkeypatch.setenv("OCBF_SUMO_BRIDGE", bridge)
-        out = tmp_path / bridge
-        run(sc, out)
+        out = tmp_path / backend / bridge
+        run(sc, out, backend=backend)
         meta = json.loads((out / "run.json").read_text())
-        assert meta["state_exchange"] == ("bridge" if bridge == "1"
-                                          else "swig (OCBF_SUMO_BRIDGE=0)")
-        frames[bridge] = [pd.read_parquet(out / f"{n}.parquet")
-                          for n in ("steps", "vehicles")]
-    for a, b in zip(frames["1"], frames["0"], strict=True):
-        assert len(a) > 20
-        pd.testing.assert_frame_equal(a, b, check_exact=True)
+        assert meta["state_exchange"] == how
+        frames[how] = [pd.read_parquet(out / f"{n}.parquet") for n in ("steps", "vehicles")]
+    first, *others = frames.values()
+    assert len(first[1]) > 15 and set(first[1]["vehicle_class"]) == {"cav", "hdv"}
+    for other in others:
+        for a, b in zip(first, other, strict=True):
+            pd.testing.assert_frame_equal(a, b, check_exact=True)
 
 
 def test_without_a_compiler_the_getters_are_used(monkeypatch: pytest.MonkeyPatch,

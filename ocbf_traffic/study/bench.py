@@ -653,7 +653,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                     scales=None if args.scales is None else tuple(_csv(args.scales, float) or ()))
     m = res["machine"]
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_start']}; "
-          f"SUMO {res['versions']['sumo']}, Python {m['python']}, numpy "
+          f"SUMO {res['versions']['sumo'].removeprefix('SUMO ')}, Python {m['python']}, numpy "
           f"{res['versions']['numpy']}; state exchange "
           f"{' / '.join(x for x in res['state_exchange'] if x != 'traci') or '-'}; "
           f"medians of {res['settings']['reps']} repetitions, "
