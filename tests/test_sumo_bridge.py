@@ -21,6 +21,9 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     return a.dtype == b.dtype and np.array_equal(a.view(np.int64), b.view(np.int64))
 
 
+LANES = ["Nin_0", "Nin_1", "Sin_2", "Eout_0"]  # lane codes 0-3, any other lane 4
+
+
 def _session(tmp_path: Path, **over: str) -> tuple[SumoSession, object]:
     from ocbf_traffic.scenario.demand import generate, write_routes
     from ocbf_traffic.study.runner import geometry_of
@@ -30,18 +33,22 @@ def _session(tmp_path: Path, **over: str) -> tuple[SumoSession, object]:
     demand = generate(sc, geom)
     routes = write_routes(sc, geom, demand, tmp_path / "r.rou.xml",
                           np.ones(len(demand.vehicles), bool))
-    return SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max), demand
+    ids = list(demand.vehicles["veh_id"])
+    return SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max,
+                       vehicle_ids=ids[::-1], lane_ids=LANES), demand
 
 
 def test_the_bridge_reads_what_libsumos_getters_read(tmp_path: Path) -> None:
     """Ids, lanes, lane positions, speeds, accelerations and fuel, bit for bit, at steps
-    with dozens of vehicles; buffers too small for a step are grown and the step read."""
-    sim, _ = _session(tmp_path, **{"demand.scale": "3"})
+    with dozens of vehicles, and the vehicles' and lanes' codes; buffers too small for a
+    step are grown and the step read."""
+    sim, demand = _session(tmp_path, **{"demand.scale": "3"})
+    ids_back = list(demand.vehicles["veh_id"])[::-1]
     with sim:
         assert sim.exchange == "bridge"
         g, bridge = sim._get, sim._bridge
         bridge._grow(2)  # far too small: the buffers grow on the first read
-        seen = departed = arrived = 0
+        seen = departed = arrived = coded = 0
         for k in range(600):
             sim.advance()
             if k % 5:
@@ -55,12 +62,16 @@ def test_the_bridge_reads_what_libsumos_getters_read(tmp_path: Path) -> None:
             departed += len(st.departed)
             arrived += len(st.arrived)
             assert st.lane == [g.lane(i) for i in ids]
+            assert st.veh.tolist() == [ids_back.index(i) for i in ids]
+            assert st.lane_code.tolist() == [LANES.index(ln) if ln in LANES else 4
+                                             for ln in st.lane]
+            coded += int(np.count_nonzero(st.lane_code < 4))
             for got, getter in ((st.lane_pos, g.lane_pos), (st.speed, g.speed),
                                 (st.accel, g.accel)):
                 assert _same_bits(got, np.array([getter(i) for i in ids], float))
             assert _same_bits(sim.fuel(ids[::2]), np.array([g.fuel(i) for i in ids[::2]]))
             seen = max(seen, len(ids))
-        assert seen > 30 and bridge._cap >= seen and departed and arrived
+        assert seen > 30 and bridge._cap >= seen and departed and arrived and coded
         with pytest.raises(SumoError, match="no-such-vehicle"):
             sim.fuel(["no-such-vehicle"])
         with pytest.raises(SumoError, match="no-such-vehicle"):
@@ -88,6 +99,23 @@ def test_a_commanded_speed_is_the_same_through_either_exchange(
             want = v_now + u * sim.dt
             want = 0.0 if want <= 0.0 or (want < session.HOLD_V and u < 0.0) else want
             assert st.speed[st.ids.index(vid)] == want
+
+
+@pytest.mark.parametrize("bridge", ["1", "0"])
+def test_a_vehicle_not_indexed_is_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        bridge: str) -> None:
+    """A vehicle in SUMO that is not among the session's vehicle ids: a KeyError naming it,
+    through either exchange."""
+    monkeypatch.setenv("OCBF_SUMO_BRIDGE", bridge)
+    sim, demand = _session(tmp_path)
+    sim._vid.pop(first := demand.vehicles["veh_id"].iat[0])
+    with sim:
+        if sim._bridge is not None:
+            sim._bridge.index(list(sim._vid), LANES)
+        with pytest.raises(KeyError, match=first):
+            for _ in range(100):
+                sim.advance()
+                sim.read()
 
 
 def test_a_run_is_the_same_through_every_exchange(tmp_path: Path,

@@ -16,6 +16,7 @@ import sys
 import sysconfig
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import repeat
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,10 @@ class StepState:
     departed: list[str]
     arrived: list[str]
     collisions: list[dict[str, Any]]
+    #: With the session's ``vehicle_ids`` and ``lane_ids``: each vehicle's position in the
+    #: first and its lane's in the second (``len(lane_ids)``: a lane not in it).
+    veh: np.ndarray | None = None
+    lane_code: np.ndarray | None = None
 
     def subset(self, keep: np.ndarray) -> StepState:
         """The same step without the vehicles where ``keep`` is False."""
@@ -62,7 +67,9 @@ class StepState:
         return StepState(self.time, [self.ids[i] for i in idx], [self.lane[i] for i in idx],
                          self.lane_pos[idx], self.speed[idx], self.accel[idx],
                          None if self.fuel_mg_s is None else self.fuel_mg_s[idx],
-                         self.departed, self.arrived, self.collisions)
+                         self.departed, self.arrived, self.collisions,
+                         None if self.veh is None else self.veh[idx],
+                         None if self.lane_code is None else self.lane_code[idx])
 
 
 def sumo_binary(gui: bool = False) -> str:
@@ -85,12 +92,17 @@ class SumoSession:
                  v_max: float, backend: str = "libsumo", tripinfo_file: Path | None = None,
                  log_file: Path | None = None, extra_args: Sequence[str] = (),
                  gui: bool = False, gui_delay_ms: float = 0.0, lane_speeds: str = "v_max",
-                 signals_off: Sequence[str] = (), begin: float = 0.0):
+                 signals_off: Sequence[str] = (), begin: float = 0.0,
+                 vehicle_ids: Sequence[str] = (), lane_ids: Sequence[str] = ()):
         if backend not in ("libsumo", "traci"):
             raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
         if gui and backend != "traci":
             raise ValueError("the GUI runs through TraCI: backend='traci'")
         self.backend = backend
+        # read() codes vehicles and lanes by their positions in these (StepState.veh, .lane_code)
+        self._vid = {v: i for i, v in enumerate(vehicle_ids)} if len(vehicle_ids) else None
+        self._lane_ids = list(lane_ids)
+        self._lane_code = {ln: i for i, ln in enumerate(self._lane_ids)}
         self.gui = gui
         self.dt = dt
         self.v_max = v_max
@@ -155,6 +167,8 @@ class SumoSession:
         self._get = _Getters.of(s, self.backend)
         if self.backend == "libsumo":
             self._bridge, self.exchange = _Bridge.load()
+            if self._bridge is not None and self._vid is not None:
+                self._bridge.index(list(self._vid), self._lane_ids)
         self.version = s.getVersion()[1]
         self._set_speed_limits()
         for tls in self.signals_off:
@@ -221,15 +235,22 @@ class SumoSession:
         """
         s, g = self._s, self._get
         if self._bridge is not None:
-            t, ids, lane, (lane_pos, speed, accel), departed, arrived = self._bridge.read()
+            t, ids, lane, (lane_pos, speed, accel), codes, departed, arrived = self._bridge.read()
+            veh, lane_code = codes if self._vid is not None else (None, None)
             return StepState(t, ids, lane, lane_pos, speed, accel, None, departed, arrived,
-                             self._collisions)
+                             self._collisions, veh, lane_code)
         ids = list(s.vehicle.getIDList())
         n = len(ids)
+        lane = list(map(g.lane, ids))
+        veh = lane_code = None
+        if self._vid is not None:  # map(): no Python frame per vehicle
+            veh = np.fromiter(map(self._vid.__getitem__, ids), np.int64, n)
+            lane_code = np.fromiter(map(self._lane_code.get, lane,
+                                        repeat(len(self._lane_code))), np.int64, n)
         return StepState(
             time=s.simulation.getTime(),
             ids=ids,
-            lane=list(map(g.lane, ids)),
+            lane=lane,
             lane_pos=np.fromiter(map(g.lane_pos, ids), float, n),
             speed=np.fromiter(map(g.speed, ids), float, n),
             accel=np.fromiter(map(g.accel, ids), float, n),
@@ -237,6 +258,8 @@ class SumoSession:
             departed=list(s.simulation.getDepartedIDList()),
             arrived=list(s.simulation.getArrivedIDList()),
             collisions=self._collisions,
+            veh=veh,
+            lane_code=lane_code,
         )
 
     def fuel(self, ids: Sequence[str]) -> np.ndarray:
@@ -418,9 +441,14 @@ class _Bridge:
     def _grow(self, cap: int) -> None:
         # Buffers at fixed addresses (a numpy array's ``.ctypes`` costs ~2 us per call).
         self._cap = cap
-        self._out = np.zeros((3, cap))
+        self._out, self._codes = np.zeros((3, cap)), np.zeros((2, cap), np.int64)
         self._v, self._u = np.zeros(cap), np.zeros(cap)
-        self._out_p, self._v_p, self._u_p = (a.ctypes.data for a in (self._out, self._v, self._u))
+        self._out_p, self._codes_p, self._v_p, self._u_p = (
+            a.ctypes.data for a in (self._out, self._codes, self._v, self._u))
+
+    def index(self, vehicle_ids: list[str], lane_ids: list[str]) -> None:
+        """:meth:`read` codes vehicles and lanes by their positions in these."""
+        self._mod.index(vehicle_ids, lane_ids)
 
     @classmethod
     def load(cls) -> tuple[_Bridge | None, str]:
@@ -445,18 +473,23 @@ class _Bridge:
                               f"{sumo_lib}" if code > 0 else "libsumo's library is not loaded")
         return cls(mod), "bridge"
 
-    def read(self) -> tuple[float, list[str], list[str], np.ndarray, list[str], list[str]]:
-        """The time, every vehicle's id and lane, a fresh (3, n) block of lane position,
-        speed and acceleration (in ``getIDList``'s order), the ids departed and arrived."""
+    def read(self) -> tuple[float, list[str], list[str], np.ndarray, np.ndarray, list[str],
+                            list[str]]:
+        """The time, every vehicle's id and lane, fresh (3, n) block of lane position,
+        speed and acceleration and (2, n) block of vehicle and lane codes (in
+        ``getIDList``'s order; the codes after :meth:`index`), the ids departed and
+        arrived."""
         try:
-            got = self._mod.read(self._out_p, self._cap)
+            got = self._mod.read(self._out_p, self._codes_p, self._cap)
             if isinstance(got, int):  # more vehicles than the buffer holds: nothing read
                 self._grow(2 * got)
-                got = self._mod.read(self._out_p, self._cap)
+                got = self._mod.read(self._out_p, self._codes_p, self._cap)
         except RuntimeError as exc:
             raise SumoError(f"SUMO read failed: {_sumo_message(exc)}") from None
         t, ids, lanes, departed, arrived = got
-        return t, ids, lanes, self._out[:, :len(ids)].copy(), departed, arrived
+        n = len(ids)
+        return (t, ids, lanes, self._out[:, :n].copy(), self._codes[:, :n].copy(), departed,
+                arrived)
 
     def fuel(self, ids: list[str]) -> np.ndarray:
         """Fuel consumption (mg/s) of ``ids`` in the current step."""

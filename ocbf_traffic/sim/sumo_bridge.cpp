@@ -16,6 +16,7 @@
 #include <cstring>
 #include <exception>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 namespace {
@@ -32,6 +33,10 @@ DblFn lane_pos_of, speed_of, accel_of, fuel_of;
 SetFn set_speed;
 TimeFn time_of;
 IdsFn departed_of, arrived_of;
+
+// Vehicle id -> demand index, lane id -> lane code (index() sets them; others: n_lanes).
+std::unordered_map<std::string, long> vehicle_index, lane_index;
+long n_lanes = -1;  // -1: no index, read() codes nothing
 
 // The Itanium C++ ABI names (GCC's cxx11 std::string) of libsumo's static functions.
 #define SUMO_ID "RKNSt7__cxx1112basic_stringIcSt11char_traitsIcESaIcEEE"
@@ -114,14 +119,31 @@ PyObject* init(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
     return PyLong_FromLong(0);
 }
 
-// read(out, cap) -> (time, ids, lanes, departed, arrived): the simulation time, every
-// vehicle in the network in getIDList's order and its lane, the vehicles that departed and
-// arrived in the last step; lane position, speed and acceleration into rows 0, 1, 2 of the
-// float64 (3, cap) block at address out. More than cap vehicles: their number, nothing read.
+// index(vehicle_ids, lane_ids): read() codes each vehicle by its position in vehicle_ids
+// and its lane by its position in lane_ids (a lane not in it: len(lane_ids)).
+PyObject* index(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
+    if (nargs != 2) return PyErr_Format(PyExc_TypeError, "index(vehicle_ids, lane_ids)");
+    std::vector<std::string> vehicles, lanes;
+    if (!names_of(args[0], vehicles) || !names_of(args[1], lanes)) return nullptr;
+    vehicle_index.clear();
+    lane_index.clear();
+    for (size_t i = 0; i < vehicles.size(); ++i) vehicle_index[vehicles[i]] = i;
+    for (size_t i = 0; i < lanes.size(); ++i) lane_index[lanes[i]] = i;
+    n_lanes = static_cast<long>(lanes.size());
+    Py_RETURN_NONE;
+}
+
+// read(out, codes, cap) -> (time, ids, lanes, departed, arrived): the simulation time,
+// every vehicle in the network in getIDList's order and its lane, the vehicles that
+// departed and arrived in the last step; lane position, speed and acceleration into rows
+// 0, 1, 2 of the float64 (3, cap) block at address out; after index(), each vehicle's
+// index and lane code into rows 0, 1 of the int64 (2, cap) block at codes (a vehicle not
+// indexed: KeyError). More than cap vehicles: their number, nothing read.
 PyObject* read(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
-    if (nargs != 2) return PyErr_Format(PyExc_TypeError, "read(out, cap)");
+    if (nargs != 3) return PyErr_Format(PyExc_TypeError, "read(out, codes, cap)");
     double* out = doubles_at(args[0]);
-    const long cap = PyLong_AsLong(args[1]);
+    long* codes = static_cast<long*>(PyLong_AsVoidPtr(args[1]));
+    const long cap = PyLong_AsLong(args[2]);
     if (PyErr_Occurred()) return nullptr;
     try {
         const std::vector<std::string> all = ids_of();
@@ -135,6 +157,18 @@ PyObject* read(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
             out[i] = lane_pos_of(id);
             out[cap + i] = speed_of(id);
             out[2 * cap + i] = accel_of(id);
+        }
+        if (n_lanes >= 0) {
+            for (long i = 0; i < n; ++i) {
+                const auto v = vehicle_index.find(all[i]);
+                if (v == vehicle_index.end()) {
+                    PyErr_SetString(PyExc_KeyError, all[i].c_str());
+                    return nullptr;
+                }
+                codes[i] = v->second;
+                const auto ln = lane_index.find(lanes[i]);
+                codes[cap + i] = ln == lane_index.end() ? n_lanes : ln->second;
+            }
         }
         PyObject* lists[4] = {str_list(all), str_list(lanes), str_list(departed_of()),
                               str_list(arrived_of())};
@@ -191,6 +225,8 @@ PyObject* command(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
 PyMethodDef METHODS[] = {
     {"init", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(init)), METH_FASTCALL,
      nullptr},
+    {"index", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(index)),
+     METH_FASTCALL, nullptr},
     {"read", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(read)), METH_FASTCALL,
      nullptr},
     {"fuel", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(fuel)), METH_FASTCALL,

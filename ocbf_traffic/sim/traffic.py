@@ -279,7 +279,30 @@ class PathTable:
     def locate(self, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray) -> np.ndarray:
         """x along each vehicle's own path, also on another lane of one of its path's edges
         (NaN where its edge is not on its path)."""
-        return self.locate_offsets[path, lane] + lane_pos
+        return _locate(path, lane, lane_pos, self.locate_offsets)
+
+    def locate_vehicles(self, veh_path: np.ndarray, veh: np.ndarray, lane: np.ndarray,
+                        lane_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each vehicle's path (``veh_path[veh]``) and :meth:`locate`'s x on it, in one
+        compiled call (numpy's fancy indexing costs microseconds per call here)."""
+        return _locate_vehicles(veh_path, veh, lane, lane_pos, self.locate_offsets)
+
+
+@njit(cache=True)
+def _locate_vehicles(veh_path, veh, lane, lane_pos, offsets):
+    path = np.empty(len(veh), np.int64)
+    for i in range(len(veh)):
+        path[i] = veh_path[veh[i]]
+    return path, _locate(path, lane, lane_pos, offsets)
+
+
+@njit(cache=True)
+def _locate(path, lane, lane_pos, offsets):
+    """``offsets[path, lane] + lane_pos`` (the same IEEE addition)."""
+    out = np.empty(len(path))
+    for i in range(len(path)):
+        out[i] = offsets[path[i], lane[i]] + lane_pos[i]
+    return out
 
 
 def _lane_at(sequence: tuple[str, ...], offsets, distance: float) -> str:
@@ -572,6 +595,7 @@ def warm_up() -> None:
     order_predecessors(i, i, f)
     _cp_rows(np.ones(1, dtype=np.int64), i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i,
              f, i)
+    _locate_vehicles(i, i, i, f, f.reshape(1, 1))
 
 
 def _continues(lanes: tuple[str, ...], here: str, ahead: tuple[str, ...]) -> bool:

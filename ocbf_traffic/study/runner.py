@@ -196,7 +196,9 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                       gui_delay_ms=gui_delay_ms, lane_speeds=sc.lane_speeds,
                       signals_off=signals_off(sc, geom),
                       begin=sc.demand.begin_s if demand.source == "routes" else 0.0,
-                      tripinfo_file=out / "tripinfo.xml" if tripinfo else None)
+                      tripinfo_file=out / "tripinfo.xml" if tripinfo else None,
+                      vehicle_ids=list(demand.vehicles["veh_id"]),
+                      lane_ids=sorted(table.lane_code, key=table.lane_code.__getitem__))
     bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
     noise = NoiseModel(sc.noise, sc.seed)
     # Cost split of the step loop: perf_counter_ns accumulators (about 0.1 us per mark).
@@ -231,11 +233,9 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                 sim.advance()
                 t1 = ns()
                 st = sim.read()
-                veh = np.fromiter(map(vid_of, st.ids), np.int64, len(st.ids))
-                lane = table.lane_codes(st.lane)
+                veh, lane = st.veh, st.lane_code
                 if matcher is None:
-                    path = veh_path[veh]
-                    x = table.locate(path, lane, st.lane_pos)
+                    path, x = table.locate_vehicles(veh_path, veh, lane, st.lane_pos)
                 else:
                     x, mismatched = matcher.update(
                         veh, lane, st.lane_pos, veh_path,
