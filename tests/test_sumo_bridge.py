@@ -118,6 +118,29 @@ def test_a_vehicle_not_indexed_is_named(tmp_path: Path, monkeypatch: pytest.Monk
                 sim.read()
 
 
+def test_a_session_without_an_index_codes_nothing(tmp_path: Path) -> None:
+    """The bridge's index belongs to the session that set it: the next session without
+    one (other vehicles, on another network) reads its vehicles and codes none (seen once:
+    a KeyError for a vehicle of the second session not in the first one's index)."""
+    from ocbf_traffic.scenario.demand import explicit, write_routes
+    from ocbf_traffic.study.runner import geometry_of
+
+    sim, _ = _session(tmp_path)
+    with sim:
+        sim.advance()
+    sc = load_scenario("merging")
+    geom = geometry_of(sc)
+    demand = explicit(geom, [(sorted(geom.paths)[0], 0.5, 5.0)])
+    routes = write_routes(sc, geom, demand, tmp_path / "m.rou.xml", np.ones(1, bool))
+    with SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max) as sim:
+        assert sim.exchange == "bridge"
+        for _ in range(20):
+            sim.advance()
+            st = sim.read()
+        assert st.ids == [demand.vehicles["veh_id"].iat[0]]
+        assert st.veh is None and st.lane_code is None
+
+
 def test_a_run_is_the_same_through_every_exchange(tmp_path: Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """An OCBF run with CAVs and HDVs, read and commanded through the bridge, through

@@ -167,8 +167,8 @@ class SumoSession:
         self._get = _Getters.of(s, self.backend)
         if self.backend == "libsumo":
             self._bridge, self.exchange = _Bridge.load()
-            if self._bridge is not None and self._vid is not None:
-                self._bridge.index(list(self._vid), self._lane_ids)
+            if self._bridge is not None:  # also without: the last session's index goes
+                self._bridge.index(list(self._vid or ()), self._lane_ids)
         self.version = s.getVersion()[1]
         self._set_speed_limits()
         for tls in self.signals_off:
@@ -447,7 +447,8 @@ class _Bridge:
             a.ctypes.data for a in (self._out, self._codes, self._v, self._u))
 
     def index(self, vehicle_ids: list[str], lane_ids: list[str]) -> None:
-        """:meth:`read` codes vehicles and lanes by their positions in these."""
+        """:meth:`read` codes vehicles and lanes by their positions in these (no vehicle
+        ids: it codes nothing)."""
         self._mod.index(vehicle_ids, lane_ids)
 
     @classmethod

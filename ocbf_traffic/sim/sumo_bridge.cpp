@@ -120,7 +120,8 @@ PyObject* init(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
 }
 
 // index(vehicle_ids, lane_ids): read() codes each vehicle by its position in vehicle_ids
-// and its lane by its position in lane_ids (a lane not in it: len(lane_ids)).
+// and its lane by its position in lane_ids (a lane not in it: len(lane_ids)); no vehicle
+// ids: read() codes nothing. Each session sets it (the module outlives a session).
 PyObject* index(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
     if (nargs != 2) return PyErr_Format(PyExc_TypeError, "index(vehicle_ids, lane_ids)");
     std::vector<std::string> vehicles, lanes;
@@ -129,7 +130,7 @@ PyObject* index(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
     lane_index.clear();
     for (size_t i = 0; i < vehicles.size(); ++i) vehicle_index[vehicles[i]] = i;
     for (size_t i = 0; i < lanes.size(); ++i) lane_index[lanes[i]] = i;
-    n_lanes = static_cast<long>(lanes.size());
+    n_lanes = vehicles.empty() ? -1 : static_cast<long>(lanes.size());
     Py_RETURN_NONE;
 }
 
