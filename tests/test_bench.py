@@ -38,10 +38,20 @@ def test_bench_quick_writes_json_and_parquet(tmp_path):
     net = out / "networks" / "merging" / "merging.net.xml"  # built once, kept with the results
     assert data["variants"]["merging"]["net_file"] == str(net.resolve()) and net.exists()
     assert data["memory"] and data["memory"][0]["peak_rss_mb"] > 0
+    assert data["state_exchange"] == ["bridge", "traci"]  # the TraCI runs: "traci"
+    # the probe: both ways after every step of a SUMO-arm run, one row per level
+    probe = data["exchange"]
+    assert [p["target"] for p in probe] == [25, 100]
+    for p in probe:
+        assert p["probe_exchange"] == "bridge" and p["probe_vehicles_per_step"] > 0
+        for way in ("getters", "bridge", "fuel_getters", "fuel_bridge"):
+            assert p[f"probe_{way}_us_per_step"] > 0, way
+    assert "| merging | 25 | " in res.stdout.split("State exchange")[1]
     df = pd.read_parquet(out / "bench.parquet")
-    assert set(df["kind"]) == {"speed", "traci", "memory"}
+    assert set(df["kind"]) == {"speed", "traci", "memory", "exchange"}
     assert {("sumo", "libsumo"), ("ocbf", "libsumo"), ("ocbf", "traci")} <= set(
         zip(df["controller"], df["backend"], strict=True))
+    df = df[df["kind"] != "exchange"]  # probe runs: their own columns
     for col in ("mean_in_cz", "us_per_vehicle_step", "sumo_step_us_per_vehicle_step",
                 "qp_us_per_vehicle_step", "recording_us_per_vehicle_step", "peak_rss_mb",
                 "cz_length_m", "approach_m", "network"):

@@ -220,8 +220,10 @@ class SumoSession:
         self.collision_total += len(self._collisions)
         self.teleports += s.simulation.getStartingTeleportNumber()
 
-    def read(self) -> StepState:
-        """The state of every vehicle in the network after the last :meth:`advance`.
+    def read(self, *, bridge: bool = True) -> StepState:
+        """The state of every vehicle in the network after the last :meth:`advance`
+        (``bridge=False``: through libsumo's Python getters even with the bridge, to
+        measure one against the other; the same values).
 
         Four getters per vehicle, called in C++ by the bridge (:class:`_Bridge`: one call
         per step), else through libsumo's Python getters or TraCI. Variable subscriptions
@@ -234,7 +236,7 @@ class SumoSession:
         emission model, the dearest of all).
         """
         s, g = self._s, self._get
-        if self._bridge is not None:
+        if self._bridge is not None and bridge:
             t, ids, lane, (lane_pos, speed, accel), codes, departed, arrived = self._bridge.read()
             veh, lane_code = codes if self._vid is not None else (None, None)
             return StepState(t, ids, lane, lane_pos, speed, accel, None, departed, arrived,
@@ -262,9 +264,10 @@ class SumoSession:
             lane_code=lane_code,
         )
 
-    def fuel(self, ids: Sequence[str]) -> np.ndarray:
-        """Fuel consumption (mg/s) of ``ids`` in the current step."""
-        if self._bridge is not None:
+    def fuel(self, ids: Sequence[str], *, bridge: bool = True) -> np.ndarray:
+        """Fuel consumption (mg/s) of ``ids`` in the current step (``bridge``: as
+        :meth:`read`)."""
+        if self._bridge is not None and bridge:
             return self._bridge.fuel(ids)
         return np.fromiter(map(self._get.fuel, ids), float, len(ids))
 

@@ -129,7 +129,8 @@ def worker_main(payload: str) -> int:
     sc = load_scenario(spec["scenario"], spec["overrides"], controller=spec["controller"],
                        duration=spec["duration"], seed=spec["seed"])
     out = Path(spec["out_dir"])
-    summary = run(sc, out, progress=False, backend=spec["backend"])
+    probe = ExchangeProbe() if spec.get("probe") else None
+    summary = run(sc, out, progress=False, backend=spec["backend"], on_step=probe)
     meta = json.loads((out / "run.json").read_text())
     res = {"summary": {k: v for k, v in summary.items() if k != "timings"},
            "timings": summary["timings"], "peak_rss_mb": _peak_rss_mb(),
@@ -137,8 +138,43 @@ def worker_main(payload: str) -> int:
            "state_exchange": meta.get("state_exchange", ""),
            "cz_length_m": sc.cz.length_m,
            "network_file": "" if sc.network in BUILTIN_NETWORKS else sc.network}
+    if probe is not None:
+        res["exchange"] = probe.result()
     print("BENCH-RESULT " + json.dumps(res, default=float), flush=True)
     return 0
+
+
+class ExchangeProbe:
+    """The state exchange's options measured against each other in one process, on the
+    same steps (a shared machine's speed drifts between runs by more than they differ):
+    after each step the read, and the fuel read of every vehicle, through libsumo's
+    Python getters and through the bridge, in alternating order. Reads change nothing, so
+    the run's outputs are those of a run without the probe."""
+
+    def __init__(self) -> None:
+        self.ns = {"getters": [], "bridge": [], "fuel_getters": [], "fuel_bridge": []}
+        self.vehicles = 0
+        self.exchange = ""
+
+    def __call__(self, sim: Any) -> None:
+        ns = time.perf_counter_ns
+        self.exchange = sim.exchange
+        order = (False, True) if len(self.ns["getters"]) % 2 else (True, False)
+        for bridge in order:
+            t0 = ns()
+            st = sim.read(bridge=bridge)
+            t1 = ns()
+            sim.fuel(st.ids, bridge=bridge)
+            t2 = ns()
+            way = "bridge" if bridge else "getters"
+            self.ns[way].append(t1 - t0)
+            self.ns[f"fuel_{way}"].append(t2 - t1)
+        self.vehicles += len(st.ids)
+
+    def result(self) -> dict[str, Any]:
+        steps = max(len(self.ns["getters"]), 1)
+        return {"exchange": self.exchange, "vehicles_per_step": self.vehicles / steps,
+                **{f"{k}_us_per_step": sum(v) / steps / 1e3 for k, v in self.ns.items()}}
 
 
 def variant_overrides(scenario: str, net: Path | None) -> list[str]:
@@ -151,15 +187,17 @@ def variant_overrides(scenario: str, net: Path | None) -> list[str]:
 
 def measure(scenario: str, controller: str, scale: float, duration: float, seed: int,
             backend: str, out_dir: Path, keep: bool = False,
-            net: Path | None = None, overrides: tuple[str, ...] = ()) -> dict[str, Any]:
+            net: Path | None = None, overrides: tuple[str, ...] = (),
+            probe: bool = False) -> dict[str, Any]:
     """Run one measurement in a fresh subprocess; returns its row (raises on failure).
 
     ``net``: the scenario's variant net (:data:`VARIANTS`) instead of the committed one;
-    ``overrides``: ``--set KEY=VALUE`` strings for every run (e.g. ``ocbf.cbf=pacbf``).
+    ``overrides``: ``--set KEY=VALUE`` strings for every run (e.g. ``ocbf.cbf=pacbf``);
+    ``probe``: with :class:`ExchangeProbe` (its figures in the row's ``exchange``).
     """
     payload = json.dumps({
         "scenario": scenario, "controller": controller, "duration": duration, "seed": seed,
-        "backend": backend, "out_dir": str(out_dir.resolve()),
+        "backend": backend, "out_dir": str(out_dir.resolve()), "probe": probe,
         "overrides": [f"demand.scale={scale!r}", *variant_overrides(scenario, net),
                       *overrides]})
     proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.study.bench", "--worker", payload],
@@ -198,6 +236,7 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "collisions": int(s["collisions"]),
         "peak_rss_mb": res["peak_rss_mb"], "sumo_version": res["sumo_version"],
         "state_exchange": res["state_exchange"],
+        **{f"probe_{k}": v for k, v in (res.get("exchange") or {}).items()},
     }
     for p in (*PHASES, "other"):
         row[f"{p}_us_per_vehicle_step"] = 1e6 * t[f"{p}_s"] / vs
@@ -411,6 +450,25 @@ def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> s
     return "\n".join(lines)
 
 
+def exchange_table(rows: list[dict[str, Any]]) -> str:
+    """The state exchange's options on the same steps (:class:`ExchangeProbe`), Markdown;
+    empty without probe rows."""
+    if not rows:
+        return ""
+    lines = ["", "State exchange, SUMO arm, both ways after every step (alternated, one "
+             "process):", "",
+             "| scenario | level | vehicles in the network | read µs per step: getters / "
+             "bridge (ratio) | fuel of every vehicle µs per step: getters / bridge "
+             "(ratio) | used |", "|" + "---|" * 6]
+    for r in rows:
+        g, b = r["probe_getters_us_per_step"], r["probe_bridge_us_per_step"]
+        fg, fb = r["probe_fuel_getters_us_per_step"], r["probe_fuel_bridge_us_per_step"]
+        lines.append(f"| {r['scenario']} | {r['level']} | {r['probe_vehicles_per_step']:.1f} "
+                     f"| {g:.1f} / {b:.1f} ({g / b:.2f}) | {fg:.1f} / {fb:.1f} "
+                     f"({fg / fb:.2f}) | {r['probe_exchange']} |")
+    return "\n".join(lines)
+
+
 def per_step_table(table: list[dict[str, Any]]) -> str:
     """The split per simulated step of both arms and the ratios issue 14's targets use
     (Markdown): per step, per vehicle-step, and the OCBF arm's loop over its own SUMO step."""
@@ -435,12 +493,13 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
               duration: float | None = None, memory: bool = True, traci: bool = True,
               traci_target: int = 100, memory_duration: float | None = None, seed: int = 1,
               overrides: tuple[str, ...] = (), scales: tuple[float, ...] | None = None,
-              log=print) -> dict[str, Any]:
+              exchange: bool = True, log=print) -> dict[str, Any]:
     """Run the bench into ``out`` (bench.json, bench.parquet; the variant nets it needs in
     ``out/networks``); returns bench.json's content. ``duration`` replaces every level's
     simulated time (committed and variant networks); ``overrides`` (``--set``) apply to
     every run; ``scales``: demand-scale levels (default: :data:`SCALE_LEVELS` with the
-    default targets, none with targets given)."""
+    default targets, none with targets given); ``exchange``: a probe run of each level
+    (:class:`ExchangeProbe`, SUMO arm)."""
     import pandas as pd
 
     from ocbf_traffic.study.runner import prepare_out, versions
@@ -493,6 +552,18 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
                 log(f"  {scen:<12} {lv.label:<9} {controller:<4} {backend:<7} rep {rep}: "
                     f"{row['mean_in_cz']:6.1f} in CZ ({row['cz_length_m']:g} m, {d:g} s), "
                     f"{row['us_per_vehicle_step']:7.2f} us/veh-step")
+        if exchange:
+            n += 1
+            row = measure(scen, "sumo", lv.run_scale, dur, seed, "libsumo",
+                          runs / f"{n:03d}-{scen}-{target}-exchange", net=net,
+                          overrides=overrides, probe=True)
+            row.update(kind="exchange", target=target, level=lv.label,
+                       reachable=lv.scale is not None, rep=0)
+            rows.append(row)
+            log(f"  {scen:<12} {lv.label:<9} state exchange: read "
+                f"{row['probe_getters_us_per_step']:.1f} us per step through the getters, "
+                f"{row['probe_bridge_us_per_step']:.1f} through the bridge "
+                f"({row['probe_vehicles_per_step']:.1f} vehicles)")
     mem_rows = []
     if memory:
         for scen in [s for s in scenarios if s in SCENARIOS]:
@@ -522,7 +593,9 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         "memory": [{"scenario": m["scenario"], "duration_s": m["duration_s"],
                     "peak_rss_mb": m["peak_rss_mb"], "wall_s": m["wall_s"]}
                    for m in mem_rows],
-        "markdown": format_table(table, mem_rows),
+        "exchange": [r for r in rows if r["kind"] == "exchange"],
+        "markdown": format_table(table, mem_rows) + exchange_table(
+            [r for r in rows if r["kind"] == "exchange"]),
     }
     df = pd.DataFrame(rows)
     write_parquet_atomic(df, out / "bench.parquet")
@@ -620,6 +693,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--memory-duration", type=float,
                    help="simulated seconds of the memory runs (default: 3600, quick 300)")
     p.add_argument("--no-traci", action="store_true", help="skip the TraCI runs")
+    p.add_argument("--no-exchange", action="store_true",
+                   help="skip the state-exchange probe runs (getters against the bridge)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario override for every run, e.g. --set ocbf.cbf=pacbf (the "
                         "PACBF's cost beside the default hocbf's)")
@@ -649,6 +724,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     res = run_bench(out, quick=args.quick, scenarios=scenarios, targets=targets,
                     reps=args.reps, duration=args.duration, memory=not args.no_memory,
                     traci=not args.no_traci, memory_duration=args.memory_duration,
+                    exchange=not args.no_exchange,
                     overrides=tuple(args.set),
                     scales=None if args.scales is None else tuple(_csv(args.scales, float) or ()))
     m = res["machine"]

@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -130,9 +131,13 @@ def prepare_out(out: Path) -> Path:
 
 def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str = "libsumo",
         tripinfo: bool = False, demand: DemandTable | None = None, gui: bool = False,
-        gui_delay_ms: float = 0.0, screenshot: Path | None = None) -> dict[str, Any]:
+        gui_delay_ms: float = 0.0, screenshot: Path | None = None,
+        on_step: Callable[[SumoSession], None] | None = None) -> dict[str, Any]:
     """Run one scenario into the folder ``out``; returns the summary row (also in
     summary.parquet; :func:`ocbf_traffic.study.results.read_run` reads everything back).
+
+    ``on_step``: called with the session after each step, outside the timed phases (the
+    bench's probe of the state exchange).
 
     ``backend``: ``"libsumo"`` (in-process) or ``"traci"`` (a socket). ``demand`` replaces
     the generated Poisson demand by explicit vehicles (e.g. a lone CAV or a constructed
@@ -304,6 +309,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                 steps_done = k + 1
                 if caught:  # one that a compiled call swallowed: stop here all the same
                     raise caught[0]
+                if on_step is not None:  # outside the timed phases
+                    on_step(sim)
                 if painter is not None:  # outside the timed phases
                     codes = (categories(extra["qp_status"], extra["active_constraints"])
                              if extra is not None else np.zeros(len(st.ids), np.int8))
