@@ -171,13 +171,16 @@ PyObject* read(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
                 codes[cap + i] = ln == lane_index.end() ? n_lanes : ln->second;
             }
         }
-        PyObject* lists[4] = {str_list(all), str_list(lanes), str_list(departed_of()),
-                              str_list(arrived_of())};
+        // every SUMO call before the first Python object: a throw leaks nothing
+        const double t = time_of();
+        const std::vector<std::string> departed = departed_of(), arrived = arrived_of();
+        PyObject* lists[4] = {str_list(all), str_list(lanes), str_list(departed),
+                              str_list(arrived)};
         if (!lists[0] || !lists[1] || !lists[2] || !lists[3]) {
             for (PyObject* p : lists) Py_XDECREF(p);
             return nullptr;
         }
-        return Py_BuildValue("(dNNNN)", time_of(), lists[0], lists[1], lists[2], lists[3]);
+        return Py_BuildValue("(dNNNN)", t, lists[0], lists[1], lists[2], lists[3]);
     } catch (const std::exception& exc) {
         return sumo_failed(exc);
     }
