@@ -579,11 +579,12 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     table = aggregate(rows)
     info["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     sumo_version = next((r["sumo_version"] for r in rows if r.get("sumo_version")), "")
-    exchange = sorted({r["state_exchange"] for r in rows if r.get("state_exchange")})
+    used = sorted({r["state_exchange"] for r in rows if r.get("state_exchange")})
+    probes = [r for r in rows if r["kind"] == "exchange"]
     result = {
         "command": "ocbf-traffic bench" + (" --quick" if quick else ""),
         "quick": quick, "machine": info, "versions": versions(sumo_version),
-        "state_exchange": exchange,  # of the libsumo runs: "bridge", or why not
+        "state_exchange": used,  # of the libsumo runs: "bridge", or why not
         "settings": {k: v for k, v in cfg.items() if k != "levels"} | {
             "seed": seed, "overrides": list(overrides)},
         "levels": [asdict(lv) for lv in cfg["levels"]],
@@ -593,9 +594,8 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         "memory": [{"scenario": m["scenario"], "duration_s": m["duration_s"],
                     "peak_rss_mb": m["peak_rss_mb"], "wall_s": m["wall_s"]}
                    for m in mem_rows],
-        "exchange": [r for r in rows if r["kind"] == "exchange"],
-        "markdown": format_table(table, mem_rows) + exchange_table(
-            [r for r in rows if r["kind"] == "exchange"]),
+        "exchange": probes,
+        "markdown": format_table(table, mem_rows) + exchange_table(probes),
     }
     df = pd.DataFrame(rows)
     write_parquet_atomic(df, out / "bench.parquet")
