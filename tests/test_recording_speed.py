@@ -328,6 +328,56 @@ def test_step_writer_grows_and_writes_row_groups(tmp_path: Path, monkeypatch):
     pd.testing.assert_frame_equal(got, exp, check_exact=True, check_categorical=False)
 
 
+def test_step_writer_writes_in_the_background_and_raises_its_error(tmp_path: Path,
+                                                                  monkeypatch):
+    """A row group is written while the loop goes on (the writer thread), the row groups in
+    the order they were filled; a failed write is raised by the next flush (or by close),
+    and close still shuts the thread down."""
+    import threading
+
+    monkeypatch.setattr(recording, "ROW_GROUP_ROWS", 10)
+    schema = pa.schema([pa.field("time_s", pa.float64())])
+    w = StepWriter(tmp_path / "s.parquet", schema, {})
+    release, writing = threading.Event(), []
+    real = w._writer.write_table
+
+    def slow(table):
+        writing.append(threading.current_thread().name)
+        release.wait(10)  # the loop's thread goes on meanwhile
+        real(table)
+
+    w._writer.write_table = slow
+
+    def fill(k: int) -> None:
+        at = w.reserve(10)
+        w.blocks[0][0, at:at + 10] = np.arange(10) + 10 * k
+        w.commit(10)
+
+    fill(0)
+    assert w._pending is not None and not w._pending.done()  # handed over, not written
+    release.set()
+    fill(1)
+    w.close()
+    assert writing and all(n.startswith("steps-writer") for n in writing)
+    got = pq.read_table(tmp_path / "s.parquet").column("time_s").to_numpy()
+    assert np.array_equal(got, np.arange(20.0))
+    assert pq.ParquetFile(tmp_path / "s.parquet").num_row_groups == 2
+
+    w = StepWriter(tmp_path / "t.parquet", schema, {})
+
+    def full(table):
+        raise OSError(28, "No space left on device")
+
+    w._writer.write_table = full
+    at = w.reserve(10)
+    w.blocks[0][0, at:at + 10] = 1.0
+    w.commit(10)  # handed over: the error is the thread's
+    with pytest.raises(OSError, match="No space left"):
+        w.close()
+    assert not [t for t in threading.enumerate() if t.name.startswith("steps-writer")]
+    assert not (tmp_path / "t.parquet").exists()  # never renamed into place
+
+
 def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch):
     """A route file on 3-lane approaches with SUMO's drivers changing lanes (city, a
     quarter HDVs): the cut-ins (a leader from another lane of the same edge, inside the

@@ -37,6 +37,9 @@ IdsFn departed_of, arrived_of;
 // Vehicle id -> demand index, lane id -> lane code (index() sets them; others: n_lanes).
 std::unordered_map<std::string, long> vehicle_index, lane_index;
 long n_lanes = -1;  // -1: no index, read() codes nothing
+// The str objects index() was given, by index and code (owned references): read() hands
+// out these instead of a new str per vehicle and lane each step.
+std::vector<PyObject*> vehicle_str, lane_str;
 
 // The Itanium C++ ABI names (GCC's cxx11 std::string) of libsumo's static functions.
 #define SUMO_ID "RKNSt7__cxx1112basic_stringIcSt11char_traitsIcESaIcEEE"
@@ -121,17 +124,57 @@ PyObject* init(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
 
 // index(vehicle_ids, lane_ids): read() codes each vehicle by its position in vehicle_ids
 // and its lane by its position in lane_ids (a lane not in it: len(lane_ids)); no vehicle
-// ids: read() codes nothing. Each session sets it (the module outlives a session).
+// ids: read() codes nothing. It keeps the str objects: read()'s ids and lanes are those
+// (equal strings; a lane not in lane_ids a new one). Each session sets it (the module
+// outlives a session).
 PyObject* index(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
     if (nargs != 2) return PyErr_Format(PyExc_TypeError, "index(vehicle_ids, lane_ids)");
     std::vector<std::string> vehicles, lanes;
     if (!names_of(args[0], vehicles) || !names_of(args[1], lanes)) return nullptr;
     vehicle_index.clear();
     lane_index.clear();
+    for (PyObject* p : vehicle_str) Py_DECREF(p);
+    for (PyObject* p : lane_str) Py_DECREF(p);
+    vehicle_str.clear();
+    lane_str.clear();
     for (size_t i = 0; i < vehicles.size(); ++i) vehicle_index[vehicles[i]] = i;
     for (size_t i = 0; i < lanes.size(); ++i) lane_index[lanes[i]] = i;
     n_lanes = vehicles.empty() ? -1 : static_cast<long>(lanes.size());
+    if (n_lanes >= 0) {
+        for (size_t k = 0; k < 2; ++k) {
+            std::vector<PyObject*>& keep = k == 0 ? vehicle_str : lane_str;
+            PyObject* list = args[k];
+            for (Py_ssize_t i = 0; i < PyList_GET_SIZE(list); ++i) {
+                PyObject* p = PyList_GET_ITEM(list, i);
+                Py_INCREF(p);
+                keep.push_back(p);
+            }
+        }
+    }
     Py_RETURN_NONE;
+}
+
+// A list of the str of each position's code (codes[i] < strs.size()) or, for a code past
+// them, of names[i] decoded.
+PyObject* coded_list(const std::vector<std::string>& names, const long* codes,
+                     const std::vector<PyObject*>& strs) {
+    PyObject* out = PyList_New(static_cast<Py_ssize_t>(names.size()));
+    if (out == nullptr) return nullptr;
+    for (size_t i = 0; i < names.size(); ++i) {
+        PyObject* s;
+        if (codes[i] >= 0 && static_cast<size_t>(codes[i]) < strs.size()) {
+            s = strs[codes[i]];
+            Py_INCREF(s);
+        } else {
+            s = PyUnicode_DecodeUTF8(names[i].data(), names[i].size(), nullptr);
+            if (s == nullptr) {
+                Py_DECREF(out);
+                return nullptr;
+            }
+        }
+        PyList_SET_ITEM(out, i, s);
+    }
+    return out;
 }
 
 // read(out, codes, cap) -> (time, ids, lanes, departed, arrived): the simulation time,
@@ -174,8 +217,11 @@ PyObject* read(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
         // every SUMO call before the first Python object: a throw leaks nothing
         const double t = time_of();
         const std::vector<std::string> departed = departed_of(), arrived = arrived_of();
-        PyObject* lists[4] = {str_list(all), str_list(lanes), str_list(departed),
-                              str_list(arrived)};
+        const bool coded = n_lanes >= 0;
+        PyObject* lists[4] = {coded ? coded_list(all, codes, vehicle_str) : str_list(all),
+                              coded ? coded_list(lanes, codes + cap, lane_str)
+                                    : str_list(lanes),
+                              str_list(departed), str_list(arrived)};
         if (!lists[0] || !lists[1] || !lists[2] || !lists[3]) {
             for (PyObject* p : lists) Py_XDECREF(p);
             return nullptr;

@@ -23,6 +23,7 @@ import os
 import signal
 import threading
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +95,11 @@ class StepWriter:
     columns and the float columns named in ``repeating`` (the step time). On the other float
     columns, almost all distinct, it tripled the write time for a larger file; the data
     read back is the same.
+
+    A full row group is encoded and written by one background thread (pyarrow releases the
+    GIL there), so the step loop goes on meanwhile: at about 100 vehicles in the CZ the
+    write was a fifth of the recorder's cost per step. Row groups go out in order, one at a
+    time; a write's error is raised by the next :meth:`flush` or by :meth:`close`.
     """
 
     def __init__(self, path: Path, schema: pa.Schema, dictionaries: Mapping[str, list[str]],
@@ -120,6 +126,8 @@ class StepWriter:
                        for dt, w in zip(dtypes, widths, strict=True)]
         self.rows = 0  # buffered, not yet written
         self.total_rows = 0
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="steps-writer")
+        self._pending: Future | None = None  # the row group being written
 
     def reserve(self, n: int) -> int:
         """Make room for ``n`` more rows; return the column where they go.
@@ -142,33 +150,50 @@ class StepWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered rows as one row group.
+        """Hand the buffered rows to the writer thread as one row group.
 
-        SIGINT and SIGTERM wait until it is done: a signal handled between the write and
-        the reset of the buffer made ``close`` write the same rows twice."""
+        SIGINT and SIGTERM wait until that is done: a signal handled between the hand-over
+        and the reset of the buffer would make ``close`` write the same rows twice."""
         if not self.rows:
             return
         with _signals_deferred():
             self._flush()
 
     def _flush(self) -> None:
+        # The full buffers go to the writer thread, the loop gets fresh ones (the arrow
+        # arrays written are views of these).
+        blocks, rows = self.blocks, self.rows
+        self.blocks = [np.empty_like(b) for b in blocks]
+        self.rows = 0
+        self._wait()
+        self._pending = self._pool.submit(self._write, blocks, rows)
+
+    def _write(self, blocks: list[np.ndarray], rows: int) -> None:
+        """Write the first ``rows`` columns of ``blocks`` as one row group (writer thread)."""
         arrays = []
         for field in self.schema:
             b, row = self.where[field.name]
-            data = self.blocks[b][row, :self.rows]
+            data = blocks[b][row, :rows]
             if pa.types.is_dictionary(field.type):  # the codes, cast to the index type
                 arrays.append(pa.DictionaryArray.from_arrays(
                     pa.array(data, type=field.type.index_type), self.dictionaries[field.name]))
             else:
                 arrays.append(pa.array(data, type=field.type))
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
-        # Fresh buffers: the arrow arrays just written were views of these.
-        self.blocks = [np.empty_like(b) for b in self.blocks]
-        self.rows = 0
+
+    def _wait(self) -> None:
+        """Until the row group being written is written (its error raised here)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def close(self) -> None:
         """Flush, close and rename the file into place (readable even after an interrupt)."""
-        self.flush()
+        try:
+            self.flush()
+            self._wait()
+        finally:
+            self._pool.shutdown(wait=True)
         self._writer.close()
         os.replace(self.tmp, self.path)
 
@@ -190,6 +215,7 @@ def _signals_deferred():
 
 
 _DICT = pa.dictionary(pa.int32(), pa.string())
+_F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
 #: No controller columns (the SUMO arm): blocks of no rows for _record.
 _NO_EXTRA = (np.zeros((0, 0)), np.zeros((0, 0), np.int64))
 
@@ -575,12 +601,17 @@ class Recorder:
         are exactly these (:class:`ocbf_traffic.control.interface.StepColumns`), else
         stacked; none given: NaN floats and zero integers."""
         fast: tuple = (None, None)
-        if isinstance(extra, StepColumns):
+        if type(extra) is StepColumns:  # (not isinstance: an ABC's check, every step)
             fast = self._extra_fast.get(extra.names)
             if fast is None:  # which of its blocks are exactly these rows, per layout
                 fast = self._extra_fast[extra.names] = tuple(
                     next((j for j, have in enumerate(extra.names) if have == names), None)
                     for names in self._extra_names)
+            if fast == (0, 1):  # the controller's own blocks, as the writer's rows (OCBF)
+                f, i = extra.blocks[0], extra.blocks[1]
+                if (f.dtype is _F8 and i.dtype is _I8 and f.flags.c_contiguous
+                        and i.flags.c_contiguous):
+                    return f, i
         out = []
         for names, dt, j in zip(self._extra_names, (np.float64, np.int64), fast, strict=True):
             src = extra.blocks[j] if j is not None else None

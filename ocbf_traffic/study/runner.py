@@ -219,7 +219,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     def fuel_of(ids: list[str]):
         def read(pos: np.ndarray) -> np.ndarray:  # the recorder asks only for what it uses
             t = ns()
-            f = sim.fuel([ids[i] for i in pos])
+            f = sim.fuel([ids[i] for i in pos.tolist()])
             fuel_ns[0] += ns() - t
             return f
         return read
