@@ -297,6 +297,11 @@ def plan(quick: bool, scenarios: list[str], targets: list[int],
     """Durations, repetitions and demand levels of a bench run."""
     return {
         "duration_s": 30.0 if quick else 120.0,
+        # The default demand and the scale levels: 600 s. A 120 s run's loop lasted about
+        # 0.1 s at default demand, shorter than this machine's swings of speed and with the
+        # first, cold steps a large share of it: the same level gave OCBF/SUMO per step
+        # from 0.8 to 2.7 between repetitions (README, Performance, fourth round).
+        "fixed_duration_s": 30.0 if quick else 600.0,
         "variant_duration_s": {s: 30.0 if quick else v.duration_s
                                for s, v in VARIANTS.items() if s in scenarios},
         "reps": 1 if quick else 3,
@@ -305,6 +310,13 @@ def plan(quick: bool, scenarios: list[str], targets: list[int],
         "memory_duration_s": 300.0 if quick else 3600.0,
         "levels": levels(scenarios, targets, scales),
     }
+
+
+def level_duration(cfg: dict[str, Any], lv: Level) -> float:
+    """Simulated seconds of each run of the level ``lv`` in the bench plan ``cfg``."""
+    if lv.variant:
+        return cfg["variant_duration_s"][lv.scenario]
+    return cfg["fixed_duration_s"] if lv.target == 0 else cfg["duration_s"]
 
 
 def levels(scenarios: list[str], targets: list[int],
@@ -514,7 +526,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     if reps is not None:
         cfg["reps"] = cfg["traci_reps"] = reps
     if duration is not None:
-        cfg["duration_s"] = duration
+        cfg["duration_s"] = cfg["fixed_duration_s"] = duration
         cfg["variant_duration_s"] = {s: duration for s in cfg["variant_duration_s"]}
         cfg["traci_duration_s"] = min(cfg["traci_duration_s"], duration)
     prepare_out(out)
@@ -530,7 +542,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         mine = [o.target for o in cfg["levels"] if o.scenario == scen]
         traci_at = min(mine, key=lambda t: abs(t - traci_target))  # per scenario
         net = nets[scen] if lv.variant else None
-        dur = cfg["variant_duration_s"][scen] if lv.variant else cfg["duration_s"]
+        dur = level_duration(cfg, lv)
         jobs = [("speed", "sumo", "libsumo", dur, cfg["reps"]),
                 ("speed", "ocbf", "libsumo", dur, cfg["reps"])]
         if traci and target == traci_at and not lv.by_scale:
@@ -687,7 +699,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "--targets)")
     p.add_argument("--reps", type=int, help="repetitions per arm (default: 3, quick 1)")
     p.add_argument("--duration", type=float,
-                   help="simulated seconds per run, every level (default: 120 on the committed "
+                   help="simulated seconds per run, every level (default: 600 at the default "
+                   "demand and the scale levels, 120 at the target levels on the committed "
                    "networks, 600 on the variants; quick 30)")
     p.add_argument("--no-memory", action="store_true", help="skip the one-hour memory runs")
     p.add_argument("--memory-duration", type=float,
@@ -733,7 +746,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
           f"{res['versions']['numpy']}; state exchange "
           f"{' / '.join(x for x in res['state_exchange'] if x != 'traci') or '-'}; "
           f"medians of {res['settings']['reps']} repetitions, "
-          f"{res['settings']['duration_s']:.0f} s simulated each on the committed networks"
+          f"{res['settings']['fixed_duration_s']:.0f} s simulated each at the default demand "
+          f"and the scale levels, {res['settings']['duration_s']:.0f} s at the other levels "
+          "on the committed networks"
           + "".join(f", {d:.0f} s on the {sc} variant"
                     for sc, d in res["settings"]["variant_duration_s"].items()
                     if sc in res["variants"]) + "\n")
