@@ -96,10 +96,11 @@ class StepWriter:
     columns, almost all distinct, it tripled the write time for a larger file; the data
     read back is the same.
 
-    A full row group is encoded and written by one background thread (pyarrow releases the
-    GIL there), so the step loop goes on meanwhile: at about 100 vehicles in the CZ the
-    write was a fifth of the recorder's cost per step. Row groups go out in order, one at a
-    time; a write's error is raised by the next :meth:`flush` or by :meth:`close`.
+    A full row group's arrow table is built in the loop's thread and written (encoded,
+    compressed) by one background thread, where pyarrow releases the GIL, so the step loop
+    goes on meanwhile: at about 100 vehicles in the CZ the write was a fifth of the
+    recorder's cost per step. Row groups go out in order, one at a time; a write's error is
+    raised by the next :meth:`flush` or by :meth:`close`.
     """
 
     def __init__(self, path: Path, schema: pa.Schema, dictionaries: Mapping[str, list[str]],
@@ -160,26 +161,25 @@ class StepWriter:
             self._flush()
 
     def _flush(self) -> None:
-        # The full buffers go to the writer thread, the loop gets fresh ones (the arrow
-        # arrays written are views of these).
-        blocks, rows = self.blocks, self.rows
-        self.blocks = [np.empty_like(b) for b in blocks]
-        self.rows = 0
-        self._wait()
-        self._pending = self._pool.submit(self._write, blocks, rows)
-
-    def _write(self, blocks: list[np.ndarray], rows: int) -> None:
-        """Write the first ``rows`` columns of ``blocks`` as one row group (writer thread)."""
+        # The arrow table is built here (a few ms, holding the GIL: built in the writer
+        # thread, each of its Python calls waited for the loop to let go of the GIL, and
+        # a write outlasted the next row group); only the write, which releases the GIL,
+        # goes to the thread. The loop gets fresh buffers (the float columns written are
+        # views of these).
         arrays = []
         for field in self.schema:
             b, row = self.where[field.name]
-            data = blocks[b][row, :rows]
+            data = self.blocks[b][row, :self.rows]
             if pa.types.is_dictionary(field.type):  # the codes, cast to the index type
                 arrays.append(pa.DictionaryArray.from_arrays(
                     pa.array(data, type=field.type.index_type), self.dictionaries[field.name]))
             else:
                 arrays.append(pa.array(data, type=field.type))
-        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
+        table = pa.Table.from_arrays(arrays, schema=self.schema)
+        self.blocks = [np.empty_like(b) for b in self.blocks]
+        self.rows = 0
+        self._wait()
+        self._pending = self._pool.submit(self._writer.write_table, table)
 
     def _wait(self) -> None:
         """Until the row group being written is written (its error raised here)."""

@@ -225,7 +225,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         return read
 
     try:
-        with sim, _signals_interrupt(caught):
+        with sim, _signals_interrupt(caught), _switch_interval(WRITER_SWITCH_S):
             meta["versions"] = versions(sim.version)
             meta["state_exchange"] = sim.exchange
             control.warm_up()  # compiled kernels loaded before the step loop (both arms)
@@ -410,6 +410,26 @@ def _signals_interrupt(caught: list[BaseException]):
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+
+
+#: The GIL switch interval during the step loop (s; Python's default 0.005). The recorder's
+#: writer thread (:class:`ocbf_traffic.study.recording.StepWriter`) needs the GIL a few
+#: times per row group around its write; at the default each time waited out 5 ms
+#: intervals, its write started 30-90 ms after it was handed over and a third of the row
+#: groups (the merging variant at x4.6) made the loop wait for it. With no thread waiting
+#: for the GIL the interval costs nothing.
+WRITER_SWITCH_S = 0.0005
+
+
+@contextlib.contextmanager
+def _switch_interval(seconds: float):
+    """``sys.setswitchinterval(seconds)`` for the block, then the one before."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
 
 
 def _progress(enabled: bool, total: int, label: str):
