@@ -607,16 +607,12 @@ class Recorder:
                 fast = self._extra_fast[extra.names] = tuple(
                     next((j for j, have in enumerate(extra.names) if have == names), None)
                     for names in self._extra_names)
-            if fast == (0, 1):  # the controller's own blocks, as the writer's rows (OCBF)
-                f, i = extra.blocks[0], extra.blocks[1]
-                if (f.dtype is _F8 and i.dtype is _I8 and f.flags.c_contiguous
-                        and i.flags.c_contiguous):
-                    return f, i
         out = []
-        for names, dt, j in zip(self._extra_names, (np.float64, np.int64), fast, strict=True):
+        # dtype objects, not the scalar types: comparing a dtype to np.float64 converts it
+        for names, dt, j in zip(self._extra_names, (_F8, _I8), fast, strict=True):
             src = extra.blocks[j] if j is not None else None
             if src is None or src.dtype != dt or not src.flags.c_contiguous:
-                src = (np.full((len(names), n), np.nan if dt is np.float64 else 0, dt)
+                src = (np.full((len(names), n), np.nan if dt == _F8 else 0, dt)
                        if extra is None else
                        np.array([np.asarray(extra[k]) for k in names], dt).reshape(-1, n))
             out.append(src)
