@@ -16,9 +16,21 @@ A module defines its own (cached kernels need the type at module level):
         FIELDS = FIELD_NAMES
 
     structref.define_proxy(FooArgs, FooArgsType, FIELD_NAMES)
+
+    @njit(cache=True)
+    def _new_foo_args(*args):
+        return FooArgs(*args)
+
+    FooArgs.build = staticmethod(_new_foo_args)
+
+The constructor is the module's own cached function: numba's (``StructRefProxy.__new__``)
+is compiled again in every process, about 1 s for a type of 20-30 fields, and every run is
+a fresh process (the CLI, each sweep and bench run).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 from numba import types
 from numba.experimental import structref
@@ -36,8 +48,10 @@ class ArgsProxy(structref.StructRefProxy):
     which stay readable as attributes (the same objects the compiled side holds)."""
 
     FIELDS: tuple[str, ...] = ()
+    #: The type's cached compiled constructor (``FIELDS`` in order -> a boxed instance).
+    build: Callable[..., ArgsProxy]
 
     def __new__(cls, *args):
-        self = super().__new__(cls, *args)
+        self = cls.build(*args)
         self.__dict__.update(zip(cls.FIELDS, args, strict=True))
         return self

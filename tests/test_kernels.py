@@ -265,6 +265,36 @@ print("SEEN", len(snap), "NEW", new)
     assert int(proc.stdout.split("SEEN")[1].split()[0]) >= 20, proc.stdout
 
 
+def test_a_fresh_process_compiles_nothing(tmp_path):
+    """Every run is a fresh process (the CLI, each sweep and bench run): once the cache holds
+    the kernels, a second process running both arms compiles nothing, not even the
+    constructors numba does not cache itself (a StructRef's, ``Dict.empty`` from Python),
+    which cost about 1 s of every run's start-up (:mod:`ocbf_traffic.kernel_args`)."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    code = f"""
+from pathlib import Path
+from numba.core import event
+from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.study import runner
+
+seen = event.RecordingListener()
+event.register("numba:compile", seen)
+for name, ctrl in (("merging", "ocbf"), ("roundabout", "sumo"), ("intersection", "ocbf")):
+    sc = load_scenario(name, [], controller=ctrl, duration=10.0, seed=3)
+    runner.run(sc, Path({str(tmp_path)!r}) / (name + ctrl))
+print("COMPILED", sorted({{str(e.data["dispatcher"]) for _, e in seen.buffer if e.is_start}}))
+"""
+    runs = [subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                           text=True, timeout=600) for _ in range(2)]  # the first fills the cache
+    for proc in runs:
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "COMPILED []" in runs[1].stdout, runs[1].stdout
+
+
 def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
     """At a roundabout split the vehicle ahead leaves the follower's lanes with its front;
     its rear is still at the split: it stays the follower's leader (gap measured as if the

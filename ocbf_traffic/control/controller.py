@@ -760,6 +760,15 @@ structref.define_proxy(ControlArgs, ControlArgsType, CONTROL_ARGS)
 
 
 @njit(cache=True)
+def _new_control_args(*args):
+    """A :class:`ControlArgs` from its fields (cached: :mod:`ocbf_traffic.kernel_args`)."""
+    return ControlArgs(*args)
+
+
+ControlArgs.build = staticmethod(_new_control_args)
+
+
+@njit(cache=True)
 def control_step_of(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
                     rows_f, c):
     """:func:`control_step` of one step with its run-constant arguments ``c``

@@ -434,7 +434,7 @@ class Coordinator:
         # for that many steps less 2), kept once the CAV is committed; under negative keys
         # -(s n + r) - 1 the CAV pairs of :func:`inside_first` (CAV s inside the junction
         # before CAV r). A dict: only the pairs that meet, whatever the number of vehicles.
-        self.decided = Dict.empty(key_type=types.int64, value_type=types.int8)
+        self.decided = new_decided()
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
@@ -650,6 +650,13 @@ def store_plans(t, vi, x, v, end, beta, ref, entry):
     return True
 
 
+@njit(cache=True)
+def new_decided():
+    """An empty :attr:`Coordinator.decided`, by a cached function: ``Dict.empty`` called
+    from Python compiles the dict's constructor in every process (about 0.1 s)."""
+    return Dict.empty(key_type=types.int64, value_type=types.int8)
+
+
 #: How close (m) before a CP an HDV already counts as occupying it.
 OCCUPY_AHEAD_M = 2.0
 
@@ -859,6 +866,15 @@ structref.define_proxy(RelationsArgs, RelationsArgsType, RELATIONS_ARGS)
 
 
 @njit(cache=True)
+def _new_relations_args(*args):
+    """A :class:`RelationsArgs` from its fields (cached: :mod:`ocbf_traffic.kernel_args`)."""
+    return RelationsArgs(*args)
+
+
+RelationsArgs.build = staticmethod(_new_relations_args)
+
+
+@njit(cache=True)
 def relations_of(t, x, v, path, veh, lane, c):
     """:func:`relations` of one step with its run-constant arguments ``c``
     (:class:`RelationsArgs`)."""
@@ -881,6 +897,6 @@ def warm_up() -> None:
               f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
               3.0, 1.5, 7.0, f2, f, f,
-              Dict.empty(key_type=types.int64, value_type=types.int8))
+              new_decided())
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)

@@ -444,6 +444,15 @@ structref.define_proxy(RecordArgs, RecordArgsType, RECORD_ARGS)
 
 
 @njit(cache=True)
+def _new_record_args(*args):
+    """A :class:`RecordArgs` from its fields (cached: :mod:`ocbf_traffic.kernel_args`)."""
+    return RecordArgs(*args)
+
+
+RecordArgs.build = staticmethod(_new_record_args)
+
+
+@njit(cache=True)
 def _record_of(c, t, veh, path, lane, lane_pos, x, v, a, fuel, known, cz, arrived, floats,
                codes, at, extra_f, first_f, extra_i, first_i):
     """:func:`_record` of one step with its run-constant arguments ``c``
