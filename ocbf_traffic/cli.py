@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from ocbf_traffic._version import __version__
 from ocbf_traffic.errors import Interrupted, SumoError, UserError
@@ -102,18 +102,7 @@ def _refuse_gui(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gui", action="store_true", help=argparse.SUPPRESS)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="ocbf-traffic",
-        description="OCBF coordination of connected automated vehicles, co-simulated with SUMO.",
-    )
-    parser.add_argument("--version", action="version", version=f"ocbf-traffic {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser("scenarios", help="list the scenarios")
-    p.set_defaults(func=_cmd_scenarios)
-
-    p = sub.add_parser("run", help="run one scenario and print its summary")
+def _args_run(p: argparse.ArgumentParser) -> None:
     _add_scenario_options(p)
     p.add_argument("--controller", choices=["ocbf", "sumo"],
                    help="ocbf (default) or sumo (SUMO's own Krauss car-following)")
@@ -128,63 +117,112 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --gui: save the view at the end of the run")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("keys", help="every scenario key with default, range and source (Markdown)")
-    p.set_defaults(func=_cmd_keys)
 
-    p = sub.add_parser("build-networks", help="regenerate the SUMO networks with netconvert")
+def _args_build_networks(p: argparse.ArgumentParser) -> None:
     p.add_argument("names", nargs="*", help="networks to build (default: all)")
     p.set_defaults(func=_cmd_build_networks)
 
-    p = sub.add_parser("diff", help="compare two run folders value for value (exit 1 if they "
-                       "differ)")
+
+def _args_diff(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_a")
     p.add_argument("run_b")
     p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance (default 0)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance (default 0)")
     p.set_defaults(func=_cmd_diff)
 
-    p = sub.add_parser("inspect", help="the control zone of a scenario or a SUMO net: "
-                       "printed, cz.png and cz.json")
+
+def _args_inspect(p: argparse.ArgumentParser) -> None:
     from ocbf_traffic.study import zone
 
     zone.add_arguments(p)
     p.set_defaults(func=zone.cmd_inspect)
 
-    p = sub.add_parser("animate", help="a recorded run as a top-down animation (GIF or MP4)")
+
+def _args_animate(p: argparse.ArgumentParser) -> None:
     from ocbf_traffic.study import animate
 
     animate.add_arguments(p)
     p.set_defaults(func=animate.cmd_animate)
 
-    p = sub.add_parser("acc", help="the book's adaptive cruise control case study (Sect. 4.3)")
+
+def _args_acc(p: argparse.ArgumentParser) -> None:
     from ocbf_traffic.cases import acc
 
     acc.add_arguments(p)
     p.set_defaults(func=_cmd_acc)
 
-    from ocbf_traffic.study import compare, sweep
 
-    p = sub.add_parser("compare", help="OCBF vs SUMO default on identical traffic, over seeds")
+def _args_compare(p: argparse.ArgumentParser) -> None:
+    from ocbf_traffic.study import compare
+
     compare.add_arguments(p)
     _refuse_gui(p)
     p.set_defaults(func=compare.cmd_compare)
 
-    p = sub.add_parser("sweep", help="run a parameter sweep file (local processes or dask)")
+
+def _args_sweep(p: argparse.ArgumentParser) -> None:
+    from ocbf_traffic.study import sweep
+
     sweep.add_arguments(p)
     _refuse_gui(p)
     p.set_defaults(func=sweep.cmd_sweep)
 
+
+def _args_bench(p: argparse.ArgumentParser) -> None:
     from ocbf_traffic.study import bench
 
-    p = sub.add_parser("bench", help="cost per vehicle-step of both arms, split, TraCI, memory")
     bench.add_arguments(p)
     p.set_defaults(func=bench.cmd_bench)
+
+
+#: The subcommands in the order ``--help`` lists them: (name, help, what adds its arguments).
+COMMANDS: tuple[tuple[str, str, Callable[[argparse.ArgumentParser], None]], ...] = (
+    ("scenarios", "list the scenarios", lambda p: p.set_defaults(func=_cmd_scenarios)),
+    ("run", "run one scenario and print its summary", _args_run),
+    ("keys", "every scenario key with default, range and source (Markdown)",
+     lambda p: p.set_defaults(func=_cmd_keys)),
+    ("build-networks", "regenerate the SUMO networks with netconvert", _args_build_networks),
+    ("diff", "compare two run folders value for value (exit 1 if they differ)", _args_diff),
+    ("inspect", "the control zone of a scenario or a SUMO net: printed, cz.png and cz.json",
+     _args_inspect),
+    ("animate", "a recorded run as a top-down animation (GIF or MP4)", _args_animate),
+    ("acc", "the book's adaptive cruise control case study (Sect. 4.3)", _args_acc),
+    ("compare", "OCBF vs SUMO default on identical traffic, over seeds", _args_compare),
+    ("sweep", "run a parameter sweep file (local processes or dask)", _args_sweep),
+    ("bench", "cost per vehicle-step of both arms, split, TraCI, memory", _args_bench),
+)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand; with ``command``, the arguments of that one only
+    (the others listed by name and help): each subcommand's module, and what it imports
+    (matplotlib, scipy), is imported only to parse its own command line, about 0.7 s of
+    every run's start-up otherwise."""
+    parser = argparse.ArgumentParser(
+        prog="ocbf-traffic",
+        description="OCBF coordination of connected automated vehicles, co-simulated with SUMO.",
+    )
+    parser.add_argument("--version", action="version", version=f"ocbf-traffic {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, text, add in COMMANDS:
+        p = sub.add_parser(name, help=text)
+        if command is None or command == name:
+            add(p)
     return parser
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is one), None if none."""
+    names = {name for name, _, _ in COMMANDS}
+    return next((a for a in argv if a in names), None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the process exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = _command_of(argv)
+    # A command's options are parsed by the parser of all of them if it names none.
+    parser = build_parser(command)
     args = parser.parse_args(argv)
     try:
         if args.command in ("compare", "sweep") and args.gui:

@@ -67,3 +67,38 @@ def test_malformed_toml_and_missing_network(tmp_path):
     r = cli("run", str(missing), "--controller", "sumo", "--duration", "1",
             "--set", f"network='{corrupt}'", "--out", str(tmp_path / "o3"))
     assert r.returncode == 2 and "corrupt.net.xml" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_command_imports_only_its_own_modules():
+    """`run` parses its command line without importing what the other commands need
+    (matplotlib for animate, scipy.integrate for acc: ~0.7 s of every run's start-up),
+    and every command still has its own options and help."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    code = """
+import sys
+from ocbf_traffic.cli import COMMANDS, build_parser
+args = build_parser("run").parse_args(["run", "merging", "--duration", "5"])
+print("RUN", args.scenario, args.duration, args.func.__name__)
+print("HEAVY", sorted(m for m in ("matplotlib", "scipy.integrate", "dask") if m in sys.modules))
+sub = build_parser()._subparsers._group_actions[0].choices
+print("NAMES", [n for n, _, _ in COMMANDS] == list(sub))
+"""
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "RUN merging 5.0 _cmd_run" in r.stdout and "HEAVY []" in r.stdout, r.stdout
+    assert "NAMES True" in r.stdout, r.stdout
+    for name, option in (("animate", "--start"), ("acc", "--cbf"), ("bench", "--quick"),
+                         ("sweep", "--executor"), ("compare", "--seeds"),
+                         ("inspect", "--cz-length")):
+        h = cli(name, "--help")
+        assert h.returncode == 0 and f"usage: ocbf-traffic {name}" in h.stdout, h.stderr
+        assert f"  {option}" in h.stdout, h.stdout
+    top = cli("--help")
+    assert top.returncode == 0 and all(n in top.stdout for n in ("run", "animate", "bench"))
+    bad = cli("run", "merging", "--fps", "3")  # another command's option: refused
+    assert bad.returncode == 2 and "--fps" in bad.stderr
