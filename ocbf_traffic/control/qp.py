@@ -30,7 +30,6 @@ from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
@@ -609,6 +608,7 @@ def _piqp_solve_block(
     ``1/2 w_p (p_j - p*)^2``, bounds ``[0, p_max]``; rows with ``|b| <= PACBF_MIN_B`` keep
     ``p*`` (their ``p_j`` column is left out of the row, so it settles at ``p*``)."""
     import piqp
+    import scipy.sparse as sp  # the piqp path only: not every run's start-up
 
     n, m = A.shape
     n_ad = 0 if ad is None else ad[1]
