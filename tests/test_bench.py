@@ -28,7 +28,8 @@ def test_bench_quick_writes_json_and_parquet(tmp_path):
                 "sumo_us_per_vs", "ocbf_us_per_vs", "ocbf_over_sumo", "ocbf_realtime_factor",
                 "ocbf_sumo_step_us", "ocbf_state_read_us", "ocbf_coordinator_us", "ocbf_qp_us",
                 "ocbf_command_us", "ocbf_recording_us", "ocbf_controller_us",
-                "infeasible_qp_steps", "network", "cz_length_m", "approach_m", "duration_s"):
+                "infeasible_qp_steps", "network", "cz_length_m", "approach_m", "duration_s",
+                "ocbf_outside_loop_s", "sumo_outside_loop_s"):
         assert key in low and key in high, key
     assert (low["network"], low["cz_length_m"], low["approach_m"]) == ("committed", 384.64, 450)
     v = bench.VARIANTS["merging"]
@@ -57,6 +58,10 @@ def test_bench_quick_writes_json_and_parquet(tmp_path):
                 "cz_length_m", "approach_m", "network"):
         assert col in df.columns and df[col].notna().all(), col
     speed = df[df["kind"] == "speed"]
+    # a run's process: its loop and, outside it, at least the run's own set-up and writes
+    assert (speed["process_s"] > speed["wall_s"]).all()
+    assert (speed["outside_loop_s"] > speed["wall_s"] - speed["loop_s"]).all()
+    assert low["ocbf_outside_loop_s"] > 0 and low["sumo_outside_loop_s"] > 0
     # both arms of a level ran on the same network and CZ
     assert speed.groupby("target")["network_file"].nunique().eq(1).all()
     assert set(speed[speed["target"] == 100]["network_file"]) == {str(net.resolve())}

@@ -200,8 +200,10 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "backend": backend, "out_dir": str(out_dir.resolve()), "probe": probe,
         "overrides": [f"demand.scale={scale!r}", *variant_overrides(scenario, net),
                       *overrides]})
+    t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.study.bench", "--worker", payload],
                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    process_s = time.perf_counter() - t0
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BENCH-RESULT ")]
     if proc.returncode != 0 or not lines:
         tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
@@ -225,6 +227,10 @@ def measure(scenario: str, controller: str, scale: float, duration: float, seed:
         "steps": steps, "vehicle_steps": int(s["vehicle_steps"]),
         "mean_in_cz": s["vehicle_steps"] / steps,
         "loop_s": t["loop_s"], "wall_s": t["wall_s"],
+        # What every run costs besides its step loop, as a user's run pays it: the fresh
+        # process (interpreter, imports, compiled kernels loaded), SUMO's start, the
+        # demand, the last writes and the summary.
+        "process_s": process_s, "outside_loop_s": process_s - t["loop_s"],
         "us_per_vehicle_step": 1e6 * t["loop_s"] / vs,
         "us_per_step": 1e6 * t["loop_s"] / steps,
         "realtime_factor": duration / t["loop_s"] if t["loop_s"] > 0 else float("nan"),
@@ -411,6 +417,7 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                                            / row["ocbf_realtime_factor"])
         for arm, sel_arm in (("ocbf", ocbf), ("sumo", sumo)):
             row[f"{arm}_us_per_step"] = _median(sel_arm, "us_per_step")
+            row[f"{arm}_outside_loop_s"] = _median(sel_arm, "outside_loop_s")
             for p in (*PHASES, "other"):
                 row[f"{arm}_{p}_us"] = _median(sel_arm, f"{p}_us_per_vehicle_step")
                 row[f"{arm}_{p}_us_per_step"] = _median(sel_arm, f"{p}_us_per_step")
@@ -483,11 +490,13 @@ def exchange_table(rows: list[dict[str, Any]]) -> str:
 
 def per_step_table(table: list[dict[str, Any]]) -> str:
     """The split per simulated step of both arms and the ratios issue 14's targets use
-    (Markdown): per step, per vehicle-step, and the OCBF arm's loop over its own SUMO step."""
+    (Markdown): per step, per vehicle-step, and the OCBF arm's loop over its own SUMO step;
+    then what a run's process costs besides its loop (a short run is mostly that)."""
     lines = ["| scenario | level | in CZ (OCBF / SUMO) | SUMO arm µs per step: SUMO step / "
              "read / recording / other = loop | OCBF arm µs per step: SUMO step / read / "
              "coordinator / QP / command / recording / other = loop | OCBF/SUMO per step "
-             "| OCBF/SUMO per veh-step | OCBF loop / its SUMO step |", "|" + "---|" * 8]
+             "| OCBF/SUMO per veh-step | OCBF loop / its SUMO step | a run's process outside "
+             "its loop, s (OCBF / SUMO) |", "|" + "---|" * 9]
     for r in table:
         sumo = " / ".join(f"{r[f'sumo_{p}_us_per_step']:.1f}"
                           for p in ("sumo_step", "state_read", "recording", "other"))
@@ -496,7 +505,8 @@ def per_step_table(table: list[dict[str, Any]]) -> str:
             f"| {r['scenario']} | {r['level']} | {r['mean_in_cz_ocbf']:.1f} / "
             f"{r['mean_in_cz_sumo']:.1f} | {sumo} = {r['sumo_us_per_step']:.1f} | {ocbf} = "
             f"{r['ocbf_us_per_step']:.1f} | {r['ocbf_over_sumo_per_step']:.2f} | "
-            f"{r['ocbf_over_sumo']:.2f} | {r['ocbf_loop_over_sumo_step']:.2f} |")
+            f"{r['ocbf_over_sumo']:.2f} | {r['ocbf_loop_over_sumo_step']:.2f} | "
+            f"{r['ocbf_outside_loop_s']:.2f} / {r['sumo_outside_loop_s']:.2f} |")
     return "\n".join(lines)
 
 
