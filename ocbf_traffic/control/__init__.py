@@ -13,8 +13,9 @@ from __future__ import annotations
 def warm_up() -> None:
     """Load (or compile) every kernel the step loop calls, with its argument types, so the
     first simulation step does not pay for it (about 0.3 s from numba's cache, some seconds
-    to compile after an install or an edit). The runner calls it before the step loop of
-    either arm, so neither arm's loop time includes it."""
+    to compile after an install or an edit). The runner calls it before the OCBF arm's step
+    loop, so the loop time does not include it (the SUMO arm loads only what its loop calls:
+    :func:`ocbf_traffic.sim.traffic.warm_up`)."""
     from ocbf_traffic.control import controller, coordinator, optimal, qp
     from ocbf_traffic.sim import traffic
 

@@ -35,6 +35,7 @@ from ocbf_traffic.scenario.demand import (
     vehicle_classes,
     write_routes,
 )
+from ocbf_traffic.sim import traffic
 from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry, speed_limit
 from ocbf_traffic.sim.session import SumoSession
 from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
@@ -228,7 +229,9 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         with sim, _signals_interrupt(caught), _switch_interval(WRITER_SWITCH_S):
             meta["versions"] = versions(sim.version)
             meta["state_exchange"] = sim.exchange
-            control.warm_up()  # compiled kernels loaded before the step loop (both arms)
+            # The compiled kernels the loop calls, loaded before it: the SUMO arm's are the
+            # traffic state's (the recorder loads its own); the controller's ~0.1 s more.
+            (traffic.warm_up if controller is None else control.warm_up)()
             painter = _start_gui(sim, geom) if gui else None
             loop_start = ns()
             for k in range(n_steps):
