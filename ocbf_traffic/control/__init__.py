@@ -10,14 +10,20 @@ step interface the runner talks to it through (:mod:`.interface`).
 from __future__ import annotations
 
 
-def warm_up() -> None:
-    """Load (or compile) every kernel the step loop calls, with its argument types, so the
-    first simulation step does not pay for it (about 0.3 s from numba's cache, some seconds
-    to compile after an install or an edit). The runner calls it before the OCBF arm's step
-    loop, so the loop time does not include it (the SUMO arm loads only what its loop calls:
-    :func:`ocbf_traffic.sim.traffic.warm_up`)."""
+def warm_up(qp_solver: str | None = None) -> None:
+    """Load (or compile) the kernels the OCBF arm's step loop calls from Python, with their
+    argument types, so the first simulation step does not pay for it (a few ms each from
+    numba's cache, some seconds to compile after an install or an edit). ``qp_solver``: those
+    of that ``ocbf.qp_solver`` path only (``"exact"``: the admission check, the fused call
+    being loaded when the controller is built); None: every kernel of the package's step
+    loops, both paths and the traffic state's (the tests load them all once). The runner
+    calls it before the OCBF arm's loop, so the loop time does not include it; the traffic
+    state's kernels (:func:`ocbf_traffic.sim.traffic.warm_up`) it loads in both arms."""
     from ocbf_traffic.control import controller, coordinator, optimal, qp
     from ocbf_traffic.sim import traffic
 
+    if qp_solver == "exact":
+        controller.warm_up(qp_solver)
+        return
     for module in (traffic, optimal, qp, coordinator, controller):
         module.warm_up()

@@ -957,11 +957,16 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
     return hold[:nh], out[out >= 0]
 
 
-def warm_up() -> None:
-    """Load (or compile) the controller's kernels with the step loop's argument types (both
-    ``ocbf.qp_solver`` paths)."""
+def warm_up(qp_solver: str | None = None) -> None:
+    """Load (or compile) the controller's kernels with the step loop's argument types: those
+    the step calls from Python on the ``ocbf.qp_solver`` path (``"exact"``: the admission
+    check; its fused call is loaded when the controller is built), all with None."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     none = np.full(1, -1, dtype=np.int64)
+    admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
+              -1.0)
+    if qp_solver == "exact":
+        return
     seg = np.full((1, 1), np.inf)
     params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
     params[len(ROW_PARAMS):] = (1.0, 1.0, 1.0, 0.0, 5.0, 1.0)
@@ -974,8 +979,6 @@ def warm_up() -> None:
     relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), i, f,
                 f, f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
                 np.zeros(len(RELAX_PARAMS)), merge)
-    admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
-              -1.0)
     step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
     ref = np.ones((12, 1))  # a finite reference: a valid step
     rows_i = np.array([[0], [0], [0], [0], [-1]], dtype=np.int64)

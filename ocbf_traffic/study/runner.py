@@ -229,9 +229,11 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         with sim, _signals_interrupt(caught), _switch_interval(WRITER_SWITCH_S):
             meta["versions"] = versions(sim.version)
             meta["state_exchange"] = sim.exchange
-            # The compiled kernels the loop calls, loaded before it: the SUMO arm's are the
-            # traffic state's (the recorder loads its own); the controller's ~0.1 s more.
-            (traffic.warm_up if controller is None else control.warm_up)()
+            # The compiled kernels the loop calls from Python, loaded before it (the recorder
+            # loads its own): only those of this arm and QP path, ~0.1 s less than all.
+            traffic.warm_up()
+            if controller is not None:
+                control.warm_up(sc.ocbf.qp_solver)
             painter = _start_gui(sim, geom) if gui else None
             loop_start = ns()
             for k in range(n_steps):
