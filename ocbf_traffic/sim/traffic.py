@@ -596,6 +596,7 @@ def warm_up() -> None:
     _cp_rows(np.ones(1, dtype=np.int64), i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i,
              f, i)
     _locate_vehicles(i, i, i, f, f.reshape(1, 1))
+    _locate(i, i, f, f.reshape(1, 1))  # a route file's vehicles (RouteMatcher)
 
 
 def _continues(lanes: tuple[str, ...], here: str, ahead: tuple[str, ...]) -> bool:
