@@ -93,14 +93,15 @@ class SumoSession:
                  log_file: Path | None = None, extra_args: Sequence[str] = (),
                  gui: bool = False, gui_delay_ms: float = 0.0, lane_speeds: str = "v_max",
                  signals_off: Sequence[str] = (), begin: float = 0.0,
-                 vehicle_ids: Sequence[str] = (), lane_ids: Sequence[str] = ()):
+                 vehicle_ids: Sequence[str] | None = None, lane_ids: Sequence[str] = ()):
         if backend not in ("libsumo", "traci"):
             raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
         if gui and backend != "traci":
             raise ValueError("the GUI runs through TraCI: backend='traci'")
         self.backend = backend
-        # read() codes vehicles and lanes by their positions in these (StepState.veh, .lane_code)
-        self._vid = {v: i for i, v in enumerate(vehicle_ids)} if len(vehicle_ids) else None
+        # read() codes vehicles and lanes by their positions in these (StepState.veh,
+        # .lane_code); also an empty demand's none (None: no codes)
+        self._vid = None if vehicle_ids is None else {v: i for i, v in enumerate(vehicle_ids)}
         self._lane_ids = list(lane_ids)
         self._lane_code = {ln: i for i, ln in enumerate(self._lane_ids)}
         self.gui = gui
