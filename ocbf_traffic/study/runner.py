@@ -7,6 +7,7 @@ controller (coordinator + QPs, OCBF arm only), commands out (session), records w
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import os
 import platform
@@ -150,218 +151,220 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     ``screenshot``: save the GUI's view at the end of the run (PNG). The outputs are those
     of the same run without the GUI.
     """
-    out = Path(out)
-    if gui:
-        if not os.environ.get("DISPLAY"):
-            raise UserError("--gui needs a display and DISPLAY is not set; on a machine "
-                            "without a screen start a virtual one: Xvfb :99 & DISPLAY=:99 "
-                            "ocbf-traffic run ... --gui")
-        if not math.isfinite(gui_delay_ms) or gui_delay_ms < 0:
-            raise UserError(f"--gui-delay-ms {gui_delay_ms!r}: must be a number >= 0")
-        backend = "traci"
-    elif screenshot is not None:
-        raise UserError("--gui-screenshot needs --gui")
-    prepare_out(out)
-    geom = geometry_of(sc)
-    # A leader that took another branch at a split counts until its rear has cleared it.
-    table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
-    demand = demand_of(sc, geom) if demand is None else demand
-    # Who is a CAV (the same vehicles in every run of the seed); the SUMO arm's drivers are
-    # all human.
-    is_cav = (vehicle_classes(sc, len(demand)) if sc.controller == "ocbf"
-              else np.zeros(len(demand), dtype=bool))
-    routes = write_routes(sc, geom, demand, out / "routes.rou.xml", is_cav)
-    controller = make_controller(sc, geom, table, demand)
-    vid = {v: i for i, v in enumerate(demand.vehicles["veh_id"])}
-    # Each vehicle's path code, shared with the recorder; a route file's vehicles get
-    # theirs when they reach the CZ (RouteMatcher), until then they are on none (x NaN).
-    matcher = None
-    if demand.source == "routes":
-        matcher = RouteMatcher(geom, table, list(demand.vehicles["route"]), is_cav)
-        veh_path = np.zeros(len(demand), dtype=np.int64)
-    else:
-        veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
-    recorder = Recorder(out, sc, table, demand.vehicles, veh_path, free_flow_s(sc, geom, table),
-                        controller.step_columns if controller else None, is_cav=is_cav)
-    # Outside the CZ the OCBF arm's vehicles are CAVs driven by SUMO's car-following with
-    # the CAV's headway, so that they reach the CZ entry inside their rear-end safe set.
-    approach_headway = (controller is not None and demand.source == "routes")
-    cav_ids = ({v for v, c in zip(demand.vehicles["veh_id"], is_cav, strict=True) if c}
-               if approach_headway and not is_cav.all() else None)
-    approach_gap = (sc.ocbf.delta + sc.ocbf.sampling_margin_m + sc.demand.entry_buffer_m
-                    - sc.vehicle.length_m)
-    n_steps = round(sc.duration / sc.dt)
-    started = time.perf_counter()
-    status = "failed"
-    meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
-                            "seed": sc.seed, "versions": versions(), "backend": backend,
-                            "gui": gui, "cz": zone_record(geom)}
-    write_json_atomic(meta, out / "run.json")
-    sim = SumoSession(geom.net_file, routes, sc.dt, sc.seed, v_max=sc.vehicle.v_max,
-                      backend=backend, log_file=out / "sumo.log", gui=gui,
-                      gui_delay_ms=gui_delay_ms, lane_speeds=sc.lane_speeds,
-                      signals_off=signals_off(sc, geom),
-                      begin=sc.demand.begin_s if demand.source == "routes" else 0.0,
-                      tripinfo_file=out / "tripinfo.xml" if tripinfo else None,
-                      vehicle_ids=list(demand.vehicles["veh_id"]),
-                      lane_ids=sorted(table.lane_code, key=table.lane_code.__getitem__))
-    bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
-    noise = NoiseModel(sc.noise, sc.seed)
-    # Cost split of the step loop: perf_counter_ns accumulators (about 0.1 us per mark).
-    ns = time.perf_counter_ns
-    acc = [0] * len(TIMING_PHASES)
-    fuel_ns = [0]
-    vid_of = vid.__getitem__
-    insert_args: list[tuple] | None = None
-    loop_start = ns()
-    steps_done = 0
-    caught: list[BaseException] = []  # interruptions seen by the signal handler
-
-    def fuel_of(ids: list[str]):
-        def read(pos: np.ndarray) -> np.ndarray:  # the recorder asks only for what it uses
-            t = ns()
-            f = sim.fuel([ids[i] for i in pos.tolist()])
-            fuel_ns[0] += ns() - t
-            return f
-        return read
-
-    try:
-        with sim, _signals_interrupt(caught), _switch_interval(WRITER_SWITCH_S):
-            meta["versions"] = versions(sim.version)
-            meta["state_exchange"] = sim.exchange
-            # The compiled kernels the loop calls from Python, loaded before it (the recorder
-            # loads its own): only those of this arm and QP path, ~0.1 s less than all.
-            traffic.warm_up()
-            if controller is not None:
-                control.warm_up(sc.ocbf.qp_solver)
-            painter = _start_gui(sim, geom) if gui else None
-            loop_start = ns()
-            for k in range(n_steps):
-                if screenshot is not None and k == n_steps - 1:
-                    sim.screenshot(screenshot, 1280, 960)  # taken at this (the last) step
-                t0 = ns()
-                sim.advance()
-                t1 = ns()
-                st = sim.read()
-                veh, lane = st.veh, st.lane_code
-                if matcher is None:
-                    path, x = table.locate_vehicles(veh_path, veh, lane, st.lane_pos)
-                else:
-                    x, mismatched = matcher.update(
-                        veh, lane, st.lane_pos, veh_path,
-                        lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]))
-                    path = veh_path[veh]
-                    if controller is not None:
-                        for i in (i for i in mismatched if is_cav[veh[i]]):
-                            # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
-                            sim.reroute(st.ids[i], geom.paths[table.names[path[i]]].route_edges,
-                                        st.lane[i], demand.vehicles["route"].iat[veh[i]][-1])
-                    if approach_headway and st.departed:
-                        sim.set_headway(st.departed if cav_ids is None else
-                                        [d for d in st.departed if d in cav_ids],
-                                        sc.ocbf.phi, approach_gap)
-                arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
-                extra = None
-                t2 = tc = ns()
-                acc[0] += t1 - t0
-                acc[1] += t2 - t1
-                if controller is not None:
-                    xm, vm = noise.measure(x, st.speed)  # what the CAVs' sensors report
-                    inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm, st.accel,
-                                    st.departed, arrived)
-                    hold, ready = controller.admission(inp)
-                    t3 = ns()
-                    if len(hold):
-                        sim.remove([st.ids[i] for i in hold])
-                        keep = np.ones(len(st.ids), dtype=bool)
-                        keep[hold] = False
-                        st = st.subset(keep)
-                        veh, path, lane, x = veh[keep], path[keep], lane[keep], x[keep]
-                        xm, vm = xm[keep], vm[keep]
-                        inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm,
-                                        st.accel, st.departed, arrived)
-                    for q in ready:
-                        if insert_args is None:  # built once: a pandas row lookup is ~50 us
-                            insert_args = list(demand.vehicles[
-                                ["veh_id", "path", "depart_lane", "depart_pos_m",
-                                 "depart_speed_mps"]].itertuples(index=False, name=None))
-                        vid_q, path_q, lane_q, pos_q, speed_q = insert_args[q]
-                        sim.add(vid_q, path_q, VTYPE, int(lane_q), pos_q, speed_q)
-                    t4 = ns()
-                    c0 = controller.coordinator_ns
-                    cmd = controller.step(inp)
-                    t5 = ns()
-                    if cmd.take:
-                        sim.take_control(cmd.take)
-                    if cmd.release:
-                        sim.release(cmd.release)
-                    if len(cmd.pos):
-                        ids = st.ids
-                        sim.apply([ids[i] for i in cmd.pos.tolist()], st.speed[cmd.pos],
-                                  noise.actuate(cmd.u))
-                    extra = cmd.extra
-                    tc = ns()
-                    c = controller.coordinator_ns - c0
-                    acc[2] += t3 - t2 + c
-                    acc[3] += t5 - t4 - c
-                    acc[4] += t4 - t3 + tc - t5
-                fuel_ns[0] = 0
-                recorder.record(st.time, veh, lane, x, st.speed, st.accel, fuel_of(st.ids),
-                                arrived, st.collisions, extra)
-                t6 = ns()
-                acc[1] += fuel_ns[0]
-                acc[5] += t6 - tc - fuel_ns[0]
-                steps_done = k + 1
-                if caught:  # one that a compiled call swallowed: stop here all the same
-                    raise caught[0]
-                if on_step is not None:  # outside the timed phases
-                    on_step(sim)
-                if painter is not None:  # outside the timed phases
-                    codes = (categories(extra["qp_status"], extra["active_constraints"])
-                             if extra is not None else np.zeros(len(st.ids), np.int8))
-                    sim.color(painter.changes(st.ids, codes))
-                if bar is not None and k % 50 == 0:
-                    bar[0].update(bar[1], completed=k)
-        status = "completed"
-    except (KeyboardInterrupt, Interrupted):
-        status = "interrupted"
-        raise
-    except Exception as exc:
-        # A signal that lands inside a compiled kernel's call surfaces as another error
-        # chained to the interruption: a SystemError ("returned a result with an exception
-        # set"), or a TypeError while numba unboxes a typed Dict argument ("can't unbox").
-        cause = _interruption(exc) or (caught[0] if caught else None)
-        if cause is None:
-            meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-            raise
-        status = "interrupted"
-        raise cause from None
-    finally:
-        if bar is not None:
-            bar[0].stop()
-        wall = time.perf_counter() - started
-        loop_s = (ns() - loop_start) / 1e9
-        timings = {"steps": steps_done, "wall_s": wall, "loop_s": loop_s,
-                   **{f"{p}_s": a / 1e9 for p, a in zip(TIMING_PHASES, acc, strict=True)}}
-        timings["other_s"] = loop_s - sum(a / 1e9 for a in acc)
-        veh_extra = controller.vehicle_columns() if controller else {}
-        sum_extra = {"teleports": sim.teleports, "demand_shifted": demand.shifted,
-                     "demand_source": demand.source}
-        if matcher is not None:
-            veh_extra["entry_lane_mismatch"] = matcher.mismatch
-            veh_extra["path_switches"] = matcher.switches
-            sum_extra["entry_lane_mismatches"] = int(matcher.mismatch.sum())
-            sum_extra["path_switches"] = int(matcher.switches.sum())
-            veh_extra["reentries"] = matcher.reentries
-            sum_extra["reentries"] = int(matcher.reentries.sum())
-        summary = recorder.finish(
-            status, wall, vehicles_extra=veh_extra or None,
-            summary_extra={**sum_extra, **(controller.summary() if controller else {})})
-        summary["timings"] = timings  # run.json and the returned row, not summary.parquet
-        meta.update(status=status, wall_time_s=wall, summary=summary, timings=timings,
-                    files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
+    with _collector() as start_loop:
+        out = Path(out)
+        if gui:
+            if not os.environ.get("DISPLAY"):
+                raise UserError("--gui needs a display and DISPLAY is not set; on a machine "
+                                "without a screen start a virtual one: Xvfb :99 & DISPLAY=:99 "
+                                "ocbf-traffic run ... --gui")
+            if not math.isfinite(gui_delay_ms) or gui_delay_ms < 0:
+                raise UserError(f"--gui-delay-ms {gui_delay_ms!r}: must be a number >= 0")
+            backend = "traci"
+        elif screenshot is not None:
+            raise UserError("--gui-screenshot needs --gui")
+        prepare_out(out)
+        geom = geometry_of(sc)
+        # A leader that took another branch at a split counts until its rear has cleared it.
+        table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
+        demand = demand_of(sc, geom) if demand is None else demand
+        # Who is a CAV (the same vehicles in every run of the seed); the SUMO arm's drivers are
+        # all human.
+        is_cav = (vehicle_classes(sc, len(demand)) if sc.controller == "ocbf"
+                  else np.zeros(len(demand), dtype=bool))
+        routes = write_routes(sc, geom, demand, out / "routes.rou.xml", is_cav)
+        controller = make_controller(sc, geom, table, demand)
+        vid = {v: i for i, v in enumerate(demand.vehicles["veh_id"])}
+        # Each vehicle's path code, shared with the recorder; a route file's vehicles get
+        # theirs when they reach the CZ (RouteMatcher), until then they are on none (x NaN).
+        matcher = None
+        if demand.source == "routes":
+            matcher = RouteMatcher(geom, table, list(demand.vehicles["route"]), is_cav)
+            veh_path = np.zeros(len(demand), dtype=np.int64)
+        else:
+            veh_path = np.array([table.code[p] for p in demand.vehicles["path"]], dtype=np.int64)
+        recorder = Recorder(out, sc, table, demand.vehicles, veh_path, free_flow_s(sc, geom, table),
+                            controller.step_columns if controller else None, is_cav=is_cav)
+        # Outside the CZ the OCBF arm's vehicles are CAVs driven by SUMO's car-following with
+        # the CAV's headway, so that they reach the CZ entry inside their rear-end safe set.
+        approach_headway = (controller is not None and demand.source == "routes")
+        cav_ids = ({v for v, c in zip(demand.vehicles["veh_id"], is_cav, strict=True) if c}
+                   if approach_headway and not is_cav.all() else None)
+        approach_gap = (sc.ocbf.delta + sc.ocbf.sampling_margin_m + sc.demand.entry_buffer_m
+                        - sc.vehicle.length_m)
+        n_steps = round(sc.duration / sc.dt)
+        started = time.perf_counter()
+        status = "failed"
+        meta: dict[str, Any] = {"status": "running", "scenario": sc.name, "config": sc.to_dict(),
+                                "seed": sc.seed, "versions": versions(), "backend": backend,
+                                "gui": gui, "cz": zone_record(geom)}
         write_json_atomic(meta, out / "run.json")
-    return summary
+        sim = SumoSession(geom.net_file, routes, sc.dt, sc.seed, v_max=sc.vehicle.v_max,
+                          backend=backend, log_file=out / "sumo.log", gui=gui,
+                          gui_delay_ms=gui_delay_ms, lane_speeds=sc.lane_speeds,
+                          signals_off=signals_off(sc, geom),
+                          begin=sc.demand.begin_s if demand.source == "routes" else 0.0,
+                          tripinfo_file=out / "tripinfo.xml" if tripinfo else None,
+                          vehicle_ids=list(demand.vehicles["veh_id"]),
+                          lane_ids=sorted(table.lane_code, key=table.lane_code.__getitem__))
+        bar = _progress(progress, n_steps, f"{sc.name} [{sc.controller}]")
+        noise = NoiseModel(sc.noise, sc.seed)
+        # Cost split of the step loop: perf_counter_ns accumulators (about 0.1 us per mark).
+        ns = time.perf_counter_ns
+        acc = [0] * len(TIMING_PHASES)
+        fuel_ns = [0]
+        vid_of = vid.__getitem__
+        insert_args: list[tuple] | None = None
+        loop_start = ns()
+        steps_done = 0
+        caught: list[BaseException] = []  # interruptions seen by the signal handler
+
+        def fuel_of(ids: list[str]):
+            def read(pos: np.ndarray) -> np.ndarray:  # the recorder asks only for what it uses
+                t = ns()
+                f = sim.fuel([ids[i] for i in pos.tolist()])
+                fuel_ns[0] += ns() - t
+                return f
+            return read
+
+        try:
+            with sim, _signals_interrupt(caught), _switch_interval(WRITER_SWITCH_S):
+                meta["versions"] = versions(sim.version)
+                meta["state_exchange"] = sim.exchange
+                # The compiled kernels the loop calls from Python, loaded before it (the recorder
+                # loads its own): only those of this arm and QP path, ~0.1 s less than all.
+                traffic.warm_up()
+                if controller is not None:
+                    control.warm_up(sc.ocbf.qp_solver)
+                painter = _start_gui(sim, geom) if gui else None
+                start_loop()
+                loop_start = ns()
+                for k in range(n_steps):
+                    if screenshot is not None and k == n_steps - 1:
+                        sim.screenshot(screenshot, 1280, 960)  # taken at this (the last) step
+                    t0 = ns()
+                    sim.advance()
+                    t1 = ns()
+                    st = sim.read()
+                    veh, lane = st.veh, st.lane_code
+                    if matcher is None:
+                        path, x = table.locate_vehicles(veh_path, veh, lane, st.lane_pos)
+                    else:
+                        x, mismatched = matcher.update(
+                            veh, lane, st.lane_pos, veh_path,
+                            lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]))
+                        path = veh_path[veh]
+                        if controller is not None:
+                            for i in (i for i in mismatched if is_cav[veh[i]]):
+                                # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
+                                sim.reroute(st.ids[i], geom.paths[table.names[path[i]]].route_edges,
+                                            st.lane[i], demand.vehicles["route"].iat[veh[i]][-1])
+                        if approach_headway and st.departed:
+                            sim.set_headway(st.departed if cav_ids is None else
+                                            [d for d in st.departed if d in cav_ids],
+                                            sc.ocbf.phi, approach_gap)
+                    arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
+                    extra = None
+                    t2 = tc = ns()
+                    acc[0] += t1 - t0
+                    acc[1] += t2 - t1
+                    if controller is not None:
+                        xm, vm = noise.measure(x, st.speed)  # what the CAVs' sensors report
+                        inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm, st.accel,
+                                        st.departed, arrived)
+                        hold, ready = controller.admission(inp)
+                        t3 = ns()
+                        if len(hold):
+                            sim.remove([st.ids[i] for i in hold])
+                            keep = np.ones(len(st.ids), dtype=bool)
+                            keep[hold] = False
+                            st = st.subset(keep)
+                            veh, path, lane, x = veh[keep], path[keep], lane[keep], x[keep]
+                            xm, vm = xm[keep], vm[keep]
+                            inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm,
+                                            st.accel, st.departed, arrived)
+                        for q in ready:
+                            if insert_args is None:  # built once: a pandas row lookup is ~50 us
+                                insert_args = list(demand.vehicles[
+                                    ["veh_id", "path", "depart_lane", "depart_pos_m",
+                                     "depart_speed_mps"]].itertuples(index=False, name=None))
+                            vid_q, path_q, lane_q, pos_q, speed_q = insert_args[q]
+                            sim.add(vid_q, path_q, VTYPE, int(lane_q), pos_q, speed_q)
+                        t4 = ns()
+                        c0 = controller.coordinator_ns
+                        cmd = controller.step(inp)
+                        t5 = ns()
+                        if cmd.take:
+                            sim.take_control(cmd.take)
+                        if cmd.release:
+                            sim.release(cmd.release)
+                        if len(cmd.pos):
+                            ids = st.ids
+                            sim.apply([ids[i] for i in cmd.pos.tolist()], st.speed[cmd.pos],
+                                      noise.actuate(cmd.u))
+                        extra = cmd.extra
+                        tc = ns()
+                        c = controller.coordinator_ns - c0
+                        acc[2] += t3 - t2 + c
+                        acc[3] += t5 - t4 - c
+                        acc[4] += t4 - t3 + tc - t5
+                    fuel_ns[0] = 0
+                    recorder.record(st.time, veh, lane, x, st.speed, st.accel, fuel_of(st.ids),
+                                    arrived, st.collisions, extra)
+                    t6 = ns()
+                    acc[1] += fuel_ns[0]
+                    acc[5] += t6 - tc - fuel_ns[0]
+                    steps_done = k + 1
+                    if caught:  # one that a compiled call swallowed: stop here all the same
+                        raise caught[0]
+                    if on_step is not None:  # outside the timed phases
+                        on_step(sim)
+                    if painter is not None:  # outside the timed phases
+                        codes = (categories(extra["qp_status"], extra["active_constraints"])
+                                 if extra is not None else np.zeros(len(st.ids), np.int8))
+                        sim.color(painter.changes(st.ids, codes))
+                    if bar is not None and k % 50 == 0:
+                        bar[0].update(bar[1], completed=k)
+            status = "completed"
+        except (KeyboardInterrupt, Interrupted):
+            status = "interrupted"
+            raise
+        except Exception as exc:
+            # A signal that lands inside a compiled kernel's call surfaces as another error
+            # chained to the interruption: a SystemError ("returned a result with an exception
+            # set"), or a TypeError while numba unboxes a typed Dict argument ("can't unbox").
+            cause = _interruption(exc) or (caught[0] if caught else None)
+            if cause is None:
+                meta["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+                raise
+            status = "interrupted"
+            raise cause from None
+        finally:
+            if bar is not None:
+                bar[0].stop()
+            wall = time.perf_counter() - started
+            loop_s = (ns() - loop_start) / 1e9
+            timings = {"steps": steps_done, "wall_s": wall, "loop_s": loop_s,
+                       **{f"{p}_s": a / 1e9 for p, a in zip(TIMING_PHASES, acc, strict=True)}}
+            timings["other_s"] = loop_s - sum(a / 1e9 for a in acc)
+            veh_extra = controller.vehicle_columns() if controller else {}
+            sum_extra = {"teleports": sim.teleports, "demand_shifted": demand.shifted,
+                         "demand_source": demand.source}
+            if matcher is not None:
+                veh_extra["entry_lane_mismatch"] = matcher.mismatch
+                veh_extra["path_switches"] = matcher.switches
+                sum_extra["entry_lane_mismatches"] = int(matcher.mismatch.sum())
+                sum_extra["path_switches"] = int(matcher.switches.sum())
+                veh_extra["reentries"] = matcher.reentries
+                sum_extra["reentries"] = int(matcher.reentries.sum())
+            summary = recorder.finish(
+                status, wall, vehicles_extra=veh_extra or None,
+                summary_extra={**sum_extra, **(controller.summary() if controller else {})})
+            summary["timings"] = timings  # run.json and the returned row, not summary.parquet
+            meta.update(status=status, wall_time_s=wall, summary=summary, timings=timings,
+                        files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
+            write_json_atomic(meta, out / "run.json")
+        return summary
 
 
 def _start_gui(sim: SumoSession, geom: Geometry) -> GuiPainter:
@@ -424,6 +427,28 @@ def _signals_interrupt(caught: list[BaseException]):
 #: groups (the merging variant at x4.6) made the loop wait for it. With no thread waiting
 #: for the GIL the interval costs nothing.
 WRITER_SWITCH_S = 0.0005
+
+
+@contextlib.contextmanager
+def _collector():
+    """Python's cyclic garbage collector for one run: off while the run sets up, and from
+    the step loop on (the ``start_loop()`` it yields) on again with everything made so far
+    frozen out of its reach (``gc.freeze``). The set-up's full collections walked every
+    object numba, pandas and the run's tables had made, about 0.1 s of each run; the
+    loop's walk only what the loop makes. As it was after the run."""
+    was = gc.isenabled()
+    gc.disable()
+
+    def start_loop() -> None:
+        gc.freeze()
+        if was:
+            gc.enable()
+
+    try:
+        yield start_loop
+    finally:
+        gc.unfreeze()
+        (gc.enable if was else gc.disable)()
 
 
 @contextlib.contextmanager
