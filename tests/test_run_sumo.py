@@ -128,6 +128,14 @@ def test_the_collector_is_off_while_a_run_sets_up_and_as_it_was_after(enabled, t
         with pytest.raises(RuntimeError, match="a failing step"):
             run(sc, tmp_path / "bad", on_step=fail)
         assert gc.isenabled() is enabled and gc.get_freeze_count() == 0
+        gc.freeze()  # a caller's own frozen objects stay frozen through a run
+        try:
+            mine = gc.get_freeze_count()
+            run(sc, tmp_path / "frozen")
+            # still frozen (unfrozen: 0); a few of them are freed by their refcount meanwhile
+            assert gc.get_freeze_count() > 0.99 * mine and gc.isenabled() is enabled
+        finally:
+            gc.unfreeze()
     finally:
         (gc.enable if was else gc.disable)()
 

@@ -435,19 +435,23 @@ def _collector():
     the step loop on (the ``start_loop()`` it yields) on again with everything made so far
     frozen out of its reach (``gc.freeze``). The set-up's full collections walked every
     object numba, pandas and the run's tables had made, about 0.1 s of each run; the
-    loop's walk only what the loop makes. As it was after the run."""
+    loop's walk only what the loop makes. As it was after the run (a caller's own frozen
+    objects stay frozen: then nothing is frozen here)."""
     was = gc.isenabled()
+    freeze = gc.get_freeze_count() == 0
     gc.disable()
 
     def start_loop() -> None:
-        gc.freeze()
+        if freeze:
+            gc.freeze()
         if was:
             gc.enable()
 
     try:
         yield start_loop
     finally:
-        gc.unfreeze()
+        if freeze:
+            gc.unfreeze()
         (gc.enable if was else gc.disable)()
 
 
