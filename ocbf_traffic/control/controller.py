@@ -14,8 +14,8 @@ minimises the largest normalised CBF violation).
 
 Per step the controller asks the coordinator for the relations and references, then one
 compiled kernel (:func:`ocbf_step`) builds every CAV's rows (:func:`ocbf_traffic.control.
-barriers.ocbf_rows`), its CLF row and solves its QP (:func:`ocbf_traffic.control.qp.
-solve_one`); the admission check at the CZ entry and the entry relaxation of new lateral
+barriers.ocbf_rows`), its CLF row and solves the QPs (:func:`ocbf_traffic.control.qp.
+solve_exact`); the admission check at the CZ entry and the entry relaxation of new lateral
 pairs are compiled loops too.
 """
 
@@ -56,8 +56,8 @@ from ocbf_traffic.control.qp import (
     Adaptive,
     QPStatus,
     solve_adaptive,
+    solve_exact,
     solve_ocbf_batch,
-    solve_one,
 )
 from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.scenario.config import Scenario
@@ -421,17 +421,18 @@ def qp_rows(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot
 
 
 @njit(cache=True)
-def _row_bits(active, unfix, u, u_lo, u_max, m_lat, weights, groups_i):
-    """Vehicle ``i``'s row groups (``groups_i[g]`` True where a row of group ``g`` is active
-    or unfixable) and its active-constraint bits, including the control bounds."""
+def _row_bits(active, unfix, i, u, u_lo, u_max, m_lat, weights, groups):
+    """Vehicle ``i``'s row groups (``groups[i, g]`` True where a row of group ``g`` is active
+    or unfixable) and its active-constraint bits, including the control bounds (row ``i``
+    of the batch's arrays, as :func:`ocbf_traffic.control.qp.solve_exact`)."""
     c0 = 1 + 2 * m_lat
-    for j in range(active.shape[0]):
-        if active[j] or unfix[j]:
+    for j in range(active.shape[1]):
+        if active[i, j] or unfix[i, j]:
             g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
-            groups_i[g] = True
+            groups[i, g] = True
     b = 0
     for g in range(7):
-        if groups_i[g]:
+        if groups[i, g]:
             b += weights[g]
     if u <= u_lo + 1e-9:
         b += weights[7]
@@ -466,28 +467,28 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
     c0 = 1 + 2 * m_lat
     n, m = A.shape
     P = pacbf_targets(m, m_lat, k, params[4])
-    u_out, s_out = np.empty(n), np.empty(n)
+    u_out, s_out, viol = np.empty(n), np.empty(n), np.empty(n)
     status = np.zeros(n, dtype=np.int64)
     bits = np.zeros(n, dtype=np.int64)
     groups = np.zeros((n, 7), dtype=np.bool_)
-    active = np.zeros(m, dtype=np.bool_)
-    unfix = np.zeros(m, dtype=np.bool_)
+    active = np.zeros((n, m), dtype=np.bool_)
+    unfix = np.zeros((n, m), dtype=np.bool_)
     p_top = np.full(n, k)  # max_j (p_j - p*_j) + k
-    B_eff = np.empty(m)
-    for i in range(n):
-        active[:] = False
-        unfix[:] = False
-        if pacbf:
-            u, sl, bad, viol, ok, p_top[i] = solve_adaptive(
-                A[i], B[i], H[i], c0, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s, u_lo[i],
+    if pacbf:
+        B_eff = np.empty((n, m))
+        for i in range(n):
+            u, sl, bad, _, ok, p_top[i] = solve_adaptive(
+                A, B, H, i, c0, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s, u_lo[i],
                 u_max, B_eff, active, unfix)
-        else:
-            u, sl, bad, viol, ok = solve_one(A[i], B[i], u_ref[i], c_u[i], c_b[i], p_s,
-                                             u_lo[i], u_max, active, unfix)
-        if not ok:
-            return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
-        u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
-        bits[i] = _row_bits(active, unfix, u, u_lo[i], u_max, m_lat, weights, groups[i])
+            if not ok:
+                return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
+            u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
+    elif solve_exact(A, B, u_ref, c_u, c_b, np.full(n, p_s), u_lo, np.full(n, u_max), u_out,
+                     s_out, status, viol, active, unfix) >= 0:
+        return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
+    for i in range(n):
+        bits[i] = _row_bits(active, unfix, i, u_out[i], u_lo[i], u_max, m_lat, weights,
+                            groups)
     return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, True
 
 
@@ -511,8 +512,7 @@ def batch_bits(u, status, active, unfix, u_lo, params, weights):
     bits = np.zeros(n, dtype=np.int64)
     groups = np.zeros((n, 7), dtype=np.bool_)
     for i in range(n):
-        bits[i] = _row_bits(active[i], unfix[i], u[i], u_lo[i], u_max, m_lat, weights,
-                            groups[i])
+        bits[i] = _row_bits(active, unfix, i, u[i], u_lo[i], u_max, m_lat, weights, groups)
     return np.minimum(status, 1), bits, groups
 
 

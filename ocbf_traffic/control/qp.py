@@ -12,8 +12,7 @@ Two solvers with one result type:
 - ``method="exact"``: the u-rows reduce to an interval ``[lo, hi]``; the slack is eliminated
   (``s = max(0, c_u u - c_b)`` at the optimum), leaving a 1-D convex piecewise quadratic whose
   minimiser over the interval is a clip of its unconstrained minimiser. One compiled loop
-  over the vehicles (:func:`solve_one` each); the controller calls :func:`solve_one` from
-  its own step kernel.
+  over the vehicles (:func:`solve_exact`), which the controller's step kernel calls too.
 - ``method="piqp"``: one sparse block-diagonal problem for the whole batch, solved by PIQP
   with tight tolerances; if PIQP reports the batch primal infeasible, the batch is split in
   halves recursively to find the infeasible vehicles (each block is independent).
@@ -53,7 +52,7 @@ __all__ = [
     "PACBF_MIN_B",
     "solve_adaptive",
     "solve_ocbf_batch",
-    "solve_one",
+    "solve_exact",
     "tight_piqp",
 ]
 
@@ -158,15 +157,20 @@ def _prepare(
 
 
 @njit(cache=True)
-def _interval(A_i, B_i, unfixable):
-    """The interval ``[lo, hi]`` of u that vehicle ``i``'s rows allow (bounds not included),
-    marking in ``unfixable`` the rows with ``A = 0`` and ``B < -FEAS_TOL`` (no control
-    satisfies them). Returns ``(lo, hi, any_unfixable, ok)``; ``ok`` is False for a
-    non-finite ``A`` or a NaN or ``-inf`` ``B``."""
+def _interval(A, B, i, unfixable):
+    """The interval ``[lo, hi]`` of u that vehicle ``i``'s rows (row ``i`` of ``A``, ``B``)
+    allow (bounds not included), marking in row ``i`` of ``unfixable`` the rows with ``A = 0``
+    and ``B < -FEAS_TOL`` (no control satisfies them). Returns ``(lo, hi, any_unfixable,
+    ok)``; ``ok`` is False for a non-finite ``A`` or a NaN or ``-inf`` ``B``.
+
+    The per-vehicle helpers take the batch's 2-D arrays and a row index, not row views: a
+    view is an array object, and each one (and each array argument of a call that is not
+    inlined) costs numba two atomic reference-count updates, which were most of the exact
+    QP's time at a hundred CAVs."""
     lo, hi = -_INF, _INF
     bad_row = False
-    for j in range(A_i.shape[0]):
-        a, b = A_i[j], B_i[j]
+    for j in range(A.shape[1]):
+        a, b = A[i, j], B[i, j]
         if not math.isfinite(a) or math.isnan(b) or b == -_INF:
             return lo, hi, bad_row, False
         if a > 0:
@@ -178,7 +182,7 @@ def _interval(A_i, B_i, unfixable):
             if r > lo:
                 lo = r
         elif b < -FEAS_TOL:
-            unfixable[j] = True
+            unfixable[i, j] = True
             bad_row = True
     return lo, hi, bad_row, True
 
@@ -211,15 +215,15 @@ def _fallback(lo, hi, u_min, u_max, u_pref):
 
 
 @njit(cache=True)
-def _finish(A_i, B_i, u, lo, hi, c_u, c_b, active):
-    """Slack, violation and active rows of the control ``u`` (``lo``/``hi``: the rows'
-    interval). Returns ``(s, violation)``; fills ``active``."""
-    for j in range(A_i.shape[0]):
-        a = A_i[j]
+def _finish(A, B, i, u, lo, hi, c_u, c_b, active):
+    """Slack, violation and active rows of vehicle ``i``'s control ``u`` (``lo``/``hi``: its
+    rows' interval). Returns ``(s, violation)``; fills row ``i`` of ``active``."""
+    for j in range(A.shape[1]):
+        a = A[i, j]
         if a > 0:
-            active[j] = B_i[j] / a - u <= ACTIVE_TOL
+            active[i, j] = B[i, j] / a - u <= ACTIVE_TOL
         elif a < 0:
-            active[j] = u - B_i[j] / a <= ACTIVE_TOL
+            active[i, j] = u - B[i, j] / a <= ACTIVE_TOL
     sl = c_u * u - c_b
     # normalised violation (A u - B)/|A|: u - B/A for upper rows, B/A - u for lower ones
     viol_hi, viol_lo = u - hi, lo - u
@@ -227,29 +231,39 @@ def _finish(A_i, B_i, u, lo, hi, c_u, c_b, active):
 
 
 @njit(cache=True)
-def solve_one(A_i, B_i, u_ref, c_u, c_b, p_s, u_min, u_max, active, unfixable):
-    """One vehicle's OCBF QP, exactly: the rows bound ``u`` to an interval, the CLF penalty
-    is a one-sided quadratic, so the optimum is its minimiser clipped to the interval.
-    Fills the row masks ``active`` and ``unfixable``; returns ``(u, s, infeasible,
-    violation, ok)`` (``ok`` False: a non-finite input, nothing solved)."""
-    if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
-        return 0.0, 0.0, False, 0.0, False
-    lo_r, hi_r, bad_row, ok = _interval(A_i, B_i, unfixable)
-    if not ok:
-        return 0.0, 0.0, False, 0.0, False
-    lo = lo_r if lo_r > u_min else u_min
-    hi = hi_r if hi_r < u_max else u_max
-    feasible = (lo <= hi + FEAS_TOL) and not bad_row
-    mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
-    lo = lo if lo < mid else mid
-    hi = hi if hi > mid else mid
-    u_pref = _clf_minimiser(u_ref, c_u, c_b, p_s)
-    u = u_pref if u_pref > lo else lo
-    u = u if u < hi else hi
-    if not feasible:
-        u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
-    sl, viol = _finish(A_i, B_i, u, lo_r, hi_r, c_u, c_b, active)
-    return u, sl, not feasible, viol, True
+def solve_exact(A, B, u_ref, c_u, c_b, p_s, u_min, u_max, u_out, s_out, status, violation,
+                active, unfixable):
+    """Every vehicle's OCBF QP (vehicle ``i``: row ``i`` of each array), exactly: the rows
+    bound ``u`` to an interval, the CLF penalty is a one-sided quadratic, so the optimum is
+    its minimiser clipped to the interval. Fills ``u_out``, ``s_out``, ``status`` (1: no
+    feasible ``u``, the fallback applied), ``violation`` and the row masks ``active`` and
+    ``unfixable`` (zeros on entry). Returns the first vehicle with a non-finite input (not
+    solved, nor any after it), -1 if none.
+
+    One loop with each vehicle's solution written in it: a call per vehicle with its rows
+    as arguments cost more in reference counting than the solution itself."""
+    for i in range(A.shape[0]):
+        ur, cu, cb, lo_u, hi_u = u_ref[i], c_u[i], c_b[i], u_min[i], u_max[i]
+        if not (math.isfinite(ur) and math.isfinite(cu) and math.isfinite(cb)):
+            return i
+        lo_r, hi_r, bad_row, ok = _interval(A, B, i, unfixable)
+        if not ok:
+            return i
+        lo = lo_r if lo_r > lo_u else lo_u
+        hi = hi_r if hi_r < hi_u else hi_u
+        feasible = (lo <= hi + FEAS_TOL) and not bad_row
+        mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
+        lo = lo if lo < mid else mid
+        hi = hi if hi > mid else mid
+        u_pref = _clf_minimiser(ur, cu, cb, p_s[i])
+        u = u_pref if u_pref > lo else lo
+        u = u if u < hi else hi
+        if not feasible:
+            u = _fallback(lo_r, hi_r, lo_u, hi_u, u_pref)
+        sl, viol = _finish(A, B, i, u, lo_r, hi_r, cu, cb, active)
+        u_out[i], s_out[i], violation[i] = u, sl, viol
+        status[i] = 0 if feasible else 1
+    return -1
 
 
 # --- the PACBF QP: adaptive penalties on some rows (issue 17) -------------------------------
@@ -260,10 +274,10 @@ PACBF_MIN_B = 1e-6
 
 
 @njit(cache=True)
-def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
+def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A, B, H, i, n_ad, w_p):
     """Unconstrained minimiser of ``1/2 (u - u_ref)^2 + 1/2 p_s max(0, c_u u - c_b)^2 +
     sum_j 1/2 w_p max(0, (A_j u - B_j)/|b_j|)^2`` over the adaptive rows ``j < n_ad`` with
-    ``|b_j| = |H_i[j]| > PACBF_MIN_B`` (the targets ``p*`` do not enter). Its derivative
+    ``|b_j| = |H[i, j]| > PACBF_MIN_B`` (the targets ``p*`` do not enter). Its derivative
     ``g(u) = u - u_ref + sum_t w_t a_t max(0, a_t u - c_t)`` is continuous, piecewise
     linear and increasing (slope >= 1), so the root lies between the last breakpoint
     ``c_t/a_t`` with ``g <= 0`` and the first with ``g > 0``, where the set of active terms
@@ -274,14 +288,14 @@ def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
             a, c = c_u, c_b
         else:
             j = t - 1
-            h = abs(H_i[j])
-            if not (h > PACBF_MIN_B and math.isfinite(B_i[j])):
+            h = abs(H[i, j])
+            if not (h > PACBF_MIN_B and math.isfinite(B[i, j])):
                 continue
-            a, c = A_i[j] / h, B_i[j] / h
+            a, c = A[i, j] / h, B[i, j] / h
         if a == 0.0:
             continue
         z = c / a
-        g = _adaptive_slope(z, u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p)
+        g = _adaptive_slope(z, u_ref, c_u, c_b, p_s, A, B, H, i, n_ad, w_p)
         if g <= 0.0:
             if z > lo_bp:
                 lo_bp = z
@@ -300,9 +314,9 @@ def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
         num += p_s * c_u * c_b
         den += p_s * c_u * c_u
     for j in range(n_ad):
-        h = abs(H_i[j])
-        if h > PACBF_MIN_B and math.isfinite(B_i[j]):
-            a, c = A_i[j] / h, B_i[j] / h
+        h = abs(H[i, j])
+        if h > PACBF_MIN_B and math.isfinite(B[i, j]):
+            a, c = A[i, j] / h, B[i, j] / h
             if a * tp - c > 0.0:
                 num += w_p * a * c
                 den += w_p * a * a
@@ -310,30 +324,30 @@ def _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
 
 
 @njit(cache=True)
-def _adaptive_slope(u, u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p):
+def _adaptive_slope(u, u_ref, c_u, c_b, p_s, A, B, H, i, n_ad, w_p):
     """The derivative ``g(u)`` of :func:`_adaptive_minimiser`'s cost."""
     g = u - u_ref
     sl = c_u * u - c_b
     if sl > 0.0:
         g += p_s * c_u * sl
     for j in range(n_ad):
-        h = abs(H_i[j])
-        if h > PACBF_MIN_B and math.isfinite(B_i[j]):
-            r = (A_i[j] * u - B_i[j]) / h
+        h = abs(H[i, j])
+        if h > PACBF_MIN_B and math.isfinite(B[i, j]):
+            r = (A[i, j] * u - B[i, j]) / h
             if r > 0.0:
-                g += w_p * (A_i[j] / h) * r
+                g += w_p * (A[i, j] / h) * r
     return g
 
 
 @njit(cache=True)
-def solve_adaptive(A_i, B_i, H_i, n_ad, P_i, p_max, w_p, u_ref, c_u, c_b, p_s, u_min, u_max,
+def solve_adaptive(A, B, H, i, n_ad, P, p_max, w_p, u_ref, c_u, c_b, p_s, u_min, u_max,
                    B_eff, active, unfixable):
-    """One vehicle's QP with parameter-adaptive CBFs (PACBF, book Sect. 6.2) on the rows
-    ``j < n_ad``, exactly.
+    """Vehicle ``i``'s QP (row ``i`` of ``A``, ``B``, ``H``) with parameter-adaptive CBFs
+    (PACBF, book Sect. 6.2) on the rows ``j < n_ad``, exactly.
 
     Those rows are relative-degree-one CBF conditions ``b' + p_j b >= 0`` written with the
-    constant gain ``p* = P_i[j]`` (``<= p_max``): ``A_j u <= B_j``, ``B_j = L_f b + p* b``,
-    ``b = H_i[j]``.
+    constant gain ``p* = P[j]`` (``<= p_max``): ``A_j u <= B_j``, ``B_j = L_f b + p* b``,
+    ``b = H[i, j]``.
     With ``p_j in [0, p_max]`` a decision variable and the cost ``1/2 w_p (p_j - p*)^2``
     added to ``1/2 (u - u_ref)^2 + 1/2 p_s s^2``, the row reads ``A_j u <= B_j + (p_j - p*)
     b``; for ``b > 0`` and a given ``u`` the best ``p_j`` is ``max(p*, p* + (A_j u - B_j)/b)``
@@ -348,86 +362,84 @@ def solve_adaptive(A_i, B_i, H_i, n_ad, P_i, p_max, w_p, u_ref, c_u, c_b, p_s, u
     bounds; its minimiser over the interval is the clip of the unconstrained one. Rows with
     ``|b| <= PACBF_MIN_B`` keep ``p = p*`` (``p`` relaxes them by nothing).
 
-    Fills ``B_eff`` with the rows at the applied penalties (the adaptive ones at ``p_j``),
-    ``active`` (against ``B_eff``) and ``unfixable``. Returns ``(u, s, infeasible,
+    Fills row ``i`` of ``B_eff`` with the rows at the applied penalties (the adaptive ones at
+    ``p_j``), of ``active`` (against ``B_eff``) and of ``unfixable``. Returns ``(u, s, infeasible,
     violation, ok, p_top)``, ``p_top`` the largest applied excess over the target
-    reported on row 0's scale, ``max_j (p_j - p*_j) + P_i[0]`` (``P_i[0]`` if none adapts
+    reported on row 0's scale, ``max_j (p_j - p*_j) + P[0]`` (``P[0]`` if none adapts
     upwards); infeasible QPs get :func:`fallback_control` of the rows at their most
     relaxed penalties.
     """
-    _relaxed_rows(A_i, B_i, H_i, n_ad, P_i, p_max, B_eff)
+    _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff)
     if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
-        return 0.0, 0.0, False, 0.0, False, P_i[0]
-    lo_r, hi_r, bad_row, ok = _interval(A_i, B_eff, unfixable)
+        return 0.0, 0.0, False, 0.0, False, P[0]
+    lo_r, hi_r, bad_row, ok = _interval(A, B_eff, i, unfixable)
     if not ok:
-        return 0.0, 0.0, False, 0.0, False, P_i[0]
+        return 0.0, 0.0, False, 0.0, False, P[0]
     lo = lo_r if lo_r > u_min else u_min
     hi = hi_r if hi_r < u_max else u_max
     feasible = (lo <= hi + FEAS_TOL) and not bad_row
     mid = 0.5 * (lo + hi)
     lo = lo if lo < mid else mid
     hi = hi if hi > mid else mid
-    u_pref = _adaptive_minimiser(u_ref, c_u, c_b, p_s, A_i, B_i, H_i, n_ad, w_p)
+    u_pref = _adaptive_minimiser(u_ref, c_u, c_b, p_s, A, B, H, i, n_ad, w_p)
     u = u_pref if u_pref > lo else lo
     u = u if u < hi else hi
     if not feasible:
         u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
-    sl, viol, p_top = _adaptive_finish(A_i, B_i, H_i, n_ad, P_i, p_max, u, lo_r, hi_r, c_u,
+    sl, viol, p_top = _adaptive_finish(A, B, H, i, n_ad, P, p_max, u, lo_r, hi_r, c_u,
                                        c_b, B_eff, active)
     return u, sl, not feasible, viol, True, p_top
 
 
 @njit(cache=True)
-def _relaxed_rows(A_i, B_i, H_i, n_ad, P_i, p_max, B_eff):
-    """``B_eff``: the rows with the adaptive ones at their most relaxed penalty (``p_max``
-    inside the safe set, 0 outside)."""
-    for j in range(B_i.shape[0]):
-        B_eff[j] = B_i[j]
-        if j < n_ad and H_i[j] > PACBF_MIN_B:
-            B_eff[j] = B_i[j] + (p_max - P_i[j]) * H_i[j]
-        elif j < n_ad and H_i[j] < -PACBF_MIN_B:
-            B_eff[j] = B_i[j] - P_i[j] * H_i[j]
+def _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff):
+    """Row ``i`` of ``B_eff``: vehicle ``i``'s rows with the adaptive ones at their most
+    relaxed penalty (``p_max`` inside the safe set, 0 outside)."""
+    for j in range(B.shape[1]):
+        B_eff[i, j] = B[i, j]
+        if j < n_ad and H[i, j] > PACBF_MIN_B:
+            B_eff[i, j] = B[i, j] + (p_max - P[j]) * H[i, j]
+        elif j < n_ad and H[i, j] < -PACBF_MIN_B:
+            B_eff[i, j] = B[i, j] - P[j] * H[i, j]
 
 
 @njit(cache=True)
-def _adaptive_finish(A_i, B_i, H_i, n_ad, P_i, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
+def _adaptive_finish(A, B, H, i, n_ad, P, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
                      active):
     """The penalties ``p_j`` that ``u`` needs (``max(p*, p* + (A_j u - B_j)/b)``, capped at
     ``p_max``, for ``b > 0``; ``min(p*, p* - (A_j u - B_j)/|b|)``, at least 0, for ``b <
     0``), the rows at them in ``B_eff``, the active rows, slack and violation (of the rows
     at their most relaxed penalties: ``lo_r``, ``hi_r``). Returns ``(s, violation,
     p_top)``."""
-    p_top = P_i[0]
+    p_top = P[0]
     for j in range(n_ad):
-        h = abs(H_i[j])
-        if h > PACBF_MIN_B and math.isfinite(B_i[j]):
-            r = (A_i[j] * u - B_i[j]) / h
+        h = abs(H[i, j])
+        if h > PACBF_MIN_B and math.isfinite(B[i, j]):
+            r = (A[i, j] * u - B[i, j]) / h
             r = r if r > 0.0 else 0.0
-            if H_i[j] > 0.0:
-                p = P_i[j] + r
+            if H[i, j] > 0.0:
+                p = P[j] + r
                 p = p if p < p_max else p_max
             else:
-                p = P_i[j] - r
+                p = P[j] - r
                 p = p if p > 0.0 else 0.0
-            B_eff[j] = B_i[j] + (p - P_i[j]) * H_i[j]
-            if p - P_i[j] + P_i[0] > p_top:
-                p_top = p - P_i[j] + P_i[0]
-    sl, viol = _finish(A_i, B_eff, u, lo_r, hi_r, c_u, c_b, active)
+            B_eff[i, j] = B[i, j] + (p - P[j]) * H[i, j]
+            if p - P[j] + P[0] > p_top:
+                p_top = p - P[j] + P[0]
+    sl, viol = _finish(A, B_eff, i, u, lo_r, hi_r, c_u, c_b, active)
     return sl, viol, p_top
 
 
 @njit(cache=True)
 def _exact(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
-    """:func:`solve_one` for every vehicle of a validated batch."""
+    """:func:`solve_exact` of a validated batch."""
     n, m = A.shape
     u_out, s_out, violation = np.empty(n), np.empty(n), np.empty(n)
     status = np.zeros(n, dtype=np.int64)
     active = np.zeros((n, m), dtype=np.bool_)
     unfixable = np.zeros((n, m), dtype=np.bool_)
-    for i in range(n):
-        u, sl, bad, viol, _ = solve_one(A[i], B[i], u_ref[i], c_u[i], c_b[i], p_s[i],
-                                        u_min[i], u_max[i], active[i], unfixable[i])
-        u_out[i], s_out[i], status[i], violation[i] = u, sl, 1 if bad else 0, viol
+    solve_exact(A, B, u_ref, c_u, c_b, p_s, u_min, u_max, u_out, s_out, status, violation,
+                active, unfixable)
     return u_out, s_out, status, active, unfixable, violation
 
 
@@ -439,11 +451,11 @@ def _exact_adaptive(u_ref, A, B, c_u, c_b, p_s, u_min, u_max, H, n_ad, P, p_max,
     status = np.zeros(n, dtype=np.int64)
     active = np.zeros((n, m), dtype=np.bool_)
     unfixable = np.zeros((n, m), dtype=np.bool_)
-    B_eff = np.empty(m)
+    B_eff = np.empty((n, m))
     for i in range(n):
         u, sl, bad, viol, _, pt = solve_adaptive(
-            A[i], B[i], H[i], n_ad, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s[i],
-            u_min[i], u_max[i], B_eff, active[i], unfixable[i])
+            A, B, H, i, n_ad, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s[i],
+            u_min[i], u_max[i], B_eff, active, unfixable)
         u_out[i], s_out[i], status[i], violation[i], p_top[i] = u, sl, 1 if bad else 0, viol, pt
     return u_out, s_out, status, active, unfixable, violation, p_top
 
@@ -457,17 +469,16 @@ def _complete_adaptive(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, H, n
     s_out, violation, p_top = np.empty(n), np.empty(n), np.empty(n)
     active = np.zeros((n, m), dtype=np.bool_)
     unfixable = np.zeros((n, m), dtype=np.bool_)
-    B_eff = np.empty(m)
+    B_eff = np.empty((n, m))
     for i in range(n):
-        _relaxed_rows(A[i], B[i], H[i], n_ad, P, p_max, B_eff)
-        lo, hi, _, _ = _interval(A[i], B_eff, unfixable[i])
+        _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff)
+        lo, hi, _, _ = _interval(A, B_eff, i, unfixable)
         if status[i] != 0:
-            u_pref = _adaptive_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i], A[i], B[i], H[i],
-                                         n_ad, w_p)
+            u_pref = _adaptive_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i], A, B, H, i, n_ad,
+                                         w_p)
             u[i] = _fallback(lo, hi, u_min[i], u_max[i], u_pref)
         s_out[i], violation[i], p_top[i] = _adaptive_finish(
-            A[i], B[i], H[i], n_ad, P, p_max, u[i], lo, hi, c_u[i], c_b[i], B_eff,
-            active[i])
+            A, B, H, i, n_ad, P, p_max, u[i], lo, hi, c_u[i], c_b[i], B_eff, active)
     return s_out, active, unfixable, violation, p_top
 
 
@@ -480,11 +491,11 @@ def _complete(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
     active = np.zeros((n, m), dtype=np.bool_)
     unfixable = np.zeros((n, m), dtype=np.bool_)
     for i in range(n):
-        lo, hi, _, _ = _interval(A[i], B[i], unfixable[i])
+        lo, hi, _, _ = _interval(A, B, i, unfixable)
         if status[i] != 0:
             u[i] = _fallback(lo, hi, u_min[i], u_max[i],
                              _clf_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i]))
-        s_out[i], violation[i] = _finish(A[i], B[i], u[i], lo, hi, c_u[i], c_b[i], active[i])
+        s_out[i], violation[i] = _finish(A, B, i, u[i], lo, hi, c_u[i], c_b[i], active)
     return s_out, active, unfixable, violation
 
 
@@ -492,9 +503,9 @@ def _complete(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
 def _fallback_batch(A, B, u_min, u_max, u_pref):
     n, m = A.shape
     out = np.empty(n)
-    scratch = np.zeros(m, dtype=np.bool_)
+    scratch = np.zeros((n, m), dtype=np.bool_)
     for i in range(n):
-        lo, hi, _, _ = _interval(A[i], B[i], scratch)
+        lo, hi, _, _ = _interval(A, B, i, scratch)
         out[i] = _fallback(lo, hi, u_min[i], u_max[i], u_pref[i])
     return out
 
@@ -577,7 +588,7 @@ def solve_ocbf_batch(
 
 
 def warm_up() -> None:
-    """Load (or compile) the batch solver's kernels (:func:`solve_one` loads with the
+    """Load (or compile) the batch solver's kernels (:func:`solve_exact` loads with the
     controller's step kernel), the piqp path's too (``ocbf.qp_solver = "piqp"``)."""
     f, one = np.zeros(1), np.ones((1, 1))
     _exact(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0)
