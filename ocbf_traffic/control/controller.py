@@ -421,27 +421,6 @@ def qp_rows(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot
 
 
 @njit(cache=True)
-def _row_bits(active, unfix, i, u, u_lo, u_max, m_lat, weights, groups):
-    """Vehicle ``i``'s row groups (``groups[i, g]`` True where a row of group ``g`` is active
-    or unfixable) and its active-constraint bits, including the control bounds (row ``i``
-    of the batch's arrays, as :func:`ocbf_traffic.control.qp.solve_exact`)."""
-    c0 = 1 + 2 * m_lat
-    for j in range(active.shape[1]):
-        if active[i, j] or unfix[i, j]:
-            g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
-            groups[i, g] = True
-    b = 0
-    for g in range(7):
-        if groups[i, g]:
-            b += weights[g]
-    if u <= u_lo + 1e-9:
-        b += weights[7]
-    if u >= u_max - 1e-9:
-        b += weights[8]
-    return b
-
-
-@njit(cache=True)
 def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
               rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
               seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref, weights):
@@ -486,9 +465,7 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
     elif solve_exact(A, B, u_ref, c_u, c_b, np.full(n, p_s), u_lo, np.full(n, u_max), u_out,
                      s_out, status, viol, active, unfix) >= 0:
         return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
-    for i in range(n):
-        bits[i] = _row_bits(active, unfix, i, u_out[i], u_lo[i], u_max, m_lat, weights,
-                            groups)
+    _, bits, groups = batch_bits(u_out, status, active, unfix, u_lo, params, weights)
     return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, True
 
 
@@ -504,15 +481,32 @@ def pacbf_targets(m, m_lat, k, k_feas):
 
 @njit(cache=True)
 def batch_bits(u, status, active, unfix, u_lo, params, weights):
-    """:func:`ocbf_step`'s ``bits`` and ``groups`` for the controls of another solver
-    (``ocbf.qp_solver = "piqp"``: :func:`ocbf_traffic.control.qp.solve_ocbf_batch`'s
-    ``active`` and ``unfixable``). Returns ``(status, bits, groups)``."""
-    n = u.shape[0]
+    """Each vehicle's row groups (``groups[i, g]`` True where a row of group ``g`` is active
+    or unfixable at its control ``u[i]``) and its active-constraint bits, including the
+    control bounds, from the solver's ``active`` and ``unfixable`` (:func:`ocbf_step`'s and
+    those of :func:`ocbf_traffic.control.qp.solve_ocbf_batch` for ``ocbf.qp_solver =
+    "piqp"``). Returns ``(status, bits, groups)``.
+
+    One loop, nothing called per vehicle (as :func:`ocbf_traffic.control.qp.solve_exact`)."""
+    n, m = active.shape
     m_lat, u_max = int(params[11]), params[len(ROW_PARAMS) + 2]
+    c0 = 1 + 2 * m_lat
     bits = np.zeros(n, dtype=np.int64)
     groups = np.zeros((n, 7), dtype=np.bool_)
     for i in range(n):
-        bits[i] = _row_bits(active, unfix, i, u[i], u_lo[i], u_max, m_lat, weights, groups)
+        for j in range(m):
+            if active[i, j] or unfix[i, j]:
+                g = (0 if j == 0 else 1 if j <= m_lat else 2 if j < c0 else 3 + (j - c0))
+                groups[i, g] = True
+        b = 0
+        for g in range(7):
+            if groups[i, g]:
+                b += weights[g]
+        if u[i] <= u_lo[i] + 1e-9:
+            b += weights[7]
+        if u[i] >= u_max - 1e-9:
+            b += weights[8]
+        bits[i] = b
     return np.minimum(status, 1), bits, groups
 
 
