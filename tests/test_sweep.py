@@ -1,4 +1,5 @@
-"""Sweeps: real SUMO runs in subprocesses; local vs dask, resume after SIGKILL, failures."""
+"""Sweeps: real SUMO runs in worker processes; local vs dask, resume after SIGKILL,
+failures, a worker's runs against fresh processes."""
 
 from __future__ import annotations
 
@@ -15,10 +16,14 @@ import pandas as pd
 import pytest
 
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.study.results import diff_runs
 from ocbf_traffic.study.sweep import (
     CRASH_ENV,
     WALL_COLUMNS,
+    RunSpec,
+    _Workers,
     config_hash,
+    execute,
     load_sweep,
     parse_seeds,
 )
@@ -195,6 +200,50 @@ controller = ["sumo"]
             if "sweep start" in ln]
     assert executed(out, int(pids[-1].removeprefix("pid="))) == [victim]
     assert (pd.read_parquet(out / "summary.parquet")["status"] == "completed").all()
+
+
+def test_a_worker_runs_one_run_after_another_with_a_fresh_process_s_outputs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs reuse their worker process; nothing that ran before in it changes an output bit
+    of a run (against the same run in a fresh ``ocbf-traffic run``), in either arm."""
+    workers = _Workers()
+    monkeypatch.setattr("ocbf_traffic.study.sweep._WORKERS", workers)
+    jobs = [("intersection", "ocbf"), ("merging", "sumo"), ("roundabout", "ocbf"),
+            ("merging", "ocbf"), ("intersection", "sumo")]
+    specs = [RunSpec.resolve(name, ["duration=60"], runs_dir=tmp_path / "runs",
+                             controller=ctl, seed=2) for name, ctl in jobs]
+    try:
+        for s in specs:
+            assert execute(vars(s).copy())["status"] == "completed"
+        assert len(workers._all) == 1 and workers._all[0].runs == len(jobs)  # one process
+    finally:
+        workers.close()
+    for (name, ctl), s in list(zip(jobs, specs, strict=True))[3:]:  # after 3 and 4 others
+        fresh = tmp_path / f"fresh-{name}-{ctl}"
+        r = cli("run", name, "--controller", ctl, "--seed", "2", "--duration", "60",
+                "--no-progress", "--out", str(fresh))
+        assert r.returncode == 0, r.stderr
+        assert diff_runs(fresh, s.out_dir).empty
+
+
+def test_a_failed_run_retires_its_worker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                         ) -> None:
+    """A run that fails in the worker ends that process; the next run gets a fresh one."""
+    workers = _Workers()
+    monkeypatch.setattr("ocbf_traffic.study.sweep._WORKERS", workers)
+    good = RunSpec.resolve("merging", ["duration=20"], runs_dir=tmp_path / "runs",
+                           controller="sumo", seed=1)
+    bad = RunSpec.resolve("merging", ["duration=20"], runs_dir=tmp_path / "runs",
+                          controller="sumo", seed=2)
+    bad.scenario = str(tmp_path / "missing.toml")  # fails when the worker loads it
+    try:
+        res = execute(vars(bad).copy())
+        assert res["status"] == "failed" and "missing.toml" in res["error"]
+        assert workers._all[0].proc.poll() is not None  # that worker has exited
+        assert execute(vars(good).copy())["status"] == "completed"
+        assert len(workers._all) == 2
+    finally:
+        workers.close()
 
 
 @pytest.mark.parametrize("body, message", [

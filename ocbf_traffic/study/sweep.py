@@ -1,11 +1,15 @@
-"""Parameter sweeps: many runs, each in its own fresh process, resumable, local or on dask.
+"""Parameter sweeps: many runs in worker processes, resumable, local or on dask.
 
-libsumo allows one simulation per process and a process that ran one cannot reliably start
-another, so every run is a subprocess ``python -m ocbf_traffic.study.sweep --worker SPEC``. The
-executors only decide where that subprocess is launched from: a thread pool here (local),
-or a task on a ``dask.distributed`` worker (whose processes are reused, hence the
-subprocess there too). A crashed or killed run is just a non-zero exit code of its
-subprocess, so it is recorded as failed and the others go on.
+libsumo runs one simulation at a time per process, so runs execute in worker subprocesses
+(``python -m ocbf_traffic.study.sweep --serve FD``), one run at a time each. A worker runs
+one run after another (up to :data:`RUNS_PER_WORKER`): a run's outputs are the same to the
+last bit whatever ran before it in the process (``tests/test_sweep.py`` checks it against a
+fresh ``ocbf-traffic run``), and what a fresh process costs before its step loop (imports,
+numba's cache loads, about 0.9 s against a 600 s run's 0.2-0.5 s of loop) is paid once per
+worker. A failed run retires its worker; the next run gets a fresh one. The executors only
+decide where workers are started from: a thread pool here (local, one worker per thread),
+or a task on a ``dask.distributed`` worker (whose threads keep theirs). A crashed or killed
+run is just its worker dying, so it is recorded as failed and the others go on.
 
 A sweep file (TOML)::
 
@@ -33,6 +37,7 @@ that run SIGKILL itself when it records step ``<step>`` (default 100), i.e. mid-
 from __future__ import annotations
 
 import argparse
+import atexit
 import hashlib
 import itertools
 import json
@@ -61,6 +66,10 @@ WALL_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
 CRASH_ENV = "OCBF_TRAFFIC_TEST_CRASH_RUN"
 #: Prefix of the one error line a worker prints on stderr.
 ERROR_MARK = "ocbf-traffic-worker: error: "
+#: Runs a worker process executes before a fresh one replaces it: bounds what a long sweep's
+#: worker accumulates (about 1 MB of resident memory per run, measured over runs of the
+#: three scenarios).
+RUNS_PER_WORKER = 50
 SWEEP_KEYS = ("scenario", "duration", "seeds", "grid", "set", "description")
 
 
@@ -136,7 +145,7 @@ def is_complete(spec: RunSpec) -> bool:
             == config_hash(spec.config))
 
 
-# -- executing one run in a fresh process ----------------------------------------------------
+# -- executing runs in worker processes ------------------------------------------------------
 def _signal_name(code: int) -> str:
     try:
         return signal.Signals(code).name
@@ -144,8 +153,90 @@ def _signal_name(code: int) -> str:
         return f"signal {code}"
 
 
+class _Worker:
+    """A worker subprocess (:func:`serve_main`) that executes runs one after another: a run
+    is a JSON line on its stdin, its exit code a line back on a pipe of its own (the run's
+    output goes to its ``worker.log``)."""
+
+    def __init__(self, log: Path):
+        read_fd, write_fd = os.pipe()
+        # The worker starts with its output on the first run's log: an import error lands
+        # there, as a run's own errors do.
+        with open(log, "ab") as fh:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "ocbf_traffic.study.sweep", "--serve", str(write_fd)],
+                stdin=subprocess.PIPE, stdout=fh, stderr=subprocess.STDOUT,
+                pass_fds=(write_fd,))
+        os.close(write_fd)
+        self.replies = os.fdopen(read_fd)
+        self.runs = 0
+
+    def run(self, payload: str) -> int:
+        """Execute one run; its exit code (that of the process if it died: a signal is
+        negative, as :attr:`subprocess.Popen.returncode`)."""
+        try:
+            self.proc.stdin.write(payload.encode() + b"\n")
+            self.proc.stdin.flush()
+            line = self.replies.readline()
+        except OSError:  # it died before reading the run
+            line = ""
+        if not line:
+            self.close()
+            return self.proc.returncode or 1
+        self.runs += 1
+        return int(line)
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None and self.runs < RUNS_PER_WORKER
+
+    def close(self) -> None:
+        """End the worker (it exits when its stdin closes) and wait for it."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        self.proc.wait()
+        self.replies.close()
+
+
+class _Workers:
+    """One worker per executing thread (the local pool's threads, a dask worker's)."""
+
+    def __init__(self) -> None:
+        self._mine = threading.local()
+        self._all: list[_Worker] = []
+        self._lock = threading.Lock()
+
+    def run(self, payload: str, log: Path) -> int:
+        w = getattr(self._mine, "worker", None)
+        if w is None or not w.alive:
+            if w is not None:
+                w.close()
+            w = self._mine.worker = _Worker(log)
+            with self._lock:
+                self._all.append(w)
+        code = w.run(payload)
+        if code != 0:  # a failed run retires its worker: whatever it left, a fresh one
+            w.close()
+            self._mine.worker = None
+        return code
+
+    def close(self) -> None:
+        with self._lock:
+            workers, self._all = self._all, []
+        for w in workers:
+            if w.proc.returncode is None:
+                w.close()
+
+
+_WORKERS = _Workers()
+atexit.register(_WORKERS.close)
+
+
 def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
-    """Run one spec in a fresh subprocess; returns ``{run_id, status, error, summary}``.
+    """Execute one spec in this thread's worker process; returns ``{run_id, status, error,
+    summary}``.
 
     Module-level and dependency-free so that it can be shipped to a dask worker.
     """
@@ -154,16 +245,14 @@ def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
     if out.exists():  # a failed or partial earlier attempt: start clean
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    (out / "worker.log").touch()
     payload = json.dumps({k: spec_dict[k] for k in ("scenario", "overrides", "cli", "out_dir",
                                                      "run_id")})
     started = time.time()
-    with open(out / "worker.log", "wb") as log:
-        proc = subprocess.run([sys.executable, "-m", "ocbf_traffic.study.sweep", "--worker",
-                               payload], stdout=log, stderr=subprocess.STDOUT,
-                              stdin=subprocess.DEVNULL)
+    code = _WORKERS.run(payload, out / "worker.log")
     res: dict[str, Any] = {"run_id": spec.run_id, "status": "failed", "error": None,
                            "summary": None, "started": started, "finished": time.time()}
-    if proc.returncode == 0 and is_complete(spec):
+    if code == 0 and is_complete(spec):
         res["status"] = "completed"
         res["summary"] = pd.read_parquet(out / "summary.parquet").iloc[0].to_dict()
         return res
@@ -171,11 +260,11 @@ def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
     marked = [ln[len(ERROR_MARK):] for ln in text if ln.startswith(ERROR_MARK)]
     if marked:
         res["error"] = marked[-1]
-    elif proc.returncode < 0:
-        res["error"] = f"worker process killed by {_signal_name(-proc.returncode)}"
+    elif code < 0:
+        res["error"] = f"worker process killed by {_signal_name(-code)}"
     else:
         tail = next((ln.strip() for ln in reversed(text) if ln.strip()), "no output")
-        res["error"] = f"worker process exited with code {proc.returncode}: {tail[:300]}"
+        res["error"] = f"worker process exited with code {code}: {tail[:300]}"
     return res
 
 
@@ -201,8 +290,32 @@ def _install_crash_hook(run_id: str) -> None:
     recording.Recorder.record = record  # type: ignore[method-assign]
 
 
+def serve_main(reply_fd: int) -> int:
+    """Body of a worker subprocess: runs read from stdin, one JSON line each, executed one
+    after another with this process's output (file descriptors 1 and 2, SUMO's too) on the
+    run's ``worker.log``; each run's exit code goes back as a line on ``reply_fd``. Ends
+    when stdin closes, or after a failed run."""
+    replies = os.fdopen(reply_fd, "w", buffering=1)
+    for line in sys.stdin:
+        spec = json.loads(line)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        log = os.open(Path(spec["out_dir"]) / "worker.log",
+                      os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        os.dup2(log, 1)
+        os.dup2(log, 2)
+        os.close(log)
+        code = worker_main(line)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        replies.write(f"{code}\n")
+        if code != 0:
+            break
+    return 0
+
+
 def worker_main(payload: str) -> int:
-    """Body of the worker subprocess: resolve the scenario again and run it."""
+    """One run in a worker: resolve the scenario again and run it."""
     from ocbf_traffic.study.runner import run
 
     spec = json.loads(payload)
@@ -226,16 +339,19 @@ ResultCallback = Callable[[RunSpec, dict[str, Any]], None]
 
 
 def run_local(specs: Sequence[RunSpec], workers: int, on_result: ResultCallback) -> None:
-    """Each run in its own subprocess, at most ``workers`` at a time."""
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = {pool.submit(execute, asdict(s)): s for s in specs}
-        for fut in as_completed(futures):
-            on_result(futures[fut], _result_of(fut, futures[fut]))
+    """The runs in at most ``workers`` worker processes at a time (one per thread)."""
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+            futures = {pool.submit(execute, asdict(s)): s for s in specs}
+            for fut in as_completed(futures):
+                on_result(futures[fut], _result_of(fut, futures[fut]))
+    finally:
+        _WORKERS.close()
 
 
 def run_dask(specs: Sequence[RunSpec], workers: int, address: str | None,
              on_result: ResultCallback) -> None:
-    """Each run as a dask task that launches the run's subprocess."""
+    """Each run as a dask task, executed by its dask worker thread's worker process."""
     try:
         from dask.distributed import Client, LocalCluster
         from dask.distributed import as_completed as dask_completed
@@ -671,9 +787,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _main(argv: Iterable[str]) -> int:
     argv = list(argv)
-    if len(argv) == 2 and argv[0] == "--worker":
-        return worker_main(argv[1])
-    print("usage: python -m ocbf_traffic.study.sweep --worker SPEC_JSON (internal; use "
+    if len(argv) == 2 and argv[0] == "--serve" and argv[1].isdigit():
+        return serve_main(int(argv[1]))
+    print("usage: python -m ocbf_traffic.study.sweep --serve FD (internal; use "
           "`ocbf-traffic sweep`)", file=sys.stderr)
     return 2
 
