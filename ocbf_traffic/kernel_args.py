@@ -24,8 +24,8 @@ A module defines its own (cached kernels need the type at module level):
     FooArgs.build = staticmethod(_new_foo_args)
 
 The constructor is the module's own cached function: numba's (``StructRefProxy.__new__``)
-is compiled again in every process, about 1 s for a type of 20-30 fields, and every run is
-a fresh process (the CLI, each sweep and bench run).
+is compiled again in every process, about 1 s for a type of 20-30 fields, and every CLI
+run, bench measurement and sweep worker is a fresh process.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """``ocbf-traffic bench``: cost per vehicle-step of both arms, its split, TraCI, memory.
 
-Every measurement is a fresh process (libsumo allows one simulation per process):
+Every measurement is a fresh process (what a run's process costs outside its loop is one
+of the figures):
 ``python -m ocbf_traffic.study.bench --worker SPEC`` runs one scenario with
 :func:`ocbf_traffic.study.runner.run` and prints one JSON line (its summary with the ``timings``
 cost split, and its peak resident memory). The parent runs them one after the other, so they

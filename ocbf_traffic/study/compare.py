@@ -2,10 +2,11 @@
 
 Both arms of a seed share one scenario and one seed, hence one route file (same vehicles,
 departure times, lanes and speeds). Runs go to ``OUT/runs/<controller>-s<seed>/`` through
-the sweep machinery (one fresh process per run, in parallel; complete runs of the same
-configuration are reused). Outputs: ``comparison.parquet`` (a row per run plus a row per
-controller with the mean and the 95 % Student-t confidence interval of the key metrics),
-the plots of :mod:`ocbf_traffic.study.plots` and ``report.md``.
+the sweep machinery (worker processes in parallel, each running one run after another;
+complete runs of the same configuration are reused). Outputs: ``comparison.parquet`` (a
+row per run plus a row per controller with the mean and the 95 % Student-t confidence
+interval of the key metrics), the plots of :mod:`ocbf_traffic.study.plots` and
+``report.md``.
 """
 
 from __future__ import annotations
