@@ -168,6 +168,13 @@ def _args_sweep(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=sweep.cmd_sweep)
 
 
+def _args_suite(p: argparse.ArgumentParser) -> None:
+    from ocbf_traffic.study import suite
+
+    suite.add_arguments(p)
+    p.set_defaults(func=suite.cmd_suite)
+
+
 def _args_bench(p: argparse.ArgumentParser) -> None:
     from ocbf_traffic.study import bench
 
@@ -189,6 +196,8 @@ COMMANDS: tuple[tuple[str, str, Callable[[argparse.ArgumentParser], None]], ...]
     ("acc", "the book's adaptive cruise control case study (Sect. 4.3)", _args_acc),
     ("compare", "OCBF vs SUMO default on identical traffic, over seeds", _args_compare),
     ("sweep", "run a parameter sweep file (local processes or dask)", _args_sweep),
+    ("suite", "every signalised junction of a map as its own CZ, both arms (a sweep)",
+     _args_suite),
     ("bench", "cost per vehicle-step of both arms, split, TraCI, memory", _args_bench),
 )
 

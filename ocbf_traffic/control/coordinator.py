@@ -435,6 +435,8 @@ class Coordinator:
         # -(s n + r) - 1 the CAV pairs of :func:`inside_first` (CAV s inside the junction
         # before CAV r). A dict: only the pairs that meet, whatever the number of vehicles.
         self.decided = new_decided()
+        # The commit order of every (vehicle, junction) (:func:`commit_order`).
+        self.commits = new_commits()
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
@@ -456,7 +458,7 @@ class Coordinator:
             float(policy.v_nominal), table.junction_out_m, table.junction_link,
             table.prohibits, table.foes, self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max),
             self.occupied_m, table.locate_offsets, table.cp_clear, table.cp_touch,
-            self.decided)
+            self.decided, self.commits)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
@@ -657,6 +659,12 @@ def new_decided():
     return Dict.empty(key_type=types.int64, value_type=types.int8)
 
 
+@njit(cache=True)
+def new_commits():
+    """An empty :attr:`Coordinator.commits` (cached, as :func:`new_decided`)."""
+    return Dict.empty(key_type=types.int64, value_type=types.float64)
+
+
 #: How close (m) before a CP an HDV already counts as occupying it.
 OCCUPY_AHEAD_M = 2.0
 
@@ -683,35 +691,88 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
             pred[r] = best
 
 
-@njit(cache=True)
-def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel):
-    """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
-    how far before the point two cars can touch, at crossings and merges) goes before every
-    CAV of another branch that still can: its key is moved just before theirs (in place;
-    the rows' keys before the predecessors).
+#: Where the keys of committed vehicles start (:func:`commit_order`): below every other
+#: key, also below the ``-1e12`` of the rows already past their point.
+COMMIT_BASE = -1e15
 
-    With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
-    raising the CAVs behind it once through), and two CAVs' order flipped when one of
-    them was already 3 m before the point at 4 m/s: it braked to a stop inside the area,
-    and the other, first now, drove into it (intersection, default demand, README). The
-    same at a merge: on city a right-turner CAV 4 m before the junction at 7.3 m/s was put
-    after a straight CAV behind an HDV that changed lanes (its key no longer raised behind
-    the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
-    the straight one drove into its side (share 0.75, seed 2, the drain after 600 s)."""
-    m = r_cp.shape[0]
+#: How far back along its path (m) from where it committed a vehicle must be to count as
+#: crossing the junction anew (a route that comes back): its commitment there is dropped.
+RECROSS_M = 1.0
+
+
+@njit(cache=True)
+def commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch,
+                 cp_junction, n_junctions, decel, commits):
+    """The physical part of the crossing order, one rule for every vehicle at every
+    junction (in place on the rows' ``key``).
+
+    A vehicle is *committed* at a junction once it can no longer stop before the conflict
+    area of one of its CPs there at ``decel`` (``d - touch < v^2 / (2 decel)``, ``cp_touch``
+    how far before the point two cars can touch; a vehicle in an area or past a point
+    too), and so is every vehicle ahead of it in its lane there (its chain of ``leader``
+    s, per ``followers`` row), before it: it cannot pass them. At each of the junction's
+    CPs the committed vehicles go before all the others, in the order in which they
+    committed (those committing in one step: by key, a lane's chain front first), and that
+    place is kept for as long as the vehicle is on its way through; the vehicles that can
+    still stop follow, by key.
+
+    Invariants (tested): at every CP of a junction the order is the one total order of
+    that junction's vehicles (committed ones by place, then keys), so it is acyclic over
+    all of its CPs; no vehicle is ordered behind one that committed after it, nor behind
+    one that can still stop while it cannot; no vehicle precedes its lane leader among the
+    committed; a committed vehicle's place never changes. So the order never asks a
+    vehicle to yield to one it can no longer yield to, and a late change of the keys (a
+    new leader raising a key, an HDV re-placed) reorders only vehicles that can still act
+    on it.
+
+    ``commits`` holds, per (demand index ``q``, junction ``j``), ``slot = q * nj + j``: at
+    ``2 slot`` the vehicle's place, at ``2 slot + 1`` its path position when it committed;
+    at ``-1`` the next place. A vehicle :data:`RECROSS_M` further back on its path than that
+    crosses the junction anew (a route that comes back): its commitment is dropped."""
+    m = key.shape[0]
+    n = x.shape[0]
+    nj = n_junctions
+    lead = np.full(n, -1, dtype=np.int64)
+    for r in range(followers.shape[0]):
+        lead[followers[r]] = leader[r]
+    # per row: the vehicle's place at the CP's junction, or -1 (not committed)
+    want = np.zeros(m, dtype=np.bool_)
     for r in range(m):
-        c = cp_touch[r_cp[r]]
         i = r_veh[r]
-        if (not is_cav[veh[i]] or r_d[r] <= 0.0 or not math.isfinite(c)
-                or r_d[r] - c >= v[i] * v[i] / (2.0 * decel)):
+        slot = 2 * (veh[i] * nj + cp_junction[r_cp[r]])
+        if slot in commits and x[i] < commits[slot + 1] - RECROSS_M:
+            del commits[slot]
+            del commits[slot + 1]
+        if slot in commits:
             continue
-        for s in range(m):
-            j = r_veh[s]
-            if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or not is_cav[veh[j]]
-                    or r_d[s] <= 0.0 or not key[s] < key[r]
-                    or r_d[s] - c < v[j] * v[j] / (2.0 * decel)):
-                continue
-            key[r] = key[s] - 1e-6
+        c = cp_touch[r_cp[r]]
+        c = c if math.isfinite(c) else 0.0
+        want[r] = r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel)
+    cand = np.flatnonzero(want)
+    if cand.shape[0]:
+        place = commits.get(-1, 0.0)
+        chain = np.empty(n, dtype=np.int64)
+        for r in cand[np.argsort(key[cand], kind="mergesort")]:
+            j = cp_junction[r_cp[r]]
+            i = r_veh[r]
+            top = 0
+            while i >= 0 and top < n:  # the vehicle and its leaders not yet committed at j
+                slot = 2 * (veh[i] * nj + j)
+                if slot in commits:
+                    break
+                chain[top] = i
+                top += 1
+                i = lead[i]
+            for c in range(top - 1, -1, -1):  # the front of the lane first
+                slot = 2 * (veh[chain[c]] * nj + j)
+                commits[slot] = place
+                commits[slot + 1] = x[chain[c]]
+                place += 1.0
+        commits[-1] = place
+    for r in range(m):
+        slot = 2 * (veh[r_veh[r]] * nj + cp_junction[r_cp[r]])
+        if slot in commits:
+            key[r] = COMMIT_BASE + commits[slot]
 
 
 @njit(cache=True)
@@ -780,7 +841,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided):
+              accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided, commits):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -819,7 +880,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                 key[r] = -1e12 + r_d[r]
         inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
                      cp_junction, cp_clear, decided, entry_t.shape[0])
-        committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel)
+    commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch, cp_junction,
+                 junction_m.shape[1], decel, commits)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
@@ -847,7 +909,7 @@ RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id"
                   "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch",
                   "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
                   "junction_link", "prohibits", "foes", "decel", "accel", "occupied_m",
-                  "locate_offsets", "cp_clear", "cp_touch", "decided")
+                  "locate_offsets", "cp_clear", "cp_touch", "decided", "commits")
 
 
 @structref.register
@@ -884,7 +946,7 @@ def relations_of(t, x, v, path, veh, lane, c):
                      c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
                      c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
                      c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.cp_touch,
-                     c.decided)
+                     c.decided, c.commits)
 
 
 def warm_up() -> None:
@@ -897,6 +959,6 @@ def warm_up() -> None:
               f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
               3.0, 1.5, 7.0, f2, f, f,
-              new_decided())
+              new_decided(), new_commits())
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)

@@ -38,7 +38,10 @@ METRICS = [
     ("min_rear_end_margin_m", "min rear-end margin (m)", "{:.3f}"),
     ("min_lateral_margin_m", "min lateral margin, whole CZ (m)", "{:.3f}"),
     ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)", "{:.3f}"),
-    ("collisions", "collisions (SUMO)", "{:.1f}"),
+    ("collisions", "collisions (SUMO, everywhere)", "{:.1f}"),
+    ("collisions_cz_cav", "collisions in the CZ, a CAV involved", "{:.1f}"),
+    ("collisions_cz_hdv", "collisions in the CZ, HDVs only", "{:.1f}"),
+    ("collisions_outside_cz", "collisions outside the CZ", "{:.1f}"),
     ("infeasible_fraction", "infeasible QP fraction", "{:.4%}"),
 ]
 
@@ -126,7 +129,7 @@ def write_report(out: Path, comp: pd.DataFrame, plots: list[tuple[str, str]], sc
         for c in cols:
             fmt = next((f for k, _, f in METRICS if k == c), "{}")
             v = r[c]
-            if c in ("seed", "collisions") and pd.notna(v):
+            if (c == "seed" or c.startswith("collisions")) and pd.notna(v):
                 cells.append(str(int(v)))
             elif isinstance(v, float | np.floating):
                 cells.append(_fmt(fmt, v))

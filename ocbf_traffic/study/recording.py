@@ -601,7 +601,18 @@ class Recorder:
         self.vehicle_steps += nc
         self.t_last = t
         for c in collisions:
-            self.collisions.append({"time_s": t, **c})
+            self.collisions.append({"time_s": t, **c,
+                                    "in_cz": self.in_cz(c["lane"], c["pos_m"])})
+
+    def in_cz(self, lane: str, pos: float) -> bool:
+        """Whether lane position ``pos`` on ``lane`` lies inside the CZ: between the CZ entry
+        and exit of some path through that lane."""
+        tb = self.table
+        code = tb.lane_code.get(lane)
+        if code is None:
+            return False
+        x = tb.offsets[:, code] + pos
+        return bool(np.any((x >= 0.0) & (x <= tb.exit_m)))
 
     def _extra_blocks(self, extra: Mapping[str, np.ndarray] | None,
                       n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -718,10 +729,16 @@ class Recorder:
                 out[f"{key}_{cls}"] = float(x.min()) if len(x) else float("nan")
         cls_of = dict(zip(self.demand["veh_id"], np.array(CLASSES)[self.veh_class],
                           strict=True))
-        with_cav = sum(1 for c in self.collisions
-                       if "cav" in (cls_of.get(c["collider"]), cls_of.get(c["victim"])))
-        out["collisions_with_cav"] = with_cav
-        out["collisions_hdv_only"] = len(self.collisions) - with_cav
+        with_cav = [c for c in self.collisions
+                    if "cav" in (cls_of.get(c["collider"]), cls_of.get(c["victim"]))]
+        out["collisions_with_cav"] = len(with_cav)
+        out["collisions_hdv_only"] = len(self.collisions) - len(with_cav)
+        # where and who: in the CZ with a CAV involved, in the CZ between HDVs, outside it
+        # (SUMO's own drivers, e.g. at another junction's signals)
+        in_cz = sum(c["in_cz"] for c in self.collisions)
+        out["collisions_cz_cav"] = sum(c["in_cz"] for c in with_cav)
+        out["collisions_cz_hdv"] = in_cz - out["collisions_cz_cav"]
+        out["collisions_outside_cz"] = len(self.collisions) - in_cz
         return out
 
     def finish(self, status: str, wall_time_s: float, vehicles_extra=None,
@@ -733,7 +750,7 @@ class Recorder:
         write_parquet_atomic(veh, self.out / "vehicles.parquet")
         coll = pd.DataFrame(self.collisions, columns=[
             "time_s", "collider", "victim", "type", "lane", "pos_m", "collider_speed_mps",
-            "victim_speed_mps"])
+            "victim_speed_mps", "in_cz"])
         write_parquet_atomic(coll, self.out / "collisions.parquet")
         done = veh[np.isfinite(veh["exit_time_s"])]
         sc = self.sc

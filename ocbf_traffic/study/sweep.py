@@ -669,7 +669,8 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, executor: str = "lo
 
 #: Summary columns aggregated over seeds in the sweep report.
 REPORT_METRICS = ("mean_travel_time_s", "mean_energy", "mean_fuel_mg", "throughput_veh_per_h",
-                  "collisions", "min_rear_end_margin_m", "min_lateral_margin_m",
+                  "collisions", "collisions_cz_cav", "collisions_cz_hdv",
+                  "collisions_outside_cz", "min_rear_end_margin_m", "min_lateral_margin_m",
                   "min_lateral_margin_at_cp_m", "infeasible_fraction",
                   # mixed traffic's figures per class, where the runs have them
                   "mean_travel_time_s_cav", "mean_travel_time_s_hdv", "mean_energy_cav",
