@@ -435,22 +435,25 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
 
 
 def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> None:
-    """With HDVs about the keys move; a CAV 3 m before a crossing at 4 m/s (it cannot stop
-    before the area) is not put after a CAV of another branch that still can stop: their
-    order flipped there once, and the first braked to a stop inside the area. The same at
-    a merge (city: a right-turner stopped 3.6 m before the point, inside the 5 m where two
-    cars touch, and the straight CAV first now drove into its side)."""
-    from ocbf_traffic.control.coordinator import committed_first
+    """A CAV 3 m before a crossing at 4 m/s (it cannot stop before the area) is not put
+    after a CAV of another branch that still can stop: their order flipped there once, and
+    the first braked to a stop inside the area. The same at a merge (city: a right-turner
+    stopped 3.6 m before the point, inside the 5 m where two cars touch, and the straight
+    CAV first now drove into its side). (coordinator.commit_order; its invariants on random
+    states: tests/test_commit_order.py.)"""
+    from ocbf_traffic.control.coordinator import commit_order, new_commits
 
     def keys(d_s: float, v_s: float, touch: float, d_r: float = 3.0) -> np.ndarray:
         key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
-        committed_first(key, np.arange(2), np.zeros(2, np.int64), np.array([0, 1]),
-                        np.array([d_r, d_s]), np.arange(2), np.array([True, True]),
-                        np.array([4.0, v_s]), np.array([touch]), 3.0)
+        commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([d_r, d_s]),
+                     np.arange(2), np.array([True, True]), np.array([50.0, 40.0]),
+                     np.array([4.0, v_s]), np.arange(2), np.full(2, -1), np.array([touch]),
+                     np.zeros(1, np.int64), 1, 3.0, new_commits(), np.zeros(2, np.bool_))
         return key
 
     assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop
-    assert keys(3.5, 6.0, 1.6)[0] == 2.0               # neither can stop: the keys stand
+    k = keys(3.5, 6.0, 1.6)                            # neither can stop: their order stands
+    assert k[1] < k[0] < 1.0
     assert keys(14.0, 3.7, np.nan)[0] == 2.0           # no touch distance: the keys stand
     # a merge's touch distance reaches further back (city: 5 m): 6.5 m before the point at
     # 4 m/s (2.7 m to stop) it can stop before a crossing's 1.6 m, not before the merge's

@@ -157,10 +157,8 @@ class OCBFController:
                   "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
                   "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p,
                   "late_merge_relaxation": o.late_merge_relaxation, "length": veh.length_m,
-                  # a CAV that counts on being let in can stop before the point while
-                  # its predecessor there has not cleared it (every run: on real junctions
-                  # CAVs among themselves are let in by a relaxed pair too)
-                  "yield_points": True}
+                  # with HDVs about, where a predecessor may stand in the junction
+                  "yield_points": mixed}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
         # Per CP code: a crossing's clearance, NaN at a merging point (relax_pairs,

@@ -692,7 +692,7 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
 
 
 #: Where the keys of committed vehicles start (:func:`commit_order`): below every other
-#: key, also below the ``-1e12`` of the rows already past their point.
+#: key.
 COMMIT_BASE = -1e15
 
 #: How far back along its path (m) from where it committed a vehicle must be to count as
@@ -701,16 +701,19 @@ RECROSS_M = 1.0
 
 
 @njit(cache=True)
-def commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch,
-                 cp_junction, n_junctions, decel, commits):
-    """The physical part of the crossing order, one rule for every vehicle at every
-    junction (in place on the rows' ``key``).
+def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp_touch,
+                 cp_junction, n_junctions, decel, commits, arrival):
+    """The physical part of the crossing order, one rule for every CAV at every junction
+    (in place on the rows' ``key``), in the steps without HDVs in the CZ (with them:
+    :func:`committed_first`, per step). HDVs are placed by SUMO's right of way and their
+    predicted arrival (:func:`stream_keys`): a committed HDV standing at its internal stop
+    waits for the CAVs SUMO makes it yield to, and ordering it first stood them all.
 
-    A vehicle is *committed* at a junction once it can no longer stop before the conflict
+    A CAV is *committed* at a junction once it can no longer stop before the conflict
     area of one of its CPs there at ``decel`` (``d - touch < v^2 / (2 decel)``, ``cp_touch``
     how far before the point two cars can touch; a vehicle in an area or past a point
-    too), and so is every vehicle ahead of it in its lane there (its chain of ``leader``
-    s, per ``followers`` row), before it: it cannot pass them. At each of the junction's
+    too), and so is every CAV ahead of it in its lane there (its chain of ``leader`` s,
+    per ``followers`` row, up to an HDV), before it: it cannot pass them. At each of the junction's
     CPs the committed vehicles go before all the others, in the order in which they
     committed (those committing in one step: by key, a lane's chain front first), and that
     place is kept for as long as the vehicle is on its way through; the vehicles that can
@@ -739,6 +742,8 @@ def commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch,
     want = np.zeros(m, dtype=np.bool_)
     for r in range(m):
         i = r_veh[r]
+        if not is_cav[veh[i]] or arrival[r_cp[r]]:
+            continue
         slot = 2 * (veh[i] * nj + cp_junction[r_cp[r]])
         if slot in commits and x[i] < commits[slot + 1] - RECROSS_M:
             del commits[slot]
@@ -756,7 +761,8 @@ def commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch,
             j = cp_junction[r_cp[r]]
             i = r_veh[r]
             top = 0
-            while i >= 0 and top < n:  # the vehicle and its leaders not yet committed at j
+            # the CAV and the CAVs ahead of it in its lane not yet committed at j
+            while i >= 0 and top < n and is_cav[veh[i]]:
                 slot = 2 * (veh[i] * nj + j)
                 if slot in commits:
                     break
@@ -771,8 +777,39 @@ def commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch,
         commits[-1] = place
     for r in range(m):
         slot = 2 * (veh[r_veh[r]] * nj + cp_junction[r_cp[r]])
-        if slot in commits:
+        if slot in commits and not arrival[r_cp[r]]:
             key[r] = COMMIT_BASE + commits[slot]
+
+
+@njit(cache=True)
+def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel):
+    """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
+    how far before the point two cars can touch, at crossings and merges) goes before every
+    CAV of another branch that still can: its key is moved just before theirs (in place;
+    the rows' keys before the predecessors).
+
+    With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
+    raising the CAVs behind it once through), and two CAVs' order flipped when one of
+    them was already 3 m before the point at 4 m/s: it braked to a stop inside the area,
+    and the other, first now, drove into it (intersection, default demand, README). The
+    same at a merge: on city a right-turner CAV 4 m before the junction at 7.3 m/s was put
+    after a straight CAV behind an HDV that changed lanes (its key no longer raised behind
+    the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
+    the straight one drove into its side (share 0.75, seed 2, the drain after 600 s)."""
+    m = r_cp.shape[0]
+    for r in range(m):
+        c = cp_touch[r_cp[r]]
+        i = r_veh[r]
+        if (not is_cav[veh[i]] or r_d[r] <= 0.0 or not math.isfinite(c)
+                or r_d[r] - c >= v[i] * v[i] / (2.0 * decel)):
+            continue
+        for s in range(m):
+            j = r_veh[s]
+            if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or not is_cav[veh[j]]
+                    or r_d[s] <= 0.0 or not key[s] < key[r]
+                    or r_d[s] - c < v[j] * v[j] / (2.0 * decel)):
+                continue
+            key[r] = key[s] - 1e-6
 
 
 @njit(cache=True)
@@ -880,8 +917,13 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                 key[r] = -1e12 + r_d[r]
         inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
                      cp_junction, cp_clear, decided, entry_t.shape[0])
-    commit_order(key, r_veh, r_cp, r_d, veh, x, v, followers, leader, cp_touch, cp_junction,
-                 junction_m.shape[1], decel, commits)
+        # With HDVs in the CZ, still the per-step rule among CAVs only: commit_order put
+        # committed CAVs before HDVs that SUMO's right of way sends first (a lateral margin
+        # of -1 m, high-demand intersection, share 0.75, seed 2); open in issue 31.
+        committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel)
+    else:
+        commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp_touch,
+                     cp_junction, junction_m.shape[1], decel, commits, arrival)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,

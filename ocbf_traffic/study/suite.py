@@ -81,7 +81,8 @@ def write_suite(out: Path, m: MapFiles, *, window_s: float, drain_s: float,
         f'[cz]\nlength_m = {cz_length_m!r}\n'
         f'[demand]\nroutes = "{m.routes}"\nbegin_s = {m.begin_s!r}\n'
         f'end_s = {m.begin_s + window_s!r}\n')
-    grid = (f'"cz.junctions" = [{", ".join(f"{j!r}".replace(chr(39), chr(34)) for j in junctions)}]\n'
+    names = ", ".join(f'"{j}"' for j in junctions)
+    grid = (f'"cz.junctions" = [{names}]\n'
             f'controller = ["ocbf", "sumo"]\n'
             f'"demand.cav_share" = [{", ".join(repr(s) for s in shares)}]\n')
     path = out / "suite.toml"
