@@ -917,9 +917,9 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                 key[r] = -1e12 + r_d[r]
         inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
                      cp_junction, cp_clear, decided, entry_t.shape[0])
-        # With HDVs in the CZ, still the per-step rule among CAVs only: commit_order put
-        # committed CAVs before HDVs that SUMO's right of way sends first (a lateral margin
-        # of -1 m, high-demand intersection, share 0.75, seed 2); open in issue 31.
+        # With HDVs in the CZ, the per-step rule among CAVs only: commit_order's places sit
+        # below every HDV key, and a committed CAV must not go before an HDV that SUMO's
+        # right of way sends first (README, real junctions).
         committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel)
     else:
         commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp_touch,
