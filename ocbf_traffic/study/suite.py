@@ -11,6 +11,7 @@ output folder, so ``ocbf-traffic sweep OUT/suite.toml --out OUT`` resumes or rep
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import xml.etree.ElementTree as ET
@@ -71,7 +72,7 @@ def signalised_junctions(net: str | Path) -> list[str]:
 
 def write_suite(out: Path, m: MapFiles, *, window_s: float, drain_s: float,
                 cz_length_m: float, shares: list[float], seeds: list[int],
-                junctions: list[str]) -> Path:
+                junctions: list[str], arms: tuple[str, ...] = ("ocbf", "sumo")) -> Path:
     """Write ``out/map.toml`` (the scenario) and ``out/suite.toml`` (the sweep); return the
     sweep file's path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -81,9 +82,11 @@ def write_suite(out: Path, m: MapFiles, *, window_s: float, drain_s: float,
         f'[cz]\nlength_m = {cz_length_m!r}\n'
         f'[demand]\nroutes = "{m.routes}"\nbegin_s = {m.begin_s!r}\n'
         f'end_s = {m.begin_s + window_s!r}\n')
-    names = ", ".join(f'"{j}"' for j in junctions)
-    grid = (f'"cz.junctions" = [{names}]\n'
-            f'controller = ["ocbf", "sumo"]\n'
+    def toml_list(items) -> str:
+        return "[" + ", ".join(json.dumps(x) for x in items) + "]"
+
+    grid = (f'"cz.junctions" = {toml_list(junctions)}\n'
+            f'controller = {toml_list(arms)}\n'
             f'"demand.cav_share" = [{", ".join(repr(s) for s in shares)}]\n')
     path = out / "suite.toml"
     path.write_text(f'# ocbf-traffic suite: {len(junctions)} junctions of {m.net.name}\n'
@@ -156,6 +159,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cz-length", type=float, default=150.0, help="cz.length_m (default 150)")
     p.add_argument("--shares", default="1,0.5", help="CAV shares (default 1,0.5)")
     p.add_argument("--seeds", default="3", help="seeds, e.g. 1-5 or 3 (default 3)")
+    p.add_argument("--arms", default="ocbf,sumo",
+                   help="the arms to run: ocbf, sumo or both (default ocbf,sumo)")
     p.add_argument("--junctions", default="", help="only these junction ids (comma-separated)")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -193,11 +198,15 @@ def cmd_suite(args: argparse.Namespace) -> int:
                     ("cz-length", args.cz_length)):
         if not v > 0:
             raise UserError(f"--{name} {v!r}: must be positive")
+    arms = tuple(a for a in args.arms.split(",") if a)
+    if not arms or any(a not in ("ocbf", "sumo") for a in arms):
+        raise UserError(f"--arms {args.arms!r}: allowed are ocbf, sumo, or both (ocbf,sumo)")
     out = Path(args.out)
     path = write_suite(out, m, window_s=args.window, drain_s=args.drain,
                        cz_length_m=args.cz_length,
                        shares=_numbers(args.shares, "shares", float),
-                       seeds=_numbers(args.seeds, "seeds", int), junctions=junctions)
+                       seeds=_numbers(args.seeds, "seeds", int), junctions=junctions,
+                       arms=arms)
     df = run_sweep(path, out, workers=args.workers,
                    progress=sys.stderr.isatty() and not args.no_progress)
     table = suite_table(df)
