@@ -691,8 +691,7 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
             pred[r] = best
 
 
-#: Where the keys of committed vehicles start (:func:`commit_order`): below every other
-#: key.
+#: Where the keys of committed CAVs start (:func:`commit_order`): below every other key.
 COMMIT_BASE = -1e15
 
 #: How far back along its path (m) from where it committed a vehicle must be to count as
@@ -703,34 +702,31 @@ RECROSS_M = 1.0
 @njit(cache=True)
 def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp_touch,
                  cp_junction, n_junctions, decel, commits, arrival):
-    """The physical part of the crossing order, one rule for every CAV at every junction
-    (in place on the rows' ``key``), in the steps without HDVs in the CZ (with them:
-    :func:`committed_first`, per step). HDVs are placed by SUMO's right of way and their
-    predicted arrival (:func:`stream_keys`): a committed HDV standing at its internal stop
-    waits for the CAVs SUMO makes it yield to, and ordering it first stood them all.
+    """The physical part of the crossing order (in place on the rows' ``key``), in the
+    steps without HDVs in the CZ (with them, :func:`committed_first` per step: the places
+    would sort a committed CAV before an HDV that SUMO's right of way sends first).
 
-    A CAV is *committed* at a junction once it can no longer stop before the conflict
-    area of one of its CPs there at ``decel`` (``d - touch < v^2 / (2 decel)``, ``cp_touch``
-    how far before the point two cars can touch; a vehicle in an area or past a point
-    too), and so is every CAV ahead of it in its lane there (its chain of ``leader`` s,
-    per ``followers`` row, up to an HDV), before it: it cannot pass them. At each of the junction's
-    CPs the committed vehicles go before all the others, in the order in which they
-    committed (those committing in one step: by key, a lane's chain front first), and that
-    place is kept for as long as the vehicle is on its way through; the vehicles that can
-    still stop follow, by key.
+    A CAV is *committed* at a junction once it can no longer stop before the conflict area
+    of one of its CPs there at ``decel`` (``d - touch < v^2 / (2 decel)``, ``cp_touch`` how
+    far before the point two cars can touch; a CAV in an area or past a point too), and so
+    is every CAV ahead of it in its lane (its chain of ``leader`` s, per ``followers`` row),
+    before it: it cannot pass them. At every CP of the junction the committed CAVs go
+    first, in the order in which they committed (those committing in one step: by key, a
+    lane's front first), and keep that place while they are on their way through; the
+    vehicles that can still stop follow, by key. Not at the ``arrival`` points (per CP
+    code: the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
 
-    Invariants (tested): at every CP of a junction the order is the one total order of
-    that junction's vehicles (committed ones by place, then keys), so it is acyclic over
-    all of its CPs; no vehicle is ordered behind one that committed after it, nor behind
-    one that can still stop while it cannot; no vehicle precedes its lane leader among the
-    committed; a committed vehicle's place never changes. So the order never asks a
-    vehicle to yield to one it can no longer yield to, and a late change of the keys (a
-    new leader raising a key, an HDV re-placed) reorders only vehicles that can still act
-    on it.
+    Invariants (``tests/test_commit_order.py``): one place per CAV and junction, so one
+    order at all of a junction's CPs (no cycle over them); a CAV that cannot stop before a
+    CP is committed at its junction; no CAV is behind one that committed after it, nor
+    behind one that can still stop; a committed CAV's lane leaders are before it; a place
+    never changes. So the order never asks a CAV to yield to one it can no longer yield
+    to, and a late change of the keys (a new leader raising a key) reorders only vehicles
+    that can still act on it.
 
     ``commits`` holds, per (demand index ``q``, junction ``j``), ``slot = q * nj + j``: at
-    ``2 slot`` the vehicle's place, at ``2 slot + 1`` its path position when it committed;
-    at ``-1`` the next place. A vehicle :data:`RECROSS_M` further back on its path than that
+    ``2 slot`` the place, at ``2 slot + 1`` the CAV's path position when it committed; at
+    ``-1`` the next place. A CAV :data:`RECROSS_M` further back on its path than that
     crosses the junction anew (a route that comes back): its commitment is dropped."""
     m = key.shape[0]
     n = x.shape[0]
@@ -738,7 +734,7 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp
     lead = np.full(n, -1, dtype=np.int64)
     for r in range(followers.shape[0]):
         lead[followers[r]] = leader[r]
-    # per row: the vehicle's place at the CP's junction, or -1 (not committed)
+    # per row: whether its CAV commits at the CP's junction in this step
     want = np.zeros(m, dtype=np.bool_)
     for r in range(m):
         i = r_veh[r]
