@@ -60,8 +60,9 @@ def test_suite_on_two_real_junctions(tmp_path, run_cli):
         assert row["min_rear_end_margin_m_cav"] >= -0.05
         assert row["infeasible_fraction"] < 0.01
     # SUMO's own drivers collide on the map's other cluster, outside the CZ: counted apart
-    assert (df["collisions"] == df["collisions_cz_cav"] + df["collisions_cz_hdv"]
+    assert (df["collision_pairs"] == df["collisions_cz_cav"] + df["collisions_cz_hdv"]
             + df["collisions_outside_cz"]).all()
+    assert (df["collision_pairs"] <= df["collisions"]).all()  # records: a step of contact each
     assert ocbf["collisions_outside_cz"].sum() > 0
     coll = pd.read_parquet(next((out / "runs").glob("*/collisions.parquet")))
     assert "in_cz" in coll

@@ -733,12 +733,19 @@ class Recorder:
                     if "cav" in (cls_of.get(c["collider"]), cls_of.get(c["victim"]))]
         out["collisions_with_cav"] = len(with_cav)
         out["collisions_hdv_only"] = len(self.collisions) - len(with_cav)
-        # where and who: in the CZ with a CAV involved, in the CZ between HDVs, outside it
-        # (SUMO's own drivers, e.g. at another junction's signals)
-        in_cz = sum(c["in_cz"] for c in self.collisions)
-        out["collisions_cz_cav"] = sum(c["in_cz"] for c in with_cav)
-        out["collisions_cz_hdv"] = in_cz - out["collisions_cz_cav"]
-        out["collisions_outside_cz"] = len(self.collisions) - in_cz
+        # Where and who, by pairs of vehicles that collided (SUMO reports a record per step
+        # of contact): in the CZ with a CAV involved, in the CZ between HDVs, outside it
+        # (SUMO's own drivers, e.g. at another junction's signals). A pair counts where it
+        # first touched.
+        first: dict[tuple[str, str], dict[str, Any]] = {}
+        for c in self.collisions:
+            first.setdefault((c["collider"], c["victim"]), c)
+        cav_pair = [("cav" in (cls_of.get(a), cls_of.get(b))) for a, b in first]
+        in_cz = [c["in_cz"] for c in first.values()]
+        out["collision_pairs"] = len(first)
+        out["collisions_cz_cav"] = sum(z and w for z, w in zip(in_cz, cav_pair, strict=True))
+        out["collisions_cz_hdv"] = sum(in_cz) - out["collisions_cz_cav"]
+        out["collisions_outside_cz"] = len(first) - sum(in_cz)
         return out
 
     def finish(self, status: str, wall_time_s: float, vehicles_extra=None,
