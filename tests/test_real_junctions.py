@@ -76,3 +76,21 @@ def test_suite_bad_input(tmp_path, run_cli):
     r = run_cli("suite", str(tmp_path), "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "expected one .sumocfg" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@needs_maps
+def test_a_junction_just_upstream_joins_the_cz():
+    """ingolstadt21's junction 30503246: one approach is 0.2 m long, as junction 1840464316i
+    (movements that leave the CZ) lies just upstream. That junction joins the CZ, and so
+    does the next one that leaves an approach of 3.4 m, until every approach is at least a
+    vehicle long; a CZ that needs no join is left as asked."""
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    net = RESCO / "ingolstadt21" / "ingolstadt21.net.xml"
+    g = load_geometry(net, ["30503246"], 150.0, 50.0, min_approach_m=5.0)
+    assert g.zone.junctions == ("30503246", "1840464316i", "311487344")
+    assert min(a.length_m for a in g.zone.approaches) >= 5.0
+    assert g.zone.signals == ("30503246",)
+    g = load_geometry(RESCO / "cologne3" / "cologne3.net.xml", ["360086"], 150.0, 50.0,
+                      min_approach_m=5.0)
+    assert g.zone.junctions == ("360086",)

@@ -186,6 +186,8 @@ class Approach:
     stop_lane: str      # the approach lane of a CZ junction it leads to
     length_m: float     # distance from the CZ entry to that stop line
     shortened: str = ""  # why it is shorter than cz.length_m ("" if it is not)
+    #: the junction upstream where it stops because movements there leave the CZ ("" else)
+    blocked_by: str = ""
 
 
 @dataclass(frozen=True)
@@ -324,45 +326,48 @@ def _control_zone(net, junctions: Sequence[str], cz_length_m: float, exit_length
 
     entries: dict[str, float] = {}
     upstream: set[str] = set()
-    report: dict[str, tuple[str, float, str, float]] = {}  # entry lane -> (stop lane, ...)
+    # entry lane -> (stop lane, length, why shorter, entry position, blocking junction)
+    report: dict[str, tuple[str, float, str, float, str]] = {}
 
     def walk(lane, remaining: float, stop_lane: str, seen: frozenset) -> None:
         lid = lane.getID()
         upstream.add(lid)
         length = lane.getLength()
         if remaining <= length + 1e-9:
-            _add_entry(lid, length - remaining, stop_lane, cz_length_m, "")
+            _add_entry(lid, length - remaining, stop_lane, cz_length_m, "", "")
             return
         node = node_of(lane, end=False)
         preds = [(p, g) for p, g in predecessors(lane) if vehicle_lane(p)
                  and p.getID() not in seen]
-        why = ""
+        why, blocked = "", ""
         if not preds:
             why = "the network ends"
         elif node in jset:
             why = f"junction {node} is a CZ junction"
         elif not passable(node, lane.getEdge().getID()):
-            why = f"junction {node} has movements that do not lead into the CZ"
+            why, blocked = f"junction {node} has movements that do not lead into the CZ", node
         if why:
-            _add_entry(lid, 0.0, stop_lane, cz_length_m - (remaining - length), why)
+            _add_entry(lid, 0.0, stop_lane, cz_length_m - (remaining - length), why, blocked)
             return
         for p, gap in preds:
             walk(p, remaining - length - gap, stop_lane, seen | {lid})
 
-    def _add_entry(lid: str, pos: float, stop_lane: str, length: float, why: str) -> None:
+    def _add_entry(lid: str, pos: float, stop_lane: str, length: float, why: str,
+                   blocked: str) -> None:
         pos = max(pos, 0.0)
         if lid not in entries or pos < entries[lid]:
             entries[lid] = pos
         prev = report.get(lid)
         if prev is None or length > prev[1]:
-            report[lid] = (stop_lane, length, why, pos)
+            report[lid] = (stop_lane, length, why, pos, blocked)
 
     for ln in approaches_in:
         walk(ln, cz_length_m, ln.getID(), frozenset())
-    approaches = tuple(Approach(lid, entries[lid], r[0], r[1], r[2])
+    approaches = tuple(Approach(lid, entries[lid], r[0], r[1], r[2], r[4])
                        for lid, r in sorted(report.items()))
     for a in approaches:
-        if a.length_m < min_approach_m:
+        # one stopped short by a junction just upstream: the caller joins it to the CZ
+        if a.length_m < min_approach_m and not a.blocked_by:
             raise UserError(
                 f"{where}: cz.length_m = {cz_length_m:g} leaves approach {a.stop_lane!r} "
                 f"only {a.length_m:.2f} m ({a.shortened or 'as asked'}); an approach needs "
@@ -417,8 +422,19 @@ def load_geometry(
                         f"there in network {label!r}; junctions with conflicts: "
                         f"{_listing(candidates)}")
     where = f"network {label!r}"
-    entries, upstream, approaches, exit_lanes, ignored = _control_zone(
-        net, junctions, float(cz_length_m), float(exit_length_m), min_approach_m, where)
+    # A junction that leaves an approach shorter than one vehicle (a junction just upstream
+    # whose movements leave the CZ) joins the CZ, until every approach is long enough:
+    # vehicles could not be coordinated on it, nor enter the CZ without first crossing
+    # movements outside it.
+    junctions = list(junctions)
+    while True:
+        entries, upstream, approaches, exit_lanes, ignored = _control_zone(
+            net, junctions, float(cz_length_m), float(exit_length_m), min_approach_m, where)
+        join = sorted({a.blocked_by for a in approaches
+                       if a.length_m < min_approach_m and a.blocked_by})
+        if not join:
+            break
+        junctions += join
     exit_ids = {ln.getID() for ln in exit_lanes}
     jset = set(junctions)
     links = {ln.getID() for e in net.getEdges() if e.getFromNode().getID() in jset

@@ -17,7 +17,7 @@ import numpy as np
 
 from ocbf_traffic.atomic import replacing, write_json_atomic
 from ocbf_traffic.errors import UserError
-from ocbf_traffic.scenario.config import ControlZone, load_scenario
+from ocbf_traffic.scenario.config import ControlZone, Vehicle, load_scenario
 from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry
 
 #: Marker and colour of each kind of point in ``cz.png``.
@@ -188,7 +188,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         exit_len = defaults.exit_length_m if args.exit_length is None else args.exit_length
         name = net.name.removesuffix(".net.xml")
         try:
-            geom = load_geometry(net, junctions or (), length, exit_len, name=str(net))
+            # as a run checks it: an approach at least one vehicle (the default) long
+            geom = load_geometry(net, junctions or (), length, exit_len, name=str(net),
+                                 min_approach_m=Vehicle().length_m)
         except UserError as exc:
             if junctions is None and "set cz.junctions" in str(exc):
                 raise UserError(f"{exc} (inspect: --junctions J1,J2)") from None
