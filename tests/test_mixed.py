@@ -202,7 +202,7 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
     def sigma(x_i: float, x_j: float, merge: bool, late: bool = False) -> float:
         # row 0: the CAV, 30 m before the CP at 15 m/s; row 1: its predecessor 25 m before
         # it at 10 m/s (5 m ahead: far inside the CAV's lateral safe distance)
-        params = np.array([1.8, 7.5, 1.0, 1.0, -1.0, 0.0, float(late), 5.0, 1.0, 0.1])
+        params = np.array([1.8, 7.5, 1.0, 1.0, -1.0, 0.0, float(late), 5.0, 0.1])
         assert len(params) == len(RELAX_PARAMS)
         sig = np.zeros(1)
         relax_pairs(np.array([0]), np.array([1]), sig, np.array([True]), np.array([0, 1]),
@@ -317,7 +317,7 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     rows_J = rows_L - 10.0
     v = np.array([5.0] * 4 + [15.0] + [5.0] * 4 + [15.0] + [5.0] * 10)
     x = rows_L - rows_d
-    geom = np.array([[c, np.nan, np.nan], [c, touch, 0.0]])
+    geom = np.array([[c, np.nan, np.nan], [c, touch, 0.0], [1.0, 1.0, 1.0]])
 
     def can_stop(d: float, v: float) -> bool:
         return d - YIELD_MARGIN_M - dt * v - v * v / 6.0 >= 0.0
@@ -445,10 +445,11 @@ def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> No
 
     def keys(d_s: float, v_s: float, touch: float, d_r: float = 3.0) -> np.ndarray:
         key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
-        commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([d_r, d_s]),
-                     np.arange(2), np.array([True, True]), np.array([50.0, 40.0]),
-                     np.array([4.0, v_s]), np.arange(2), np.full(2, -1), np.array([touch]),
-                     np.zeros(1, np.int64), 1, 3.0, new_commits(), np.zeros(2, np.bool_))
+        commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([50.0, 50.0]),
+                     np.array([d_r, d_s]), np.arange(2), np.array([True, True]),
+                     np.array([4.0, v_s]), np.arange(2), np.full(2, -1),
+                     np.array([touch, 0.0]), 2, 3.0, 7.0, new_commits(),
+                     np.zeros(2, np.bool_))
         return key
 
     assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop

@@ -102,7 +102,8 @@ class OCBFController:
                                  u_min=veh.u_min_weakest,
                                  u_max=veh.u_max, policy=policy,
                                  entry_x=-math.inf if admit else -0.01, is_cav=is_cav,
-                                 occupied_m=veh.length_m + 2.0)
+                                 occupied_m=veh.length_m + 2.0,
+                                 commit_decel=sc.ocbf.comfort_decel)
         self.infeasible = np.zeros(len(demand), dtype=np.int64)  # per vehicle
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).
@@ -143,27 +144,31 @@ class OCBFController:
         o = sc.ocbf
         # The kernels' parameter vectors, by the names their layouts list.
         mixed = is_cav is not None and not np.all(is_cav)
+        # Per CP code: 1 where a CAV that counts on being let in must be able to stop
+        # (yield_points): every CP ordered by its junction's order, not the pure merges
+        # ordered by nominal arrival at the point (coordinator.arrival_points, only without
+        # HDVs), where the lateral row alone orders the merge
+        yields = (np.ones(len(table.cp_clear)) if mixed
+                  else (~self.coord.cp_arrival).astype(float))
+        yields[-1] = 0.0  # the padding code
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
                   "k_feas": o.k_feas, "scale_delta": o.scale_delta,
                   "feasibility": o.feasibility_constraint,
-                  # the stopping-distance row's reaction time: one step; with HDVs about,
-                  # the CAV's full headway phi, so that it can stop behind a queue that an
-                  # HDV stopped abruptly and still keep its rear-end margin
-                  "phi_s": o.phi if mixed else sc.dt,
+                  # the stopping-distance row's reaction time: one step; where a leader
+                  # may stop abruptly (an HDV, or a CAV yielding at a point), the CAV's
+                  # full headway phi, so that it can stop behind it and still keep its
+                  # rear-end margin
+                  "phi_s": o.phi if yields.any() else sc.dt,
                   "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
                   "v_min": veh.v_min, "m_lat": table.max_cps, "dt": sc.dt,
                   "epsilon": o.epsilon,
                   "p_s": o.p_s, "u_max": veh.u_max,
                   "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
                   "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p,
-                  "late_merge_relaxation": o.late_merge_relaxation, "length": veh.length_m,
-                  # with HDVs about, where a predecessor may stand in the junction
-                  "yield_points": mixed}
+                  "late_merge_relaxation": o.late_merge_relaxation, "length": veh.length_m}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
-        # Per CP code: a crossing's clearance, NaN at a merging point (relax_pairs,
-        # yield_points); how far before the point two cars can touch (yield_points)
-        self.cp_geom = np.vstack((table.cp_clear, table.cp_touch))
+        self.cp_geom = np.vstack((table.cp_clear, table.cp_touch, yields))
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
         # vehicle.u_min over the path position: each CAV's braking limit (lower control
         # bound, stopping row, fallback) at its own x (a number: one breakpoint)
@@ -620,9 +625,8 @@ def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_s
     else:
         relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all,
                     v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_geom[0])
-    stop_at = (yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom,
-                            x_all, v_all, umin_y.max(), relax_params)
-               if relax_params[8] != 0.0 else np.full(ri.shape[0], math.inf))
+    stop_at = yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom,
+                           x_all, v_all, umin_y.max(), relax_params)
     u_lo = np.empty(n)
     if umin_x.shape[0] == 1:
         u_lo[:] = umin_y[0]
@@ -661,8 +665,9 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom
     the junction (one standing inside before a crossing blocked the HDVs whose way it was
     on, which waited for it: a gridlock); else before the point less ``cp_geom[1]``, where
     the two cars can first touch (a crossing's clearance; at a merge where the lanes are a
-    car's width apart). (Only with HDVs about, the ``yield_points`` parameter: CAVs among
-    themselves cross as planned, and all-CAV runs are as before.)
+    car's width apart). Not at the CPs whose
+    ``cp_geom[2]`` is 0: the pure merges of a run without HDVs, ordered by nominal arrival,
+    where the lateral row alone orders the merge.
 
     Why: the relaxation lowers the lateral requirement towards the point (about ``sigma
     (1 - x/L)``); with a predecessor that stood or started late the CAV crept on to within
@@ -674,15 +679,18 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom
     row let a CAV into the junction to within ``delta`` of the point of an HDV left-turner
     standing at its internal stop; it stood on the major road's crossing, whose HDVs waited
     for it (city: a gridlock, 81 stuck). ``cp_geom``: per CP code
-    the crossing's clearance (NaN: a merge) and where two cars can touch; ``params``:
+    the crossing's clearance (NaN: a merge), where two cars can touch, and whether pairs
+    yield there; ``params``:
     :data:`RELAX_PARAMS`."""
     phi, delta, scale_delta = params[0], params[1], params[5] != 0.0
-    length, dt = params[7], params[9]
+    length, dt = params[7], params[8]
     ub = abs(u_brake)
     out = np.full(ri.shape[0], math.inf)
     for q in range(ri.shape[0]):
         r, j = ri[q], pj[q]
         i, c = rows_veh[r], cp_geom[0, rows_cp[r]]
+        if cp_geom[2, rows_cp[r]] == 0.0:
+            continue  # a pure merge of a run without HDVs: the lateral row orders it
         cross = math.isfinite(c)
         if rows_d[j] <= -(length + (c if cross else 0.0)):
             continue  # the predecessor is clear of the point
@@ -838,7 +846,7 @@ ENTRY_PAIR_M = 20.0
 
 #: Layout of the parameter vector of :func:`relax_pairs`.
 RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta",
-                "late_merge_relaxation", "length", "yield_points", "dt")
+                "late_merge_relaxation", "length", "dt")
 
 
 @njit(cache=True)
@@ -979,7 +987,7 @@ def warm_up(qp_solver: str | None = None) -> None:
     rows_f = np.ones((3, 1))
     args = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, np.ones(1), 1.0, 1.0, ref,
             i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-            np.zeros(len(RELAX_PARAMS)), np.full((2, 1), np.nan), True,
+            np.zeros(len(RELAX_PARAMS)), np.full((3, 1), np.nan), True,
             np.full((3, 1, 1), np.inf), params)
     control_step(*args, weights, np.full((2, 1), -1.0), np.zeros(1, np.int64),
                  np.zeros(len(TALLY), np.int64), np.ones(1))

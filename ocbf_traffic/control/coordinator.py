@@ -414,7 +414,8 @@ class Coordinator:
 
     def __init__(self, table: PathTable, n_vehicles: int, *, alpha: float, u_min: float,
                  u_max: float, policy: Fifo = fifo_entry, entry_x: float = -math.inf,
-                 is_cav: np.ndarray | None = None, occupied_m: float = 7.0):
+                 is_cav: np.ndarray | None = None, occupied_m: float = 7.0,
+                 commit_decel: float = 1.5):
         """``entry_x``: a located vehicle enters the CZ once its (measured) ``x`` is at least
         this: ``-inf`` where vehicles are inserted at their CZ entry (the generated demand:
         the first sight is the entry, whatever the sensing noise), about 0 where they come
@@ -426,6 +427,8 @@ class Coordinator:
         self.hdv_decel = -float(u_min)
         # An HDV within this of a CP's far side (its length and 2 m) still occupies it.
         self.occupied_m = float(occupied_m)
+        # Above this braking a CAV is not re-ordered (commit_order): a comfortable one.
+        self.commit_decel = float(commit_decel)
         # Per demand index: True for a CAV (the others are SUMO's drivers).
         self.is_cav = (np.ones(n_vehicles, dtype=np.bool_) if is_cav is None
                        else np.asarray(is_cav, dtype=np.bool_).copy())
@@ -435,7 +438,7 @@ class Coordinator:
         # -(s n + r) - 1 the CAV pairs of :func:`inside_first` (CAV s inside the junction
         # before CAV r). A dict: only the pairs that meet, whatever the number of vehicles.
         self.decided = new_decided()
-        # The commit order of every (vehicle, junction) (:func:`commit_order`).
+        # The commit order of every (vehicle, CP) (:func:`commit_order`).
         self.commits = new_commits()
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
@@ -458,7 +461,7 @@ class Coordinator:
             float(policy.v_nominal), table.junction_out_m, table.junction_link,
             table.prohibits, table.foes, self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max),
             self.occupied_m, table.locate_offsets, table.cp_clear, table.cp_touch,
-            self.decided, self.commits)
+            self.decided, self.commits, self.commit_decel)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
@@ -541,9 +544,11 @@ def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x, is_cav):
 
     A located vehicle (finite ``x``) is in the CZ while ``entry_x <= x <= exit_m[path]``;
     ``status`` (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place
-    for every vehicle, CAV or not (``is_cav`` per demand index). Returns positions in the
-    step arrays: ``(entered, exited, cavs, located, hdvs)``: the CAVs that entered, left,
-    are in the CZ, every located vehicle, the HDVs in the CZ.
+    for every vehicle, CAV or not (``is_cav`` per demand index). A vehicle back in the CZ
+    after it left is driven by SUMO: it counts as an HDV from then on (``is_cav`` in
+    place). Returns positions in the step arrays: ``(entered, exited, cavs, located,
+    hdvs)``: the CAVs that entered, left, are in the CZ, every located vehicle, the HDVs in
+    the CZ.
     """
     n = x.shape[0]
     entered = np.empty(n, dtype=np.int64)
@@ -572,7 +577,12 @@ def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x, is_cav):
                 exited[nx] = i
                 nx += 1
             status[q] = 2
-        if status[q] == 1:
+        elif st == 2 and in_cz and cav:
+            # back in the CZ (a route that comes back): SUMO drives it, so it is ordered as
+            # SUMO will make it go, as an HDV (is_cav cleared in place), not by its old key
+            is_cav[q] = False
+            cav = False
+        if status[q] == 1 or (status[q] == 2 and in_cz):
             if cav:
                 cavs[nc] = i
                 nc += 1
@@ -691,57 +701,71 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m):
             pred[r] = best
 
 
-#: Where the keys of committed CAVs start (:func:`commit_order`): below every other key.
-COMMIT_BASE = -1e15
+#: Where the keys of committed CAVs start (:func:`commit_order`): below every other key (an
+#: entry time, >= 0 s), with places resolved to well below :data:`LEADER_PLACE`.
+COMMIT_BASE = -1e9
 
-#: How far back along its path (m) from where it committed a vehicle must be to count as
-#: crossing the junction anew (a route that comes back): its commitment there is dropped.
+#: How much earlier a place (:func:`commit_order`) a CAV takes than the committed CAV
+#: behind it in its lane: less than the 1 between two commits, for chains of up to 1000.
+LEADER_PLACE = 1e-3
+
+#: How much further from its point (m) than when it committed a row must be to count as
+#: a new crossing (a route that comes back): its commitment there is dropped.
 RECROSS_M = 1.0
 
 
 @njit(cache=True)
-def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp_touch,
-                 cp_junction, n_junctions, decel, commits, arrival):
+def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, cp_touch,
+                 n_cp, decel, reach, commits, arrival):
     """The physical part of the crossing order (in place on the rows' ``key``), in the
     steps without HDVs in the CZ (with them, :func:`committed_first` per step: the places
     would sort a committed CAV before an HDV that SUMO's right of way sends first).
 
-    A CAV is *committed* at a junction once it can no longer stop before the conflict area
-    of one of its CPs there at ``decel`` (``d - touch < v^2 / (2 decel)``, ``cp_touch`` how
-    far before the point two cars can touch; a CAV in an area or past a point too), and so
-    is every CAV ahead of it in its lane (its chain of ``leader`` s, per ``followers`` row),
-    before it: it cannot pass them. At every CP of the junction the committed CAVs go
-    first, in the order in which they committed (those committing in one step: by key, a
-    lane's front first), and keep that place while they are on their way through; the
-    vehicles that can still stop follow, by key. Not at the ``arrival`` points (per CP
-    code: the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
+    A CAV is *committed* at a CP once it can no longer stop before the point's conflict area
+    at ``decel``, a comfortable deceleration (``d - touch < v^2 / (2 decel)``, ``cp_touch``
+    how far before the point two cars can touch; also once in the area or past the point): a
+    later change of the order would make it brake harder than that. Committing there, it
+    also commits at the CPs of its path where it could not wait without still standing in
+    that area: those less than ``reach`` (a car's length and a margin) plus their own touch
+    distance further on. Every CAV ahead of a committed one in its lane (its chain of
+    ``leader`` s, per ``followers`` row) goes just before it at that CP
+    (:data:`LEADER_PLACE`): it cannot be passed, whether it was there first or came in ahead
+    later (a merge, a lane change). At each CP the committed CAVs go first, in the order in
+    which they committed (those committing in one step: by key), and keep that place while
+    they are on their way through; the vehicles that can still stop follow, by key. Not at
+    the ``arrival`` points (per CP code: the pure merges of :func:`arrival_points`), ordered
+    by nominal arrival there.
 
-    Invariants (``tests/test_commit_order.py``): one place per CAV and junction, so one
-    order at all of a junction's CPs (no cycle over them); a CAV that cannot stop before a
-    CP is committed at its junction; no CAV is behind one that committed after it, nor
-    behind one that can still stop; a committed CAV's lane leaders are before it; a place
-    never changes. So the order never asks a CAV to yield to one it can no longer yield
-    to, and a late change of the keys (a new leader raising a key) reorders only vehicles
-    that can still act on it.
+    Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
+    committed there, and at the CPs within ``reach`` after it; no CAV is behind one that
+    committed there after it, nor behind one that can still stop; a committed CAV's lane
+    leaders are before it; a place only ever moves earlier, and only to stay behind a lane
+    leader. So the order never asks a CAV to yield to one it can no longer yield to, a late
+    change of the keys reorders only vehicles that can still act on it, and no committed
+    CAV waits for a later one inside an area it has entered.
 
-    ``commits`` holds, per (demand index ``q``, junction ``j``), ``slot = q * nj + j``: at
-    ``2 slot`` the place, at ``2 slot + 1`` the CAV's path position when it committed; at
-    ``-1`` the next place. A CAV :data:`RECROSS_M` further back on its path than that
-    crosses the junction anew (a route that comes back): its commitment is dropped."""
+    ``commits`` holds, per (demand index ``q``, CP code ``c``), ``slot = q * n_cp + c``: at
+    ``2 slot`` the place, at ``2 slot + 1`` the distance to the point when it committed; at
+    ``-1`` the next place. A row :data:`RECROSS_M` further from its point than that is a
+    new crossing (a route that comes back): its commitment is dropped."""
     m = key.shape[0]
-    n = x.shape[0]
-    nj = n_junctions
+    n = v.shape[0]
     lead = np.full(n, -1, dtype=np.int64)
     for r in range(followers.shape[0]):
         lead[followers[r]] = leader[r]
-    # per row: whether its CAV commits at the CP's junction in this step
+    first = np.full(n + 1, m, dtype=np.int64)  # each vehicle's rows: first[i] to first[i+1]
+    for r in range(m - 1, -1, -1):
+        first[r_veh[r]] = r
+    for i in range(n - 1, -1, -1):
+        if first[i] == m or first[i] > first[i + 1]:
+            first[i] = first[i + 1]
     want = np.zeros(m, dtype=np.bool_)
     for r in range(m):
         i = r_veh[r]
         if not is_cav[veh[i]] or arrival[r_cp[r]]:
             continue
-        slot = 2 * (veh[i] * nj + cp_junction[r_cp[r]])
-        if slot in commits and x[i] < commits[slot + 1] - RECROSS_M:
+        slot = 2 * (veh[i] * n_cp + r_cp[r])
+        if slot in commits and r_d[r] > commits[slot + 1] + RECROSS_M:
             del commits[slot]
             del commits[slot + 1]
         if slot in commits:
@@ -749,30 +773,55 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp
         c = cp_touch[r_cp[r]]
         c = c if math.isfinite(c) else 0.0
         want[r] = r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel)
+    # the CPs just after a committed one, where the CAV could not wait clear of it
+    for r in range(m):
+        if not (want[r] or 2 * (veh[r_veh[r]] * n_cp + r_cp[r]) in commits):
+            continue
+        i = r_veh[r]
+        for s in range(first[i], first[i + 1]):
+            if s == r or want[s] or arrival[r_cp[s]] or r_L[s] <= r_L[r]:
+                continue
+            c = cp_touch[r_cp[s]]
+            c = c if math.isfinite(c) else 0.0
+            if (2 * (veh[i] * n_cp + r_cp[s]) not in commits
+                    and r_L[s] - r_L[r] < reach + c):
+                want[s] = True
     cand = np.flatnonzero(want)
     if cand.shape[0]:
         place = commits.get(-1, 0.0)
-        chain = np.empty(n, dtype=np.int64)
         for r in cand[np.argsort(key[cand], kind="mergesort")]:
-            j = cp_junction[r_cp[r]]
-            i = r_veh[r]
-            top = 0
-            # the CAV and the CAVs ahead of it in its lane not yet committed at j
-            while i >= 0 and top < n and is_cav[veh[i]]:
-                slot = 2 * (veh[i] * nj + j)
-                if slot in commits:
-                    break
-                chain[top] = i
-                top += 1
-                i = lead[i]
-            for c in range(top - 1, -1, -1):  # the front of the lane first
-                slot = 2 * (veh[chain[c]] * nj + j)
-                commits[slot] = place
-                commits[slot + 1] = x[chain[c]]
-                place += 1.0
+            slot = 2 * (veh[r_veh[r]] * n_cp + r_cp[r])
+            commits[slot] = place
+            commits[slot + 1] = r_d[r]
+            place += 1.0
         commits[-1] = place
+    # lane leaders just before a committed CAV at the CPs they share with it
     for r in range(m):
-        slot = 2 * (veh[r_veh[r]] * nj + cp_junction[r_cp[r]])
+        i = r_veh[r]
+        slot = 2 * (veh[i] * n_cp + r_cp[r])
+        if slot not in commits or arrival[r_cp[r]]:
+            continue
+        p = commits[slot]
+        ld = lead[i]
+        top = 0
+        while ld >= 0 and top < n and is_cav[veh[ld]]:
+            s_l = -1
+            for s in range(first[ld], first[ld + 1]):
+                if r_cp[s] == r_cp[r]:
+                    s_l = s
+            if s_l < 0:
+                break  # it does not pass this point
+            sl = 2 * (veh[ld] * n_cp + r_cp[r])
+            if sl in commits and commits[sl] < p:
+                break
+            p -= LEADER_PLACE
+            if sl not in commits:
+                commits[sl + 1] = r_d[s_l]
+            commits[sl] = p
+            ld = lead[ld]
+            top += 1
+    for r in range(m):
+        slot = 2 * (veh[r_veh[r]] * n_cp + r_cp[r])
         if slot in commits and not arrival[r_cp[r]]:
             key[r] = COMMIT_BASE + commits[slot]
 
@@ -874,7 +923,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided, commits):
+              accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided, commits,
+              commit_decel):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -918,8 +968,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         # right of way sends first (README, real junctions).
         committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel)
     else:
-        commit_order(key, r_veh, r_cp, r_d, veh, is_cav, x, v, followers, leader, cp_touch,
-                     cp_junction, junction_m.shape[1], decel, commits, arrival)
+        commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader,
+                     cp_touch, cp_touch.shape[0], commit_decel, occupied_m, commits, arrival)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
@@ -947,7 +997,8 @@ RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id"
                   "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch",
                   "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
                   "junction_link", "prohibits", "foes", "decel", "accel", "occupied_m",
-                  "locate_offsets", "cp_clear", "cp_touch", "decided", "commits")
+                  "locate_offsets", "cp_clear", "cp_touch", "decided", "commits",
+                  "commit_decel")
 
 
 @structref.register
@@ -984,7 +1035,7 @@ def relations_of(t, x, v, path, veh, lane, c):
                      c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
                      c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
                      c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.cp_touch,
-                     c.decided, c.commits)
+                     c.decided, c.commits, c.commit_decel)
 
 
 def warm_up() -> None:
@@ -997,6 +1048,6 @@ def warm_up() -> None:
               f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
               3.0, 1.5, 7.0, f2, f, f,
-              new_decided(), new_commits())
+              new_decided(), new_commits(), 1.5)
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)
