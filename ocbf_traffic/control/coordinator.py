@@ -759,32 +759,35 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
     for i in range(n - 1, -1, -1):
         if first[i] == m or first[i] > first[i + 1]:
             first[i] = first[i + 1]
+    # per row: its place (NaN: not committed), read from ``commits`` once
+    place_r = np.full(m, np.nan)
     want = np.zeros(m, dtype=np.bool_)
     for r in range(m):
         i = r_veh[r]
         if not is_cav[veh[i]] or arrival[r_cp[r]]:
             continue
         slot = 2 * (veh[i] * n_cp + r_cp[r])
-        if slot in commits and r_d[r] > commits[slot + 1] + RECROSS_M:
+        if slot in commits:
+            if r_d[r] <= commits[slot + 1] + RECROSS_M:
+                place_r[r] = commits[slot]
+                continue
             del commits[slot]
             del commits[slot + 1]
-        if slot in commits:
-            continue
         c = cp_touch[r_cp[r]]
         c = c if math.isfinite(c) else 0.0
         want[r] = r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel)
     # the CPs just after a committed one, where the CAV could not wait clear of it
     for r in range(m):
-        if not (want[r] or 2 * (veh[r_veh[r]] * n_cp + r_cp[r]) in commits):
+        if not (want[r] or math.isfinite(place_r[r])):
             continue
         i = r_veh[r]
         for s in range(first[i], first[i + 1]):
-            if s == r or want[s] or arrival[r_cp[s]] or r_L[s] <= r_L[r]:
+            if (s == r or want[s] or arrival[r_cp[s]] or r_L[s] <= r_L[r]
+                    or math.isfinite(place_r[s])):
                 continue
             c = cp_touch[r_cp[s]]
             c = c if math.isfinite(c) else 0.0
-            if (2 * (veh[i] * n_cp + r_cp[s]) not in commits
-                    and r_L[s] - r_L[r] < reach + c):
+            if r_L[s] - r_L[r] < reach + c:
                 want[s] = True
     cand = np.flatnonzero(want)
     if cand.shape[0]:
@@ -793,37 +796,36 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
             slot = 2 * (veh[r_veh[r]] * n_cp + r_cp[r])
             commits[slot] = place
             commits[slot + 1] = r_d[r]
+            place_r[r] = place
             place += 1.0
         commits[-1] = place
     # lane leaders just before a committed CAV at the CPs they share with it
     for r in range(m):
-        i = r_veh[r]
-        slot = 2 * (veh[i] * n_cp + r_cp[r])
-        if slot not in commits or arrival[r_cp[r]]:
+        if not math.isfinite(place_r[r]):
             continue
-        p = commits[slot]
-        ld = lead[i]
+        p = place_r[r]
+        ld = lead[r_veh[r]]
         top = 0
         while ld >= 0 and top < n and is_cav[veh[ld]]:
             s_l = -1
             for s in range(first[ld], first[ld + 1]):
                 if r_cp[s] == r_cp[r]:
                     s_l = s
-            if s_l < 0:
+            if s_l < 0 or arrival[r_cp[s_l]]:
                 break  # it does not pass this point
-            sl = 2 * (veh[ld] * n_cp + r_cp[r])
-            if sl in commits and commits[sl] < p:
+            if place_r[s_l] < p:  # False for NaN
                 break
             p -= LEADER_PLACE
-            if sl not in commits:
+            sl = 2 * (veh[ld] * n_cp + r_cp[r])
+            if not math.isfinite(place_r[s_l]):
                 commits[sl + 1] = r_d[s_l]
             commits[sl] = p
+            place_r[s_l] = p
             ld = lead[ld]
             top += 1
     for r in range(m):
-        slot = 2 * (veh[r_veh[r]] * n_cp + r_cp[r])
-        if slot in commits and not arrival[r_cp[r]]:
-            key[r] = COMMIT_BASE + commits[slot]
+        if math.isfinite(place_r[r]):
+            key[r] = COMMIT_BASE + place_r[r]
 
 
 @njit(cache=True)
