@@ -740,9 +740,9 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
     committed there, and at the CPs within ``reach`` after it; no CAV is behind one that
     committed there after it, nor behind one that can still stop; a committed CAV's lane
     leaders are before it; a place only ever moves earlier, and only to stay behind a lane
-    leader. So the order never asks a CAV to yield to one it can no longer yield to, a late
-    change of the keys reorders only vehicles that can still act on it, and no committed
-    CAV waits for a later one inside an area it has entered.
+    leader. So the order never asks a CAV to yield to one it can no longer yield to, and a
+    late change of the keys reorders only vehicles that can still act on it. (That it
+    cannot deadlock is not shown: cologne3's cluster still gridlocks, README.)
 
     ``commits`` holds, per (demand index ``q``, CP code ``c``), ``slot = q * n_cp + c``: at
     ``2 slot`` the place, at ``2 slot + 1`` the distance to the point when it committed; at
