@@ -715,6 +715,40 @@ RECROSS_M = 1.0
 
 
 @njit(cache=True)
+def row_starts(r_veh, n):
+    """Each vehicle's rows (grouped by vehicle, as :func:`_cp_rows` gives them): those of
+    step position ``i`` are ``first[i]`` to ``first[i + 1]``."""
+    m = r_veh.shape[0]
+    first = np.full(n + 1, m, dtype=np.int64)
+    for r in range(m - 1, -1, -1):
+        first[r_veh[r]] = r
+    for i in range(n - 1, -1, -1):
+        if first[i] == m or first[i] > first[i + 1]:
+            first[i] = first[i + 1]
+    return first
+
+
+@njit(cache=True)
+def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, skip):
+    """Commitment carries on along a path (in place on ``want``): a CAV committed at a CP
+    (``seed``) is committed as well at the CPs after it, on its path, that are less than
+    ``reach`` (a car's length and a margin) plus their own touch distance further on:
+    stopping there it would still stand in the first one's area. Not at the ``skip`` points
+    (per CP code)."""
+    for r in range(want.shape[0]):
+        if not (seed[r] or want[r]):  # also what this loop committed: the rule carries on
+            continue
+        i = r_veh[r]
+        for s in range(first[i], first[i + 1]):
+            if s == r or want[s] or skip[r_cp[s]] or r_L[s] <= r_L[r]:
+                continue
+            c = cp_touch[r_cp[s]]
+            c = c if math.isfinite(c) else 0.0
+            if r_L[s] - r_L[r] < reach + c:
+                want[s] = True
+
+
+@njit(cache=True)
 def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, cp_touch,
                  n_cp, decel, reach, commits, arrival):
     """The physical part of the crossing order (in place on the rows' ``key``), in the
@@ -753,12 +787,7 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
     lead = np.full(n, -1, dtype=np.int64)
     for r in range(followers.shape[0]):
         lead[followers[r]] = leader[r]
-    first = np.full(n + 1, m, dtype=np.int64)  # each vehicle's rows: first[i] to first[i+1]
-    for r in range(m - 1, -1, -1):
-        first[r_veh[r]] = r
-    for i in range(n - 1, -1, -1):
-        if first[i] == m or first[i] > first[i + 1]:
-            first[i] = first[i + 1]
+    first = row_starts(r_veh, n)
     # per row: its place (NaN: not committed), read from ``commits`` once
     place_r = np.full(m, np.nan)
     want = np.zeros(m, dtype=np.bool_)
@@ -776,19 +805,9 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
         c = cp_touch[r_cp[r]]
         c = c if math.isfinite(c) else 0.0
         want[r] = r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel)
-    # the CPs just after a committed one, where the CAV could not wait clear of it
-    for r in range(m):
-        if not (want[r] or math.isfinite(place_r[r])):
-            continue
-        i = r_veh[r]
-        for s in range(first[i], first[i + 1]):
-            if (s == r or want[s] or arrival[r_cp[s]] or r_L[s] <= r_L[r]
-                    or math.isfinite(place_r[s])):
-                continue
-            c = cp_touch[r_cp[s]]
-            c = c if math.isfinite(c) else 0.0
-            if r_L[s] - r_L[r] < reach + c:
-                want[s] = True
+    seed = want | np.isfinite(place_r)
+    close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, arrival)
+    want &= ~np.isfinite(place_r)
     cand = np.flatnonzero(want)
     if cand.shape[0]:
         place = commits.get(-1, 0.0)
@@ -829,11 +848,13 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
 
 
 @njit(cache=True)
-def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel):
+def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch, decel,
+                    reach):
     """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
-    how far before the point two cars can touch, at crossings and merges) goes before every
-    CAV of another branch that still can: its key is moved just before theirs (in place;
-    the rows' keys before the predecessors).
+    how far before the point two cars can touch, at crossings and merges), or that could
+    not wait after it clear of an area it is committed to (:func:`close_commitment`,
+    ``reach``), goes before every CAV of another branch that is not committed there: its
+    key is moved just before theirs (in place; the rows' keys before the predecessors).
 
     With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
     raising the CAVs behind it once through), and two CAVs' order flipped when one of
@@ -844,17 +865,22 @@ def committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, d
     the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
     the straight one drove into its side (share 0.75, seed 2, the drain after 600 s)."""
     m = r_cp.shape[0]
+    held = np.zeros(m, dtype=np.bool_)
     for r in range(m):
         c = cp_touch[r_cp[r]]
         i = r_veh[r]
-        if (not is_cav[veh[i]] or r_d[r] <= 0.0 or not math.isfinite(c)
-                or r_d[r] - c >= v[i] * v[i] / (2.0 * decel)):
+        held[r] = is_cav[veh[i]] and (r_d[r] <= 0.0 or (
+            math.isfinite(c) and r_d[r] - c < v[i] * v[i] / (2.0 * decel)))
+    committed = np.zeros(m, dtype=np.bool_)
+    close_commitment(committed, held, r_veh, r_cp, r_L, row_starts(r_veh, v.shape[0]),
+                     cp_touch, reach, np.zeros(cp_touch.shape[0], dtype=np.bool_))
+    committed |= held
+    for r in range(m):
+        if not committed[r] or r_d[r] <= 0.0:
             continue
         for s in range(m):
-            j = r_veh[s]
-            if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or not is_cav[veh[j]]
-                    or r_d[s] <= 0.0 or not key[s] < key[r]
-                    or r_d[s] - c < v[j] * v[j] / (2.0 * decel)):
+            if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or not is_cav[veh[r_veh[s]]]
+                    or r_d[s] <= 0.0 or not key[s] < key[r] or committed[s]):
                 continue
             key[r] = key[s] - 1e-6
 
@@ -968,7 +994,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         # With HDVs in the CZ, the per-step rule among CAVs only: commit_order's places sit
         # below every HDV key, and a committed CAV must not go before an HDV that SUMO's
         # right of way sends first (README, real junctions).
-        committed_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, cp_touch, decel)
+        committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch,
+                        decel, occupied_m)
     else:
         commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader,
                      cp_touch, cp_touch.shape[0], commit_decel, occupied_m, commits, arrival)
