@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from ocbf_traffic.control.coordinator import COMMIT_BASE, commit_order, new_commits
 
 DECEL = 3.0
+BRAKE = 6.0  # |u_min|: where the order gives way to physics
 REACH = 7.0  # a car's length and 2 m
 N_CP = 6
 #: per CP: how far before it two cars touch (NaN: none given)
@@ -48,7 +49,7 @@ def _run(commits, veh, r_veh, r_cp, r_L, x, v, key, leader):
     is_cav = np.ones(veh.max() + 1, dtype=np.bool_)
     commit_order(k, r_veh, r_cp, r_L, r_L - x[r_veh], veh, is_cav, v,
                  np.arange(x.shape[0], dtype=np.int64), leader, CP_TOUCH, N_CP + 1, DECEL,
-                 REACH, commits, NO_ARRIVAL)
+                 BRAKE, REACH, commits, NO_ARRIVAL)
     return k
 
 
@@ -93,19 +94,34 @@ def test_commit_order_invariants_over_two_steps(s):
     # once committed, always committed, at the same place (the lane chain is the same in
     # both steps, so no leader moved a place), whatever the new keys say
     assert c2[c1].all()
-    assert (k2[c1] == k1[c1]).all()
-    # the rows that committed in the second step come after those of the first at each
-    # CP, but for a lane leader placed before its committed follower
+    d2 = r_L - x2[r_veh]
+    touch = np.nan_to_num(CP_TOUCH[r_cp], nan=0.0)
+    stops = (d2 > 0.0) & (d2 - touch >= v2[r_veh] ** 2 / (2 * BRAKE))  # even at BRAKE
+    forced = c2 & ~c1 & ~stops & (d2 > 0.0)  # committed now, already unable to stop
+
+    def chain(a: int, b: int) -> bool:  # vehicle a is a lane leader (chain) of vehicle b
+        ld = leader[b]
+        while ld >= 0:
+            if ld == a:
+                return True
+            ld = leader[ld]
+        return False
+
+    # a place only moves earlier, and only for a lane leader of a CAV that gave way to
+    # physics; the rows that committed in the second step come after those of the first at
+    # each CP, but for a lane leader placed before its committed follower and for a CAV
+    # that could no longer stop (before those that still could)
+    assert (k2[c1] <= k1[c1]).all()
+    for q in np.flatnonzero(c1 & (k2 != k1)):
+        assert any(chain(r_veh[q], r_veh[r]) for r in np.flatnonzero(forced & (r_cp == r_cp[q])))
     for c in range(N_CP):
         a, b = c1 & (r_cp == c), c2 & ~c1 & (r_cp == c)
         if a.any() and b.any():
             for r in np.flatnonzero(b):
-                behind = [q for q in np.flatnonzero(a) if k2[q] > k2[r]]
-                for q in behind:  # r is a lane leader (chain) of q
-                    ld, ok = leader[r_veh[q]], False
-                    while ld >= 0 and not ok:
-                        ok, ld = ld == r_veh[r], leader[ld]
-                    assert ok
+                for q in [q for q in np.flatnonzero(a) if k2[q] > k2[r]]:
+                    gave_way = [f for f in np.flatnonzero(forced & (r_cp == c))
+                                if f == r or chain(r_veh[r], r_veh[f])]
+                    assert chain(r_veh[r], r_veh[q]) or (stops[q] and gave_way)
 
 
 def test_a_cav_that_comes_in_ahead_of_a_committed_one_goes_just_before_it():
@@ -149,3 +165,30 @@ def test_a_point_just_past_a_committed_one_is_committed_too():
     k = _run(commits, veh, r_veh, r_cp, r_L, np.array([47.0]), np.array([6.0]),
              np.array([1.0, 1.0, 1.0]), np.array([-1]))
     assert (k[:2] < COMMIT_BASE / 2).all() and k[2] == 1.0
+
+
+def test_a_cav_that_appears_unable_to_stop_goes_before_committed_ones_that_can():
+    """A CAV inserted 10 m before a merge at 13 m/s (a map's approach shorter than the
+    zone) cannot stop even at BRAKE: it goes before a CAV committed there earlier that
+    still can (12 m away at 6.8 m/s), after one that cannot either, and the order counts
+    that it gave way to physics."""
+    from ocbf_traffic.control.coordinator import PHYSICS_KEY
+
+    commits = new_commits()
+    veh, r_veh, r_cp = np.array([1, 2, 3]), np.array([0, 1, 2]), np.array([3, 3, 3])
+    r_L, key = np.array([40.0, 40.0, 40.0]), np.array([1.0, 2.0, 3.0])
+    none = np.array([-1, -1, -1])
+    # step 1: vehicles 0 and 1 commit (at DECEL), vehicle 2 is not there yet (far back)
+    x1, v1 = np.array([37.5, 28.0, -200.0]), np.array([6.0, 6.8, 13.0])
+    k1 = _run(commits, veh, r_veh, r_cp, r_L, x1, v1, key, none)
+    assert k1[0] < k1[1] < COMMIT_BASE / 2 and k1[2] == 3.0
+    assert PHYSICS_KEY not in commits
+    # step 2: vehicle 2 appears 10 m before the point at 13 m/s
+    x2 = np.array([38.1, 28.7, 30.0])
+    v2 = np.array([6.0, 6.8, 13.0])
+    k2 = _run(commits, veh, r_veh, r_cp, r_L, x2, v2, key, none)
+    assert k2[0] < k2[2] < k2[1]   # after the one that cannot stop, before the one that can
+    assert commits[PHYSICS_KEY] == 1.0
+    # the next step keeps that order and counts nothing new
+    k3 = _run(commits, veh, r_veh, r_cp, r_L, x2 + 0.5, v2, key, none)
+    assert (k3 == k2).all() and commits[PHYSICS_KEY] == 1.0

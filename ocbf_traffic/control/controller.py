@@ -42,6 +42,7 @@ from ocbf_traffic.control.barriers import (
     ocbf_rows_h,
 )
 from ocbf_traffic.control.coordinator import (
+    PHYSICS_KEY,
     Coordinator,
     fifo_cp,
     fifo_entry,
@@ -346,6 +347,8 @@ class OCBFController:
             "beta": self.coord.beta,
             "replans": int(self.coord.replans.sum()),
             "admission_holds": self.admission_holds,
+            # how often the crossing order gave way to physics (coordinator.commit_order)
+            "order_physics_overrides": int(self.coord.commits.get(PHYSICS_KEY, 0.0)),
         }
         xs = np.concatenate(self.infeasible_x) if self.infeasible_x else np.zeros(0)
         q = np.percentile(xs, [0, 50, 100]) if len(xs) else [np.nan] * 3

@@ -714,6 +714,19 @@ LEADER_PLACE = 1e-3
 RECROSS_M = 1.0
 
 
+#: The key of :attr:`Coordinator.commits` that counts the times the order gave way to
+#: physics (:func:`commit_order`).
+PHYSICS_KEY = -2
+
+
+@njit(cache=True)
+def _can_stop(d, touch, v, brake):
+    """Whether a vehicle ``d`` metres before a point, at ``v``, can still stop before the
+    point's area (``touch`` metres before it; NaN: the point) braking at ``brake``."""
+    c = touch if math.isfinite(touch) else 0.0
+    return d > 0.0 and d - c >= v * v / (2.0 * brake)
+
+
 @njit(cache=True)
 def row_starts(r_veh, n):
     """Each vehicle's rows (grouped by vehicle, as :func:`_cp_rows` gives them): those of
@@ -750,7 +763,7 @@ def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, skip)
 
 @njit(cache=True)
 def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                 n_cp, decel, reach, commits, arrival):
+                 n_cp, decel, brake, reach, commits, arrival):
     """The physical part of the crossing order (in place on the rows' ``key``), in the
     steps without HDVs in the CZ (with them, :func:`committed_first` per step: the places
     would sort a committed CAV before an HDV that SUMO's right of way sends first).
@@ -766,22 +779,26 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
     (:data:`LEADER_PLACE`): it cannot be passed, whether it was there first or came in ahead
     later (a merge, a lane change). At each CP the committed CAVs go first, in the order in
     which they committed (those committing in one step: by key), and keep that place while
-    they are on their way through; the vehicles that can still stop follow, by key. Not at
-    the ``arrival`` points (per CP code: the pure merges of :func:`arrival_points`), ordered
-    by nominal arrival there.
+    they are on their way through; the vehicles that can still stop follow, by key. One
+    exception, physics: a CAV that commits already unable to stop before the area even at
+    ``brake`` (``|u_min|``; it appeared inside the zone at speed) goes before the committed
+    CAVs that still could stop there at ``brake``. Not at the ``arrival`` points (per CP
+    code: the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
 
     Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
     committed there, and at the CPs within ``reach`` after it; no CAV is behind one that
-    committed there after it, nor behind one that can still stop; a committed CAV's lane
-    leaders are before it; a place only ever moves earlier, and only to stay behind a lane
-    leader. So the order never asks a CAV to yield to one it can no longer yield to, and a
-    late change of the keys reorders only vehicles that can still act on it. (That it
-    cannot deadlock is not shown: cologne3's cluster still gridlocks, README.)
+    committed there after it (unless that one could not stop at ``brake`` and this one
+    could), nor behind one that can still stop; a committed CAV's lane leaders are before
+    it; a place only ever moves earlier, and only to stay behind a lane leader. So the order
+    never asks a CAV to yield to one it can no longer yield to, and a late change of the
+    keys reorders only vehicles that can still act on it. (That it cannot deadlock is not
+    shown: README, real junctions.)
 
     ``commits`` holds, per (demand index ``q``, CP code ``c``), ``slot = q * n_cp + c``: at
     ``2 slot`` the place, at ``2 slot + 1`` the distance to the point when it committed; at
-    ``-1`` the next place. A row :data:`RECROSS_M` further from its point than that is a
-    new crossing (a route that comes back): its commitment is dropped."""
+    ``-1`` the next place; at :data:`PHYSICS_KEY` how often the physics exception applied.
+    A row :data:`RECROSS_M` further from its point than that is a new crossing (a route
+    that comes back): its commitment is dropped."""
     m = key.shape[0]
     n = v.shape[0]
     lead = np.full(n, -1, dtype=np.int64)
@@ -818,6 +835,27 @@ def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, 
             place_r[r] = place
             place += 1.0
         commits[-1] = place
+        for r in cand[np.argsort(key[cand], kind="mergesort")]:
+            if _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], brake):
+                continue
+            # It cannot stop at all: it goes just after the last committed CAV there that
+            # cannot stop either, before those that still can (the order gives way to
+            # physics, counted at PHYSICS_KEY).
+            lo, hi = -np.inf, np.inf
+            for s in range(m):
+                if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and math.isfinite(place_r[s])
+                        and not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
+                    lo = max(lo, place_r[s])
+            for s in range(m):
+                if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and place_r[s] > lo
+                        and _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
+                    hi = min(hi, place_r[s])
+            if hi == np.inf or hi > place_r[r]:
+                continue
+            p = 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0
+            commits[2 * (veh[r_veh[r]] * n_cp + r_cp[r])] = p
+            place_r[r] = p
+            commits[PHYSICS_KEY] = commits.get(PHYSICS_KEY, 0.0) + 1.0
     # lane leaders just before a committed CAV at the CPs they share with it
     for r in range(m):
         if not math.isfinite(place_r[r]):
@@ -998,7 +1036,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                         decel, occupied_m)
     else:
         commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader,
-                     cp_touch, cp_touch.shape[0], commit_decel, occupied_m, commits, arrival)
+                     cp_touch, cp_touch.shape[0], commit_decel, decel, occupied_m, commits,
+                     arrival)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,

@@ -35,6 +35,7 @@ SUMMARY_ROWS = [
     ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)", "{:.3f}"),
     ("infeasible_qp_steps", "infeasible QP steps", "{}"),
     ("infeasible_fraction", "infeasible fraction", "{:.4%}"),
+    ("order_physics_overrides", "order gave way to physics (times)", "{}"),
     ("stuck_at_end", "stuck in the CZ at the end", "{}"),
     ("max_standstill_s", "longest standstill in the CZ (s)", "{:.1f}"),
     ("vehicle_steps", "vehicle-steps in CZ", "{}"),
