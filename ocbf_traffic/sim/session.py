@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import importlib.machinery
 import importlib.util
+import math
 import os
 import subprocess
 import sys
@@ -300,6 +301,20 @@ class SumoSession:
             if best[0] == lane:
                 return tuple(best[5][1:])
         return ()
+
+    def leaders(self, ids: Sequence[str], dist: Sequence[float]) -> list[tuple[str, float]]:
+        """SUMO's leader of each vehicle within ``dist`` (m) along its route, past the ends
+        of the lanes too: its id (``""``: none) and how far its front is ahead of the
+        vehicle's front (m)."""
+        v = self._s.vehicle
+        out = []
+        for i, d in zip(ids, dist, strict=True):
+            lead = v.getLeader(i, float(d))
+            if lead and lead[0]:
+                out.append((lead[0], lead[1] + v.getMinGap(i) + v.getLength(lead[0])))
+            else:
+                out.append(("", math.nan))
+        return out
 
     def set_headway(self, ids: Sequence[str], tau: float, min_gap: float) -> None:
         """Give vehicles SUMO's car-following headway ``tau`` (s) and standstill gap

@@ -288,6 +288,53 @@ class PathTable:
         return _locate_vehicles(veh_path, veh, lane, lane_pos, self.locate_offsets)
 
 
+#: How much further than its reaction and braking distance (m) a CAV asks SUMO for a leader
+#: past the end of its path's lanes.
+BEYOND_MARGIN_M = 10.0
+
+
+def blind_ends(geom: Geometry, table: PathTable) -> np.ndarray:
+    """Per path code, where its lanes end because the exit edge does, short of
+    ``cz.exit_length_m`` (the map's next junction is there): the vehicles past that point
+    are on no path and no CAV's rear-end leader (:func:`see_beyond`). ``inf`` where the exit
+    edge goes on past the zone's exit."""
+    out = np.full(len(table.names), np.inf)
+    for k, name in enumerate(table.names):
+        p = geom.paths[name]
+        into = p.exit_distance_m - p.lane_offsets.get(p.exit_lane, p.exit_distance_m)
+        if p.exit_lane and into < geom.exit_length_m - 1e-6:
+            out[k] = p.exit_distance_m
+    return out
+
+
+def beyond_queries(x: np.ndarray, v: np.ndarray, path: np.ndarray, cav: np.ndarray,
+                   blind: np.ndarray, phi: float, brake: float) -> tuple[np.ndarray, np.ndarray]:
+    """The CAVs whose reaction and braking distance (``phi v + v^2 / (2 brake)``, plus
+    :data:`BEYOND_MARGIN_M`) reaches past the blind end of their path (:func:`blind_ends`),
+    and how far ahead of each to ask SUMO for its leader."""
+    ok = cav & np.isfinite(x) & (path >= 0)
+    end = np.where(ok, blind[np.where(ok, path, 0)], np.inf)
+    reach = phi * v + v * v / (2.0 * brake) + BEYOND_MARGIN_M
+    q = np.flatnonzero(ok & (x <= end) & (x + reach > end))
+    return q, end[q] - x[q] + reach[q]
+
+
+def see_beyond(path: np.ndarray, lane: np.ndarray, x: np.ndarray, follower: np.ndarray,
+               leader: np.ndarray, ahead: np.ndarray, last_lane: np.ndarray,
+               blind: np.ndarray) -> None:
+    """Put each SUMO leader found past the blind end of a CAV's path (``leader``, step
+    positions, -1 none) on that CAV's path, on its last lane (``last_lane`` per path code:
+    the exit lane, which every path that reaches that end shares), ``ahead`` metres ahead of
+    its front (in place), where it is off its path's lanes (NaN ``x``), past that end
+    (``blind``, :func:`blind_ends`) and of the same path or none (another path's coordinate
+    would not be its own): the CAV's rear-end constraint then holds against it as against
+    any leader. For this step only."""
+    for f, j, a in zip(follower.tolist(), leader.tolist(), ahead.tolist(), strict=True):
+        if (j >= 0 and not math.isfinite(x[j]) and x[f] + a > blind[path[f]]
+                and path[j] in (path[f], -1)):
+            path[j], lane[j], x[j] = path[f], last_lane[path[f]], x[f] + a
+
+
 @njit(cache=True)
 def _locate_vehicles(veh_path, veh, lane, lane_pos, offsets):
     path = np.empty(len(veh), np.int64)

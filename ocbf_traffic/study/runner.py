@@ -39,7 +39,13 @@ from ocbf_traffic.scenario.demand import (
 from ocbf_traffic.sim import traffic
 from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry, speed_limit
 from ocbf_traffic.sim.session import SumoSession
-from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
+from ocbf_traffic.sim.traffic import (
+    PathTable,
+    RouteMatcher,
+    beyond_queries,
+    blind_ends,
+    see_beyond,
+)
 from ocbf_traffic.study.appearance import GuiPainter, categories, cz_marks
 from ocbf_traffic.study.recording import Recorder
 
@@ -214,6 +220,28 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         acc = [0] * len(TIMING_PHASES)
         fuel_ns = [0]
         vid_of = vid.__getitem__
+        blind = blind_ends(geom, table)
+        beyond_on = bool(np.isfinite(blind).any())
+        last_lane = np.array([table.lane_code[geom.paths[n].lane_sequence[-1]]
+                              for n in table.names], dtype=np.int64)
+        brake = -float(sc.vehicle.u_min_weakest)
+
+        def _see_beyond(sim, st, veh, path, lane, x):
+            """SUMO's leaders past the blind ends of the CAVs' paths, placed on their paths
+            (:func:`~ocbf_traffic.sim.traffic.see_beyond`)."""
+            q, dist = beyond_queries(x, st.speed, path, is_cav[veh], blind, sc.ocbf.phi, brake)
+            if not len(q):
+                return path, lane, x
+            found = sim.leaders([st.ids[i] for i in q.tolist()], dist)
+            step_of = np.full(len(is_cav), -1, dtype=np.int64)
+            step_of[veh] = np.arange(len(veh))
+            lead = np.array([step_of[vid.get(lid, -1)] if lid in vid else -1
+                             for lid, _ in found], dtype=np.int64)
+            ahead = np.array([a for _, a in found])
+            path, lane, x = path.copy(), lane.copy(), x.copy()
+            see_beyond(path, lane, x, q, lead, ahead, last_lane, blind)
+            return path, lane, x
+
         insert_args: list[tuple] | None = None
         loop_start = ns()
         steps_done = 0
@@ -263,6 +291,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                             sim.set_headway(st.departed if cav_ids is None else
                                             [d for d in st.departed if d in cav_ids],
                                             sc.ocbf.phi, approach_gap)
+                    if controller is not None and beyond_on:
+                        path, lane, x = _see_beyond(sim, st, veh, path, lane, x)
                     arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
                     extra = None
                     t2 = tc = ns()
