@@ -7,11 +7,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ocbf_traffic.control.coordinator import COMMIT_BASE, commit_order, new_commits
+from ocbf_traffic.control.coordinator import COMMIT_BASE, PHYSICS_KEY, commit_order, new_commits
 
 DECEL = 3.0
 BRAKE = 6.0  # |u_min|: where the order gives way to physics
-REACH = 7.0  # a car's length and 2 m
 N_CP = 6
 #: per CP: how far before it two cars touch (NaN: none given)
 CP_TOUCH = np.array([2.0, 2.6, 0.9, 5.0, 2.2, np.nan, 0.0])
@@ -47,39 +46,50 @@ def states(draw):
 def _run(commits, veh, r_veh, r_cp, r_L, x, v, key, leader):
     k = key.copy()
     is_cav = np.ones(veh.max() + 1, dtype=np.bool_)
-    commit_order(k, r_veh, r_cp, r_L, r_L - x[r_veh], veh, is_cav, v,
-                 np.arange(x.shape[0], dtype=np.int64), leader, CP_TOUCH, N_CP + 1, DECEL,
-                 BRAKE, REACH, commits, NO_ARRIVAL)
+    commit_order(k, r_veh, r_cp, r_L - x[r_veh], veh, is_cav, v,
+                 np.arange(x.shape[0], dtype=np.int64), leader, CP_TOUCH, DECEL, BRAKE,
+                 commits, NO_ARRIVAL)
     return k
 
 
+def _chain(leader, a: int, b: int) -> bool:
+    """Whether vehicle ``a`` is a lane leader (chain) of vehicle ``b``."""
+    ld = leader[b]
+    while ld >= 0:
+        if ld == a:
+            return True
+        ld = leader[ld]
+    return False
+
+
 def _check(k, key, r_veh, r_cp, r_L, x, v, leader):
-    committed = k < COMMIT_BASE / 2
+    """The invariants of one step; returns the committed vehicles and their places."""
+    n = x.shape[0]
     d = r_L - x[r_veh]
     touch = np.nan_to_num(CP_TOUCH[r_cp], nan=0.0)
     phys = (d <= 0.0) | (d - touch < v[r_veh] ** 2 / (2 * DECEL))
-    assert committed[phys].all()  # whoever cannot stop before a point is committed there
-    # ... and at the CPs just after it, where it could not wait clear of its area
-    for r in np.flatnonzero(phys):
-        after = ((r_veh == r_veh[r]) & (r_L > r_L[r])
-                 & (r_L - r_L[r] < REACH + touch))
-        assert committed[after].all()
-    # committed rows before the others at every CP; the others keep their keys
-    for c in range(N_CP):
+    committed = np.zeros(n, dtype=bool)
+    committed[r_veh[k < COMMIT_BASE / 2]] = True
+    assert committed[r_veh[phys]].all()  # whoever cannot stop before a point is committed
+    # ... at every CP of its path, by one place; the others keep their keys
+    place = np.full(n, np.nan)
+    for i in np.flatnonzero(committed):
+        ki = k[r_veh == i]
+        assert (ki < COMMIT_BASE / 2).all() and (ki == ki[0]).all()
+        place[i] = ki[0] - COMMIT_BASE
+    rc = committed[r_veh]
+    assert (k[~rc] == key[~rc]).all()
+    for c in range(N_CP):  # committed rows before the others at every CP
         at = r_cp == c
-        if committed[at].any() and (~committed[at]).any():
-            assert k[at][committed[at]].max() < k[at][~committed[at]].min()
-    assert (k[~committed] == key[~committed]).all()
-    # a committed CAV's lane leaders are before it at every CP they share with it
-    for r in np.flatnonzero(committed):
-        ld = leader[r_veh[r]]
+        if rc[at].any() and (~rc[at]).any():
+            assert k[at][rc[at]].max() < k[at][~rc[at]].min()
+    # a committed CAV's lane leaders are committed, before it
+    for i in np.flatnonzero(committed):
+        ld = leader[i]
         while ld >= 0:
-            lr = np.flatnonzero((r_veh == ld) & (r_cp == r_cp[r]))
-            if not lr.shape[0]:
-                break
-            assert k[lr[0]] < k[r]
+            assert committed[ld] and place[ld] < place[i]
             ld = leader[ld]
-    return committed
+    return committed, place
 
 
 @settings(max_examples=400, deadline=None)
@@ -88,40 +98,30 @@ def test_commit_order_invariants_over_two_steps(s):
     veh, r_veh, r_cp, r_L, leader, (x, v, key), (x2, v2, key2) = s
     commits = new_commits()
     k1 = _run(commits, veh, r_veh, r_cp, r_L, x, v, key, leader)
-    c1 = _check(k1, key, r_veh, r_cp, r_L, x, v, leader)
+    c1, p1 = _check(k1, key, r_veh, r_cp, r_L, x, v, leader)
     k2 = _run(commits, veh, r_veh, r_cp, r_L, x2, v2, key2, leader)
-    c2 = _check(k2, key2, r_veh, r_cp, r_L, x2, v2, leader)
-    # once committed, always committed, at the same place (the lane chain is the same in
-    # both steps, so no leader moved a place), whatever the new keys say
+    c2, p2 = _check(k2, key2, r_veh, r_cp, r_L, x2, v2, leader)
+    # once committed, always; a place only moves earlier, whatever the new keys say
     assert c2[c1].all()
+    assert (p2[c1] <= p1[c1]).all()
+    # who committed in the second step: the physics exception where it could not stop at
+    # BRAKE before one of its CPs
     d2 = r_L - x2[r_veh]
     touch = np.nan_to_num(CP_TOUCH[r_cp], nan=0.0)
-    stops = (d2 > 0.0) & (d2 - touch >= v2[r_veh] ** 2 / (2 * BRAKE))  # even at BRAKE
-    forced = c2 & ~c1 & ~stops & (d2 > 0.0)  # committed now, already unable to stop
-
-    def chain(a: int, b: int) -> bool:  # vehicle a is a lane leader (chain) of vehicle b
-        ld = leader[b]
-        while ld >= 0:
-            if ld == a:
-                return True
-            ld = leader[ld]
-        return False
-
-    # a place only moves earlier, and only for a lane leader of a CAV that gave way to
-    # physics; the rows that committed in the second step come after those of the first at
-    # each CP, but for a lane leader placed before its committed follower and for a CAV
-    # that could no longer stop (before those that still could)
-    assert (k2[c1] <= k1[c1]).all()
-    for q in np.flatnonzero(c1 & (k2 != k1)):
-        assert any(chain(r_veh[q], r_veh[r]) for r in np.flatnonzero(forced & (r_cp == r_cp[q])))
-    for c in range(N_CP):
-        a, b = c1 & (r_cp == c), c2 & ~c1 & (r_cp == c)
-        if a.any() and b.any():
-            for r in np.flatnonzero(b):
-                for q in [q for q in np.flatnonzero(a) if k2[q] > k2[r]]:
-                    gave_way = [f for f in np.flatnonzero(forced & (r_cp == c))
-                                if f == r or chain(r_veh[r], r_veh[f])]
-                    assert chain(r_veh[r], r_veh[q]) or (stops[q] and gave_way)
+    stops = (d2 > 0.0) & (d2 - touch >= v2[r_veh] ** 2 / (2 * BRAKE))
+    forced = np.zeros(x.shape[0], dtype=bool)
+    forced[r_veh[~stops]] = True
+    forced &= c2 & ~c1
+    gave_way = {i for i in np.flatnonzero(forced)} | {
+        j for j in range(x.shape[0]) if any(_chain(leader, j, f) for f in np.flatnonzero(forced))}
+    # a place that moved: a lane leader of a CAV that moved before it, or physics
+    for q in np.flatnonzero(c1 & (p2 != p1)):
+        assert q in gave_way
+    # the CAVs committed in the second step come after those of the first, but for a lane
+    # leader of one of those, and for a CAV that gave way to physics (or its leaders)
+    for i in np.flatnonzero(c2 & ~c1):
+        for q in np.flatnonzero(c1 & (p2 > p2[i])):
+            assert _chain(leader, i, q) or i in gave_way
 
 
 def test_a_cav_that_comes_in_ahead_of_a_committed_one_goes_just_before_it():
@@ -142,29 +142,17 @@ def test_a_cav_that_comes_in_ahead_of_a_committed_one_goes_just_before_it():
     assert k2[0] - k2[2] < 1.0  # before nobody who committed earlier
 
 
-def test_a_vehicle_that_comes_back_is_not_committed_any_more():
-    """A route that brings a vehicle back to a point: further from it than where it
-    committed, it can stop again, and its old place is dropped."""
+def test_a_cav_committed_at_one_point_goes_by_its_place_at_every_point():
+    """Committed at a crossing, a CAV goes by its place at every CP of its path, also at one
+    30 m further on: one order for the whole zone (the order of cologne3's cluster and
+    ingolstadt21 30503246 held cycles when each point had its own, README)."""
     commits = new_commits()
-    veh, r_veh, r_cp, r_L = np.array([5]), np.array([0]), np.array([0]), np.array([91.0])
-    lead = np.array([-1])
-    k = _run(commits, veh, r_veh, r_cp, r_L, np.array([90.0]), np.array([10.0]),
-             np.array([10.0]), lead)
-    assert k[0] < COMMIT_BASE / 2
-    k = _run(commits, veh, r_veh, r_cp, r_L, np.array([3.0]), np.array([5.0]),
-             np.array([10.0]), lead)
-    assert k[0] == 10.0
-
-
-def test_a_point_just_past_a_committed_one_is_committed_too():
-    """Committed at a crossing, a CAV also commits at a point 4 m further on (it could not
-    wait there clear of the first area), not at one 30 m further on."""
-    commits = new_commits()
-    veh, r_veh = np.array([1]), np.array([0, 0, 0])
-    r_cp, r_L = np.array([0, 2, 4]), np.array([50.0, 54.0, 80.0])
-    k = _run(commits, veh, r_veh, r_cp, r_L, np.array([47.0]), np.array([6.0]),
-             np.array([1.0, 1.0, 1.0]), np.array([-1]))
-    assert (k[:2] < COMMIT_BASE / 2).all() and k[2] == 1.0
+    veh, r_veh = np.array([1, 2]), np.array([0, 0, 0, 1])
+    r_cp, r_L = np.array([0, 2, 4, 4]), np.array([50.0, 54.0, 80.0, 40.0])
+    k = _run(commits, veh, r_veh, r_cp, r_L, np.array([47.0, 10.0]), np.array([6.0, 2.0]),
+             np.array([1.0, 1.0, 1.0, 0.5]), np.array([-1, -1]))
+    assert (k[:3] == k[0]).all() and k[0] < COMMIT_BASE / 2
+    assert k[3] == 0.5  # the other can still stop: it follows, by its key
 
 
 def test_a_cav_that_appears_unable_to_stop_goes_before_committed_ones_that_can():
@@ -172,8 +160,6 @@ def test_a_cav_that_appears_unable_to_stop_goes_before_committed_ones_that_can()
     zone) cannot stop even at BRAKE: it goes before a CAV committed there earlier that
     still can (12 m away at 6.8 m/s), after one that cannot either, and the order counts
     that it gave way to physics."""
-    from ocbf_traffic.control.coordinator import PHYSICS_KEY
-
     commits = new_commits()
     veh, r_veh, r_cp = np.array([1, 2, 3]), np.array([0, 1, 2]), np.array([3, 3, 3])
     r_L, key = np.array([40.0, 40.0, 40.0]), np.array([1.0, 2.0, 3.0])

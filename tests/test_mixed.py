@@ -445,10 +445,9 @@ def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> No
 
     def keys(d_s: float, v_s: float, touch: float, d_r: float = 3.0) -> np.ndarray:
         key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
-        commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([50.0, 50.0]),
-                     np.array([d_r, d_s]), np.arange(2), np.array([True, True]),
-                     np.array([4.0, v_s]), np.arange(2), np.full(2, -1),
-                     np.array([touch, 0.0]), 2, 3.0, 6.0, 7.0, new_commits(),
+        commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([d_r, d_s]),
+                     np.arange(2), np.array([True, True]), np.array([4.0, v_s]), np.arange(2),
+                     np.full(2, -1), np.array([touch, 0.0]), 3.0, 6.0, new_commits(),
                      np.zeros(2, np.bool_))
         return key
 

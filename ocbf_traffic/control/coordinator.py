@@ -709,11 +709,6 @@ COMMIT_BASE = -1e9
 #: behind it in its lane: less than the 1 between two commits, for chains of up to 1000.
 LEADER_PLACE = 1e-3
 
-#: How much further from its point (m) than when it committed a row must be to count as
-#: a new crossing (a route that comes back): its commitment there is dropped.
-RECROSS_M = 1.0
-
-
 #: The key of :attr:`Coordinator.commits` that counts the times the order gave way to
 #: physics (:func:`commit_order`).
 PHYSICS_KEY = -2
@@ -762,127 +757,107 @@ def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, skip)
 
 
 @njit(cache=True)
-def commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                 n_cp, decel, brake, reach, commits, arrival):
+def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch, decel,
+                 brake, commits, arrival):
     """The physical part of the crossing order (in place on the rows' ``key``), in the
     steps without HDVs in the CZ (with them, :func:`committed_first` per step: the places
     would sort a committed CAV before an HDV that SUMO's right of way sends first).
 
-    A CAV is *committed* at a CP once it can no longer stop before the point's conflict area
+    A CAV *commits* once it can no longer stop before the conflict area of one of its CPs
     at ``decel``, a comfortable deceleration (``d - touch < v^2 / (2 decel)``, ``cp_touch``
-    how far before the point two cars can touch; also once in the area or past the point): a
-    later change of the order would make it brake harder than that. Committing there, it
-    also commits at the CPs of its path where it could not wait without still standing in
-    that area: those less than ``reach`` (a car's length and a margin) plus their own touch
-    distance further on. Every CAV ahead of a committed one in its lane (its chain of
-    ``leader`` s, per ``followers`` row) goes just before it at that CP
-    (:data:`LEADER_PLACE`): it cannot be passed, whether it was there first or came in ahead
-    later (a merge, a lane change). At each CP the committed CAVs go first, in the order in
-    which they committed (those committing in one step: by key), and keep that place while
-    they are on their way through; the vehicles that can still stop follow, by key. One
-    exception, physics: a CAV that commits already unable to stop before the area even at
-    ``brake`` (``|u_min|``; it appeared inside the zone at speed) goes before the committed
-    CAVs that still could stop there at ``brake``. Not at the ``arrival`` points (per CP
-    code: the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
+    how far before the point two cars can touch; also once in the area or past the point):
+    a later change of the order would make it brake harder than that. It then takes the
+    next *place*, one for the whole zone (those committing in one step: by key), and goes
+    at every CP of its path by that place, before every CAV that has not committed; the
+    others follow by key. Every CAV ahead of a committed one in its lane (its chain of
+    ``leader`` s, per ``followers`` row) takes a place just before it (:data:`LEADER_PLACE`):
+    it cannot be passed. One exception, physics: a CAV that commits already unable to stop
+    before a CP's area even at ``brake`` (``|u_min|``; it appeared inside the zone at speed)
+    takes a place just before the committed CAVs there that still could stop at ``brake``.
+    Not at the ``arrival`` points (per CP code: the pure merges of :func:`arrival_points`),
+    ordered by nominal arrival there.
 
     Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
-    committed there, and at the CPs within ``reach`` after it; no CAV is behind one that
-    committed there after it (unless that one could not stop at ``brake`` and this one
-    could), nor behind one that can still stop; a committed CAV's lane leaders are before
-    it; a place only ever moves earlier, and only to stay behind a lane leader. So the order
-    never asks a CAV to yield to one it can no longer yield to, and a late change of the
-    keys reorders only vehicles that can still act on it. (That it cannot deadlock is not
-    shown: README, real junctions.)
+    committed, at every CP of its path; its place only ever moves earlier, and only to stay
+    behind a lane leader or by the physics exception; no CAV is behind one that committed
+    after it (but by that exception), nor behind one that has not committed; a committed
+    CAV's lane leaders are before it. Since one place orders the committed CAVs at every
+    point and their lane leaders are before them, the one with the first place waits for
+    nobody: it can always go, and so the next (the order cannot hold a cycle of committed
+    CAVs waiting for one another, README: real junctions).
 
-    ``commits`` holds, per (demand index ``q``, CP code ``c``), ``slot = q * n_cp + c``: at
-    ``2 slot`` the place, at ``2 slot + 1`` the distance to the point when it committed; at
-    ``-1`` the next place; at :data:`PHYSICS_KEY` how often the physics exception applied.
-    A row :data:`RECROSS_M` further from its point than that is a new crossing (a route
-    that comes back): its commitment is dropped."""
+    ``commits`` holds each committed CAV's place under its demand index, at ``-1`` the next
+    place, at :data:`PHYSICS_KEY` how often the physics exception applied."""
     m = key.shape[0]
     n = v.shape[0]
     lead = np.full(n, -1, dtype=np.int64)
     for r in range(followers.shape[0]):
         lead[followers[r]] = leader[r]
-    first = row_starts(r_veh, n)
-    # per row: its place (NaN: not committed), read from ``commits`` once
-    place_r = np.full(m, np.nan)
-    want = np.zeros(m, dtype=np.bool_)
+    place = np.full(n, np.nan)
+    for i in range(n):
+        if is_cav[veh[i]] and veh[i] in commits:
+            place[i] = commits[veh[i]]
+    # the CAVs that commit now, each with its lowest key among the rows where it does
+    want_key = np.full(n, np.inf)
     for r in range(m):
         i = r_veh[r]
-        if not is_cav[veh[i]] or arrival[r_cp[r]]:
+        if not is_cav[veh[i]] or arrival[r_cp[r]] or math.isfinite(place[i]):
             continue
-        slot = 2 * (veh[i] * n_cp + r_cp[r])
-        if slot in commits:
-            if r_d[r] <= commits[slot + 1] + RECROSS_M:
-                place_r[r] = commits[slot]
-                continue
-            del commits[slot]
-            del commits[slot + 1]
         c = cp_touch[r_cp[r]]
         c = c if math.isfinite(c) else 0.0
-        want[r] = r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel)
-    seed = want | np.isfinite(place_r)
-    close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, arrival)
-    want &= ~np.isfinite(place_r)
-    cand = np.flatnonzero(want)
-    if cand.shape[0]:
-        place = commits.get(-1, 0.0)
-        for r in cand[np.argsort(key[cand], kind="mergesort")]:
-            slot = 2 * (veh[r_veh[r]] * n_cp + r_cp[r])
-            commits[slot] = place
-            commits[slot + 1] = r_d[r]
-            place_r[r] = place
-            place += 1.0
-        commits[-1] = place
-        for r in cand[np.argsort(key[cand], kind="mergesort")]:
-            if _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], brake):
-                continue
-            # It cannot stop at all: it goes just after the last committed CAV there that
-            # cannot stop either, before those that still can (the order gives way to
-            # physics, counted at PHYSICS_KEY).
-            lo, hi = -np.inf, np.inf
-            for s in range(m):
-                if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and math.isfinite(place_r[s])
-                        and not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
-                    lo = max(lo, place_r[s])
-            for s in range(m):
-                if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and place_r[s] > lo
-                        and _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
-                    hi = min(hi, place_r[s])
-            if hi == np.inf or hi > place_r[r]:
-                continue
-            p = 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0
-            commits[2 * (veh[r_veh[r]] * n_cp + r_cp[r])] = p
-            place_r[r] = p
-            commits[PHYSICS_KEY] = commits.get(PHYSICS_KEY, 0.0) + 1.0
-    # lane leaders just before a committed CAV at the CPs they share with it
-    for r in range(m):
-        if not math.isfinite(place_r[r]):
+        if r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel):
+            want_key[i] = min(want_key[i], key[r])
+    new = np.flatnonzero(np.isfinite(want_key))
+    if new.shape[0]:
+        nxt = commits.get(-1, 0.0)
+        new = new[np.argsort(want_key[new], kind="mergesort")]
+        for i in new:
+            place[i] = nxt
+            nxt += 1.0
+        commits[-1] = nxt
+        for i in new:  # physics: before the committed CAVs that could still stop there
+            target = place[i]
+            for r in range(m):
+                if (r_veh[r] != i or arrival[r_cp[r]]
+                        or _can_stop(r_d[r], cp_touch[r_cp[r]], v[i], brake)):
+                    continue
+                lo, hi = -np.inf, np.inf
+                for s in range(m):
+                    j = r_veh[s]
+                    if (r_cp[s] == r_cp[r] and j != i and math.isfinite(place[j])
+                            and not _can_stop(r_d[s], cp_touch[r_cp[s]], v[j], brake)):
+                        lo = max(lo, place[j])
+                for s in range(m):
+                    j = r_veh[s]
+                    if (r_cp[s] == r_cp[r] and j != i and place[j] > lo
+                            and _can_stop(r_d[s], cp_touch[r_cp[s]], v[j], brake)):
+                        hi = min(hi, place[j])
+                if hi < target:
+                    target = min(target, 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0)
+            if target < place[i]:
+                place[i] = target
+                commits[PHYSICS_KEY] = commits.get(PHYSICS_KEY, 0.0) + 1.0
+    # lane leaders just before a committed CAV
+    for i in range(n):
+        if not math.isfinite(place[i]):
             continue
-        p = place_r[r]
-        ld = lead[r_veh[r]]
+        p = place[i]
+        ld = lead[i]
         top = 0
         while ld >= 0 and top < n and is_cav[veh[ld]]:
-            s_l = -1
-            for s in range(first[ld], first[ld + 1]):
-                if r_cp[s] == r_cp[r]:
-                    s_l = s
-            if s_l < 0 or arrival[r_cp[s_l]]:
-                break  # it does not pass this point
-            if place_r[s_l] < p:  # False for NaN
+            if place[ld] < p:  # False for NaN
                 break
             p -= LEADER_PLACE
-            sl = 2 * (veh[ld] * n_cp + r_cp[r])
-            if not math.isfinite(place_r[s_l]):
-                commits[sl + 1] = r_d[s_l]
-            commits[sl] = p
-            place_r[s_l] = p
+            place[ld] = p
             ld = lead[ld]
             top += 1
+    for i in range(n):
+        if math.isfinite(place[i]):
+            commits[veh[i]] = place[i]
     for r in range(m):
-        if math.isfinite(place_r[r]):
-            key[r] = COMMIT_BASE + place_r[r]
+        i = r_veh[r]
+        if math.isfinite(place[i]) and not arrival[r_cp[r]]:
+            key[r] = COMMIT_BASE + place[i]
 
 
 @njit(cache=True)
@@ -1035,9 +1010,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch,
                         decel, occupied_m)
     else:
-        commit_order(key, r_veh, r_cp, r_L, r_d, veh, is_cav, v, followers, leader,
-                     cp_touch, cp_touch.shape[0], commit_decel, decel, occupied_m, commits,
-                     arrival)
+        commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
+                     commit_decel, decel, commits, arrival)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
