@@ -52,8 +52,9 @@ ROW_GROUP_ROWS = 50_000
 #: Rows of :attr:`Recorder.state`, the per-vehicle accumulators, and their initial values.
 #: A cut-in: a vehicle's new leader came sideways from another lane of the same edge (SUMO's
 #: lane changing; or of the follower's edge: off a multi-lane junction's internal edge onto
-#: the follower's lane), or appeared there (SUMO inserted it ahead, inside the zone),
-#: inside its safe distance (margin < 0). Until the margin is back to 0
+#: the follower's lane), or appeared there (SUMO inserted it ahead, inside the zone; or it
+#: came from off the zone's lanes, past the blind end of the follower's path), inside its
+#: safe distance (margin < 0). Until the margin is back to 0
 #: (or the leader changes) the follower's margin is not its own doing: it goes to MIN_RE_CUT,
 #: not MIN_RE. The same for a CAV that entered the CZ inside its safe distance (SUMO drove
 #: it there: a route file's vehicle after a late lane change upstream): ENTRY_IN until its
@@ -345,14 +346,18 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         nl = veh[ld] if ld >= 0 else -1
         if nl != state[LEADER, vi]:
             cut = False
-            if ld >= 0 and b_re[k] < 0.0 and math.isfinite(state[PREV_LANE, nl]):
-                pl, cl, fl = int(state[PREV_LANE, nl]), lane[ld], lane[i]
-                # from another lane of its own edge, or of the follower's (one that left a
-                # multi-lane junction's internal edge on the follower's side)
-                cut = pl != cl and pl != fl and lane_edge[pl] >= 0 and (
-                    lane_edge[pl] == lane_edge[cl] or lane_edge[pl] == lane_edge[fl])
-            elif ld >= 0 and b_re[k] < 0.0:
-                cut = True  # it appeared there this step: SUMO inserted it ahead
+            if ld >= 0 and b_re[k] < 0.0:
+                pl_f = state[PREV_LANE, nl]
+                if not math.isfinite(pl_f) or lane_edge[int(pl_f)] < 0:
+                    # it appeared there: SUMO inserted it, or it came from off the zone's
+                    # lanes (a leader past the blind end of the follower's path)
+                    cut = True
+                else:
+                    pl, cl, fl = int(pl_f), lane[ld], lane[i]
+                    # from another lane of its own edge, or of the follower's (one that left
+                    # a multi-lane junction's internal edge on the follower's side)
+                    cut = pl != cl and pl != fl and lane_edge[pl] >= 0 and (
+                        lane_edge[pl] == lane_edge[cl] or lane_edge[pl] == lane_edge[fl])
             state[CUT_IN, vi] = 1.0 if cut else 0.0
             if cut:
                 state[CUT_INS, vi] += 1.0

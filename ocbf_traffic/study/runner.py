@@ -226,21 +226,38 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                               for n in table.names], dtype=np.int64)
         brake = -float(sc.vehicle.u_min_weakest)
 
+        beyond_prev: dict[tuple[int, int], tuple[float, float]] = {}
+
         def _see_beyond(sim, st, veh, path, lane, x):
             """SUMO's leaders past the blind ends of the CAVs' paths, placed on their paths
-            (:func:`~ocbf_traffic.sim.traffic.see_beyond`)."""
+            (:func:`~ocbf_traffic.sim.traffic.see_beyond`), with the speed at which the gap
+            to them grows (not their own: SUMO's leader there may be turning away), the
+            CAV's own at first sight. Returns ``(path, lane, x, speed)``."""
             q, dist = beyond_queries(x, st.speed, path, is_cav[veh], blind, sc.ocbf.phi, brake)
             if not len(q):
-                return path, lane, x
+                beyond_prev.clear()
+                return path, lane, x, st.speed
             found = sim.leaders([st.ids[i] for i in q.tolist()], dist)
             step_of = np.full(len(is_cav), -1, dtype=np.int64)
             step_of[veh] = np.arange(len(veh))
-            lead = np.array([step_of[vid.get(lid, -1)] if lid in vid else -1
-                             for lid, _ in found], dtype=np.int64)
+            lead = np.array([step_of[vid[lid]] if lid in vid else -1 for lid, _ in found],
+                            dtype=np.int64)
             ahead = np.array([a for _, a in found])
-            path, lane, x = path.copy(), lane.copy(), x.copy()
+            path, lane, x, speed = path.copy(), lane.copy(), x.copy(), st.speed.copy()
             see_beyond(path, lane, x, q, lead, ahead, last_lane, blind)
-            return path, lane, x
+            seen = {}
+            for f, j, a in zip(q.tolist(), lead.tolist(), ahead.tolist(), strict=True):
+                if j < 0 or not math.isfinite(a) or x[j] != x[f] + a:
+                    continue  # not placed, or placed for another CAV (the nearest first)
+                pair = (int(veh[f]), int(veh[j]))
+                t_a = beyond_prev.get(pair)
+                v_gap = (st.speed[f] + (a - t_a[1]) / (st.time - t_a[0])
+                         if t_a is not None and st.time > t_a[0] else st.speed[f])
+                speed[j] = min(max(v_gap, 0.0), st.speed[j])
+                seen[pair] = (st.time, a)
+            beyond_prev.clear()
+            beyond_prev.update(seen)
+            return path, lane, x, speed
 
         insert_args: list[tuple] | None = None
         loop_start = ns()
@@ -292,14 +309,16 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                                             [d for d in st.departed if d in cav_ids],
                                             sc.ocbf.phi, approach_gap)
                     if controller is not None and beyond_on:
-                        path, lane, x = _see_beyond(sim, st, veh, path, lane, x)
+                        path, lane, x, speed_in = _see_beyond(sim, st, veh, path, lane, x)
+                    else:
+                        speed_in = st.speed
                     arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
                     extra = None
                     t2 = tc = ns()
                     acc[0] += t1 - t0
                     acc[1] += t2 - t1
                     if controller is not None:
-                        xm, vm = noise.measure(x, st.speed)  # what the CAVs' sensors report
+                        xm, vm = noise.measure(x, speed_in)  # what the CAVs' sensors report
                         inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm, st.accel,
                                         st.departed, arrived)
                         hold, ready = controller.admission(inp)
