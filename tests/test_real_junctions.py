@@ -94,3 +94,63 @@ def test_a_junction_just_upstream_joins_the_cz():
     g = load_geometry(RESCO / "cologne3" / "cologne3.net.xml", ["360086"], 150.0, 50.0,
                       min_approach_m=5.0)
     assert g.zone.junctions == ("360086",)
+
+
+def test_beyond_the_blind_end_of_a_path():
+    """Where a map's exit edge ends short of cz.exit_length_m, the vehicles past its end are
+    on no path: a CAV near that end asks SUMO for its leader, which is placed on the CAV's
+    path (its last lane) for the step, if it is off every path's lanes, past that end and
+    of the CAV's own path or none."""
+    import numpy as np
+
+    from ocbf_traffic.sim.traffic import beyond_queries, see_beyond
+
+    blind = np.array([180.0, np.inf])
+    x = np.array([150.0, 50.0, 150.0, 150.0, np.nan, np.nan, np.nan])
+    v = np.array([13.0, 13.0, 13.0, 13.0, 0.0, 0.0, 0.0])
+    path = np.array([0, 0, 1, 0, -1, 1, 0])
+    cav = np.array([True, True, True, False, True, True, True])
+    q, dist = beyond_queries(x, v, path, cav, blind, 1.8, 3.0)
+    # only the CAV whose reaction and braking distance reaches past its path's end
+    assert q.tolist() == [0]
+    assert dist[0] == pytest.approx(30.0 + 1.8 * 13.0 + 13.0**2 / 6.0 + 10.0)
+    lane = np.array([3, 3, 7, 3, 9, 9, 9])
+    last_lane = np.array([5, 8])
+    for j, ahead, placed in ((4, 40.0, True),    # on no path: placed
+                             (5, 40.0, False),   # of another path: its x is not ours
+                             (6, 40.0, True),    # of the same path, past its end
+                             (4, 20.0, False)):  # before the end: not the blind part
+        p, ln, xx = path.copy(), lane.copy(), x.copy()
+        see_beyond(p, ln, xx, np.array([0]), np.array([j]), np.array([ahead]), last_lane,
+                   blind)
+        assert np.isfinite(xx[j]) == placed
+        if placed:
+            assert (p[j], ln[j], xx[j]) == (0, 5, 150.0 + ahead)
+
+
+@needs_maps
+def test_a_cav_sees_a_queue_past_the_end_of_its_path(tmp_path):
+    """ingolstadt7: the exit edge of one path is 22 m long and the next junction, off the
+    CZ, jams; CAVs drove at 13.9 m/s into a vehicle standing 1 m past the end of their path
+    (19 colliding pairs in the CZ). They now queue behind it."""
+    import ocbf_traffic as ot
+
+    m = RESCO / "ingolstadt7"
+    toml = tmp_path / "i7.toml"
+    toml.write_text(f"""network = "{m / 'ingolstadt7.net.xml'}"
+controller = "ocbf"
+duration = 1200.0
+seed = 3
+[cz]
+length_m = 150.0
+junctions = ["cluster_274083968_cluster_1200364014_1200364088"]
+[demand]
+routes = "{m / 'ingolstadt7.rou.xml'}"
+begin_s = 57600.0
+end_s = 58500.0
+cav_share = 1.0
+""")
+    s = ot.run(ot.load_scenario(toml), tmp_path / "run")
+    assert s["collisions_cz_cav"] == 0
+    assert s["stuck_at_end"] == 0 and s["vehicles_exited"] == s["vehicles_entered"]
+    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
