@@ -383,6 +383,7 @@ def load_geometry(
     *,
     name: str = "",
     min_approach_m: float = 1.0,
+    stop_decel: float = math.inf,
 ) -> Geometry:
     """The CZ of ``junctions`` in the SUMO net ``net_file``: its paths and conflict points.
 
@@ -394,6 +395,11 @@ def load_geometry(
     length). ``name`` labels messages (the scenario's network). Raises :class:`UserError`
     for a file that is not a SUMO net, unknown junctions (listing the candidates), a
     junction without conflicts, or an approach left shorter than ``min_approach_m``.
+
+    A junction just upstream that stops an approach short of what a vehicle needs there
+    joins the CZ (until none does): ``min_approach_m``, and the distance to stop from the
+    approach lane's speed limit at ``stop_decel`` (``|u_min|``), so that a CAV coming onto
+    the approach can still yield at its stop line to whoever the order puts first.
     """
     path = pathlib.Path(net_file)
     label = name or str(path)
@@ -422,16 +428,20 @@ def load_geometry(
                         f"there in network {label!r}; junctions with conflicts: "
                         f"{_listing(candidates)}")
     where = f"network {label!r}"
-    # A junction that leaves an approach shorter than one vehicle (a junction just upstream
-    # whose movements leave the CZ) joins the CZ, until every approach is long enough:
-    # vehicles could not be coordinated on it, nor enter the CZ without first crossing
-    # movements outside it.
+    # A junction that leaves an approach shorter than a vehicle needs (a junction just
+    # upstream whose movements leave the CZ) joins the CZ, until every approach is long
+    # enough: vehicles could not be coordinated on it, nor enter the CZ without first
+    # crossing movements outside it, nor stop there for the order.
+    def needs(a: Approach) -> float:
+        v = net.getLane(a.stop_lane).getSpeed()
+        return max(min_approach_m, v * v / (2.0 * stop_decel))
+
     junctions = list(junctions)
     while True:
         entries, upstream, approaches, exit_lanes, ignored = _control_zone(
             net, junctions, float(cz_length_m), float(exit_length_m), min_approach_m, where)
         join = sorted({a.blocked_by for a in approaches
-                       if a.length_m < min_approach_m and a.blocked_by})
+                       if a.blocked_by and a.length_m < needs(a)})
         if not join:
             break
         junctions += join

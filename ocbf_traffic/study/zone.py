@@ -188,9 +188,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         exit_len = defaults.exit_length_m if args.exit_length is None else args.exit_length
         name = net.name.removesuffix(".net.xml")
         try:
-            # as a run checks it: an approach at least one vehicle (the default) long
+            # as a run checks it (the default vehicle): an approach at least one vehicle
+            # long, and long enough to stop on, or the junction upstream joins
             geom = load_geometry(net, junctions or (), length, exit_len, name=str(net),
-                                 min_approach_m=Vehicle().length_m)
+                                 min_approach_m=Vehicle().length_m,
+                                 stop_decel=-float(Vehicle().u_min_weakest))
         except UserError as exc:
             if junctions is None and "set cz.junctions" in str(exc):
                 raise UserError(f"{exc} (inspect: --junctions J1,J2)") from None
