@@ -96,6 +96,27 @@ def test_a_junction_just_upstream_joins_the_cz():
     assert g.zone.junctions == ("360086",)
 
 
+def test_a_junction_that_leaves_no_room_to_stop_joins_the_cz():
+    """ingolstadt7's cluster_cluster_1833965782...: approaches of 10.1 m and 26.8 m (at
+    13.9 m/s, 32 m to stop at 3 m/s^2) between it and junctions upstream whose movements
+    leave the CZ. CAVs came on at 13.8 m/s and could not yield at the stop line (4
+    colliding pairs, a lateral margin of -25.9 m). With the stopping distance as the
+    approaches' floor, both upstream junctions join; the approach that ends with the
+    network stays as it is."""
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    net = RESCO / "ingolstadt7" / "ingolstadt7.net.xml"
+    j = "cluster_cluster_1833965782_cluster_32564118_371775504_cluster_1833965806_371781950"
+    g = load_geometry(net, [j], 150.0, 50.0, min_approach_m=5.0)
+    assert g.zone.junctions == (j,)
+    assert min(a.length_m for a in g.zone.approaches) == pytest.approx(10.07, abs=0.01)
+    g = load_geometry(net, [j], 150.0, 50.0, min_approach_m=5.0, stop_decel=3.0)
+    assert set(g.zone.junctions) == {j, "1205464844", "cluster_1833965795_1833965819"}
+    for a in g.zone.approaches:
+        v = 13.89  # every approach lane's speed limit here
+        assert a.length_m >= v * v / 6.0 or a.shortened == "the network ends"
+
+
 def test_beyond_the_blind_end_of_a_path():
     """Where a map's exit edge ends short of cz.exit_length_m, the vehicles past its end are
     on no path: a CAV near that end asks SUMO for its leader, which is placed on the CAV's
