@@ -792,7 +792,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             pb, sb = neighbours[lb]
             if pa & pb or sa & sb:  # diverging or merging lanes only touch at an end
                 continue
-            if set(lane_paths[la]) & set(lane_paths[lb]):  # consecutive lanes of one path
+            if lb in pa or lb in sa:  # consecutive lanes of a path meet at their ends
                 continue
             if _bbox_apart(shapes[la], shapes[lb]):
                 continue
