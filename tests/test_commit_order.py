@@ -15,6 +15,8 @@ N_CP = 6
 #: per CP: how far before it two cars touch (NaN: none given)
 CP_TOUCH = np.array([2.0, 2.6, 0.9, 5.0, 2.2, np.nan, 0.0])
 NO_ARRIVAL = np.zeros(N_CP + 1, dtype=np.bool_)
+#: per CP: its junction (two junctions in the zone)
+CP_JUNCTION = np.array([0, 0, 0, 1, 1, 1, 0])
 
 
 @st.composite
@@ -47,8 +49,8 @@ def _run(commits, veh, r_veh, r_cp, r_L, x, v, key, leader):
     k = key.copy()
     is_cav = np.ones(veh.max() + 1, dtype=np.bool_)
     commit_order(k, r_veh, r_cp, r_L - x[r_veh], veh, is_cav, v,
-                 np.arange(x.shape[0], dtype=np.int64), leader, CP_TOUCH, DECEL, BRAKE,
-                 commits, NO_ARRIVAL)
+                 np.arange(x.shape[0], dtype=np.int64), leader, CP_TOUCH, CP_JUNCTION, 2,
+                 DECEL, BRAKE, commits, NO_ARRIVAL)
     return k
 
 
@@ -63,31 +65,34 @@ def _chain(leader, a: int, b: int) -> bool:
 
 
 def _check(k, key, r_veh, r_cp, r_L, x, v, leader):
-    """The invariants of one step; returns the committed vehicles and their places."""
+    """The invariants of one step; returns, per (vehicle, junction), whether it is
+    committed there and its place."""
     n = x.shape[0]
     d = r_L - x[r_veh]
     touch = np.nan_to_num(CP_TOUCH[r_cp], nan=0.0)
     phys = (d <= 0.0) | (d - touch < v[r_veh] ** 2 / (2 * DECEL))
-    committed = np.zeros(n, dtype=bool)
-    committed[r_veh[k < COMMIT_BASE / 2]] = True
-    assert committed[r_veh[phys]].all()  # whoever cannot stop before a point is committed
-    # ... at every CP of its path, by one place; the others keep their keys
-    place = np.full(n, np.nan)
-    for i in np.flatnonzero(committed):
-        ki = k[r_veh == i]
+    r_j = CP_JUNCTION[r_cp]
+    committed = np.zeros((n, 2), dtype=bool)
+    committed[r_veh[k < COMMIT_BASE / 2], r_j[k < COMMIT_BASE / 2]] = True
+    # whoever cannot stop before a point is committed at its junction ...
+    assert committed[r_veh[phys], r_j[phys]].all()
+    # ... at every CP of that junction, by one place; the others keep their keys
+    place = np.full((n, 2), np.nan)
+    for i, j in zip(*np.nonzero(committed), strict=True):
+        ki = k[(r_veh == i) & (r_j == j)]
         assert (ki < COMMIT_BASE / 2).all() and (ki == ki[0]).all()
-        place[i] = ki[0] - COMMIT_BASE
-    rc = committed[r_veh]
+        place[i, j] = ki[0] - COMMIT_BASE
+    rc = committed[r_veh, r_j]
     assert (k[~rc] == key[~rc]).all()
     for c in range(N_CP):  # committed rows before the others at every CP
         at = r_cp == c
         if rc[at].any() and (~rc[at]).any():
             assert k[at][rc[at]].max() < k[at][~rc[at]].min()
-    # a committed CAV's lane leaders are committed, before it
-    for i in np.flatnonzero(committed):
+    # a committed CAV's lane leaders that cross that junction are committed there, before it
+    for i, j in zip(*np.nonzero(committed), strict=True):
         ld = leader[i]
-        while ld >= 0:
-            assert committed[ld] and place[ld] < place[i]
+        while ld >= 0 and (r_j[r_veh == ld] == j).any():
+            assert committed[ld, j] and place[ld, j] < place[i, j]
             ld = leader[ld]
     return committed, place
 
@@ -104,24 +109,27 @@ def test_commit_order_invariants_over_two_steps(s):
     # once committed, always; a place only moves earlier, whatever the new keys say
     assert c2[c1].all()
     assert (p2[c1] <= p1[c1]).all()
-    # who committed in the second step: the physics exception where it could not stop at
-    # BRAKE before one of its CPs
+    # who committed in the second step unable to stop at BRAKE before one of its CPs there:
+    # the physics exception
     d2 = r_L - x2[r_veh]
     touch = np.nan_to_num(CP_TOUCH[r_cp], nan=0.0)
     stops = (d2 > 0.0) & (d2 - touch >= v2[r_veh] ** 2 / (2 * BRAKE))
-    forced = np.zeros(x.shape[0], dtype=bool)
-    forced[r_veh[~stops]] = True
+    r_j = CP_JUNCTION[r_cp]
+    forced = np.zeros_like(c1)
+    forced[r_veh[~stops], r_j[~stops]] = True
     forced &= c2 & ~c1
-    gave_way = {i for i in np.flatnonzero(forced)} | {
-        j for j in range(x.shape[0]) if any(_chain(leader, j, f) for f in np.flatnonzero(forced))}
-    # a place that moved: a lane leader of a CAV that moved before it, or physics
-    for q in np.flatnonzero(c1 & (p2 != p1)):
-        assert q in gave_way
+
+    def gave_way(i: int, j: int) -> bool:  # forced, or a lane leader of a forced CAV
+        return forced[i, j] or any(_chain(leader, i, f) for f in np.flatnonzero(forced[:, j]))
+
+    # a place that moved: physics, or a lane leader of one whose place moved before it
+    for i, j in zip(*np.nonzero(c1 & (p2 != p1)), strict=True):
+        assert gave_way(i, j)
     # the CAVs committed in the second step come after those of the first, but for a lane
     # leader of one of those, and for a CAV that gave way to physics (or its leaders)
-    for i in np.flatnonzero(c2 & ~c1):
-        for q in np.flatnonzero(c1 & (p2 > p2[i])):
-            assert _chain(leader, i, q) or i in gave_way
+    for i, j in zip(*np.nonzero(c2 & ~c1), strict=True):
+        for q in np.flatnonzero(c1[:, j] & (p2[:, j] > p2[i, j])):
+            assert _chain(leader, i, q) or gave_way(i, j)
 
 
 def test_a_cav_that_comes_in_ahead_of_a_committed_one_goes_just_before_it():
@@ -142,17 +150,18 @@ def test_a_cav_that_comes_in_ahead_of_a_committed_one_goes_just_before_it():
     assert k2[0] - k2[2] < 1.0  # before nobody who committed earlier
 
 
-def test_a_cav_committed_at_one_point_goes_by_its_place_at_every_point():
-    """Committed at a crossing, a CAV goes by its place at every CP of its path, also at one
-    30 m further on: one order for the whole zone (the order of cologne3's cluster and
-    ingolstadt21 30503246 held cycles when each point had its own, README)."""
+def test_a_cav_committed_at_one_point_goes_by_its_place_at_every_point_of_the_junction():
+    """Committed at a crossing, a CAV goes by its place at every CP of that junction, also at
+    one 30 m further on (the order of cologne3's cluster and of ingolstadt21's 30503246
+    held cycles when each point had its own, README); not at the next junction's CPs."""
     commits = new_commits()
-    veh, r_veh = np.array([1, 2]), np.array([0, 0, 0, 1])
-    r_cp, r_L = np.array([0, 2, 4, 4]), np.array([50.0, 54.0, 80.0, 40.0])
+    veh, r_veh = np.array([1, 2]), np.array([0, 0, 0, 0, 1])
+    r_cp, r_L = np.array([0, 2, 6, 4, 6]), np.array([50.0, 54.0, 80.0, 120.0, 40.0])
     k = _run(commits, veh, r_veh, r_cp, r_L, np.array([47.0, 10.0]), np.array([6.0, 2.0]),
-             np.array([1.0, 1.0, 1.0, 0.5]), np.array([-1, -1]))
+             np.array([1.0, 1.0, 1.0, 1.0, 0.5]), np.array([-1, -1]))
     assert (k[:3] == k[0]).all() and k[0] < COMMIT_BASE / 2
-    assert k[3] == 0.5  # the other can still stop: it follows, by its key
+    assert k[3] == 1.0  # CP 4 is the next junction's
+    assert k[4] == 0.5  # the other can still stop: it follows, by its key
 
 
 def test_a_cav_that_appears_unable_to_stop_goes_before_committed_ones_that_can():

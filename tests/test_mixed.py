@@ -447,8 +447,8 @@ def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> No
         key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
         commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([d_r, d_s]),
                      np.arange(2), np.array([True, True]), np.array([4.0, v_s]), np.arange(2),
-                     np.full(2, -1), np.array([touch, 0.0]), 3.0, 6.0, new_commits(),
-                     np.zeros(2, np.bool_))
+                     np.full(2, -1), np.array([touch, 0.0]), np.zeros(2, np.int64), 1,
+                     3.0, 6.0, new_commits(), np.zeros(2, np.bool_))
         return key
 
     assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop

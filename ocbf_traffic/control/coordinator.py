@@ -757,107 +757,125 @@ def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, skip)
 
 
 @njit(cache=True)
-def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch, decel,
-                 brake, commits, arrival):
+def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
+                 cp_junction, n_junction, decel, brake, commits, arrival):
     """The physical part of the crossing order (in place on the rows' ``key``), in the
     steps without HDVs in the CZ (with them, :func:`committed_first` per step: the places
     would sort a committed CAV before an HDV that SUMO's right of way sends first).
 
-    A CAV *commits* once it can no longer stop before the conflict area of one of its CPs
-    at ``decel``, a comfortable deceleration (``d - touch < v^2 / (2 decel)``, ``cp_touch``
-    how far before the point two cars can touch; also once in the area or past the point):
-    a later change of the order would make it brake harder than that. It then takes the
-    next *place*, one for the whole zone (those committing in one step: by key), and goes
-    at every CP of its path by that place, before every CAV that has not committed; the
+    A CAV *commits* at a junction (``cp_junction`` per CP code) once it can no longer stop
+    before the conflict area of one of its CPs there at ``decel``, a comfortable
+    deceleration (``d - touch < v^2 / (2 decel)``, ``cp_touch`` how far before the point two
+    cars can touch; also once in the area or past the point): a later change of the order
+    would make it brake harder than that. It then takes the next *place* there and goes at
+    every CP of that junction by it, before every CAV that has not committed there; the
     others follow by key. Every CAV ahead of a committed one in its lane (its chain of
-    ``leader`` s, per ``followers`` row) takes a place just before it (:data:`LEADER_PLACE`):
-    it cannot be passed. One exception, physics: a CAV that commits already unable to stop
-    before a CP's area even at ``brake`` (``|u_min|``; it appeared inside the zone at speed)
-    takes a place just before the committed CAVs there that still could stop at ``brake``.
-    Not at the ``arrival`` points (per CP code: the pure merges of :func:`arrival_points`),
-    ordered by nominal arrival there.
+    ``leader`` s, per ``followers`` row) that crosses that junction too takes a place just
+    before it (:data:`LEADER_PLACE`): it cannot be passed. One exception, physics: a CAV
+    that commits already unable to stop before a CP's area even at ``brake`` (``|u_min|``;
+    it appeared inside the zone at speed) takes a place just before the committed CAVs
+    there that still could stop at ``brake``. Not at the ``arrival`` points (per CP code:
+    the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
 
     Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
-    committed, at every CP of its path; its place only ever moves earlier, and only to stay
-    behind a lane leader or by the physics exception; no CAV is behind one that committed
-    after it (but by that exception), nor behind one that has not committed; a committed
-    CAV's lane leaders are before it. Since one place orders the committed CAVs at every
-    point and their lane leaders are before them, the one with the first place waits for
-    nobody: it can always go, and so the next (the order cannot hold a cycle of committed
-    CAVs waiting for one another, README: real junctions).
+    committed at every CP of that junction; its place only ever moves earlier, and only to
+    stay behind a lane leader or by the physics exception; no CAV is behind one that
+    committed there after it (but by that exception), nor behind one that has not
+    committed; a committed CAV's lane leaders are before it. One place orders the committed
+    CAVs at every point of a junction and their lane leaders are before them, so at each
+    junction the one with the first place waits for nobody there: it can go, and so the
+    next (no cycle of committed CAVs waiting for one another at a junction, README: real
+    junctions). Per junction and not for the whole zone: a CAV committed at a junction
+    150 m before the next would have every CAV that can barely stop at the next one yield.
 
-    ``commits`` holds each committed CAV's place under its demand index, at ``-1`` the next
-    place, at :data:`PHYSICS_KEY` how often the physics exception applied."""
+    ``commits`` holds each place under ``q * n_junction + j`` (demand index ``q``, junction
+    code ``j``), at ``-1`` the next place, at :data:`PHYSICS_KEY` how often the physics
+    exception applied."""
     m = key.shape[0]
     n = v.shape[0]
     lead = np.full(n, -1, dtype=np.int64)
     for r in range(followers.shape[0]):
         lead[followers[r]] = leader[r]
-    place = np.full(n, np.nan)
-    for i in range(n):
-        if is_cav[veh[i]] and veh[i] in commits:
-            place[i] = commits[veh[i]]
-    # the CAVs that commit now, each with its lowest key among the rows where it does
-    want_key = np.full(n, np.inf)
+    first = row_starts(r_veh, n)
+    slot = np.empty(m, dtype=np.int64)
+    place_r = np.full(m, np.nan)
+    for r in range(m):
+        slot[r] = veh[r_veh[r]] * n_junction + cp_junction[r_cp[r]]
+        if is_cav[veh[r_veh[r]]] and slot[r] in commits:
+            place_r[r] = commits[slot[r]]
+    # the (CAV, junction) pairs that commit now, each by its lowest key among those rows
+    want = Dict.empty(key_type=types.int64, value_type=types.float64)
     for r in range(m):
         i = r_veh[r]
-        if not is_cav[veh[i]] or arrival[r_cp[r]] or math.isfinite(place[i]):
+        if not is_cav[veh[i]] or arrival[r_cp[r]] or math.isfinite(place_r[r]):
             continue
         c = cp_touch[r_cp[r]]
         c = c if math.isfinite(c) else 0.0
         if r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel):
-            want_key[i] = min(want_key[i], key[r])
-    new = np.flatnonzero(np.isfinite(want_key))
-    if new.shape[0]:
+            want[slot[r]] = min(want.get(slot[r], np.inf), key[r])
+    if len(want):
+        new = np.empty(len(want), dtype=np.int64)
+        new_key = np.empty(len(want))
+        c = 0
+        for k, kv in want.items():
+            new[c], new_key[c] = k, kv
+            c += 1
+        new = new[np.argsort(new_key, kind="mergesort")]
         nxt = commits.get(-1, 0.0)
-        new = new[np.argsort(want_key[new], kind="mergesort")]
-        for i in new:
-            place[i] = nxt
+        for k in new:
+            commits[k] = nxt
             nxt += 1.0
         commits[-1] = nxt
-        for i in new:  # physics: before the committed CAVs that could still stop there
-            target = place[i]
+        for r in range(m):
+            if slot[r] in want:
+                place_r[r] = commits[slot[r]]
+        for k in new:  # physics: before the committed CAVs that could still stop there
+            target = commits[k]
             for r in range(m):
-                if (r_veh[r] != i or arrival[r_cp[r]]
-                        or _can_stop(r_d[r], cp_touch[r_cp[r]], v[i], brake)):
+                if (slot[r] != k or arrival[r_cp[r]]
+                        or _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], brake)):
                     continue
                 lo, hi = -np.inf, np.inf
                 for s in range(m):
-                    j = r_veh[s]
-                    if (r_cp[s] == r_cp[r] and j != i and math.isfinite(place[j])
-                            and not _can_stop(r_d[s], cp_touch[r_cp[s]], v[j], brake)):
-                        lo = max(lo, place[j])
+                    if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and math.isfinite(place_r[s])
+                            and not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
+                        lo = max(lo, place_r[s])
                 for s in range(m):
-                    j = r_veh[s]
-                    if (r_cp[s] == r_cp[r] and j != i and place[j] > lo
-                            and _can_stop(r_d[s], cp_touch[r_cp[s]], v[j], brake)):
-                        hi = min(hi, place[j])
+                    if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and place_r[s] > lo
+                            and _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
+                        hi = min(hi, place_r[s])
                 if hi < target:
-                    target = min(target, 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0)
-            if target < place[i]:
-                place[i] = target
+                    target = 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0
+            if target < commits[k]:
+                commits[k] = target
                 commits[PHYSICS_KEY] = commits.get(PHYSICS_KEY, 0.0) + 1.0
-    # lane leaders just before a committed CAV
-    for i in range(n):
-        if not math.isfinite(place[i]):
-            continue
-        p = place[i]
-        ld = lead[i]
+                for r in range(m):
+                    if slot[r] == k:
+                        place_r[r] = target
+    # lane leaders just before a committed CAV, at the junctions they cross too
+    for r in range(m):
+        if not math.isfinite(place_r[r]) or (r > first[r_veh[r]] and slot[r - 1] == slot[r]):
+            continue  # one walk per (CAV, junction): from its first row there
+        p, jn = place_r[r], cp_junction[r_cp[r]]
+        ld = lead[r_veh[r]]
         top = 0
         while ld >= 0 and top < n and is_cav[veh[ld]]:
-            if place[ld] < p:  # False for NaN
+            k_l = veh[ld] * n_junction + jn
+            crosses = False
+            for s in range(first[ld], first[ld + 1]):
+                crosses = crosses or cp_junction[r_cp[s]] == jn
+            if not crosses or commits.get(k_l, np.inf) < p:
                 break
             p -= LEADER_PLACE
-            place[ld] = p
+            commits[k_l] = p
+            for s in range(first[ld], first[ld + 1]):
+                if slot[s] == k_l:
+                    place_r[s] = p
             ld = lead[ld]
             top += 1
-    for i in range(n):
-        if math.isfinite(place[i]):
-            commits[veh[i]] = place[i]
     for r in range(m):
-        i = r_veh[r]
-        if math.isfinite(place[i]) and not arrival[r_cp[r]]:
-            key[r] = COMMIT_BASE + place[i]
+        if math.isfinite(place_r[r]) and not arrival[r_cp[r]]:
+            key[r] = COMMIT_BASE + place_r[r]
 
 
 @njit(cache=True)
@@ -1011,7 +1029,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                         decel, occupied_m)
     else:
         commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                     commit_decel, decel, commits, arrival)
+                     cp_junction, junction_m.shape[1], commit_decel, decel, commits, arrival)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
