@@ -100,7 +100,8 @@ class NumpyRecorder(Recorder):
         lat_cz = lat_veh[cz]
 
         vc = veh[cz]
-        # cut-ins: a new leader from another lane of the same edge, inside the safe distance
+        # cut-ins: a new leader from another lane of the same edge, inside the safe distance,
+        # or one that appeared there (no lane last step, or one off the zone's lanes)
         lc = np.maximum(leader, 0)
         nl = np.where(leader >= 0, veh[lc], -1)
         changed = nl != self.leader[vc]
@@ -108,10 +109,11 @@ class NumpyRecorder(Recorder):
         pli = np.where(np.isfinite(pl), pl, 0).astype(np.int64)
         cl = lane[lc]
         fl = lane[cz]
-        cut = (changed & (leader >= 0) & (b_re < 0) & np.isfinite(pl) & (pli != cl)
-               & (pli != fl) & (self.lane_edge[pli] >= 0)
-               & ((self.lane_edge[pli] == self.lane_edge[cl])
-                  | (self.lane_edge[pli] == self.lane_edge[fl])))
+        appeared = ~np.isfinite(pl) | (self.lane_edge[pli] < 0)
+        cut = (changed & (leader >= 0) & (b_re < 0)) & (appeared | (
+            (pli != cl) & (pli != fl) & (self.lane_edge[pli] >= 0)
+            & ((self.lane_edge[pli] == self.lane_edge[cl])
+               | (self.lane_edge[pli] == self.lane_edge[fl]))))
         cut_in = np.where(changed, cut, self.cut_in[vc] == 1.0) & (b_re < 0)
         self.cut_ins[vc[cut]] += 1.0
         self.leader[vc[changed]] = nl[changed]

@@ -42,10 +42,10 @@ from ocbf_traffic.control.barriers import (
     ocbf_rows_h,
 )
 from ocbf_traffic.control.coordinator import (
-    PHYSICS_KEY,
     Coordinator,
     fifo_cp,
     fifo_entry,
+    physics_overrides,
     relations_of,
     store_plans,
     track,
@@ -348,7 +348,7 @@ class OCBFController:
             "replans": int(self.coord.replans.sum()),
             "admission_holds": self.admission_holds,
             # how often the crossing order gave way to physics (coordinator.commit_order)
-            "order_physics_overrides": int(self.coord.commits.get(PHYSICS_KEY, 0.0)),
+            "order_physics_overrides": int(physics_overrides(self.coord.commits)),
         }
         xs = np.concatenate(self.infeasible_x) if self.infeasible_x else np.zeros(0)
         q = np.percentile(xs, [0, 50, 100]) if len(xs) else [np.nan] * 3

@@ -715,6 +715,13 @@ PHYSICS_KEY = -2
 
 
 @njit(cache=True)
+def physics_overrides(commits) -> float:
+    """How often :func:`commit_order` gave way to physics (compiled: a typed dict's ``get``
+    from Python would compile at every run's start)."""
+    return commits.get(PHYSICS_KEY, 0.0)
+
+
+@njit(cache=True)
 def _can_stop(d, touch, v, brake):
     """Whether a vehicle ``d`` metres before a point, at ``v``, can still stop before the
     point's area (``touch`` metres before it; NaN: the point) braking at ``brake``."""
@@ -804,7 +811,7 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
         if is_cav[veh[r_veh[r]]] and slot[r] in commits:
             place_r[r] = commits[slot[r]]
     # the (CAV, junction) pairs that commit now, each by its lowest key among those rows
-    want = Dict.empty(key_type=types.int64, value_type=types.float64)
+    want = np.full((n, n_junction), np.inf)
     for r in range(m):
         i = r_veh[r]
         if not is_cav[veh[i]] or arrival[r_cp[r]] or math.isfinite(place_r[r]):
@@ -812,14 +819,14 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
         c = cp_touch[r_cp[r]]
         c = c if math.isfinite(c) else 0.0
         if r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel):
-            want[slot[r]] = min(want.get(slot[r], np.inf), key[r])
-    if len(want):
-        new = np.empty(len(want), dtype=np.int64)
-        new_key = np.empty(len(want))
-        c = 0
-        for k, kv in want.items():
-            new[c], new_key[c] = k, kv
-            c += 1
+            jn = cp_junction[r_cp[r]]
+            want[i, jn] = min(want[i, jn], key[r])
+    wi, wj = np.nonzero(np.isfinite(want))
+    if wi.shape[0]:
+        new = np.empty(wi.shape[0], dtype=np.int64)
+        new_key = np.empty(wi.shape[0])
+        for c in range(wi.shape[0]):
+            new[c], new_key[c] = veh[wi[c]] * n_junction + wj[c], want[wi[c], wj[c]]
         new = new[np.argsort(new_key, kind="mergesort")]
         nxt = commits.get(-1, 0.0)
         for k in new:
@@ -827,7 +834,7 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
             nxt += 1.0
         commits[-1] = nxt
         for r in range(m):
-            if slot[r] in want:
+            if np.isfinite(want[r_veh[r], cp_junction[r_cp[r]]]):
                 place_r[r] = commits[slot[r]]
         for k in new:  # physics: before the committed CAVs that could still stop there
             target = commits[k]
@@ -882,10 +889,11 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
 def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch, decel,
                     reach):
     """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
-    how far before the point two cars can touch, at crossings and merges), or that could
-    not wait after it clear of an area it is committed to (:func:`close_commitment`,
-    ``reach``), goes before every CAV of another branch that is not committed there: its
-    key is moved just before theirs (in place; the rows' keys before the predecessors).
+    how far before the point two cars can touch, at crossings and merges), or that stands
+    in a point's area and could not wait after it clear of that area
+    (:func:`close_commitment` from the points whose area its body is in, ``reach``), goes
+    before every CAV of another branch that is not committed there: its key is moved just
+    before theirs (in place; the rows' keys before the predecessors).
 
     With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
     raising the CAVs behind it once through), and two CAVs' order flipped when one of
@@ -897,13 +905,15 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
     the straight one drove into its side (share 0.75, seed 2, the drain after 600 s)."""
     m = r_cp.shape[0]
     held = np.zeros(m, dtype=np.bool_)
+    inside = np.zeros(m, dtype=np.bool_)  # its body in the point's area
     for r in range(m):
         c = cp_touch[r_cp[r]]
         i = r_veh[r]
         held[r] = is_cav[veh[i]] and (r_d[r] <= 0.0 or (
             math.isfinite(c) and r_d[r] - c < v[i] * v[i] / (2.0 * decel)))
+        inside[r] = is_cav[veh[i]] and -reach < r_d[r] < (c if math.isfinite(c) else 0.0)
     committed = np.zeros(m, dtype=np.bool_)
-    close_commitment(committed, held, r_veh, r_cp, r_L, row_starts(r_veh, v.shape[0]),
+    close_commitment(committed, inside, r_veh, r_cp, r_L, row_starts(r_veh, v.shape[0]),
                      cp_touch, reach, np.zeros(cp_touch.shape[0], dtype=np.bool_))
     committed |= held
     for r in range(m):
