@@ -45,6 +45,7 @@ from ocbf_traffic.control.coordinator import (
     Coordinator,
     fifo_cp,
     fifo_entry,
+    new_commits,
     physics_overrides,
     relations_of,
     store_plans,
@@ -970,6 +971,7 @@ def warm_up(qp_solver: str | None = None) -> None:
     none = np.full(1, -1, dtype=np.int64)
     admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
               -1.0)
+    physics_overrides(new_commits())  # the summary's, on every path
     if qp_solver == "exact":
         return
     seg = np.full((1, 1), np.inf)
