@@ -744,18 +744,17 @@ def row_starts(r_veh, n):
 
 
 @njit(cache=True)
-def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach, skip):
+def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach):
     """Commitment carries on along a path (in place on ``want``): a CAV committed at a CP
     (``seed``) is committed as well at the CPs after it, on its path, that are less than
     ``reach`` (a car's length and a margin) plus their own touch distance further on:
-    stopping there it would still stand in the first one's area. Not at the ``skip`` points
-    (per CP code)."""
+    stopping there it would still stand in the first one's area."""
     for r in range(want.shape[0]):
         if not (seed[r] or want[r]):  # also what this loop committed: the rule carries on
             continue
         i = r_veh[r]
         for s in range(first[i], first[i + 1]):
-            if s == r or want[s] or skip[r_cp[s]] or r_L[s] <= r_L[r]:
+            if s == r or want[s] or r_L[s] <= r_L[r]:
                 continue
             c = cp_touch[r_cp[s]]
             c = c if math.isfinite(c) else 0.0
@@ -914,7 +913,7 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
         inside[r] = is_cav[veh[i]] and -reach < r_d[r] < (c if math.isfinite(c) else 0.0)
     committed = np.zeros(m, dtype=np.bool_)
     close_commitment(committed, inside, r_veh, r_cp, r_L, row_starts(r_veh, v.shape[0]),
-                     cp_touch, reach, np.zeros(cp_touch.shape[0], dtype=np.bool_))
+                     cp_touch, reach)
     committed |= held
     for r in range(m):
         if not committed[r] or r_d[r] <= 0.0:
