@@ -175,3 +175,37 @@ cav_share = 1.0
     assert s["collisions_cz_cav"] == 0
     assert s["stuck_at_end"] == 0 and s["vehicles_exited"] == s["vehicles_entered"]
     assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
+
+
+def test_a_vehicle_that_appears_past_a_conflict_point_never_crossed_it():
+    """SUMO inserts vehicles on exit edges, past the CPs of the paths through them: such a
+    vehicle is nobody's predecessor at those CPs (it never crossed them), so a crossing
+    vehicle's margin there does not count it. Seen from before the CP, it does."""
+    import numpy as np
+
+    from ocbf_traffic.sim.traffic import PathTable, margins
+    from tests.oracles import builtin_geometry
+
+    tb = PathTable.from_geometry(builtin_geometry("intersection", 100.0, 50.0))
+    # two paths of different branches at one CP: j 6 m past it, i 12 m before it
+    p_i, k_i = next((p, k) for p in range(len(tb.names)) for k in range(tb.cp_count[p]))
+    cp = tb.cp_index[p_i, k_i]
+    p_j, k_j = next((q, k) for q in range(len(tb.names)) for k in range(tb.cp_count[q])
+                    if tb.cp_index[q, k] == cp and tb.cp_branch[q, k] != tb.cp_branch[p_i, k_i])
+    path = np.array([p_i, p_j])
+    x = np.array([tb.cp_dist[p_i, k_i] - 12.0, tb.cp_dist[p_j, k_j] + 6.0])
+    lane = np.array([int(np.nanargmax(np.where(tb.offsets[p, :-1] <= xx, tb.offsets[p, :-1],
+                                                -np.inf))) for p, xx in zip(path, x)])
+    lane_pos = x - tb.locate_offsets[path, lane]
+    v = np.array([10.0, 10.0])
+
+    def b_lat_of_i(first_x):
+        _, rows, b = margins(tb, path, lane, lane_pos, x, v, np.arange(2), np.arange(2),
+                             1.8, 7.5, True, first_x)
+        r = np.flatnonzero((rows.veh == 0) & (rows.cp == cp))[0]
+        return b[r]
+
+    seen_before = b_lat_of_i(np.array([0.0, 0.0]))
+    assert np.isfinite(seen_before) and seen_before < 0  # 18 m apart at 10 m/s
+    assert np.isnan(b_lat_of_i(np.array([0.0, x[1]])))   # it appeared there
+    assert np.isfinite(b_lat_of_i(np.array([0.0, x[1] - 6.5])))  # seen before the CP

@@ -45,9 +45,18 @@ class NumpyRecorder(Recorder):
         known = np.isfinite(x)
         in_cz = known & (x >= -1e-6) & (x <= exit_m)
 
+        # located after a step unseen or off the paths: a new pass, first seen here
+        seen = np.isfinite(self.prev_x[veh]) & (self.prev_t[veh] > t - 1.5 * dt)
+        first_seen = known & ~seen
+        self.first_x[veh[first_seen]] = x[first_seen]
+
         new = in_cz & np.isnan(self.entry_t[veh])
         self.entry_t[veh[new]] = t
         self.entry_v[veh[new]] = v[new]
+        # left the CZ since the last step: any pass from now on is a later one
+        was_in_cz = self.in_cz_now[veh] == 1.0
+        self.again[veh[was_in_cz & ~in_cz]] = 1.0
+        self.in_cz_now[veh] = in_cz.astype(float)
 
         px = self.prev_x[veh]
         was_in = np.isfinite(px) & (px < exit_m)
@@ -83,15 +92,21 @@ class NumpyRecorder(Recorder):
                                        cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
         rows = cp_rows(tb, path, x, np.flatnonzero(known))
-        pred = conflict_predecessors(rows, rows.d)
-        b_lat = lateral_margin(rows, pred, x, v, o.phi, o.delta, o.scale_delta)
+        # a vehicle crossed only the CPs it was seen before
+        crossed = self.first_x[veh[rows.veh]] < rows.L
+        key = np.where(crossed, rows.d, np.nan)
+        pred = conflict_predecessors(rows, key)
+        b_lat = np.where(crossed, lateral_margin(rows, pred, x, v, o.phi, o.delta,
+                                                 o.scale_delta), np.nan)
         rveh = veh[rows.veh]
         pd_, pb = self.prev_d[rveh, rows.slot], self.prev_b[rveh, rows.slot]
         reach = (pd_ > 0) & (rows.d <= 0) & np.isfinite(pb) & np.isfinite(b_lat)
         if reach.any():
             s = pd_[reach] / (pd_[reach] - rows.d[reach])
             b_star = pb[reach] + s * (b_lat[reach] - pb[reach])
-            np.minimum.at(self.lat_cp, rveh[reach], b_star)
+            later = self.again[rveh[reach]] == 1.0
+            np.minimum.at(self.lat_cp, rveh[reach][~later], b_star[~later])
+            np.minimum.at(self.lat_cp_again, rveh[reach][later], b_star[later])
         self.prev_d[rveh, rows.slot] = rows.d
         self.prev_b[rveh, rows.slot] = b_lat
         active = (rows.d > 0) & in_cz[rows.veh] & np.isfinite(b_lat)
@@ -123,13 +138,16 @@ class NumpyRecorder(Recorder):
         ent = np.where(first, (self.veh_class[vc] == 0) & ~cut_in,
                        (self.entry_in[vc] == 1.0) & ~changed) & (b_re < 0)
         self.entry_in[vc] = ent.astype(float)
-        re_ok = np.isfinite(b_re)
+        later = self.again[vc] == 1.0  # a later pass: its own minimum
+        re_ok = np.isfinite(b_re) & ~later
         better = re_ok & ~cut_in & ~ent & (b_re < self.min_re[vc])
         self.min_re[vc[better]] = b_re[better]
         worse = re_ok & cut_in & (b_re < self.min_re_cut[vc])
         self.min_re_cut[vc[worse]] = b_re[worse]
         worse = re_ok & ent & (b_re < self.min_re_entry[vc])
         self.min_re_entry[vc[worse]] = b_re[worse]
+        worse = np.isfinite(b_re) & later & (b_re < self.min_re_again[vc])
+        self.min_re_again[vc[worse]] = b_re[worse]
         self.entry_re[vc[first]] = b_re[first]
         better = lat_cz < self.min_lat[vc]
         self.min_lat[vc[better]] = lat_cz[better]
@@ -199,7 +217,7 @@ def _synthetic_steps(table: PathTable, path: np.ndarray, n_steps: int, seed: int
         lane = np.where(offs <= pos[alive, None], offs, -np.inf).argmax(axis=1)
         lane = np.where(np.isinf(offs[np.arange(m), lane]), offs.argmin(axis=1), lane)
         lane_pos = pos[alive] - offs[np.arange(m), lane]
-        lane[rng.random(m) < 0.03] = n_lanes  # off path
+        lane[rng.random(m) < 0.005] = n_lanes  # off path (back on it: seen anew there)
         x = table.offsets[path[alive], lane] + lane_pos
         leave = alive[(pos[alive] > table.exit_m[path[alive]] + rng.uniform(0.0, 60.0, m))
                       | (rng.random(m) < 0.004)]
@@ -241,6 +259,8 @@ def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path
     np.testing.assert_array_equal(ref.state, new.state)
     np.testing.assert_array_equal(ref.cp_prev, new.cp_prev)
     assert np.isfinite(new.exit_t).sum() > 20 and np.isfinite(new.lat_cp).sum() > 5
+    assert (new.first_x > 10.0).sum() > 5  # seen anew inside the CZ: past some CPs
+    assert (new.again == 1.0).sum() > 20  # left the CZ
     assert (new.max_stand > 0).sum() > 0  # standstills happen
     _assert_same(_frames(tmp_path / "NumpyRecorder"), _frames(tmp_path / "Recorder"))
 

@@ -424,7 +424,7 @@ def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
 
 def margins(table: PathTable, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray,
             x: np.ndarray, v: np.ndarray, followers: np.ndarray, located: np.ndarray,
-            phi: float, delta: float, scale_delta: bool):
+            phi: float, delta: float, scale_delta: bool, first_x: np.ndarray | None = None):
     """The safety margins of one step, both arms alike (compiled: :func:`step_margins`).
 
     Rear-end, per follower: ``b_re = (x_ip - x_i) - phi*v_i - delta`` with its leader
@@ -433,14 +433,18 @@ def margins(table: PathTable, path: np.ndarray, lane: np.ndarray, lane_pos: np.n
     delta'`` against ``j``, the vehicle from another branch physically closest ahead of it
     towards the CP (:func:`conflict_predecessors` by distance to go; NaN without one), with
     ``delta' = delta*x_i/L_ik`` when ``scale_delta`` (design brief sect. 9), else ``delta``.
-    Returns ``(b_re, rows, b_lat)``.
+    ``first_x`` per vehicle (default: each seen from the path's start): where it was
+    first seen on its pass; at a CP it appeared past it has no row in the order (its key and
+    ``b_lat`` NaN: it never crossed that CP). Returns ``(b_re, rows, b_lat)``.
     """
+    first = (np.full(len(x), -np.inf) if first_x is None
+             else np.asarray(first_x, float))
     b_re, *rows, b_lat, _ = step_margins(*table.margin_args, np.asarray(path, np.int64),
                                       np.asarray(lane, np.int64), np.asarray(lane_pos, float),
                                       np.asarray(x, float), np.asarray(v, float),
                                       np.asarray(followers, np.int64),
-                                      np.asarray(located, np.int64), float(phi), float(delta),
-                                      bool(scale_delta))
+                                      np.asarray(located, np.int64), first, float(phi),
+                                      float(delta), bool(scale_delta))
     return b_re, CPRows(*rows), b_lat
 
 
@@ -612,10 +616,15 @@ def _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
 @njit(cache=True)
 def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
                  clear, cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v,
-                 followers, located, phi, delta, scale_delta):
+                 followers, located, first_x, phi, delta, scale_delta):
     """:func:`margins`: ``(b_re, veh, slot, cp, L, d, branch, b_lat, leader)``, the margin
     formulas evaluated in the order of their numpy formulation (``tests/oracles.py``);
-    ``leader``: per follower, the position of its rear-end leader (-1: none)."""
+    ``leader``: per follower, the position of its rear-end leader (-1: none).
+
+    ``first_x`` per vehicle: where it was first seen on its pass. A vehicle crossed only
+    the CPs it was seen before: at one it appeared past (SUMO inserted it on an exit, it
+    came onto the path there) it is nobody's predecessor and has no margin (its row's key
+    and ``b_lat`` NaN)."""
     leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
                            div_end_q, clear, path, lane, lane_pos, x, followers)
     b_re = np.empty(followers.shape[0])
@@ -623,13 +632,17 @@ def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_
         b_re[k] = gap[k] - phi * v[followers[k]] - delta
     veh, slot, cp, L, d, branch = _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x,
                                            located)
-    pred = order_predecessors(cp, branch, d)
+    key = d.copy()
+    for r in range(d.shape[0]):
+        if not first_x[veh[r]] < L[r]:
+            key[r] = np.nan
+    pred = order_predecessors(cp, branch, key)
     b_lat = np.empty(d.shape[0])
     for r in range(d.shape[0]):
         frac = x[veh[r]] / L[r]
         d_j = d[pred[r]] if pred[r] >= 0 else np.nan
         dl = delta * frac if scale_delta else delta
-        b_lat[r] = d[r] - d_j - phi * frac * v[veh[r]] - dl
+        b_lat[r] = d[r] - d_j - phi * frac * v[veh[r]] - dl if key[r] == key[r] else np.nan
     return b_re, veh, slot, cp, L, d, branch, b_lat, leader
 
 

@@ -62,12 +62,19 @@ ROW_GROUP_ROWS = 50_000
 #: LEADER: the demand index of the leader (-1 none); PREV_LANE: lane code. STAND_T: the
 #: time of the first step of the vehicle's current standstill in the CZ (NaN: moving),
 #: MAX_STAND its longest standstill there (s, counted in steps).
+#: FIRST_X: where the vehicle was first seen on its current pass (located after a step
+#: unseen or off the paths): it crossed only the CPs before that (sim.traffic.step_margins).
+#: IN_CZ: 1 while in the CZ; AGAIN: 1 once it has left the CZ. A vehicle back in the CZ
+#: after it left (a route that loops back) is on a later pass, which SUMO drives for a CAV
+#: too (the coordinator's rule, cz_transitions): its margins there go to MIN_RE_AGAIN and
+#: LAT_CP_AGAIN, not to those of its pass under its own driver.
 (ENTRY_T, ENTRY_V, EXIT_T, ENERGY, FUEL, MIN_RE, MIN_LAT, MIN_LAT_X, LAT_CP, PREV_T, PREV_X,
  PREV_V, ENTRY_RE, PREV_LANE, LEADER, CUT_IN, MIN_RE_CUT, CUT_INS, ENTRY_IN,
- MIN_RE_ENTRY, STAND_T, MAX_STAND) = range(22)
+ MIN_RE_ENTRY, STAND_T, MAX_STAND, FIRST_X, IN_CZ, AGAIN, MIN_RE_AGAIN,
+ LAT_CP_AGAIN) = range(27)
 _STATE_INIT = (np.nan, np.nan, np.nan, 0.0, 0.0, np.inf, np.inf, np.nan, np.inf, np.nan,
                np.nan, np.nan, np.nan, np.nan, -1.0, 0.0, np.inf, 0.0, 0.0, np.inf, np.nan,
-               0.0)
+               0.0, np.nan, 0.0, 0.0, np.inf, np.inf)
 
 #: Slower than this a vehicle stands (SUMO's waiting time counts below 0.1 m/s).
 STAND_V = 0.1
@@ -290,6 +297,12 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         if math.isnan(state[ENTRY_T, veh[i]]):
             state[ENTRY_T, veh[i]] = t
             state[ENTRY_V, veh[i]] = v[i]
+        state[IN_CZ, veh[i]] += 2.0
+    for i in range(n):  # 1: in the CZ at the last step only (it left); 2 or 3: in it now
+        vi = veh[i]
+        if state[IN_CZ, vi] == 1.0:
+            state[AGAIN, vi] = 1.0
+        state[IN_CZ, vi] = 1.0 if state[IN_CZ, vi] >= 2.0 else 0.0
 
     # Integrals over the step that just ended, for the vehicles in the CZ at its start: the
     # weight is dt, or the part of it before the exit for those crossing it. Every vehicle
@@ -332,7 +345,8 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         pd_, pb, d, b = cp_prev[0, vi, s], cp_prev[1, vi, s], row_d[r], b_lat[r]
         if pd_ > 0 and d <= 0 and math.isfinite(pb) and math.isfinite(b):
             b_star = pb + pd_ / (pd_ - d) * (b - pb)
-            state[LAT_CP, vi] = _minimum(state[LAT_CP, vi], b_star)
+            j = LAT_CP_AGAIN if state[AGAIN, vi] == 1.0 else LAT_CP
+            state[j, vi] = _minimum(state[j, vi], b_star)
         cp_prev[0, vi, s] = d
         cp_prev[1, vi, s] = b
         if d > 0 and math.isfinite(b):
@@ -372,7 +386,10 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         if state[ENTRY_IN, vi] == 1.0 and not b_re[k] < 0.0:
             state[ENTRY_IN, vi] = 0.0
         if math.isfinite(b_re[k]):
-            if state[CUT_IN, vi] == 1.0:
+            if state[AGAIN, vi] == 1.0:  # a later pass
+                if b_re[k] < state[MIN_RE_AGAIN, vi]:
+                    state[MIN_RE_AGAIN, vi] = b_re[k]
+            elif state[CUT_IN, vi] == 1.0:
                 if b_re[k] < state[MIN_RE_CUT, vi]:
                     state[MIN_RE_CUT, vi] = b_re[k]
             elif state[ENTRY_IN, vi] == 1.0:
@@ -414,10 +431,17 @@ def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, di
     controller's step columns of the CZ vehicles: the rows of ``extra_f`` (over all
     vehicles of the step) to the rows from ``first_f`` of ``floats``, those of ``extra_i``
     from ``first_i`` of ``codes`` (none: blocks of no rows)."""
+    first_x = np.empty(len(veh))
+    for i in range(len(veh)):  # located after a step unseen or off the paths: a new pass
+        vi = veh[i]
+        if math.isfinite(x[i]) and not (math.isfinite(state[PREV_X, vi])
+                                        and state[PREV_T, vi] > t - 1.5 * dt):
+            state[FIRST_X, vi] = x[i]
+        first_x[i] = state[FIRST_X, vi]
     b_re, row_veh, row_slot, _, _, row_d, _, b_lat, leader = step_margins(
         combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
-        cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known, phi,
-        delta, scale_delta)
+        cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known,
+        first_x, phi, delta, scale_delta)
     _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
             row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
             codes, at, leader, lane_edge)
@@ -521,7 +545,8 @@ class Recorder:
          self.min_lat, self.min_lat_x, self.lat_cp, self.prev_t, self.prev_x,
          self.prev_v, self.entry_re, self.prev_lane, self.leader, self.cut_in,
          self.min_re_cut, self.cut_ins, self.entry_in, self.min_re_entry, self.stand_t,
-         self.max_stand) = self.state
+         self.max_stand, self.first_x, self.in_cz_now, self.again, self.min_re_again,
+         self.lat_cp_again) = self.state
         # Per lane code: a code of its edge (-1 for the off-path code), to tell a lane
         # change (same edge, other lane) from moving on along the path.
         edges: dict[str, int] = {}
@@ -686,6 +711,9 @@ class Recorder:
             "min_lateral_margin_m": fin(self.min_lat),
             "min_lateral_margin_x_m": self.min_lat_x[entered],
             "lateral_margin_at_cp_m": fin(self.lat_cp),
+            # its passes after the first (a route back into the CZ; SUMO drives them)
+            "min_rear_end_margin_again_m": fin(self.min_re_again),
+            "lateral_margin_at_cp_again_m": fin(self.lat_cp_again),
             # the longest it stood (slower than STAND_V) in the CZ: a queue's wait
             "max_standstill_s": self.max_stand[entered],
         })
@@ -801,6 +829,8 @@ class Recorder:
             "min_rear_end_margin_entry_m": nanmin(veh["min_rear_end_margin_entry_m"]),
             "min_lateral_margin_m": nanmin(veh["min_lateral_margin_m"]),
             "min_lateral_margin_at_cp_m": nanmin(veh["lateral_margin_at_cp_m"]),
+            "min_rear_end_margin_again_m": nanmin(veh["min_rear_end_margin_again_m"]),
+            "min_lateral_margin_at_cp_again_m": nanmin(veh["lateral_margin_at_cp_again_m"]),
             "vehicles_in_cz_at_end": in_cz_end,
             "stuck_at_end": stuck,
             "max_standstill_s": float(veh["max_standstill_s"].max()) if len(veh) else 0.0,

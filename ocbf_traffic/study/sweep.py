@@ -700,6 +700,7 @@ REPORT_TABLE = (
     ("collisions", "sum"), ("collisions_with_cav", "sum"), ("collisions_hdv_only", "sum"),
     ("min_rear_end_margin_m", "min"), ("min_rear_end_margin_m_cav", "min"),
     ("min_lateral_margin_at_cp_m", "min"), ("min_lateral_margin_at_cp_m_cav", "min"),
+    ("min_rear_end_margin_again_m", "min"), ("min_lateral_margin_at_cp_again_m", "min"),
     ("infeasible_fraction", "max"), ("order_physics_overrides", "sum"),
     ("stuck_at_end", "sum"), ("max_standstill_s", "max"),
 )
