@@ -195,7 +195,7 @@ def test_a_vehicle_that_appears_past_a_conflict_point_never_crossed_it():
     path = np.array([p_i, p_j])
     x = np.array([tb.cp_dist[p_i, k_i] - 12.0, tb.cp_dist[p_j, k_j] + 6.0])
     lane = np.array([int(np.nanargmax(np.where(tb.offsets[p, :-1] <= xx, tb.offsets[p, :-1],
-                                                -np.inf))) for p, xx in zip(path, x)])
+                                                -np.inf))) for p, xx in zip(path, x, strict=True)])
     lane_pos = x - tb.locate_offsets[path, lane]
     v = np.array([10.0, 10.0])
 
