@@ -310,25 +310,59 @@ def test_path_table_locates_a_vehicle_on_another_lane_of_its_edge(intersection: 
 
 
 @pytest.mark.parametrize("angle_deg", [90.0, 60.0, 45.0, 30.0, 135.0])
-def test_crossing_touch_on_straight_lanes_is_the_closed_form(angle_deg: float) -> None:
-    """Two straight lanes crossing at angle a: the front edge walked back along one first
-    clears the other's strip where the closed form of its front corner says,
-    ``(w/2)(1 + |cos a|) / sin a``, to the walk's step."""
-    from ocbf_traffic.sim.geometry import MERGE_STEP_M, crossing_clearance, crossing_touch
+def test_body_clearance_on_straight_lanes_is_the_closed_form(angle_deg: float) -> None:
+    """Two straight lanes crossing at angle a: the bodies first touch when the front corner
+    of one reaches the other's strip, ``(w/2)(1 + |cos a|) / sin a`` before the point, and
+    last touch when the rear corner leaves it as far past; sampled, from above by at most
+    two steps."""
+    from ocbf_traffic.sim.geometry import BODY_STEP_M, VEHICLE_WIDTH_M, body_clearance, path_points
 
     a = math.radians(angle_deg)
-    lane_a = [(-50.0, 0.0), (50.0, 0.0)]  # crosses lane b at its 50 m
-    lane_b = [(-50.0 * math.cos(a), -50.0 * math.sin(a)),
-              (50.0 * math.cos(a), 50.0 * math.sin(a))]
-    closed = crossing_clearance(math.sin(a), math.cos(a))
-    walked = crossing_touch(lane_a, 50.0, [lane_b])
-    assert closed <= walked <= closed + MERGE_STEP_M + 1e-9
+    lengths = {"a": 100.0, "b": 100.0}
+    shapes = {"a": [(-50.0, 0.0), (50.0, 0.0)],  # crosses lane b at its 50 m
+              "b": [(-50.0 * math.cos(a), -50.0 * math.sin(a)),
+                    (50.0 * math.cos(a), 50.0 * math.sin(a))]}
+    closed = 0.5 * VEHICLE_WIDTH_M * (1.0 + abs(math.cos(a))) / math.sin(a)
+    got = body_clearance(lambda xs: path_points(["a"], lengths, shapes, xs), 50.0,
+                         lambda xs: path_points(["b"], lengths, shapes, xs), 50.0)
+    assert closed <= got <= closed + 2 * BODY_STEP_M + 1e-9
 
 
-def test_a_turn_swings_its_front_corner_out_beyond_the_angles_clearance() -> None:
-    """On city the left turn D2C2 -> C2C1 crosses the straight B2C2 -> C2D2 on a curve: its
-    front corner touches the straight lane's strip 3.4 m before the point, where the
-    crossing angle's closed form says 2.2 m (a CAV yielding there was hit, README)."""
+def test_bodies_overlap_as_polygons_do() -> None:
+    """The rectangles' separating-axis overlap against sumolib's polygon test, on random
+    bodies: the same answer for every pair."""
+    from sumolib import geomhelper
+
+    from ocbf_traffic.sim.geometry import _overlap, _rectangles
+
+    rng = np.random.default_rng(3)
+    front = rng.uniform(-6.0, 6.0, (60, 2))
+    head = rng.uniform(0.0, 2 * math.pi, 60)
+    back = front - 5.0 * np.stack((np.cos(head), np.sin(head)), axis=1)
+    ra = _rectangles(front[:30], back[:30], 1.8)
+    rb = _rectangles(front[30:], back[30:], 1.8)
+    hit = _overlap(ra, rb)
+
+    def poly(r, k):
+        c, u, n, hl, hw = r[0][k], r[1][k], r[2][k], r[3][k], r[4]
+        return [tuple(c + su * hl * u + sn * hw * n) for su, sn in
+                ((1, 1), (1, -1), (-1, -1), (-1, 1))] + [tuple(c + hl * u + hw * n)]
+
+    for i in range(30):
+        for j in range(30):
+            pa, pb = poly(ra, i), poly(rb, j)
+            want = (geomhelper.intersectsPolygon(pa, pb)
+                    or any(geomhelper.isWithin(p, pb) for p in pa[:4])
+                    or any(geomhelper.isWithin(p, pa) for p in pb[:4]))
+            assert hit[i, j] == want, (i, j)
+    assert 0 < hit.sum() < hit.size
+
+
+def test_a_turn_body_is_the_chord_of_its_curve() -> None:
+    """On city the left turn D2C2 -> C2C1 crosses the straight B2C2 -> C2D2 on a curve:
+    SUMO's body of the turning car is the rectangle about its chord, which touches the
+    straight car's 3.7 m before the point (a CAV that yielded 2.9 m before it was hit,
+    README), where the crossing angle's closed form says 2.2 m."""
     from pathlib import Path
 
     from ocbf_traffic.scenario.config import load_scenario
@@ -337,4 +371,4 @@ def test_a_turn_swings_its_front_corner_out_beyond_the_angles_clearance() -> Non
     g = geometry_of(load_scenario(str(Path(__file__).parents[1] / "scenarios/city.toml"), []))
     cp = next(c for c in g.paths["D2C2_C2C1"].conflict_points
               if c.cp_id == "cross::C2_16_2|:C2_21_0")
-    assert cp.clearance_m == pytest.approx(3.4, abs=0.1)  # the closed form there: 2.17
+    assert cp.clearance_m == pytest.approx(3.7, abs=0.2)

@@ -35,12 +35,11 @@ from __future__ import annotations
 
 import math
 import pathlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
-from sumolib import geomhelper
 
 from ocbf_traffic.errors import UserError
 
@@ -55,9 +54,8 @@ class ConflictPoint:
     lane: str = ""  # the lane of this path on which the CP lies (merge: the joined lane)
     lane_pos_m: float = 0.0  # lane position of the CP on ``lane``
     junction: str = ""  # the junction it belongs to (a merge on a normal lane: the one before)
-    #: A crossing: how far before the point a vehicle's front corner enters the other path's
-    #: swept strip, and how far past it its rear corner leaves it (:func:`crossing_clearance`,
-    #: :func:`crossing_touch`: the larger);
+    #: A crossing: how far before the point a vehicle's body first touches the other's, and
+    #: how far past it its rear is when they last touch (:func:`body_clearance`: the larger);
     #: at a merge how far before it two cars side by side can first touch
     #: (:func:`merge_clearance`).
     clearance_m: float = 0.0
@@ -581,17 +579,6 @@ def _segment_intersections(
 #: Width of every vehicle (m): SUMO's passenger default (the vTypes set none).
 VEHICLE_WIDTH_M = 1.8
 
-#: The shallowest crossing angle :func:`crossing_clearance` assumes (sine): about 11 degrees.
-MIN_CROSSING_SIN = 0.2
-
-
-def crossing_clearance(sin_a: float, cos_a: float, width: float = VEHICLE_WIDTH_M) -> float:
-    """How far before a crossing point (m) the front corner of a vehicle of ``width``
-    touches the strip another one of the same width sweeps, at crossing angle ``a``:
-    ``(w/2)(1 + |cos a|) / sin a``. (0.9 m square on, 2.2 m at 45 degrees.)"""
-    return 0.5 * width * (1.0 + abs(cos_a)) / max(abs(sin_a), MIN_CROSSING_SIN)
-
-
 def _point_before_end(shape: Sequence[tuple[float, float]], s: float) -> tuple[float, float]:
     """The point of the polyline ``shape`` at shape distance ``s`` before its end (its start
     if it is shorter)."""
@@ -631,48 +618,93 @@ def merge_clearance(shape_a: Sequence[tuple[float, float]], length_a: float,
     return top
 
 
-def crossing_touch(shape_a: Sequence[tuple[float, float]], s_a: float,
-                   strip: Sequence[Sequence[tuple[float, float]]],
-                   width: float = VEHICLE_WIDTH_M) -> float:
-    """How far before its crossing point at shape distance ``s_a`` on ``shape_a`` (m) the
-    front edge of a vehicle of ``width`` on it first touches the strip of that width along
-    the polylines ``strip`` (the other path's lanes there): walking back from the point,
-    the first distance at which the front edge, square to the lane's direction there, is
-    more than ``width / 2`` from every segment (at most ``s_a``). On a turn the front
-    corner swings out: on city a left-turner that stood 2.9 m before the point, outside
-    the 2.2 m the crossing angle gives, was hit by the straight CAV it yielded to (3.4 m
-    from the shapes)."""
-    half = 0.5 * width
-
-    def touches(c1: tuple[float, float], c2: tuple[float, float]) -> bool:
-        # the front edge c1-c2 within ``half`` of a polyline: crossing it, an end near it,
-        # or one of its vertices near the edge
-        return any(geomhelper.intersectsPolygon([c1, c2], ln)
-                   or geomhelper.distancePointToPolygon(c1, ln) <= half
-                   or geomhelper.distancePointToPolygon(c2, ln) <= half
-                   or any(geomhelper.distancePointToLine(v, c1, c2) <= half for v in ln)
-                   for ln in strip)
-
-    s = 0.0
-    while s < s_a:
-        px, py = geomhelper.positionAtShapeOffset(shape_a, s_a - s)
-        h = geomhelper.rotationAtShapeOffset(shape_a, s_a - s)
-        dx, dy = math.cos(h), math.sin(h)
-        if not touches((px - dy * half, py + dx * half), (px + dy * half, py - dx * half)):
-            return s
-        s += MERGE_STEP_M
-    return s_a
+#: Length of every vehicle (m) in the bodies' clearances: SUMO's passenger default.
+VEHICLE_LENGTH_M = 5.0
+#: Step of the fronts' positions along the paths in :func:`body_clearance` (m), and how far
+#: before and past a crossing it looks for contact.
+BODY_STEP_M = 0.2
+BODY_REACH_M = 12.0
 
 
-def _direction_at(shape: Sequence[tuple[float, float]], s: float) -> tuple[float, float]:
-    """Unit direction of the polyline ``shape`` at shape distance ``s``."""
-    for k in range(len(shape) - 1):
-        (x1, y1), (x2, y2) = shape[k][:2], shape[k + 1][:2]
-        d = math.hypot(x2 - x1, y2 - y1)
-        if s <= d + 1e-9 or k == len(shape) - 2:
-            return ((x2 - x1) / d, (y2 - y1) / d) if d > 0 else (1.0, 0.0)
-        s -= d
-    return (1.0, 0.0)
+def path_points(lanes: Sequence[str], lengths: Mapping[str, float],
+                shapes: Mapping[str, Sequence[tuple[float, float]]], xs: np.ndarray) -> np.ndarray:
+    """The centreline points ``(len(xs), 2)`` of a lane sequence at path distances ``xs``
+    (lane lengths, as SUMO places a vehicle: each lane's shape scaled to its length),
+    continued straight beyond either end."""
+    xs = np.asarray(xs, dtype=float)
+    offs = np.concatenate(([0.0], np.cumsum([lengths[ln] for ln in lanes])))
+    which = np.clip(np.searchsorted(offs, xs, side="right") - 1, 0, len(lanes) - 1)
+    out = np.empty((len(xs), 2))
+    for i, ln in enumerate(lanes):
+        at = which == i
+        if not at.any():
+            continue
+        pts = np.asarray(shapes[ln], dtype=float)[:, :2]
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        cum = np.concatenate(([0.0], np.cumsum(seg)))
+        u = (xs[at] - offs[i]) * cum[-1] / max(lengths[ln], 1e-9)
+        # within the shape: interpolated; beyond its ends: along the end segment
+        k = np.clip(np.searchsorted(cum, u, side="right") - 1, 0, len(seg) - 1)
+        t = (u - cum[k]) / np.maximum(seg[k], 1e-9)
+        out[at] = pts[k] + (pts[k + 1] - pts[k]) * t[:, None]
+    return out
+
+
+def _rectangles(front: np.ndarray, back: np.ndarray, width: float) -> tuple[np.ndarray, ...]:
+    """SUMO's body of a vehicle (``MSVehicle::getBoundingPoly``): the rectangle of ``width``
+    about the chord from its back to its front, as (centres (n, 2), unit chord directions
+    (n, 2), their normals (n, 2), half chord lengths (n,), half width)."""
+    u = front - back
+    half = 0.5 * np.maximum(np.linalg.norm(u, axis=1), 1e-9)
+    u = u / (2.0 * half[:, None])
+    return 0.5 * (front + back), u, np.stack((-u[:, 1], u[:, 0]), axis=1), half, 0.5 * width
+
+
+def _overlap(ra: tuple[np.ndarray, ...], rb: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Which pairs of rectangles (:func:`_rectangles`) overlap: a boolean ``(na, nb)``; by
+    separating axes, each rectangle's two."""
+    ca, ua, na, la, wa = ra
+    cb, ub, nb, lb, wb = rb
+    gap = cb[None, :, :] - ca[:, None, :]  # (na, nb, 2)
+    hit = np.ones((len(ca), len(cb)), dtype=bool)
+    for e, own in ((ua, la), (na, np.full(len(ca), wa))):  # A's axes
+        dist = np.abs(np.einsum("nmd,nd->nm", gap, e))
+        reach = own[:, None] + lb[None, :] * np.abs(e @ ub.T) + wb * np.abs(e @ nb.T)
+        hit &= dist <= reach
+    for e, own in ((ub, lb), (nb, np.full(len(cb), wb))):  # B's axes
+        dist = np.abs(np.einsum("nmd,md->nm", gap, e))
+        reach = own[None, :] + la[:, None] * np.abs(ua @ e.T) + wa * np.abs(na @ e.T)
+        hit &= dist <= reach
+    return hit
+
+
+def body_clearance(pts_a: Callable[[np.ndarray], np.ndarray], xa: float,
+                   pts_b: Callable[[np.ndarray], np.ndarray], xb: float,
+                   length: float = VEHICLE_LENGTH_M, width: float = VEHICLE_WIDTH_M) -> float:
+    """How far from a crossing the two vehicles' bodies can touch (m), as SUMO's junction
+    collision check sees them (:func:`_rectangles`): with fronts at ``xa`` and ``xb`` on
+    their paths (``pts_*``: path distance -> centreline point, :func:`path_points`), the
+    largest of how far before the point either front is when its body first overlaps the
+    other's, wherever the other is within :data:`BODY_REACH_M`, and how far past the point
+    either rear is when they last do. On straight lanes at angle ``a`` it is the corner's
+    closed form ``(w/2)(1 + |cos a|) / sin a``; on a turn the body is the chord of the curve,
+    not the lane's strip: a left-turner standing 2.5 m before its point on cologne8, outside
+    the 2.0 m its front edge square to the lane gave, was hit by the CAV it yielded to."""
+    n_back = int(round(length / BODY_STEP_M))
+    out = 0.0
+    fronts = []
+    for pts, x in ((pts_a, xa), (pts_b, xb)):
+        xs = x + np.arange(-BODY_REACH_M - length, length + BODY_REACH_M + 1e-9, BODY_STEP_M)
+        p = pts(xs)
+        f, b = p[n_back:], p[:-n_back]
+        fronts.append((xs[n_back:] - x, _rectangles(f, b, width)))
+    (fa, ra), (fb, rb) = fronts
+    hit = _overlap(ra, rb)
+    for f, touching in ((fa, hit.any(axis=1)), (fb, hit.any(axis=0))):
+        if touching.any():  # a step more: the fronts are sampled
+            out = max(out, -float(f[touching].min()) + BODY_STEP_M,
+                      float(f[touching].max()) - length + BODY_STEP_M)
+    return out
 
 
 def _shape_length(shape: Sequence[tuple[float, float]]) -> float:
@@ -775,16 +807,33 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
                 s.add(rp.lanes[k + 1])
     internal = sorted(lid for lid in lane_paths if lid.startswith(":"))
 
-    def _front_touch(la: str, s_a: float, lb: str) -> float:
-        # lane la with its one predecessor, if it has one (a walk past the lane's start);
-        # the strip: lane lb and the lanes before and after it
-        pre = neighbours[la][0]
-        shape, s0 = list(shapes[la]), 0.0
-        if len(pre) == 1:
-            p_shape = shapes[next(iter(pre))]
-            shape, s0 = p_shape + shape[1:], _shape_length(p_shape)
-        strip = [shapes[lb], *(shapes[n] for n in sorted(neighbours[lb][0] | neighbours[lb][1]))]
-        return crossing_touch(shape, s0 + s_a, strip)
+    reach = BODY_REACH_M + VEHICLE_LENGTH_M
+    bodies: dict[tuple, float] = {}
+
+    def _window(idx: int, lane_id: str, pos: float) -> tuple[tuple[str, ...], float]:
+        # the lanes of path idx within reach of lane_id's pos, and pos from their start
+        lanes = raw[idx].lanes
+        k = lanes.index(lane_id)
+        lo, x, hi = k, pos, k
+        while lo > 0 and x < reach:
+            lo -= 1
+            x += lengths[lanes[lo]]
+        ahead = lengths[lane_id] - pos
+        while hi + 1 < len(lanes) and ahead < reach:
+            hi += 1
+            ahead += lengths[lanes[hi]]
+        return tuple(lanes[lo:hi + 1]), x
+
+    def _bodies(ia: int, la: str, pa_: float, ib: int, lb: str, pb_: float) -> float:
+        # body_clearance on the two paths' lanes about the crossing (once per pair of
+        # windows: paths that share those lanes touch alike)
+        wa, xa = _window(ia, la, pa_)
+        wb, xb = _window(ib, lb, pb_)
+        key = (wa, round(xa, 6), wb, round(xb, 6))
+        if key not in bodies:
+            bodies[key] = body_clearance(lambda xs: path_points(wa, lengths, shapes, xs), xa,
+                                         lambda xs: path_points(wb, lengths, shapes, xs), xb)
+        return bodies[key]
 
     for i, la in enumerate(internal):
         for lb in internal[i + 1:]:
@@ -801,12 +850,10 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             scale_b = lengths[lb] / max(_shape_length(shapes[lb]), 1e-9)
             for k, (sa_, sb_) in enumerate(sorted(hits)):
                 cp_id = f"cross:{la}|{lb}" + (f"#{k + 1}" if k else "")
-                (ax, ay), (bx, by) = _direction_at(shapes[la], sa_), _direction_at(shapes[lb], sb_)
-                # the angle's closed form (the rear corner leaving the strip past the point,
-                # the front one on straight lanes), and the front edge walked back along
-                # either lane, from the shapes (on a turn it swings out)
-                clear = max(crossing_clearance(ax * by - ay * bx, ax * bx + ay * by),
-                            _front_touch(la, sa_, lb), _front_touch(lb, sb_, la))
+                # where the bodies first and last touch, as SUMO's collision check sees
+                # them, on every pair of paths through the two lanes
+                clear = max(_bodies(ia, la, sa_ * scale_a, ib, lb, sb_ * scale_b)
+                            for ia in lane_paths[la] for ib in lane_paths[lb])
                 for idx in lane_paths[la]:
                     add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a, clear)
                 for idx in lane_paths[lb]:
