@@ -120,8 +120,8 @@ def test_a_junction_that_leaves_no_room_to_stop_joins_the_cz():
 def test_beyond_the_blind_end_of_a_path():
     """Where a map's exit edge ends short of cz.exit_length_m, the vehicles past its end are
     on no path: a CAV near that end asks SUMO for its leader, which is placed on the CAV's
-    path (its last lane) for the step, if it is off every path's lanes, past that end and
-    of the CAV's own path or none."""
+    path (its last lane) for the step, if it is off every path's lanes and past that end,
+    whatever path it left by (two paths can end in the same short exit edge)."""
     import numpy as np
 
     from ocbf_traffic.sim.traffic import beyond_queries, see_beyond
@@ -138,13 +138,15 @@ def test_beyond_the_blind_end_of_a_path():
     lane = np.array([3, 3, 7, 3, 9, 9, 9])
     last_lane = np.array([5, 8])
     for j, ahead, placed in ((4, 40.0, True),    # on no path: placed
-                             (5, 40.0, False),   # of another path: its x is not ours
+                             (5, 40.0, True),    # left by another path: placed
                              (6, 40.0, True),    # of the same path, past its end
-                             (4, 20.0, False)):  # before the end: not the blind part
+                             (4, 20.0, False),   # before the end: not the blind part
+                             (3, 40.0, False)):  # on a path (x known): as it is
         p, ln, xx = path.copy(), lane.copy(), x.copy()
         see_beyond(p, ln, xx, np.array([0]), np.array([j]), np.array([ahead]), last_lane,
                    blind)
-        assert np.isfinite(xx[j]) == placed
+        assert (xx[j] == 150.0 + ahead) == placed
+        assert np.isfinite(xx[j]) == (placed or np.isfinite(x[j]))
         if placed:
             assert (p[j], ln[j], xx[j]) == (0, 5, 150.0 + ahead)
 

@@ -123,6 +123,9 @@ class Geometry:
     #: the reversed shapes)
     split_apart_m: Mapping[tuple[str, str], float] = field(default_factory=dict,
                                                            compare=False)
+    #: per exit lane that ends short of ``exit_length_m`` (the map's next junction is
+    #: there): the lanes a vehicle goes on to from it (each connection's first lane)
+    beyond_lanes: Mapping[str, tuple[str, ...]] = field(default_factory=dict, compare=False)
     _offset_index: Mapping[tuple[str, str], float] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -862,12 +865,15 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
     paths: dict[str, PathGeometry] = {}
     offset_index: dict[tuple[str, str], float] = {}
     exits: dict[str, tuple[str, float, str]] = {}
+    beyond: dict[str, tuple[str, ...]] = {}
     for name, rp in zip(names, raw, strict=True):
         off = offsets[name]
         exit_lane = rp.lanes[-1]
         on_exit = min(exit_length_m, lengths[exit_lane])
         if on_exit < exit_length_m:
             exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")
+            beyond[exit_lane] = tuple(sorted({c.getViaLaneID() or c.getToLane().getID()
+                                              for c in net.getLane(exit_lane).getOutgoing()}))
         else:
             exits.setdefault(exit_lane, (exit_lane, on_exit, ""))
         exit_dist = off[exit_lane] + on_exit
@@ -955,6 +961,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
         prohibits=MappingProxyType(prohibits),
         split_apart_m=MappingProxyType(apart),
+        beyond_lanes=MappingProxyType(dict(sorted(beyond.items()))),
         _offset_index=MappingProxyType(offset_index),
     )
 

@@ -302,6 +302,17 @@ class SumoSession:
                 return tuple(best[5][1:])
         return ()
 
+    def route_index(self, veh_id: str) -> int:
+        """The index of the vehicle's edge in its route (on an internal lane: the edge it
+        came from)."""
+        return int(self._s.vehicle.getRouteIndex(veh_id))
+
+    def on_lanes(self, lanes: Sequence[str]) -> dict[str, list[tuple[str, float, float]]]:
+        """Per lane: the vehicles whose front is on it, as (id, lane position, length)."""
+        v, ln = self._s.vehicle, self._s.lane
+        return {lane: [(i, v.getLanePosition(i), v.getLength(i))
+                       for i in ln.getLastStepVehicleIDs(lane)] for lane in lanes}
+
     def leaders(self, ids: Sequence[str], dist: Sequence[float]) -> list[tuple[str, float]]:
         """SUMO's leader of each vehicle within ``dist`` (m) along its route, past the ends
         of the lanes too: its id (``""``: none) and how far its front is ahead of the

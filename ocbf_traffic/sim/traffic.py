@@ -325,13 +325,14 @@ def see_beyond(path: np.ndarray, lane: np.ndarray, x: np.ndarray, follower: np.n
     """Put each SUMO leader found past the blind end of a CAV's path (``leader``, step
     positions, -1 none) on that CAV's path, on its last lane (``last_lane`` per path code:
     the exit lane, which every path that reaches that end shares), ``ahead`` metres ahead of
-    its front (in place), where it is off its path's lanes (NaN ``x``), past that end
-    (``blind``, :func:`blind_ends`) and of the same path or none (another path's coordinate
-    would not be its own): the CAV's rear-end constraint then holds against it as against
-    any leader. For this step only."""
+    its front (in place), where it is off every path's lanes (NaN ``x``: not yet placed
+    for another CAV this step) and past that end (``blind``, :func:`blind_ends`), whatever
+    path it had: the CAV's rear-end constraint then holds against it as against any
+    leader. For this step only. (Kept to leaders of its own path or none, a CAV drove into
+    the back of one that had left the zone by another path into the same short exit edge
+    and stood 1.8 m into the next junction.)"""
     for f, j, a in zip(follower.tolist(), leader.tolist(), ahead.tolist(), strict=True):
-        if (j >= 0 and not math.isfinite(x[j]) and x[f] + a > blind[path[f]]
-                and path[j] in (path[f], -1)):
+        if j >= 0 and not math.isfinite(x[j]) and x[f] + a > blind[path[f]]:
             path[j], lane[j], x[j] = path[f], last_lane[path[f]], x[f] + a
 
 
@@ -701,6 +702,8 @@ class RouteMatcher:
         self.route_idx = np.array([unique.setdefault(tuple(r), len(unique)) for r in routes],
                                   dtype=np.int64)
         self.routes = list(unique)
+        # routes through an edge twice (they loop back): SUMO's place on them is asked
+        self.loops = np.array([len(set(r)) < len(r) for r in self.routes], dtype=bool)
         n = len(routes)
         self.assigned = np.zeros(n, dtype=bool)
         self.mismatch = np.zeros(n, dtype=bool)
@@ -726,18 +729,18 @@ class RouteMatcher:
                     (pc, p.route_edges[max(k, 0):]))
         self._cache: dict[tuple[int, int], list[tuple[int, int, bool]]] = {}
 
-    def _candidates(self, r: int, ln: int) -> list[tuple[int, int, bool]]:
+    def _candidates(self, r: int, ln: int, at: int = 0) -> list[tuple[int, int, bool]]:
         """(path, route edges it follows, whether it follows all of them) for route ``r``
-        on lane code ``ln``."""
-        key = (r, ln)
+        on lane code ``ln``, the vehicle at edge ``at`` of its route or later."""
+        key = (r, ln, at)
         got = self._cache.get(key)
         if got is None:
             route = self.routes[r]
             got = []
             for pc, rest in self._on_lane.get(ln, ()):
                 score = 0
-                if rest and rest[0] in route:
-                    j = route.index(rest[0])
+                if rest and rest[0] in route[at:]:
+                    j = route.index(rest[0], at)
                     while (score < len(rest) and j + score < len(route)
                            and route[j + score] == rest[score]):
                         score += 1
@@ -746,12 +749,18 @@ class RouteMatcher:
         return got
 
     def update(self, veh: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray,
-               veh_path: np.ndarray,
-               lanes_ahead: Callable[[int], tuple[str, ...]]) -> tuple[np.ndarray, list[int]]:
+               veh_path: np.ndarray, lanes_ahead: Callable[[int], tuple[str, ...]],
+               route_index: Callable[[int], int] | None = None,
+               ) -> tuple[np.ndarray, list[int]]:
         """Assign paths (``veh_path`` in place) for this step; returns ``x`` along each
         vehicle's path (NaN where none) and the positions of the vehicles found on a lane
         mismatch at their CZ entry this step. ``lanes_ahead(i)``: the normal lanes SUMO
-        means the vehicle at position ``i`` to take after its current lane."""
+        means the vehicle at position ``i`` to take after its current lane;
+        ``route_index(i)``: the index of its edge in its route (the one before, on an
+        internal lane), asked where the route passes an edge twice: the path follows the
+        rest of the route from there, not from the edge's first visit (a vehicle back for
+        its route's second turn at a junction was given its first, straight on, and stood
+        at its internal stop in the way of a CAV that had no reason to expect it)."""
         tb = self.table
         path = veh_path[veh]
         x = tb.locate(path, lane, lane_pos)
@@ -767,13 +776,19 @@ class RouteMatcher:
         cav = self.is_cav[veh]
         self.settled[veh[cav & own & (x >= 0)]] = True  # NaN x compares False
         own |= cav & self.settled[veh]
+        # Matched (again): not yet on a path, upstream, off its path's lanes, with a lane
+        # choice left, or back on the CZ's lanes after it left them (its path is its last
+        # pass's: one that SUMO drove back in on the approach of that path, to turn left
+        # there, was taken for a vehicle going straight on)
         need = np.flatnonzero((lane < self.n_lanes)
                               & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
-                                 | self.ambiguous[veh] | ~own))
+                                 | self.ambiguous[veh] | ~own | self.left[veh]))
         mismatched = []
         for i in need.tolist():
             q, ln = int(veh[i]), int(lane[i])
-            cands = self._candidates(int(self.route_idx[q]), ln)
+            r = int(self.route_idx[q])
+            at = route_index(i) if route_index is not None and self.loops[r] else 0
+            cands = self._candidates(r, ln, max(at, 0))
             if not cands:
                 continue
             xs = [tb.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]

@@ -226,30 +226,53 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
         last_lane = np.array([table.lane_code[geom.paths[n].lane_sequence[-1]]
                               for n in table.names], dtype=np.int64)
         brake = -float(sc.vehicle.u_min_weakest)
+        # per path code: the lanes past its blind end (where a vehicle goes on from it)
+        beyond_of = [geom.beyond_lanes.get(geom.paths[n].exit_lane, ()) for n in table.names]
 
         beyond_prev: dict[tuple[int, int], tuple[float, float]] = {}
 
-        def _see_beyond(sim, st, veh, path, lane, x):
+        def _see_beyond(sim, st, veh, path, lane_in, x):
             """SUMO's leaders past the blind ends of the CAVs' paths, placed on their paths
             (:func:`~ocbf_traffic.sim.traffic.see_beyond`), with the speed at which the gap
             to them grows (not their own: SUMO's leader there may be turning away), the
-            CAV's own at first sight. Returns ``(path, lane, x, speed)``."""
+            CAV's own at first sight. Returns ``(path, lane, x, speed, lane_seen,
+            x_seen)``: the last two what the recorder measures, those placements only that
+            are on the leader's own path's coordinates (it records each vehicle on its own
+            path)."""
             q, dist = beyond_queries(x, st.speed, path, is_cav[veh], blind, sc.ocbf.phi, brake)
             if not len(q):
                 beyond_prev.clear()
-                return path, lane, x, st.speed
+                return path, lane_in, x, st.speed, lane_in, x
             found = sim.leaders([st.ids[i] for i in q.tolist()], dist)
             step_of = np.full(len(is_cav), -1, dtype=np.int64)
             step_of[veh] = np.arange(len(veh))
             lead = np.array([step_of[vid[lid]] if lid in vid else -1 for lid, _ in found],
                             dtype=np.int64)
             ahead = np.array([a for _, a in found])
-            path, lane, x, speed = path.copy(), lane.copy(), x.copy(), st.speed.copy()
+            # Also one whose front has gone on past the end onto another lane than the
+            # CAV's next, its rear still on the exit lane: not SUMO's leader of the CAV
+            # (it follows the CAV's own lanes), but there to be driven into (a CAV hit one
+            # that stood 1.8 m into the next junction, on the lane to another exit).
+            occupied = sim.on_lanes(sorted({ln for f in q.tolist() for ln in beyond_of[path[f]]}))
+            for k, f in enumerate(q.tolist()):
+                for ln in beyond_of[path[f]]:
+                    for lid, pos, length in occupied[ln]:
+                        a = blind[path[f]] - x[f] + pos
+                        j = step_of[vid[lid]] if lid in vid else -1
+                        if pos < length and j >= 0 and not a >= ahead[k]:  # NaN: none yet
+                            lead[k], ahead[k] = j, a
+            own = path
+            path, lane, x, speed = path.copy(), lane_in.copy(), x.copy(), st.speed.copy()
             see_beyond(path, lane, x, q, lead, ahead, last_lane, blind)
+            lane_seen, x_seen = lane, x
             seen = {}
             for f, j, a in zip(q.tolist(), lead.tolist(), ahead.tolist(), strict=True):
                 if j < 0 or not math.isfinite(a) or x[j] != x[f] + a:
                     continue  # not placed, or placed for another CAV (the nearest first)
+                if own[j] not in (path[f], -1):  # on another path's coordinates
+                    if x_seen is x:
+                        lane_seen, x_seen = lane.copy(), x.copy()
+                    lane_seen[j], x_seen[j] = lane_in[j], np.nan
                 pair = (int(veh[f]), int(veh[j]))
                 t_a = beyond_prev.get(pair)
                 v_gap = (st.speed[f] + (a - t_a[1]) / (st.time - t_a[0])
@@ -258,7 +281,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                 seen[pair] = (st.time, a)
             beyond_prev.clear()
             beyond_prev.update(seen)
-            return path, lane, x, speed
+            return path, lane, x, speed, lane_seen, x_seen
 
         insert_args: list[tuple] | None = None
         loop_start = ns()
@@ -298,7 +321,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                     else:
                         x, mismatched = matcher.update(
                             veh, lane, st.lane_pos, veh_path,
-                            lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]))
+                            lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]),
+                            lambda i, st=st: sim.route_index(st.ids[i]))
                         path = veh_path[veh]
                         if controller is not None:
                             for i in (i for i in mismatched if is_cav[veh[i]]):
@@ -309,8 +333,10 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                             sim.set_headway(st.departed if cav_ids is None else
                                             [d for d in st.departed if d in cav_ids],
                                             sc.ocbf.phi, approach_gap)
+                    lane_seen, x_seen = lane, x  # what is recorded
                     if controller is not None and beyond_on:
-                        path, lane, x, speed_in = _see_beyond(sim, st, veh, path, lane, x)
+                        path, lane, x, speed_in, lane_seen, x_seen = _see_beyond(
+                            sim, st, veh, path, lane, x)
                     else:
                         speed_in = st.speed
                     arrived = np.fromiter(map(vid_of, st.arrived), np.int64, len(st.arrived))
@@ -330,6 +356,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                             keep[hold] = False
                             st = st.subset(keep)
                             veh, path, lane, x = veh[keep], path[keep], lane[keep], x[keep]
+                            lane_seen, x_seen = lane_seen[keep], x_seen[keep]
                             xm, vm = xm[keep], vm[keep]
                             inp = StepInput(st.time, st.ids, veh, path, lane, xm, vm,
                                             st.accel, st.departed, arrived)
@@ -359,7 +386,8 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                         acc[3] += t5 - t4 - c
                         acc[4] += t4 - t3 + tc - t5
                     fuel_ns[0] = 0
-                    recorder.record(st.time, veh, lane, x, st.speed, st.accel, fuel_of(st.ids),
+                    recorder.record(st.time, veh, lane_seen, x_seen, st.speed, st.accel,
+                                    fuel_of(st.ids),
                                     arrived, st.collisions, extra)
                     t6 = ns()
                     acc[1] += fuel_ns[0]
