@@ -335,10 +335,11 @@ class SumoSession:
             v.setTau(i, tau)
             v.setMinGap(i, min_gap)
 
-    def reroute(self, veh_id: str, via: Sequence[str], lane: str, destination: str) -> None:
+    def reroute(self, veh_id: str, via: Sequence[str], lane: str,
+                destination: str) -> tuple[str, ...]:
         """Send a vehicle along the edges ``via`` (from the edge of its ``lane`` on), then by
         SUMO's fastest route to ``destination``; where that cannot be reached, its route
-        ends with ``via``."""
+        ends with ``via``. Returns its new route."""
         v = self._s.vehicle
         edge = lane.rsplit("_", 1)[0]
         edges = list(via[list(via).index(edge):]) if edge in via else list(via)
@@ -351,6 +352,7 @@ class SumoSession:
                     v.setRoute(veh_id, edges)
             except Exception:  # no route from the path's exit to the destination
                 v.setRoute(veh_id, edges)
+        return tuple(v.getRoute(veh_id))
 
     def remove(self, ids: Sequence[str]) -> None:
         """Take vehicles out of the network (an OCBF admission hold at the CZ entry)."""

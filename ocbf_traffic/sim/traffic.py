@@ -12,7 +12,7 @@ costs about 1 µs whatever its size, and a step of a few dozen vehicles made hun
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import repeat
@@ -702,6 +702,7 @@ class RouteMatcher:
         self.route_idx = np.array([unique.setdefault(tuple(r), len(unique)) for r in routes],
                                   dtype=np.int64)
         self.routes = list(unique)
+        self._route_code = unique
         # routes through an edge twice (they loop back): SUMO's place on them is asked
         self.loops = np.array([len(set(r)) < len(r) for r in self.routes], dtype=bool)
         n = len(routes)
@@ -727,7 +728,18 @@ class RouteMatcher:
                     k += 1
                 self._on_lane.setdefault(table.lane_code[ln], []).append(
                     (pc, p.route_edges[max(k, 0):]))
-        self._cache: dict[tuple[int, int], list[tuple[int, int, bool]]] = {}
+        self._cache: dict[tuple[int, int, int], list[tuple[int, int, bool]]] = {}
+
+    def reroute(self, q: int, route: Sequence[str]) -> None:
+        """Vehicle ``q`` goes by ``route`` from now on (the OCBF arm re-routed it along its
+        path): it is matched on that route later, not on the one it had (a CAV re-routed
+        round a loop came back to the CZ for a turn its old route did not have)."""
+        r = tuple(route)
+        if r not in self._route_code:
+            self._route_code[r] = len(self.routes)
+            self.routes.append(r)
+            self.loops = np.append(self.loops, len(set(r)) < len(r))
+        self.route_idx[q] = self._route_code[r]
 
     def _candidates(self, r: int, ln: int, at: int = 0) -> list[tuple[int, int, bool]]:
         """(path, route edges it follows, whether it follows all of them) for route ``r``

@@ -327,8 +327,9 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                         if controller is not None:
                             for i in (i for i in mismatched if is_cav[veh[i]]):
                                 # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
-                                sim.reroute(st.ids[i], geom.paths[table.names[path[i]]].route_edges,
-                                            st.lane[i], demand.vehicles["route"].iat[veh[i]][-1])
+                                matcher.reroute(veh[i], sim.reroute(
+                                    st.ids[i], geom.paths[table.names[path[i]]].route_edges,
+                                    st.lane[i], demand.vehicles["route"].iat[veh[i]][-1]))
                         if approach_headway and st.departed:
                             sim.set_headway(st.departed if cav_ids is None else
                                             [d for d in st.departed if d in cav_ids],
