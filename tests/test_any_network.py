@@ -300,6 +300,37 @@ def test_lane_mismatch_is_counted_rerouted_and_never_lost(junctions: dict[str, J
             assert "lost" not in trip  # no teleport, no removal warning
 
 
+def test_a_route_that_loops_back_is_matched_on_each_pass(junctions: dict[str, Junction],
+                                                         tmp_path: Path) -> None:
+    """A trip round the block through cross2's B1 twice, from the same approach (its via
+    edges): left the first time, straight on the second. Each pass gets its own turn's
+    path (the second from where SUMO is on the route, not from the approach edge's first
+    visit), in both arms, and the vehicle leaves the CZ each time."""
+    j = junctions["cross2"]
+    routes = tmp_path / "r.rou.xml"
+    routes.write_text(
+        '<routes>\n  <trip id="loop" depart="1" departLane="1" departSpeed="8" from="A1B1" '
+        'to="B1C1" via="B1B2 B2A2 A2A1 A1B1"/>\n</routes>\n')
+    for controller in ("ocbf", "sumo"):
+        sc = scenario_from_dict({
+            "network": str(j.net_file), "controller": controller, "duration": 240.0,
+            "cz": {"junctions": ["B1"], "length_m": 200.0},
+            "demand": {"routes": str(routes)}}, "m", "m")
+        s = run(sc, tmp_path / controller)
+        steps = pd.read_parquet(tmp_path / controller / "steps.parquet")
+        t = steps["time_s"].to_numpy()
+        passes = np.split(steps["path"].astype(str).to_numpy(),
+                          np.flatnonzero(np.diff(t) > 1.0) + 1)
+        assert len(passes) == 2
+        # the exit edge of each row's path (on its second pass SUMO drives it, and may
+        # change its lane: another path to the same exit edge)
+        exits = [{p.removesuffix("_0").removesuffix("_1").rsplit("_", 1)[-1] for p in ps}
+                 for ps in passes]
+        assert exits == [{"B1B2"}, {"B1C1"}], exits
+        assert s["reentries"] == 1 and s["teleports"] == 0
+        assert s["vehicles_exited"] == 1 and s["vehicles_in_cz_at_end"] == 0
+
+
 # --- inspect -------------------------------------------------------------------------------
 
 

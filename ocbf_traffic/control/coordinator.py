@@ -681,24 +681,33 @@ OCCUPY_AHEAD_M = 2.0
 
 
 @njit(cache=True)
-def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch):
-    """A CAV never passes a CP that an HDV from another branch occupies (its body in the
-    point's area: its front within the bodies' touch distance ``cp_touch``, at least
-    :data:`OCCUPY_AHEAD_M`, before the point, or its rear not yet past it: ``d`` down to
+def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
+                    path, x, v, junction_m, cp_junction, decel):
+    """A CAV never passes a CP that an HDV from another branch occupies (its front within
+    :data:`OCCUPY_AHEAD_M` before the point, or its rear not yet past it: ``d`` down to
     ``-occupied_m``), whatever the order says: that HDV becomes the CAV's predecessor
     there (in place), where it is the more restrictive one. An HDV may stop on a point
-    (a left turn waiting inside the junction: on cologne8 SUMO's internal stop of one is
-    4.4 m before a crossing whose bodies touch 5.2 m out, and the CAV it waited for drove
-    into it) or go against its predicted place."""
+    (a left turn waiting inside the junction) or go against its predicted place.
+
+    For a CAV that can still stop at that junction's entry (at ``decel``) the HDV occupies
+    the point once its body is in the point's area (its front within the bodies' touch
+    distance ``cp_touch``): on cologne8 SUMO's internal stop of a left-turner is 4.4 m
+    before a crossing whose bodies touch 5.2 m out, and the CAV it waited for drove into
+    it. Outside the junction the CAV's wait is none of SUMO's business (the HDV goes); one
+    already inside, that the HDV waits for, held back there too, the two waited for each
+    other (city, share 0.5, seed 2: 11 stuck)."""
     m = r_cp.shape[0]
     for r in range(m):
-        if not is_cav[veh[r_veh[r]]] or r_d[r] <= 0.0:
+        i = r_veh[r]
+        if not is_cav[veh[i]] or r_d[r] <= 0.0:
             continue
+        to_entry = junction_m[path[i], cp_junction[r_cp[r]]] - x[i]
+        outside = to_entry > v[i] * v[i] / (2.0 * decel)  # NaN compares False
         best = -1
         for s in range(m):
+            area = max(OCCUPY_AHEAD_M, cp_touch[r_cp[s]]) if outside else OCCUPY_AHEAD_M
             if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or is_cav[veh[r_veh[s]]]
-                    or r_d[s] > max(OCCUPY_AHEAD_M, cp_touch[r_cp[s]])
-                    or r_d[s] < -occupied_m):
+                    or r_d[s] > area or r_d[s] < -occupied_m):
                 continue
             if best < 0 or r_d[s] > r_d[best]:
                 best = s
@@ -1048,7 +1057,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
                          entry_t.shape[0], cp_clear)
-        occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch)
+        occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
+                        path, x, v, junction_m, cp_junction, decel)
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
     idx[:ne] = entered

@@ -777,6 +777,7 @@ class RouteMatcher:
         path = veh_path[veh]
         x = tb.locate(path, lane, lane_pos)
         x[~self.assigned[veh]] = np.nan
+        self.entered[veh[x >= 0]] = True  # (NaN compares False)
         off = lane >= self.n_lanes
         self.left[veh[off & self.entered[veh]]] = True
         # Also an HDV off its path's own lanes (located on a sibling lane): SUMO's lane
