@@ -211,3 +211,57 @@ def test_a_vehicle_that_appears_past_a_conflict_point_never_crossed_it():
     assert np.isfinite(seen_before) and seen_before < 0  # 18 m apart at 10 m/s
     assert np.isnan(b_lat_of_i(np.array([0.0, x[1]])))   # it appeared there
     assert np.isfinite(b_lat_of_i(np.array([0.0, x[1] - 6.5])))  # seen before the CP
+
+
+def _sumo_contacts(geom, standing: str, crossing: str, cp_id: str, before: float) -> int:
+    """SUMO's junction collisions when a car stands on path ``standing`` with its front
+    ``before`` metres before the crossing ``cp_id`` and another drives along ``crossing``
+    through it at 1 m/s (0.1 m a step: SUMO checks at steps)."""
+    import libsumo
+    import sumolib
+
+    from ocbf_traffic.sim.session import sumo_binary
+
+    pa, pb = geom.paths[standing], geom.paths[crossing]
+    x = next(c for c in pa.conflict_points if c.cp_id == cp_id).distance_m - before
+    lane = max((ln for ln in pa.lane_sequence if pa.lane_offsets[ln] <= x),
+               key=lambda ln: pa.lane_offsets[ln])
+    first = sumolib.net.readNet(str(geom.net_file)).getEdge(pb.route_edges[0])
+    libsumo.start([sumo_binary(), "-n", str(geom.net_file), "--step-length", "0.1",
+                   "--collision.check-junctions", "true", "--collision.action", "warn",
+                   "--collision.mingap-factor", "0", "--time-to-teleport", "-1",
+                   "--no-step-log", "true", "--no-warnings", "true"])
+    try:
+        v = libsumo.vehicle
+        libsumo.route.add("ra", list(pa.route_edges))
+        libsumo.route.add("rb", list(pb.route_edges))
+        v.add("a", "ra", departSpeed="0")
+        v.add("b", "rb", departSpeed="0", departPos=str(max(first.getLength() - 40.0, 0.0)))
+        libsumo.simulationStep()
+        v.moveTo("a", lane, x - pa.lane_offsets[lane])
+        for i, speed in (("a", 0.0), ("b", 1.0)):
+            v.setSpeedMode(i, 0)
+            v.setSpeed(i, speed)
+        hits = 0
+        for _ in range(1500):
+            libsumo.simulationStep()
+            hits += len(libsumo.simulation.getCollisions())
+        return hits
+    finally:
+        libsumo.close()
+
+
+@needs_maps
+def test_a_crossings_area_is_where_sumo_finds_the_bodies_touching():
+    """cologne8 247379907: the left-turner that stood 2.5 m before its crossing and was hit
+    (the front edge square to the lane said 2.0 m): SUMO finds contact there, and none with
+    the car standing at the edge of the area the bodies give (the CP's clearance)."""
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    g = load_geometry(RESCO / "cologne8" / "cologne8.net.xml", ["247379907"], 150.0, 50.0)
+    standing, crossing = "-22917421#14_186623965#17", "186623965#15_22917421#5"
+    cp = "cross::247379907_20_0|:247379907_22_0"
+    clear = next(c for c in g.paths[standing].conflict_points if c.cp_id == cp).clearance_m
+    assert clear > 2.5
+    assert _sumo_contacts(g, standing, crossing, cp, 2.5) > 0
+    assert _sumo_contacts(g, standing, crossing, cp, clear) == 0
