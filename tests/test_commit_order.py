@@ -187,3 +187,21 @@ def test_a_cav_that_appears_unable_to_stop_goes_before_committed_ones_that_can()
     # the next step keeps that order and counts nothing new
     k3 = _run(commits, veh, r_veh, r_cp, r_L, x2 + 0.5, v2, key, none)
     assert (k3 == k2).all() and commits[PHYSICS_KEY] == 1.0
+
+
+def test_a_cav_that_commits_past_a_point_goes_before_those_still_coming():
+    """On cologne8 a CAV 9 m past a merge and one 13 m before it committed in the same step
+    (the steps before had HDVs, ordered by their own rule): the one past goes first, and
+    the other keeps its lateral predecessor until it merges. One past the point that commits
+    after another took its place there goes before it too (physics)."""
+    veh, r_veh, r_cp = np.array([1, 2]), np.array([0, 1]), np.array([3, 3])
+    r_L, none = np.array([100.0, 47.0]), np.array([-1, -1])
+    x, v = np.array([109.0, 34.4]), np.array([8.3, 8.4])
+    k = _run(new_commits(), veh, r_veh, r_cp, r_L, x, v, np.array([30.0, 20.0]), none)
+    assert k[0] < k[1] < COMMIT_BASE / 2
+    commits = new_commits()
+    k1 = _run(commits, veh, r_veh, r_cp, r_L, np.array([-50.0, 34.4]), v,
+              np.array([30.0, 20.0]), none)
+    assert k1[1] < COMMIT_BASE / 2 < k1[0]  # only the second is committed
+    k2 = _run(commits, veh, r_veh, r_cp, r_L, x, v, np.array([30.0, 20.0]), none)
+    assert k2[0] < k2[1] and commits[PHYSICS_KEY] == 1.0

@@ -719,6 +719,10 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, c
 #: entry time, >= 0 s), with places resolved to well below :data:`LEADER_PLACE`.
 COMMIT_BASE = -1e9
 
+#: Below every key: how :func:`commit_order` sorts the CAVs that commit at a point they
+#: have passed (before those still coming, the furthest past first).
+PASSED_KEY = -1e12
+
 #: How much earlier a place (:func:`commit_order`) a CAV takes than the committed CAV
 #: behind it in its lane: less than the 1 between two commits, for chains of up to 1000.
 LEADER_PLACE = 1e-3
@@ -794,7 +798,11 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
     before it (:data:`LEADER_PLACE`): it cannot be passed. One exception, physics: a CAV
     that commits already unable to stop before a CP's area even at ``brake`` (``|u_min|``;
     it appeared inside the zone at speed) takes a place just before the committed CAVs
-    there that still could stop at ``brake``. Not at the ``arrival`` points (per CP code:
+    there that still could stop at ``brake``; one that commits at a point it has already
+    passed (it had no place there: steps with HDVs order by their own rule) just before
+    every committed CAV still coming to it (on cologne8 a CAV that passed a merge 9 m
+    earlier was placed after one 13 m before it, which merged into it). Nor at the
+    ``arrival`` points (per CP code:
     the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
 
     Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
@@ -833,7 +841,8 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
         c = c if math.isfinite(c) else 0.0
         if r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel):
             jn = cp_junction[r_cp[r]]
-            want[i, jn] = min(want[i, jn], key[r])
+            # past a point: before those still coming, the furthest past first
+            want[i, jn] = min(want[i, jn], key[r] if r_d[r] > 0.0 else PASSED_KEY + r_d[r])
     wi, wj = np.nonzero(np.isfinite(want))
     if wi.shape[0]:
         new = np.empty(wi.shape[0], dtype=np.int64)
@@ -849,20 +858,23 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
         for r in range(m):
             if np.isfinite(want[r_veh[r], cp_junction[r_cp[r]]]):
                 place_r[r] = commits[slot[r]]
-        for k in new:  # physics: before the committed CAVs that could still stop there
-            target = commits[k]
+        for k in new:  # physics: before the committed CAVs that could still stop there,
+            target = commits[k]  # or, past the point, before every one still coming
             for r in range(m):
                 if (slot[r] != k or arrival[r_cp[r]]
                         or _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], brake)):
                     continue
+                past = r_d[r] <= 0.0
                 lo, hi = -np.inf, np.inf
                 for s in range(m):
                     if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and math.isfinite(place_r[s])
-                            and not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
+                            and (r_d[s] <= r_d[r] if past else
+                                 not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake))):
                         lo = max(lo, place_r[s])
                 for s in range(m):
                     if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and place_r[s] > lo
-                            and _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake)):
+                            and (r_d[s] > r_d[r] if past else
+                                 _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake))):
                         hi = min(hi, place_r[s])
                 if hi < target:
                     target = 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0
