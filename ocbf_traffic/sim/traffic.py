@@ -786,7 +786,8 @@ class RouteMatcher:
         # SUMO moved to another lane as it entered kept the old path, with no leader on
         # the lane it was on, and drove into a queue there; city, README).
         own = np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
-        cav = self.is_cav[veh]
+        # (a CAV under OCBF: its first pass; SUMO drives the later ones, lane changes too)
+        cav = self.is_cav[veh] & (self.reentries[veh] == 0)
         self.settled[veh[cav & own & (x >= 0)]] = True  # NaN x compares False
         own |= cav & self.settled[veh]
         # Matched (again): not yet on a path, upstream, off its path's lanes, with a lane
@@ -826,6 +827,7 @@ class RouteMatcher:
             if self.left[q]:  # back in the CZ: SUMO drives it this time (counted)
                 self.left[q] = False
                 self.reentries[q] += 1
+                self.settled[q] = False  # and its lane changes move it to other paths
             elif self.assigned[q] and self.entered[q] and veh_path[q] != cands[best][0]:
                 self.switches[q] += 1  # SUMO took another connection than foreseen
             veh_path[q] = cands[best][0]
