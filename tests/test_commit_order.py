@@ -205,3 +205,36 @@ def test_a_cav_that_commits_past_a_point_goes_before_those_still_coming():
     assert k1[1] < COMMIT_BASE / 2 < k1[0]  # only the second is committed
     k2 = _run(commits, veh, r_veh, r_cp, r_L, x, v, np.array([30.0, 20.0]), none)
     assert k2[0] < k2[1] and commits[PHYSICS_KEY] == 1.0
+
+
+def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer():
+    """cologne3's cluster (a zone of three junctions), as the order stood: A 0.4 m before a
+    merge X (junction 0) waits for B, past it; B at Y (junction 1) for C; C at Z (junction
+    1) for D, past it; D 8.6 m before a merge W (junction 2) for A, 53.8 m from it. All
+    stand. D commits at W's junction, before A (which can stop before W and is further);
+    the circle is counted. No circle: nothing changes."""
+    from ocbf_traffic.control.coordinator import CYCLE_KEY, break_wait_cycles
+
+    veh = np.array([10, 11, 12, 13])  # demand indices of A, B, C, D
+    # rows grouped by vehicle: (vehicle, CP code, d)
+    rows = [(0, 0, 0.4), (0, 3, 53.8), (1, 0, -7.2), (1, 1, 34.3), (2, 1, 28.1),
+            (2, 2, 34.0), (3, 2, -13.8), (3, 3, 8.6)]
+    r_veh = np.array([r[0] for r in rows], dtype=np.int64)
+    r_cp = np.array([r[1] for r in rows], dtype=np.int64)
+    r_d = np.array([r[2] for r in rows])
+    pred = np.full(len(rows), -1, dtype=np.int64)
+    pred[0], pred[3], pred[5], pred[7] = 2, 4, 6, 1  # A<-B at X, B<-C at Y, C<-D at Z, D<-A at W
+    touch = np.array([2.0, 3.0, 2.0, 5.0, 0.0])
+    junction = np.array([0, 1, 1, 2, 0])
+    is_cav = np.ones(20, dtype=np.bool_)
+    none = np.full(4, -1, dtype=np.int64)
+    commits = new_commits()
+    args = (r_veh, r_cp, r_d, veh, is_cav, np.zeros(4), np.arange(4), none, touch, junction,
+            3, commits)
+    assert break_wait_cycles(pred, *args) == 1
+    assert 13 * 3 + 2 in commits and commits[CYCLE_KEY] == 1.0
+    assert len([k for k in commits if k >= 0]) == 1  # D at junction 2 only
+    # without D's wait for A there is no circle
+    pred[7] = -1
+    commits2 = new_commits()
+    assert break_wait_cycles(pred, *args[:-1], commits2) == 0 and len(commits2) == 0

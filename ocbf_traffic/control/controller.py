@@ -43,6 +43,7 @@ from ocbf_traffic.control.barriers import (
 )
 from ocbf_traffic.control.coordinator import (
     Coordinator,
+    cycles_broken,
     fifo_cp,
     fifo_entry,
     new_commits,
@@ -350,6 +351,7 @@ class OCBFController:
             "admission_holds": self.admission_holds,
             # how often the crossing order gave way to physics (coordinator.commit_order)
             "order_physics_overrides": int(physics_overrides(self.coord.commits)),
+            "order_cycles_broken": int(cycles_broken(self.coord.commits)),
         }
         xs = np.concatenate(self.infeasible_x) if self.infeasible_x else np.zeros(0)
         q = np.percentile(xs, [0, 50, 100]) if len(xs) else [np.nan] * 3
@@ -972,6 +974,7 @@ def warm_up(qp_solver: str | None = None) -> None:
     admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
               -1.0)
     physics_overrides(new_commits())  # the summary's, on every path
+    cycles_broken(new_commits())
     if qp_solver == "exact":
         return
     seg = np.full((1, 1), np.inf)

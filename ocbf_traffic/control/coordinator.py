@@ -740,6 +740,12 @@ def physics_overrides(commits) -> float:
 
 
 @njit(cache=True)
+def cycles_broken(commits) -> float:
+    """How many circles of waits :func:`break_wait_cycles` broke (compiled, as above)."""
+    return commits.get(CYCLE_KEY, 0.0)
+
+
+@njit(cache=True)
 def _can_stop(d, touch, v, brake):
     """Whether a vehicle ``d`` metres before a point, at ``v``, can still stop before the
     point's area (``touch`` metres before it; NaN: the point) braking at ``brake``."""
@@ -910,9 +916,113 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
             key[r] = COMMIT_BASE + place_r[r]
 
 
+#: The key of :attr:`Coordinator.commits` that counts the waits in a circle the order broke
+#: (:func:`break_wait_cycles`).
+CYCLE_KEY = -3
+
+#: Slower than this a CAV stands, for :func:`break_wait_cycles`.
+WAIT_V = 0.1
+
+#: Where :func:`break_wait_cycles` marks the (CAV, junction) pairs it committed: at
+#: ``CYCLE_MARK - (q * n_junction + j)`` in ``commits`` (with HDVs in the CZ
+#: :func:`committed_first` counts them as committed there).
+CYCLE_MARK = -10
+
+
+@njit(cache=True)
+def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
+                      cp_junction, n_junction, commits):
+    """Standing vehicles that wait for one another in a circle, across the junctions of a
+    zone (each junction's places order its own points only): at one of the points of the
+    circle where a CAV waits for a CAV not committed at that point's junction and still
+    outside the point's area, the waiting one takes a place there (commits, for the next
+    step), before the other (all stand: either may go; where several could, the one whose
+    other is furthest behind it). Returns how many circles were broken (also counted under
+    :data:`CYCLE_KEY` in ``commits``).
+
+    A wait is a lateral predecessor at a point still ahead, or the lane leader; an HDV's
+    are the order's (SUMO's right of way, as far as the order knows it). Per
+    junction, places cannot close a circle (:func:`commit_order`); across junctions they
+    can: on cologne3's cluster (a zone of three junctions) a CAV 0.4 m before a merge at one
+    junction waited for one past it, that one at the cluster for a third, the third for a
+    fourth past a merge, and the fourth, 8.6 m before a merge at the third junction, for
+    the first, 53.8 m from it and earlier by entry: 92 stuck to the end."""
+    n = v.shape[0]
+    stand = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        stand[i] = v[i] < WAIT_V
+    lead = np.full(n, -1, dtype=np.int64)
+    for r in range(followers.shape[0]):
+        if leader[r] >= 0 and stand[followers[r]] and stand[leader[r]]:
+            lead[followers[r]] = leader[r]
+    first = row_starts(r_veh, n)
+    # out-edges per standing CAV: its rows r with a standing CAV predecessor (row pred[r]),
+    # then its lane leader (edge -1)
+    state = np.zeros(n, dtype=np.int8)  # 0 new, 1 on the path, 2 done
+    par_node = np.full(n, -1, dtype=np.int64)
+    par_row = np.full(n, -1, dtype=np.int64)
+    nxt = np.zeros(n, dtype=np.int64)  # next edge to try: a row index, then the leader
+    broken = 0
+    for root in range(n):
+        if not stand[root] or state[root] != 0:
+            continue
+        stack = [root]
+        state[root] = 1
+        nxt[root] = first[root]
+        while len(stack):
+            u = stack[-1]
+            w, via = -1, -1
+            while nxt[u] <= first[u + 1]:
+                e = nxt[u]
+                nxt[u] += 1
+                if e < first[u + 1]:
+                    s = pred[e]
+                    if r_d[e] > 0.0 and s >= 0 and stand[r_veh[s]] and r_veh[s] != u:
+                        w, via = r_veh[s], e
+                        break
+                elif lead[u] >= 0:
+                    w, via = lead[u], -1
+                    break
+            if w < 0:
+                state[u] = 2
+                stack.pop()
+                continue
+            if state[w] == 0:
+                state[w] = 1
+                par_node[w], par_row[w] = u, via
+                nxt[w] = first[w]
+                stack.append(w)
+            elif state[w] == 1:  # a circle: w ... u -> w
+                best, gain = -1, -np.inf
+                node, row = u, via
+                while True:
+                    if row >= 0 and is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]:
+                        s = pred[row]
+                        jn = cp_junction[r_cp[row]]
+                        c = cp_touch[r_cp[row]]
+                        c = c if math.isfinite(c) else 0.0
+                        if ((veh[r_veh[s]] * n_junction + jn) not in commits
+                                and r_d[s] > c and r_d[s] - r_d[row] > gain):
+                            best, gain = row, r_d[s] - r_d[row]
+                    if node == w:
+                        break
+                    row, node = par_row[node], par_node[node]
+                if best >= 0:
+                    k = veh[r_veh[best]] * n_junction + cp_junction[r_cp[best]]
+                    place = commits.get(-1, 0.0)
+                    if k in commits:  # committed there already: before the one it waits for
+                        place = commits[k]
+                    commits[k] = place
+                    commits[CYCLE_MARK - k] = 1.0
+                    commits[-1] = max(commits.get(-1, 0.0), place + 1.0)
+                    commits[CYCLE_KEY] = commits.get(CYCLE_KEY, 0.0) + 1.0
+                    broken += 1
+    return broken
+
+
 @njit(cache=True)
 def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch, decel,
-                    reach):
+                    reach, cp_junction, n_junction, commits):
     """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
     how far before the point two cars can touch, at crossings and merges), or that stands
     in a point's area and could not wait after it clear of that area
@@ -927,7 +1037,9 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
     same at a merge: on city a right-turner CAV 4 m before the junction at 7.3 m/s was put
     after a straight CAV behind an HDV that changed lanes (its key no longer raised behind
     the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
-    the straight one drove into its side (share 0.75, seed 2, the drain after 600 s)."""
+    the straight one drove into its side (share 0.75, seed 2, the drain after 600 s).
+    Committed too: a CAV that :func:`break_wait_cycles` committed at that junction
+    (``commits``)."""
     m = r_cp.shape[0]
     held = np.zeros(m, dtype=np.bool_)
     inside = np.zeros(m, dtype=np.bool_)  # its body in the point's area
@@ -941,6 +1053,10 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
     close_commitment(committed, inside, r_veh, r_cp, r_L, row_starts(r_veh, v.shape[0]),
                      cp_touch, reach)
     committed |= held
+    for r in range(m):
+        k = veh[r_veh[r]] * n_junction + cp_junction[r_cp[r]]
+        if is_cav[veh[r_veh[r]]] and (CYCLE_MARK - k) in commits:
+            committed[r] = True
     for r in range(m):
         if not committed[r] or r_d[r] <= 0.0:
             continue
@@ -1061,7 +1177,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         # below every HDV key, and a committed CAV must not go before an HDV that SUMO's
         # right of way sends first (README, real junctions).
         committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch,
-                        decel, occupied_m)
+                        decel, occupied_m, cp_junction, junction_m.shape[1], commits)
     else:
         commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
                      cp_junction, junction_m.shape[1], commit_decel, decel, commits, arrival)
@@ -1071,6 +1187,9 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                          entry_t.shape[0], cp_clear)
         occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
                         path, x, v, junction_m, cp_junction, decel)
+    # (for the next step: a CAV committed to break a circle keeps its place)
+    break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
+                      cp_junction, junction_m.shape[1], commits)
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
     idx[:ne] = entered

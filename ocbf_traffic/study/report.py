@@ -39,6 +39,7 @@ SUMMARY_ROWS = [
     ("infeasible_qp_steps", "infeasible QP steps", "{}"),
     ("infeasible_fraction", "infeasible fraction", "{:.4%}"),
     ("order_physics_overrides", "order gave way to physics (times)", "{}"),
+    ("order_cycles_broken", "circles of waits broken (times)", "{}"),
     ("stuck_at_end", "stuck in the CZ at the end", "{}"),
     ("max_standstill_s", "longest standstill in the CZ (s)", "{:.1f}"),
     ("vehicle_steps", "vehicle-steps in CZ", "{}"),

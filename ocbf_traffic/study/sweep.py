@@ -702,6 +702,7 @@ REPORT_TABLE = (
     ("min_lateral_margin_at_cp_m", "min"), ("min_lateral_margin_at_cp_m_cav", "min"),
     ("min_rear_end_margin_again_m", "min"), ("min_lateral_margin_at_cp_again_m", "min"),
     ("infeasible_fraction", "max"), ("order_physics_overrides", "sum"),
+    ("order_cycles_broken", "sum"),
     ("stuck_at_end", "sum"), ("max_standstill_s", "max"),
 )
 
