@@ -212,7 +212,7 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
     merge X (junction 0) waits for B, past it; B at Y (junction 1) for C; C at Z (junction
     1) for D, past it; D 8.6 m before a merge W (junction 2) for A, 53.8 m from it. All
     stand. D commits at W's junction, before A (which can stop before W and is further);
-    the circle is counted. No circle: nothing changes."""
+    the circle is counted. Not at a pure merge; no circle (or one that moves): nothing."""
     from ocbf_traffic.control.coordinator import CYCLE_KEY, break_wait_cycles
 
     veh = np.array([10, 11, 12, 13])  # demand indices of A, B, C, D
@@ -227,14 +227,24 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
     touch = np.array([2.0, 3.0, 2.0, 5.0, 0.0])
     junction = np.array([0, 1, 1, 2, 0])
     is_cav = np.ones(20, dtype=np.bool_)
-    none = np.full(4, -1, dtype=np.int64)
+    merges = np.zeros(5, dtype=np.bool_)
     commits = new_commits()
-    args = (r_veh, r_cp, r_d, veh, is_cav, np.zeros(4), np.arange(4), none, touch, junction,
-            3, commits)
-    assert break_wait_cycles(pred, *args) == 1
+    args = (r_veh, r_cp, r_d, veh, is_cav, np.zeros(4), touch, junction, 3)
+    assert break_wait_cycles(pred, *args, merges, commits) == 1
     assert 13 * 3 + 2 in commits and commits[CYCLE_KEY] == 1.0
     assert len([k for k in commits if k >= 0]) == 1  # D at junction 2 only
-    # without D's wait for A there is no circle
+    # at a pure merge the order is the arrival sequence: the next best point, B before C
+    # at Y (C is still outside Y's area)
+    merges[3] = True
+    commits3 = new_commits()
+    assert break_wait_cycles(pred, *args, merges, commits3) == 1
+    assert 11 * 3 + 1 in commits3
+    # without D's wait for A there is no circle; nor while one of them moves
+    merges[3] = False
     pred[7] = -1
     commits2 = new_commits()
-    assert break_wait_cycles(pred, *args[:-1], commits2) == 0 and len(commits2) == 0
+    assert break_wait_cycles(pred, *args, merges, commits2) == 0 and len(commits2) == 0
+    pred[7] = 1
+    moving = (r_veh, r_cp, r_d, veh, is_cav, np.array([0.0, 0.0, 0.5, 0.0]), touch,
+              junction, 3)
+    assert break_wait_cycles(pred, *moving, merges, commits2) == 0

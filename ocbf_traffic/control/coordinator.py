@@ -930,8 +930,8 @@ CYCLE_MARK = -10
 
 
 @njit(cache=True)
-def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                      cp_junction, n_junction, commits):
+def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
+                      n_junction, cp_arrival, commits):
     """Standing vehicles that wait for one another in a circle, across the junctions of a
     zone (each junction's places order its own points only): at one of the points of the
     circle where a CAV waits for a CAV not committed at that point's junction and still
@@ -940,8 +940,11 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader,
     other is furthest behind it). Returns how many circles were broken (also counted under
     :data:`CYCLE_KEY` in ``commits``).
 
-    A wait is a lateral predecessor at a point still ahead, or the lane leader; an HDV's
-    are the order's (SUMO's right of way, as far as the order knows it). Per
+    A wait is a lateral predecessor at a point still ahead; an HDV's are the order's
+    (SUMO's right of way, as far as the order knows it). Not the lane leaders, nor a pure
+    merge's order (``cp_arrival``, the sequence the vehicles arrive in): in a congested
+    roundabout vehicles stand in a circle round the ring for a moment, and re-ordering its
+    merges then gridlocked it (share 0.75, x1.75: 84 stuck). Per
     junction, places cannot close a circle (:func:`commit_order`); across junctions they
     can: on cologne3's cluster (a zone of three junctions) a CAV 0.4 m before a merge at one
     junction waited for one past it, that one at the cluster for a third, the third for a
@@ -951,13 +954,8 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader,
     stand = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         stand[i] = v[i] < WAIT_V
-    lead = np.full(n, -1, dtype=np.int64)
-    for r in range(followers.shape[0]):
-        if leader[r] >= 0 and stand[followers[r]] and stand[leader[r]]:
-            lead[followers[r]] = leader[r]
     first = row_starts(r_veh, n)
-    # out-edges per standing CAV: its rows r with a standing CAV predecessor (row pred[r]),
-    # then its lane leader (edge -1)
+    # out-edges per standing vehicle: its rows r with a standing predecessor (row pred[r])
     state = np.zeros(n, dtype=np.int8)  # 0 new, 1 on the path, 2 done
     par_node = np.full(n, -1, dtype=np.int64)
     par_row = np.full(n, -1, dtype=np.int64)
@@ -972,16 +970,12 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader,
         while len(stack):
             u = stack[-1]
             w, via = -1, -1
-            while nxt[u] <= first[u + 1]:
+            while nxt[u] < first[u + 1]:
                 e = nxt[u]
                 nxt[u] += 1
-                if e < first[u + 1]:
-                    s = pred[e]
-                    if r_d[e] > 0.0 and s >= 0 and stand[r_veh[s]] and r_veh[s] != u:
-                        w, via = r_veh[s], e
-                        break
-                elif lead[u] >= 0:
-                    w, via = lead[u], -1
+                s = pred[e]
+                if r_d[e] > 0.0 and s >= 0 and stand[r_veh[s]] and r_veh[s] != u:
+                    w, via = r_veh[s], e
                     break
             if w < 0:
                 state[u] = 2
@@ -996,7 +990,8 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader,
                 best, gain = -1, -np.inf
                 node, row = u, via
                 while True:
-                    if row >= 0 and is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]:
+                    if (is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]
+                            and not cp_arrival[r_cp[row]]):
                         s = pred[row]
                         jn = cp_junction[r_cp[row]]
                         c = cp_touch[r_cp[row]]
@@ -1188,8 +1183,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
                         path, x, v, junction_m, cp_junction, decel)
     # (for the next step: a CAV committed to break a circle keeps its place)
-    break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                      cp_junction, junction_m.shape[1], commits)
+    break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
+                      junction_m.shape[1], cp_arrival, commits)
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
     idx[:ne] = entered
