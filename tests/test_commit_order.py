@@ -212,7 +212,8 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
     merge X (junction 0) waits for B, past it; B at Y (junction 1) for C; C at Z (junction
     1) for D, past it; D 8.6 m before a merge W (junction 2) for A, 53.8 m from it. All
     stand. D commits at W's junction, before A (which can stop before W and is further);
-    the circle is counted. Not at a pure merge; no circle (or one that moves): nothing."""
+    the circle is counted. Not at a pure merge; no circle, one that moves or one within a
+    single junction: nothing."""
     from ocbf_traffic.control.coordinator import CYCLE_KEY, break_wait_cycles
 
     veh = np.array([10, 11, 12, 13])  # demand indices of A, B, C, D
@@ -239,6 +240,9 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
     commits3 = new_commits()
     assert break_wait_cycles(pred, *args, merges, commits3) == 1
     assert 11 * 3 + 1 in commits3
+    # a circle within one junction is that junction's rules' business
+    one = (r_veh, r_cp, r_d, veh, is_cav, np.zeros(4), touch, np.zeros(5, np.int64), 3)
+    assert break_wait_cycles(pred, *one, merges, new_commits()) == 0
     # without D's wait for A there is no circle; nor while one of them moves
     merges[3] = False
     pred[7] = -1

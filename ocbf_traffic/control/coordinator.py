@@ -944,7 +944,9 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junct
     (SUMO's right of way, as far as the order knows it). Not the lane leaders, nor a pure
     merge's order (``cp_arrival``, the sequence the vehicles arrive in): in a congested
     roundabout vehicles stand in a circle round the ring for a moment, and re-ordering its
-    merges then gridlocked it (share 0.75, x1.75: 84 stuck). Per
+    merges then gridlocked it (share 0.75, x1.75: 84 stuck). Nor a circle within one
+    junction: that is its places' (which cannot close one) or SUMO's right of way's
+    business; broken there, the x2 intersection at share 0.5 gridlocked (135 stuck). Per
     junction, places cannot close a circle (:func:`commit_order`); across junctions they
     can: on cologne3's cluster (a zone of three junctions) a CAV 0.4 m before a merge at one
     junction waited for one past it, that one at the cluster for a third, the third for a
@@ -989,7 +991,9 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junct
             elif state[w] == 1:  # a circle: w ... u -> w
                 best, gain = -1, -np.inf
                 node, row = u, via
+                j0, across = cp_junction[r_cp[via]], False
                 while True:
+                    across = across or cp_junction[r_cp[row]] != j0
                     if (is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]
                             and not cp_arrival[r_cp[row]]):
                         s = pred[row]
@@ -1002,7 +1006,7 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junct
                     if node == w:
                         break
                     row, node = par_row[node], par_node[node]
-                if best >= 0:
+                if best >= 0 and across:  # (within one junction: its own rules' business)
                     k = veh[r_veh[best]] * n_junction + cp_junction[r_cp[best]]
                     place = commits.get(-1, 0.0)
                     if k in commits:  # committed there already: before the one it waits for
