@@ -761,3 +761,30 @@ def test_an_hdv_in_a_points_area_holds_the_cavs_that_can_still_stop_outside():
     occupied_points(pred, r_veh, r_cp, r_branch, np.array([19.0, 1.5]), veh, is_cav, 7.0,
                     touch, path, np.array([101.0, 110.0]), v, junction_m, cp_junction, 3.0)
     assert pred[0] == 1
+
+
+def test_a_cav_yields_to_a_predecessor_that_will_not_clear_the_crossing_in_time():
+    """ingolstadt7's `cluster_1041665625…`: a CAV crept at 0.3 m/s into a crossing that its
+    predecessor, creeping too (faster than 0.1 m/s: not standing), had not cleared; the
+    bodies touched. A CAV now yields to a predecessor that, at their speeds, clears the
+    area after the CAV would reach it; not to one that clears it first."""
+    from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
+
+    c, touch, length = 3.0, 3.0, 5.0
+    params = np.zeros(len(RELAX_PARAMS))
+    for k, val in (("length", length), ("dt", 0.1), ("phi", 1.8), ("delta", 7.5)):
+        params[RELAX_PARAMS.index(k)] = val
+    cp_geom = np.array([[c, np.nan], [touch, 0.0], [1.0, 1.0]])
+    # row 0 the CAV's, 4 m before the point (the junction 10 m before it): at 0.3 m/s 3.3 s
+    # from the area; row 1 its predecessor's, 6 m past the point (its rear 1 m past: in
+    # the area, 2 m from clearing it: 6.7 s at 0.3 m/s)
+    rows_veh, rows_d = np.array([0, 1]), np.array([4.0, -6.0])
+    rows_L, rows_J, rows_cp = np.array([106.0, 120.0]), np.array([96.0, 110.0]), np.zeros(2, int)
+    x_all = np.array([100.0, 126.0])
+    out = []
+    for v in ((0.3, 0.3), (0.3, 8.0)):
+        got = yield_points(np.array([0]), np.array([1]), np.zeros(1), rows_veh, rows_d,
+                           rows_L, rows_J, rows_cp, cp_geom, x_all, np.array(v), -3.0, params)
+        out.append(got[0])
+    assert np.isfinite(out[0]) and out[0] <= 4.0 - touch + 1e-9  # stop before the area
+    assert np.isinf(out[1])  # at 8 m/s it is clear long before

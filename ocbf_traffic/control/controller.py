@@ -701,11 +701,14 @@ def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom
         if rows_d[j] <= -(length + (c if cross else 0.0)):
             continue  # the predecessor is clear of the point
         v_j = v_all[rows_veh[j]]
-        if sig[q] <= 0.0 and (v_j >= STANDING_V if cross else lateral(
-                rows_d[r], rows_d[j], x_all[i], rows_L[r], v_all[i], v_j, 0.0,
+        v = v_all[i]
+        if cross:  # it does not clear the area before the CAV reaches it, at their speeds
+            late = ((length + c + rows_d[j]) * max(v, STANDING_V)
+                    > max(rows_d[r] - c, 0.0) * max(v_j, STANDING_V * 1e-3))
+        if sig[q] <= 0.0 and (not late if cross else lateral(
+                rows_d[r], rows_d[j], x_all[i], rows_L[r], v, v_j, 0.0,
                 phi, delta, 0.0, scale_delta)[2] >= 0.0):
             continue
-        v = v_all[i]
         d_in = rows_d[r] - (rows_L[r] - rows_J[r])  # to the junction's entry
         if d_in - YIELD_MARGIN_M - dt * v - v * v / (2.0 * ub) >= 0.0:
             out[q] = d_in
