@@ -54,8 +54,9 @@ def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
     table.add_column("metric")
     table.add_column("value", justify="right")
     for key, label, fmt in SUMMARY_ROWS:
-        if key in summary:
-            table.add_row(label, fmt.format(summary[key]))
+        value = summary.get(key)
+        if key in summary and not (key.endswith("_again_m") and value != value):
+            table.add_row(label, fmt.format(value))  # (passes back into the CZ: if any)
     console = Console()
     console.print(table)
     if out is not None:
