@@ -265,6 +265,16 @@ def test_route_file_window_scale_and_sumo_errors(junctions: dict[str, Junction],
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+def _cross2_b1_run(j: Junction, routes: Path, controller: str, duration: float,
+                   out: Path) -> dict:
+    """A route file's run of cross2 with the CZ (200 m) at B1."""
+    sc = scenario_from_dict({
+        "network": str(j.net_file), "controller": controller, "duration": duration,
+        "cz": {"junctions": ["B1"], "length_m": 200.0},
+        "demand": {"routes": str(routes)}}, "m", "m")
+    return run(sc, out)
+
+
 def test_lane_mismatch_is_counted_rerouted_and_never_lost(junctions: dict[str, Junction],
                                                           tmp_path: Path) -> None:
     """A vehicle that appears inside the CZ on the right-hand lane of cross2's west approach,
@@ -283,11 +293,7 @@ def test_lane_mismatch_is_counted_rerouted_and_never_lost(junctions: dict[str, J
         '  <vehicle id="fine" depart="2" departLane="1" departSpeed="8">\n'
         '    <route edges="A0A1 A1B1 B1B2"/>\n  </vehicle>\n</routes>\n')
     for controller in ("ocbf", "sumo"):
-        sc = scenario_from_dict({
-            "network": str(j.net_file), "controller": controller, "duration": 120.0,
-            "cz": {"junctions": ["B1"], "length_m": 200.0},
-            "demand": {"routes": str(routes)}}, "m", "m")
-        s = run(sc, tmp_path / controller)
+        s = _cross2_b1_run(j, routes, controller, 120.0, tmp_path / controller)
         v = pd.read_parquet(tmp_path / controller / "vehicles.parquet").set_index("veh_id")
         assert s["entry_lane_mismatches"] == 1 and bool(v.loc["lost", "entry_lane_mismatch"])
         assert not v.loc["fine", "entry_lane_mismatch"]
@@ -312,11 +318,7 @@ def test_a_route_that_loops_back_is_matched_on_each_pass(junctions: dict[str, Ju
         '<routes>\n  <trip id="loop" depart="1" departLane="1" departSpeed="8" from="A1B1" '
         'to="B1C1" via="B1B2 B2A2 A2A1 A1B1"/>\n</routes>\n')
     for controller in ("ocbf", "sumo"):
-        sc = scenario_from_dict({
-            "network": str(j.net_file), "controller": controller, "duration": 240.0,
-            "cz": {"junctions": ["B1"], "length_m": 200.0},
-            "demand": {"routes": str(routes)}}, "m", "m")
-        s = run(sc, tmp_path / controller)
+        s = _cross2_b1_run(j, routes, controller, 240.0, tmp_path / controller)
         steps = pd.read_parquet(tmp_path / controller / "steps.parquet")
         t = steps["time_s"].to_numpy()
         passes = np.split(steps["path"].astype(str).to_numpy(),

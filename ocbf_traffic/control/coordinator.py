@@ -691,11 +691,10 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, c
 
     For a CAV that can still stop at that junction's entry (at ``decel``) the HDV occupies
     the point once its body is in the point's area (its front within the bodies' touch
-    distance ``cp_touch``): on cologne8 SUMO's internal stop of a left-turner is 4.4 m
-    before a crossing whose bodies touch 5.2 m out, and the CAV it waited for drove into
-    it. Outside the junction the CAV's wait is none of SUMO's business (the HDV goes); one
-    already inside, that the HDV waits for, held back there too, the two waited for each
-    other (city, share 0.5, seed 2: 11 stuck)."""
+    distance ``cp_touch``; SUMO's internal stop of a left-turner may lie inside it).
+    Outside the junction the CAV's wait is none of SUMO's business (the HDV goes); a CAV
+    already inside, that the HDV waits for, is not held by the area, or the two would wait
+    for each other (README: real junctions)."""
     m = r_cp.shape[0]
     for r in range(m):
         i = r_veh[r]
@@ -806,8 +805,8 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
     it appeared inside the zone at speed) takes a place just before the committed CAVs
     there that still could stop at ``brake``; one that commits at a point it has already
     passed (it had no place there: steps with HDVs order by their own rule) just before
-    every committed CAV still coming to it (on cologne8 a CAV that passed a merge 9 m
-    earlier was placed after one 13 m before it, which merged into it). Nor at the
+    every committed CAV still coming to it, which would otherwise lose it as its lateral
+    predecessor. Nor at the
     ``arrival`` points (per CP code:
     the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
 
@@ -942,16 +941,13 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junct
 
     A wait is a lateral predecessor at a point still ahead; an HDV's are the order's
     (SUMO's right of way, as far as the order knows it). Not the lane leaders, nor a pure
-    merge's order (``cp_arrival``, the sequence the vehicles arrive in): in a congested
-    roundabout vehicles stand in a circle round the ring for a moment, and re-ordering its
-    merges then gridlocked it (share 0.75, x1.75: 84 stuck). Nor a circle within one
-    junction: that is its places' (which cannot close one) or SUMO's right of way's
-    business; broken there, the x2 intersection at share 0.5 gridlocked (135 stuck). Per
-    junction, places cannot close a circle (:func:`commit_order`); across junctions they
-    can: on cologne3's cluster (a zone of three junctions) a CAV 0.4 m before a merge at one
-    junction waited for one past it, that one at the cluster for a third, the third for a
-    fourth past a merge, and the fourth, 8.6 m before a merge at the third junction, for
-    the first, 53.8 m from it and earlier by entry: 92 stuck to the end."""
+    merge's order (``cp_arrival``, the sequence the vehicles arrive in): vehicles in a
+    congested ring stand in a circle for a moment, which is a queue, not a deadlock. Nor a
+    circle within one junction: its places cannot close one (:func:`commit_order`), and one
+    through SUMO's right of way is SUMO's to resolve. Across junctions places can close a
+    circle, each junction's order being its own (README: real junctions)."""
+    if n_junction < 2:  # (a circle must span two junctions)
+        return 0
     n = v.shape[0]
     stand = np.zeros(n, dtype=np.bool_)
     for i in range(n):

@@ -691,8 +691,8 @@ def body_clearance(pts_a: Callable[[np.ndarray], np.ndarray], xa: float,
     other's, wherever the other is within :data:`BODY_REACH_M`, and how far past the point
     either rear is when they last do. On straight lanes at angle ``a`` it is the corner's
     closed form ``(w/2)(1 + |cos a|) / sin a``; on a turn the body is the chord of the curve,
-    not the lane's strip: a left-turner standing 2.5 m before its point on cologne8, outside
-    the 2.0 m its front edge square to the lane gave, was hit by the CAV it yielded to."""
+    not the lane's strip, and reaches further than a front edge square to the lane
+    (README: bodies where SUMO sees them)."""
     n_back = int(round(length / BODY_STEP_M))
     out = 0.0
     fronts = []

@@ -328,9 +328,8 @@ def see_beyond(path: np.ndarray, lane: np.ndarray, x: np.ndarray, follower: np.n
     its front (in place), where it is off every path's lanes (NaN ``x``: not yet placed
     for another CAV this step) and past that end (``blind``, :func:`blind_ends`), whatever
     path it had: the CAV's rear-end constraint then holds against it as against any
-    leader. For this step only. (Kept to leaders of its own path or none, a CAV drove into
-    the back of one that had left the zone by another path into the same short exit edge
-    and stood 1.8 m into the next junction.)"""
+    leader. For this step only. (Two paths can end in the same short exit edge: the leader
+    may have left by the other.)"""
     for f, j, a in zip(follower.tolist(), leader.tolist(), ahead.tolist(), strict=True):
         if j >= 0 and not math.isfinite(x[j]) and x[f] + a > blind[path[f]]:
             path[j], lane[j], x[j] = path[f], last_lane[path[f]], x[f] + a
@@ -732,8 +731,7 @@ class RouteMatcher:
 
     def reroute(self, q: int, route: Sequence[str]) -> None:
         """Vehicle ``q`` goes by ``route`` from now on (the OCBF arm re-routed it along its
-        path): it is matched on that route later, not on the one it had (a CAV re-routed
-        round a loop came back to the CZ for a turn its old route did not have)."""
+        path): it is matched on that route later, not on the one it had."""
         r = tuple(route)
         if r not in self._route_code:
             self._route_code[r] = len(self.routes)
@@ -770,9 +768,7 @@ class RouteMatcher:
         means the vehicle at position ``i`` to take after its current lane;
         ``route_index(i)``: the index of its edge in its route (the one before, on an
         internal lane), asked where the route passes an edge twice: the path follows the
-        rest of the route from there, not from the edge's first visit (a vehicle back for
-        its route's second turn at a junction was given its first, straight on, and stood
-        at its internal stop in the way of a CAV that had no reason to expect it)."""
+        rest of the route from there, not from the edge's first visit."""
         tb = self.table
         path = veh_path[veh]
         x = tb.locate(path, lane, lane_pos)
@@ -791,9 +787,8 @@ class RouteMatcher:
         self.settled[veh[cav & own & (x >= 0)]] = True  # NaN x compares False
         own |= cav & self.settled[veh]
         # Matched (again): not yet on a path, upstream, off its path's lanes, with a lane
-        # choice left, or back on the CZ's lanes after it left them (its path is its last
-        # pass's: one that SUMO drove back in on the approach of that path, to turn left
-        # there, was taken for a vehicle going straight on)
+        # choice left, or back on the CZ's lanes after it left them (the path it has is its
+        # last pass's, whose turn may not be this pass's)
         need = np.flatnonzero((lane < self.n_lanes)
                               & (~self.assigned[veh] | ~np.isfinite(x) | (x < 0)
                                  | self.ambiguous[veh] | ~own | self.left[veh]))

@@ -251,8 +251,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
             ahead = np.array([a for _, a in found])
             # Also one whose front has gone on past the end onto another lane than the
             # CAV's next, its rear still on the exit lane: not SUMO's leader of the CAV
-            # (it follows the CAV's own lanes), but there to be driven into (a CAV hit one
-            # that stood 1.8 m into the next junction, on the lane to another exit).
+            # (it follows the CAV's own lanes), but there to be driven into.
             occupied = sim.on_lanes(sorted({ln for f in q.tolist() for ln in beyond_of[path[f]]}))
             for k, f in enumerate(q.tolist()):
                 for ln in beyond_of[path[f]]:
