@@ -343,18 +343,21 @@ def test_bodies_overlap_as_polygons_do() -> None:
     rb = _rectangles(front[30:], back[30:], 1.8)
     hit = _overlap(ra, rb)
 
-    def poly(r, k):
-        c, u, n, hl, hw = r[0][k], r[1][k], r[2][k], r[3][k], r[4]
+    def poly(r, k, eps):
+        c, u, n, hl, hw = r[0][k], r[1][k], r[2][k], r[3][k] + eps, r[4] + eps
         return [tuple(c + su * hl * u + sn * hw * n) for su, sn in
                 ((1, 1), (1, -1), (-1, -1), (-1, 1))] + [tuple(c + hl * u + hw * n)]
 
+    def overlap(i, j, eps):
+        pa, pb = poly(ra, i, eps), poly(rb, j, eps)
+        return (geomhelper.intersectsPolygon(pa, pb)
+                or any(geomhelper.isWithin(p, pb) for p in pa[:4])
+                or any(geomhelper.isWithin(p, pa) for p in pb[:4]))
+
+    # the two tests' arithmetic differs: compared on bodies 1 um smaller and larger
     for i in range(30):
         for j in range(30):
-            pa, pb = poly(ra, i), poly(rb, j)
-            want = (geomhelper.intersectsPolygon(pa, pb)
-                    or any(geomhelper.isWithin(p, pb) for p in pa[:4])
-                    or any(geomhelper.isWithin(p, pa) for p in pb[:4]))
-            assert hit[i, j] == want, (i, j)
+            assert overlap(i, j, -1e-6) <= hit[i, j] <= overlap(i, j, 1e-6), (i, j)
     assert 0 < hit.sum() < hit.size
 
 
