@@ -48,7 +48,7 @@ def _scenario(j: Junction, controller: str = "ocbf", **extra) -> dict:
 @pytest.mark.parametrize("name", ["t", "merge_upstream", "cross2", "spider5", "cluster"])
 def test_paths_are_the_junctions_movements(junctions: dict[str, Junction], name: str) -> None:
     """One CZ junction: the paths' (approach lane, exit lane) pairs are exactly SUMO's
-    passenger connections from the junction's approach lanes, U-turns aside, and each path
+    passenger connections from the junction's approach lanes, and each path
     is a chain of SUMO connections."""
     j = junctions[name]
     g = _geometry(j)
@@ -56,7 +56,7 @@ def test_paths_are_the_junctions_movements(junctions: dict[str, Junction], name:
     (jid,) = j.junctions
     conns = {(c.getFromLane().getID(), c.getToLane().getID())
              for c in net.getNode(jid).getConnections()
-             if not c.getFromLane().getID().startswith(":") and c.getDirection() != "t"
+             if not c.getFromLane().getID().startswith(":")
              and c.getFromLane().allows("passenger")}
     ours = set()
     for p in g.paths.values():
@@ -145,8 +145,8 @@ def test_joined_cluster_and_two_lane_roundabout(junctions: dict[str, Junction]) 
     assert cluster.zone.junctions[0].startswith("cluster_")
     assert {cp.split(":")[0] for cp in cluster.conflict_partners} == {"merge", "cross"}
     ring = _geometry(junctions["roundabout2"])
-    # 4 arms x 2 lanes x 3 exits (the way back out of the same arm is a U-turn)
-    assert len(ring.paths) == 24 and ring.zone.u_turns == 8
+    # 4 arms x 2 lanes x 4 exits (the way back out of the same arm once round the ring)
+    assert len(ring.paths) == 32 and ring.zone.loops == 0
     for p in ring.paths.values():
         lane = p.entry_lane[-1]
         assert all(ln.endswith("_" + lane) for ln in p.lane_sequence

@@ -9,7 +9,7 @@ coordinates (``cz.junctions``), for the lanes a passenger car may use; the proce
 the README ("Your own network"): approaches walked ``cz.length_m`` upstream through merges
 (shortened, and said so, where the net ends or a junction lets traffic leave), exits
 ``cz.exit_length_m`` into the edges leaving the CZ junctions, paths from every entry to
-every exit, U-turns (a turn of more than 160 degrees) left out.
+every exit, lane routes through a CZ junction twice left out.
 
 Conventions
 -----------
@@ -170,10 +170,6 @@ def speed_limit(speed: float, design: float, v_max: float, lane_speeds: str) -> 
 
 # --------------------------------------------------------------------------- the control zone
 
-#: Paths that turn by more than this between the CZ approach and the exit (degrees) are
-#: U-turns (a turnaround, or once round a roundabout) and are not coordinated.
-U_TURN_DEG = 160.0
-
 #: The vehicle class whose lanes make up the CZ (SUMO's ``passenger``).
 VCLASS = "passenger"
 
@@ -200,7 +196,7 @@ class ZoneReport:
     exits: tuple[tuple[str, float, str], ...]   # (exit lane, CZ length on it, why shorter)
     signals: tuple[str, ...]                     # traffic lights at the CZ junctions
     ignored_lanes: Mapping[str, int]             # non-passenger lanes at the CZ junctions
-    u_turns: int                                 # lane routes left out as U-turns
+    loops: int                                   # lane routes through a junction twice
 
 
 def conflict_junctions(net) -> list[str]:
@@ -241,18 +237,6 @@ def _geometric_conflict(net, conns) -> bool:
             if len(sa) > 1 and len(sb) > 1 and _segment_intersections(sa, sb):
                 return True
     return False
-
-
-def _heading(shape, at_end: bool) -> float:
-    (x0, y0), (x1, y1) = (shape[-2][:2], shape[-1][:2]) if at_end else (shape[0][:2],
-                                                                         shape[1][:2])
-    return math.degrees(math.atan2(y1 - y0, x1 - x0))
-
-
-def _turn_deg(net, approach_lane: str, exit_lane: str) -> float:
-    a = _heading(net.getLane(approach_lane).getShape(), True)
-    b = _heading(net.getLane(exit_lane).getShape(), False)
-    return abs((b - a + 180.0) % 360.0 - 180.0)
 
 
 def _control_zone(net, junctions: Sequence[str], cz_length_m: float, exit_length_m: float,
@@ -450,12 +434,13 @@ def load_geometry(
     jset = set(junctions)
     links = {ln.getID() for e in net.getEdges() if e.getFromNode().getID() in jset
              and e.getToNode().getID() in jset for ln in e.getLanes() if ln.allows(VCLASS)}
-    raw, u_turns = _enumerate_paths(net, entries, upstream | links, exit_ids, jset)
+    raw, loops = _enumerate_paths(net, entries, upstream | links, exit_ids, jset)
     if not raw:
         raise UserError(f"{where}: no lane route leads through cz.junctions "
-                        f"{list(junctions)} (U-turns left out: {u_turns})")
+                        f"{list(junctions)} (lane routes through a junction twice left "
+                        f"out: {loops})")
     return _build(net, path, label, junctions, raw, entries, approaches, exit_length_m,
-                  ignored, u_turns, float(cz_length_m))
+                  ignored, loops, float(cz_length_m))
 
 
 def _listing(ids: Sequence[str], limit: int = 30) -> str:
@@ -503,12 +488,13 @@ def _via_chain(net, conn) -> list[str]:
 def _enumerate_paths(net, entries: Mapping[str, float], inner: set[str], exits: set[str],
                      jset: set[str]) -> tuple[list[_RawPath], int]:
     """Depth-first over lane connections from each entry lane, through the CZ's lanes
-    (``inner``) to an exit lane; U-turns left out (and counted)."""
+    (``inner``) to an exit lane; lane routes through a CZ junction twice left out (and
+    counted)."""
     found: list[_RawPath] = []
-    u_turns = 0
+    loops = 0
 
     def walk(entry_edge: str, lanes: list[str]) -> None:
-        nonlocal u_turns
+        nonlocal loops
         for conn in net.getLane(lanes[-1]).getOutgoing():
             if not (conn.getToLane().allows(VCLASS)):
                 continue
@@ -518,10 +504,15 @@ def _enumerate_paths(net, entries: Mapping[str, float], inner: set[str], exits: 
                 continue
             new = lanes + chain
             if dest in exits:
-                approach = next(ln for ln in new if not ln.startswith(":")
-                                and net.getLane(ln).getEdge().getToNode().getID() in jset)
-                if _turn_deg(net, approach, dest) > U_TURN_DEG:
-                    u_turns += 1
+                # A lane route through a CZ junction twice (once round a roundabout and out
+                # where it came in) is left out: a path meets each junction's points once.
+                # A U-turn at one junction is a path like any other: SUMO's drivers make
+                # it, and unseen on no path they stand in the junction in front of CAVs.
+                nodes = [net.getLane(ln).getEdge().getToNode().getID() for ln in new[:-1]
+                         if not ln.startswith(":")]
+                nodes = [n for n in nodes if n in jset]
+                if len(set(nodes)) < len(nodes):
+                    loops += 1
                 else:
                     found.append(_RawPath(entry_edge, net.getLane(dest).getEdge().getID(), new))
                 continue
@@ -530,7 +521,7 @@ def _enumerate_paths(net, entries: Mapping[str, float], inner: set[str], exits: 
 
     for lane_id in sorted(entries):
         walk(net.getLane(lane_id).getEdge().getID(), [lane_id])
-    return found, u_turns
+    return found, loops
 
 
 def _path_names(raw: Sequence[_RawPath]) -> list[str]:
@@ -733,7 +724,7 @@ def _signals(net, jset: set[str]) -> tuple[str, ...]:
 
 def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
            raw: list[_RawPath], entries: Mapping[str, float], approaches, exit_length_m: float,
-           ignored: Mapping[str, int], u_turns: int, cz_length_m: float) -> Geometry:
+           ignored: Mapping[str, int], loops: int, cz_length_m: float) -> Geometry:
     """Offsets, conflict points and the paths' geometry from the lane routes."""
     jset = set(junctions)
     lengths: dict[str, float] = {}
@@ -946,7 +937,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         prohibits[node_id] = mat
     zone = ZoneReport(tuple(junctions), tuple(approaches), tuple(sorted(exits.values())),
                       _signals(net, jset), MappingProxyType(dict(sorted(ignored.items()))),
-                      u_turns)
+                      loops)
     ordered = dict(sorted(paths.items()))
     return Geometry(
         network=label,

@@ -85,7 +85,7 @@ def free_flow_s(sc: Scenario, geom: Geometry, table: PathTable) -> np.ndarray:
 
 def zone_record(geom: Geometry) -> dict[str, Any]:
     """What the CZ was made of (run.json ``cz``): junctions, approaches and where they are
-    shorter than asked, exits, signals switched off, lanes and U-turns left out, paths."""
+    shorter than asked, exits, signals switched off, lanes and loops left out, paths."""
     z = geom.zone
     return {
         "junctions": list(z.junctions),
@@ -95,7 +95,7 @@ def zone_record(geom: Geometry) -> dict[str, Any]:
         "exits": [{"lane": ln, "length_m": length, "shortened": why}
                   for ln, length, why in z.exits],
         "signals": list(z.signals), "ignored_lanes": dict(z.ignored_lanes),
-        "u_turns_left_out": z.u_turns, "paths": list(geom.paths),
+        "loops_left_out": z.loops, "paths": list(geom.paths),
     }
 
 

@@ -70,8 +70,8 @@ def print_zone(d: dict[str, Any]) -> None:
           f"cz.exit_length_m = {d['exit_length_m']:g}")
     print(f"traffic lights at the CZ (off in the OCBF arm): {', '.join(d['signals']) or 'none'}")
     ignored = ", ".join(f"{v} {k}" for k, v in d["ignored_lanes"].items())
-    print(f"left out: {ignored or 'no other lanes'}; {d['u_turns_left_out']} U-turn lane "
-          "routes")
+    print(f"left out: {ignored or 'no other lanes'}; {d['loops_left_out']} lane routes "
+          "through a CZ junction twice")
     print(f"approaches ({len(d['approaches'])}):")
     for a in d["approaches"]:
         note = f"  shortened: {a['shortened']}" if a["shortened"] else ""
