@@ -736,31 +736,33 @@ def test_the_high_demand_queues_drain_when_the_demand_ends(scenario: str, sets: 
     assert (v.loc[v["exit_time_s"] > 600.0, "max_standstill_s"] > 30.0).any()
 
 
-def test_an_hdv_in_a_points_area_holds_the_cavs_that_can_still_stop_outside():
+def test_an_hdv_in_a_points_area_holds_the_cavs_that_can_still_stop_before_it():
     """cologne8: SUMO's internal stop of a left-turner (an HDV) is 4.4 m before a crossing
     whose bodies touch 5.2 m out, and the CAV it waited for drove into it. A CAV that can
-    still stop at the junction's entry now has that HDV as its predecessor there; one
-    already inside the junction keeps the old rule (the HDV 2 m before the point at most),
-    or the two would wait for each other."""
+    still stop before the area has that HDV as its predecessor there, also inside the
+    junction (cologne3: a CAV crept over the junction's entry behind such an HDV, and
+    inside it was no longer held); one that can no longer stop before the area keeps the
+    old rule (the HDV 2 m before the point at most)."""
     from ocbf_traffic.control.coordinator import occupied_points
 
     # rows: the CAV's (row 0) and the HDV's (row 1) at CP 0, other branches
     r_veh, r_cp, r_branch = np.array([0, 1]), np.array([0, 0]), np.array([3, 4])
     veh, is_cav = np.array([0, 1]), np.array([True, False])
-    touch, cp_junction = np.array([5.2, 0.0]), np.array([0, 0])
-    junction_m = np.array([[100.0], [100.0]])  # the paths enter the junction at 100 m
-    path, v = np.array([0, 1]), np.array([10.0, 0.0])
-    for x_cav, held in ((50.0, True), (101.0, False)):  # 50 m before the entry; inside
-        r_d = np.array([120.0 - x_cav, 4.4])
+    touch = np.array([5.2, 0.0])
+
+    def held(d_cav, v_cav, d_hdv=4.4):
         pred = np.full(2, -1, dtype=np.int64)
-        occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, 7.0, touch, path,
-                        np.array([x_cav, 110.0]), v, junction_m, cp_junction, 3.0)
-        assert (pred[0] == 1) == held
-    # on the point itself (within 2 m), the HDV holds a CAV inside the junction too
-    pred = np.full(2, -1, dtype=np.int64)
-    occupied_points(pred, r_veh, r_cp, r_branch, np.array([19.0, 1.5]), veh, is_cav, 7.0,
-                    touch, path, np.array([101.0, 110.0]), v, junction_m, cp_junction, 3.0)
-    assert pred[0] == 1
+        occupied_points(pred, r_veh, r_cp, r_branch, np.array([d_cav, d_hdv]), veh, is_cav,
+                        7.0, touch, np.array([v_cav, 0.0]), 3.0)
+        return pred[0] == 1
+
+    assert held(70.0, 10.0)     # far out: 16.7 m to stop, 64.8 m to the area
+    assert held(8.0, 1.0)       # inside the junction, creeping: 2.8 m to the area
+    assert not held(8.0, 5.0)   # 4.2 m to stop: too late, it goes on
+    assert not held(20.0, 10.0)
+    # on the point itself (within 2 m), the HDV holds every CAV
+    assert held(8.0, 5.0, d_hdv=1.5)
+    assert not held(8.0, 5.0, d_hdv=2.5)
 
 
 def test_a_cav_yields_to_a_predecessor_that_will_not_clear_the_crossing_in_time():

@@ -681,30 +681,28 @@ OCCUPY_AHEAD_M = 2.0
 
 
 @njit(cache=True)
-def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
-                    path, x, v, junction_m, cp_junction, decel):
+def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch, v,
+                    decel):
     """A CAV never passes a CP that an HDV from another branch occupies (its front within
     :data:`OCCUPY_AHEAD_M` before the point, or its rear not yet past it: ``d`` down to
     ``-occupied_m``), whatever the order says: that HDV becomes the CAV's predecessor
     there (in place), where it is the more restrictive one. An HDV may stop on a point
     (a left turn waiting inside the junction) or go against its predicted place.
 
-    For a CAV that can still stop at that junction's entry (at ``decel``) the HDV occupies
-    the point once its body is in the point's area (its front within the bodies' touch
-    distance ``cp_touch``; SUMO's internal stop of a left-turner may lie inside it).
-    Outside the junction the CAV's wait is none of SUMO's business (the HDV goes); a CAV
-    already inside, that the HDV waits for, is not held by the area, or the two would wait
-    for each other (README: real junctions)."""
+    For a CAV that can still stop before the point's area (its bodies' touch distance
+    ``cp_touch``, at ``decel``) the HDV occupies the point once its body is in that area:
+    SUMO's internal stop of a left-turner may lie inside it, and SUMO holds it there for
+    the CAV as much as for any other foe, so the CAV that drives on hits it (README: real
+    junctions)."""
     m = r_cp.shape[0]
     for r in range(m):
         i = r_veh[r]
         if not is_cav[veh[i]] or r_d[r] <= 0.0:
             continue
-        to_entry = junction_m[path[i], cp_junction[r_cp[r]]] - x[i]
-        outside = to_entry > v[i] * v[i] / (2.0 * decel)  # NaN compares False
+        before_area = _can_stop(r_d[r], cp_touch[r_cp[r]], v[i], decel)
         best = -1
         for s in range(m):
-            area = max(OCCUPY_AHEAD_M, cp_touch[r_cp[s]]) if outside else OCCUPY_AHEAD_M
+            area = max(OCCUPY_AHEAD_M, cp_touch[r_cp[s]]) if before_area else OCCUPY_AHEAD_M
             if (r_cp[s] != r_cp[r] or r_branch[s] == r_branch[r] or is_cav[veh[r_veh[s]]]
                     or r_d[s] > area or r_d[s] < -occupied_m):
                 continue
@@ -1181,7 +1179,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
                          entry_t.shape[0], cp_clear)
         occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
-                        path, x, v, junction_m, cp_junction, decel)
+                        v, decel)
     # (for the next step: a CAV committed to break a circle keeps its place)
     break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
                       junction_m.shape[1], cp_arrival, commits)
