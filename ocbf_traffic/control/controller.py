@@ -237,8 +237,24 @@ class OCBFController:
 
     # -- one step ----------------------------------------------------------------------------
     def step(self, s: StepInput) -> Commands:
-        if self._exact:
-            return self._step_exact(s)
+        cmd = self._step_exact(s) if self._exact else self._step_batch_cmd(s)
+        cmd.yields = self._yields(s, cmd.pos)
+        return cmd
+
+    def _yields(self, s: StepInput, cav: np.ndarray) -> list[tuple[str, str]]:
+        """(HDV, CAV) id pairs of this step: the CAV waits for that HDV at a point it can
+        still stop before (:func:`~ocbf_traffic.control.coordinator.yielding`)."""
+        if not len(cav):
+            return []
+        to = self.coord.yield_to[s.veh[cav]]
+        if not (to >= 0).any():
+            return []
+        where = {int(q): i for i, q in enumerate(s.veh.tolist())}
+        ids = s.ids
+        return [(ids[where[h]], ids[i]) for i, h in zip(cav.tolist(), to.tolist(), strict=True)
+                if h >= 0 and h in where]
+
+    def _step_batch_cmd(self, s: StepInput) -> Commands:
         t0 = time.perf_counter_ns()
         entered, exited, rel = self.coord.update(s.time, s.veh, s.path, s.lane, s.x, s.v)
         self.coordinator_ns += time.perf_counter_ns() - t0

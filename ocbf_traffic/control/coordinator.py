@@ -440,6 +440,8 @@ class Coordinator:
         self.decided = new_decided()
         # The commit order of every (vehicle, CP) (:func:`commit_order`).
         self.commits = new_commits()
+        # Per CAV (demand index): the HDV it waits for this step (:func:`yielding`), -1 none.
+        self.yield_to = np.full(n_vehicles, -1, dtype=np.int64)
         self.policy = policy
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
@@ -461,7 +463,7 @@ class Coordinator:
             float(policy.v_nominal), table.junction_out_m, table.junction_link,
             table.prohibits, table.foes, self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max),
             self.occupied_m, table.locate_offsets, table.cp_clear, table.cp_touch,
-            self.decided, self.commits, self.commit_decel)
+            self.decided, self.commits, self.commit_decel, self.yield_to)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
@@ -1122,12 +1124,34 @@ def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided
 
 
 @njit(cache=True)
+def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, cavs, yield_to):
+    """Per CAV in the CZ (``cavs``, positions; ``yield_to`` by demand index, in place): the
+    HDV it waits for, the conflict predecessor at its nearest CP where the CAV can still
+    stop before the point's area (at ``decel``), -1 none. SUMO's driver need not wait for
+    that CAV, and must not: where SUMO holds it for the CAV (the CAV's link has the right
+    of way, or it is already in the junction) the two would wait for each other
+    (:meth:`ocbf_traffic.sim.session.SumoSession.yield_to`)."""
+    for k in range(cavs.shape[0]):
+        yield_to[veh[cavs[k]]] = -1
+    best, last = math.inf, -1  # a vehicle's rows are consecutive (_cp_rows)
+    for r in range(r_cp.shape[0]):
+        if r_veh[r] != last:
+            best, last = math.inf, r_veh[r]
+        q, s = veh[r_veh[r]], pred[r]
+        if (s < 0 or not is_cav[q] or is_cav[veh[r_veh[s]]] or r_d[r] >= best
+                or not _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], decel)):
+            continue
+        best = r_d[r]
+        yield_to[q] = veh[r_veh[s]]
+
+
+@njit(cache=True)
 def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m,
               combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
               clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
               cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
               accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided, commits,
-              commit_decel):
+              commit_decel, yield_to):
     """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
@@ -1183,6 +1207,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     # (for the next step: a CAV committed to break a circle keeps its place)
     break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
                       junction_m.shape[1], cp_arrival, commits)
+    yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, cavs, yield_to)
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
     idx[:ne] = entered
@@ -1206,7 +1231,7 @@ RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id"
                   "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
                   "junction_link", "prohibits", "foes", "decel", "accel", "occupied_m",
                   "locate_offsets", "cp_clear", "cp_touch", "decided", "commits",
-                  "commit_decel")
+                  "commit_decel", "yield_to")
 
 
 @structref.register
@@ -1243,7 +1268,7 @@ def relations_of(t, x, v, path, veh, lane, c):
                      c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
                      c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
                      c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.cp_touch,
-                     c.decided, c.commits, c.commit_decel)
+                     c.decided, c.commits, c.commit_decel, c.yield_to)
 
 
 def warm_up() -> None:
@@ -1256,6 +1281,6 @@ def warm_up() -> None:
               f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
               f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
               3.0, 1.5, 7.0, f2, f, f,
-              new_decided(), new_commits(), 1.5)
+              new_decided(), new_commits(), 1.5, np.full(1, -1, dtype=np.int64))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)

@@ -8,7 +8,7 @@ controller; the controller answers with :class:`Commands`, which the runner send
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -79,6 +79,8 @@ class Commands:
     pos: np.ndarray      # positions (in the step arrays) of the vehicles commanded
     u: np.ndarray        # their accelerations (m/s^2)
     extra: Mapping[str, np.ndarray]  # per-vehicle step columns (aligned with the step arrays)
+    # (SUMO's driver, CAV) pairs: the CAV waits for that driver, who is not to wait for it
+    yields: list[tuple[str, str]] = field(default_factory=list)
 
 
 class Controller(Protocol):

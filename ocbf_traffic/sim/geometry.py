@@ -674,7 +674,8 @@ def _overlap(ra: tuple[np.ndarray, ...], rb: tuple[np.ndarray, ...]) -> np.ndarr
 
 def body_clearance(pts_a: Callable[[np.ndarray], np.ndarray], xa: float,
                    pts_b: Callable[[np.ndarray], np.ndarray], xb: float,
-                   length: float = VEHICLE_LENGTH_M, width: float = VEHICLE_WIDTH_M) -> float:
+                   length: float = VEHICLE_LENGTH_M, width: float = VEHICLE_WIDTH_M,
+                   past: bool = True) -> float:
     """How far from a crossing the two vehicles' bodies can touch (m), as SUMO's junction
     collision check sees them (:func:`_rectangles`): with fronts at ``xa`` and ``xb`` on
     their paths (``pts_*``: path distance -> centreline point, :func:`path_points`), the
@@ -683,7 +684,8 @@ def body_clearance(pts_a: Callable[[np.ndarray], np.ndarray], xa: float,
     either rear is when they last do. On straight lanes at angle ``a`` it is the corner's
     closed form ``(w/2)(1 + |cos a|) / sin a``; on a turn the body is the chord of the curve,
     not the lane's strip, and reaches further than a front edge square to the lane
-    (README: bodies where SUMO sees them)."""
+    (README: bodies where SUMO sees them). ``past=False`` (a merge, where past the point
+    the two follow each other on one lane): the fronts before the point only."""
     n_back = int(round(length / BODY_STEP_M))
     out = 0.0
     fronts = []
@@ -696,8 +698,9 @@ def body_clearance(pts_a: Callable[[np.ndarray], np.ndarray], xa: float,
     hit = _overlap(ra, rb)
     for f, touching in ((fa, hit.any(axis=1)), (fb, hit.any(axis=0))):
         if touching.any():  # a step more: the fronts are sampled
-            out = max(out, -float(f[touching].min()) + BODY_STEP_M,
-                      float(f[touching].max()) - length + BODY_STEP_M)
+            out = max(out, -float(f[touching].min()) + BODY_STEP_M)
+            if past:
+                out = max(out, float(f[touching].max()) - length + BODY_STEP_M)
     return out
 
 
@@ -764,13 +767,13 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
     for name, rp in zip(names, raw, strict=True):
         for k in range(1, len(rp.lanes)):
             preds.setdefault(rp.lanes[k], {})[name] = rp.lanes[k - 1]
+    merges = []  # (merged lane, path -> predecessor lane, centrelines a car's width apart)
     for lane_id, by_path in preds.items():
         joining = sorted(set(by_path.values()))
         if len(joining) >= 2:
             touch = max(merge_clearance(shapes[a], lengths[a], shapes[b], lengths[b])
                         for k, a in enumerate(joining) for b in joining[k + 1:])
-            for pname in by_path:
-                add_cp(f"merge:{lane_id}", "merge", pname, lane_id, 0.0, touch)
+            merges.append((lane_id, by_path, touch))
 
     # splits: lanes of different paths that start from the same lane, and how far past their
     # start they are a car's width apart
@@ -818,16 +821,30 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             ahead += lengths[lanes[hi]]
         return tuple(lanes[lo:hi + 1]), x
 
-    def _bodies(ia: int, la: str, pa_: float, ib: int, lb: str, pb_: float) -> float:
-        # body_clearance on the two paths' lanes about the crossing (once per pair of
+    def _bodies(ia: int, la: str, pa_: float, ib: int, lb: str, pb_: float,
+                past: bool = True) -> float:
+        # body_clearance on the two paths' lanes about the point (once per pair of
         # windows: paths that share those lanes touch alike)
         wa, xa = _window(ia, la, pa_)
         wb, xb = _window(ib, lb, pb_)
-        key = (wa, round(xa, 6), wb, round(xb, 6))
+        key = (wa, round(xa, 6), wb, round(xb, 6), past)
         if key not in bodies:
             bodies[key] = body_clearance(lambda xs: path_points(wa, lengths, shapes, xs), xa,
-                                         lambda xs: path_points(wb, lengths, shapes, xs), xb)
+                                         lambda xs: path_points(wb, lengths, shapes, xs), xb,
+                                         past=past)
         return bodies[key]
+
+    # A merge's area reaches as far out as the bodies on the joining paths first touch (a
+    # turn's chord cuts towards the other lane before the centrelines are a car's width
+    # apart), or as the centrelines come that close, whichever is further.
+    index = {n: k for k, n in enumerate(names)}
+    for lane_id, by_path, touch in merges:
+        for pa_name, pb_name in ((a, b) for a in by_path for b in by_path):
+            if by_path[pa_name] < by_path[pb_name]:
+                touch = max(touch, _bodies(index[pa_name], lane_id, 0.0, index[pb_name],
+                                           lane_id, 0.0, past=False))
+        for pname in by_path:
+            add_cp(f"merge:{lane_id}", "merge", pname, lane_id, 0.0, touch)
 
     for i, la in enumerate(internal):
         for lb in internal[i + 1:]:

@@ -141,6 +141,7 @@ class SumoSession:
         # The speed each externally controlled vehicle was last told (SUMO keeps it until it
         # is told another; released and removed vehicles are forgotten).
         self._held: dict[str, float] = {}
+        self._ignoring: dict[str, str] = {}  # SUMO's driver -> the CAVs it does not wait for
         self._collisions: list[dict[str, Any]] = []
         self.version = ""
         self.collision_total = 0
@@ -326,6 +327,26 @@ class SumoSession:
             else:
                 out.append(("", math.nan))
         return out
+
+    def yield_to(self, pairs: Sequence[tuple[str, str]]) -> None:
+        """This step's ``(driver, CAV)`` pairs: SUMO's driver does not wait for that CAV at
+        junctions (its ``junctionModel.ignoreIDs``), as the CAV waits for it; the pairs of
+        the last step that are gone are undone (drivers that left are skipped)."""
+        want: dict[str, list[str]] = {}
+        for h, c in pairs:
+            want.setdefault(h, []).append(c)
+        now = {h: " ".join(sorted(cs)) for h, cs in want.items()}
+        if not now and not self._ignoring:
+            return
+        v = self._s.vehicle
+        for h in set(self._ignoring) | set(now):
+            value = now.get(h, "")
+            if self._ignoring.get(h, "") != value:
+                try:
+                    v.setParameter(h, "junctionModel.ignoreIDs", value)
+                except self._s.TraCIException:  # left the network
+                    pass
+        self._ignoring = now
 
     def set_headway(self, ids: Sequence[str], tau: float, min_gap: float) -> None:
         """Give vehicles SUMO's car-following headway ``tau`` (s) and standstill gap

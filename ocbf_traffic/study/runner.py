@@ -379,6 +379,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                             ids = st.ids
                             sim.apply([ids[i] for i in cmd.pos.tolist()], st.speed[cmd.pos],
                                       noise.actuate(cmd.u))
+                        sim.yield_to(cmd.yields)
                         extra = cmd.extra
                         tc = ns()
                         c = controller.coordinator_ns - c0
