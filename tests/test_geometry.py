@@ -85,8 +85,9 @@ def test_bad_junctions_and_files_are_one_line_errors(tmp_path) -> None:
 
 
 def test_roundabout_paths_and_merges(roundabout: Geometry) -> None:
-    assert len(roundabout.paths) == 12
-    assert not any(p.entry_edge[0] == p.exit_edge[0] for p in roundabout.paths.values())
+    # 4 arms x 4 exits: once round the ring and out where it came in is a path too
+    assert len(roundabout.paths) == 16 and roundabout.zone.loops == 0
+    assert sum(p.entry_edge[0] == p.exit_edge[0] for p in roundabout.paths.values()) == 4
     merges = [cp for cp in roundabout.conflict_partners if cp.startswith("merge:")]
     assert len(merges) == 4 and len(roundabout.conflict_partners) == 4
     ring = ["E", "N", "W", "S"]  # CCW order of the arms
@@ -94,7 +95,7 @@ def test_roundabout_paths_and_merges(roundabout: Geometry) -> None:
         assert all(cp.kind == "merge" for cp in p.conflict_points)
         # a path passes its own entry's merge and those of the entries it drives past
         i, j = ring.index(p.entry_edge[0]), ring.index(p.exit_edge[0])
-        quarter_turns = (j - i) % 4
+        quarter_turns = (j - i) % 4 or 4
         assert len(p.conflict_points) == quarter_turns
         first = p.conflict_points[0]
         assert first.lane in p.lane_sequence
@@ -105,7 +106,7 @@ def test_roundabout_paths_and_merges(roundabout: Geometry) -> None:
     for cp_id, members in roundabout.conflict_partners.items():
         arms = {name[0] for name, _ in members}
         assert len(arms) >= 2, cp_id
-        assert len(members) == 6
+        assert len(members) == 10  # 4 from its entry, 3 + 2 + 1 driving past
 
 
 def test_roundabout_ring_path_passes_downstream_merges(roundabout: Geometry) -> None:

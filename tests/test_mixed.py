@@ -790,3 +790,82 @@ def test_a_cav_yields_to_a_predecessor_that_will_not_clear_the_crossing_in_time(
         out.append(got[0])
     assert np.isfinite(out[0]) and out[0] <= 4.0 - touch + 1e-9  # stop before the area
     assert np.isinf(out[1])  # at 8 m/s it is clear long before
+
+
+@pytest.mark.parametrize("told", [False, True])
+def test_sumos_driver_does_not_wait_for_a_cav_that_waits_for_it(tmp_path: Path,
+                                                                told: bool) -> None:
+    """An HDV left-turner at its internal stop waits for a CAV standing in the junction on
+    the opposing straight (SUMO's right of way), however long the CAV waits for it: the two
+    wait for each other (cologne8's `247379907`, share 0.5: 41 stuck). Told that the CAV
+    waits for it (``yield_to``: its ``junctionModel.ignoreIDs``), it goes (real SUMO
+    through libsumo, the built-in intersection)."""
+    from ocbf_traffic.scenario.demand import explicit, write_routes
+    from ocbf_traffic.sim.session import SumoSession
+    from ocbf_traffic.study.runner import geometry_of
+
+    sc = load_scenario("intersection")
+    geom = geometry_of(sc)
+    # the CAV straight from the south, the HDV turning left from the north; they cross on
+    # the turn's second internal lane, past its internal stop
+    assert "cross::C_12_0|:C_7_0" in {c.cp_id for c in geom.paths["Nin_Eout"].conflict_points}
+    # the HDV reaches its internal stop about 9 s after the CAV stopped in the junction
+    demand = explicit(geom, [("Sin_Nout", 0.5, 10.0), ("Nin_Eout", 16.0, 10.0)])
+    routes = write_routes(sc, geom, demand, tmp_path / "r.rou.xml", np.array([True, False]))
+    cav, hdv = demand.vehicles["veh_id"]
+    with SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max) as sim:
+        st = sim.read()
+        while cav not in st.ids:
+            sim.advance()
+            st = sim.read()
+        sim.take_control([cav])
+        waited = 0.0
+        for _ in range(int(90.0 / sc.dt)):
+            i, j = st.ids.index(cav), (st.ids.index(hdv) if hdv in st.ids else -1)
+            # the CAV stops 1 m into its internal lane and stands there
+            stop = st.lane[i] == ":C_7_0" and st.lane_pos[i] > 1.0
+            v_c = float(st.speed[i])
+            sim.apply([cav], np.array([v_c]), np.array([-v_c / sc.dt if stop or v_c == 0.0
+                                                        and st.lane[i] == ":C_7_0" else 0.0]))
+            if j >= 0 and st.lane[j] == ":C_2_0" and st.speed[j] < 0.1:
+                waited += sc.dt  # the HDV at its internal stop
+                if told:
+                    sim.yield_to([(hdv, cav)])
+            if j >= 0 and st.lane[j] in (":C_12_0", "Eout_2"):
+                break
+            sim.advance()
+            st = sim.read()
+        else:
+            j = -1
+    if told:
+        assert j >= 0 and waited < 3.0  # it went at once
+    else:
+        assert j < 0 and waited > 40.0  # still waiting at the end
+
+
+def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
+    """``yielding``: per CAV the HDV that is its conflict predecessor at its nearest CP where
+    it can still stop before the area; none where it can no longer stop, where its
+    predecessor is a CAV, or where it has none; reset every step."""
+    from ocbf_traffic.control.coordinator import yielding
+
+    # vehicles (positions = demand indices): 0, 1 CAVs, 2, 3 HDVs; rows: CAV 0 at two CPs
+    # (its predecessors HDV 2 at 30 m, HDV 3 at 10 m), CAV 1 at one (its predecessor CAV 0)
+    veh, is_cav = np.arange(4), np.array([True, True, False, False])
+    r_veh = np.array([0, 0, 1, 2, 3])
+    r_cp = np.array([0, 1, 1, 1, 0])
+    r_d = np.array([30.0, 10.0, 12.0, 5.0, 3.0])
+    # row 0 after HDV 3 (row 4), row 1 after HDV 2 (row 3), CAV 1 after CAV 0 (row 1)
+    pred = np.array([4, 3, 1, -1, -1])
+    touch = np.array([2.0, 2.0])
+    cavs = np.array([0, 1])
+    yield_to = np.full(4, 7, dtype=np.int64)  # stale values are reset
+
+    def run(v0):
+        yielding(pred, r_veh, r_cp, r_d, veh, is_cav, np.array([v0, 5.0, 0.0, 0.0]), touch,
+                 3.0, cavs, yield_to)
+        return yield_to[:2].tolist()
+
+    assert run(5.0) == [2, -1]     # the nearest point (10 m): HDV 2; CAV 1 after a CAV
+    assert run(9.0) == [3, -1]     # 13.5 m to stop: not at 10 m, at 30 m (HDV 3)
+    assert run(20.0) == [-1, -1]   # 66.7 m to stop: at neither

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import sumolib
 
 from ocbf_traffic.study.suite import map_files, meets, signalised_junctions
 
@@ -218,7 +219,6 @@ def _sumo_contacts(geom, standing: str, crossing: str, cp_id: str, before: float
     ``before`` metres before the crossing ``cp_id`` and another drives along ``crossing``
     through it at 1 m/s (0.1 m a step: SUMO checks at steps)."""
     import libsumo
-    import sumolib
 
     from ocbf_traffic.sim.session import sumo_binary
 
@@ -265,3 +265,43 @@ def test_a_crossings_area_is_where_sumo_finds_the_bodies_touching():
     assert clear > 2.5
     assert _sumo_contacts(g, standing, crossing, cp, 2.5) > 0
     assert _sumo_contacts(g, standing, crossing, cp, clear) == 0
+
+
+@needs_maps
+def test_a_u_turn_is_a_path():
+    """cologne8 `cluster_1098574052…`: SUMO's drivers turn round there (the connection
+    `-28675510#11` -> `28675510#7` through `:…_15_0`). Left out, such a driver stood in the
+    junction on no path, unseen, and CAVs turning left from the same lane drove into it: it
+    is a path, with the left turn it shares its lane with as its split partner."""
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    j = "cluster_1098574052_1098574061_247379905"
+    g = load_geometry(RESCO / "cologne8" / "cologne8.net.xml", [j], 150.0, 50.0)
+    u = f":{j}_15_0"
+    turns = [n for n, p in g.paths.items() if u in p.lane_sequence]
+    assert turns and g.zone.loops == 0
+    p = g.paths[turns[0]]
+    assert p.entry_edge == "-28675510#11" and p.exit_edge == "28675510#7"
+
+
+@needs_maps
+def test_a_merges_area_reaches_where_the_bodies_touch():
+    """ingolstadt21 `243641585` (with `cluster_1840209209_268417350` joined): two CAVs met
+    on the cluster's internal lanes with their fronts 10.2 and 8.1 m before the merge point,
+    outside the 7.6 m at which the centrelines are a car's width apart. The merge's area is
+    where the bodies first touch (SUMO's rectangles about the chord): beyond both."""
+    from ocbf_traffic.sim.geometry import load_geometry, merge_clearance
+
+    g = load_geometry(RESCO / "ingolstadt21" / "ingolstadt21.net.xml",
+                      ["243641585", "cluster_1840209209_268417350"], 150.0, 50.0)
+    a, b = g.paths["-201201945#0_201201950#0"], g.paths["176550249#4_2_201201950#0_2"]
+    cp = "merge:201201950#0_2"
+    (ca,) = [c for c in a.conflict_points if c.cp_id == cp]
+    (cb,) = [c for c in b.conflict_points if c.cp_id == cp]
+    assert ca.clearance_m == cb.clearance_m > 10.2
+    la, lb = a.lane_sequence[a.lane_sequence.index(ca.lane) - 1], b.lane_sequence[-2]
+    net = sumolib.net.readNet(str(RESCO / "ingolstadt21" / "ingolstadt21.net.xml"),
+                              withInternal=True)
+    sa, sb = net.getLane(la), net.getLane(lb)
+    centre = merge_clearance(sa.getShape(), sa.getLength(), sb.getShape(), sb.getLength())
+    assert 7.0 < centre < 8.1
