@@ -145,8 +145,10 @@ def test_joined_cluster_and_two_lane_roundabout(junctions: dict[str, Junction]) 
     assert cluster.zone.junctions[0].startswith("cluster_")
     assert {cp.split(":")[0] for cp in cluster.conflict_partners} == {"merge", "cross"}
     ring = _geometry(junctions["roundabout2"])
-    # 4 arms x 2 lanes x 4 exits (the way back out of the same arm once round the ring)
-    assert len(ring.paths) == 32 and ring.zone.loops == 0
+    # 4 arms x 2 lanes x 3 exits; the way back out of the same arm passes its ring node
+    # twice (each arm meets the ring at one node): left out, a lane route through a CZ
+    # junction twice
+    assert len(ring.paths) == 24 and ring.zone.loops == 8
     for p in ring.paths.values():
         lane = p.entry_lane[-1]
         assert all(ln.endswith("_" + lane) for ln in p.lane_sequence
