@@ -869,26 +869,3 @@ def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
     assert run(5.0) == [2, -1]     # the nearest point (10 m): HDV 2; CAV 1 after a CAV
     assert run(9.0) == [3, -1]     # 13.5 m to stop: not at 10 m, at 30 m (HDV 3)
     assert run(20.0) == [-1, -1]   # 66.7 m to stop: at neither
-
-
-def test_a_pass_that_ends_onto_the_next_leaves_control_at_once():
-    """``cz_transitions``: a CAV whose pass ended as it came onto another path
-    (``Coordinator.pass_ended``) is released this step though it is inside the CZ on the
-    new path, and counts as SUMO's driver (an HDV) from then on."""
-    from ocbf_traffic.control.coordinator import PASS_ENDED, cz_transitions
-
-    status = np.array([1, 0], dtype=np.int8)
-    status[0] = PASS_ENDED
-    is_cav = np.array([True, True])
-    entry_t, entry_x = np.zeros(2), 0.0
-    x, path, veh = np.array([3.0, 2.0]), np.zeros(2, dtype=np.int64), np.arange(2)
-    exit_m = np.array([100.0])
-    entered, exited, cavs, located, hdvs = cz_transitions(1.0, x, path, veh, exit_m, status,
-                                                          entry_t, entry_x, is_cav)
-    assert exited.tolist() == [0] and entered.tolist() == [1]
-    assert cavs.tolist() == [1] and hdvs.tolist() == [0]
-    assert status.tolist() == [2, 1] and is_cav.tolist() == [False, True]
-    # the next step: an HDV in the CZ, nothing more to release
-    entered, exited, cavs, located, hdvs = cz_transitions(1.1, x + 1.0, path, veh, exit_m,
-                                                          status, entry_t, entry_x, is_cav)
-    assert exited.tolist() == [] and hdvs.tolist() == [0] and cavs.tolist() == [1]

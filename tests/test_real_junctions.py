@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 import sumolib
@@ -306,67 +305,3 @@ def test_a_merges_area_reaches_where_the_bodies_touch():
     sa, sb = net.getLane(la), net.getLane(lb)
     centre = merge_clearance(sa.getShape(), sa.getLength(), sb.getShape(), sb.getLength())
     assert 7.0 < centre < 8.1
-
-
-_I7_306 = ("cluster_306484187_cluster_1200363791_1200363826_1200363834_1200363898_1200363927_"
-           "1200363938_1200363947_1200364074_1200364103_1507566554_1507566556_255882157_"
-           "306484190")
-
-
-@needs_maps
-def test_a_path_fits_a_route_only_if_its_exit_lane_leads_on_along_it():
-    """ingolstadt7 `cluster_306484187…` (with `1331204959` joined): `201963535` is 17 m long
-    and the CZ ends at its end; its lane 2 leads only to `104010354`. A CAV on the path into
-    lane 2 whose route goes on by `-104010328` stood at the end of that lane for good, and
-    the queue behind it (14 stuck). That path does not fit such a route (a lane mismatch:
-    the CAV is re-routed), the one into lane 1 does; both fit a route by `104010354`."""
-    from ocbf_traffic.sim.geometry import load_geometry
-    from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
-
-    g = load_geometry(RESCO / "ingolstadt7" / "ingolstadt7.net.xml", [_I7_306, "1331204959"],
-                      150.0, 50.0)
-    assert g.onward_edges["201963535_2"] == ("104010354",)
-    tb = PathTable.from_geometry(g)
-    head = ("285716192#0", "285716192#0.83", "201963535")
-    m = RouteMatcher(g, tb, [head + ("-104010328",), head + ("104010354",)])
-    for lane, path in (("285716192#0_1", "285716192#0_1_201963535_1"),
-                       ("285716192#0_2", "285716192#0_2_201963535_2")):
-        fits = [{tb.names[pc]: full for pc, _, full in m._candidates(r, tb.lane_code[lane])}
-                for r in (0, 1)]
-        assert fits[1][path]  # by 104010354: both lanes lead there
-        assert fits[0][path] == lane.endswith("_1")
-
-
-@needs_maps
-def test_a_vehicle_from_its_exit_lane_onto_another_path_is_on_a_new_pass():
-    """The same zone: a route leaves `cluster_306484187…` by `104010439#1` (the exit lane
-    of one path, the entry lane of another that comes back through the zone). From the
-    first path's exit lane onto the second path's lanes the vehicle has left the CZ,
-    though never off its lanes: it is back in (counted, ``reentered``), not switched to
-    another path mid-pass (a CAV kept under OCBF on the new path's coordinates braked at
-    -3 m/s^2, 12.9 m inside its rear-end safe distance)."""
-    from ocbf_traffic.sim.geometry import load_geometry
-    from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
-
-    g = load_geometry(RESCO / "ingolstadt7" / "ingolstadt7.net.xml", [_I7_306, "1331204959"],
-                      150.0, 50.0)
-    tb = PathTable.from_geometry(g)
-    first, second = g.paths["285716192#0_1_104010439#1_1"], g.paths["104010439#1_1_201963535_1"]
-    route = first.route_edges + second.route_edges[1:]
-    m = RouteMatcher(g, tb, [route], np.array([True]))
-    veh, path = np.array([0]), np.zeros(1, dtype=np.int64)
-    exit_lane, nxt = first.exit_lane, second.lane_sequence[1]
-    code = tb.lane_code
-
-    def step(lane, pos):
-        x, _ = m.update(veh, np.array([code[lane]]), np.array([pos]), path, lambda i: (),
-                        lambda i: 0)
-        return tb.names[path[0]], float(x[0]), list(m.reentered)
-
-    name, x, again = step(first.lane_sequence[0], first.entry_pos_m + 1.0)
-    assert name == first.name and x == pytest.approx(1.0) and again == []
-    name, x, again = step(exit_lane, 1.0)
-    assert name == first.name and again == []
-    name, x, again = step(nxt, 0.5)
-    assert name == second.name and again == [0] and m.reentries[0] == 1
-    assert m.switches[0] == 0

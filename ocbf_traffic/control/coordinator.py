@@ -446,8 +446,7 @@ class Coordinator:
         self.beta = float(beta_from_alpha(alpha, u_min, u_max))
         self.cp_arrival = arrival_points(table)
         n = n_vehicles
-        # 0 not yet entered, 1 in CZ, 2 exited, PASS_ENDED (exits this step)
-        self.status = np.zeros(n, dtype=np.int8)
+        self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
         self.entry_t = np.full(n, np.nan)
         # The references (REF_ROWS): rows of one array, one argument for the compiled step,
         # each also an attribute. Re-plans restart the live one from the current state.
@@ -467,14 +466,6 @@ class Coordinator:
             self.decided, self.commits, self.commit_decel, self.yield_to)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
-
-    def pass_ended(self, q: int) -> None:
-        """Vehicle ``q`` (demand index) went from its path's exit straight onto another
-        path of the zone (its route comes back through it, :class:`RouteMatcher`): its pass
-        has ended though it never was outside the CZ; it leaves OCBF's control now and is
-        SUMO's on the new pass, as a vehicle back in the CZ is."""
-        if self.status[q] == 1:
-            self.status[q] = PASS_ENDED
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -549,11 +540,6 @@ class Coordinator:
 # --- compiled loops --------------------------------------------------------------------------
 
 
-#: :attr:`Coordinator.status` of a vehicle whose pass ended as it came onto the next one
-#: (:meth:`Coordinator.pass_ended`): it leaves the CZ's control this step.
-PASS_ENDED = 3
-
-
 @njit(cache=True)
 def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x, is_cav):
     """CZ entries and exits of one step (:meth:`Coordinator.update`).
@@ -593,12 +579,6 @@ def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x, is_cav):
                 exited[nx] = i
                 nx += 1
             status[q] = 2
-        elif st == PASS_ENDED:  # on a new pass at once (Coordinator.pass_ended)
-            if cav:
-                exited[nx] = i
-                nx += 1
-            status[q] = 2
-            is_cav[q] = cav = False
         elif st == 2 and in_cz and cav:
             # back in the CZ (a route that comes back): SUMO drives it, so it is ordered as
             # SUMO will make it go, as an HDV (is_cav cleared in place), not by its old key

@@ -126,9 +126,6 @@ class Geometry:
     #: per exit lane that ends short of ``exit_length_m`` (the map's next junction is
     #: there): the lanes a vehicle goes on to from it (each connection's first lane)
     beyond_lanes: Mapping[str, tuple[str, ...]] = field(default_factory=dict, compare=False)
-    #: per such exit lane: the edges its connections lead to (a route that goes on by
-    #: another edge cannot be driven on it: no room is left to change lanes)
-    onward_edges: Mapping[str, tuple[str, ...]] = field(default_factory=dict, compare=False)
     _offset_index: Mapping[tuple[str, str], float] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -877,7 +874,6 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
     offset_index: dict[tuple[str, str], float] = {}
     exits: dict[str, tuple[str, float, str]] = {}
     beyond: dict[str, tuple[str, ...]] = {}
-    onward: dict[str, tuple[str, ...]] = {}
     for name, rp in zip(names, raw, strict=True):
         off = offsets[name]
         exit_lane = rp.lanes[-1]
@@ -885,8 +881,6 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         if on_exit < exit_length_m:
             exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")
             beyond[exit_lane] = tuple(sorted({c.getViaLaneID() or c.getToLane().getID()
-                                              for c in net.getLane(exit_lane).getOutgoing()}))
-            onward[exit_lane] = tuple(sorted({c.getToLane().getEdge().getID()
                                               for c in net.getLane(exit_lane).getOutgoing()}))
         else:
             exits.setdefault(exit_lane, (exit_lane, on_exit, ""))
@@ -976,7 +970,6 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
         prohibits=MappingProxyType(prohibits),
         split_apart_m=MappingProxyType(apart),
         beyond_lanes=MappingProxyType(dict(sorted(beyond.items()))),
-        onward_edges=MappingProxyType(dict(sorted(onward.items()))),
         _offset_index=MappingProxyType(offset_index),
     )
 

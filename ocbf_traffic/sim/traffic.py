@@ -681,9 +681,7 @@ class RouteMatcher:
     the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
     change lanes under control), the SUMO arm lets SUMO's lane changing handle it. A
     vehicle crosses the CZ under OCBF once: one whose route brings it back is located on
-    its new path (the CAVs see it) but driven by SUMO, and counted (``reentries``,
-    ``reentered``); so is one that goes from its path's exit lane straight onto another
-    path (it left the CZ there, without a step off its lanes).
+    its new path (the CAVs see it) but driven by SUMO, and counted (``reentries``).
 
     Where a lane has several connections into the same edge and more than one path fits
     (a turn into either lane of a two-lane edge), SUMO picks the connection: the path is
@@ -715,21 +713,14 @@ class RouteMatcher:
         self.switches = np.zeros(n, dtype=np.int64)  # path changes after that
         self.left = np.zeros(n, dtype=bool)       # off the CZ's lanes since it entered
         self.reentries = np.zeros(n, dtype=np.int64)  # back on them (its route loops)
-        self.last_x = np.full(n, np.nan)  # where it was last seen on its path
-        self.reentered: list[int] = []  # demand indices back in the CZ at the last update
         self.n_lanes = len(table.lane_code)
         self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
                                    if not ln.startswith(":")) for name in table.names]
         self.lane_id = {c: ln for ln, c in table.lane_code.items()}
         # per lane code: (path code, the path's edges from that lane's edge on)
         self._on_lane: dict[int, list[tuple[int, tuple[str, ...]]]] = {}
-        # per path code: the edges its exit lane leads to where the CZ ends at that lane's
-        # end (None: the exit edge goes on past the CZ, with room to change lanes)
-        self._onward: dict[int, frozenset[str] | None] = {}
         for name, p in geom.paths.items():
             pc = table.code[name]
-            on = geom.onward_edges.get(p.exit_lane)
-            self._onward[pc] = None if on is None else frozenset(on)
             k = -1
             for ln in p.lane_sequence:
                 if not ln.startswith(":"):
@@ -757,18 +748,13 @@ class RouteMatcher:
             route = self.routes[r]
             got = []
             for pc, rest in self._on_lane.get(ln, ()):
-                score, full = 0, False
+                score = 0
                 if rest and rest[0] in route[at:]:
                     j = route.index(rest[0], at)
                     while (score < len(rest) and j + score < len(route)
                            and route[j + score] == rest[score]):
                         score += 1
-                    # a path fits only if its exit lane leads on along the route where the
-                    # CZ ends at that lane's end (past it no lane change is left)
-                    on = self._onward[pc]
-                    full = score == len(rest) and (on is None or j + score >= len(route)
-                                                   or route[j + score] in on)
-                got.append((pc, score, full))
+                got.append((pc, score, score == len(rest)))
             self._cache[key] = got
         return got
 
@@ -784,15 +770,11 @@ class RouteMatcher:
         internal lane), asked where the route passes an edge twice: the path follows the
         rest of the route from there, not from the edge's first visit."""
         tb = self.table
-        self.reentered = []
         path = veh_path[veh]
         x = tb.locate(path, lane, lane_pos)
         x[~self.assigned[veh]] = np.nan
         self.entered[veh[x >= 0]] = True  # (NaN compares False)
-        # Off the CZ's lanes, past its path's exit, or off its path from its exit lane onto
-        # another path's (its route comes back through the zone): it left the CZ.
-        off = ((lane >= self.n_lanes) | (x > tb.exit_m[path])  # NaN compares False
-               | (~np.isfinite(x) & (self.last_x[veh] >= tb.exit_start_m[path])))
+        off = lane >= self.n_lanes
         self.left[veh[off & self.entered[veh]]] = True
         # Also an HDV off its path's own lanes (located on a sibling lane): SUMO's lane
         # changing moved it, its path (and so its CPs) is the new lane's. So is a CAV's
@@ -816,9 +798,6 @@ class RouteMatcher:
             r = int(self.route_idx[q])
             at = route_index(i) if route_index is not None and self.loops[r] else 0
             cands = self._candidates(r, ln, max(at, 0))
-            if self.left[q]:  # back in only on a path it is not yet past the exit of
-                cands = [c for c in cands
-                         if not tb.offsets[c[0], ln] + lane_pos[i] > tb.exit_m[c[0]]]
             if not cands:
                 continue
             xs = [tb.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]
@@ -843,7 +822,6 @@ class RouteMatcher:
             if self.left[q]:  # back in the CZ: SUMO drives it this time (counted)
                 self.left[q] = False
                 self.reentries[q] += 1
-                self.reentered.append(q)
                 self.settled[q] = False  # and its lane changes move it to other paths
             elif self.assigned[q] and self.entered[q] and veh_path[q] != cands[best][0]:
                 self.switches[q] += 1  # SUMO took another connection than foreseen
@@ -852,6 +830,4 @@ class RouteMatcher:
             x[i] = xs[best]
             if x[i] >= 0.0:
                 self.entered[q] = True
-        seen = np.isfinite(x)
-        self.last_x[veh[seen]] = x[seen]
         return x, mismatched

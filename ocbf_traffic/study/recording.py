@@ -597,12 +597,6 @@ class Recorder:
                    none, np.zeros((1, 0)), np.zeros((1, 0), np.int64), 0, _NO_EXTRA[0], 0,
                    _NO_EXTRA[1], 0)
 
-    def new_pass(self, q: int) -> None:
-        """Vehicle ``q`` (demand index) is on a later pass through the CZ from now on (it
-        came onto another path from its path's exit without leaving the CZ's lanes): its
-        margins go to that pass's minima, as those of a vehicle back in the CZ do."""
-        self.state[AGAIN, q] = 1.0
-
     def record(self, t: float, veh: np.ndarray, lane: np.ndarray, x: np.ndarray,
                v: np.ndarray, a: np.ndarray,
                fuel: np.ndarray | Callable[[np.ndarray], np.ndarray], arrived: np.ndarray,

@@ -323,10 +323,6 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
                             lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]),
                             lambda i, st=st: sim.route_index(st.ids[i]))
                         path = veh_path[veh]
-                        for q in matcher.reentered:  # a later pass: SUMO's, measured apart
-                            recorder.new_pass(q)
-                            if controller is not None:
-                                controller.coord.pass_ended(q)
                         if controller is not None:
                             for i in (i for i in mismatched if is_cav[veh[i]]):
                                 # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
