@@ -845,8 +845,11 @@ def test_sumos_driver_does_not_wait_for_a_cav_that_waits_for_it(tmp_path: Path,
 
 def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
     """``yielding``: per CAV the HDV that is its conflict predecessor at its nearest CP where
-    it can still stop before the area; none where it can no longer stop, where its
-    predecessor is a CAV, or where it has none; reset every step."""
+    it can still stop before the area and that has not cleared that point; none where it
+    can no longer stop, where its predecessor is a CAV, or where it has none; reset every
+    step (cologne8's `26110729`, share 0.5: a CAV's nearest such predecessor had passed
+    the point 197 m before, and SUMO was told to let that one ignore the CAV, not the HDV
+    at the merge it waited for: 114 stuck in the hour)."""
     from ocbf_traffic.control.coordinator import yielding
 
     # vehicles (positions = demand indices): 0, 1 CAVs, 2, 3 HDVs; rows: CAV 0 at two CPs
@@ -863,9 +866,11 @@ def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
 
     def run(v0):
         yielding(pred, r_veh, r_cp, r_d, veh, is_cav, np.array([v0, 5.0, 0.0, 0.0]), touch,
-                 3.0, cavs, yield_to)
+                 3.0, 7.0, cavs, yield_to)
         return yield_to[:2].tolist()
 
     assert run(5.0) == [2, -1]     # the nearest point (10 m): HDV 2; CAV 1 after a CAV
     assert run(9.0) == [3, -1]     # 13.5 m to stop: not at 10 m, at 30 m (HDV 3)
     assert run(20.0) == [-1, -1]   # 66.7 m to stop: at neither
+    r_d[3] = -7.5  # HDV 2 cleared its point (its rear 2.5 m past it): HDV 3's turn
+    assert run(5.0) == [3, -1]

@@ -1124,10 +1124,12 @@ def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided
 
 
 @njit(cache=True)
-def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, cavs, yield_to):
+def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m, cavs,
+             yield_to):
     """Per CAV in the CZ (``cavs``, positions; ``yield_to`` by demand index, in place): the
     HDV it waits for, the conflict predecessor at its nearest CP where the CAV can still
-    stop before the point's area (at ``decel``), -1 none. SUMO's driver need not wait for
+    stop before the point's area (at ``decel``) and that has not cleared the point yet (its
+    rear less than ``occupied_m`` past it: one long gone waits for nobody), -1 none. SUMO's driver need not wait for
     that CAV, and must not: where SUMO holds it for the CAV (the CAV's link has the right
     of way, or it is already in the junction) the two would wait for each other
     (:meth:`ocbf_traffic.sim.session.SumoSession.yield_to`)."""
@@ -1139,6 +1141,7 @@ def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, cavs, yiel
             best, last = math.inf, r_veh[r]
         q, s = veh[r_veh[r]], pred[r]
         if (s < 0 or not is_cav[q] or is_cav[veh[r_veh[s]]] or r_d[r] >= best
+                or r_d[s] < -occupied_m
                 or not _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], decel)):
             continue
         best = r_d[r]
@@ -1207,7 +1210,8 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     # (for the next step: a CAV committed to break a circle keeps its place)
     break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
                       junction_m.shape[1], cp_arrival, commits)
-    yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, cavs, yield_to)
+    yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m, cavs,
+             yield_to)
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
     idx[:ne] = entered
