@@ -1130,9 +1130,9 @@ def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m
     HDV it waits for, the conflict predecessor at its nearest CP where the CAV can still
     stop before the point's area (at ``decel``) and that has not cleared the point yet (its
     rear less than ``occupied_m`` past it: one long gone waits for nobody), -1 none.
-    SUMO's driver need not wait for that CAV, and must not: where SUMO holds it for the CAV (the CAV's link has the right
-    of way, or it is already in the junction) the two would wait for each other
-    (:meth:`ocbf_traffic.sim.session.SumoSession.yield_to`)."""
+    SUMO's driver need not wait for that CAV, and must not: where SUMO holds it for the
+    CAV (the CAV's link has the right of way, or it is already in the junction) the two
+    would wait for each other (:meth:`ocbf_traffic.sim.session.SumoSession.yield_to`)."""
     for k in range(cavs.shape[0]):
         yield_to[veh[cavs[k]]] = -1
     best, last = math.inf, -1  # a vehicle's rows are consecutive (_cp_rows)
