@@ -844,16 +844,17 @@ def test_sumos_driver_does_not_wait_for_a_cav_that_waits_for_it(tmp_path: Path,
 
 
 def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
-    """``yielding``: per CAV the HDV that is its conflict predecessor at its nearest CP where
-    it can still stop before the area and that has not cleared that point; none where it
-    can no longer stop, where its predecessor is a CAV, or where it has none; reset every
-    step (cologne8's `26110729`, share 0.5: a CAV's nearest such predecessor had passed
-    the point 197 m before, and SUMO was told to let that one ignore the CAV, not the HDV
-    at the merge it waited for: 114 stuck in the hour)."""
+    """``yielding``: per standing CAV the HDV that is its conflict predecessor at its
+    nearest CP where it can still stop before the area and that has not cleared that point;
+    none for a CAV still moving (the next step's order may send it first, into the HDV told
+    to go: city, share 0.5, seed 1), where it can no longer stop, where its predecessor is
+    a CAV, or where it has none; reset every step (cologne8's `26110729`, share 0.5: a
+    CAV's nearest such predecessor had passed the point 197 m before, and SUMO was told to
+    let that one ignore the CAV, not the HDV at the merge it waited for)."""
     from ocbf_traffic.control.coordinator import yielding
 
     # vehicles (positions = demand indices): 0, 1 CAVs, 2, 3 HDVs; rows: CAV 0 at two CPs
-    # (its predecessors HDV 2 at 30 m, HDV 3 at 10 m), CAV 1 at one (its predecessor CAV 0)
+    # (its predecessors HDV 3 at 30 m, HDV 2 at 10 m), CAV 1 at one (its predecessor CAV 0)
     veh, is_cav = np.arange(4), np.array([True, True, False, False])
     r_veh = np.array([0, 0, 1, 2, 3])
     r_cp = np.array([0, 1, 1, 1, 0])
@@ -865,12 +866,13 @@ def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
     yield_to = np.full(4, 7, dtype=np.int64)  # stale values are reset
 
     def run(v0):
-        yielding(pred, r_veh, r_cp, r_d, veh, is_cav, np.array([v0, 5.0, 0.0, 0.0]), touch,
+        yielding(pred, r_veh, r_cp, r_d, veh, is_cav, np.array([v0, 0.0, 0.0, 0.0]), touch,
                  3.0, 7.0, cavs, yield_to)
         return yield_to[:2].tolist()
 
-    assert run(5.0) == [2, -1]     # the nearest point (10 m): HDV 2; CAV 1 after a CAV
-    assert run(9.0) == [3, -1]     # 13.5 m to stop: not at 10 m, at 30 m (HDV 3)
-    assert run(20.0) == [-1, -1]   # 66.7 m to stop: at neither
+    assert run(0.0) == [2, -1]     # the nearest point (10 m): HDV 2; CAV 1 after a CAV
+    assert run(0.5) == [-1, -1]    # moving: it may yet go first
     r_d[3] = -7.5  # HDV 2 cleared its point (its rear 2.5 m past it): HDV 3's turn
-    assert run(5.0) == [3, -1]
+    assert run(0.0) == [3, -1]
+    r_d[3], r_d[1] = 5.0, 1.0  # CAV 0 inside the area of the 10 m point: too late there
+    assert run(0.0) == [3, -1]

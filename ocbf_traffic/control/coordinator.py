@@ -1123,13 +1123,20 @@ def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided
                 pred[r] = s
 
 
+#: Below this speed (m/s) a CAV that waits for an HDV stands (:func:`yielding`): SUMO's
+#: halting speed. Only a standing CAV is one SUMO's driver may go in front of: a CAV still
+#: moving may be sent first by the next step's order, into the HDV that was told to go.
+YIELD_STANDING_MPS = 0.1
+
+
 @njit(cache=True)
 def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m, cavs,
              yield_to):
     """Per CAV in the CZ (``cavs``, positions; ``yield_to`` by demand index, in place): the
     HDV it waits for, the conflict predecessor at its nearest CP where the CAV can still
     stop before the point's area (at ``decel``) and that has not cleared the point yet (its
-    rear less than ``occupied_m`` past it: one long gone waits for nobody), -1 none.
+    rear less than ``occupied_m`` past it: one long gone waits for nobody), where the CAV
+    stands (:data:`YIELD_STANDING_MPS`), -1 none.
     SUMO's driver need not wait for that CAV, and must not: where SUMO holds it for the
     CAV (the CAV's link has the right of way, or it is already in the junction) the two
     would wait for each other (:meth:`ocbf_traffic.sim.session.SumoSession.yield_to`)."""
@@ -1141,7 +1148,7 @@ def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m
             best, last = math.inf, r_veh[r]
         q, s = veh[r_veh[r]], pred[r]
         if (s < 0 or not is_cav[q] or is_cav[veh[r_veh[s]]] or r_d[r] >= best
-                or r_d[s] < -occupied_m
+                or r_d[s] < -occupied_m or not v[r_veh[r]] < YIELD_STANDING_MPS
                 or not _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], decel)):
             continue
         best = r_d[r]
