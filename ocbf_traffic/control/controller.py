@@ -242,8 +242,8 @@ class OCBFController:
         return cmd
 
     def _yields(self, s: StepInput, cav: np.ndarray) -> list[tuple[str, str]]:
-        """(HDV, CAV) id pairs of this step: the CAV waits for that HDV at a point it can
-        still stop before (:func:`~ocbf_traffic.control.coordinator.yielding`)."""
+        """(HDV, CAV) id pairs of this step: the CAV stands and waits for that HDV at a
+        point it can still stop before (:func:`~ocbf_traffic.control.coordinator.yielding`)."""
         if not len(cav):
             return []
         to = self.coord.yield_to[s.veh[cav]]
