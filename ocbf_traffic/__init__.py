@@ -22,18 +22,18 @@ from typing import TYPE_CHECKING, Any
 from ocbf_traffic._version import __version__
 
 if TYPE_CHECKING:
+    from ocbf_traffic.cosim.runner import run
     from ocbf_traffic.errors import SumoError, UserError
     from ocbf_traffic.scenario.config import Scenario, load_scenario
     from ocbf_traffic.study.compare import run_compare as compare
     from ocbf_traffic.study.results import RunResult, diff_runs, read_run
-    from ocbf_traffic.study.runner import run
     from ocbf_traffic.study.sweep import run_sweep as sweep
 
 #: name -> (module, attribute) of the public API
 _API = {
     "Scenario": ("ocbf_traffic.scenario.config", "Scenario"),
     "load_scenario": ("ocbf_traffic.scenario.config", "load_scenario"),
-    "run": ("ocbf_traffic.study.runner", "run"),
+    "run": ("ocbf_traffic.cosim.runner", "run"),
     "compare": ("ocbf_traffic.study.compare", "run_compare"),
     "sweep": ("ocbf_traffic.study.sweep", "run_sweep"),
     "read_run": ("ocbf_traffic.study.results", "read_run"),

@@ -12,11 +12,11 @@ import pandas as pd
 import pytest
 import sumolib
 
+from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import scenario_from_dict
 from ocbf_traffic.scenario.junctions import BUILDERS, Junction, build
 from ocbf_traffic.sim.geometry import _segment_intersections, conflict_junctions, load_geometry
-from ocbf_traffic.study.runner import run
 from tests.conftest import cli, same_vehicles
 
 #: The test suite of junctions (``city`` is the signalised one of the route-file tests).

@@ -25,9 +25,10 @@ LAYERS = {
     "ocbf_traffic.sim": 1,        # the SUMO session, network geometry, path coordinates
     "ocbf_traffic.scenario": 2,   # configuration, demand, the built-in networks
     "ocbf_traffic.control": 3,    # optimal control, CBFs, QP, coordinator, controller
-    "ocbf_traffic.cases": 4,      # the book's case studies
-    "ocbf_traffic.study": 4,      # one run and its records, compare, sweep, bench, plots
-    "ocbf_traffic.cli": 5, "ocbf_traffic": 5,   # the command line and the package's face
+    "ocbf_traffic.cosim": 4,      # the co-simulation: the step loop and its recorder
+    "ocbf_traffic.cases": 5,      # the book's case studies
+    "ocbf_traffic.study": 5,      # compare, sweep, suite, bench, plots, animations
+    "ocbf_traffic.cli": 6, "ocbf_traffic": 6,   # the command line and the package's face
 }
 
 
@@ -140,13 +141,13 @@ def test_only_the_session_talks_to_sumo():
     ("import ocbf_traffic.sim.session\n", {"ocbf_traffic.sim.session"}),
     ("from ocbf_traffic.control import qp\n", {"ocbf_traffic.control.qp"}),
     ("from ..sim.traffic import PathTable\n", {"ocbf_traffic.sim.traffic"}),
-    ("def f():\n    from ocbf_traffic.study.runner import run\n", {"ocbf_traffic.study.runner"}),
+    ("def f():\n    from ocbf_traffic.cosim.runner import run\n", {"ocbf_traffic.cosim.runner"}),
 ])
 def test_the_graph_sees_every_kind_of_import(tmp_path, src, expect):
     """The checker itself: absolute, relative and lazy (in-function) imports all count."""
     known = {"ocbf_traffic", "ocbf_traffic.sim", "ocbf_traffic.sim.session",
              "ocbf_traffic.sim.traffic", "ocbf_traffic.control", "ocbf_traffic.control.qp",
-             "ocbf_traffic.study.runner", "ocbf_traffic.control.x"}
+             "ocbf_traffic.cosim.runner", "ocbf_traffic.control.x"}
     f = tmp_path / "x.py"
     f.write_text(src)
     assert imports_of("ocbf_traffic.control.x", f, known) == expect

@@ -24,7 +24,7 @@ def variants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def load_scenario_geometry(name: str):
-    from ocbf_traffic.study.runner import geometry_of
+    from ocbf_traffic.cosim.runner import geometry_of
 
     return geometry_of(load_scenario(name))
 
@@ -135,7 +135,7 @@ def test_short_ocbf_run_on_variant_holds_more_than_committed(variants: dict[str,
     """Intersection at demand.scale 20 for 40 s: both CZs fill from empty at the rate the
     entry headways allow (within 20 s they hold the same); by 40 s the committed 300 m CZ is
     full and the 2000 m one holds far more."""
-    from ocbf_traffic.study.runner import run
+    from ocbf_traffic.cosim.runner import run
 
     v = bench.VARIANTS["intersection"]
     counts = {}

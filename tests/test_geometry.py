@@ -369,8 +369,8 @@ def test_a_turn_body_is_the_chord_of_its_curve() -> None:
     README), where the crossing angle's closed form says 2.2 m."""
     from pathlib import Path
 
+    from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.config import load_scenario
-    from ocbf_traffic.study.runner import geometry_of
 
     g = geometry_of(load_scenario(str(Path(__file__).parents[1] / "scenarios/city.toml"), []))
     cp = next(c for c in g.paths["D2C2_C2C1"].conflict_points

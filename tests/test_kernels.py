@@ -95,8 +95,8 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
     """Run a real high-demand scenario and keep the arguments of every ``every``-th call of
     the controller's step kernel (queues, merges, curves and infeasible steps)."""
     from ocbf_traffic.control import controller
+    from ocbf_traffic.cosim.runner import run
     from ocbf_traffic.scenario.config import load_scenario
-    from ocbf_traffic.study.runner import run
 
     calls, real = [], controller.ocbf_step
 
@@ -195,8 +195,8 @@ def test_a_rerun_of_the_same_seed_gives_the_same_bits(tmp_path):
     """The OCBF arm is deterministic: the same seed twice, every Parquet column equal."""
     import pandas as pd
 
+    from ocbf_traffic.cosim.runner import run
     from ocbf_traffic.scenario.config import load_scenario
-    from ocbf_traffic.study.runner import run
 
     frames = []
     for k in range(2):
@@ -228,7 +228,7 @@ from pathlib import Path
 import ocbf_traffic
 from ocbf_traffic import control
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study import recording, runner
+from ocbf_traffic.cosim import recording, runner
 
 def counts():
     out = {{}}
@@ -279,7 +279,7 @@ def test_a_fresh_process_compiles_nothing(tmp_path):
 from pathlib import Path
 from numba.core import event
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study import runner
+from ocbf_traffic.cosim import runner
 
 seen = event.RecordingListener()
 event.register("numba:compile", seen)

@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.scenario.demand import vehicle_classes
-from ocbf_traffic.study.runner import run
 
 
 def test_classes_are_drawn_per_vehicle_and_nested() -> None:
@@ -174,7 +174,7 @@ def test_route_file_hdvs_that_change_lanes_take_their_new_lanes_path(tmp_path: P
     """A user's network and route file with mixed traffic (`city`): SUMO's drivers change
     lanes on the 3-lane approaches; the path the coordinator orders them by (and the CPs it
     gives them) is always the one through the lane they are on, and no CAV changes lanes."""
-    from ocbf_traffic.study.runner import geometry_of
+    from ocbf_traffic.cosim.runner import geometry_of
 
     sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "city.toml"),
                        ["demand.cav_share=0.5"], duration=200.0, seed=1)
@@ -614,9 +614,9 @@ def test_a_cav_braking_to_a_crawl_is_told_to_stand(tmp_path: Path) -> None:
     """SUMO's drivers wait for good for a CAV creeping towards the junction, not for one
     standing: a CAV braking to below HOLD_V is told 0; one starting from rest is not held
     back (real SUMO through libsumo)."""
+    from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.demand import explicit, write_routes
     from ocbf_traffic.sim.session import HOLD_V, SumoSession
-    from ocbf_traffic.study.runner import geometry_of
 
     sc = load_scenario("merging")
     geom = geometry_of(sc)
@@ -671,8 +671,8 @@ def test_a_demand_that_ends_early_has_the_same_vehicles() -> None:
     """``demand.end_s``: the departures of a 900 s run whose demand ends at 600 s are those
     of the 600 s run (the drain test compares the same traffic), and a flows scenario takes
     no ``demand.begin_s``."""
+    from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.demand import generate
-    from ocbf_traffic.study.runner import geometry_of
 
     short = load_scenario("intersection", ["demand.scale=2"], duration=600.0, seed=2)
     drain = load_scenario("intersection", ["demand.scale=2", "demand.end_s=600"],
@@ -800,9 +800,9 @@ def test_sumos_driver_does_not_wait_for_a_cav_that_waits_for_it(tmp_path: Path,
     wait for each other (cologne8's `247379907`, share 0.5: 41 stuck). Told that the CAV
     waits for it (``yield_to``: its ``junctionModel.ignoreIDs``), it goes (real SUMO
     through libsumo, the built-in intersection)."""
+    from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.demand import explicit, write_routes
     from ocbf_traffic.sim.session import SumoSession
-    from ocbf_traffic.study.runner import geometry_of
 
     sc = load_scenario("intersection")
     geom = geometry_of(sc)

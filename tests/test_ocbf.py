@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from ocbf_traffic.control.optimal import beta_from_alpha, unconstrained
+from ocbf_traffic.cosim.runner import geometry_of, run
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.scenario.demand import explicit
-from ocbf_traffic.study.runner import geometry_of, run
 from tests.conftest import same_vehicles
 
 LATERAL_BITS = 2 | 128  # lateral CBF row or its feasibility constraint active

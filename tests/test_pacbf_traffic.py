@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ocbf_traffic.control.qp import PACBF_MIN_B, Adaptive, QPStatus, solve_ocbf_batch
+from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study.runner import run
 from tests.test_qp import ocbf_problem
 
 pytestmark = pytest.mark.numerics

@@ -17,6 +17,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from ocbf_traffic.cosim import recording
+from ocbf_traffic.cosim.recording import Recorder, StepWriter
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.sim.traffic import (
     PathTable,
@@ -24,8 +26,6 @@ from ocbf_traffic.sim.traffic import (
     cp_rows,
     rear_end_leaders,
 )
-from ocbf_traffic.study import recording
-from ocbf_traffic.study.recording import Recorder, StepWriter
 from tests.oracles import builtin_geometry, lateral_margin, rear_end_margin
 
 #: Rerun by `make test` with numpy's SIMD dispatch reduced (see the Makefile).
@@ -270,7 +270,7 @@ def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path
 def test_compiled_record_matches_numpy_in_sumo(scenario: str, controller: str, scale: float,
                                                tmp_path: Path, monkeypatch):
     """Same outputs, every file, over a real high-demand run."""
-    from ocbf_traffic.study import runner
+    from ocbf_traffic.cosim import runner
 
     frames = []
     for cls in (NumpyRecorder, Recorder):
@@ -296,9 +296,9 @@ def test_recorder_functions_are_compiled_for_one_signature_only(tmp_path: Path):
 
     code = f"""
 from pathlib import Path
-from ocbf_traffic.study import recording
+from ocbf_traffic.cosim import recording
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study.runner import run
+from ocbf_traffic.cosim.runner import run
 for name, ctrl in (("intersection", "ocbf"), ("roundabout", "sumo"), ("merging", "ocbf")):
     sc = load_scenario(name, ["demand.scale=4", "noise.position_std_m=0.1"], controller=ctrl,
                        duration=20.0, seed=2)
@@ -406,7 +406,7 @@ def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch)
     safe distance) are counted, kept out of the follower's own margin, the same in both;
     so is a CAV's recovery after SUMO brought it into the CZ inside its safe distance (a
     late lane change upstream, wn.3 at 151.8 s), which the CAV does not let grow."""
-    from ocbf_traffic.study import runner
+    from ocbf_traffic.cosim import runner
 
     frames, summaries = [], []
     for cls in (NumpyRecorder, Recorder):

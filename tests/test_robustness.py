@@ -13,8 +13,8 @@ import time
 import pandas as pd
 import pytest
 
+from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study.runner import run
 from tests.conftest import ROOT, cli
 
 
@@ -89,8 +89,8 @@ def test_unwritable_output_folder_is_one_line(tmp_path):
 def test_an_interruption_inside_a_compiled_call_is_recognised():
     """A signal landing inside a numba kernel surfaces as a SystemError chained to the
     KeyboardInterrupt / Interrupted; the runner finds it in the chain (and nothing else)."""
+    from ocbf_traffic.cosim.runner import _interruption
     from ocbf_traffic.errors import Interrupted
-    from ocbf_traffic.study.runner import _interruption
 
     for cause in (KeyboardInterrupt(), Interrupted("SIGTERM")):
         try:

@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 import sumolib
 
+from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study.runner import run
 
 STEP_COLUMNS = {"time_s", "veh_id", "path", "lane", "x_m", "speed_mps", "accel_mps2",
                 "rear_end_margin_m", "lateral_margin_m"}

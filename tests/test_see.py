@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 import ocbf_traffic as ot
-from ocbf_traffic.study import appearance
+from ocbf_traffic.cosim import appearance
 from ocbf_traffic.study.animate import Animator
 from tests.conftest import cli
 

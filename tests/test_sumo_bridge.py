@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.errors import SumoError
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.sim import session
 from ocbf_traffic.sim.session import SumoSession
-from ocbf_traffic.study.runner import run
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -25,8 +25,8 @@ LANES = ["Nin_0", "Nin_1", "Sin_2", "Eout_0"]  # lane codes 0-3, any other lane 
 
 
 def _session(tmp_path: Path, **over: str) -> tuple[SumoSession, object]:
+    from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.demand import generate, write_routes
-    from ocbf_traffic.study.runner import geometry_of
 
     sc = load_scenario("intersection", [f"{k}={v}" for k, v in over.items()])
     geom = geometry_of(sc)
@@ -122,8 +122,8 @@ def test_a_session_without_an_index_codes_nothing(tmp_path: Path) -> None:
     """The bridge's index belongs to the session that set it: the next session without
     one (other vehicles, on another network) reads its vehicles and codes none (seen once:
     a KeyError for a vehicle of the second session not in the first one's index)."""
+    from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.demand import explicit, write_routes
-    from ocbf_traffic.study.runner import geometry_of
 
     sim, _ = _session(tmp_path)
     with sim:

@@ -2,7 +2,7 @@
 
 Every vehicle in the CZ is drawn as a rectangle of its length at its recorded position and
 heading on its lane (``steps.parquet`` and the net's lane shapes), coloured by what drives
-it (:mod:`ocbf_traffic.study.appearance`); the CZ's entry and exit lines and its conflict
+it (:mod:`ocbf_traffic.cosim.appearance`); the CZ's entry and exit lines and its conflict
 points are marked, the clock and the counts sit in a corner, and an optional time-space
 panel shows every vehicle's path coordinate over time with the current instant. GIFs are
 written with Pillow, MP4s with the ffmpeg that the ``imageio-ffmpeg`` wheel ships; each
@@ -27,12 +27,12 @@ from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from ocbf_traffic.cosim import appearance  # noqa: E402
+from ocbf_traffic.cosim.runner import geometry_of  # noqa: E402
 from ocbf_traffic.errors import UserError  # noqa: E402
 from ocbf_traffic.sim.geometry import lane_shapes  # noqa: E402
 from ocbf_traffic.sim.traffic import PathTable  # noqa: E402
-from ocbf_traffic.study import appearance  # noqa: E402
 from ocbf_traffic.study.results import read_run  # noqa: E402
-from ocbf_traffic.study.runner import geometry_of  # noqa: E402
 
 #: Width of a drawn vehicle (m); its length is the scenario's ``vehicle.length_m``.
 VEHICLE_WIDTH_M = 1.8

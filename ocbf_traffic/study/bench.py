@@ -3,7 +3,7 @@
 Every measurement is a fresh process (what a run's process costs outside its loop is one
 of the figures):
 ``python -m ocbf_traffic.study.bench --worker SPEC`` runs one scenario with
-:func:`ocbf_traffic.study.runner.run` and prints one JSON line (its summary with the ``timings``
+:func:`ocbf_traffic.cosim.runner.run` and prints one JSON line (its summary with the ``timings``
 cost split, and its peak resident memory). The parent runs them one after the other, so they
 do not compete for the CPU, and reports medians over repetitions.
 
@@ -123,8 +123,8 @@ def _peak_rss_mb() -> float:
 
 def worker_main(payload: str) -> int:
     """Body of the worker subprocess: one run; prints one JSON line with its results."""
+    from ocbf_traffic.cosim.runner import run
     from ocbf_traffic.scenario.config import BUILTIN_NETWORKS, load_scenario
-    from ocbf_traffic.study.runner import run
 
     spec = json.loads(payload)
     sc = load_scenario(spec["scenario"], spec["overrides"], controller=spec["controller"],
@@ -525,7 +525,7 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
     (:class:`ExchangeProbe`, SUMO arm)."""
     import pandas as pd
 
-    from ocbf_traffic.study.runner import prepare_out, versions
+    from ocbf_traffic.cosim.runner import prepare_out, versions
 
     scenarios = scenarios or [*SCENARIOS, *JUNCTION_SCENARIOS]
     if scales is None:

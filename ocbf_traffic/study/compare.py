@@ -159,8 +159,8 @@ def run_compare(scenario: str, seeds: list[int], out: str | Path, *,
     per run, then per controller the mean and 95 % CI rows (column ``row``)."""
     out = Path(out)
     workers = workers or os.cpu_count()
+    from ocbf_traffic.cosim.runner import prepare_out
     from ocbf_traffic.study import plots as plotting
-    from ocbf_traffic.study.runner import prepare_out
 
     overrides = list(overrides or [])
     if any(o.split("=", 1)[0].strip() in ("controller", "seed") for o in overrides):

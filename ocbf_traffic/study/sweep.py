@@ -276,7 +276,7 @@ def _install_crash_hook(run_id: str) -> None:
     rid, _, step = target.partition(":")
     if rid != run_id:
         return
-    from ocbf_traffic.study import recording
+    from ocbf_traffic.cosim import recording
 
     at = int(step or 100)
     original = recording.Recorder.record
@@ -316,7 +316,7 @@ def serve_main(reply_fd: int) -> int:
 
 def worker_main(payload: str) -> int:
     """One run in a worker: resolve the scenario again and run it."""
-    from ocbf_traffic.study.runner import run
+    from ocbf_traffic.cosim.runner import run
 
     spec = json.loads(payload)
     try:
@@ -639,7 +639,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, executor: str = "lo
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     out = Path(out)
-    from ocbf_traffic.study.runner import prepare_out
+    from ocbf_traffic.cosim.runner import prepare_out
 
     prepare_out(out)
     runs_dir = out / "runs"

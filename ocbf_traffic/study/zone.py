@@ -38,9 +38,9 @@ def diverges(geom: Geometry) -> dict[str, tuple[str, ...]]:
 
 def describe(geom: Geometry) -> dict[str, Any]:
     """The CZ as plain data (``cz.json``): run.json's ``cz`` record
-    (:func:`ocbf_traffic.study.runner.zone_record`) with the paths in detail, the counts of
+    (:func:`ocbf_traffic.cosim.runner.zone_record`) with the paths in detail, the counts of
     points by kind and the diverging points."""
-    from ocbf_traffic.study.runner import zone_record
+    from ocbf_traffic.cosim.runner import zone_record
 
     div = diverges(geom)
     kinds = Counter(cp.split(":", 1)[0] for cp in geom.conflict_partners)
@@ -207,11 +207,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
             over["cz.exit_length_m"] = args.exit_length
         sc = load_scenario(target, over)
         name = sc.name
-        from ocbf_traffic.study.runner import geometry_of
+        from ocbf_traffic.cosim.runner import geometry_of
 
         geom = geometry_of(sc)
     out = Path(args.out) if args.out else Path("results") / f"inspect-{name}"
-    from ocbf_traffic.study.runner import prepare_out
+    from ocbf_traffic.cosim.runner import prepare_out
 
     prepare_out(out)
     d = describe(geom)
