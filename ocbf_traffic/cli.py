@@ -55,14 +55,40 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
                    help="override any scenario key, e.g. --set ocbf.phi=1.5 (repeatable)")
 
 
-def _cmd_keys(args: argparse.Namespace) -> int:
-    from ocbf_traffic.scenario.config import describe_keys
+#: The marks around the generated table in a Markdown file (``ocbf-traffic keys --write``).
+KEYS_BEGIN, KEYS_END = "<!-- keys:begin -->", "<!-- keys:end -->"
 
-    print("| key | default | allowed | meaning | source |")
-    print("|---|---|---|---|---|")
-    for row in describe_keys():
-        print("| " + " | ".join(c.replace("|", "/") for c in row) + " |")
+
+def _cmd_keys(args: argparse.Namespace) -> int:
+    from ocbf_traffic.scenario.config import keys_markdown
+
+    if args.write is None:
+        print(keys_markdown(), end="")
+        return 0
+    from pathlib import Path
+
+    from ocbf_traffic.atomic import write_text_atomic
+
+    path = Path(args.write)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise UserError(f"keys --write {path}: cannot read it ({exc.strerror})") from None
+    begin, end = text.find(KEYS_BEGIN), text.find(KEYS_END)
+    if begin < 0 or end < begin:
+        raise UserError(f"keys --write {path}: no {KEYS_BEGIN} ... {KEYS_END} block in it "
+                        "(the table goes between the two marks, each on a line of its own)")
+    head = text[:begin + len(KEYS_BEGIN)]
+    write_text_atomic(f"{head}\n\n{keys_markdown()}\n{text[end:]}", path)
+    print(f"wrote the keys table into {path}")
     return 0
+
+
+def _args_keys(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--write", metavar="PATH",
+                   help="replace the table between <!-- keys:begin --> and <!-- keys:end --> "
+                        "in the Markdown file PATH (docs/configuration.md) instead of printing")
+    p.set_defaults(func=_cmd_keys)
 
 
 def _cmd_build_networks(args: argparse.Namespace) -> int:
@@ -186,8 +212,7 @@ def _args_bench(p: argparse.ArgumentParser) -> None:
 COMMANDS: tuple[tuple[str, str, Callable[[argparse.ArgumentParser], None]], ...] = (
     ("scenarios", "list the scenarios", lambda p: p.set_defaults(func=_cmd_scenarios)),
     ("run", "run one scenario and print its summary", _args_run),
-    ("keys", "every scenario key with default, range and source (Markdown)",
-     lambda p: p.set_defaults(func=_cmd_keys)),
+    ("keys", "every scenario key with default, range and source (Markdown)", _args_keys),
     ("build-networks", "regenerate the SUMO networks with netconvert", _args_build_networks),
     ("diff", "compare two run folders value for value (exit 1 if they differ)", _args_diff),
     ("inspect", "the control zone of a scenario or a SUMO net: printed, cz.png and cz.json",

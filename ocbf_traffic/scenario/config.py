@@ -632,3 +632,12 @@ def describe_keys() -> list[tuple[str, str, str, str, str]]:
             rows.append((f.name, str(f.default), _allowed(f.metadata, _field_type(f)),
                          f.metadata.get("doc", ""), f.metadata.get("source", "")))
     return rows
+
+
+def keys_markdown() -> str:
+    """:func:`describe_keys` as the Markdown table ``ocbf-traffic keys`` prints (and
+    ``docs/configuration.md`` holds between its ``keys:begin`` and ``keys:end`` marks)."""
+    lines = ["| key | default | allowed | meaning | source |", "|---|---|---|---|---|"]
+    lines += ["| " + " | ".join(c.replace("|", "/") for c in row) + " |"
+              for row in describe_keys()]
+    return "\n".join(lines) + "\n"
