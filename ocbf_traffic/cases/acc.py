@@ -84,8 +84,8 @@ class AccPacbf:
     ``nu1 b`` while ``b`` is large, so the ego brakes too late. ``w_p`` weighs the CLF slack
     ``delta_p^2`` of ``p1 -> p1*`` (``V' + eps_p V <= delta_p``, ``V = (p1 - p1*)^2``): it
     brings ``p1`` back once the braking is over, and also stiffens it. Defaults from the
-    README's sweep: ``w_nu = 1e6`` is the smallest decade with no infeasible QP in any case
-    tried, ``w_p = 10 w_nu`` returns ``p1`` close to ``p1*`` (with ``w_p <= 1e3`` it stays
+    sweep in docs/results.md: ``w_nu = 1e6`` is the smallest decade with no infeasible QP in
+    any case tried, ``w_p = 10 w_nu`` returns ``p1`` close to ``p1*`` (with ``w_p <= 1e3`` it stays
     where the braking left it; ``1e8`` pulls back so hard that QPs go infeasible).
     ``p1_star`` defaults to ``p1(0)``. ``p_max`` bounds ``p1`` (and ``p2`` if adaptive;
     Remark 6.2). ``adapt_p2`` makes ``p2`` the undifferentiated decision variable in

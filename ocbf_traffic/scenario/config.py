@@ -169,7 +169,7 @@ class OCBF:
     k_speed: float = _opt(4.0, "gain of the class-K functions of the speed-limit and comfort "
                           "(curve speed) CBFs (1/s)",
                           "project choice: with k = 1 the curve CBF brakes below the curve "
-                          "speed (k*h < 2*a_c*v near the curve); measured in README",
+                          "speed (k*h < 2*a_c*v near the curve); docs/results.md",
                           lo=0.0, hi=100.0, lo_open=True)
     epsilon: float = _opt(10.0, "CLF convergence rate epsilon (1/s)",
                           "design brief sect. 5 (eps = 10)", lo=0.0, hi=1000.0, lo_open=True)
@@ -189,13 +189,13 @@ class OCBF:
         "the nominal arrival there; at crossing points FIFO by entry) or fifo_entry (FIFO by "
         "CZ entry time at every CP)",
         "design brief sect. 2 (FIFO by entry; other policies a natural extension); fifo_cp "
-        "measured better on roundabout and intersection (README)",
+        "measured better on roundabout and intersection (docs/departures.md)",
         choices=("fifo_entry", "fifo_cp"))
     replan_tol_mps: float = _opt(
         1.0, "re-plan a CAV's unconstrained reference from its current state when its speed "
         "is this far from the reference (0: never)",
         "project choice: the CBFs can make the entry reference unreachable (queues, curves); "
-        "chasing it makes the CLF accelerate at u_max (README)", lo=0.0, hi=100.0)
+        "chasing it makes the CLF accelerate at u_max (docs/departures.md)", lo=0.0, hi=100.0)
     feasibility_constraint: bool = field(default=True, metadata={
         "doc": "add the lateral feasibility constraint psi = D + k*b >= 0 as a CBF with gain "
                "k_feas (keeps the weak-authority lateral row compatible with the bounds)",
@@ -212,7 +212,7 @@ class OCBF:
         "doc": "relax also the pairs that form at a merging point once both vehicles are "
                "more than 20 m into the CZ (a change of the order: an HDV re-placed); false: "
                "such a CAV brakes back into its safe set instead",
-        "source": "project choice (README, mixed traffic): false has no collision in the "
+        "source": "project choice (docs/mixed-traffic.md): false has no collision in the "
                   "high-demand merging and roundabout sweeps but CAV margins down to -0.2 m "
                   "at default demand; true keeps every default-demand margin"})
     entry_brake: float = _opt(-1.0, "braking (m/s^2, <= 0) the feasibility constraint may ask "
@@ -239,7 +239,7 @@ class OCBF:
         1e4, "pacbf: weight of (p - k)^2 in the QP cost, relative to (u - u_ref)^2 ((m/s^2)^2 "
         "s^2): large, so p leaves k only where the constant-gain row would cost much control",
         "measured: merging-tight-braking seeds 1-5, w_p 1e2..1e6 give 70, 48, 47, 47, 47 "
-        "infeasible steps; 1e4 is the smallest on the plateau (README table)",
+        "infeasible steps; 1e4 is the smallest on the plateau (docs/results.md)",
         lo=0.0, hi=1e12, lo_open=True)
     pacbf_p_max: float = _opt(
         5.0, "pacbf: upper bound of the adaptive penalty p (1/s, >= k)",

@@ -233,8 +233,8 @@ class SumoSession:
         of the same four values (made at departure, read with
         ``getAllSubscriptionResults``) were measured dearer than the Python getters
         (issue 14, merging at ``demand.scale = 1.6``, SUMO arm, per step: ``simulationStep``
-        14.5-15.4 -> 19.9-20.2 us, this read 21.1-22.9 -> 24.7-25.0 us; README,
-        Performance); fuel is read on demand by
+        14.5-15.4 -> 19.9-20.2 us, this read 21.1-22.9 -> 24.7-25.0 us;
+        docs/performance-history.md); fuel is read on demand by
         :meth:`fuel`, only for the vehicles that are recorded (its getter evaluates the
         emission model, the dearest of all).
         """

@@ -28,7 +28,7 @@ TIMING_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
 
 @dataclass(frozen=True)
 class RunResult:
-    """The outputs of one run (see the README's Outputs section for every column)."""
+    """The outputs of one run (docs/outputs.md has every column)."""
 
     path: Path
     steps: pd.DataFrame       #: one row per vehicle and step inside the CZ
