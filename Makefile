@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean clean-cache
+.PHONY: run test test-fast lint bench clean clean-cache
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,12 @@ test: $(STAMP)
 	$(BIN)/pytest -q
 	@# A check that holds only with this CPU's last bits fails on one of the two runs.
 	NPY_DISABLE_CPU_FEATURES="$(NPY_DISPATCHED)" $(BIN)/pytest -q -m numerics -p no:cacheprovider
+
+# The unit tests, under a minute: everything but `slow` (tests/e2e/, and in the layers'
+# folders what runs SUMO for long, takes over about a second or starts yet another CLI process).
+test-fast: $(STAMP)
+	$(BIN)/ruff check ocbf_traffic tests
+	$(BIN)/pytest -q -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/ocbf-traffic bench

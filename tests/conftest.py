@@ -1,4 +1,6 @@
-"""Shared helpers: run the real CLI in a subprocess, run scenarios into temp folders."""
+"""Shared helpers: run the real CLI in a subprocess, run scenarios into temp folders, the
+junctions built with SUMO's tools, the RESCO maps; every test under ``tests/e2e/`` is
+``slow`` (``make test-fast`` leaves them out)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,30 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+E2E = Path(__file__).resolve().parent / "e2e"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The end-to-end folder is slow as a whole (whole runs, sweeps, suites, studies)."""
+    for item in items:
+        if E2E in item.path.parents:
+            item.add_marker(pytest.mark.slow)
+
+
+def _resco() -> Path | None:
+    for p in (os.environ.get("OCBF_RESCO_DIR"), ROOT.parent / "shared/nets/resco",
+              "/work/shared/nets/resco"):
+        if p and (Path(p) / "cologne3").is_dir():
+            return Path(p)
+    return None
+
+
+#: The RESCO maps (real junctions with their real demand), read from ../shared/nets/resco
+#: or $OCBF_RESCO_DIR, never copied into the project; tests that need them skip without.
+RESCO = _resco()
+needs_maps = pytest.mark.skipif(
+    RESCO is None, reason="the RESCO maps are absent: set OCBF_RESCO_DIR to the folder holding "
+    "cologne3/, cologne8/, ingolstadt7/, ingolstadt21/ (../shared/nets/resco)")
 
 
 def cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -31,6 +57,15 @@ def compiled_kernels():
 @pytest.fixture
 def run_cli():
     return cli
+
+
+@pytest.fixture(scope="session")
+def junctions(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Every junction of ``scenario.junctions.BUILDERS``, built once with SUMO's tools."""
+    from ocbf_traffic.scenario.junctions import BUILDERS, build
+
+    root = tmp_path_factory.mktemp("junctions")
+    return {n: build(n, root) for n in BUILDERS}
 
 
 @pytest.fixture(scope="session")

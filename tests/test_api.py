@@ -51,6 +51,7 @@ def _readme_example() -> str:
     return blocks[0]
 
 
+@pytest.mark.slow
 def test_the_readme_example_runs(tmp_path):
     """The README's Python API example, executed unchanged in a scratch folder."""
     proc = subprocess.run([sys.executable, "-c", _readme_example()], cwd=tmp_path,
@@ -65,6 +66,7 @@ def test_the_readme_example_runs(tmp_path):
     assert "mean_travel_time_s" in proc.stdout or "ocbf" in proc.stdout
 
 
+@pytest.mark.slow
 def test_diff_runs_finds_a_changed_value_and_the_command_exits_1(tmp_path):
     sc = ot.load_scenario("merging", duration=20.0, seed=3)
     ot.run(sc, tmp_path / "a")

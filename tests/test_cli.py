@@ -16,33 +16,41 @@ def test_scenarios_lists_each_with_a_description():
     assert all(len(ln.split()) > 3 for ln in lines)
 
 
+def _slow(*values):
+    """A case that only ``make test`` runs: each is a fresh CLI process (about 1 s of imports),
+    and the fast run keeps two kinds (an unknown scenario, a junction the net lacks); the
+    values themselves are checked in-process by tests/scenario/test_config.py."""
+    return pytest.param(*values, marks=pytest.mark.slow)
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["run", "nowhere"], "unknown scenario 'nowhere'"),
-    (["run", "merging", "--set", "ocbf.bogus=1"], "unknown key 'ocbf.bogus'"),
-    (["run", "merging", "--set", "ocbf.alpha=1.5"], "ocbf.alpha = 1.5 is not allowed"),
-    (["run", "merging", "--duration", "-10"], "duration = -10.0 is not allowed"),
-    (["run", "merging", "--set", "noequals"], "expected KEY=VALUE"),
-    (["run", "merging", "--set", "ocbf.phi=fast"], "ocbf.phi = 'fast' is not allowed"),
-    (["run", "merging", "--set", "ocbf.phi=-0.5"], "expected a number in [0, 10]"),
-    (["run", "merging", "--set", "ocbf.delta=-1"], "ocbf.delta = -1 is not allowed"),
-    (["run", "merging", "--set", "ocbf.alpha=-0.1"], "expected a number in [0, 1)"),
-    (["run", "merging", "--set", "vehicle.u_min=0"], "vehicle.u_min = 0 is not allowed"),
-    (["run", "merging", "--set", "vehicle.u_max=-1"], "vehicle.u_max = -1 is not allowed"),
-    (["run", "merging", "--set", "vehicle.v_max=0"], "vehicle.v_max = 0 is not allowed"),
-    (["run", "merging", "--set", "dt=0"], "dt = 0 is not allowed"),
-    (["run", "merging", "--set", "demand.flows.main_out=-5"], "demand.flows.main_out = -5"),
-    (["run", "merging", "--set", "demand.flows.main_out=100000"], "expected a number in [0, 3600]"),
-    (["run", "merging", "--set", "demand.flows.nowhere=100", "--duration", "1"],
-     "demand.flows.nowhere names no path"),
-    (["run", "merging", "--set", "demand.scale=-2"], "demand.scale = -2 is not allowed"),
-    (["run", "merging", "--set", "ocbf.scale_delta=maybe"], "expected true or false"),
+    _slow(["run", "merging", "--set", "ocbf.bogus=1"], "unknown key 'ocbf.bogus'"),
+    _slow(["run", "merging", "--set", "ocbf.alpha=1.5"], "ocbf.alpha = 1.5 is not allowed"),
+    _slow(["run", "merging", "--duration", "-10"], "duration = -10.0 is not allowed"),
+    _slow(["run", "merging", "--set", "noequals"], "expected KEY=VALUE"),
+    _slow(["run", "merging", "--set", "ocbf.phi=fast"], "ocbf.phi = 'fast' is not allowed"),
+    _slow(["run", "merging", "--set", "ocbf.phi=-0.5"], "expected a number in [0, 10]"),
+    _slow(["run", "merging", "--set", "ocbf.delta=-1"], "ocbf.delta = -1 is not allowed"),
+    _slow(["run", "merging", "--set", "ocbf.alpha=-0.1"], "expected a number in [0, 1)"),
+    _slow(["run", "merging", "--set", "vehicle.u_min=0"], "vehicle.u_min = 0 is not allowed"),
+    _slow(["run", "merging", "--set", "vehicle.u_max=-1"], "vehicle.u_max = -1 is not allowed"),
+    _slow(["run", "merging", "--set", "vehicle.v_max=0"], "vehicle.v_max = 0 is not allowed"),
+    _slow(["run", "merging", "--set", "dt=0"], "dt = 0 is not allowed"),
+    _slow(["run", "merging", "--set", "demand.flows.main_out=-5"], "demand.flows.main_out = -5"),
+    _slow(["run", "merging", "--set", "demand.flows.main_out=100000"],
+          "expected a number in [0, 3600]"),
+    _slow(["run", "merging", "--set", "demand.flows.nowhere=100", "--duration", "1"],
+          "demand.flows.nowhere names no path"),
+    _slow(["run", "merging", "--set", "demand.scale=-2"], "demand.scale = -2 is not allowed"),
+    _slow(["run", "merging", "--set", "ocbf.scale_delta=maybe"], "expected true or false"),
     (["run", "merging", "--controller", "sumo", "--set", "cz.junctions=nope",
       "--duration", "1"], "junction 'nope' is not in network 'merging'; junctions with "
      "conflicts: M"),
-    (["run", "merging", "--controller", "sumo", "--set", "cz.junctions=main_start",
-      "--duration", "1"], "no conflicting vehicle movements there"),
-    (["run", "merging", "--controller", "sumo", "--set", "cz.length_m=0.5",
-      "--duration", "1"], "leaves approach 'main_0' only 0.50 m"),
+    _slow(["run", "merging", "--controller", "sumo", "--set", "cz.junctions=main_start",
+           "--duration", "1"], "no conflicting vehicle movements there"),
+    _slow(["run", "merging", "--controller", "sumo", "--set", "cz.length_m=0.5",
+           "--duration", "1"], "leaves approach 'main_0' only 0.50 m"),
 ])
 def test_bad_input_one_line_exit_2(args, fragment, tmp_path):
     r = cli(*args, "--out", str(tmp_path / "o"))
@@ -51,6 +59,7 @@ def test_bad_input_one_line_exit_2(args, fragment, tmp_path):
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_malformed_toml_and_missing_network(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("network = 'merging'\nduration = = 3\n")
@@ -69,6 +78,7 @@ def test_malformed_toml_and_missing_network(tmp_path):
     assert r.returncode == 2 and "corrupt.net.xml" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_a_command_imports_only_its_own_modules():
     """`run` parses its command line without importing what the other commands need
     (matplotlib for animate, scipy.integrate for acc: ~0.7 s of every run's start-up),
@@ -102,3 +112,13 @@ print("NAMES", [n for n, _, _ in COMMANDS] == list(sub))
     assert top.returncode == 0 and all(n in top.stdout for n in ("run", "animate", "bench"))
     bad = cli("run", "merging", "--fps", "3")  # another command's option: refused
     assert bad.returncode == 2 and "--fps" in bad.stderr
+
+
+@pytest.mark.slow
+def test_gui_options_are_checked():
+    r = cli("run", "merging", "--gui-screenshot", "x.png", "--duration", "5")
+    assert r.returncode == 2 and "needs --gui" in r.stderr
+    for cmd in (["compare", "merging"], ["sweep", "scenarios/sweeps/demand-merging.toml"]):
+        r = cli(*cmd, "--gui")
+        assert r.returncode == 2 and "run SCENARIO --gui" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr

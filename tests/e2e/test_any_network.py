@@ -1,9 +1,9 @@
-"""OCBF on networks nobody here drew: junctions built with SUMO's own tools, route files,
-signals, lane mismatches, ``inspect``, and the errors a user's files can produce."""
+"""OCBF on networks nobody here drew, end to end: 600 s on each junction built with SUMO's
+own tools (the ``junctions`` fixture of tests/conftest.py), route files, signals, lane
+mismatches, a random network, and the errors a user's files can produce."""
 
 from __future__ import annotations
 
-import itertools
 import json
 from pathlib import Path
 
@@ -13,20 +13,13 @@ import pytest
 import sumolib
 
 from ocbf_traffic.cosim.runner import run
-from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import scenario_from_dict
-from ocbf_traffic.scenario.junctions import BUILDERS, Junction, build
-from ocbf_traffic.sim.geometry import _segment_intersections, conflict_junctions, load_geometry
+from ocbf_traffic.scenario.junctions import BUILDERS, Junction
+from ocbf_traffic.sim.geometry import conflict_junctions, load_geometry
 from tests.conftest import cli, same_vehicles
 
 #: The test suite of junctions (``city`` is the signalised one of the route-file tests).
 SUITE = [n for n in BUILDERS if n != "city"]
-
-
-@pytest.fixture(scope="module")
-def junctions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Junction]:
-    root = tmp_path_factory.mktemp("junctions")
-    return {n: build(n, root) for n in BUILDERS}
 
 
 def _geometry(j: Junction):
@@ -40,119 +33,6 @@ def _scenario(j: Junction, controller: str = "ocbf", **extra) -> dict:
             # moderate: about 700 veh/h over all movements, at most 100 per movement
             "demand": {"flows": {"*": min(100.0, 700.0 / len(g.paths))},
                        "speed_min_mps": 8.0, "speed_max_mps": 12.0}, **extra}
-
-
-# --- the geometry, against SUMO's own description of the junctions ---------------------------
-
-
-@pytest.mark.parametrize("name", ["t", "merge_upstream", "cross2", "spider5", "cluster"])
-def test_paths_are_the_junctions_movements(junctions: dict[str, Junction], name: str) -> None:
-    """One CZ junction: the paths' (approach lane, exit lane) pairs are exactly SUMO's
-    passenger connections from the junction's approach lanes, and each path
-    is a chain of SUMO connections."""
-    j = junctions[name]
-    g = _geometry(j)
-    net = sumolib.net.readNet(str(j.net_file), withInternal=True)
-    (jid,) = j.junctions
-    conns = {(c.getFromLane().getID(), c.getToLane().getID())
-             for c in net.getNode(jid).getConnections()
-             if not c.getFromLane().getID().startswith(":")
-             and c.getFromLane().allows("passenger")}
-    ours = set()
-    for p in g.paths.values():
-        normal = [ln for ln in p.lane_sequence if not ln.startswith(":")]
-        ours.add((normal[-2], normal[-1]))
-        for a, b in zip(p.lane_sequence, p.lane_sequence[1:], strict=False):
-            assert b in {c.getViaLaneID() or c.getToLane().getID()
-                         for c in net.getLane(a).getOutgoing()}, (p.name, a, b)
-        stop = next(a for a in g.zone.approaches if a.stop_lane == normal[-2])
-        assert p.junction_entry_m == pytest.approx(stop.length_m, abs=1e-6)
-    assert ours == conns
-    assert len(set(g.paths)) == len(g.paths)
-
-
-@pytest.mark.parametrize("name", ["t", "merge_upstream", "cross2", "cluster"])
-def test_conflict_points_are_sumo_foes(junctions: dict[str, Junction], name: str) -> None:
-    """Two movements share a CP only where SUMO's right-of-way logic makes them foes; the
-    foes without a CP are movements into two different lanes of one edge whose internal
-    lanes do not cross (side by side, no conflict point to order)."""
-    j = junctions[name]
-    g = _geometry(j)
-    net = sumolib.net.readNet(str(j.net_file), withInternal=True)
-    (jid,) = j.junctions
-    node = net.getNode(jid)
-    links = {c.getJunctionIndex(): c for c in node.getConnections()
-             if not c.getFromLane().getID().startswith(":") and c.getJunctionIndex() >= 0}
-    via = {i: c.getViaLaneID() for i, c in links.items()}
-    paths_of = {i: {n for n, p in g.paths.items() if via[i] in p.lane_sequence} for i in links}
-    ours = set()
-    at = {c.cp_id for p in g.paths.values() for c in p.conflict_points if c.junction == jid}
-    for cp, members in g.conflict_partners.items():
-        if cp not in at:  # an upstream merge belongs to its own junction
-            continue
-        names = {n for n, _ in members}
-        for a, b in itertools.combinations(sorted(links), 2):
-            if paths_of[a] & names and paths_of[b] & names and not paths_of[a] & paths_of[b]:
-                ours.add(frozenset((a, b)))
-    sumo = {frozenset((a, b)) for a, b in itertools.combinations(sorted(links), 2)
-            if node.areFoes(a, b)}
-    assert ours and ours <= sumo
-    for pair in sumo - ours:
-        a, b = sorted(pair)
-        ca, cb = links[a], links[b]
-        assert ca.getTo() == cb.getTo() and ca.getToLane() != cb.getToLane(), (via[a], via[b])
-        sa = [(x, y) for x, y, *_ in net.getLane(via[a]).getShape()]
-        sb = [(x, y) for x, y, *_ in net.getLane(via[b]).getShape()]
-        assert not _segment_intersections(sa, sb)
-
-
-def test_upstream_merge_is_part_of_the_cz(junctions: dict[str, Junction]) -> None:
-    """A merge node 60 m upstream: the CZ goes on through it on both branches (L = 150 m from
-    the stop line on each) and its merging point is a CP of the paths of both branches."""
-    g = _geometry(junctions["merge_upstream"])
-    net = sumolib.net.readNet(str(junctions["merge_upstream"].net_file), withInternal=True)
-    west = [a for a in g.zone.approaches if a.stop_lane == "MC_0"]
-    assert {a.lane for a in west} == {"W1M_0", "W2M_0"}
-    for a in west:
-        p = next(p for p in g.paths.values() if p.entry_lane == a.lane)
-        by_hand = (net.getLane(a.lane).getLength() - a.entry_pos_m
-                   + sum(net.getLane(ln).getLength() for ln in p.lane_sequence[1:-1]
-                         if ln.startswith(":M_")) + net.getLane("MC_0").getLength())
-        assert by_hand == pytest.approx(150.0, abs=1e-6) and not a.shortened
-    merge = g.conflict_partners["merge:MC_0"]
-    assert {n.split("_")[0] for n, _ in merge} == {"W1M", "W2M"}
-
-
-def test_two_junction_cz_and_shortened_approaches(junctions: dict[str, Junction]) -> None:
-    """``pair``: paths through both junctions; the approaches that start at a junction whose
-    other movements leave the CZ are shortened there and say why; two candidates without
-    cz.junctions is an error listing them."""
-    j = junctions["pair"]
-    g = _geometry(j)
-    both = [p for p in g.paths.values() if {"B1", "C1"} <= {jn for jn, _ in p.junctions}]
-    assert both and all(len(p.junctions) == 2 for p in both)
-    short = [a for a in g.zone.approaches if a.shortened]
-    assert short and all("movements that do not lead into the CZ" in a.shortened
-                         for a in short)
-    assert all(a.length_m < j.cz_length_m for a in short)
-    cands = conflict_junctions(sumolib.net.readNet(str(j.net_file), withInternal=True))
-    with pytest.raises(UserError, match="set cz.junctions to some of " + ", ".join(cands)):
-        load_geometry(j.net_file, (), 100.0)
-
-
-def test_joined_cluster_and_two_lane_roundabout(junctions: dict[str, Junction]) -> None:
-    cluster = _geometry(junctions["cluster"])
-    assert cluster.zone.junctions[0].startswith("cluster_")
-    assert {cp.split(":")[0] for cp in cluster.conflict_partners} == {"merge", "cross"}
-    ring = _geometry(junctions["roundabout2"])
-    # 4 arms x 2 lanes x 3 exits; the way back out of the same arm passes its ring node
-    # twice (each arm meets the ring at one node): left out, a lane route through a CZ
-    # junction twice
-    assert len(ring.paths) == 24 and ring.zone.loops == 8
-    for p in ring.paths.values():
-        lane = p.entry_lane[-1]
-        assert all(ln.endswith("_" + lane) for ln in p.lane_sequence
-                   if not ln.startswith(":"))  # each keeps its lane through the ring
 
 
 # --- 600 s on each junction -----------------------------------------------------------------
@@ -335,43 +215,7 @@ def test_a_route_that_loops_back_is_matched_on_each_pass(junctions: dict[str, Ju
         assert s["vehicles_exited"] == 1 and s["vehicles_in_cz_at_end"] == 0
 
 
-# --- inspect -------------------------------------------------------------------------------
-
-
-def test_inspect_prints_and_draws_the_cz(junctions: dict[str, Junction], tmp_path: Path) -> None:
-    j = junctions["pair"]
-    r = cli("inspect", str(j.net_file), "--junctions", "B1,C1", "--cz-length", "200",
-            "--out", str(tmp_path))
-    assert r.returncode == 0, r.stderr
-    g = load_geometry(j.net_file, ["B1", "C1"], 200.0, 50.0)
-    assert f"paths ({len(g.paths)})" in r.stdout and "shortened: junction" in r.stdout
-    d = json.loads((tmp_path / "cz.json").read_text())
-    assert [p["name"] for p in d["paths"]] == list(g.paths)
-    kinds = {k: sum(1 for c in g.conflict_partners if c.startswith(k + ":"))
-             for k in ("merge", "cross")}
-    assert d["points"]["merge"] == kinds["merge"] and d["points"]["cross"] == kinds["cross"]
-    png = (tmp_path / "cz.png").read_bytes()
-    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 50_000
-    r = cli("inspect", str(j.net_file), "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and "--junctions" in r.stderr and "B1" in r.stderr
-    r = cli("inspect", "intersection", "--out", str(tmp_path / "builtin"))
-    assert r.returncode == 0 and "CZ junctions: C" in r.stdout
-
-
-def test_city_scenario_files_resolve_and_its_net_is_a_fresh_netgenerate_build(
-        junctions: dict[str, Junction], tmp_path: Path, monkeypatch) -> None:
-    from ocbf_traffic.paths import NETWORKS_DIR, SCENARIOS_DIR
-    from ocbf_traffic.scenario.config import load_scenario
-    from ocbf_traffic.scenario.networks import strip_header
-
-    sc = load_scenario("city")  # relative to the scenario file's folder
-    assert Path(sc.network) == (NETWORKS_DIR / "city" / "city.net.xml").resolve()
-    assert Path(sc.demand.routes) == (SCENARIOS_DIR / "routes" / "city.rou.xml").resolve()
-    fresh = junctions["city"].net_file.read_text()
-    assert strip_header(fresh) == strip_header(Path(sc.network).read_text())
-    monkeypatch.chdir(tmp_path)  # a --set value: relative to the current folder
-    (tmp_path / "n.net.xml").write_text(fresh)
-    assert load_scenario("city", ["network=n.net.xml"]).network == str(tmp_path / "n.net.xml")
+# --- a random network ----------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -398,36 +242,3 @@ def test_junctions_of_a_random_network(seed: int, tmp_path: Path) -> None:
         assert s["min_rear_end_margin_m"] >= -0.05
         assert s["min_lateral_margin_at_cp_m"] >= -0.05
         assert s["infeasible_fraction"] < 1e-3 and s["stuck_at_end"] == 0
-
-
-def test_route_file_kinds_are_expanded_by_duarouter(junctions: dict[str, Junction],
-                                                    tmp_path: Path) -> None:
-    """Vehicles with routes, trips, flows and route distributions: every vehicle comes out
-    with its full route, ids as SUMO names them (flow ``f`` -> ``f.0``, ``f.1`` ...)."""
-    from ocbf_traffic.scenario.routes import expand
-
-    j = junctions["city"]
-    routes = tmp_path / "kinds.rou.xml"
-    routes.write_text("""<routes>
-  <route id="r1" edges="A2B2 B2C2 C2D2"/>
-  <vehicle id="v" depart="1" route="r1"/>
-  <trip id="t" depart="2" from="C0C1" to="C3C4"/>
-  <flow id="f" begin="0" end="60" period="20" from="E2D2" to="B2A2"/>
-  <routeDistribution id="rd">
-    <route id="ra" edges="C4C3 C3C2 C2C1" probability="0.5"/>
-    <route id="rb" edges="C4C3 C3C2 C2B2" probability="0.5"/>
-  </routeDistribution>
-  <flow id="g" begin="0" end="100" period="10" route="rd"/>
-</routes>
-""")
-    sc = scenario_from_dict({"network": str(j.net_file), "duration": 100.0,
-                             "cz": {"junctions": ["C2"], "length_m": 300.0},
-                             "demand": {"routes": str(routes)}}, "k", "k")
-    df = expand(sc, j.net_file).set_index("veh_id")
-    assert df.loc["v", "route"] == ("A2B2", "B2C2", "C2D2")
-    assert df.loc["t", "route"][0] == "C0C1" and df.loc["t", "route"][-1] == "C3C4"
-    assert {f"f.{i}" for i in range(3)} <= set(df.index)
-    g = df[df.index.str.startswith("g.")]
-    assert len(g) == 10 and set(g["route"]) <= {("C4C3", "C3C2", "C2C1"),
-                                                 ("C4C3", "C3C2", "C2B2")}
-    assert df["depart_s"].is_monotonic_increasing

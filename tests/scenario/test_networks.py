@@ -1,4 +1,5 @@
-"""The committed SUMO networks: reproducible builds, error reporting, key structure."""
+"""The committed SUMO networks: reproducible builds (the city's too), error reporting, key
+structure, scenario files that resolve relative to their folder."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.paths import NETWORKS_DIR
 from ocbf_traffic.scenario import networks
+from ocbf_traffic.scenario.junctions import Junction
 
 
 @pytest.fixture(scope="module")
@@ -101,3 +103,19 @@ def test_roundabout_ring_has_one_lane_and_is_a_roundabout() -> None:
             assert c.get("state") == "m"
         if c.get("from") in ring_edges:
             assert c.get("state") == "M"
+
+
+def test_city_scenario_files_resolve_and_its_net_is_a_fresh_netgenerate_build(
+        junctions: dict[str, Junction], tmp_path: Path, monkeypatch) -> None:
+    from ocbf_traffic.paths import NETWORKS_DIR, SCENARIOS_DIR
+    from ocbf_traffic.scenario.config import load_scenario
+    from ocbf_traffic.scenario.networks import strip_header
+
+    sc = load_scenario("city")  # relative to the scenario file's folder
+    assert Path(sc.network) == (NETWORKS_DIR / "city" / "city.net.xml").resolve()
+    assert Path(sc.demand.routes) == (SCENARIOS_DIR / "routes" / "city.rou.xml").resolve()
+    fresh = junctions["city"].net_file.read_text()
+    assert strip_header(fresh) == strip_header(Path(sc.network).read_text())
+    monkeypatch.chdir(tmp_path)  # a --set value: relative to the current folder
+    (tmp_path / "n.net.xml").write_text(fresh)
+    assert load_scenario("city", ["network=n.net.xml"]).network == str(tmp_path / "n.net.xml")

@@ -1,5 +1,5 @@
-"""See it: a run watched live in sumo-gui gives the same outputs, its screenshot is a real
-image; a recorded run becomes an animation with the vehicles where they were recorded."""
+"""``ocbf-traffic animate``: a recorded run becomes an animation with the vehicles where
+they were recorded."""
 
 from __future__ import annotations
 
@@ -23,33 +23,6 @@ def recorded(tmp_path_factory):
                           duration=30.0, seed=4)
     ot.run(sc, out)
     return out
-
-
-@pytest.mark.parametrize("scenario", ["merging", "roundabout", "intersection"])
-def test_the_gui_run_gives_the_same_outputs_and_a_screenshot(scenario, display, tmp_path):
-    args = ["--duration", "25", "--set", "demand.scale=2", "--seed", "3", "--no-progress"]
-    shot = tmp_path / "shot.png"
-    gui = cli("run", scenario, *args, "--gui", "--gui-screenshot", str(shot),
-              "--out", str(tmp_path / "gui"))
-    assert gui.returncode == 0, gui.stderr[-2000:]
-    plain = cli("run", scenario, *args, "--out", str(tmp_path / "plain"))
-    assert plain.returncode == 0, plain.stderr[-2000:]
-    assert ot.diff_runs(tmp_path / "gui", tmp_path / "plain").empty
-    img = Image.open(shot)
-    assert img.size == (1280, 960)
-    px = np.asarray(img.convert("RGB")).reshape(-1, 3)
-    assert len(np.unique(px, axis=0)) > 5  # a drawing, not a blank frame
-    # the CZ entry lines are drawn in their colour
-    assert (np.abs(px.astype(int) - appearance.CZ_ENTRY[:3]).sum(axis=1) < 30).any()
-
-
-def test_gui_options_are_checked():
-    r = cli("run", "merging", "--gui-screenshot", "x.png", "--duration", "5")
-    assert r.returncode == 2 and "needs --gui" in r.stderr
-    for cmd in (["compare", "merging"], ["sweep", "scenarios/sweeps/demand-merging.toml"]):
-        r = cli(*cmd, "--gui")
-        assert r.returncode == 2 and "run SCENARIO --gui" in r.stderr, r.stderr
-        assert "Traceback" not in r.stderr
 
 
 def test_the_animation_has_its_frames_and_the_vehicles_where_recorded(recorded, tmp_path):
@@ -77,6 +50,7 @@ def test_the_animation_has_its_frames_and_the_vehicles_where_recorded(recorded, 
     assert seen >= 10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])
 def test_animate_command_writes_the_file(recorded, tmp_path, suffix):
     out = tmp_path / f"a{suffix}"
@@ -92,6 +66,7 @@ def test_animate_command_writes_the_file(recorded, tmp_path, suffix):
     assert not list(tmp_path.glob(".*partial*"))
 
 
+@pytest.mark.slow
 def test_animate_rejects_bad_input(recorded, tmp_path):
     for args, msg in ((["--out", str(tmp_path / "a.avi")], "must end in"),
                       (["--out", str(tmp_path / "a.gif"), "--start", "50"], "--start 50"),
@@ -113,30 +88,3 @@ def test_animate_rejects_bad_input(recorded, tmp_path):
             str(tmp_path / "a.gif"))
     assert r.returncode == 2 and "start < end" in r.stderr, r.stderr
     assert not (tmp_path / "a.gif").exists()
-
-
-def test_lane_positions_agree_with_sumolib():
-    """LaneShapes.place against sumolib's own shape walk (positions along the shape, SUMO's
-    lane lengths scaled to it) on every lane of the three networks."""
-    import sumolib
-    from sumolib.geomhelper import positionAtShapeOffset
-
-    from ocbf_traffic.scenario.networks import net_file as default_net_file
-    from ocbf_traffic.sim.geometry import lane_shapes
-
-    rng = np.random.default_rng(1)
-    for name in ("merging", "roundabout", "intersection"):
-        f = default_net_file(name)
-        shapes = lane_shapes(f)
-        net = sumolib.net.readNet(str(f), withInternal=True)
-        lanes = list(shapes.shapes)
-        pick = [lanes[i] for i in rng.integers(0, len(lanes), 200)]
-        pos = np.array([rng.uniform(0, net.getLane(ln).getLength()) for ln in pick])
-        x, y, _ = shapes.place(pick, pos)
-        for ln, p, xi, yi in zip(pick, pos, x, y, strict=True):
-            lane = net.getLane(ln)
-            shape = lane.getShape()
-            length = sum(np.hypot(b[0] - a[0], b[1] - a[1])
-                         for a, b in zip(shape, shape[1:], strict=False))
-            want = positionAtShapeOffset(shape, p * length / lane.getLength())
-            assert np.hypot(xi - want[0], yi - want[1]) < 1e-6, (name, ln, p)

@@ -1,92 +1,11 @@
-"""Mixed traffic: CAVs among SUMO's human drivers (``demand.cav_share``, ``[hdv]``)."""
+"""Mixed traffic in the coordinator and the controller: the order of CAVs among SUMO's human
+drivers (who goes first, stream keys, yield points, standoffs), case by case without SUMO.
+The whole runs are in tests/e2e/test_mixed.py."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import pandas as pd
 import pytest
-
-from ocbf_traffic.cosim.runner import run
-from ocbf_traffic.errors import UserError
-from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.scenario.demand import vehicle_classes
-
-
-def test_classes_are_drawn_per_vehicle_and_nested() -> None:
-    n = 2000
-    draws = {s: vehicle_classes(load_scenario("merging", [f"demand.cav_share={s}"]), n)
-             for s in (0.0, 0.25, 0.5, 0.75, 1.0)}
-    assert not draws[0.0].any() and draws[1.0].all()
-    for lo, hi in ((0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.0)):
-        assert (draws[hi] | ~draws[lo]).all()  # a CAV at a lower share is one at a higher
-    assert abs(draws[0.5].mean() - 0.5) < 0.04
-    other = vehicle_classes(load_scenario("merging", ["demand.cav_share=0.5"], seed=2), n)
-    assert (other != draws[0.5]).any()  # the seed decides
-    with pytest.raises(UserError, match=r"demand.cav_share = 1.5 is not allowed"):
-        load_scenario("merging", ["demand.cav_share=1.5"])
-    with pytest.raises(UserError, match="hdv.model = 'Wiedemann' is not allowed"):
-        load_scenario("merging", ["hdv.model=Wiedemann"])
-
-
-def test_share_zero_is_the_sumo_arm(tmp_path: Path) -> None:
-    """No CAV: the OCBF arm's vehicles drive exactly as the SUMO arm's (every step)."""
-    runs = {}
-    for arm, over in (("sumo", []), ("ocbf", ["demand.cav_share=0"])):
-        sc = load_scenario("merging", over, controller=arm, duration=120.0)
-        run(sc, tmp_path / arm)
-        runs[arm] = pd.read_parquet(tmp_path / arm / "steps.parquet")
-    a, b = runs["sumo"], runs["ocbf"]
-    assert len(a) > 2000 and set(b["vehicle_class"].astype(str)) == {"hdv"}
-    pd.testing.assert_frame_equal(a, b[a.columns], check_exact=True)
-    assert b["u"].isna().all()  # nobody controlled
-
-
-@pytest.mark.parametrize("scenario", ["merging", "roundabout", "intersection"])
-def test_half_cavs_stay_collision_free(scenario: str, tmp_path: Path) -> None:
-    sc = load_scenario(scenario, ["demand.cav_share=0.5"], duration=300.0, seed=1)
-    s = run(sc, tmp_path)
-    v = pd.read_parquet(tmp_path / "vehicles.parquet")
-    steps = pd.read_parquet(tmp_path / "steps.parquet", columns=["vehicle_class", "u"])
-    assert {"cav", "hdv"} <= set(v["vehicle_class"])
-    assert s["vehicles_entered_cav"] > 10 and s["vehicles_entered_hdv"] > 10
-    # the HDVs are SUMO's: never controlled; the CAVs are
-    hdv = steps["vehicle_class"].astype(str) == "hdv"
-    assert steps.loc[hdv, "u"].isna().all() and steps.loc[~hdv, "u"].notna().mean() > 0.99
-    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
-    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
-    assert s["min_rear_end_margin_m_cav"] >= -0.05  # with any leader, CAV or HDV
-    assert s["stuck_at_end"] == 0
-    for cls in ("cav", "hdv"):
-        assert np.isfinite(s[f"mean_travel_time_s_{cls}"])
-
-
-LATE_OFF = "ocbf.late_merge_relaxation=false"
-
-
-@pytest.mark.parametrize("scenario,share,seed,sets", [
-    ("intersection", 0.75, 5, ()),  # an HDV left-turner waiting inside (was 9 collisions)
-    ("roundabout", 0.25, 4, ()),    # a CAV in the junction waiting for a ring HDV (a standoff)
-    ("merging", 0.5, 2, ()),        # an HDV in the merge with the right of way (a standoff)
-    # high demand: main-road HDVs placed after the whole ramp queue through a leader that
-    # had passed the merge (was 27 collisions, -4.7 m)
-    ("merging", 0.5, 4, ("demand.scale=2.5",)),
-    # a CAV creeping into the merge on the relaxation of a pair formed 30 m before it (was
-    # 47 collisions, -8.2 m; with late merge pairs relaxed still 16)
-    ("merging", 0.75, 3, ("demand.scale=2.5", LATE_OFF)),
-    # a ring HDV placed behind a CAV that had left the junction (was -1.6 m)
-    ("roundabout", 0.75, 2, ("demand.scale=1.75", LATE_OFF)),
-])
-def test_junction_cases_that_once_failed(scenario: str, share: float, seed: int,
-                                         sets: tuple[str, ...], tmp_path: Path) -> None:
-    """Whole 600 s runs of the penetration sweeps where the order with HDVs once went wrong."""
-    s = run(load_scenario(scenario, [f"demand.cav_share={share}", *sets], seed=seed),
-            tmp_path)
-    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
-    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
-    assert s["min_rear_end_margin_m_cav"] >= -0.05
-    assert s["stuck_at_end"] == 0
 
 
 def test_hdv_waiting_inside_the_junction_with_the_right_of_way_goes_first() -> None:
@@ -170,29 +89,6 @@ def test_a_leader_past_the_junction_no_longer_places_the_hdv_behind_it() -> None
         assert gone[1, 0] < gone[0, 0] + STREAM_GAP_S - 1e-12
 
 
-def test_route_file_hdvs_that_change_lanes_take_their_new_lanes_path(tmp_path: Path) -> None:
-    """A user's network and route file with mixed traffic (`city`): SUMO's drivers change
-    lanes on the 3-lane approaches; the path the coordinator orders them by (and the CPs it
-    gives them) is always the one through the lane they are on, and no CAV changes lanes."""
-    from ocbf_traffic.cosim.runner import geometry_of
-
-    sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "city.toml"),
-                       ["demand.cav_share=0.5"], duration=200.0, seed=1)
-    s = run(sc, tmp_path)
-    assert s["vehicles_entered_cav"] > 20 and s["vehicles_entered_hdv"] > 20
-    steps = pd.read_parquet(tmp_path / "steps.parquet",
-                            columns=["veh_id", "vehicle_class", "path", "lane", "u"])
-    geom = geometry_of(sc)
-    lanes = {n: set(p.lane_sequence) for n, p in geom.paths.items()}
-    on = steps[steps["path"].notna() & steps["lane"].isin(set().union(*lanes.values()))]
-    assert len(on) > 10_000
-    assert all(ln in lanes[p] for p, ln in zip(on["path"], on["lane"], strict=True))
-    hdv = steps["vehicle_class"].astype(str) == "hdv"
-    assert steps.loc[hdv, "u"].isna().all()
-    # the HDVs did change lanes (the case is exercised): some have more than one path
-    assert (steps[hdv].groupby("veh_id")["path"].nunique() > 1).any()
-
-
 def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> None:
     """The entry relaxation is for pairs that form at the CZ entry; with
     ``ocbf.late_merge_relaxation`` false a pair that forms later at a merge (the order
@@ -220,76 +116,6 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
     assert sigma(late, late + 100.0, False) > 0.0  # the same at a crossing
     # the default: relaxed like any other pair
     assert sigma(late, late + 100.0, True, late=True) == sigma(late, late + 100.0, False)
-
-
-@pytest.mark.parametrize("scenario,share,seed,sets", [
-    # a CAV crept on the relaxation of a late crossing pair into the side of an HDV
-    # left-turner standing in the junction (was 4367 collisions)
-    ("intersection", 0.25, 3, ("demand.scale=2",)),
-    # an HDV standing on the CAV's lane off its own path, waiting to change back to its
-    # turning lane, was no CAV's leader (was 2291 collisions)
-    ("intersection", 0.75, 2, ("demand.scale=2",)),
-    # a CAV that SUMO moved to another lane as it entered kept its old path, with no leader
-    # on the lane it was on (was 3306 collisions, -7.4 m; the -5.8 m there was an unsafe
-    # entry, now counted apart)
-    ("scenarios/city.toml", 0.75, 2, ()),
-    # a ramp CAV on a late relaxed pair beside the main-road CAV it was to follow, into the
-    # merge (was 7 collision steps): the merge's yield point
-    ("merging", 0.5, 1, ("demand.scale=2.5",)),
-    # a roundabout CAV inside the safe distance of a faster ring HDV entered, the HDV braked
-    # and the CAV reached the merge short behind it (was 8 collision steps; share 0.5,
-    # seed 5: -0.46 m)
-    ("roundabout", 0.75, 3, ("demand.scale=1.75",)),
-    ("roundabout", 0.5, 5, ("demand.scale=1.75",)),
-    # a right-turner into the side of a CAV standing 2.6 m into the straight branch of the
-    # same lane (was 14 collision steps): leaders past a split
-    ("scenarios/city.toml", 0.75, 3, ()),
-])
-def test_high_demand_cases_that_once_collided(scenario: str, share: float, seed: int,
-                                              sets: tuple[str, ...], tmp_path: Path) -> None:
-    """Whole 600 s runs near capacity where a CAV collided or came too close. No CAV
-    collides and its margins hold (the rear-end one without cut-ins and unsafe entries,
-    counted apart; vehicles do end stuck in some: the README's open points)."""
-    if scenario.endswith(".toml"):
-        scenario = str(Path(__file__).parents[1] / scenario)
-    s = run(load_scenario(scenario, [f"demand.cav_share={share}", *sets], seed=seed,
-                          duration=600.0), tmp_path)
-    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
-    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
-    assert s["min_rear_end_margin_m_cav"] >= -0.05
-
-
-@pytest.mark.parametrize("seed,stuck,throughput", [(3, 5, 1400), (1, 8, 1450)])
-def test_the_gridlock_through_the_cavs_own_order_clears(seed: int, stuck: int,
-                                                        throughput: float,
-                                                        tmp_path: Path) -> None:
-    """x2 intersection, share 0.75. Seed 3: a CAV at its stop line waited for an HDV
-    left-turner, which waited inside the junction for a CAV, which waited for the one at
-    the stop line (66 vehicles stuck to the end, 1056 veh/h); with a CAV inside the
-    junction first (`inside_first`) the queues clear. Seed 1: a minor-road CAV standing 5 m
-    before its line waited for an HDV at its own with the right of way over it, the HDV
-    (SUMO's driver) for a major-road CAV standing 16 m before the junction, and that CAV,
-    later in the order, for the first (23 stuck, 1332 veh/h); now the standoff there too."""
-    s = run(load_scenario("intersection", ["demand.cav_share=0.75", "demand.scale=2"],
-                          seed=seed, duration=600.0), tmp_path)
-    assert s["collisions_with_cav"] == 0
-    assert s["stuck_at_end"] <= stuck
-    assert s["throughput_veh_per_h"] > throughput
-
-
-@pytest.mark.parametrize("seed,stuck", [(1, 10), (2, 0)])
-def test_the_city_gridlocks_clear(seed: int, stuck: int, tmp_path: Path) -> None:
-    """City, share 0.5. Seed 1: an HDV left-turner at its internal stop waited for the CAVs
-    creeping towards it at 1e-13 m/s, and they for it (27 vehicles stuck, 1734 veh/h); a
-    CAV that stops now stands. Seed 2: a straight CAV standing 11 m into the junction
-    waited at the merge for an HDV right-turner at its line, which took it for its leader
-    (27 stuck, 1608 veh/h). What remains in seed 1 is a minor-road left-turner finding no
-    gap, as SUMO's own drivers do there."""
-    city = str(Path(__file__).parents[1] / "scenarios" / "city.toml")
-    s = run(load_scenario(city, ["demand.cav_share=0.5"], seed=seed), tmp_path)
-    assert s["collisions_with_cav"] == 0
-    assert s["stuck_at_end"] <= stuck
-    assert s["throughput_veh_per_h"] > 1900
 
 
 def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
@@ -366,24 +192,6 @@ def test_the_yield_row_stops_the_cav_before_the_area(v0: float) -> None:
     assert v < 0.05 and x > d - YIELD_MARGIN_M - 1.0  # it waits at the line
 
 
-def test_an_hdv_off_its_path_is_the_leader_on_the_lane_it_is_on() -> None:
-    """An HDV standing on a CAV's lane that is not its own path's (SUMO moved it there, it
-    waits to change back) is that CAV's rear-end leader; as a follower it has none."""
-    from ocbf_traffic.sim.traffic import PathTable, rear_end_leaders
-    from tests.oracles import builtin_geometry
-
-    tb = PathTable.from_geometry(builtin_geometry("intersection", 300.0, 50.0))
-    p, q = tb.code["Win_Eout"], tb.code["Win_Nout"]  # Win_1 straight, Win_2 left
-    ln = tb.lane_code["Win_1"]
-    assert np.isfinite(tb.offsets[p, ln]) and not np.isfinite(tb.offsets[q, ln])
-    path, lane = np.array([p, q]), np.array([ln, ln])
-    lane_pos = np.array([100.0, 150.0])
-    x = tb.locate(path, lane, lane_pos)
-    leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, np.array([0, 1]))
-    assert leader[0] == 1 and gap[0] == pytest.approx(50.0)
-    assert leader[1] == -1
-
-
 def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> None:
     """The junction's one order can put an HDV after a CAV that pairwise lets it go first
     (a CAV later in the order was already through); at a crossing that HDV is the CAV's
@@ -440,7 +248,7 @@ def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> No
     the first braked to a stop inside the area. The same at a merge (city: a right-turner
     stopped 3.6 m before the point, inside the 5 m where two cars touch, and the straight
     CAV first now drove into its side). (coordinator.commit_order; its invariants on random
-    states: tests/test_commit_order.py.)"""
+    states: tests/control/test_commit_order.py.)"""
     from ocbf_traffic.control.coordinator import commit_order, new_commits
 
     def keys(d_s: float, v_s: float, touch: float, d_r: float = 3.0) -> np.ndarray:
@@ -610,36 +418,6 @@ def test_a_slow_cav_goes_before_a_crossing_hdv_only_if_out_of_the_junction_first
     assert not hdv_goes_first(**fast, **common, crossing=True)
 
 
-def test_a_cav_braking_to_a_crawl_is_told_to_stand(tmp_path: Path) -> None:
-    """SUMO's drivers wait for good for a CAV creeping towards the junction, not for one
-    standing: a CAV braking to below HOLD_V is told 0; one starting from rest is not held
-    back (real SUMO through libsumo)."""
-    from ocbf_traffic.cosim.runner import geometry_of
-    from ocbf_traffic.scenario.demand import explicit, write_routes
-    from ocbf_traffic.sim.session import HOLD_V, SumoSession
-
-    sc = load_scenario("merging")
-    geom = geometry_of(sc)
-    path = sorted(geom.paths)[0]
-    demand = explicit(geom, [(path, 0.5, 5.0)])
-    routes = write_routes(sc, geom, demand, tmp_path / "r.rou.xml", np.ones(1, bool))
-    with SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max) as sim:
-        vid = demand.vehicles["veh_id"].iat[0]
-        while vid not in sim.read().ids:
-            sim.advance()
-        sim.take_control([vid])
-
-        def told(v_now: float, u: float) -> float:
-            sim.apply([vid], np.array([v_now]), np.array([u]))
-            sim.advance()
-            st = sim.read()
-            return float(st.speed[st.ids.index(vid)])
-
-        assert told(5.0, -3.0) == pytest.approx(4.7)
-        assert told(HOLD_V + 0.01, -0.5) == 0.0      # braking to 0.01 m/s: held at 0
-        assert told(0.0, 0.3) == pytest.approx(0.03)  # from rest: not held back
-
-
 @pytest.mark.parametrize("v_hdv,hdv_first", [(0.0, False), (2.0, True)])
 def test_in_a_merge_an_hdv_standing_before_the_junction_waits_for_a_cav_in_it(
         v_hdv: float, hdv_first: bool) -> None:
@@ -665,75 +443,6 @@ def test_in_a_merge_an_hdv_standing_before_the_junction_waits_for_a_cav_in_it(
                     np.array([v_hdv, 0.0]), np.array([[109.0], [130.0]]),
                     np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
     assert bool(k[0, 0] < k[1, 0]) == hdv_first
-
-
-def test_a_demand_that_ends_early_has_the_same_vehicles() -> None:
-    """``demand.end_s``: the departures of a 900 s run whose demand ends at 600 s are those
-    of the 600 s run (the drain test compares the same traffic), and a flows scenario takes
-    no ``demand.begin_s``."""
-    from ocbf_traffic.cosim.runner import geometry_of
-    from ocbf_traffic.scenario.demand import generate
-
-    short = load_scenario("intersection", ["demand.scale=2"], duration=600.0, seed=2)
-    drain = load_scenario("intersection", ["demand.scale=2", "demand.end_s=600"],
-                          duration=900.0, seed=2)
-    longer = load_scenario("intersection", ["demand.scale=2"], duration=900.0, seed=2)
-    g = geometry_of(short)
-    a, b, c = (generate(sc, g).vehicles for sc in (short, drain, longer))
-    pd.testing.assert_frame_equal(a, b, check_exact=True)
-    assert len(a) > 250 and a["depart_s"].max() < 600.0
-    assert c["depart_s"].max() > 800.0  # without the end the demand goes on
-    with pytest.raises(UserError, match=r"demand.begin_s = 100 applies to demand.routes only"):
-        load_scenario("intersection", ["demand.begin_s=100"])
-
-
-def _longest_standstill(steps: pd.DataFrame, dt: float) -> pd.Series:
-    """Per vehicle, its longest run of consecutive steps slower than 0.1 m/s (s): pandas,
-    independent of the recorder's compiled accumulator."""
-    out = {}
-    for vid, g in steps.groupby("veh_id", observed=True):
-        slow = (g["speed_mps"] < 0.1).to_numpy()
-        step = np.rint(g["time_s"].to_numpy() / dt).astype(np.int64)
-        best = run_len = 0
-        for k in range(len(slow)):
-            consecutive = k > 0 and step[k] == step[k - 1] + 1 and slow[k - 1]
-            run_len = (run_len + 1 if consecutive else 1) if slow[k] else 0
-            best = max(best, run_len)
-        out[str(vid)] = best * dt
-    return pd.Series(out)
-
-
-@pytest.mark.parametrize("scenario,sets,seed,stood", [
-    ("intersection", ("demand.cav_share=0.5", "demand.scale=2"), 2, 120.0),
-    ("merging", ("demand.cav_share=0.75", "demand.scale=2.5"), 5, 60.0),
-])
-def test_the_high_demand_queues_drain_when_the_demand_ends(scenario: str, sets: tuple[str, ...],
-                                                           seed: int, stood: float,
-                                                           tmp_path: Path) -> None:
-    """x2 intersection, share 0.5, seed 2: at 600 s nine vehicles stand behind two HDV
-    left-turners that find no gap in the major road (the queue the README's high-demand
-    table counts as stuck); merging x2.5, share 0.75, seed 5: the ramp's queue, and 34
-    vehicles that never entered (the admission check took out each CAV SUMO inserted to let
-    a held one in). With no departure after 600 s every vehicle enters and leaves the CZ by
-    900 s: queues, not deadlocks."""
-    s = run(load_scenario(scenario, [*sets, "demand.end_s=600"], seed=seed, duration=900.0),
-            tmp_path)
-    assert s["vehicles_scheduled"] == s["vehicles_entered"] == s["vehicles_exited"] > 250
-    assert s["stuck_at_end"] == 0 and s["vehicles_in_cz_at_end"] == 0
-    assert s["collisions_with_cav"] == 0 and s["collisions_hdv_only"] == 0
-    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
-    assert s["min_rear_end_margin_m_cav"] >= -0.05
-    steps = pd.read_parquet(tmp_path / "steps.parquet",
-                            columns=["time_s", "veh_id", "speed_mps"])
-    v = pd.read_parquet(tmp_path / "vehicles.parquet").set_index("veh_id")
-    expect = _longest_standstill(steps, 0.1)
-    # steps x dt against the recorder's t_end - t_start + dt: times of at most 900 s on the
-    # 0.1 s grid agree to about 1e-13, so 1e-9 allows rounding and nothing else
-    np.testing.assert_allclose(v.loc[expect.index, "max_standstill_s"], expect, rtol=0,
-                               atol=1e-9)
-    # they were real queues: vehicles stood for minutes before a gap came
-    assert s["max_standstill_s"] == v["max_standstill_s"].max() > stood
-    assert (v.loc[v["exit_time_s"] > 600.0, "max_standstill_s"] > 30.0).any()
 
 
 def test_an_hdv_in_a_points_area_holds_the_cavs_that_can_still_stop_before_it():
@@ -790,57 +499,6 @@ def test_a_cav_yields_to_a_predecessor_that_will_not_clear_the_crossing_in_time(
         out.append(got[0])
     assert np.isfinite(out[0]) and out[0] <= 4.0 - touch + 1e-9  # stop before the area
     assert np.isinf(out[1])  # at 8 m/s it is clear long before
-
-
-@pytest.mark.parametrize("told", [False, True])
-def test_sumos_driver_does_not_wait_for_a_cav_that_waits_for_it(tmp_path: Path,
-                                                                told: bool) -> None:
-    """An HDV left-turner at its internal stop waits for a CAV standing in the junction on
-    the opposing straight (SUMO's right of way), however long the CAV waits for it: the two
-    wait for each other (cologne8's `247379907`, share 0.5: 41 stuck). Told that the CAV
-    waits for it (``yield_to``: its ``junctionModel.ignoreIDs``), it goes (real SUMO
-    through libsumo, the built-in intersection)."""
-    from ocbf_traffic.cosim.runner import geometry_of
-    from ocbf_traffic.scenario.demand import explicit, write_routes
-    from ocbf_traffic.sim.session import SumoSession
-
-    sc = load_scenario("intersection")
-    geom = geometry_of(sc)
-    # the CAV straight from the south, the HDV turning left from the north; they cross on
-    # the turn's second internal lane, past its internal stop
-    assert "cross::C_12_0|:C_7_0" in {c.cp_id for c in geom.paths["Nin_Eout"].conflict_points}
-    # the HDV reaches its internal stop about 9 s after the CAV stopped in the junction
-    demand = explicit(geom, [("Sin_Nout", 0.5, 10.0), ("Nin_Eout", 16.0, 10.0)])
-    routes = write_routes(sc, geom, demand, tmp_path / "r.rou.xml", np.array([True, False]))
-    cav, hdv = demand.vehicles["veh_id"]
-    with SumoSession(geom.net_file, routes, sc.dt, 1, v_max=sc.vehicle.v_max) as sim:
-        st = sim.read()
-        while cav not in st.ids:
-            sim.advance()
-            st = sim.read()
-        sim.take_control([cav])
-        waited = 0.0
-        for _ in range(int(90.0 / sc.dt)):
-            i, j = st.ids.index(cav), (st.ids.index(hdv) if hdv in st.ids else -1)
-            # the CAV stops 1 m into its internal lane and stands there
-            stop = st.lane[i] == ":C_7_0" and st.lane_pos[i] > 1.0
-            v_c = float(st.speed[i])
-            sim.apply([cav], np.array([v_c]), np.array([-v_c / sc.dt if stop or v_c == 0.0
-                                                        and st.lane[i] == ":C_7_0" else 0.0]))
-            if j >= 0 and st.lane[j] == ":C_2_0" and st.speed[j] < 0.1:
-                waited += sc.dt  # the HDV at its internal stop
-                if told:
-                    sim.yield_to([(hdv, cav)])
-            if j >= 0 and st.lane[j] in (":C_12_0", "Eout_2"):
-                break
-            sim.advance()
-            st = sim.read()
-        else:
-            j = -1
-    if told:
-        assert j >= 0 and waited < 3.0  # it went at once
-    else:
-        assert j < 0 and waited > 40.0  # still waiting at the end
 
 
 def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():

@@ -1,82 +1,13 @@
-"""Real junctions with their real demand (the RESCO maps in ../shared/nets/resco, read from
-there or from $OCBF_RESCO_DIR; never copied into the project): ``ocbf-traffic suite``, and
-collisions counted by where they happen and who is involved."""
+"""Real junctions (the RESCO maps in ../shared/nets/resco, read from there or from
+$OCBF_RESCO_DIR; never copied into the project): the control zone's geometry where real
+junctions made it go wrong, the view past a path's blind end, and what counts as crossed."""
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
-import pandas as pd
 import pytest
 import sumolib
 
-from ocbf_traffic.study.suite import map_files, meets, signalised_junctions
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _resco() -> Path | None:
-    for p in (os.environ.get("OCBF_RESCO_DIR"), ROOT.parent / "shared/nets/resco",
-              "/work/shared/nets/resco"):
-        if p and (Path(p) / "cologne3").is_dir():
-            return Path(p)
-    return None
-
-
-RESCO = _resco()
-needs_maps = pytest.mark.skipif(
-    RESCO is None, reason="the RESCO maps are absent: set OCBF_RESCO_DIR to the folder holding "
-    "cologne3/, cologne8/, ingolstadt7/, ingolstadt21/ (../shared/nets/resco)")
-
-
-@needs_maps
-def test_map_files_and_signalised_junctions():
-    m = map_files(RESCO / "cologne3")
-    assert (m.begin_s, m.end_s) == (25200.0, 28800.0)
-    assert m.net.name == "cologne3.net.xml" and m.routes.name == "cologne3.rou.xml"
-    assert signalised_junctions(m.net) == [
-        "360082", "360086", "cluster_2415878664_254486231_359566_359576"]
-
-
-@needs_maps
-def test_suite_on_two_real_junctions(tmp_path, run_cli):
-    """The issue's probe (cologne3, seed 3, 900 s of its route file from 25200 s, then 300 s,
-    CZ 150 m, all CAVs): at 360086 OCBF collided in the CZ and its lateral margin at a CP
-    was -14.3 m (a crossing order flipped by a new lane leader's key after both vehicles
-    were committed). Both junctions now meet every floor but the infeasible share."""
-    out = tmp_path / "suite"
-    r = run_cli("suite", str(RESCO / "cologne3"), "--out", str(out), "--window", "900",
-                "--drain", "300", "--shares", "1", "--seeds", "3",
-                "--junctions", "360082,360086", "--workers", "2", "--no-progress",
-                timeout=900)
-    assert r.returncode == 0, r.stderr
-    df = pd.read_parquet(out / "summary.parquet")
-    assert len(df) == 4 and set(df["status"]) == {"completed"}
-    ocbf = df[df["controller"] == "ocbf"]
-    for _, row in ocbf.iterrows():
-        assert row["collisions_cz_cav"] == 0
-        assert row["stuck_at_end"] == 0
-        assert row["min_lateral_margin_at_cp_m_cav"] >= -0.05
-        assert row["min_rear_end_margin_m_cav"] >= -0.05
-        assert row["infeasible_fraction"] < 0.01
-    # SUMO's own drivers collide on the map's other cluster, outside the CZ: counted apart
-    assert (df["collision_pairs"] == df["collisions_cz_cav"] + df["collisions_cz_hdv"]
-            + df["collisions_outside_cz"]).all()
-    assert (df["collision_pairs"] <= df["collisions"]).all()  # records: a step of contact each
-    assert ocbf["collisions_outside_cz"].sum() > 0
-    coll = pd.read_parquet(next((out / "runs").glob("*/collisions.parquet")))
-    assert "in_cz" in coll
-    md = (out / "suite.md").read_text()
-    assert "`360086`" in md and "OCBF runs meet every floor" in md
-    assert (out / "suite.toml").is_file() and (out / "map.toml").is_file()
-    assert sum(meets(r) for _, r in ocbf.iterrows()) >= 1
-
-
-def test_suite_bad_input(tmp_path, run_cli):
-    r = run_cli("suite", str(tmp_path), "--out", str(tmp_path / "o"))
-    assert r.returncode == 2 and "expected one .sumocfg" in r.stderr
-    assert "Traceback" not in r.stderr
+from tests.conftest import RESCO, needs_maps
 
 
 @needs_maps
@@ -97,6 +28,7 @@ def test_a_junction_just_upstream_joins_the_cz():
     assert g.zone.junctions == ("360086",)
 
 
+@needs_maps
 def test_a_junction_that_leaves_no_room_to_stop_joins_the_cz():
     """ingolstadt7's cluster_cluster_1833965782...: approaches of 10.1 m and 26.8 m (at
     13.9 m/s, 32 m to stop at 3 m/s^2) between it and junctions upstream whose movements
@@ -150,34 +82,6 @@ def test_beyond_the_blind_end_of_a_path():
         assert np.isfinite(xx[j]) == (placed or np.isfinite(x[j]))
         if placed:
             assert (p[j], ln[j], xx[j]) == (0, 5, 150.0 + ahead)
-
-
-@needs_maps
-def test_a_cav_sees_a_queue_past_the_end_of_its_path(tmp_path):
-    """ingolstadt7: the exit edge of one path is 22 m long and the next junction, off the
-    CZ, jams; CAVs drove at 13.9 m/s into a vehicle standing 1 m past the end of their path
-    (19 colliding pairs in the CZ). They now queue behind it."""
-    import ocbf_traffic as ot
-
-    m = RESCO / "ingolstadt7"
-    toml = tmp_path / "i7.toml"
-    toml.write_text(f"""network = "{m / 'ingolstadt7.net.xml'}"
-controller = "ocbf"
-duration = 1200.0
-seed = 3
-[cz]
-length_m = 150.0
-junctions = ["cluster_274083968_cluster_1200364014_1200364088"]
-[demand]
-routes = "{m / 'ingolstadt7.rou.xml'}"
-begin_s = 57600.0
-end_s = 58500.0
-cav_share = 1.0
-""")
-    s = ot.run(ot.load_scenario(toml), tmp_path / "run")
-    assert s["collisions_cz_cav"] == 0
-    assert s["stuck_at_end"] == 0 and s["vehicles_exited"] == s["vehicles_entered"]
-    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
 
 
 def test_a_vehicle_that_appears_past_a_conflict_point_never_crossed_it():

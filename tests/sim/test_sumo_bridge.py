@@ -141,6 +141,7 @@ def test_a_session_without_an_index_codes_nothing(tmp_path: Path) -> None:
         assert st.veh is None and st.lane_code is None
 
 
+@pytest.mark.slow
 def test_a_run_is_the_same_through_every_exchange(tmp_path: Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """An OCBF run with CAVs and HDVs, read and commanded through the bridge, through

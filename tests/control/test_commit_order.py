@@ -4,6 +4,7 @@ on random states (hypothesis), over two steps of the same vehicles."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,6 +98,7 @@ def _check(k, key, r_veh, r_cp, r_L, x, v, leader):
     return committed, place
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(states())
 def test_commit_order_invariants_over_two_steps(s):

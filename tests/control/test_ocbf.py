@@ -1,6 +1,6 @@
 """The OCBF arm on real SUMO: a lone CAV follows its analytic reference, constructed
-conflicts activate and satisfy the lateral constraint, and each scenario beats SUMO's
-default on the same traffic."""
+conflicts activate and satisfy the lateral constraint; admission at the entry. Each
+scenario against SUMO's default: tests/e2e/test_ocbf.py."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from ocbf_traffic.control.optimal import beta_from_alpha, unconstrained
 from ocbf_traffic.cosim.runner import geometry_of, run
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.scenario.demand import explicit
-from tests.conftest import same_vehicles
 
 LATERAL_BITS = 2 | 128  # lateral CBF row or its feasibility constraint active
 
@@ -95,23 +94,6 @@ def test_merging_conflict_lateral_constraint_holds(tmp_path):
 
 def test_crossing_conflict_lateral_constraint_holds(tmp_path):
     _conflict(tmp_path, "intersection", ("Nin_Sout", "Ein_Wout"), 12.0)
-
-
-@pytest.mark.parametrize("name", ["merging", "roundabout", "intersection"])
-def test_ocbf_beats_sumo_default_on_the_same_traffic(tmp_path, name):
-    """Default demand, one seed: no collisions, no slower, at most half the energy."""
-    out = {}
-    for arm in ("ocbf", "sumo"):
-        sc = load_scenario(name, controller=arm, duration=400.0, seed=2)
-        out[arm] = run(sc, tmp_path / arm)
-    o, s = out["ocbf"], out["sumo"]
-    assert same_vehicles((tmp_path / "ocbf" / "routes.rou.xml").read_text()) == same_vehicles(
-        (tmp_path / "sumo" / "routes.rou.xml").read_text())
-    assert o["collisions"] == 0 and o["vehicles_entered"] == s["vehicles_entered"]
-    assert o["mean_travel_time_s"] <= s["mean_travel_time_s"]
-    assert o["mean_energy"] <= 0.5 * s["mean_energy"]
-    assert o["min_rear_end_margin_m"] >= -0.05 and o["min_lateral_margin_at_cp_m"] >= -0.05
-    assert o["infeasible_fraction"] < 1e-3
 
 
 def test_admission_keeps_a_vehicle_sumo_inserted_over_releasing_a_held_one() -> None:

@@ -10,6 +10,7 @@ import sumolib
 
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.sim.geometry import Geometry, load_geometry
+from tests.conftest import ROOT
 from tests.oracles import builtin_geometry
 
 
@@ -367,12 +368,37 @@ def test_a_turn_body_is_the_chord_of_its_curve() -> None:
     SUMO's body of the turning car is the rectangle about its chord, which touches the
     straight car's 3.7 m before the point (a CAV that yielded 2.9 m before it was hit,
     README), where the crossing angle's closed form says 2.2 m."""
-    from pathlib import Path
-
     from ocbf_traffic.cosim.runner import geometry_of
     from ocbf_traffic.scenario.config import load_scenario
 
-    g = geometry_of(load_scenario(str(Path(__file__).parents[1] / "scenarios/city.toml"), []))
+    g = geometry_of(load_scenario(str(ROOT / "scenarios/city.toml"), []))
     cp = next(c for c in g.paths["D2C2_C2C1"].conflict_points
               if c.cp_id == "cross::C2_16_2|:C2_21_0")
     assert cp.clearance_m == pytest.approx(3.7, abs=0.2)
+
+
+def test_lane_positions_agree_with_sumolib():
+    """LaneShapes.place against sumolib's own shape walk (positions along the shape, SUMO's
+    lane lengths scaled to it) on every lane of the three networks."""
+    import sumolib
+    from sumolib.geomhelper import positionAtShapeOffset
+
+    from ocbf_traffic.scenario.networks import net_file as default_net_file
+    from ocbf_traffic.sim.geometry import lane_shapes
+
+    rng = np.random.default_rng(1)
+    for name in ("merging", "roundabout", "intersection"):
+        f = default_net_file(name)
+        shapes = lane_shapes(f)
+        net = sumolib.net.readNet(str(f), withInternal=True)
+        lanes = list(shapes.shapes)
+        pick = [lanes[i] for i in rng.integers(0, len(lanes), 200)]
+        pos = np.array([rng.uniform(0, net.getLane(ln).getLength()) for ln in pick])
+        x, y, _ = shapes.place(pick, pos)
+        for ln, p, xi, yi in zip(pick, pos, x, y, strict=True):
+            lane = net.getLane(ln)
+            shape = lane.getShape()
+            length = sum(np.hypot(b[0] - a[0], b[1] - a[1])
+                         for a, b in zip(shape, shape[1:], strict=False))
+            want = positionAtShapeOffset(shape, p * length / lane.getLength())
+            assert np.hypot(xi - want[0], yi - want[1]) < 1e-6, (name, ln, p)

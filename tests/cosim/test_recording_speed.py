@@ -229,7 +229,8 @@ def _synthetic_steps(table: PathTable, path: np.ndarray, n_steps: int, seed: int
                rng.uniform(0.0, 5.0, m), leave, [])
 
 
-@pytest.mark.parametrize("network", ["merging", "intersection", "roundabout"])
+@pytest.mark.parametrize("network", [
+    "merging", pytest.param("intersection", marks=pytest.mark.slow), "roundabout"])
 def test_compiled_record_matches_numpy_on_synthetic_steps(network: str, tmp_path: Path,
                                                           monkeypatch):
     monkeypatch.setattr(recording, "ROW_GROUP_ROWS", 700)  # several row groups
@@ -284,6 +285,7 @@ def test_compiled_record_matches_numpy_in_sumo(scenario: str, controller: str, s
     _assert_same(*frames)
 
 
+@pytest.mark.slow
 def test_recorder_functions_are_compiled_for_one_signature_only(tmp_path: Path):
     """The recorder's warm-up has the step loop's argument types: after runs of both arms
     (noise on, so the controller's state differs from the recorded one), nothing compiled
@@ -400,6 +402,7 @@ def test_step_writer_writes_in_the_background_and_raises_its_error(tmp_path: Pat
     assert not (tmp_path / "t.parquet").exists()  # never renamed into place
 
 
+@pytest.mark.slow
 def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch):
     """A route file on 3-lane approaches with SUMO's drivers changing lanes (city, a
     quarter HDVs): the cut-ins (a leader from another lane of the same edge, inside the
@@ -407,11 +410,12 @@ def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch)
     so is a CAV's recovery after SUMO brought it into the CZ inside its safe distance (a
     late lane change upstream, wn.3 at 151.8 s), which the CAV does not let grow."""
     from ocbf_traffic.cosim import runner
+    from tests.conftest import ROOT
 
     frames, summaries = [], []
     for cls in (NumpyRecorder, Recorder):
         monkeypatch.setattr(runner, "Recorder", cls)
-        sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "city.toml"),
+        sc = load_scenario(str(ROOT / "scenarios" / "city.toml"),
                            ["demand.cav_share=0.75"], duration=300.0, seed=1)
         out = tmp_path / cls.__name__
         summaries.append(runner.run(sc, out))

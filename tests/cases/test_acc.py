@@ -31,6 +31,7 @@ def test_with_feasibility_constraint_always_feasible_and_safe(p1: float, p2: flo
     assert df["v_mps"].max() <= acc_speed_bound(P.v_p, P.c_d, P.g, p1, p2) + 1e-3
 
 
+@pytest.mark.slow
 def test_without_feasibility_constraint_some_gains_infeasible() -> None:
     counts = {}
     for p1, p2 in [(2.0, 2.0), (1.0, 2.0), (4.0, 4.0)]:
@@ -183,6 +184,7 @@ def test_pacbf_without_a_drop_tracks_like_the_hocbf() -> None:
     assert df["v_mps"].iloc[-1] == pytest.approx(P.v_p, abs=0.05)
 
 
+@pytest.mark.slow
 def test_cli_pacbf_writes_parquet_and_figure(tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     cli = pytest.importorskip("ocbf_traffic.cli")

@@ -212,7 +212,7 @@ def test_aux_step_is_the_exact_integrator_chain() -> None:
         AuxState(((1.0,), (1.0,)))
 
 
-@pytest.mark.parametrize("m", [2, 3])
+@pytest.mark.parametrize("m", [2, pytest.param(3, marks=pytest.mark.slow)])  # m = 3: ~2 s
 def test_penalty_hocbfs_keep_p_within_bounds(m: int) -> None:
     """Driving nu_1 to the most negative value its HOCBF allows (then the most positive),
     p_1 approaches p_min (p_max) but never crosses it (6.11, Remark 6.2)."""
@@ -235,7 +235,7 @@ def test_penalty_hocbfs_keep_p_within_bounds(m: int) -> None:
         assert (aux.p[0] - p_min < 0.01) if direction < 0 else (p_max - aux.p[0] < 0.01)
 
 
-@pytest.mark.parametrize("m", [2, 3, 4])
+@pytest.mark.parametrize("m", [2, 3, pytest.param(4, marks=pytest.mark.slow)])  # m = 4: ~1.4 s
 def test_penalty_clfs_drive_p_to_target(m: int) -> None:
     """nu_i on the CLF row (6.20) with delta_i = 0 drives every chain to p_i* (6.19)."""
     p_star = [0.5, 2.0, 1.0][: m - 1]

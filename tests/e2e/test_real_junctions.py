@@ -1,0 +1,71 @@
+"""Real junctions with their real demand (the RESCO maps): ``ocbf-traffic suite`` on two
+junctions of cologne3, and a CAV's view past the end of its path on ingolstadt7."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from ocbf_traffic.study.suite import meets
+from tests.conftest import RESCO, needs_maps
+
+
+@needs_maps
+def test_suite_on_two_real_junctions(tmp_path, run_cli):
+    """The issue's probe (cologne3, seed 3, 900 s of its route file from 25200 s, then 300 s,
+    CZ 150 m, all CAVs): at 360086 OCBF collided in the CZ and its lateral margin at a CP
+    was -14.3 m (a crossing order flipped by a new lane leader's key after both vehicles
+    were committed). Both junctions now meet every floor but the infeasible share."""
+    out = tmp_path / "suite"
+    r = run_cli("suite", str(RESCO / "cologne3"), "--out", str(out), "--window", "900",
+                "--drain", "300", "--shares", "1", "--seeds", "3",
+                "--junctions", "360082,360086", "--workers", "2", "--no-progress",
+                timeout=900)
+    assert r.returncode == 0, r.stderr
+    df = pd.read_parquet(out / "summary.parquet")
+    assert len(df) == 4 and set(df["status"]) == {"completed"}
+    ocbf = df[df["controller"] == "ocbf"]
+    for _, row in ocbf.iterrows():
+        assert row["collisions_cz_cav"] == 0
+        assert row["stuck_at_end"] == 0
+        assert row["min_lateral_margin_at_cp_m_cav"] >= -0.05
+        assert row["min_rear_end_margin_m_cav"] >= -0.05
+        assert row["infeasible_fraction"] < 0.01
+    # SUMO's own drivers collide on the map's other cluster, outside the CZ: counted apart
+    assert (df["collision_pairs"] == df["collisions_cz_cav"] + df["collisions_cz_hdv"]
+            + df["collisions_outside_cz"]).all()
+    assert (df["collision_pairs"] <= df["collisions"]).all()  # records: a step of contact each
+    assert ocbf["collisions_outside_cz"].sum() > 0
+    coll = pd.read_parquet(next((out / "runs").glob("*/collisions.parquet")))
+    assert "in_cz" in coll
+    md = (out / "suite.md").read_text()
+    assert "`360086`" in md and "OCBF runs meet every floor" in md
+    assert (out / "suite.toml").is_file() and (out / "map.toml").is_file()
+    assert sum(meets(r) for _, r in ocbf.iterrows()) >= 1
+
+
+@needs_maps
+def test_a_cav_sees_a_queue_past_the_end_of_its_path(tmp_path):
+    """ingolstadt7: the exit edge of one path is 22 m long and the next junction, off the
+    CZ, jams; CAVs drove at 13.9 m/s into a vehicle standing 1 m past the end of their path
+    (19 colliding pairs in the CZ). They now queue behind it."""
+    import ocbf_traffic as ot
+
+    m = RESCO / "ingolstadt7"
+    toml = tmp_path / "i7.toml"
+    toml.write_text(f"""network = "{m / 'ingolstadt7.net.xml'}"
+controller = "ocbf"
+duration = 1200.0
+seed = 3
+[cz]
+length_m = 150.0
+junctions = ["cluster_274083968_cluster_1200364014_1200364088"]
+[demand]
+routes = "{m / 'ingolstadt7.rou.xml'}"
+begin_s = 57600.0
+end_s = 58500.0
+cav_share = 1.0
+""")
+    s = ot.run(ot.load_scenario(toml), tmp_path / "run")
+    assert s["collisions_cz_cav"] == 0
+    assert s["stuck_at_end"] == 0 and s["vehicles_exited"] == s["vehicles_entered"]
+    assert s["min_lateral_margin_at_cp_m_cav"] >= -0.05
