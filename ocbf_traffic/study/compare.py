@@ -23,7 +23,7 @@ import pandas as pd
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import load_scenario
-from ocbf_traffic.study.report import markdown_table, mean_ci
+from ocbf_traffic.study.report import markdown_table, mean_ci, number
 from ocbf_traffic.study.sweep import RunSpec, execute_all, parse_seeds
 
 ARMS = ("ocbf", "sumo")
@@ -74,7 +74,7 @@ def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:
 
 # -- tables ----------------------------------------------------------------------------------
 def _fmt(fmt: str, v: float) -> str:
-    return "–" if v is None or not np.isfinite(v) else fmt.format(v)
+    return "–" if v is None or not np.isfinite(v) else number(fmt, v)
 
 
 def _cell(agg: pd.Series, key: str, fmt: str) -> str:

@@ -48,6 +48,16 @@ SUMMARY_ROWS = [
 ]
 
 
+def number(fmt: str, value: Any) -> str:
+    """``fmt.format(value)``, but a negative zero prints as zero: ``-0.00`` (a value that
+    rounds to zero from below, or ``-0.0`` itself) becomes ``0.00``."""
+    text = fmt.format(value)
+    digits = [c for c in text if c.isdigit()]
+    if text.startswith("-") and digits and set(digits) == {"0"}:
+        return text[1:]
+    return text
+
+
 def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
     """Print one run's summary as a two-column table."""
     table = Table(title="run summary", show_header=False)
@@ -56,7 +66,7 @@ def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
     for key, label, fmt in SUMMARY_ROWS:
         value = summary.get(key)
         if key in summary and not (key.endswith("_again_m") and value != value):
-            table.add_row(label, fmt.format(value))  # (passes back into the CZ: if any)
+            table.add_row(label, number(fmt, value))  # (passes back into the CZ: if any)
     console = Console()
     console.print(table)
     if out is not None:

@@ -22,6 +22,7 @@ from typing import Any
 import pandas as pd
 
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.study.report import number
 
 #: The floors a run of OCBF must meet on a real junction (issue 31): no collision in the CZ
 #: with a CAV involved, nobody stuck in the CZ at the end, CAV rear-end and lateral margins
@@ -109,7 +110,7 @@ def meets(row: pd.Series) -> bool:
 
 
 def _f(v: Any, fmt: str) -> str:
-    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else number(fmt, v)
 
 
 def suite_table(df: pd.DataFrame) -> str:

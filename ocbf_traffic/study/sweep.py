@@ -710,7 +710,7 @@ REPORT_TABLE = (
 def report_table(df: pd.DataFrame, grid_keys: Sequence[str]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of ``sweep.md``: one row per grid point over its completed seeds,
     the columns of :data:`REPORT_TABLE` that some completed run has."""
-    from ocbf_traffic.study.report import mean_ci
+    from ocbf_traffic.study.report import mean_ci, number
 
     done = df[df["status"] == "completed"] if "status" in df else df
     cols = [(c, how) for c, how in REPORT_TABLE if c in done and done[c].notna().any()]
@@ -724,11 +724,11 @@ def report_table(df: pd.DataFrame, grid_keys: Sequence[str]) -> tuple[list[str],
             x = pd.to_numeric(g[c], errors="coerce")
             if how == "ci":
                 m, lo, hi, n = mean_ci(x)
-                cells.append("–" if n == 0 else f"{m:.4g}" if n == 1
-                             else f"{m:.4g} [{lo:.4g}, {hi:.4g}]")
+                m, lo, hi = (number("{:.4g}", v) for v in (m, lo, hi))
+                cells.append("–" if n == 0 else m if n == 1 else f"{m} [{lo}, {hi}]")
             else:
                 v = getattr(x, how)()
-                cells.append("–" if pd.isna(v) else f"{v:.4g}")
+                cells.append("–" if pd.isna(v) else number("{:.4g}", v))
         rows.append(cells)
     return header, rows
 
