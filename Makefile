@@ -12,8 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test,dask]'
 	touch $(STAMP)
 
+# What the project is for: OCBF and SUMO's own drivers on the same traffic (merging, one
+# seed, both arms in parallel), side by side; report.md and the plots in results/make-run.
 run: $(STAMP)
-	$(BIN)/ocbf-traffic run merging --no-progress --out results/make-run
+	$(BIN)/ocbf-traffic compare merging --seeds 1 --no-progress --out results/make-run
 
 # Every SIMD extension numpy dispatches to on this CPU: disabled, numpy runs its baseline
 # loops, whose last bits can differ from the dispatched ones (AVX-512's SVML power, say).

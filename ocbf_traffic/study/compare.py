@@ -45,6 +45,9 @@ METRICS = [
     ("infeasible_fraction", "infeasible QP fraction", "{:.4%}"),
 ]
 
+#: The counts among them: whole numbers when there is one seed (their mean over seeds is not).
+COUNTS = {key for key, *_ in METRICS if key.startswith("collisions")}
+
 
 def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:
     """Per-run rows (``row = "run"``) plus one ``row = "mean"`` per controller.
@@ -86,11 +89,22 @@ def _cell(agg: pd.Series, key: str, fmt: str) -> str:
     return f"{_fmt(fmt, m)} [{_fmt(fmt, lo)}, {_fmt(fmt, hi)}]"
 
 
+def _one_seed(comp: pd.DataFrame) -> bool:
+    return len(comp[comp["row"] == "run"]["seed"].unique()) == 1
+
+
+def metric_header(comp: pd.DataFrame) -> str:
+    """The first column's title: what the cells are (one seed has no interval)."""
+    return "metric" if _one_seed(comp) else "metric (mean [95 % CI])"
+
+
 def table_rows(comp: pd.DataFrame) -> list[tuple[str, str, str]]:
-    """(metric label, ocbf cell, sumo cell): mean [95 % CI] per arm."""
+    """(metric label, ocbf cell, sumo cell): mean [95 % CI] per arm (one seed: its value)."""
     aggs = {r["controller"]: r for _, r in comp[comp["row"] == "mean"].iterrows()}
+    one = _one_seed(comp)
     rows = [("completed seeds", *(str(int(aggs[a]["n_seeds"])) for a in ARMS))]
     for key, label, fmt in METRICS:
+        fmt = "{:.0f}" if one and key in COUNTS else fmt
         rows.append((label, *(_cell(aggs[a], key, fmt) for a in ARMS)))
     return rows
 
@@ -101,7 +115,7 @@ def print_table(comp: pd.DataFrame, title: str) -> None:
     from rich.table import Table
 
     t = Table(title=title)
-    t.add_column("metric (mean [95 % CI])")
+    t.add_column(metric_header(comp))
     for arm in ARMS:
         t.add_column("OCBF" if arm == "ocbf" else "SUMO default (Krauss)", justify="right")
     for row in table_rows(comp):
@@ -120,7 +134,7 @@ def write_report(out: Path, comp: pd.DataFrame, plots: list[tuple[str, str]], sc
              "Both arms of a seed run the same route file (same vehicles, departure times, "
              "lanes and entry speeds). Intervals are 95 % Student-t over seeds.", "",
              "## Summary", "",
-             markdown_table(["metric (mean [95 % CI])", "OCBF", "SUMO default"],
+             markdown_table([metric_header(comp), "OCBF", "SUMO default"],
                             [list(r) for r in table_rows(comp)]), ""]
     cols = ["controller", "seed", "status", *(k for k, *_ in METRICS if k in runs)]
     per = []
@@ -208,8 +222,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("results") / f"compare-{sc.name}"
     comp = run_compare(args.scenario, seeds, out, duration=args.duration, overrides=args.set,
                        workers=args.workers, progress=sys.stderr.isatty() and not args.no_progress)
-    print_table(comp, f"{sc.name}: OCBF vs SUMO default, {sc.duration:g} s, "
-                f"seeds {args.seeds}")
+    which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {args.seeds}"
+    print_table(comp, f"{sc.name}: OCBF vs SUMO default on the same traffic, "
+                f"{sc.duration:g} s, {which}")
     runs = comp[comp["row"] == "run"]
     failed = runs[runs["status"] != "completed"]
     for _, r in failed.iterrows():
