@@ -25,17 +25,17 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
     gap = np.full(n, np.inf)
     fpath = path[followers]
     for p in np.unique(fpath):
-        on_p = table.offsets[p, lane] + lane_pos  # everyone's x in path p's coordinates
+        on_p = table.lanes.offsets[p, lane] + lane_pos  # everyone's x in path p's coordinates
         valid = np.flatnonzero(np.isfinite(on_p))
         sel = np.flatnonzero(fpath == p)
         # A follower off its path's lanes (x from another lane of the edge) has no leader.
         fs = followers[sel]
-        xf = np.where(np.isfinite(lane_pos[fs]) & np.isfinite(table.offsets[p, lane[fs]]),
+        xf = np.where(np.isfinite(lane_pos[fs]) & np.isfinite(table.lanes.offsets[p, lane[fs]]),
                       x[fs], np.nan)
         join = table.join[p, path[valid], lane[valid]]
         # A candidate off its own path's lanes, on one of p's: a group of its own, last,
         # reached from anywhere (strictly nearer ones only, as every group after the first).
-        off = ~np.isfinite(table.offsets[path[valid], lane[valid]])
+        off = ~np.isfinite(table.lanes.offsets[path[valid], lane[valid]])
         join = np.where(off, np.inf, join)
         for j in np.unique(join):  # one group per branch joining p (few)
             grp = valid[join == j]
@@ -52,14 +52,14 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
         # Vehicles of other paths just past a split of a stretch they share with p.
         for jv in range(len(x)):
             q = path[jv]
-            if q == p or not np.isfinite(x[jv]) or np.isfinite(table.offsets[p, lane[jv]]):
+            if q == p or not np.isfinite(x[jv]) or np.isfinite(table.lanes.offsets[p, lane[jv]]):
                 continue
-            for k in range(table.div_start.shape[2]):
-                e_q = table.div_end_q[p, q, k]
-                if not (e_q < x[jv] <= e_q + table.div_clear[p, q, k]):
+            for k in range(table.shared.div_start.shape[2]):
+                e_q = table.shared.div_end_q[p, q, k]
+                if not (e_q < x[jv] <= e_q + table.shared.div_clear[p, q, k]):
                     continue
-                on = x[jv] + (table.div_end_p[p, q, k] - e_q)
-                g = np.where((table.div_start[p, q, k] <= xf) & (on > xf + 1e-6), on - xf,
+                on = x[jv] + (table.shared.div_end_p[p, q, k] - e_q)
+                g = np.where((table.shared.div_start[p, q, k] <= xf) & (on > xf + 1e-6), on - xf,
                              np.inf)
                 closer = g < gap[sel]
                 gap[sel[closer]] = g[closer]

@@ -302,7 +302,7 @@ def test_path_table_locates_a_vehicle_on_another_lane_of_its_edge(intersection: 
     assert x[0] == x[1] == path.lane_offsets[own] + 12.5
     assert np.isnan(x[2])
     # Behind the one on its own lane, on the sibling lane: no leader there.
-    lane_pos = x - tb.offsets[p, lanes]
+    lane_pos = x - tb.lanes.offsets[p, lanes]
     x2 = x.copy()
     x2[0] += 20.0
     lane_pos[0] += 20.0

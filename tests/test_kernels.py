@@ -30,11 +30,11 @@ def table(request) -> PathTable:
 
 def _random_state(table: PathTable, rng: np.random.Generator, n: int):
     """Vehicles on random paths and lanes of their path; some off path, some tied."""
-    n_lanes = table.offsets.shape[1] - 1
+    n_lanes = table.lanes.offsets.shape[1] - 1
     path = rng.integers(0, len(table.names), n)
     lane = np.empty(n, dtype=np.int64)
     for i, p in enumerate(path):
-        on = np.flatnonzero(np.isfinite(table.offsets[p, :n_lanes]))
+        on = np.flatnonzero(np.isfinite(table.lanes.offsets[p, :n_lanes]))
         lane[i] = rng.choice(on) if rng.random() > 0.05 else rng.integers(0, n_lanes + 1)
     lane_pos = rng.uniform(0.0, 120.0, n)
     if n > 4:  # exact ties in position
@@ -42,7 +42,7 @@ def _random_state(table: PathTable, rng: np.random.Generator, n: int):
         lane_pos[3] = lane_pos[2]
     x = table.locate(path, lane, lane_pos)  # also on another lane of a path's edge
     if rng.random() < 0.5:  # as the controller computes it: NaN off the path's own lanes
-        lane_pos = np.where(np.isfinite(table.offsets[path, lane]), lane_pos, np.nan)
+        lane_pos = np.where(np.isfinite(table.lanes.offsets[path, lane]), lane_pos, np.nan)
     return path, lane, lane_pos, x
 
 
@@ -138,7 +138,7 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
         """The compiled coordinate_control's composition in Python, with the above."""
         from ocbf_traffic.control import coordinator
 
-        idx, ne, nx, nc, rows_i, rows_f, gap = coordinator.relations_of(t, x, v, path, veh,
+        idx, ne, nx, nc, rows_i, rows_f, gap = coordinator.relations(t, x, v, path, veh,
                                                                         lane, rc)
         if ne:
             e = idx[:ne]
@@ -302,10 +302,10 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
     are a car's width apart, and both implementations agree."""
     geom = builtin_geometry("roundabout", *SCENARIOS["roundabout"])
     table = PathTable.from_geometry(geom, diverge_clear_m=7.0)
-    p, q, k = (int(i) for i in np.argwhere(np.isfinite(table.div_end_q))[0])
-    e_p, e_q = table.div_end_p[p, q, k], table.div_end_q[p, q, k]
+    p, q, k = (int(i) for i in np.argwhere(np.isfinite(table.shared.div_end_q))[0])
+    e_p, e_q = table.shared.div_end_p[p, q, k], table.shared.div_end_q[p, q, k]
     # the exit and the ring lanes: 1.8 m apart 4-5 m past the split (sampled at 0.1 m)
-    apart = table.div_clear[p, q, k] - 7.0
+    apart = table.shared.div_clear[p, q, k] - 7.0
     assert 3.0 < apart < 6.0
 
     def lane_at(path: int, x: float) -> tuple[int, float]:
@@ -318,7 +318,7 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
         (lf, pf), (lj, pj) = lane_at(p, xf), lane_at(q, xj)
         path, lane = np.array([p, q]), np.array([lf, lj])
         lane_pos, x = np.array([pf, pj]), np.array([xf, xj])
-        assert np.isnan(table.offsets[p, lj])  # the leader is on a lane of its own branch
+        assert np.isnan(table.lanes.offsets[p, lj])  # the leader is on a lane of its own branch
         for impl in (rear_end_leaders, rear_end_leaders_loop):
             leader, gap = impl(table, path, lane, lane_pos, x, np.array([0]))
             if expect:

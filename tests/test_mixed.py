@@ -375,7 +375,7 @@ def test_an_hdv_off_its_path_is_the_leader_on_the_lane_it_is_on() -> None:
     tb = PathTable.from_geometry(builtin_geometry("intersection", 300.0, 50.0))
     p, q = tb.code["Win_Eout"], tb.code["Win_Nout"]  # Win_1 straight, Win_2 left
     ln = tb.lane_code["Win_1"]
-    assert np.isfinite(tb.offsets[p, ln]) and not np.isfinite(tb.offsets[q, ln])
+    assert np.isfinite(tb.lanes.offsets[p, ln]) and not np.isfinite(tb.lanes.offsets[q, ln])
     path, lane = np.array([p, q]), np.array([ln, ln])
     lane_pos = np.array([100.0, 150.0])
     x = tb.locate(path, lane, lane_pos)

@@ -191,15 +191,16 @@ def test_a_vehicle_that_appears_past_a_conflict_point_never_crossed_it():
 
     tb = PathTable.from_geometry(builtin_geometry("intersection", 100.0, 50.0))
     # two paths of different branches at one CP: j 6 m past it, i 12 m before it
-    p_i, k_i = next((p, k) for p in range(len(tb.names)) for k in range(tb.cp_count[p]))
-    cp = tb.cp_index[p_i, k_i]
-    p_j, k_j = next((q, k) for q in range(len(tb.names)) for k in range(tb.cp_count[q])
-                    if tb.cp_index[q, k] == cp and tb.cp_branch[q, k] != tb.cp_branch[p_i, k_i])
+    p_i, k_i = next((p, k) for p in range(len(tb.names)) for k in range(tb.cps.count[p]))
+    cp = tb.cps.index[p_i, k_i]
+    p_j, k_j = next((q, k) for q in range(len(tb.names)) for k in range(tb.cps.count[q])
+                    if tb.cps.index[q, k] == cp and tb.cps.branch[q, k] != tb.cps.branch[p_i, k_i])
     path = np.array([p_i, p_j])
-    x = np.array([tb.cp_dist[p_i, k_i] - 12.0, tb.cp_dist[p_j, k_j] + 6.0])
-    lane = np.array([int(np.nanargmax(np.where(tb.offsets[p, :-1] <= xx, tb.offsets[p, :-1],
-                                                -np.inf))) for p, xx in zip(path, x, strict=True)])
-    lane_pos = x - tb.locate_offsets[path, lane]
+    x = np.array([tb.cps.dist[p_i, k_i] - 12.0, tb.cps.dist[p_j, k_j] + 6.0])
+    off = tb.lanes.offsets
+    lane = np.array([int(np.nanargmax(np.where(off[p, :-1] <= xx, off[p, :-1], -np.inf)))
+                     for p, xx in zip(path, x, strict=True)])
+    lane_pos = x - tb.lanes.locate[path, lane]
     v = np.array([10.0, 10.0])
 
     def b_lat_of_i(first_x):

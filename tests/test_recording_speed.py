@@ -41,7 +41,7 @@ class NumpyRecorder(Recorder):
         sc, tb, dt = self.sc, self.table, self.sc.dt
         o = sc.ocbf
         path = self.veh_path[veh]
-        exit_m = tb.exit_m[path]
+        exit_m = tb.lanes.exit_m[path]
         known = np.isfinite(x)
         in_cz = known & (x >= -1e-6) & (x <= exit_m)
 
@@ -67,7 +67,7 @@ class NumpyRecorder(Recorder):
         w = np.where(was_in, frac, 0.0) * dt
         # Gone on past the end of the exit lane: the exit as for a vehicle that left the
         # network (at the speed of the step before).
-        left = was_in & np.isnan(x) & (px >= tb.exit_start_m[path])
+        left = was_in & np.isnan(x) & (px >= tb.lanes.exit_start[path])
         rem = np.clip((exit_m - px) / np.maximum(self.prev_v[veh], 1e-3), 0.0, dt)
         w = np.where(left, rem, w)
         if callable(fuel):
@@ -84,11 +84,11 @@ class NumpyRecorder(Recorder):
             gone = arrived[np.isnan(self.exit_t[arrived]) & np.isfinite(self.prev_x[arrived])]
             if len(gone):
                 pv = np.maximum(self.prev_v[gone], 1e-3)
-                rem = (tb.exit_m[self.veh_path[gone]] - self.prev_x[gone]) / pv
+                rem = (tb.lanes.exit_m[self.veh_path[gone]] - self.prev_x[gone]) / pv
                 self.exit_t[gone] = self.prev_t[gone] + np.clip(rem, 0.0, dt)
 
         cz = np.flatnonzero(in_cz)
-        leader, gap = rear_end_leaders(tb, path, lane, x - tb.locate_offsets[path, lane], x,
+        leader, gap = rear_end_leaders(tb, path, lane, x - tb.lanes.locate[path, lane], x,
                                        cz)
         b_re = rear_end_margin(gap, v[cz], o.phi, o.delta)
         rows = cp_rows(tb, path, x, np.flatnonzero(known))
@@ -201,7 +201,7 @@ def _synthetic_steps(table: PathTable, path: np.ndarray, n_steps: int, seed: int
     entering and leaving the network at random; some steps off their path (NaN x), some
     leaving unseen (``arrived`` before the exit), one coming back after leaving."""
     rng = np.random.default_rng(seed)
-    n_veh, n_lanes = len(path), table.offsets.shape[1] - 1
+    n_veh, n_lanes = len(path), table.lanes.offsets.shape[1] - 1
     start = np.sort(rng.integers(0, n_steps // 2, n_veh))
     pos = rng.uniform(-30.0, 5.0, n_veh)
     gone = np.zeros(n_veh, dtype=bool)
@@ -212,14 +212,14 @@ def _synthetic_steps(table: PathTable, path: np.ndarray, n_steps: int, seed: int
         a = rng.normal(0.0, 2.0, m)
         pos[alive] += v * 0.1 + (rng.random(m) < 0.02) * rng.uniform(-5.0, 40.0, m)
         # The lane of the path the vehicle is on (the first one before the path starts).
-        offs = np.where(np.isfinite(table.offsets[path[alive], :n_lanes]),
-                        table.offsets[path[alive], :n_lanes], np.inf)
+        offs = np.where(np.isfinite(table.lanes.offsets[path[alive], :n_lanes]),
+                        table.lanes.offsets[path[alive], :n_lanes], np.inf)
         lane = np.where(offs <= pos[alive, None], offs, -np.inf).argmax(axis=1)
         lane = np.where(np.isinf(offs[np.arange(m), lane]), offs.argmin(axis=1), lane)
         lane_pos = pos[alive] - offs[np.arange(m), lane]
         lane[rng.random(m) < 0.005] = n_lanes  # off path (back on it: seen anew there)
-        x = table.offsets[path[alive], lane] + lane_pos
-        leave = alive[(pos[alive] > table.exit_m[path[alive]] + rng.uniform(0.0, 60.0, m))
+        x = table.lanes.offsets[path[alive], lane] + lane_pos
+        leave = alive[(pos[alive] > table.lanes.exit_m[path[alive]] + rng.uniform(0.0, 60.0, m))
                       | (rng.random(m) < 0.004)]
         gone[leave] = True
         if k == n_steps // 2 and len(leave):

@@ -48,7 +48,7 @@ from ocbf_traffic.control.coordinator import (
     fifo_entry,
     new_commits,
     physics_overrides,
-    relations_of,
+    relations,
     store_plans,
     track,
 )
@@ -151,7 +151,7 @@ class OCBFController:
         # (yield_points): every CP ordered by its junction's order, not the pure merges
         # ordered by nominal arrival at the point (coordinator.arrival_points, only without
         # HDVs), where the lateral row alone orders the merge
-        yields = (np.ones(len(table.cp_clear)) if mixed
+        yields = (np.ones(len(table.cps.clear)) if mixed
                   else (~self.coord.cp_arrival).astype(float))
         yields[-1] = 0.0  # the padding code
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
@@ -171,7 +171,7 @@ class OCBFController:
                   "late_merge_relaxation": o.late_merge_relaxation, "length": veh.length_m}
         self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
         self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
-        self.cp_geom = np.vstack((table.cp_clear, table.cp_touch, yields))
+        self.cp_geom = np.vstack((table.cps.clear, table.cps.touch, yields))
         self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
         # vehicle.u_min over the path position: each CAV's braking limit (lower control
         # bound, stopping row, fallback) at its own x (a number: one breakpoint)
@@ -184,7 +184,7 @@ class OCBFController:
         # The run-constant arguments of the compiled step, after the step's own: the
         # arrays are updated in place, never replaced.
         c = self.coord
-        self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
+        self._step_args = (table.lanes.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
                            self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
                            self.cp_geom, o.entry_relaxation, self.segs, self.step_params)
         # The same and the exact path's own as one object for :func:`control_step_of`
@@ -222,9 +222,9 @@ class OCBFController:
         # one braking limit for the gap to a vehicle that may be anywhere downstream: with a
         # u_min profile its weakest value (the generator's spacing assumes the same)
         hold, ready = admission(np.array(cand, np.int64), cand_pos, self.veh_path,
-                                self.entry_lane_code, tb.offsets, tb.join, s.path, s.lane, s.x,
-                                s.v, self.depart_v, float(o.phi), float(o.delta), float(o.k),
-                                float(veh.u_min_weakest))
+                                self.entry_lane_code, tb.lanes.offsets, tb.join, s.path,
+                                s.lane, s.x, s.v, self.depart_v, float(o.phi), float(o.delta),
+                                float(o.k), float(veh.u_min_weakest))
         if not len(hold) and not len(ready):
             return hold, ready
         ready_set = set(ready.tolist())
@@ -287,7 +287,7 @@ class OCBFController:
         ids = s.ids
         if not ok_plan:  # an entering CAV's plan rejected its input: named (raises)
             e = idx[:ne]
-            self.coord.plan_error(s.x[e], s.v[e], self.table.exit_m[s.path[e]])
+            self.coord.plan_error(s.x[e], s.v[e], self.table.lanes.exit_m[s.path[e]])
         c = ne + nx
         cav = idx[c:c + nc]
         if not ok_ref:
@@ -303,7 +303,7 @@ class OCBFController:
     def _replan_error(self, s: StepInput, cav: np.ndarray) -> None:
         """A re-plan's input was rejected: the planner names the bad value (raises)."""
         o, tb = self.sc.ocbf, self.table
-        self.coord.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.exit_m[s.path[cav]],
+        self.coord.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.lanes.exit_m[s.path[cav]],
                          o.replan_tol_mps)
 
     def _step_batch(self, args: tuple, s: StepInput, rel) -> tuple:
@@ -821,7 +821,7 @@ def _cycles(typingctx):
 @njit(cache=True)
 def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
     """One step of the exact path in one call: the coordinator's relations
-    (:func:`ocbf_traffic.control.coordinator.relations_of`, ``rc`` its
+    (:func:`ocbf_traffic.control.coordinator.relations`, ``rc`` its
     :class:`~ocbf_traffic.control.coordinator.RelationsArgs`), the entering CAVs'
     references (:func:`~ocbf_traffic.control.coordinator.store_plans`) and
     :func:`control_step` (``c``: :class:`ControlArgs`). Returns ``(idx, ne, nx, nc, u, block,
@@ -831,7 +831,7 @@ def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
     nothing after it done) if a plan rejected its input, ``part`` the share of the call's
     cycles spent before the QP step (0.5 without a cycle counter)."""
     c0 = _cycles()
-    idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(t, x, v, path, veh, lane, rc)
+    idx, ne, nx, nc, rows_i, rows_f, gap = relations(t, x, v, path, veh, lane, rc)
     if ne:
         e = idx[:ne]
         if not store_plans(t, veh[e], x[e], v[e], c.exit_m[path[e]], c.beta, c.ref, True):

@@ -22,7 +22,14 @@ from numba.typed import Dict
 
 from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, unconstrained
 from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
-from ocbf_traffic.sim.traffic import CPRows, PathTable, _cp_rows, _leaders, order_predecessors
+from ocbf_traffic.sim.traffic import (
+    CPRows,
+    PathTable,
+    _cp_rows,
+    _leaders,
+    empty_tables,
+    order_predecessors,
+)
 
 
 @dataclass(frozen=True)
@@ -70,13 +77,13 @@ def arrival_points(table: PathTable) -> np.ndarray:
     deadlocked a CZ of two junctions, which one key per vehicle cannot."""
     crossing = np.zeros(len(table.names), dtype=bool)
     for p in range(len(table.names)):
-        for s in range(table.cp_count[p]):
-            if table.cp_kind[table.cp_index[p, s]] == "cross":
+        for s in range(table.cps.count[p]):
+            if table.cp_kind[table.cps.index[p, s]] == "cross":
                 crossing[p] = True
     out = np.array([k == "merge" for k in table.cp_kind] + [False])
     for p in np.flatnonzero(crossing):
-        for s in range(table.cp_count[p]):
-            out[table.cp_index[p, s]] = False
+        for s in range(table.cps.count[p]):
+            out[table.cps.index[p, s]] = False
     return out
 
 
@@ -458,14 +465,12 @@ class Coordinator:
         # The run-constant arguments of :func:`relations`, built once, as one object
         # (:data:`RELATIONS_ARGS`), loaded here with the step arrays' types (an empty step).
         self._tables = RelationsArgs(
-            self.status, self.entry_t, self.entry_x, self.is_cav, table.exit_m,
-            *table.margin_args, table.junction_m, table.cp_junction, self.cp_arrival,
-            float(policy.v_nominal), table.junction_out_m, table.junction_link,
-            table.prohibits, table.foes, self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max),
-            self.occupied_m, table.locate_offsets, table.cp_clear, table.cp_touch,
-            self.decided, self.commits, self.commit_decel, self.yield_to)
+            self.status, self.entry_t, self.entry_x, self.is_cav, table.lanes, table.shared,
+            table.cps, table.junctions, self.cp_arrival, float(policy.v_nominal),
+            self.hdv_decel, CAV_PREDICT_ACCEL * float(u_max), self.occupied_m, self.decided,
+            self.commits, self.commit_decel, self.yield_to)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
-        relations_of(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
+        relations(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -475,12 +480,12 @@ class Coordinator:
         CZ (and need a reference) or left it this step.
         """
         # One compiled call (:func:`relations`): transitions, leaders, CP rows, the order.
-        idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(float(t), x, v, path, veh, lane,
-                                                            self._tables)
+        idx, ne, nx, nc, rows_i, rows_f, gap = relations(float(t), x, v, path, veh, lane,
+                                                         self._tables)
         entered, exited = idx[:ne], idx[ne:ne + nx]
         if ne:
             tb = self.table
-            self._plan(t, veh[entered], x[entered], v[entered], tb.exit_m[path[entered]],
+            self._plan(t, veh[entered], x[entered], v[entered], tb.lanes.exit_m[path[entered]],
                        entry=True)
         c = ne + nx
         return entered, exited, Relations(idx[c:c + nc], idx[c + nc:], gap, rows_i, rows_f)
@@ -1156,13 +1161,9 @@ def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m
 
 
 @njit(cache=True)
-def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m,
-              combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
-              clear, cp_count, cp_index, cp_dist, cp_branch, junction_m, cp_junction,
-              cp_arrival, v_nominal, junction_out, junction_link, prohibits, foes, decel,
-              accel, occupied_m, locate_offsets, cp_clear, cp_touch, decided, commits,
-              commit_decel, yield_to):
-    """One step of :meth:`Coordinator.update` in one call: :func:`cz_transitions`, the
+def relations(t, x, v, path, veh, lane, c):
+    """One step of :meth:`Coordinator.update` in one call, ``c`` its run-constant arguments
+    (:class:`RelationsArgs`): :func:`cz_transitions`, the
     rear-end leaders of the CAVs (and of the HDVs in the CZ, for their place in the order),
     the (vehicle, CP) rows of the located vehicles, the :class:`Fifo` keys and the conflict
     predecessors (the kernels of :mod:`ocbf_traffic.sim.traffic`). Returns ``(idx, ne, nx,
@@ -1170,8 +1171,14 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     left (``nx``), are in the CZ (``nc``) and of those CAVs' leaders, back to back;
     ``rows_i`` and ``rows_f`` the rows' columns :data:`ROW_INT` and :data:`ROW_FLOAT`;
     ``gap`` per CAV. The lane positions are ``x`` less the lane's offset on the path (or,
-    on another lane of one of its edges, that lane's: ``locate_offsets``), as the recorder
+    on another lane of one of its edges, that lane's: ``lanes.locate``), as the recorder
     computes them."""
+    status, entry_t, entry_x, is_cav = c.status, c.entry_t, c.entry_x, c.is_cav
+    exit_m, locate_offsets = c.lanes.exit_m, c.lanes.locate
+    cp_junction, cp_clear, cp_touch = c.cps.junction, c.cps.clear, c.cps.touch
+    junction_m = c.junctions.entry_m
+    cp_arrival, v_nominal, decel, occupied_m = c.cp_arrival, c.v_nominal, c.decel, c.occupied_m
+    decided, commits, yield_to = c.decided, c.commits, c.yield_to
     n = x.shape[0]
     lane_pos = np.empty(n)
     for i in range(n):
@@ -1179,13 +1186,12 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, exit_m, status,
                                                           entry_t, entry_x, is_cav)
     followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
-    leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
-                           div_end_q, clear, path, lane, lane_pos, x, followers)
-    r_veh, r_slot, r_cp, r_L, r_d, r_branch = _cp_rows(cp_count, cp_index, cp_dist,
-                                                       cp_branch, path, x, located)
+    leader, gap = _leaders(c.lanes, c.shared, path, lane, lane_pos, x, followers)
+    r_veh, r_slot, r_cp, r_L, r_d, r_branch = _cp_rows(c.cps, path, x, located)
+    jn = c.junctions
     stream = stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal,
-                         is_cav, t, x, v, junction_out, junction_link, prohibits, foes,
-                         decel, accel, decided)
+                         is_cav, t, x, v, jn.exit_m, jn.link, jn.prohibits, jn.foes,
+                         decel, c.accel, decided)
     # With HDVs in the CZ every point is ordered by the junction keys: those are the ones
     # kept behind each vehicle's leader, HDVs included (an HDV placed by prediction at a
     # merge could otherwise be ordered behind the CAV queued behind it).
@@ -1207,7 +1213,7 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
                         decel, occupied_m, cp_junction, junction_m.shape[1], commits)
     else:
         commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                     cp_junction, junction_m.shape[1], commit_decel, decel, commits, arrival)
+                     cp_junction, junction_m.shape[1], c.commit_decel, decel, commits, arrival)
     pred = order_predecessors(r_cp, r_branch, key)
     if hdvs.shape[0]:
         hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
@@ -1235,14 +1241,10 @@ def relations(t, x, v, path, veh, lane, status, entry_t, entry_x, is_cav, exit_m
     return idx, ne, nx, nc, rows_i, rows_f, gap[:nc]
 
 
-#: Fields of :class:`RelationsArgs`: the arguments of :func:`relations` after ``lane``.
-RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "exit_m", "combo_id",
-                  "combo_start", "offsets", "path_lanes", "div_start", "div_end_p",
-                  "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch",
-                  "junction_m", "cp_junction", "cp_arrival", "v_nominal", "junction_out",
-                  "junction_link", "prohibits", "foes", "decel", "accel", "occupied_m",
-                  "locate_offsets", "cp_clear", "cp_touch", "decided", "commits",
-                  "commit_decel", "yield_to")
+#: Fields of :class:`RelationsArgs`: the run-constant arguments of :func:`relations`.
+RELATIONS_ARGS = ("status", "entry_t", "entry_x", "is_cav", "lanes", "shared", "cps",
+                  "junctions", "cp_arrival", "v_nominal", "decel", "accel", "occupied_m",
+                  "decided", "commits", "commit_decel", "yield_to")
 
 
 @structref.register
@@ -1252,7 +1254,8 @@ class RelationsArgsType(ArgsType):
 
 class RelationsArgs(ArgsProxy):
     """The run-constant arguments of :func:`relations` (:data:`RELATIONS_ARGS`) as one
-    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 32."""
+    object (:mod:`ocbf_traffic.kernel_args`): the per-vehicle state the coordinator keeps,
+    the path table's named tables, the ordering rules' constants and memories."""
 
     FIELDS = RELATIONS_ARGS
 
@@ -1269,29 +1272,14 @@ def _new_relations_args(*args):
 RelationsArgs.build = staticmethod(_new_relations_args)
 
 
-@njit(cache=True)
-def relations_of(t, x, v, path, veh, lane, c):
-    """:func:`relations` of one step with its run-constant arguments ``c``
-    (:class:`RelationsArgs`)."""
-    return relations(t, x, v, path, veh, lane, c.status, c.entry_t, c.entry_x, c.is_cav,
-                     c.exit_m, c.combo_id, c.combo_start, c.offsets, c.path_lanes,
-                     c.div_start, c.div_end_p, c.div_end_q, c.clear, c.cp_count, c.cp_index,
-                     c.cp_dist, c.cp_branch, c.junction_m, c.cp_junction, c.cp_arrival,
-                     c.v_nominal, c.junction_out, c.junction_link, c.prohibits, c.foes,
-                     c.decel, c.accel, c.occupied_m, c.locate_offsets, c.cp_clear, c.cp_touch,
-                     c.decided, c.commits, c.commit_decel, c.yield_to)
-
-
 def warm_up() -> None:
     """Load (or compile) the coordinator's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     t = np.array([1.0])
-    f2, i2, f3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
-    relations(0.0, f, f, i, i, i, np.zeros(1, dtype=np.int8), f.copy(), 0.0,
-              np.ones(1, dtype=np.bool_), f, i.reshape(1, 1, 1), np.array([0.0, math.inf]),
-              f2, i2, f3, f3, f3, f3, i, i2, f2, i2, f2, i, np.zeros(1, dtype=np.bool_), 1.0,
-              f2, i2, np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.int8),
-              3.0, 1.5, 7.0, f2, f, f,
-              new_decided(), new_commits(), 1.5, np.full(1, -1, dtype=np.int64))
+    lanes, shared, cps, junctions = empty_tables()
+    relations(0.0, f, f, i, i, i, RelationsArgs(
+        np.zeros(1, dtype=np.int8), f.copy(), 0.0, np.ones(1, dtype=np.bool_), lanes, shared,
+        cps, junctions, np.zeros(1, dtype=np.bool_), 1.0, 3.0, 1.5, 7.0, new_decided(),
+        new_commits(), 1.5, np.full(1, -1, dtype=np.int64)))
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)

@@ -25,7 +25,7 @@ import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -39,7 +39,7 @@ from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.control.interface import StepColumns
 from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.scenario.config import Scenario
-from ocbf_traffic.sim.traffic import PathTable, step_margins
+from ocbf_traffic.sim.traffic import Fleet, PathTable, step_margins
 
 #: A vehicle in the CZ at the end that moved less than STUCK_M over the last
 #: STUCK_WINDOW_S of the run counts as stuck (``stuck_at_end``).
@@ -279,35 +279,45 @@ def _remaining(state, vi, exit_x, dt):
     return 0.0 if rem < 0.0 else (dt if rem > dt else rem)
 
 
-@njit(cache=True)
-def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
-            row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
-            codes, at, leader, lane_edge):
-    """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows.
+class StepRows(NamedTuple):
+    """Where one step's rows go: the step writer's blocks from column ``at`` (rows
+    :data:`_FLOAT_COLUMNS` and :data:`_CODE_COLUMNS` first), and the controller's step
+    columns over all the step's vehicles, to the rows from ``first_f`` / ``first_i``."""
 
-    ``state`` (rows :data:`ENTRY_T`...) and ``cp_prev`` (previous distance to go and
-    lateral margin per vehicle and CP slot) are updated in place; the rows go to the step
-    writer's blocks ``floats`` and ``codes`` (rows :data:`_FLOAT_COLUMNS`,
-    :data:`_CODE_COLUMNS`) from column ``at``. The order of operations is that of the
-    numpy steps this replaced: entries, integrals and exits, margins, minima, rows, and
-    the state becomes the previous one.
-    """
-    n = len(veh)
+    floats: np.ndarray   # (float rows, capacity) the writer's float64 block
+    codes: np.ndarray    # (code rows, capacity) its int64 block
+    at: int              # the first column of this step's rows
+    extra_f: np.ndarray  # (controller float columns, vehicles of the step)
+    first_f: int
+    extra_i: np.ndarray  # (controller integer columns, vehicles of the step)
+    first_i: int
+
+
+@njit(cache=True)
+def _entries(state, t, veh, v, cz):
+    """The CZ's entries (time and speed of the first step in it) and who is in it now
+    (``IN_CZ``), who has left it once (``AGAIN``)."""
     for i in cz:  # first step in the CZ
         if math.isnan(state[ENTRY_T, veh[i]]):
             state[ENTRY_T, veh[i]] = t
             state[ENTRY_V, veh[i]] = v[i]
         state[IN_CZ, veh[i]] += 2.0
-    for i in range(n):  # 1: in the CZ at the last step only (it left); 2 or 3: in it now
+    for i in range(len(veh)):  # 1: in the CZ at the last step only (it left); 2 or 3: now
         vi = veh[i]
         if state[IN_CZ, vi] == 1.0:
             state[AGAIN, vi] = 1.0
         state[IN_CZ, vi] = 1.0 if state[IN_CZ, vi] >= 2.0 else 0.0
 
-    # Integrals over the step that just ended, for the vehicles in the CZ at its start: the
-    # weight is dt, or the part of it before the exit for those crossing it. Every vehicle
-    # adds, 0 * (its finite value) outside, as np.add.at over all of them did.
-    for i in range(n):
+
+@njit(cache=True)
+def _integrals(c, t, veh, fleet, a, fuel, arrived):
+    """Energy and fuel over the step that just ended, for the vehicles in the CZ at its
+    start, and the exits: the weight is dt, or the part of it before the exit for those
+    crossing it. Every vehicle adds, 0 * (its finite value) outside, as np.add.at over all
+    of them did."""
+    state, dt, path, x = c.state, c.dt, fleet.path, fleet.x
+    exit_m, exit_start = c.lanes.exit_m, c.lanes.exit_start
+    for i in range(len(veh)):
         vi = veh[i]
         px, ex = state[PREV_X, vi], exit_m[path[i]]
         w = 0.0
@@ -319,26 +329,27 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
                 w = frac * dt
                 state[EXIT_T, vi] = t - dt + frac * dt
             elif math.isnan(x[i]) and px >= exit_start[path[i]]:
-                # It went on past the end of its exit lane (a route file's vehicle, the exit
-                # lane shorter than cz.exit_length_m): the exit as for a vehicle that left
-                # the network.
+                # Past the end of its exit lane (an exit lane shorter than
+                # cz.exit_length_m): the exit as for a vehicle that left the network.
                 w = _remaining(state, vi, ex, dt)
                 state[EXIT_T, vi] = state[PREV_T, vi] + w
         state[ENERGY, vi] += 0.5 * a[i] * a[i] * w
         state[FUEL, vi] += fuel[i] * w
-
     # Vehicles that left the network during the step without being seen past the exit
     # (np.maximum / np.clip, NaN propagating).
     for vi in arrived:
         if math.isnan(state[EXIT_T, vi]) and math.isfinite(state[PREV_X, vi]):
-            state[EXIT_T, vi] = state[PREV_T, vi] + _remaining(state, vi, exit_m[veh_path[vi]],
-                                                               dt)
+            state[EXIT_T, vi] = state[PREV_T, vi] + _remaining(
+                state, vi, exit_m[c.veh_path[vi]], dt)
 
 
-    # Lateral margins, per (vehicle, CP) row: at the CP, the margin interpolated to the
-    # instant the vehicle reaches it; over the CZ, the smallest over the CPs not yet reached
-    # (only read for the vehicles in the CZ).
-    lat = np.full(n, np.inf)
+@njit(cache=True)
+def _lateral(state, cp_prev, veh, rows, b_lat):
+    """Lateral margins, per (vehicle, CP) row: at the CP, the margin interpolated to the
+    instant the vehicle reaches it; over the CZ, the smallest over the CPs not yet reached
+    (returned per vehicle of the step; only read for the vehicles in the CZ)."""
+    lat = np.full(len(veh), np.inf)
+    row_veh, row_slot, row_d = rows.veh, rows.slot, rows.d
     for r in range(len(row_veh)):
         i, s = row_veh[r], row_slot[r]
         vi = veh[i]
@@ -351,52 +362,74 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         cp_prev[1, vi, s] = b
         if d > 0 and math.isfinite(b):
             lat[i] = _minimum(lat[i], b)
+    return lat
 
-    # Running minima, and the step's rows.
+
+@njit(cache=True)
+def _cut_in(state, lane_edge, lane, veh, i, ld, b_re):
+    """Whether the new leader ``ld`` of vehicle ``i`` (step positions) is a cut-in: inside
+    its safe distance, from another lane of its own edge or of the follower's (one that
+    left a multi-lane junction's internal edge on the follower's side), or appeared there
+    (SUMO inserted it, or it came from off the zone's lanes, past the blind end of the
+    follower's path)."""
+    if ld < 0 or not b_re < 0.0:
+        return False
+    pl_f = state[PREV_LANE, veh[ld]]
+    if not math.isfinite(pl_f) or lane_edge[int(pl_f)] < 0:
+        return True
+    pl, cl, fl = int(pl_f), lane[ld], lane[i]
+    return pl != cl and pl != fl and lane_edge[pl] >= 0 and (
+        lane_edge[pl] == lane_edge[cl] or lane_edge[pl] == lane_edge[fl])
+
+
+@njit(cache=True)
+def _rear_end(state, veh_class, t, vi, b):
+    """The rear-end margin ``b`` of vehicle ``vi`` into its running minimum: that of a later
+    pass, of a cut-in, of an entry inside its safe distance, or its own
+    (:data:`ENTRY_T`'s comment)."""
+    if state[CUT_IN, vi] == 1.0 and not b < 0.0:  # back to 0 (or no leader)
+        state[CUT_IN, vi] = 0.0
+    if state[ENTRY_T, vi] == t:  # the margin it entered the CZ with
+        state[ENTRY_RE, vi] = b
+        if veh_class[vi] == 0 and b < 0.0 and state[CUT_IN, vi] == 0.0:
+            state[ENTRY_IN, vi] = 1.0
+    if state[ENTRY_IN, vi] == 1.0 and not b < 0.0:
+        state[ENTRY_IN, vi] = 0.0
+    if math.isfinite(b):
+        if state[AGAIN, vi] == 1.0:  # a later pass
+            if b < state[MIN_RE_AGAIN, vi]:
+                state[MIN_RE_AGAIN, vi] = b
+        elif state[CUT_IN, vi] == 1.0:
+            if b < state[MIN_RE_CUT, vi]:
+                state[MIN_RE_CUT, vi] = b
+        elif state[ENTRY_IN, vi] == 1.0:
+            if b < state[MIN_RE_ENTRY, vi]:
+                state[MIN_RE_ENTRY, vi] = b
+        elif b < state[MIN_RE, vi]:
+            state[MIN_RE, vi] = b
+
+
+@njit(cache=True)
+def _minima_and_rows(c, t, veh, fleet, a, fuel, cz, m, lat, out):
+    """Per vehicle in the CZ: its leader's cut-ins, the running minima of its margins, its
+    standstill, and its row of the step."""
+    state, dt, veh_class = c.state, c.dt, c.veh_class
+    lane, x, v, path = fleet.lane, fleet.x, fleet.v, fleet.path
+    floats, codes, at = out.floats, out.codes, out.at
+    b_re, leader = m.b_re, m.leader
     for k in range(len(cz)):
         i = cz[k]
         vi = veh[i]
         ld = leader[k]
         nl = veh[ld] if ld >= 0 else -1
         if nl != state[LEADER, vi]:
-            cut = False
-            if ld >= 0 and b_re[k] < 0.0:
-                pl_f = state[PREV_LANE, nl]
-                if not math.isfinite(pl_f) or lane_edge[int(pl_f)] < 0:
-                    # it appeared there: SUMO inserted it, or it came from off the zone's
-                    # lanes (a leader past the blind end of the follower's path)
-                    cut = True
-                else:
-                    pl, cl, fl = int(pl_f), lane[ld], lane[i]
-                    # from another lane of its own edge, or of the follower's (one that left
-                    # a multi-lane junction's internal edge on the follower's side)
-                    cut = pl != cl and pl != fl and lane_edge[pl] >= 0 and (
-                        lane_edge[pl] == lane_edge[cl] or lane_edge[pl] == lane_edge[fl])
+            cut = _cut_in(state, c.lane_edge, lane, veh, i, ld, b_re[k])
             state[CUT_IN, vi] = 1.0 if cut else 0.0
             if cut:
                 state[CUT_INS, vi] += 1.0
             state[LEADER, vi] = nl
             state[ENTRY_IN, vi] = 0.0
-        if state[CUT_IN, vi] == 1.0 and not b_re[k] < 0.0:  # back to 0 (or no leader)
-            state[CUT_IN, vi] = 0.0
-        if state[ENTRY_T, vi] == t:  # the margin it entered the CZ with
-            state[ENTRY_RE, vi] = b_re[k]
-            if veh_class[vi] == 0 and b_re[k] < 0.0 and state[CUT_IN, vi] == 0.0:
-                state[ENTRY_IN, vi] = 1.0
-        if state[ENTRY_IN, vi] == 1.0 and not b_re[k] < 0.0:
-            state[ENTRY_IN, vi] = 0.0
-        if math.isfinite(b_re[k]):
-            if state[AGAIN, vi] == 1.0:  # a later pass
-                if b_re[k] < state[MIN_RE_AGAIN, vi]:
-                    state[MIN_RE_AGAIN, vi] = b_re[k]
-            elif state[CUT_IN, vi] == 1.0:
-                if b_re[k] < state[MIN_RE_CUT, vi]:
-                    state[MIN_RE_CUT, vi] = b_re[k]
-            elif state[ENTRY_IN, vi] == 1.0:
-                if b_re[k] < state[MIN_RE_ENTRY, vi]:
-                    state[MIN_RE_ENTRY, vi] = b_re[k]
-            elif b_re[k] < state[MIN_RE, vi]:
-                state[MIN_RE, vi] = b_re[k]
+        _rear_end(state, veh_class, t, vi, b_re[k])
         if lat[i] < state[MIN_LAT, vi]:
             state[MIN_LAT, vi] = lat[i]
             state[MIN_LAT_X, vi] = x[i]
@@ -413,51 +446,58 @@ def _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, r
         codes[0, j], codes[1, j], codes[2, j] = vi, path[i], lane[i]
         codes[3, j] = veh_class[vi]
 
-    for i in range(n):
+
+@njit(cache=True)
+def _update(c, t, veh, fleet, a, fuel, cz, arrived, m, out):
+    """Advance the per-vehicle accumulators by one step and write the CZ vehicles' rows
+    (``m`` the step's :class:`~ocbf_traffic.sim.traffic.Margins`, ``out`` a
+    :class:`StepRows`).
+
+    ``c.state`` (rows :data:`ENTRY_T`...) and ``c.cp_prev`` (previous distance to go and
+    lateral margin per vehicle and CP slot) are updated in place. The order of operations
+    is that of the numpy steps this replaced: entries, integrals and exits, margins,
+    minima, rows, and the state becomes the previous one.
+    """
+    state = c.state
+    _entries(state, t, veh, fleet.v, cz)
+    _integrals(c, t, veh, fleet, a, fuel, arrived)
+    lat = _lateral(state, c.cp_prev, veh, m.rows, m.b_lat)
+    _minima_and_rows(c, t, veh, fleet, a, fuel, cz, m, lat, out)
+    for i in range(len(veh)):
         state[PREV_T, veh[i]] = t
-        state[PREV_X, veh[i]] = x[i]
-        state[PREV_V, veh[i]] = v[i]
-        state[PREV_LANE, veh[i]] = lane[i]
+        state[PREV_X, veh[i]] = fleet.x[i]
+        state[PREV_V, veh[i]] = fleet.v[i]
+        state[PREV_LANE, veh[i]] = fleet.lane[i]
 
 
 @njit(cache=True)
-def _record(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
-            clear, cp_count, cp_index, cp_dist, cp_branch, t, dt, veh, path, lane, lane_pos,
-            x, v, a, fuel, known, cz, arrived, phi, delta, scale_delta, exit_m, exit_start,
-            veh_path, veh_class, state, cp_prev, floats, codes, at, lane_edge, extra_f,
-            first_f, extra_i, first_i):
+def _record(c, t, veh, fleet, a, fuel, known, cz, arrived, out):
     """One step after the fuel read: the margins of the vehicles in the CZ
     (:func:`ocbf_traffic.sim.traffic.step_margins`), then :func:`_update`, then the
-    controller's step columns of the CZ vehicles: the rows of ``extra_f`` (over all
-    vehicles of the step) to the rows from ``first_f`` of ``floats``, those of ``extra_i``
-    from ``first_i`` of ``codes`` (none: blocks of no rows)."""
+    controller's step columns of the CZ vehicles (``out``: a :class:`StepRows`)."""
+    x, state = fleet.x, c.state
     first_x = np.empty(len(veh))
     for i in range(len(veh)):  # located after a step unseen or off the paths: a new pass
         vi = veh[i]
         if math.isfinite(x[i]) and not (math.isfinite(state[PREV_X, vi])
-                                        and state[PREV_T, vi] > t - 1.5 * dt):
+                                        and state[PREV_T, vi] > t - 1.5 * c.dt):
             state[FIRST_X, vi] = x[i]
         first_x[i] = state[FIRST_X, vi]
-    b_re, row_veh, row_slot, _, _, row_d, _, b_lat, leader = step_margins(
-        combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q, clear,
-        cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v, cz, known,
-        first_x, phi, delta, scale_delta)
-    _update(t, dt, veh, path, lane, x, v, a, fuel, cz, arrived, b_re, row_veh, row_slot,
-            row_d, b_lat, exit_m, exit_start, veh_path, veh_class, state, cp_prev, floats,
-            codes, at, leader, lane_edge)
-    for j in range(extra_f.shape[0]):
+    m = step_margins(c.lanes, c.shared, c.cps, fleet, cz, known, first_x, c.phi, c.delta,
+                     c.scale_delta)
+    _update(c, t, veh, fleet, a, fuel, cz, arrived, m, out)
+    floats, codes, at = out.floats, out.codes, out.at
+    for j in range(out.extra_f.shape[0]):
         for k in range(len(cz)):
-            floats[first_f + j, at + k] = extra_f[j, cz[k]]
-    for j in range(extra_i.shape[0]):
+            floats[out.first_f + j, at + k] = out.extra_f[j, cz[k]]
+    for j in range(out.extra_i.shape[0]):
         for k in range(len(cz)):
-            codes[first_i + j, at + k] = extra_i[j, cz[k]]
+            codes[out.first_i + j, at + k] = out.extra_i[j, cz[k]]
 
 
 #: Fields of :class:`RecordArgs`: the run-constant arguments of :func:`_record`.
-RECORD_ARGS = ("combo_id", "combo_start", "offsets", "path_lanes", "div_start", "div_end_p",
-               "div_end_q", "clear", "cp_count", "cp_index", "cp_dist", "cp_branch", "dt",
-               "phi", "delta", "scale_delta", "exit_m", "exit_start", "veh_path", "veh_class",
-               "state", "cp_prev", "lane_edge")
+RECORD_ARGS = ("lanes", "shared", "cps", "dt", "phi", "delta", "scale_delta", "veh_path",
+               "veh_class", "state", "cp_prev", "lane_edge")
 
 
 @structref.register
@@ -467,7 +507,8 @@ class RecordArgsType(ArgsType):
 
 class RecordArgs(ArgsProxy):
     """The run-constant arguments of :func:`_record` (:data:`RECORD_ARGS`) as one object
-    (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 23."""
+    (:mod:`ocbf_traffic.kernel_args`): the path table's named tables, the margins'
+    constants, and the accumulators it updates in place."""
 
     FIELDS = RECORD_ARGS
 
@@ -488,12 +529,11 @@ RecordArgs.build = staticmethod(_new_record_args)
 def _record_of(c, t, veh, path, lane, lane_pos, x, v, a, fuel, known, cz, arrived, floats,
                codes, at, extra_f, first_f, extra_i, first_i):
     """:func:`_record` of one step with its run-constant arguments ``c``
-    (:class:`RecordArgs`)."""
-    _record(c.combo_id, c.combo_start, c.offsets, c.path_lanes, c.div_start, c.div_end_p,
-            c.div_end_q, c.clear, c.cp_count, c.cp_index, c.cp_dist, c.cp_branch, t, c.dt,
-            veh, path, lane, lane_pos, x, v, a, fuel, known, cz, arrived, c.phi, c.delta,
-            c.scale_delta, c.exit_m, c.exit_start, c.veh_path, c.veh_class, c.state,
-            c.cp_prev, floats, codes, at, c.lane_edge, extra_f, first_f, extra_i, first_i)
+    (:class:`RecordArgs`). Called from Python once per step, it takes the step's arrays one
+    by one: a tuple argument costs about 3 us to type at the call, an array 0.2 us
+    (docs/performance.md); the named tables are built here."""
+    _record(c, t, veh, Fleet(path, lane, lane_pos, x, v), a, fuel, known, cz, arrived,
+            StepRows(floats, codes, at, extra_f, first_f, extra_i, first_i))
 
 
 class Recorder:
@@ -561,9 +601,9 @@ class Recorder:
         self.collisions: list[dict[str, Any]] = []
         o = sc.ocbf
         self._record_args = RecordArgs(
-            *table.margin_args, sc.dt, float(o.phi), float(o.delta), bool(o.scale_delta),
-            table.exit_m, table.exit_start_m, self.veh_path, self.veh_class, self.state,
-            self.cp_prev, self.lane_edge)
+            table.lanes, table.shared, table.cps, sc.dt, float(o.phi), float(o.delta),
+            bool(o.scale_delta), self.veh_path, self.veh_class, self.state, self.cp_prev,
+            self.lane_edge)
         # Before steps.parquet.part appears: a run is interruptible once that file exists.
         self._warm_up()
 
@@ -591,7 +631,8 @@ class Recorder:
         step does not pay for it (tens of ms from the cache, seconds to compile after an
         edit). An empty step: nothing changes."""
         tb, none, f = self.table, np.zeros(0, np.int64), np.zeros(0)
-        codes, *_ = _classify(none, none, f, self.prev_x, self.veh_path, tb.exit_m, tb.offsets)
+        codes, *_ = _classify(none, none, f, self.prev_x, self.veh_path, tb.lanes.exit_m,
+                              tb.lanes.offsets)
         index = codes[:0]
         _record_of(self._record_args, 0.0, none, index, none, f, f, f, f, f, index, index,
                    none, np.zeros((1, 0)), np.zeros((1, 0), np.int64), 0, _NO_EXTRA[0], 0,
@@ -612,7 +653,7 @@ class Recorder:
         veh, lane, arrived = (np.asarray(veh, np.int64), np.asarray(lane, np.int64),
                               np.asarray(arrived, np.int64))
         codes, lane_pos, nk, nc, nn = _classify(veh, lane, x, self.prev_x, self.veh_path,
-                                                tb.exit_m, tb.locate_offsets)
+                                                tb.lanes.exit_m, tb.lanes.locate)
         n = len(veh)
         path, known = codes[:n], codes[n:n + nk]
         cz, need = codes[n + nk:n + nk + nc], codes[n + nk + nc:n + nk + nc + nn]
@@ -644,8 +685,8 @@ class Recorder:
         code = tb.lane_code.get(lane)
         if code is None:
             return False
-        x = tb.offsets[:, code] + pos
-        return bool(np.any((x >= 0.0) & (x <= tb.exit_m)))
+        x = tb.lanes.offsets[:, code] + pos
+        return bool(np.any((x >= 0.0) & (x <= tb.lanes.exit_m)))
 
     def _extra_blocks(self, extra: Mapping[str, np.ndarray] | None,
                       n: int) -> tuple[np.ndarray, np.ndarray]:

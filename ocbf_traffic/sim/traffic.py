@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cached_property
 from itertools import repeat
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -23,112 +23,91 @@ from numba import njit
 from ocbf_traffic.sim.geometry import Geometry
 
 
-@dataclass(frozen=True)
-class Combos:
-    """Distinct stretch starts of ``join`` per path: combo ``c`` = (path ``p``, start ``g``).
+class Lanes(NamedTuple):
+    """Where each path's lanes lie (path code ``p``, lane code ``ln``; the column
+    ``n_lanes`` is every lane on no path)."""
 
-    ``id[p, q, lane]`` is the combo of a vehicle of path ``q`` on ``lane`` seen from path
-    ``p`` (-1 where they do not share ``lane``); ``of_path[p]`` lists the combos of ``p`` in
-    ascending start order (-1 padding); ``start[c]`` is the stretch start (+inf for -1).
-    """
+    offsets: np.ndarray     # (n_paths, n_lanes + 1) x of the lane's start on p, NaN off p
+    #: ``offsets`` extended to the other lanes of p's normal edges (the same x as p's lane):
+    #: where a vehicle that changed lanes on a multi-lane edge is located (SUMO's own lane
+    #: changes; CAVs under control never change lanes)
+    locate: np.ndarray
+    order: np.ndarray       # (n_paths, longest path) p's lane codes in driving order, -1 pad
+    exit_m: np.ndarray      # (n_paths,) the CZ exit's distance on p
+    exit_start: np.ndarray  # (n_paths,) where p's exit lane starts
 
-    id: np.ndarray
-    of_path: np.ndarray
-    start: np.ndarray
 
-    @classmethod
-    def from_join(cls, join: np.ndarray) -> Combos:
-        n_paths = join.shape[0]
-        ids = np.full(join.shape, -1, dtype=np.int64)
-        starts: list[float] = []
-        per_path: list[list[int]] = []
-        for p in range(n_paths):
-            finite = np.isfinite(join[p])
-            mine = []
-            for g in np.unique(join[p][finite]):
-                ids[p][finite & (join[p] == g)] = len(starts)
-                mine.append(len(starts))
-                starts.append(float(g))
-            per_path.append(mine)
-        width = max([len(m) for m in per_path] + [1])
-        of_path = np.full((n_paths, width), -1, dtype=np.int64)
-        for p, mine in enumerate(per_path):
-            of_path[p, :len(mine)] = mine
-        # start[-1] (the padding) is +inf, so padded slots never pass the "reached" test.
-        return cls(ids, of_path, np.array(starts + [np.inf]))
+class Shared(NamedTuple):
+    """The stretches of lanes two paths share: where a vehicle of path ``q`` counts as on
+    the lanes of path ``p`` (combos), and where the two split again (diverges).
+
+    A combo ``c`` is a (path ``p``, stretch start ``g``): ``combo_id[p, q, ln]`` the combo
+    of a vehicle of ``q`` on lane ``ln`` seen from ``p`` (-1 where they do not share
+    ``ln``), ``combo_start[c]`` the stretch's start on ``p`` (``+inf`` at index -1, the
+    padding, so that a padded slot is never reached). A diverge ``k`` of (p, q) is a shared
+    stretch's start on p, its split on p and on q, and ``clear``: a leader of q that has just
+    taken its own branch stays the p-follower's leader, measured as if the branches were
+    straight, until its front is ``clear`` past the split: ``diverge_clear_m`` past where the
+    two branches are a car's width apart (``Geometry.split_apart_m``), its rear then clear
+    of the p-lane (NaN padding)."""
+
+    combo_id: np.ndarray   # (n_paths, n_paths, n_lanes + 1)
+    combo_start: np.ndarray  # (n_combos + 1,)
+    div_start: np.ndarray  # (n_paths, n_paths, K)
+    div_end_p: np.ndarray  # (n_paths, n_paths, K)
+    div_end_q: np.ndarray  # (n_paths, n_paths, K)
+    div_clear: np.ndarray  # (n_paths, n_paths, K)
+
+
+class ConflictPoints(NamedTuple):
+    """The conflict points: per path code its CP slots (padded to the most CPs on a path),
+    per global CP code what the point is (padded with one entry: never an empty array)."""
+
+    count: np.ndarray     # (n_paths,) CPs on the path
+    index: np.ndarray     # (n_paths, max_cps) global CP code, -1 padding
+    dist: np.ndarray      # (n_paths, max_cps) distance of the CP from the CZ entry
+    branch: np.ndarray    # (n_paths, max_cps) lane code of the path at the CP
+    clear: np.ndarray     # (n_cps + 1,) a crossing's clearance (m), NaN: a merge
+    touch: np.ndarray     # (n_cps + 1,) how far before the CP two cars can touch (m)
+    junction: np.ndarray  # (n_cps + 1,) junction code of the CP
+
+
+class Junctions(NamedTuple):
+    """The junctions with CPs (junction code ``j``) as each path passes them, and SUMO's
+    right of way between their links."""
+
+    entry_m: np.ndarray    # (n_paths, n_junctions) where the path enters j, NaN: never
+    exit_m: np.ndarray     # (n_paths, n_junctions) where it leaves j, NaN
+    link: np.ndarray       # (n_paths, n_junctions) its SUMO link index at j, -1
+    prohibits: np.ndarray  # (n_junctions, n_links, n_links) link a makes link b yield
+    foes: np.ndarray       # (n_junctions, n_links, n_links) 1 they merge, 2 they cross, 0
 
 
 @dataclass(frozen=True)
 class PathTable:
-    """Dense lookup tables built once per run from the geometry."""
+    """Dense lookup tables built once per run from the geometry: names and codes, then the
+    named tables the compiled kernels take (:class:`Lanes`, :class:`Shared`,
+    :class:`ConflictPoints`, :class:`Junctions`)."""
 
     names: tuple[str, ...]
     code: dict[str, int]             # path name -> path code
     lane_code: dict[str, int]        # lane id -> lane code (unknown lanes -> n_lanes)
-    offsets: np.ndarray              # (n_paths, n_lanes + 1): x at lane start, NaN off path
-    exit_m: np.ndarray               # (n_paths,) CZ exit distance
-    exit_start_m: np.ndarray         # (n_paths,) where the exit lane starts
-    # CP slots per path, padded to the largest number of CPs on a path:
-    cp_count: np.ndarray             # (n_paths,)
-    cp_index: np.ndarray             # (n_paths, max_cps) global CP code, -1 padding
-    cp_dist: np.ndarray              # (n_paths, max_cps) distance of the CP from the CZ entry
-    cp_branch: np.ndarray            # (n_paths, max_cps) lane code of the path at the CP
+    lanes: Lanes
+    #: join[p, q, ln]: where (x on p) the run of consecutive lanes that p shares with q and
+    #: that contains ``ln`` begins; +inf where p and q do not share ``ln`` (two roundabout
+    #: paths can share two separate stretches of the ring, hence per lane)
+    join: np.ndarray
+    shared: Shared
+    cps: ConflictPoints
     cp_ids: tuple[str, ...]          # global CP code -> cp_id
     cp_kind: tuple[str, ...]         # global CP code -> "merge" | "cross"
-    cp_clear: np.ndarray             # (n_cps + 1,) a crossing's clearance (m), NaN: a merge
-    cp_touch: np.ndarray             # (n_cps + 1,) how far before the CP two cars can touch (m)
-    junctions: tuple[str, ...]       # junction code -> id (the junctions with CPs)
-    cp_junction: np.ndarray          # (n_cps,) junction code of each CP
-    junction_m: np.ndarray           # (n_paths, n_junctions) where a path enters it, NaN
-    junction_out_m: np.ndarray       # (n_paths, n_junctions) where a path leaves it, NaN
-    junction_link: np.ndarray        # (n_paths, n_junctions) its SUMO link index there, -1
-    prohibits: np.ndarray            # (n_junctions, n_links, n_links) link a makes b yield
-    foes: np.ndarray                 # (n_junctions, n_links, n_links) 1 merge, 2 cross, 0
-    join: np.ndarray                 # (n_paths, n_paths, n_lanes + 1), see from_geometry
-    # offsets extended to the other lanes of the path's normal edges (same x as the path's
-    # lane): where :meth:`locate` finds a vehicle that changed lanes on a multi-lane edge
-    # (SUMO's own lane changes; CAVs under control never change lanes).
-    locate_offsets: np.ndarray
-    # Diverges: per (p, q) and shared stretch k, where the stretch starts (on p) and ends,
-    # the split, on p and on q (NaN padding). A leader of q that has just taken its own
-    # branch stays the p-follower's leader, measured as if the branches were straight,
-    # until its front is ``div_clear`` past the split: ``diverge_clear_m`` past where the
-    # two branches are a car's width apart (``Geometry.split_apart_m``), its rear then
-    # clear of the p-lane. (With the split's point alone, a CAV turning right out of a
-    # lane drove into the side of one standing 2.6 m into the straight branch; city.)
-    div_start: np.ndarray            # (n_paths, n_paths, K)
-    div_end_p: np.ndarray            # (n_paths, n_paths, K)
-    div_end_q: np.ndarray            # (n_paths, n_paths, K)
-    div_clear: np.ndarray            # (n_paths, n_paths, K)
+    junction_ids: tuple[str, ...]    # junction code -> id (the junctions with CPs)
+    junctions: Junctions
     diverge_clear_m: float
 
     @property
     def max_cps(self) -> int:
-        return self.cp_index.shape[1]
-
-    @cached_property
-    def path_lanes(self) -> np.ndarray:
-        """(n_paths, longest path) lane codes of each path in driving order, -1 padding."""
-        n_lanes = self.offsets.shape[1] - 1
-        seqs = [sorted(np.flatnonzero(np.isfinite(row[:n_lanes])), key=lambda ln, r=row: r[ln])
-                for row in self.offsets]
-        out = np.full((len(seqs), max(len(q) for q in seqs)), -1, dtype=np.int64)
-        for i, q in enumerate(seqs):
-            out[i, :len(q)] = q
-        return out
-
-    @cached_property
-    def margin_args(self) -> tuple:
-        """The tables :func:`step_margins` (and the recorder's compiled step) take first."""
-        c = self.combos
-        return (c.id, c.start, self.offsets, self.path_lanes, self.div_start, self.div_end_p,
-                self.div_end_q, self.div_clear, self.cp_count, self.cp_index,
-                self.cp_dist, self.cp_branch)
-
-    @cached_property
-    def combos(self) -> Combos:
-        """The shared stretches of :attr:`join` as combos (built once, used every step)."""
-        return Combos.from_join(self.join)
+        return self.cps.index.shape[1]
 
     @classmethod
     def from_geometry(cls, geom: Geometry, diverge_clear_m: float = 7.0) -> PathTable:
@@ -138,137 +117,17 @@ class PathTable:
         code = {n: i for i, n in enumerate(names)}
         lanes = sorted({ln for p in geom.paths.values() for ln in p.lane_offsets})
         lane_code = {ln: i for i, ln in enumerate(lanes)}
-        offsets = np.full((len(names), len(lanes) + 1), np.nan)
-        for n, p in geom.paths.items():
-            for ln, off in p.lane_offsets.items():
-                offsets[code[n], lane_code[ln]] = off
-        exit_m = np.array([geom.paths[n].exit_distance_m for n in names])
-        exit_start = np.array([geom.paths[n].lane_offsets[geom.paths[n].exit_lane]
-                               for n in names])
-
+        join = _join(geom, names, lane_code)
         cp_ids = sorted({cp.cp_id for p in geom.paths.values() for cp in p.conflict_points})
-        cp_code = {c: i for i, c in enumerate(cp_ids)}
         kinds = {cp.cp_id: cp.kind for p in geom.paths.values() for cp in p.conflict_points}
-        max_cps = max([len(p.conflict_points) for p in geom.paths.values()] + [1])
-        cp_count = np.zeros(len(names), dtype=np.int64)
-        cp_index = np.full((len(names), max_cps), -1, dtype=np.int64)
-        cp_dist = np.full((len(names), max_cps), np.nan)
-        cp_branch = np.full((len(names), max_cps), -1, dtype=np.int64)
-        for n, p in geom.paths.items():
-            i = code[n]
-            cp_count[i] = len(p.conflict_points)
-            for s, cp in enumerate(p.conflict_points):
-                cp_index[i, s] = cp_code[cp.cp_id]
-                cp_dist[i, s] = cp.distance_m
-                cp_branch[i, s] = lane_code[_lane_at(p.lane_sequence, p.lane_offsets,
-                                                     cp.distance_m)]
-        # join[p, q, lane]: where (x on p) the run of consecutive lanes that p shares with q
-        # and that contains ``lane`` begins; +inf where p and q do not share ``lane``. Two
-        # roundabout paths can share two separate stretches of the ring, hence per lane.
-        join = np.full((len(names), len(names), len(lanes) + 1), np.inf)
-        for a, na in enumerate(names):
-            seq = geom.paths[na].lane_sequence
-            for b, nb in enumerate(names):
-                other = geom.paths[nb].lane_offsets
-                start = None
-                for ln in seq:
-                    if ln in other:
-                        start = geom.paths[na].lane_offsets[ln] if start is None else start
-                        join[a, b, lane_code[ln]] = start
-                    else:
-                        start = None
-        locate_offsets = offsets.copy()
-        by_edge: dict[str, list[str]] = {}
-        for ln in lanes:
-            if not ln.startswith(":"):
-                by_edge.setdefault(ln.rsplit("_", 1)[0], []).append(ln)
-        for n, p in geom.paths.items():
-            for ln, off in p.lane_offsets.items():
-                for sib in by_edge.get(ln.rsplit("_", 1)[0], []) if not ln.startswith(":") else []:
-                    if sib not in p.lane_offsets:
-                        locate_offsets[code[n], lane_code[sib]] = off
-        splits: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
-        for a, na in enumerate(names):
-            seq_a, off_a = geom.paths[na].lane_sequence, geom.paths[na].lane_offsets
-            for b, nb in enumerate(names):
-                seq_b, off_b = geom.paths[nb].lane_sequence, geom.paths[nb].lane_offsets
-                if a == b:
-                    continue
-                i = 0
-                while i < len(seq_a):
-                    if seq_a[i] not in off_b:
-                        i += 1
-                        continue
-                    i0 = i
-                    while i + 1 < len(seq_a) and seq_a[i + 1] in off_b:
-                        i += 1
-                    last = seq_a[i]
-                    j = seq_b.index(last)
-                    if i + 1 < len(seq_a) and j + 1 < len(seq_b):  # both go on: a split
-                        apart = geom.split_apart_m.get((seq_a[i + 1], seq_b[j + 1]), 0.0)
-                        splits.setdefault((a, b), []).append(
-                            (off_a[seq_a[i0]], off_a[seq_a[i + 1]], off_b[seq_b[j + 1]],
-                             apart + diverge_clear_m))
-                    i += 1
-        k_max = max([len(v) for v in splits.values()] + [1])
-        div = np.full((4, len(names), len(names), k_max), np.nan)
-        for (a, b), items in splits.items():
-            for k, item in enumerate(items):
-                div[:, a, b, k] = item
-        cp_node = {cp.cp_id: cp.junction for p in geom.paths.values()
-                   for cp in p.conflict_points}
-        junctions = tuple(sorted(set(cp_node.values())))
-        j_code = {j: i for i, j in enumerate(junctions)}
-        junction_m = np.full((len(names), max(len(junctions), 1)), np.nan)
-        for n, p in geom.paths.items():
-            for j, dist in p.junctions:
-                if j in j_code:
-                    junction_m[code[n], j_code[j]] = dist
-        cp_junction = np.array([j_code[cp_node[c]] for c in cp_ids] + [0], dtype=np.int64)
-        junction_out_m = np.full(junction_m.shape, np.nan)
-        for n, p in geom.paths.items():
-            for j, dist in p.junction_exits:
-                if j in j_code:
-                    junction_out_m[code[n], j_code[j]] = dist
-        junction_link = np.full(junction_m.shape, -1, dtype=np.int64)
-        for n, p in geom.paths.items():
-            for j, link in p.links:
-                if j in j_code:
-                    junction_link[code[n], j_code[j]] = link
-        size = max([m.shape[0] for j, m in geom.prohibits.items() if j in j_code] + [1])
-        prohibits = np.zeros((max(len(junctions), 1), size, size), dtype=np.bool_)
-        for j, m in geom.prohibits.items():
-            if j in j_code:
-                prohibits[j_code[j], :m.shape[0], :m.shape[1]] = m
-        # Links that meet at a CP of their junction: the pairs whose order matters there,
-        # 2 where they cross (at some CP), else 1 where they merge.
-        cp_links: dict[str, set[int]] = {}
-        for p in geom.paths.values():
-            link_at = dict(p.links)
-            for cp in p.conflict_points:
-                if link_at.get(cp.junction, -1) >= 0:
-                    cp_links.setdefault(cp.cp_id, set()).add(link_at[cp.junction])
-        size = max([size] + [max(ls) + 1 for ls in cp_links.values()])
-        foes = np.zeros((prohibits.shape[0], size, size), dtype=np.int8)
-        prohibits = np.pad(prohibits, ((0, 0), (0, size - prohibits.shape[1]),
-                                       (0, size - prohibits.shape[2])))
-        for c, ls in cp_links.items():
-            meet = 2 if kinds[c] == "cross" else 1
-            for a in ls:
-                for b in ls:
-                    if a != b:
-                        j = j_code[cp_node[c]]
-                        foes[j, a, b] = max(foes[j, a, b], meet)
-        clearance = {cp.cp_id: cp.clearance_m for p in geom.paths.values()
-                     for cp in p.conflict_points}
-        cp_clear = np.array([clearance[c] if kinds[c] == "cross" else np.nan for c in cp_ids]
-                            + [np.nan])  # padded like cp_junction: never an empty array
-        cp_touch = np.array([clearance[c] for c in cp_ids] + [0.0])
-        return cls(names, code, lane_code, offsets, exit_m, exit_start, cp_count, cp_index, cp_dist,
-                   cp_branch, tuple(cp_ids), tuple(kinds[c] for c in cp_ids), cp_clear, cp_touch,
-                   junctions,
-                   cp_junction, junction_m, junction_out_m, junction_link, prohibits, foes, join,
-                   locate_offsets, div[0], div[1], div[2], div[3], float(diverge_clear_m))
+        junction_ids = tuple(sorted({cp.junction for p in geom.paths.values()
+                                     for cp in p.conflict_points}))
+        return cls(names, code, lane_code, _lanes(geom, names, code, lane_code), join,
+                   _shared(geom, names, join, diverge_clear_m),
+                   _conflict_points(geom, names, code, lane_code, cp_ids, junction_ids),
+                   tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junction_ids,
+                   _junctions(geom, names, code, cp_ids, junction_ids),
+                   float(diverge_clear_m))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -279,13 +138,179 @@ class PathTable:
     def locate(self, path: np.ndarray, lane: np.ndarray, lane_pos: np.ndarray) -> np.ndarray:
         """x along each vehicle's own path, also on another lane of one of its path's edges
         (NaN where its edge is not on its path)."""
-        return _locate(path, lane, lane_pos, self.locate_offsets)
+        return _locate(path, lane, lane_pos, self.lanes.locate)
 
     def locate_vehicles(self, veh_path: np.ndarray, veh: np.ndarray, lane: np.ndarray,
                         lane_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each vehicle's path (``veh_path[veh]``) and :meth:`locate`'s x on it, in one
         compiled call (numpy's fancy indexing costs microseconds per call here)."""
-        return _locate_vehicles(veh_path, veh, lane, lane_pos, self.locate_offsets)
+        return _locate_vehicles(veh_path, veh, lane, lane_pos, self.lanes.locate)
+
+
+def _lanes(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
+           lane_code: dict[str, int]) -> Lanes:
+    """The :class:`Lanes` table of ``geom``."""
+    offsets = np.full((len(names), len(lane_code) + 1), np.nan)
+    for n, p in geom.paths.items():
+        for ln, off in p.lane_offsets.items():
+            offsets[code[n], lane_code[ln]] = off
+    exit_m = np.array([geom.paths[n].exit_distance_m for n in names])
+    exit_start = np.array([geom.paths[n].lane_offsets[geom.paths[n].exit_lane]
+                           for n in names])
+    locate = offsets.copy()
+    by_edge: dict[str, list[str]] = {}
+    for ln in lane_code:
+        if not ln.startswith(":"):
+            by_edge.setdefault(ln.rsplit("_", 1)[0], []).append(ln)
+    for n, p in geom.paths.items():
+        for ln, off in p.lane_offsets.items():
+            for sib in by_edge.get(ln.rsplit("_", 1)[0], []) if not ln.startswith(":") else []:
+                if sib not in p.lane_offsets:
+                    locate[code[n], lane_code[sib]] = off
+    n_lanes = offsets.shape[1] - 1
+    seqs = [sorted(np.flatnonzero(np.isfinite(row[:n_lanes])), key=lambda ln, r=row: r[ln])
+            for row in offsets]
+    order = np.full((len(seqs), max(len(q) for q in seqs)), -1, dtype=np.int64)
+    for i, q in enumerate(seqs):
+        order[i, :len(q)] = q
+    return Lanes(offsets, locate, order, exit_m, exit_start)
+
+
+def _join(geom: Geometry, names: tuple[str, ...], lane_code: dict[str, int]) -> np.ndarray:
+    """:attr:`PathTable.join` of ``geom``."""
+    join = np.full((len(names), len(names), len(lane_code) + 1), np.inf)
+    for a, na in enumerate(names):
+        seq = geom.paths[na].lane_sequence
+        for b, nb in enumerate(names):
+            other = geom.paths[nb].lane_offsets
+            start = None
+            for ln in seq:
+                if ln in other:
+                    start = geom.paths[na].lane_offsets[ln] if start is None else start
+                    join[a, b, lane_code[ln]] = start
+                else:
+                    start = None
+    return join
+
+
+def _combos(join: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct stretch starts of ``join`` per path as combos: ``(combo_id,
+    combo_start)`` of :class:`Shared`."""
+    n_paths = join.shape[0]
+    ids = np.full(join.shape, -1, dtype=np.int64)
+    starts: list[float] = []
+    for p in range(n_paths):
+        finite = np.isfinite(join[p])
+        for g in np.unique(join[p][finite]):
+            ids[p][finite & (join[p] == g)] = len(starts)
+            starts.append(float(g))
+    return ids, np.array(starts + [np.inf])
+
+
+def _shared(geom: Geometry, names: tuple[str, ...], join: np.ndarray,
+            diverge_clear_m: float) -> Shared:
+    """The :class:`Shared` table of ``geom``: the combos of ``join`` and the diverges."""
+    splits: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
+    for a, na in enumerate(names):
+        seq_a, off_a = geom.paths[na].lane_sequence, geom.paths[na].lane_offsets
+        for b, nb in enumerate(names):
+            seq_b, off_b = geom.paths[nb].lane_sequence, geom.paths[nb].lane_offsets
+            if a == b:
+                continue
+            i = 0
+            while i < len(seq_a):
+                if seq_a[i] not in off_b:
+                    i += 1
+                    continue
+                i0 = i
+                while i + 1 < len(seq_a) and seq_a[i + 1] in off_b:
+                    i += 1
+                last = seq_a[i]
+                j = seq_b.index(last)
+                if i + 1 < len(seq_a) and j + 1 < len(seq_b):  # both go on: a split
+                    apart = geom.split_apart_m.get((seq_a[i + 1], seq_b[j + 1]), 0.0)
+                    splits.setdefault((a, b), []).append(
+                        (off_a[seq_a[i0]], off_a[seq_a[i + 1]], off_b[seq_b[j + 1]],
+                         apart + diverge_clear_m))
+                i += 1
+    k_max = max([len(v) for v in splits.values()] + [1])
+    div = np.full((4, len(names), len(names), k_max), np.nan)
+    for (a, b), items in splits.items():
+        for k, item in enumerate(items):
+            div[:, a, b, k] = item
+    return Shared(*_combos(join), div[0], div[1], div[2], div[3])
+
+
+def _conflict_points(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
+                     lane_code: dict[str, int], cp_ids: list[str],
+                     junction_ids: tuple[str, ...]) -> ConflictPoints:
+    """The :class:`ConflictPoints` table of ``geom``."""
+    cp_code = {c: i for i, c in enumerate(cp_ids)}
+    kinds = {cp.cp_id: cp.kind for p in geom.paths.values() for cp in p.conflict_points}
+    max_cps = max([len(p.conflict_points) for p in geom.paths.values()] + [1])
+    count = np.zeros(len(names), dtype=np.int64)
+    index = np.full((len(names), max_cps), -1, dtype=np.int64)
+    dist = np.full((len(names), max_cps), np.nan)
+    branch = np.full((len(names), max_cps), -1, dtype=np.int64)
+    for n, p in geom.paths.items():
+        i = code[n]
+        count[i] = len(p.conflict_points)
+        for s, cp in enumerate(p.conflict_points):
+            index[i, s] = cp_code[cp.cp_id]
+            dist[i, s] = cp.distance_m
+            branch[i, s] = lane_code[_lane_at(p.lane_sequence, p.lane_offsets, cp.distance_m)]
+    cp_node = {cp.cp_id: cp.junction for p in geom.paths.values() for cp in p.conflict_points}
+    j_code = {j: i for i, j in enumerate(junction_ids)}
+    clearance = {cp.cp_id: cp.clearance_m for p in geom.paths.values()
+                 for cp in p.conflict_points}
+    return ConflictPoints(
+        count, index, dist, branch,
+        np.array([clearance[c] if kinds[c] == "cross" else np.nan for c in cp_ids] + [np.nan]),
+        np.array([clearance[c] for c in cp_ids] + [0.0]),
+        np.array([j_code[cp_node[c]] for c in cp_ids] + [0], dtype=np.int64))
+
+
+def _junctions(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
+               cp_ids: list[str], junction_ids: tuple[str, ...]) -> Junctions:
+    """The :class:`Junctions` table of ``geom``."""
+    j_code = {j: i for i, j in enumerate(junction_ids)}
+    kinds = {cp.cp_id: cp.kind for p in geom.paths.values() for cp in p.conflict_points}
+    shape = (len(names), max(len(junction_ids), 1))
+    entry_m, exit_m = np.full(shape, np.nan), np.full(shape, np.nan)
+    link = np.full(shape, -1, dtype=np.int64)
+    for n, p in geom.paths.items():
+        for table, pairs in ((entry_m, p.junctions), (exit_m, p.junction_exits),
+                             (link, p.links)):
+            for j, value in pairs:
+                if j in j_code:
+                    table[code[n], j_code[j]] = value
+    size = max([m.shape[0] for j, m in geom.prohibits.items() if j in j_code] + [1])
+    prohibits = np.zeros((max(len(junction_ids), 1), size, size), dtype=np.bool_)
+    for j, m in geom.prohibits.items():
+        if j in j_code:
+            prohibits[j_code[j], :m.shape[0], :m.shape[1]] = m
+    # Links that meet at a CP of their junction: the pairs whose order matters there,
+    # 2 where they cross (at some CP), else 1 where they merge.
+    cp_links: dict[str, set[int]] = {}
+    cp_node: dict[str, str] = {}
+    for p in geom.paths.values():
+        link_at = dict(p.links)
+        for cp in p.conflict_points:
+            cp_node[cp.cp_id] = cp.junction
+            if link_at.get(cp.junction, -1) >= 0:
+                cp_links.setdefault(cp.cp_id, set()).add(link_at[cp.junction])
+    size = max([size] + [max(ls) + 1 for ls in cp_links.values()])
+    foes = np.zeros((prohibits.shape[0], size, size), dtype=np.int8)
+    prohibits = np.pad(prohibits, ((0, 0), (0, size - prohibits.shape[1]),
+                                   (0, size - prohibits.shape[2])))
+    for c, ls in cp_links.items():
+        meet = 2 if kinds[c] == "cross" else 1
+        for a in ls:
+            for b in ls:
+                if a != b:
+                    j = j_code[cp_node[c]]
+                    foes[j, a, b] = max(foes[j, a, b], meet)
+    return Junctions(entry_m, exit_m, link, prohibits, foes)
 
 
 #: How much further than its reaction and braking distance (m) a CAV asks SUMO for a leader
@@ -379,20 +404,16 @@ def rear_end_leaders(table: PathTable, path: np.ndarray, lane: np.ndarray,
     CAV, or stands there waiting to change back). A vehicle with a NaN ``lane_pos`` is none.
 
     Candidates are grouped per (follower path p, start of the shared stretch), a *combo*
-    (:attr:`PathTable.combos`); the closest vehicle ahead on a combo whose stretch the
+    (:class:`Shared`); the closest vehicle ahead on a combo whose stretch the
     follower has reached is its leader (the earlier combo, then the lower index on ties).
     Compiled: :func:`_leaders`.
     """
-    cmb = table.combos
-    return _leaders(cmb.id, cmb.start, table.offsets, table.path_lanes,
-                          table.div_start, table.div_end_p, table.div_end_q,
-                          table.div_clear, np.asarray(path, np.int64),
-                          np.asarray(lane, np.int64), np.asarray(lane_pos, float),
-                          np.asarray(x, float), np.asarray(followers, np.int64))
+    return _leaders(table.lanes, table.shared, np.asarray(path, np.int64),
+                    np.asarray(lane, np.int64), np.asarray(lane_pos, float),
+                    np.asarray(x, float), np.asarray(followers, np.int64))
 
 
-@dataclass(frozen=True)
-class CPRows:
+class CPRows(NamedTuple):
     """One row per (vehicle, CP on its path) for the vehicles given (flattened)."""
 
     veh: np.ndarray     # position of the vehicle in the step arrays
@@ -403,11 +424,29 @@ class CPRows:
     branch: np.ndarray  # lane code the vehicle's path is on at the CP
 
 
+class Margins(NamedTuple):
+    """One step's safety margins (:func:`step_margins`)."""
+
+    b_re: np.ndarray    # per follower: rear-end margin (m), NaN without a leader
+    rows: CPRows        # the (vehicle, CP) rows of the located vehicles
+    b_lat: np.ndarray   # per row: lateral margin against its conflict predecessor, NaN
+    leader: np.ndarray  # per follower: its rear-end leader's step position, -1 none
+
+
+class Fleet(NamedTuple):
+    """The step's vehicles on their paths (arrays aligned by position in the step)."""
+
+    path: np.ndarray      # path code
+    lane: np.ndarray      # lane code
+    lane_pos: np.ndarray  # position on the lane (m); NaN: on none of the CZ's lanes
+    x: np.ndarray         # distance from the path's CZ entry (m); NaN: on no path
+    v: np.ndarray         # speed (m/s)
+
+
 def cp_rows(table: PathTable, path: np.ndarray, x: np.ndarray, vehicles: np.ndarray) -> CPRows:
     """Expand vehicles into (vehicle, CP) rows, in vehicle then slot order (compiled)."""
-    return CPRows(*_cp_rows(table.cp_count, table.cp_index, table.cp_dist,
-                                  table.cp_branch, np.asarray(path, np.int64),
-                                  np.asarray(x, float), np.asarray(vehicles, np.int64)))
+    return _cp_rows(table.cps, np.asarray(path, np.int64), np.asarray(x, float),
+                    np.asarray(vehicles, np.int64))
 
 
 def conflict_predecessors(rows: CPRows, key: np.ndarray) -> np.ndarray:
@@ -439,13 +478,13 @@ def margins(table: PathTable, path: np.ndarray, lane: np.ndarray, lane_pos: np.n
     """
     first = (np.full(len(x), -np.inf) if first_x is None
              else np.asarray(first_x, float))
-    b_re, *rows, b_lat, _ = step_margins(*table.margin_args, np.asarray(path, np.int64),
-                                      np.asarray(lane, np.int64), np.asarray(lane_pos, float),
-                                      np.asarray(x, float), np.asarray(v, float),
-                                      np.asarray(followers, np.int64),
-                                      np.asarray(located, np.int64), first, float(phi),
-                                      float(delta), bool(scale_delta))
-    return b_re, CPRows(*rows), b_lat
+    fleet = Fleet(np.asarray(path, np.int64), np.asarray(lane, np.int64),
+                  np.asarray(lane_pos, float), np.asarray(x, float), np.asarray(v, float))
+    b_re, rows, b_lat, _ = step_margins(table.lanes, table.shared, table.cps, fleet,
+                                        np.asarray(followers, np.int64),
+                                        np.asarray(located, np.int64), first, float(phi),
+                                        float(delta), bool(scale_delta))
+    return b_re, rows, b_lat
 
 
 # --- compiled loops --------------------------------------------------------------------------
@@ -459,19 +498,23 @@ OFF_PATH = 1 << 62
 
 
 @njit(cache=True)
-def _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
-            clear, path, lane, lane_pos, x, followers):
+def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
     """:func:`ocbf_traffic.sim.traffic.rear_end_leaders`.
 
     The vehicles are bucketed by lane and sorted by lane position once; a follower of path
-    ``p`` looks along ``p``'s lanes (``path_lanes``) for the nearest vehicle strictly ahead
+    ``p`` looks along ``p``'s lanes (``lanes.order``) for the nearest vehicle strictly ahead
     (1 µm slack) on a stretch it has reached (combo start ``<= x``). On equal positions the
     earlier stretch, then the lower vehicle index wins, as in the reference loop. A vehicle
-    that has just left a shared stretch at a split (``div_*``: start, split on p, split on
-    its own path q) is a candidate too while its front is at most ``clear[p, q, k]`` past
+    that has just left a shared stretch at a split (``shared.div_*``: start, split on p,
+    split on its own path q) is a candidate too while its front is at most
+    ``div_clear[p, q, k]`` past
     the split, at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer
     (lowest index on ties among such).
     """
+    offsets, path_lanes = lanes.offsets, lanes.order
+    combo_id, combo_start = shared.combo_id, shared.combo_start
+    div_start, div_end_p, div_end_q = shared.div_start, shared.div_end_p, shared.div_end_q
+    clear = shared.div_clear
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
     gap = np.full(n, np.nan)
@@ -590,9 +633,10 @@ def order_predecessors(cp, branch, key):
 
 
 @njit(cache=True)
-def _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
+def _cp_rows(cps, path, x, vehicles):
     """:func:`ocbf_traffic.sim.traffic.cp_rows`: one row per (vehicle, CP slot of its path), in
-    vehicle then slot order. Returns ``(veh, slot, cp, L, d, branch)``."""
+    vehicle then slot order (a :class:`CPRows`)."""
+    cp_count, cp_index, cp_dist, cp_branch = cps.count, cps.index, cps.dist, cps.branch
     m = 0
     for v in vehicles:
         m += cp_count[path[v]]
@@ -610,14 +654,13 @@ def _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x, vehicles):
             L[r] = cp_dist[p, k]
             d[r] = cp_dist[p, k] - x[v]
             r += 1
-    return veh, slot, cp, L, d, branch
+    return CPRows(veh, slot, cp, L, d, branch)
 
 
 @njit(cache=True)
-def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p, div_end_q,
-                 clear, cp_count, cp_index, cp_dist, cp_branch, path, lane, lane_pos, x, v,
-                 followers, located, first_x, phi, delta, scale_delta):
-    """:func:`margins`: ``(b_re, veh, slot, cp, L, d, branch, b_lat, leader)``, the margin
+def step_margins(lanes, shared, cps, fleet, followers, located, first_x, phi, delta,
+                 scale_delta):
+    """:func:`margins` as :class:`Margins`, the margin
     formulas evaluated in the order of their numpy formulation (``tests/oracles.py``);
     ``leader``: per follower, the position of its rear-end leader (-1: none).
 
@@ -625,13 +668,13 @@ def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_
     the CPs it was seen before: at one it appeared past (SUMO inserted it on an exit, it
     came onto the path there) it is nobody's predecessor and has no margin (its row's key
     and ``b_lat`` NaN)."""
-    leader, gap = _leaders(combo_id, combo_start, offsets, path_lanes, div_start, div_end_p,
-                           div_end_q, clear, path, lane, lane_pos, x, followers)
+    path, x, v = fleet.path, fleet.x, fleet.v
+    leader, gap = _leaders(lanes, shared, path, fleet.lane, fleet.lane_pos, x, followers)
     b_re = np.empty(followers.shape[0])
     for k in range(followers.shape[0]):
         b_re[k] = gap[k] - phi * v[followers[k]] - delta
-    veh, slot, cp, L, d, branch = _cp_rows(cp_count, cp_index, cp_dist, cp_branch, path, x,
-                                           located)
+    rows = _cp_rows(cps, path, x, located)
+    veh, cp, L, d, branch = rows.veh, rows.cp, rows.L, rows.d, rows.branch
     key = d.copy()
     for r in range(d.shape[0]):
         if not first_x[veh[r]] < L[r]:
@@ -643,18 +686,28 @@ def step_margins(combo_id, combo_start, offsets, path_lanes, div_start, div_end_
         d_j = d[pred[r]] if pred[r] >= 0 else np.nan
         dl = delta * frac if scale_delta else delta
         b_lat[r] = d[r] - d_j - phi * frac * v[veh[r]] - dl if key[r] == key[r] else np.nan
-    return b_re, veh, slot, cp, L, d, branch, b_lat, leader
+    return Margins(b_re, rows, b_lat, leader)
+
+
+def empty_tables() -> tuple[Lanes, Shared, ConflictPoints, Junctions]:
+    """One-path tables of the step loop's types (for warming the kernels up)."""
+    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
+    f2, i2, nan3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
+    return (Lanes(f2, f2, i2, f, f),
+            Shared(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), nan3, nan3,
+                   nan3, nan3),
+            ConflictPoints(np.ones(1, dtype=np.int64), i2, f2, i2, f, f, i),
+            Junctions(f2, f2, i2, np.zeros((1, 1, 1), dtype=np.bool_),
+                      np.zeros((1, 1, 1), dtype=np.int8)))
 
 
 def warm_up() -> None:
     """Load (or compile) this module's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
-    nan3 = np.full((1, 1, 1), np.nan)
-    _leaders(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), f.reshape(1, 1),
-             i.reshape(1, 1), nan3, nan3, nan3, nan3, i, i, f, f, i)
+    lanes, shared, cps, _ = empty_tables()
+    _leaders(lanes, shared, i, i, f, f, i)
     order_predecessors(i, i, f)
-    _cp_rows(np.ones(1, dtype=np.int64), i.reshape(1, 1), f.reshape(1, 1), i.reshape(1, 1), i,
-             f, i)
+    _cp_rows(cps, i, f, i)
     _locate_vehicles(i, i, i, f, f.reshape(1, 1))
     _locate(i, i, f, f.reshape(1, 1))  # a route file's vehicles (RouteMatcher)
 
@@ -781,7 +834,7 @@ class RouteMatcher:
         # until it has entered the CZ on its path (SUMO drives it up to there: a CAV that
         # SUMO moved to another lane as it entered kept the old path, with no leader on
         # the lane it was on, and drove into a queue there; city, README).
-        own = np.isfinite(tb.offsets[path, np.minimum(lane, self.n_lanes)])
+        own = np.isfinite(tb.lanes.offsets[path, np.minimum(lane, self.n_lanes)])
         # (a CAV under OCBF: its first pass; SUMO drives the later ones, lane changes too)
         cav = self.is_cav[veh] & (self.reentries[veh] == 0)
         self.settled[veh[cav & own & (x >= 0)]] = True  # NaN x compares False
@@ -800,7 +853,7 @@ class RouteMatcher:
             cands = self._candidates(r, ln, max(at, 0))
             if not cands:
                 continue
-            xs = [tb.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]
+            xs = [tb.lanes.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]
             fit = [c for c, (pc, _, full) in enumerate(cands) if full]
             self.ambiguous[q] = len(fit) > 1
             if len(fit) > 1:  # SUMO picks the connection: follow its lanes

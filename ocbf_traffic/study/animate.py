@@ -237,7 +237,7 @@ def _place(steps, geom, shapes, dt: float) -> Frames:
     steps = steps.sort_values(["time_s", "veh_id"], kind="stable")
     lanes = steps["lane"].astype(str).tolist()
     path = np.array([table.code[p] for p in steps["path"].astype(str)], dtype=np.int64)
-    lane_pos = steps["x_m"].to_numpy() - table.locate_offsets[path, table.lane_codes(lanes)]
+    lane_pos = steps["x_m"].to_numpy() - table.lanes.locate[path, table.lane_codes(lanes)]
     x, y, heading = shapes.place(lanes, lane_pos)
     if "qp_status" in steps:
         code = appearance.categories(steps["qp_status"].to_numpy(),
