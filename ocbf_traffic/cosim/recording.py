@@ -536,6 +536,33 @@ def _record_of(c, t, veh, path, lane, lane_pos, x, v, a, fuel, known, cz, arrive
             StepRows(floats, codes, at, extra_f, first_f, extra_i, first_i))
 
 
+def _step_schema(extra: Mapping[str, str]) -> pa.Schema:
+    """The schema of ``steps.parquet``: the recorder's columns, then the controller's."""
+    return pa.schema([
+        pa.field("time_s", pa.float64()),
+        pa.field("veh_id", _DICT),
+        pa.field("path", _DICT),
+        pa.field("lane", _DICT),
+        pa.field("vehicle_class", _DICT),
+        pa.field("x_m", pa.float64()),
+        pa.field("speed_mps", pa.float64()),
+        pa.field("accel_mps2", pa.float64()),
+        pa.field("fuel_mg_s", pa.float64()),
+        pa.field("rear_end_margin_m", pa.float64()),
+        pa.field("lateral_margin_m", pa.float64()),
+    ] + [pa.field(k, pa.from_numpy_dtype(np.dtype(t))) for k, t in extra.items()])
+
+
+def _lane_edges(table: PathTable) -> np.ndarray:
+    """Per lane code: a code of its edge (-1 for the off-path code), to tell a lane change
+    (same edge, other lane) from moving on along the path."""
+    edges: dict[str, int] = {}
+    out = np.full(len(table.lane_code) + 1, -1, dtype=np.int64)
+    for ln, c in table.lane_code.items():
+        out[c] = edges.setdefault(ln.rsplit("_", 1)[0], len(edges))
+    return out
+
+
 class Recorder:
     """Measures and records one run, both arms alike.
 
@@ -563,19 +590,6 @@ class Recorder:
                           else np.where(np.asarray(is_cav, bool), 0, 1).astype(np.int32))
         lanes = sorted(table.lane_code, key=table.lane_code.get) + ["(off path)"]
         self.extra = dict(extra_step_columns or {})
-        fields = [
-            pa.field("time_s", pa.float64()),
-            pa.field("veh_id", _DICT),
-            pa.field("path", _DICT),
-            pa.field("lane", _DICT),
-            pa.field("vehicle_class", _DICT),
-            pa.field("x_m", pa.float64()),
-            pa.field("speed_mps", pa.float64()),
-            pa.field("accel_mps2", pa.float64()),
-            pa.field("fuel_mg_s", pa.float64()),
-            pa.field("rear_end_margin_m", pa.float64()),
-            pa.field("lateral_margin_m", pa.float64()),
-        ] + [pa.field(k, pa.from_numpy_dtype(np.dtype(t))) for k, t in self.extra.items()]
 
         # Per-vehicle accumulators, indexed like the demand table: the rows of one array
         # (one argument for the compiled update), each also an attribute.
@@ -587,12 +601,7 @@ class Recorder:
          self.min_re_cut, self.cut_ins, self.entry_in, self.min_re_entry, self.stand_t,
          self.max_stand, self.first_x, self.in_cz_now, self.again, self.min_re_again,
          self.lat_cp_again) = self.state
-        # Per lane code: a code of its edge (-1 for the off-path code), to tell a lane
-        # change (same edge, other lane) from moving on along the path.
-        edges: dict[str, int] = {}
-        self.lane_edge = np.full(len(table.lane_code) + 1, -1, dtype=np.int64)
-        for ln, c in table.lane_code.items():
-            self.lane_edge[c] = edges.setdefault(ln.rsplit("_", 1)[0], len(edges))
+        self.lane_edge = _lane_edges(table)
         # Previous step's distance to go and lateral margin per vehicle and CP slot.
         self.cp_prev = np.full((2, n, table.max_cps), np.nan)
         self.prev_d, self.prev_b = self.cp_prev
@@ -607,7 +616,7 @@ class Recorder:
         # Before steps.parquet.part appears: a run is interruptible once that file exists.
         self._warm_up()
 
-        self.steps = StepWriter(out_dir / "steps.parquet", pa.schema(fields), {
+        self.steps = StepWriter(out_dir / "steps.parquet", _step_schema(self.extra), {
             "veh_id": list(demand["veh_id"]), "path": list(table.names), "lane": lanes,
             "vehicle_class": list(CLASSES)},
             repeating=["time_s"])

@@ -513,26 +513,11 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
     """
     offsets, path_lanes = lanes.offsets, lanes.order
     combo_id, combo_start = shared.combo_id, shared.combo_start
-    div_start, div_end_p, div_end_q = shared.div_start, shared.div_end_p, shared.div_end_q
-    clear = shared.div_clear
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
     gap = np.full(n, np.nan)
-    # Vehicles without a finite lane position (off their path: x is NaN) are never
-    # candidates; leaving them out also keeps each bucket sorted for the binary search.
-    start = np.zeros(n_l + 1, dtype=np.int64)
-    for j in range(nv):
-        if math.isfinite(lane_pos[j]):
-            start[lane[j] + 1] += 1
-    for ln in range(n_l):
-        start[ln + 1] += start[ln]
-    fill = start[:-1].copy()
-    order = np.empty(nv, dtype=np.int64)
-    for j in np.argsort(lane_pos, kind="mergesort"):
-        if math.isfinite(lane_pos[j]):
-            order[fill[lane[j]]] = j
-            fill[lane[j]] += 1
-    n_paths, n_k = div_start.shape[0], div_start.shape[2]
+    start, order = _lane_buckets(lane, lane_pos, n_l)
+    n_paths, n_k = shared.div_start.shape[0], shared.div_start.shape[2]
     d_seen = np.zeros(n_paths, dtype=np.bool_)
     d_count = np.zeros(n_paths, dtype=np.int64)
     d_on = np.empty((n_paths, nv * n_k))
@@ -543,24 +528,9 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
         p, xf = path[f], x[f]
         if not math.isfinite(lane_pos[f]) or not math.isfinite(offsets[p, lane[f]]):
             continue  # off its path's lanes: no rear-end leader
-        if not d_seen[p]:  # vehicles just past a split of a stretch shared with p
+        if not d_seen[p]:
             d_seen[p] = True
-            splits = False
-            for q in range(n_paths):
-                for k in range(n_k):
-                    splits = splits or math.isfinite(div_end_q[p, q, k])
-            for j in range(nv if splits else 0):
-                q = path[j]
-                if q == p or not math.isfinite(x[j]) or math.isfinite(offsets[p, lane[j]]):
-                    continue
-                for k in range(n_k):
-                    e_q = div_end_q[p, q, k]
-                    if e_q < x[j] and x[j] <= e_q + clear[p, q, k]:
-                        c = d_count[p]
-                        d_on[p, c] = x[j] + (div_end_p[p, q, k] - e_q)
-                        d_g[p, c] = div_start[p, q, k]
-                        d_j[p, c] = j
-                        d_count[p] = c + 1
+            _past_splits(shared, offsets, p, path, lane, x, d_count, d_on, d_g, d_j)
         thr = xf + 1e-6
         best_on, bc, bj = 0.0, -1, -1
         for li in range(path_lanes.shape[1]):
@@ -597,6 +567,55 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
             leader[r] = bj
             gap[r] = best_on - xf
     return leader, gap
+
+
+@njit(cache=True)
+def _lane_buckets(lane, lane_pos, n_l):
+    """The vehicles bucketed by lane code and sorted by lane position in each: bucket ``ln``
+    is ``order[start[ln]:start[ln + 1]]``. Vehicles without a finite lane position (off
+    their path: x is NaN) are in none; leaving them out also keeps each bucket sorted for
+    the binary search."""
+    nv = lane.shape[0]
+    start = np.zeros(n_l + 1, dtype=np.int64)
+    for j in range(nv):
+        if math.isfinite(lane_pos[j]):
+            start[lane[j] + 1] += 1
+    for ln in range(n_l):
+        start[ln + 1] += start[ln]
+    fill = start[:-1].copy()
+    order = np.empty(nv, dtype=np.int64)
+    for j in np.argsort(lane_pos, kind="mergesort"):
+        if math.isfinite(lane_pos[j]):
+            order[fill[lane[j]]] = j
+            fill[lane[j]] += 1
+    return start, order
+
+
+@njit(cache=True)
+def _past_splits(shared, offsets, p, path, lane, x, d_count, d_on, d_g, d_j):
+    """The vehicles just past a split of a stretch they shared with path ``p``, off p's
+    lanes: per candidate (row ``p`` of ``d_*``, ``d_count[p]`` of them) where it is seen on
+    p (``d_on``: as if the branches were straight), the stretch's start on p (``d_g``), and
+    its step position (``d_j``)."""
+    div_start, div_end_p, div_end_q = shared.div_start, shared.div_end_p, shared.div_end_q
+    clear = shared.div_clear
+    n_paths, n_k = div_start.shape[0], div_start.shape[2]
+    splits = False
+    for q in range(n_paths):
+        for k in range(n_k):
+            splits = splits or math.isfinite(div_end_q[p, q, k])
+    for j in range(path.shape[0] if splits else 0):
+        q = path[j]
+        if q == p or not math.isfinite(x[j]) or math.isfinite(offsets[p, lane[j]]):
+            continue
+        for k in range(n_k):
+            e_q = div_end_q[p, q, k]
+            if e_q < x[j] and x[j] <= e_q + clear[p, q, k]:
+                c = d_count[p]
+                d_on[p, c] = x[j] + (div_end_p[p, q, k] - e_q)
+                d_g[p, c] = div_start[p, q, k]
+                d_j[p, c] = j
+                d_count[p] = c + 1
 
 
 @njit(cache=True)
