@@ -22,7 +22,7 @@ CATEGORIES: tuple[tuple[str, tuple[int, int, int, int]], ...] = (
 )
 SUMO, TRACKING, REAR_END, LATERAL, SPEED, BOUND, INFEASIBLE, HUMAN = range(len(CATEGORIES))
 
-#: active_constraints bits (see the README's Outputs) of each constraint category
+#: active_constraints bits (docs/outputs.md) of each constraint category
 _BITS = ((REAR_END, 1 | 256), (LATERAL, 2 | 128), (SPEED, 4 | 8 | 16), (BOUND, 32 | 64))
 
 

@@ -850,9 +850,8 @@ class RouteMatcher:
         self.left[veh[off & self.entered[veh]]] = True
         # Also an HDV off its path's own lanes (located on a sibling lane): SUMO's lane
         # changing moved it, its path (and so its CPs) is the new lane's. So is a CAV's
-        # until it has entered the CZ on its path (SUMO drives it up to there: a CAV that
-        # SUMO moved to another lane as it entered kept the old path, with no leader on
-        # the lane it was on, and drove into a queue there; city, README).
+        # until it has entered the CZ on its path: SUMO drives it up to there, and its
+        # path is the lane it is on (the one whose leaders it must see).
         own = np.isfinite(tb.lanes.offsets[path, np.minimum(lane, self.n_lanes)])
         # (a CAV under OCBF: its first pass; SUMO drives the later ones, lane changes too)
         cav = self.is_cav[veh] & (self.reentries[veh] == 0)
