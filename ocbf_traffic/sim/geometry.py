@@ -38,6 +38,7 @@ import pathlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -239,115 +240,26 @@ def _geometric_conflict(net, conns) -> bool:
     return False
 
 
-def _control_zone(net, junctions: Sequence[str], cz_length_m: float, exit_length_m: float,
-                  min_approach_m: float, where: str):
-    """Entries (lane -> entry position), the CZ lanes, the exit lanes and the report."""
+class _Zone(NamedTuple):
+    """What :func:`_control_zone` finds upstream and downstream of the CZ junctions."""
+
+    entries: dict[str, float]  # entry lane -> lane position of the CZ entry on it
+    upstream: set[str]         # every lane the upstream walk passed
+    approaches: tuple[Approach, ...]
+    exits: list                # the (sumolib) lanes leaving the CZ junctions
+    ignored: dict[str, int]    # non-passenger lanes at the CZ junctions, per kind
+
+
+def _control_zone(net, junctions: Sequence[str], cz_length_m: float, min_approach_m: float,
+                  where: str) -> _Zone:
+    """Entries (lane -> entry position), the lanes walked upstream, the approaches, the exit
+    lanes and the lanes left out."""
     jset = set(junctions)
-
-    def vehicle_lane(lane) -> bool:
-        return lane.allows(VCLASS)
-
-    def node_of(lane, end: bool) -> str:
-        e = lane.getEdge()
-        return (e.getToNode() if end else e.getFromNode()).getID()
-
-    approaches_in: list = []
-    exits: list = []
-    ignored: dict[str, int] = {}
-    for jid in sorted(jset):
-        node = net.getNode(jid)
-        for edge in node.getIncoming():
-            if edge.getFunction() == "internal" or edge.getFromNode().getID() in jset:
-                continue
-            for ln in edge.getLanes():
-                if vehicle_lane(ln):
-                    approaches_in.append(ln)
-                else:
-                    kind = "sidewalk" if ln.allows("pedestrian") and not ln.allows(
-                        "bicycle") else "bike" if ln.allows("bicycle") else "other"
-                    ignored[kind] = ignored.get(kind, 0) + 1
-        for edge in node.getOutgoing():
-            if edge.getFunction() == "internal" or edge.getToNode().getID() in jset:
-                continue
-            exits.extend(ln for ln in edge.getLanes() if vehicle_lane(ln))
-    for edge in net.getEdges(withInternal=True):
-        if edge.getFunction() in ("crossing", "walkingarea"):
-            node = edge.getID()[1:].rsplit("_", 1)[0]
-            if node in jset:
-                ignored[edge.getFunction()] = ignored.get(edge.getFunction(), 0) + 1
-    if not approaches_in:
+    approach_lanes, exits, ignored = _junction_lanes(net, jset)
+    if not approach_lanes:
         raise UserError(f"{where}: cz.junctions {list(junctions)} have no incoming lane a "
                         "passenger car may use")
-
-    def predecessors(lane):
-        """(upstream normal lane, length of the internal lanes between) pairs."""
-        out = []
-        for inc in lane.getIncoming():
-            if inc.getID().startswith(":"):
-                continue
-            for conn in inc.getOutgoing():
-                if conn.getToLane().getID() != lane.getID():
-                    continue
-                gap, via = 0.0, conn.getViaLaneID()
-                while via:
-                    vl = net.getLane(via)
-                    gap += vl.getLength()
-                    nxt = vl.getOutgoing()
-                    via = nxt[0].getViaLaneID() if nxt else ""
-                out.append((inc, gap))
-        return out
-
-    def passable(node_id: str, edge_id: str) -> bool:
-        """A junction the walk may pass upstream: every vehicle movement through it leads
-        into ``edge_id`` (a merge, or a plain continuation)."""
-        node = net.getNode(node_id)
-        for c in node.getConnections():
-            fl = c.getFromLane()
-            if fl.getID().startswith(":") or not fl.allows(VCLASS):
-                continue
-            if c.getToLane().allows(VCLASS) and c.getTo().getID() != edge_id:
-                return False
-        return True
-
-    entries: dict[str, float] = {}
-    upstream: set[str] = set()
-    # entry lane -> (stop lane, length, why shorter, entry position, blocking junction)
-    report: dict[str, tuple[str, float, str, float, str]] = {}
-
-    def walk(lane, remaining: float, stop_lane: str, seen: frozenset) -> None:
-        lid = lane.getID()
-        upstream.add(lid)
-        length = lane.getLength()
-        if remaining <= length + 1e-9:
-            _add_entry(lid, length - remaining, stop_lane, cz_length_m, "", "")
-            return
-        node = node_of(lane, end=False)
-        preds = [(p, g) for p, g in predecessors(lane) if vehicle_lane(p)
-                 and p.getID() not in seen]
-        why, blocked = "", ""
-        if not preds:
-            why = "the network ends"
-        elif node in jset:
-            why = f"junction {node} is a CZ junction"
-        elif not passable(node, lane.getEdge().getID()):
-            why, blocked = f"junction {node} has movements that do not lead into the CZ", node
-        if why:
-            _add_entry(lid, 0.0, stop_lane, cz_length_m - (remaining - length), why, blocked)
-            return
-        for p, gap in preds:
-            walk(p, remaining - length - gap, stop_lane, seen | {lid})
-
-    def _add_entry(lid: str, pos: float, stop_lane: str, length: float, why: str,
-                   blocked: str) -> None:
-        pos = max(pos, 0.0)
-        if lid not in entries or pos < entries[lid]:
-            entries[lid] = pos
-        prev = report.get(lid)
-        if prev is None or length > prev[1]:
-            report[lid] = (stop_lane, length, why, pos, blocked)
-
-    for ln in approaches_in:
-        walk(ln, cz_length_m, ln.getID(), frozenset())
+    entries, upstream, report = _walk_upstream(net, jset, approach_lanes, cz_length_m)
     approaches = tuple(Approach(lid, entries[lid], r[0], r[1], r[2], r[4])
                        for lid, r in sorted(report.items()))
     for a in approaches:
@@ -357,7 +269,120 @@ def _control_zone(net, junctions: Sequence[str], cz_length_m: float, exit_length
                 f"{where}: cz.length_m = {cz_length_m:g} leaves approach {a.stop_lane!r} "
                 f"only {a.length_m:.2f} m ({a.shortened or 'as asked'}); an approach needs "
                 f"at least {min_approach_m:g} m (one vehicle)")
-    return entries, upstream, approaches, exits, ignored
+    return _Zone(entries, upstream, approaches, exits, ignored)
+
+
+def _junction_lanes(net, jset: set[str]) -> tuple[list, list, dict[str, int]]:
+    """The passenger lanes coming into the CZ junctions from outside, those leaving them,
+    and the count per kind of the other lanes (and crossings, walking areas) there."""
+    approach_lanes: list = []
+    exits: list = []
+    ignored: dict[str, int] = {}
+    for jid in sorted(jset):
+        node = net.getNode(jid)
+        for edge in node.getIncoming():
+            if edge.getFunction() == "internal" or edge.getFromNode().getID() in jset:
+                continue
+            for ln in edge.getLanes():
+                if ln.allows(VCLASS):
+                    approach_lanes.append(ln)
+                else:
+                    kind = "sidewalk" if ln.allows("pedestrian") and not ln.allows(
+                        "bicycle") else "bike" if ln.allows("bicycle") else "other"
+                    ignored[kind] = ignored.get(kind, 0) + 1
+        for edge in node.getOutgoing():
+            if edge.getFunction() == "internal" or edge.getToNode().getID() in jset:
+                continue
+            exits.extend(ln for ln in edge.getLanes() if ln.allows(VCLASS))
+    for edge in net.getEdges(withInternal=True):
+        if edge.getFunction() in ("crossing", "walkingarea"):
+            node = edge.getID()[1:].rsplit("_", 1)[0]
+            if node in jset:
+                ignored[edge.getFunction()] = ignored.get(edge.getFunction(), 0) + 1
+    return approach_lanes, exits, ignored
+
+
+#: Per entry lane of the upstream walk: (stop lane, approach length, why shorter, entry
+#: position, blocking junction).
+_EntryReport = dict[str, tuple[str, float, str, float, str]]
+
+
+def _walk_upstream(net, jset: set[str], approach_lanes: Sequence, cz_length_m: float
+                   ) -> tuple[dict[str, float], set[str], _EntryReport]:
+    """Walk ``cz_length_m`` upstream from every approach lane's stop line through merges:
+    the CZ entries (lane -> lane position; the furthest upstream where branches meet
+    again), every lane passed, and per entry lane the longest approach it starts."""
+    entries: dict[str, float] = {}
+    upstream: set[str] = set()
+    report: _EntryReport = {}
+
+    def add_entry(lid: str, pos: float, stop_lane: str, length: float, why: str,
+                  blocked: str) -> None:
+        pos = max(pos, 0.0)
+        if lid not in entries or pos < entries[lid]:
+            entries[lid] = pos
+        prev = report.get(lid)
+        if prev is None or length > prev[1]:
+            report[lid] = (stop_lane, length, why, pos, blocked)
+
+    def walk(lane, remaining: float, stop_lane: str, seen: frozenset) -> None:
+        lid = lane.getID()
+        upstream.add(lid)
+        length = lane.getLength()
+        if remaining <= length + 1e-9:
+            add_entry(lid, length - remaining, stop_lane, cz_length_m, "", "")
+            return
+        node = lane.getEdge().getFromNode().getID()
+        preds = [(p, g) for p, g in _predecessors(net, lane) if p.allows(VCLASS)
+                 and p.getID() not in seen]
+        why, blocked = "", ""
+        if not preds:
+            why = "the network ends"
+        elif node in jset:
+            why = f"junction {node} is a CZ junction"
+        elif not _passable(net, node, lane.getEdge().getID()):
+            why, blocked = f"junction {node} has movements that do not lead into the CZ", node
+        if why:
+            add_entry(lid, 0.0, stop_lane, cz_length_m - (remaining - length), why, blocked)
+            return
+        for p, gap in preds:
+            walk(p, remaining - length - gap, stop_lane, seen | {lid})
+
+    for ln in approach_lanes:
+        walk(ln, cz_length_m, ln.getID(), frozenset())
+    return entries, upstream, report
+
+
+def _predecessors(net, lane) -> list[tuple[Any, float]]:
+    """(upstream normal lane, length of the internal lanes between) pairs."""
+    out = []
+    for inc in lane.getIncoming():
+        if inc.getID().startswith(":"):
+            continue
+        for conn in inc.getOutgoing():
+            if conn.getToLane().getID() != lane.getID():
+                continue
+            gap, via = 0.0, conn.getViaLaneID()
+            while via:
+                vl = net.getLane(via)
+                gap += vl.getLength()
+                nxt = vl.getOutgoing()
+                via = nxt[0].getViaLaneID() if nxt else ""
+            out.append((inc, gap))
+    return out
+
+
+def _passable(net, node_id: str, edge_id: str) -> bool:
+    """A junction the upstream walk may pass: every vehicle movement through it leads into
+    ``edge_id`` (a merge, or a plain continuation)."""
+    node = net.getNode(node_id)
+    for c in node.getConnections():
+        fl = c.getFromLane()
+        if fl.getID().startswith(":") or not fl.allows(VCLASS):
+            continue
+        if c.getToLane().allows(VCLASS) and c.getTo().getID() != edge_id:
+            return False
+    return True
 
 
 def load_geometry(
@@ -423,8 +448,8 @@ def load_geometry(
 
     junctions = list(junctions)
     while True:
-        entries, upstream, approaches, exit_lanes, ignored = _control_zone(
-            net, junctions, float(cz_length_m), float(exit_length_m), min_approach_m, where)
+        zone = _control_zone(net, junctions, float(cz_length_m), min_approach_m, where)
+        entries, upstream, approaches, exit_lanes, ignored = zone
         join = sorted({a.blocked_by for a in approaches
                        if a.blocked_by and a.length_m < needs(a)})
         if not join:
