@@ -420,6 +420,18 @@ def load_geometry(
         raise UserError(f"cz_length_m = {cz_length_m!r} must be a positive number of metres")
     if not math.isfinite(exit_length_m) or exit_length_m < 0:
         raise UserError(f"exit_length_m = {exit_length_m!r} must be a number >= 0")
+    junctions = _cz_junctions(net, junctions, label)
+    where = f"network {label!r}"
+    junctions, zone = _grow_zone(net, junctions, float(cz_length_m), min_approach_m,
+                                 stop_decel, where)
+    raw, loops = _zone_paths(net, junctions, zone, where)
+    return _build(net, path, label, junctions, raw, zone.entries, zone.approaches,
+                  exit_length_m, zone.ignored, loops, float(cz_length_m))
+
+
+def _cz_junctions(net, junctions: Sequence[str], label: str) -> list[str]:
+    """The CZ junctions asked for, checked against the net (the net's one junction with
+    conflicts where none are given)."""
     candidates = conflict_junctions(net)
     if not junctions:
         if len(candidates) == 1:
@@ -437,35 +449,46 @@ def load_geometry(
         raise UserError(f"cz.junctions {list(junctions)}: no conflicting vehicle movements "
                         f"there in network {label!r}; junctions with conflicts: "
                         f"{_listing(candidates)}")
-    where = f"network {label!r}"
-    # A junction that leaves an approach shorter than a vehicle needs (a junction just
-    # upstream whose movements leave the CZ) joins the CZ, until every approach is long
-    # enough: vehicles could not be coordinated on it, nor enter the CZ without first
-    # crossing movements outside it, nor stop there for the order.
+    return list(junctions)
+
+
+def _grow_zone(net, junctions: list[str], cz_length_m: float, min_approach_m: float,
+               stop_decel: float, where: str) -> tuple[list[str], _Zone]:
+    """The CZ junctions (those asked for, then those joined) and their :class:`_Zone`.
+
+    A junction that leaves an approach shorter than a vehicle needs (a junction just
+    upstream whose movements leave the CZ) joins the CZ, until every approach is long
+    enough: vehicles could not be coordinated on it, nor enter the CZ without first
+    crossing movements outside it, nor stop there for the order.
+    """
     def needs(a: Approach) -> float:
         v = net.getLane(a.stop_lane).getSpeed()
         return max(min_approach_m, v * v / (2.0 * stop_decel))
 
-    junctions = list(junctions)
     while True:
-        zone = _control_zone(net, junctions, float(cz_length_m), min_approach_m, where)
-        entries, upstream, approaches, exit_lanes, ignored = zone
-        join = sorted({a.blocked_by for a in approaches
+        zone = _control_zone(net, junctions, cz_length_m, min_approach_m, where)
+        join = sorted({a.blocked_by for a in zone.approaches
                        if a.blocked_by and a.length_m < needs(a)})
         if not join:
-            break
+            return junctions, zone
         junctions += join
-    exit_ids = {ln.getID() for ln in exit_lanes}
+
+
+def _zone_paths(net, junctions: Sequence[str], zone: _Zone, where: str
+                ) -> tuple[list[_RawPath], int]:
+    """The lane routes from every CZ entry to an exit lane, through the lanes walked
+    upstream and those between two CZ junctions; and how many went through a CZ junction
+    twice (left out)."""
+    exit_ids = {ln.getID() for ln in zone.exits}
     jset = set(junctions)
     links = {ln.getID() for e in net.getEdges() if e.getFromNode().getID() in jset
              and e.getToNode().getID() in jset for ln in e.getLanes() if ln.allows(VCLASS)}
-    raw, loops = _enumerate_paths(net, entries, upstream | links, exit_ids, jset)
+    raw, loops = _enumerate_paths(net, zone.entries, zone.upstream | links, exit_ids, jset)
     if not raw:
         raise UserError(f"{where}: no lane route leads through cz.junctions "
                         f"{list(junctions)} (lane routes through a junction twice left "
                         f"out: {loops})")
-    return _build(net, path, label, junctions, raw, entries, approaches, exit_length_m,
-                  ignored, loops, float(cz_length_m))
+    return raw, loops
 
 
 def _listing(ids: Sequence[str], limit: int = 30) -> str:
