@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import pathlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, NamedTuple
@@ -425,8 +425,8 @@ def load_geometry(
     junctions, zone = _grow_zone(net, junctions, float(cz_length_m), min_approach_m,
                                  stop_decel, where)
     raw, loops = _zone_paths(net, junctions, zone, where)
-    return _build(net, path, label, junctions, raw, zone.entries, zone.approaches,
-                  exit_length_m, zone.ignored, loops, float(cz_length_m))
+    return _build(net, path, label, junctions, zone, raw, loops, float(cz_length_m),
+                  exit_length_m)
 
 
 def _cz_junctions(net, junctions: Sequence[str], label: str) -> list[str]:
@@ -773,24 +773,82 @@ def _signals(net, jset: set[str]) -> tuple[str, ...]:
     return tuple(sorted(out))
 
 
-def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
-           raw: list[_RawPath], entries: Mapping[str, float], approaches, exit_length_m: float,
-           ignored: Mapping[str, int], loops: int, cz_length_m: float) -> Geometry:
+class _Lanes(NamedTuple):
+    """SUMO's length, speed limit and centre line of every lane on some path."""
+
+    lengths: dict[str, float]
+    speeds: dict[str, float]
+    shapes: dict[str, list[tuple[float, float]]]
+
+
+class _Merge(NamedTuple):
+    """A lane entered by paths from at least two different predecessor lanes."""
+
+    lane: str                # the lane joined
+    by_path: dict[str, str]  # path -> its predecessor lane
+    #: how far before the lane's start the joining lanes' centre lines are a car's width
+    #: apart (:func:`merge_clearance`, the largest over the pairs of joining lanes)
+    touch: float
+
+
+def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: _Zone,
+           raw: list[_RawPath], loops: int, cz_length_m: float,
+           exit_length_m: float) -> Geometry:
     """Offsets, conflict points and the paths' geometry from the lane routes."""
+    lanes = _lane_data(net, raw)
+    names = _path_names(raw)
+    offsets = _lane_offsets(names, raw, zone.entries, lanes.lengths)
+    cps = _ConflictPoints(net, offsets, {n: [] for n in names})
+    merges = _merges(names, raw, lanes)
+    apart = _splits(raw, lanes)
+    bodies = _Bodies(raw, lanes)
+    _add_merge_points(merges, names, bodies, cps)
+    _add_crossing_points(raw, names, lanes, bodies, cps)
+    exits, beyond = _exit_lanes(net, raw, lanes.lengths, exit_length_m)
     jset = set(junctions)
-    lengths: dict[str, float] = {}
-    speeds: dict[str, float] = {}
-    shapes: dict[str, list[tuple[float, float]]] = {}
+    paths = {name: _path_geometry(net, jset, name, rp, zone.entries[rp.lanes[0]],
+                                  offsets[name], lanes, cps.per_path[name],
+                                  exits[rp.lanes[-1]][1])
+             for name, rp in zip(names, raw, strict=True)}
+    report = ZoneReport(tuple(junctions), tuple(zone.approaches), tuple(sorted(exits.values())),
+                        _signals(net, jset), MappingProxyType(dict(sorted(zone.ignored.items()))),
+                        loops)
+    return Geometry(
+        network=label,
+        net_file=path,
+        paths=MappingProxyType(dict(sorted(paths.items()))),
+        conflict_partners=MappingProxyType(
+            {cp: tuple(sorted(v)) for cp, v in sorted(cps.partners.items())}
+        ),
+        cz_length_m=cz_length_m,
+        exit_length_m=float(exit_length_m),
+        zone=report,
+        design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
+        prohibits=MappingProxyType(_prohibits(net, paths.values())),
+        split_apart_m=MappingProxyType(apart),
+        beyond_lanes=MappingProxyType(dict(sorted(beyond.items()))),
+        _offset_index=MappingProxyType({(name, lane_id): o for name, off in offsets.items()
+                                        for lane_id, o in off.items()}),
+    )
+
+
+def _lane_data(net, raw: Sequence[_RawPath]) -> _Lanes:
+    """Length, speed limit and shape of every lane of the lane routes ``raw``."""
+    lanes = _Lanes({}, {}, {})
     for rp in raw:
         for lane_id in rp.lanes:
-            if lane_id not in lengths:
+            if lane_id not in lanes.lengths:
                 ln = net.getLane(lane_id)
-                lengths[lane_id] = float(ln.getLength())
-                speeds[lane_id] = float(ln.getSpeed())
-                shapes[lane_id] = [(float(x), float(y)) for x, y, *_ in ln.getShape()]
-    names = _path_names(raw)
+                lanes.lengths[lane_id] = float(ln.getLength())
+                lanes.speeds[lane_id] = float(ln.getSpeed())
+                lanes.shapes[lane_id] = [(float(x), float(y)) for x, y, *_ in ln.getShape()]
+    return lanes
 
-    # offsets: x of each lane's start on each path
+
+def _lane_offsets(names: Sequence[str], raw: Sequence[_RawPath], entries: Mapping[str, float],
+                  lengths: Mapping[str, float]) -> dict[str, dict[str, float]]:
+    """Per path, the path coordinate x of each of its lanes' start (the entry lane's:
+    minus the CZ entry's lane position)."""
     offsets: dict[str, dict[str, float]] = {}
     for name, rp in zip(names, raw, strict=True):
         acc = 0.0 - entries[rp.lanes[0]]  # (not -entry_pos: avoids -0.0)
@@ -799,32 +857,52 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             off[lane_id] = acc
             acc += lengths[lane_id]
         offsets[name] = off
+    return offsets
 
-    cps: dict[str, list[ConflictPoint]] = {n: [] for n in names}
-    partners: dict[str, list[tuple[str, float]]] = {}
 
-    def add_cp(cp_id: str, kind: str, pname: str, lane: str, lane_pos: float,
-               clearance: float = 0.0) -> None:
-        dist = offsets[pname][lane] + lane_pos
-        node = net.getLane(lane).getEdge().getFromNode().getID()
-        cps[pname].append(ConflictPoint(cp_id, kind, dist, lane, lane_pos, node, clearance))
-        partners.setdefault(cp_id, []).append((pname, dist))
+@dataclass
+class _ConflictPoints:
+    """The conflict points collected so far: per path, and per CP the (path, distance from
+    its CZ entry) of every path through it."""
 
-    # merges: lanes entered from >= 2 different predecessor lanes
+    net: Any
+    offsets: Mapping[str, Mapping[str, float]]  # :func:`_lane_offsets`
+    per_path: dict[str, list[ConflictPoint]]
+    partners: dict[str, list[tuple[str, float]]] = field(default_factory=dict)
+
+    def add(self, cp_id: str, kind: str, pname: str, lane: str, lane_pos: float,
+            clearance: float = 0.0) -> None:
+        """The CP ``cp_id`` on path ``pname`` at ``lane_pos`` on ``lane``; it belongs to the
+        junction ``lane`` starts from."""
+        dist = self.offsets[pname][lane] + lane_pos
+        node = self.net.getLane(lane).getEdge().getFromNode().getID()
+        self.per_path[pname].append(ConflictPoint(cp_id, kind, dist, lane, lane_pos, node,
+                                                  clearance))
+        self.partners.setdefault(cp_id, []).append((pname, dist))
+
+
+def _merges(names: Sequence[str], raw: Sequence[_RawPath], lanes: _Lanes) -> list[_Merge]:
+    """The lanes entered from two or more different predecessor lanes."""
     preds: dict[str, dict[str, str]] = {}  # lane -> path -> predecessor lane
     for name, rp in zip(names, raw, strict=True):
         for k in range(1, len(rp.lanes)):
             preds.setdefault(rp.lanes[k], {})[name] = rp.lanes[k - 1]
-    merges = []  # (merged lane, path -> predecessor lane, centrelines a car's width apart)
+    shapes, lengths = lanes.shapes, lanes.lengths
+    merges = []
     for lane_id, by_path in preds.items():
         joining = sorted(set(by_path.values()))
         if len(joining) >= 2:
             touch = max(merge_clearance(shapes[a], lengths[a], shapes[b], lengths[b])
                         for k, a in enumerate(joining) for b in joining[k + 1:])
-            merges.append((lane_id, by_path, touch))
+            merges.append(_Merge(lane_id, by_path, touch))
+    return merges
 
-    # splits: lanes of different paths that start from the same lane, and how far past their
-    # start they are a car's width apart
+
+def _splits(raw: Sequence[_RawPath], lanes: _Lanes) -> dict[tuple[str, str], float]:
+    """Per ordered pair of lanes of different paths that start from the same lane, how far
+    past their start they are a car's width apart (:func:`merge_clearance` on the reversed
+    shapes)."""
+    shapes, lengths = lanes.shapes, lanes.lengths
     apart: dict[tuple[str, str], float] = {}
     starts: dict[str, set[str]] = {}
     for rp in raw:
@@ -836,8 +914,72 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
                 if a != b:
                     apart[(a, b)] = merge_clearance(shapes[a][::-1], lengths[a],
                                                     shapes[b][::-1], lengths[b])
+    return apart
 
-    # crossings between internal lanes of different paths
+
+class _Bodies:
+    """:func:`body_clearance` of two paths' vehicles about a point, computed once per pair
+    of lane windows (paths that share the lanes within reach of the point touch alike)."""
+
+    def __init__(self, raw: Sequence[_RawPath], lanes: _Lanes) -> None:
+        self.raw = raw
+        self.lanes = lanes
+        self.reach = BODY_REACH_M + VEHICLE_LENGTH_M
+        self.cache: dict[tuple, float] = {}
+
+    def window(self, idx: int, lane_id: str, pos: float) -> tuple[tuple[str, ...], float]:
+        """The lanes of path ``idx`` within reach of ``pos`` on ``lane_id``, and ``pos``
+        measured from their start."""
+        lengths = self.lanes.lengths
+        lanes = self.raw[idx].lanes
+        k = lanes.index(lane_id)
+        lo, x, hi = k, pos, k
+        while lo > 0 and x < self.reach:
+            lo -= 1
+            x += lengths[lanes[lo]]
+        ahead = lengths[lane_id] - pos
+        while hi + 1 < len(lanes) and ahead < self.reach:
+            hi += 1
+            ahead += lengths[lanes[hi]]
+        return tuple(lanes[lo:hi + 1]), x
+
+    def clearance(self, ia: int, la: str, pos_a: float, ib: int, lb: str, pos_b: float,
+                  past: bool = True) -> float:
+        """:func:`body_clearance` of paths ``ia`` and ``ib`` with the fronts at ``pos_a`` on
+        ``la`` and ``pos_b`` on ``lb``."""
+        lengths, shapes = self.lanes.lengths, self.lanes.shapes
+        wa, xa = self.window(ia, la, pos_a)
+        wb, xb = self.window(ib, lb, pos_b)
+        key = (wa, round(xa, 6), wb, round(xb, 6), past)
+        if key not in self.cache:
+            self.cache[key] = body_clearance(
+                lambda xs: path_points(wa, lengths, shapes, xs), xa,
+                lambda xs: path_points(wb, lengths, shapes, xs), xb, past=past)
+        return self.cache[key]
+
+
+def _add_merge_points(merges: Sequence[_Merge], names: Sequence[str], bodies: _Bodies,
+                      cps: _ConflictPoints) -> None:
+    """A merge CP at the start of each merged lane, on every path through it.
+
+    A merge's area reaches as far out as the bodies on the joining paths first touch (a
+    turn's chord cuts towards the other lane before the centrelines are a car's width
+    apart), or as the centrelines come that close, whichever is further.
+    """
+    index = {n: k for k, n in enumerate(names)}
+    for lane_id, by_path, touch in merges:
+        for pa_name, pb_name in ((a, b) for a in by_path for b in by_path):
+            if by_path[pa_name] < by_path[pb_name]:
+                touch = max(touch, bodies.clearance(index[pa_name], lane_id, 0.0,
+                                                    index[pb_name], lane_id, 0.0, past=False))
+        for pname in by_path:
+            cps.add(f"merge:{lane_id}", "merge", pname, lane_id, 0.0, touch)
+
+
+def _add_crossing_points(raw: Sequence[_RawPath], names: Sequence[str], lanes: _Lanes,
+                         bodies: _Bodies, cps: _ConflictPoints) -> None:
+    """A crossing CP where the centre lines of two internal lanes of different paths cross,
+    on every path through either lane."""
     lane_paths: dict[str, list[int]] = {}
     for idx, rp in enumerate(raw):
         for lane_id in rp.lanes:
@@ -851,49 +993,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
             if k + 1 < len(rp.lanes):
                 s.add(rp.lanes[k + 1])
     internal = sorted(lid for lid in lane_paths if lid.startswith(":"))
-
-    reach = BODY_REACH_M + VEHICLE_LENGTH_M
-    bodies: dict[tuple, float] = {}
-
-    def _window(idx: int, lane_id: str, pos: float) -> tuple[tuple[str, ...], float]:
-        # the lanes of path idx within reach of lane_id's pos, and pos from their start
-        lanes = raw[idx].lanes
-        k = lanes.index(lane_id)
-        lo, x, hi = k, pos, k
-        while lo > 0 and x < reach:
-            lo -= 1
-            x += lengths[lanes[lo]]
-        ahead = lengths[lane_id] - pos
-        while hi + 1 < len(lanes) and ahead < reach:
-            hi += 1
-            ahead += lengths[lanes[hi]]
-        return tuple(lanes[lo:hi + 1]), x
-
-    def _bodies(ia: int, la: str, pa_: float, ib: int, lb: str, pb_: float,
-                past: bool = True) -> float:
-        # body_clearance on the two paths' lanes about the point (once per pair of
-        # windows: paths that share those lanes touch alike)
-        wa, xa = _window(ia, la, pa_)
-        wb, xb = _window(ib, lb, pb_)
-        key = (wa, round(xa, 6), wb, round(xb, 6), past)
-        if key not in bodies:
-            bodies[key] = body_clearance(lambda xs: path_points(wa, lengths, shapes, xs), xa,
-                                         lambda xs: path_points(wb, lengths, shapes, xs), xb,
-                                         past=past)
-        return bodies[key]
-
-    # A merge's area reaches as far out as the bodies on the joining paths first touch (a
-    # turn's chord cuts towards the other lane before the centrelines are a car's width
-    # apart), or as the centrelines come that close, whichever is further.
-    index = {n: k for k, n in enumerate(names)}
-    for lane_id, by_path, touch in merges:
-        for pa_name, pb_name in ((a, b) for a in by_path for b in by_path):
-            if by_path[pa_name] < by_path[pb_name]:
-                touch = max(touch, _bodies(index[pa_name], lane_id, 0.0, index[pb_name],
-                                           lane_id, 0.0, past=False))
-        for pname in by_path:
-            add_cp(f"merge:{lane_id}", "merge", pname, lane_id, 0.0, touch)
-
+    shapes, lengths = lanes.shapes, lanes.lengths
     for i, la in enumerate(internal):
         for lb in internal[i + 1:]:
             pa, sa = neighbours[la]
@@ -911,19 +1011,23 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
                 cp_id = f"cross:{la}|{lb}" + (f"#{k + 1}" if k else "")
                 # where the bodies first and last touch, as SUMO's collision check sees
                 # them, on every pair of paths through the two lanes
-                clear = max(_bodies(ia, la, sa_ * scale_a, ib, lb, sb_ * scale_b)
+                clear = max(bodies.clearance(ia, la, sa_ * scale_a, ib, lb, sb_ * scale_b)
                             for ia in lane_paths[la] for ib in lane_paths[lb])
                 for idx in lane_paths[la]:
-                    add_cp(cp_id, "cross", names[idx], la, sa_ * scale_a, clear)
+                    cps.add(cp_id, "cross", names[idx], la, sa_ * scale_a, clear)
                 for idx in lane_paths[lb]:
-                    add_cp(cp_id, "cross", names[idx], lb, sb_ * scale_b, clear)
+                    cps.add(cp_id, "cross", names[idx], lb, sb_ * scale_b, clear)
 
-    paths: dict[str, PathGeometry] = {}
-    offset_index: dict[tuple[str, str], float] = {}
+
+def _exit_lanes(net, raw: Sequence[_RawPath], lengths: Mapping[str, float],
+                exit_length_m: float) -> tuple[dict[str, tuple[str, float, str]],
+                                               dict[str, tuple[str, ...]]]:
+    """Per exit lane (:attr:`ZoneReport.exits`): the lane, the CZ's length on it and why
+    shorter than ``exit_length_m``; and per exit lane that ends short of it, the lanes a
+    vehicle goes on to (each connection's first lane)."""
     exits: dict[str, tuple[str, float, str]] = {}
     beyond: dict[str, tuple[str, ...]] = {}
-    for name, rp in zip(names, raw, strict=True):
-        off = offsets[name]
+    for rp in raw:
         exit_lane = rp.lanes[-1]
         on_exit = min(exit_length_m, lengths[exit_lane])
         if on_exit < exit_length_m:
@@ -932,61 +1036,89 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
                                               for c in net.getLane(exit_lane).getOutgoing()}))
         else:
             exits.setdefault(exit_lane, (exit_lane, on_exit, ""))
-        exit_dist = off[exit_lane] + on_exit
-        segs: list[list[float]] = []
-        for lane_id in rp.lanes:
-            start = max(off[lane_id], 0.0)
-            end = min(off[lane_id] + lengths[lane_id], exit_dist)
-            if end <= start:
-                continue
-            if segs and segs[-1][2] == speeds[lane_id] and abs(segs[-1][1] - start) < 1e-9:
-                segs[-1][1] = end
-            else:
-                segs.append([start, end, speeds[lane_id]])
-        if not segs:
-            segs.append([0.0, exit_dist, speeds[rp.lanes[0]]])
-        route_edges: list[str] = []
-        for lane_id in rp.lanes:
-            if not lane_id.startswith(":"):
-                route_edges.append(net.getLane(lane_id).getEdge().getID())
-        stop = next(ln for ln in rp.lanes if not ln.startswith(":")
-                    and net.getLane(ln).getEdge().getToNode().getID() in jset)
-        crossed: dict[str, float] = {}
-        leaves: dict[str, float] = {}
-        links: dict[str, int] = {}
-        for k, lane_id in enumerate(rp.lanes):
-            if lane_id.startswith(":"):
-                node = net.getLane(lane_id).getEdge().getFromNode().getID()
-                crossed.setdefault(node, off[lane_id])
-                leaves[node] = off[lane_id] + lengths[lane_id]
-                prev = rp.lanes[k - 1]
-                if not prev.startswith(":") and node not in links:
-                    conn = next(c for c in net.getLane(prev).getOutgoing()
-                                if c.getViaLaneID() == lane_id)
-                    links[node] = conn.getJunctionIndex()
-        paths[name] = PathGeometry(
-            name=name,
-            entry_edge=rp.entry_edge,
-            entry_lane=rp.lanes[0],
-            exit_edge=rp.exit_edge,
-            route_edges=tuple(route_edges),
-            entry_pos_m=entries[rp.lanes[0]],
-            lane_offsets=MappingProxyType(dict(off)),
-            lane_sequence=tuple(rp.lanes),
-            conflict_points=tuple(sorted(cps[name], key=lambda c: (c.distance_m, c.cp_id))),
-            junction_entry_m=off[stop] + lengths[stop],
-            exit_distance_m=exit_dist,
-            speed_limits=tuple((s, e, v) for s, e, v in segs),
-            exit_lane=exit_lane,
-            junctions=tuple(crossed.items()),
-            junction_exits=tuple(leaves.items()),
-            links=tuple(links.items()),
-        )
-        for lane_id, o in off.items():
-            offset_index[(name, lane_id)] = o
+    return exits, beyond
 
+
+def _path_geometry(net, jset: set[str], name: str, rp: _RawPath, entry_pos: float,
+                   off: Mapping[str, float], lanes: _Lanes, cps: Sequence[ConflictPoint],
+                   on_exit: float) -> PathGeometry:
+    """The geometry of path ``name`` (lane route ``rp``, lane offsets ``off``, its conflict
+    points ``cps``), the CZ ending ``on_exit`` into its exit lane."""
+    lengths = lanes.lengths
+    exit_lane = rp.lanes[-1]
+    exit_dist = off[exit_lane] + on_exit
+    route_edges: list[str] = []
+    for lane_id in rp.lanes:
+        if not lane_id.startswith(":"):
+            route_edges.append(net.getLane(lane_id).getEdge().getID())
+    stop = next(ln for ln in rp.lanes if not ln.startswith(":")
+                and net.getLane(ln).getEdge().getToNode().getID() in jset)
+    crossed, leaves, links = _junctions_on(net, rp.lanes, off, lengths)
+    return PathGeometry(
+        name=name,
+        entry_edge=rp.entry_edge,
+        entry_lane=rp.lanes[0],
+        exit_edge=rp.exit_edge,
+        route_edges=tuple(route_edges),
+        entry_pos_m=entry_pos,
+        lane_offsets=MappingProxyType(dict(off)),
+        lane_sequence=tuple(rp.lanes),
+        conflict_points=tuple(sorted(cps, key=lambda c: (c.distance_m, c.cp_id))),
+        junction_entry_m=off[stop] + lengths[stop],
+        exit_distance_m=exit_dist,
+        speed_limits=_speed_limits(rp.lanes, off, lanes, exit_dist),
+        exit_lane=exit_lane,
+        junctions=tuple(crossed.items()),
+        junction_exits=tuple(leaves.items()),
+        links=tuple(links.items()),
+    )
+
+
+def _speed_limits(route: Sequence[str], off: Mapping[str, float], lanes: _Lanes,
+                  exit_dist: float) -> tuple[tuple[float, float, float], ...]:
+    """(start, end, limit) of the stretches of one limit along a path, within the CZ."""
+    lengths, speeds = lanes.lengths, lanes.speeds
+    segs: list[list[float]] = []
+    for lane_id in route:
+        start = max(off[lane_id], 0.0)
+        end = min(off[lane_id] + lengths[lane_id], exit_dist)
+        if end <= start:
+            continue
+        if segs and segs[-1][2] == speeds[lane_id] and abs(segs[-1][1] - start) < 1e-9:
+            segs[-1][1] = end
+        else:
+            segs.append([start, end, speeds[lane_id]])
+    if not segs:
+        segs.append([0.0, exit_dist, speeds[route[0]]])
+    return tuple((s, e, v) for s, e, v in segs)
+
+
+def _junctions_on(net, route: Sequence[str], off: Mapping[str, float],
+                  lengths: Mapping[str, float]
+                  ) -> tuple[dict[str, float], dict[str, float], dict[str, int]]:
+    """Per junction a path crosses (in order): the distance at which it enters it, the
+    distance at which it leaves it, and the SUMO link index of its connection there."""
+    crossed: dict[str, float] = {}
+    leaves: dict[str, float] = {}
+    links: dict[str, int] = {}
+    for k, lane_id in enumerate(route):
+        if lane_id.startswith(":"):
+            node = net.getLane(lane_id).getEdge().getFromNode().getID()
+            crossed.setdefault(node, off[lane_id])
+            leaves[node] = off[lane_id] + lengths[lane_id]
+            prev = route[k - 1]
+            if not prev.startswith(":") and node not in links:
+                conn = next(c for c in net.getLane(prev).getOutgoing()
+                            if c.getViaLaneID() == lane_id)
+                links[node] = conn.getJunctionIndex()
+    return crossed, leaves, links
+
+
+def _prohibits(net, paths: Iterable[PathGeometry]) -> dict[str, np.ndarray]:
+    """Per junction a path has a link at: ``prohibits[a][b]``, True where SUMO's right of
+    way makes link ``b`` yield to link ``a``."""
     prohibits = {}
-    for node_id in sorted({j for p in paths.values() for j, _ in p.links}):
+    for node_id in sorted({j for p in paths for j, _ in p.links}):
         node = net.getNode(node_id)
         conns = {c.getJunctionIndex(): c for c in node.getConnections()
                  if not c.getFromLane().getID().startswith(":") and c.getJunctionIndex() >= 0}
@@ -1000,26 +1132,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str],
                     except (KeyError, IndexError):  # a junction without a request table
                         pass
         prohibits[node_id] = mat
-    zone = ZoneReport(tuple(junctions), tuple(approaches), tuple(sorted(exits.values())),
-                      _signals(net, jset), MappingProxyType(dict(sorted(ignored.items()))),
-                      loops)
-    ordered = dict(sorted(paths.items()))
-    return Geometry(
-        network=label,
-        net_file=path,
-        paths=MappingProxyType(ordered),
-        conflict_partners=MappingProxyType(
-            {cp: tuple(sorted(v)) for cp, v in sorted(partners.items())}
-        ),
-        cz_length_m=cz_length_m,
-        exit_length_m=float(exit_length_m),
-        zone=zone,
-        design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
-        prohibits=MappingProxyType(prohibits),
-        split_apart_m=MappingProxyType(apart),
-        beyond_lanes=MappingProxyType(dict(sorted(beyond.items()))),
-        _offset_index=MappingProxyType(offset_index),
-    )
+    return prohibits
 
 
 # --------------------------------------------------------------------------- drawing
