@@ -644,10 +644,8 @@ def merge_clearance(shape_a: Sequence[tuple[float, float]], length_a: float,
     """How far before a merging point (m) two vehicles of ``width`` on the lanes ``a`` and
     ``b`` that end there can first touch side by side: walking back from the lanes' common
     end, the first distance at which their centrelines are ``width`` apart (at most the
-    shorter lane's length: the junction's entry). Two cars side by side collided 5 m
-    before the merging road's point, inside the junction (high-demand merging, README).
-    With the shapes reversed: how far past a split (lanes that start together) they are
-    apart."""
+    shorter lane's length: the junction's entry). With the shapes reversed: how far past a
+    split (lanes that start together) they are apart."""
     top = min(length_a, length_b)
     sc_a = _shape_length(shape_a) / max(length_a, 1e-9)
     sc_b = _shape_length(shape_b) / max(length_b, 1e-9)
@@ -731,9 +729,9 @@ def body_clearance(pts_a: Callable[[np.ndarray], np.ndarray], xa: float,
     other's, wherever the other is within :data:`BODY_REACH_M`, and how far past the point
     either rear is when they last do. On straight lanes at angle ``a`` it is the corner's
     closed form ``(w/2)(1 + |cos a|) / sin a``; on a turn the body is the chord of the curve,
-    not the lane's strip, and reaches further than a front edge square to the lane
-    (README: bodies where SUMO sees them). ``past=False`` (a merge, where past the point
-    the two follow each other on one lane): the fronts before the point only."""
+    not the lane's strip, and reaches further than a front edge square to the lane.
+    ``past=False`` (a merge, where past the point the two follow each other on one lane):
+    the fronts before the point only."""
     n_back = int(round(length / BODY_STEP_M))
     out = 0.0
     fronts = []

@@ -304,10 +304,8 @@ def plan(quick: bool, scenarios: list[str], targets: list[int],
     """Durations, repetitions and demand levels of a bench run."""
     return {
         "duration_s": 30.0 if quick else 120.0,
-        # The default demand and the scale levels: 600 s. A 120 s run's loop lasted about
-        # 0.1 s at default demand, shorter than this machine's swings of speed and with the
-        # first, cold steps a large share of it: the same level gave OCBF/SUMO per step
-        # from 0.8 to 2.7 between repetitions (README, Performance, fourth round).
+        # The default demand and the scale levels: 600 s, so that a run's loop outlasts the
+        # machine's swings of speed and its first, cold steps are a small share of it.
         "fixed_duration_s": 30.0 if quick else 600.0,
         "variant_duration_s": {s: 30.0 if quick else v.duration_s
                                for s, v in VARIANTS.items() if s in scenarios},
