@@ -509,105 +509,181 @@ def per_step_table(table: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = None,
-              targets: list[int] | None = None, reps: int | None = None,
-              duration: float | None = None, memory: bool = True, traci: bool = True,
-              traci_target: int = 100, memory_duration: float | None = None, seed: int = 1,
-              overrides: tuple[str, ...] = (), scales: tuple[float, ...] | None = None,
-              exchange: bool = True, log=print) -> dict[str, Any]:
-    """Run the bench into ``out`` (bench.json, bench.parquet; the variant nets it needs in
-    ``out/networks``); returns bench.json's content. ``duration`` replaces every level's
-    simulated time (committed and variant networks); ``overrides`` (``--set``) apply to
-    every run; ``scales``: demand-scale levels (default: :data:`SCALE_LEVELS` with the
-    default targets, none with targets given); ``exchange``: a probe run of each level
-    (:class:`ExchangeProbe`, SUMO arm)."""
+@dataclass(frozen=True)
+class BenchOptions:
+    """What a bench run measures (``ocbf-traffic bench``'s options; :func:`run_bench`).
+
+    ``duration`` replaces every level's simulated time (committed and variant networks);
+    ``overrides`` (``--set``) apply to every run; ``scales``: demand-scale levels (default:
+    :data:`SCALE_LEVELS` with the default targets, none with targets given); ``exchange``:
+    a probe run of each level (:class:`ExchangeProbe`, SUMO arm).
+    """
+
+    quick: bool = False
+    scenarios: list[str] | None = None
+    targets: list[int] | None = None
+    reps: int | None = None
+    duration: float | None = None
+    memory: bool = True
+    traci: bool = True
+    traci_target: int = 100  #: the TraCI runs go to each scenario's level closest to it
+    memory_duration: float | None = None
+    seed: int = 1
+    overrides: tuple[str, ...] = ()
+    scales: tuple[float, ...] | None = None
+    exchange: bool = True
+
+
+def run_bench(out: Path, opts: BenchOptions | None = None, log=print) -> dict[str, Any]:
+    """Run the bench of ``opts`` (default: the full bench) into ``out`` (bench.json,
+    bench.parquet; the variant nets it needs in ``out/networks``); returns bench.json's
+    content."""
     import pandas as pd
 
-    from ocbf_traffic.cosim.runner import prepare_out, versions
+    from ocbf_traffic.cosim.runner import prepare_out
 
-    scenarios = scenarios or [*SCENARIOS, *JUNCTION_SCENARIOS]
-    if scales is None:
-        scales = SCALE_LEVELS if targets is None else ()
-    targets = targets or list(TARGETS)
-    cfg = plan(quick, scenarios, targets, scales)
-    if memory_duration is not None:
-        cfg["memory_duration_s"] = memory_duration
-    if reps is not None:
-        cfg["reps"] = cfg["traci_reps"] = reps
-    if duration is not None:
-        cfg["duration_s"] = cfg["fixed_duration_s"] = duration
-        cfg["variant_duration_s"] = {s: duration for s in cfg["variant_duration_s"]}
-        cfg["traci_duration_s"] = min(cfg["traci_duration_s"], duration)
+    opts = opts or BenchOptions()
+    scenarios, cfg = _bench_config(opts)
     prepare_out(out)
-    runs = out / "runs"
+    runs = _RunDirs(out / "runs")
     info = machine()
-    rows: list[dict[str, Any]] = []
     started = time.time()
     nets = build_variants(sorted({lv.scenario for lv in cfg["levels"] if lv.variant}),
                           out / "networks", log=log)
-    n = 0
+    rows: list[dict[str, Any]] = []
     for lv in cfg["levels"]:
-        scen, target = lv.scenario, lv.target
-        mine = [o.target for o in cfg["levels"] if o.scenario == scen]
-        traci_at = min(mine, key=lambda t: abs(t - traci_target))  # per scenario
-        net = nets[scen] if lv.variant else None
-        dur = level_duration(cfg, lv)
-        jobs = [("speed", "sumo", "libsumo", dur, cfg["reps"]),
-                ("speed", "ocbf", "libsumo", dur, cfg["reps"])]
-        if traci and target == traci_at and not lv.by_scale:
-            # TraCI costs ~100 us per call: a shorter run, against libsumo over the same run.
-            tdur = min(cfg["traci_duration_s"], dur)
-            jobs += [("traci", "ocbf", "libsumo", tdur, cfg["traci_reps"]),
-                     ("traci", "ocbf", "traci", tdur, cfg["traci_reps"])]
-        for rep in range(max(j[4] for j in jobs)):
-            for kind, controller, backend, d, nrep in jobs:  # interleaved: same load
-                if rep >= nrep:
-                    continue
-                n += 1
-                row = measure(scen, controller, lv.run_scale, d, seed, backend,
-                              runs / f"{n:03d}-{scen}-{target}-{controller}-{backend}",
-                              net=net, overrides=overrides)
-                row.update(kind=kind, target=target, level=lv.label,
-                           reachable=lv.scale is not None, rep=rep)
-                rows.append(row)
-                log(f"  {scen:<12} {lv.label:<9} {controller:<4} {backend:<7} rep {rep}: "
-                    f"{row['mean_in_cz']:6.1f} in CZ ({row['cz_length_m']:g} m, {d:g} s), "
-                    f"{row['us_per_vehicle_step']:7.2f} us/veh-step")
-        if exchange:
-            n += 1
-            row = measure(scen, "sumo", lv.run_scale, dur, seed, "libsumo",
-                          runs / f"{n:03d}-{scen}-{target}-exchange", net=net,
-                          overrides=overrides, probe=True)
-            row.update(kind="exchange", target=target, level=lv.label,
-                       reachable=lv.scale is not None, rep=0)
+        net = nets[lv.scenario] if lv.variant else None
+        rows += _level_rows(lv, cfg, opts, net, runs, log)
+    mem_rows = _memory_rows(scenarios, cfg, opts, runs, log) if opts.memory else []
+    rows += mem_rows
+    shutil.rmtree(runs.root, ignore_errors=True)
+    result = _bench_result(rows, mem_rows, cfg, opts, nets, info, started)
+    df = pd.DataFrame(rows)
+    write_parquet_atomic(df, out / "bench.parquet")
+    write_text_atomic(json.dumps(result, indent=2, default=float) + "\n", out / "bench.json")
+    return result
+
+
+def _bench_config(opts: BenchOptions) -> tuple[list[str], dict[str, Any]]:
+    """The scenarios and the :func:`plan` of a bench run, with the options' repetitions
+    and durations in it."""
+    scenarios = opts.scenarios or [*SCENARIOS, *JUNCTION_SCENARIOS]
+    scales = opts.scales
+    if scales is None:
+        scales = SCALE_LEVELS if opts.targets is None else ()
+    targets = opts.targets or list(TARGETS)
+    cfg = plan(opts.quick, scenarios, targets, scales)
+    if opts.memory_duration is not None:
+        cfg["memory_duration_s"] = opts.memory_duration
+    if opts.reps is not None:
+        cfg["reps"] = cfg["traci_reps"] = opts.reps
+    if opts.duration is not None:
+        duration = opts.duration
+        cfg["duration_s"] = cfg["fixed_duration_s"] = duration
+        cfg["variant_duration_s"] = {s: duration for s in cfg["variant_duration_s"]}
+        cfg["traci_duration_s"] = min(cfg["traci_duration_s"], duration)
+    return scenarios, cfg
+
+
+class _RunDirs:
+    """The numbered folders of a bench's runs under ``root`` (one per measurement)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.n = 0
+
+    def next(self, name: str) -> Path:
+        """The next run's folder, ``<n>-<name>``."""
+        self.n += 1
+        return self.root / f"{self.n:03d}-{name}"
+
+
+#: One measurement job of a level: (kind, controller, backend, duration, repetitions).
+_Job = tuple[str, str, str, float, int]
+
+
+def _level_jobs(lv: Level, cfg: dict[str, Any], opts: BenchOptions) -> list[_Job]:
+    """Both arms at the level's duration; at each scenario's level closest to
+    ``opts.traci_target`` (not a scale level) the OCBF arm over TraCI and libsumo too."""
+    mine = [o.target for o in cfg["levels"] if o.scenario == lv.scenario]
+    traci_at = min(mine, key=lambda t: abs(t - opts.traci_target))  # per scenario
+    dur = level_duration(cfg, lv)
+    jobs = [("speed", "sumo", "libsumo", dur, cfg["reps"]),
+            ("speed", "ocbf", "libsumo", dur, cfg["reps"])]
+    if opts.traci and lv.target == traci_at and not lv.by_scale:
+        # TraCI costs ~100 us per call: a shorter run, against libsumo over the same run.
+        tdur = min(cfg["traci_duration_s"], dur)
+        jobs += [("traci", "ocbf", "libsumo", tdur, cfg["traci_reps"]),
+                 ("traci", "ocbf", "traci", tdur, cfg["traci_reps"])]
+    return jobs
+
+
+def _level_rows(lv: Level, cfg: dict[str, Any], opts: BenchOptions, net: Path | None,
+                runs: _RunDirs, log) -> list[dict[str, Any]]:
+    """The rows of one level: its jobs' repetitions interleaved (the arms under the same
+    load), then the state-exchange probe run."""
+    scen, target = lv.scenario, lv.target
+    jobs = _level_jobs(lv, cfg, opts)
+    rows = []
+    for rep in range(max(j[4] for j in jobs)):
+        for kind, controller, backend, d, nrep in jobs:  # interleaved: same load
+            if rep >= nrep:
+                continue
+            row = measure(scen, controller, lv.run_scale, d, opts.seed, backend,
+                          runs.next(f"{scen}-{target}-{controller}-{backend}"),
+                          net=net, overrides=opts.overrides)
+            row.update(kind=kind, target=target, level=lv.label,
+                       reachable=lv.scale is not None, rep=rep)
             rows.append(row)
-            log(f"  {scen:<12} {lv.label:<9} state exchange: read "
-                f"{row['probe_getters_us_per_step']:.1f} us per step through the getters, "
-                f"{row['probe_bridge_us_per_step']:.1f} through the bridge "
-                f"({row['probe_vehicles_per_step']:.1f} vehicles)")
-    mem_rows = []
-    if memory:
-        for scen in [s for s in scenarios if s in SCENARIOS]:
-            n += 1
-            row = measure(scen, "ocbf", 1.0, cfg["memory_duration_s"], seed, "libsumo",
-                          runs / f"{n:03d}-{scen}-memory", overrides=overrides)
-            row.update(kind="memory", target=None, level="memory", reachable=True, rep=0)
-            rows.append(row)
-            mem_rows.append(row)
-            log(f"  {scen:<12} {cfg['memory_duration_s']:.0f} s at default demand: "
-                f"peak {row['peak_rss_mb']:.0f} MB")
-    shutil.rmtree(runs, ignore_errors=True)
+            log(f"  {scen:<12} {lv.label:<9} {controller:<4} {backend:<7} rep {rep}: "
+                f"{row['mean_in_cz']:6.1f} in CZ ({row['cz_length_m']:g} m, {d:g} s), "
+                f"{row['us_per_vehicle_step']:7.2f} us/veh-step")
+    if opts.exchange:
+        row = measure(scen, "sumo", lv.run_scale, level_duration(cfg, lv), opts.seed,
+                      "libsumo", runs.next(f"{scen}-{target}-exchange"), net=net,
+                      overrides=opts.overrides, probe=True)
+        row.update(kind="exchange", target=target, level=lv.label,
+                   reachable=lv.scale is not None, rep=0)
+        rows.append(row)
+        log(f"  {scen:<12} {lv.label:<9} state exchange: read "
+            f"{row['probe_getters_us_per_step']:.1f} us per step through the getters, "
+            f"{row['probe_bridge_us_per_step']:.1f} through the bridge "
+            f"({row['probe_vehicles_per_step']:.1f} vehicles)")
+    return rows
+
+
+def _memory_rows(scenarios: list[str], cfg: dict[str, Any], opts: BenchOptions,
+                 runs: _RunDirs, log) -> list[dict[str, Any]]:
+    """One long OCBF run per committed scenario at its default demand: peak memory."""
+    rows = []
+    for scen in [s for s in scenarios if s in SCENARIOS]:
+        row = measure(scen, "ocbf", 1.0, cfg["memory_duration_s"], opts.seed, "libsumo",
+                      runs.next(f"{scen}-memory"), overrides=opts.overrides)
+        row.update(kind="memory", target=None, level="memory", reachable=True, rep=0)
+        rows.append(row)
+        log(f"  {scen:<12} {cfg['memory_duration_s']:.0f} s at default demand: "
+            f"peak {row['peak_rss_mb']:.0f} MB")
+    return rows
+
+
+def _bench_result(rows: list[dict[str, Any]], mem_rows: list[dict[str, Any]],
+                  cfg: dict[str, Any], opts: BenchOptions, nets: dict[str, Path],
+                  info: dict[str, Any], started: float) -> dict[str, Any]:
+    """bench.json's content: the machine, the versions, the settings, the aggregated table
+    and its Markdown."""
+    from ocbf_traffic.cosim.runner import versions
+
     table = aggregate(rows)
     info["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     sumo_version = next((r["sumo_version"] for r in rows if r.get("sumo_version")), "")
     used = sorted({r["state_exchange"] for r in rows if r.get("state_exchange")})
     probes = [r for r in rows if r["kind"] == "exchange"]
-    result = {
-        "command": "ocbf-traffic bench" + (" --quick" if quick else ""),
-        "quick": quick, "machine": info, "versions": versions(sumo_version),
+    return {
+        "command": "ocbf-traffic bench" + (" --quick" if opts.quick else ""),
+        "quick": opts.quick, "machine": info, "versions": versions(sumo_version),
         "state_exchange": used,  # of the libsumo runs: "bridge", or why not
         "settings": {k: v for k, v in cfg.items() if k != "levels"} | {
-            "seed": seed, "overrides": list(overrides)},
+            "seed": opts.seed, "overrides": list(opts.overrides)},
         "levels": [asdict(lv) for lv in cfg["levels"]],
         "variants": {s: asdict(VARIANTS[s]) | {"net_file": str(p)} for s, p in nets.items()},
         "bench_wall_s": time.time() - started,
@@ -618,10 +694,6 @@ def run_bench(out: Path, *, quick: bool = False, scenarios: list[str] | None = N
         "exchange": probes,
         "markdown": format_table(table, mem_rows) + exchange_table(probes),
     }
-    df = pd.DataFrame(rows)
-    write_parquet_atomic(df, out / "bench.parquet")
-    write_text_atomic(json.dumps(result, indent=2, default=float) + "\n", out / "bench.json")
-    return result
 
 
 #: demand.scale values the calibration measures (up to the first that exceeds every target)
@@ -743,12 +815,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
             for net, pts in by_net.items():
                 print(f"  {scen} {net}: " + ", ".join(f"{k:g}: {c:.1f}" for k, c in pts))
         return 0
-    res = run_bench(out, quick=args.quick, scenarios=scenarios, targets=targets,
-                    reps=args.reps, duration=args.duration, memory=not args.no_memory,
-                    traci=not args.no_traci, memory_duration=args.memory_duration,
-                    exchange=not args.no_exchange,
-                    overrides=tuple(args.set),
-                    scales=None if args.scales is None else tuple(_csv(args.scales, float) or ()))
+    opts = BenchOptions(
+        quick=args.quick, scenarios=scenarios, targets=targets, reps=args.reps,
+        duration=args.duration, memory=not args.no_memory, traci=not args.no_traci,
+        memory_duration=args.memory_duration, exchange=not args.no_exchange,
+        overrides=tuple(args.set),
+        scales=None if args.scales is None else tuple(_csv(args.scales, float) or ()))
+    res = run_bench(out, opts)
     m = res["machine"]
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_start']}; "
           f"SUMO {res['versions']['sumo'].removeprefix('SUMO ')}, Python {m['python']}, numpy "
