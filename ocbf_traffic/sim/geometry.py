@@ -6,7 +6,7 @@ the distance driven along a path since the CZ entry, in SUMO lane-position units
 
 The CZ (:func:`load_geometry`) is found from the net and the ids of the junctions OCBF
 coordinates (``cz.junctions``), for the lanes a passenger car may use; the procedure is in
-the README ("Your own network"): approaches walked ``cz.length_m`` upstream through merges
+docs/your-own-network.md: approaches walked ``cz.length_m`` upstream through merges
 (shortened, and said so, where the net ends or a junction lets traffic leave), exits
 ``cz.exit_length_m`` into the edges leaving the CZ junctions, paths from every entry to
 every exit, lane routes through a CZ junction twice left out.

@@ -436,7 +436,7 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def format_table(table: list[dict[str, Any]], memory: list[dict[str, Any]]) -> str:
-    """The bench table as Markdown (what the README shows)."""
+    """The bench table as Markdown (what docs/performance.md shows)."""
     head = ("| scenario | target | demand.scale | CZ m | simulated s | in CZ (OCBF / SUMO) "
             "| SUMO arm µs/veh-step | OCBF arm µs/veh-step | OCBF/SUMO per veh-step (per step) "
             "| controller + coordinator µs/veh-step | OCBF × real time (SUMO step alone) "
