@@ -7,7 +7,15 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ocbf_traffic.control.coordinator import COMMIT_BASE, PHYSICS_KEY, commit_order, new_commits
+from ocbf_traffic.control.coordinator import (
+    COMMIT_BASE,
+    PHYSICS_KEY,
+    Vehicles,
+    commit_order,
+    new_commits,
+    relations_args,
+)
+from ocbf_traffic.sim.traffic import CPRows, empty_tables
 
 DECEL = 3.0
 BRAKE = 6.0  # |u_min|: where the order gives way to physics
@@ -17,6 +25,16 @@ CP_TOUCH = np.array([2.0, 2.6, 0.9, 5.0, 2.2, np.nan, 0.0])
 NO_ARRIVAL = np.zeros(N_CP + 1, dtype=np.bool_)
 #: per CP: its junction (two junctions in the zone)
 CP_JUNCTION = np.array([0, 0, 0, 1, 1, 1, 0])
+#: the CP table of the kernels (one path: only the per-CP-code columns matter)
+CPS = empty_tables()[2]._replace(touch=CP_TOUCH, junction=CP_JUNCTION)
+
+
+def _step(r_veh, r_cp, d, veh, x, v) -> tuple[CPRows, Vehicles]:
+    """A step's (vehicle, CP) rows (``d`` to go; slots, distances and branches unused) and
+    its vehicles (demand indices ``veh``, at ``x`` and ``v``)."""
+    zeros = np.zeros(r_veh.shape[0], dtype=np.int64)
+    return (CPRows(r_veh, zeros, r_cp, np.full(d.shape[0], np.nan), d, zeros),
+            Vehicles(veh, np.zeros(veh.shape[0], dtype=np.int64), x, v))
 
 
 @st.composite
@@ -48,9 +66,10 @@ def states(draw):
 def _run(commits, veh, r_veh, r_cp, r_L, x, v, key, leader):
     k = key.copy()
     is_cav = np.ones(veh.max() + 1, dtype=np.bool_)
-    commit_order(k, r_veh, r_cp, r_L - x[r_veh], veh, is_cav, v,
-                 np.arange(x.shape[0], dtype=np.int64), leader, CP_TOUCH, CP_JUNCTION, 2,
-                 DECEL, BRAKE, commits, NO_ARRIVAL)
+    rows, vs = _step(r_veh, r_cp, r_L - x[r_veh], veh, x, v)
+    commit_order(k, rows, vs, np.arange(x.shape[0], dtype=np.int64), leader,
+                 relations_args(is_cav.shape[0], 2, is_cav=is_cav, cps=CPS, commits=commits,
+                                commit_decel=DECEL, decel=BRAKE, cp_arrival=NO_ARRIVAL))
     return k
 
 
@@ -230,25 +249,28 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
     is_cav = np.ones(20, dtype=np.bool_)
     merges = np.zeros(5, dtype=np.bool_)
     commits = new_commits()
-    args = (r_veh, r_cp, r_d, veh, is_cav, np.zeros(4), touch, junction, 3)
-    assert break_wait_cycles(pred, *args, merges, commits) == 1
+
+    def broken(commits, junction=junction, v=None) -> int:  # (v None: all stand)
+        rows, vs = _step(r_veh, r_cp, r_d, veh, np.zeros(4), np.zeros(4) if v is None else v)
+        return break_wait_cycles(pred, rows, vs, relations_args(
+            20, 3, is_cav=is_cav, cps=empty_tables()[2]._replace(touch=touch, junction=junction),
+            cp_arrival=merges, commits=commits))
+
+    assert broken(commits) == 1
     assert 13 * 3 + 2 in commits and commits[CYCLE_KEY] == 1.0
     assert len([k for k in commits if k >= 0]) == 1  # D at junction 2 only
     # at a pure merge the order is the arrival sequence: the next best point, B before C
     # at Y (C is still outside Y's area)
     merges[3] = True
     commits3 = new_commits()
-    assert break_wait_cycles(pred, *args, merges, commits3) == 1
+    assert broken(commits3) == 1
     assert 11 * 3 + 1 in commits3
     # a circle within one junction is that junction's rules' business
-    one = (r_veh, r_cp, r_d, veh, is_cav, np.zeros(4), touch, np.zeros(5, np.int64), 3)
-    assert break_wait_cycles(pred, *one, merges, new_commits()) == 0
+    assert broken(new_commits(), junction=np.zeros(5, np.int64)) == 0
     # without D's wait for A there is no circle; nor while one of them moves
     merges[3] = False
     pred[7] = -1
     commits2 = new_commits()
-    assert break_wait_cycles(pred, *args, merges, commits2) == 0 and len(commits2) == 0
+    assert broken(commits2) == 0 and len(commits2) == 0
     pred[7] = 1
-    moving = (r_veh, r_cp, r_d, veh, is_cav, np.array([0.0, 0.0, 0.5, 0.0]), touch,
-              junction, 3)
-    assert break_wait_cycles(pred, *moving, merges, commits2) == 0
+    assert broken(commits2, v=np.array([0.0, 0.0, 0.5, 0.0])) == 0

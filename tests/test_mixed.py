@@ -8,10 +8,53 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ocbf_traffic.control.coordinator import Approach, Vehicles, hdv_goes_first, relations_args
 from ocbf_traffic.cosim.runner import run
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.scenario.demand import vehicle_classes
+from ocbf_traffic.sim.traffic import ConflictPoints, CPRows, Junctions, empty_tables
+
+
+def _rows(veh, cp, branch, d) -> CPRows:
+    """The (vehicle, CP) rows of a test step for the coordinator's kernels (slot 0 and
+    ``L`` NaN: those kernels do not read them)."""
+    m = len(d)
+    return CPRows(np.asarray(veh, np.int64), np.zeros(m, np.int64), np.asarray(cp, np.int64),
+                  np.full(m, np.nan), np.asarray(d, float), np.asarray(branch, np.int64))
+
+
+def _vehicles(veh, path=None, x=None, v=None) -> Vehicles:
+    """A test step's vehicles (path 0, at 0 m, standing where not given)."""
+    n = len(veh)
+    return Vehicles(np.asarray(veh, np.int64),
+                    np.zeros(n, np.int64) if path is None else np.asarray(path, np.int64),
+                    np.zeros(n) if x is None else np.asarray(x, float),
+                    np.zeros(n) if v is None else np.asarray(v, float))
+
+
+def _hdv_first(d_h, v_h, o_h, d_c, v_c, o_c, **rest) -> bool:
+    """:func:`~ocbf_traffic.control.coordinator.hdv_goes_first` with the HDV's and the CAV's
+    approach (``d``, ``v``, ``o``) by name."""
+    return hdv_goes_first(hdv=Approach(d_h, v_h, o_h), cav=Approach(d_c, v_c, o_c), **rest)
+
+
+def _cps(**columns) -> ConflictPoints:
+    """The one-path CP table with the per-CP-code columns given (``touch``, ``clear``,
+    ``junction``)."""
+    return empty_tables()[2]._replace(**columns)
+
+
+def _junctions(entry_m, exit_m=None, link=None, prohibits=None, foes=None) -> Junctions:
+    """A junction table: per path and junction its entry, exit (NaN) and link (0), per
+    junction the links' rules (none, where not given)."""
+    entry_m = np.asarray(entry_m, float)
+    nj = entry_m.shape[1]
+    exit_m = np.full_like(entry_m, np.nan) if exit_m is None else np.asarray(exit_m, float)
+    link = np.zeros(entry_m.shape, np.int64) if link is None else np.asarray(link, np.int64)
+    return Junctions(entry_m, exit_m, link,
+                     np.zeros((nj, 1, 1), np.bool_) if prohibits is None else prohibits,
+                     np.zeros((nj, 1, 1), np.int8) if foes is None else foes)
 
 
 def test_classes_are_drawn_per_vehicle_and_nested() -> None:
@@ -92,25 +135,23 @@ def test_junction_cases_that_once_failed(scenario: str, share: float, seed: int,
 def test_hdv_waiting_inside_the_junction_with_the_right_of_way_goes_first() -> None:
     """SUMO's left-turner waiting at its internal stop does not look at a minor-road CAV
     still approaching: where their links cross, the CAV yields to it, however slow it is."""
-    from ocbf_traffic.control.coordinator import hdv_goes_first
-
     # HDV 4 m into the junction, standing; CAV 60 m before it at 15 m/s (not committed)
     args = dict(t=0.0, d_h=-4.0, v_h=0.0, o_h=20.0, d_c=60.0, v_c=15.0, o_c=85.0,
                 hdv_must_yield=False, decel=3.0, accel=1.5, v_top=15.0)
-    assert hdv_goes_first(**args, hdv_has_priority=True, crossing=True)
+    assert _hdv_first(**args, hdv_has_priority=True, crossing=True)
     # where the CAV's link has the right of way: out of the junction first goes first (the
     # CAV, at 15 m/s against a standing HDV)
-    assert not hdv_goes_first(**args, hdv_has_priority=False, crossing=True)
+    assert not _hdv_first(**args, hdv_has_priority=False, crossing=True)
     # a CAV already in the junction is not held back by the rule
     inside = {**args, "d_c": -1.0, "o_c": 10.0}
-    assert not hdv_goes_first(**inside, hdv_has_priority=True, crossing=True)
+    assert not _hdv_first(**inside, hdv_has_priority=True, crossing=True)
 
 
 def test_an_hdv_moving_off_its_internal_stop_is_predicted_as_a_cav() -> None:
     """Both in the junction at a crossing: an HDV that moves is predicted accelerating as
     the CAV is (once it has left its internal stop it goes on), so the order flips to it
     while the CAV can still stop; a standing one keeps the 0.1 m/s floor."""
-    from ocbf_traffic.control.coordinator import cav_arrival, hdv_goes_first, predicted_arrival
+    from ocbf_traffic.control.coordinator import cav_arrival, predicted_arrival
 
     # HDV 1 m into the junction, 6 m from leaving it, at 1.5 m/s; CAV 5 m in, 11 m from
     # leaving it, at 3.8 m/s; accelerating at 1.5 m/s^2 up to 13.9 m/s
@@ -119,33 +160,28 @@ def test_an_hdv_moving_off_its_internal_stop_is_predicted_as_a_cav() -> None:
                 accel=1.5, v_top=13.9)
     t_c = cav_arrival(0.0, 11.0, 3.8, 1.5, 13.9)
     assert cav_arrival(0.0, 6.0, 1.5, 1.5, 13.9) < t_c < predicted_arrival(0.0, 6.0, 1.5)
-    assert hdv_goes_first(**args, v_h=1.5)          # accelerating, it is out first
-    assert not hdv_goes_first(**args, v_h=0.05)     # standing: the floor, after the CAV
+    assert _hdv_first(**args, v_h=1.5)          # accelerating, it is out first
+    assert not _hdv_first(**args, v_h=0.05)     # standing: the floor, after the CAV
 
 
 def test_in_a_merge_the_one_nearer_the_merge_goes_first() -> None:
     """Once either is in a merging junction nobody passes anybody: the one with less way to
     its exit goes first, however fast the other comes (a constant-speed prediction put an
     HDV creeping into the merge after a CAV 5 m behind it, which drove into its side)."""
-    from ocbf_traffic.control.coordinator import hdv_goes_first
-
     # HDV 1 m into the merge at 1.2 m/s (14 m to go), CAV 4 m before it at 3.1 m/s (19 m)
     args = dict(t=0.0, d_h=-1.0, v_h=1.2, o_h=14.0, d_c=4.0, v_c=3.1, o_c=19.0,
                 hdv_must_yield=True, hdv_has_priority=False, decel=3.0, accel=1.5,
                 v_top=15.0)
-    assert hdv_goes_first(**args, crossing=False)
-    assert not hdv_goes_first(**args, crossing=True)  # crossing: the prediction decides
+    assert _hdv_first(**args, crossing=False)
+    assert not _hdv_first(**args, crossing=True)  # crossing: the prediction decides
     # the CAV in the merge ahead of a standing HDV: the CAV
     ahead = {**args, "d_h": 0.5, "v_h": 0.0, "o_h": 9.0, "d_c": -3.0, "o_c": 5.0}
-    assert not hdv_goes_first(**ahead, crossing=False)
+    assert not _hdv_first(**ahead, crossing=False)
 
 
 def test_a_leader_past_the_junction_no_longer_places_the_hdv_behind_it() -> None:
     """An HDV's key is raised behind its leader's only while that leader has the junction
     ahead: once it has left, its place there says nothing about the HDV's."""
-    from numba import types
-    from numba.typed import Dict
-
     from ocbf_traffic.control.coordinator import STREAM_GAP_S, stream_keys
 
     def keys(leader_x: float, leader_cav: bool) -> np.ndarray:
@@ -154,14 +190,13 @@ def test_a_leader_past_the_junction_no_longer_places_the_hdv_behind_it() -> None
         # nominal key is the latest).
         x = np.array([leader_x, 60.0, 40.0])
         foes = np.array([[[0, 1], [1, 0]]], dtype=np.int8)  # a lane follower: no foe
-        return stream_keys(np.array([1, 2, 0]), np.array([0, -1, -1]), np.arange(3),
-                           np.array([0, 0, 1]), np.array([30.0, 0.0, 10.0]),
-                           np.array([[100.0], [100.0]]), 10.0,
-                           np.array([leader_cav, False, True]), 40.0, x,
-                           np.array([10.0, 10.0, 10.0]), np.array([[120.0], [120.0]]),
-                           np.array([0, 1]).reshape(2, 1),
-                           np.zeros((1, 2, 2), dtype=np.bool_), foes, 3.0, 1.5,
-                           Dict.empty(key_type=types.int64, value_type=types.int8))
+        junctions = _junctions([[100.0], [100.0]], [[120.0], [120.0]], [[0], [1]],
+                               np.zeros((1, 2, 2), dtype=np.bool_), foes)
+        c = relations_args(3, entry_t=np.array([30.0, 0.0, 10.0]), v_nominal=10.0,
+                           is_cav=np.array([leader_cav, False, True]), decel=3.0, accel=1.5,
+                           junctions=junctions)
+        return stream_keys(40.0, _vehicles(np.arange(3), [0, 0, 1], x, [10.0, 10.0, 10.0]),
+                           np.array([1, 2, 0]), np.array([0, -1, -1]), c)
 
     for cav in (True, False):
         inside = keys(110.0, cav)  # the leader still in the junction: the HDV behind it
@@ -400,9 +435,10 @@ def test_an_hdv_that_goes_first_is_the_predecessor_even_if_ordered_later() -> No
         decided = Dict.empty(key_type=types.int64, value_type=types.int8)
         decided[1 * 3 + 0] = np.int8(decision)  # HDV 1, CAV 0 (n_demand 3)
         pred = np.array([2, 0, -1])
-        hdv_first_points(pred, np.array([1.0, 2.0, -1e12]), np.arange(3), np.zeros(3, np.int64),
-                         np.array([0, 1, 1]), np.array([12.0, 30.0, -100.0]), veh, is_cav,
-                         decided, 3, np.array([clear]))
+        hdv_first_points(pred, np.array([1.0, 2.0, -1e12]),
+                         _rows(np.arange(3), np.zeros(3), [0, 1, 1], [12.0, 30.0, -100.0]),
+                         _vehicles(veh), relations_args(3, is_cav=is_cav, decided=decided,
+                                                        cps=_cps(clear=np.array([clear]))))
         return int(pred[0])
 
     assert pred_of_cav(1, 1.6) == 1        # the HDV goes first: it is the predecessor
@@ -414,7 +450,7 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
     """A CAV is predicted as it can go (accelerating), not at constant speed: standing at
     the stop line it goes before an HDV with the right of way that it is predicted to reach
     the junction 2 s before, and after a nearer one."""
-    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
+    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival
 
     # accelerating at 1.5 m/s^2 from rest over the junction's 27 m: out after 6 s
     out = cav_arrival(0.0, 27.0, 0.0, 1.5, 15.0)
@@ -426,12 +462,12 @@ def test_a_cav_waiting_at_the_stop_line_is_not_after_every_hdv_still_coming() ->
     there = cav_arrival(0.0, 0.5, 0.0, 1.5, 15.0)  # at the junction: 0.8 s
     far = 15.0 * (there + PRIORITY_GAP_S) + 15.0   # the HDV arrives 1 s after that margin
     near = 15.0 * (there + PRIORITY_GAP_S) - 15.0
-    assert not hdv_goes_first(d_h=far, **args)
-    assert hdv_goes_first(d_h=near, **args)
+    assert not _hdv_first(d_h=far, **args)
+    assert _hdv_first(d_h=near, **args)
     # without the right of way the HDV goes first only if predicted there first
     equal = {**args, "hdv_has_priority": False}
-    assert hdv_goes_first(d_h=0.3 * 15.0, **equal)
-    assert not hdv_goes_first(d_h=3.0 * 15.0, **equal)  # 3 s away, and it can still stop
+    assert _hdv_first(d_h=0.3 * 15.0, **equal)
+    assert not _hdv_first(d_h=3.0 * 15.0, **equal)  # 3 s away, and it can still stop
 
 
 def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> None:
@@ -445,10 +481,13 @@ def test_a_cav_that_cannot_stop_before_the_area_goes_before_one_that_can() -> No
 
     def keys(d_s: float, v_s: float, touch: float, d_r: float = 3.0) -> np.ndarray:
         key = np.array([2.0, 1.0])  # row 0 the near CAV, ordered after row 1
-        commit_order(key, np.arange(2), np.zeros(2, np.int64), np.array([d_r, d_s]),
-                     np.arange(2), np.array([True, True]), np.array([4.0, v_s]), np.arange(2),
-                     np.full(2, -1), np.array([touch, 0.0]), np.zeros(2, np.int64), 1,
-                     3.0, 6.0, new_commits(), np.zeros(2, np.bool_))
+        commit_order(key, _rows(np.arange(2), np.zeros(2), np.zeros(2), [d_r, d_s]),
+                     _vehicles(np.arange(2), v=[4.0, v_s]), np.arange(2), np.full(2, -1),
+                     relations_args(2, is_cav=np.array([True, True]), commit_decel=3.0,
+                                    decel=6.0, commits=new_commits(),
+                                    cp_arrival=np.zeros(2, np.bool_),
+                                    cps=_cps(touch=np.array([touch, 0.0]),
+                                             junction=np.zeros(2, np.int64))))
         return key
 
     assert keys(14.0, 3.7, 1.6)[0] < 1.0               # moved before the one that can stop
@@ -478,11 +517,12 @@ def test_a_cav_waiting_at_its_stop_line_for_a_waiting_hdv_goes_after_a_while() -
     foes = np.array([[[0, 2], [2, 0]]], dtype=np.int8)
 
     def hdv_first() -> bool:
-        k = stream_keys(np.array([0, 1]), np.array([-1, -1]), np.arange(2), np.array([0, 1]),
-                        np.array([0.0, 0.0]), np.array([[100.0], [100.0]]), 10.0,
-                        np.array([False, True]), 50.0, np.array([99.9, 99.7]),
-                        np.array([0.0, 0.0]), np.array([[120.0], [120.0]]),
-                        np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
+        k = stream_keys(50.0, _vehicles(np.arange(2), [0, 1], [99.9, 99.7], [0.0, 0.0]),
+                        np.array([0, 1]), np.array([-1, -1]), relations_args(
+                            2, v_nominal=10.0, is_cav=np.array([False, True]), decel=3.0,
+                            accel=1.5, decided=decided, junctions=_junctions(
+                                [[100.0], [100.0]], [[120.0], [120.0]], [[0], [1]],
+                                prohibits, foes)))
         return bool(k[0, 0] < k[1, 0])
 
     firsts = [hdv_first() for _ in range(STANDOFF_STEPS + 10)]
@@ -514,11 +554,14 @@ def test_a_cav_before_its_line_goes_if_the_hdv_waits_for_a_standing_later_cav(
     hdv_b = 0 * 3 + 1  # the (HDV, B) pair's key in ``decided``
 
     def hdv_before_b() -> bool:
-        stream_keys(np.array([0, 1, 2]), np.array([-1, -1, -1]), np.arange(3),
-                    np.arange(3), np.array([0.0, 0.0, 5.0]), np.full((3, 1), 100.0), 10.0,
-                    np.array([False, True, True]), 50.0, np.array([99.9, 95.0, 84.0]),
-                    np.array([0.0, 0.0, v_later]), np.full((3, 1), 120.0),
-                    np.array([[0], [1], [2]]), prohibits, foes, 3.0, 1.5, decided)
+        stream_keys(50.0, _vehicles(np.arange(3), np.arange(3), [99.9, 95.0, 84.0],
+                                    [0.0, 0.0, v_later]),
+                    np.array([0, 1, 2]), np.array([-1, -1, -1]), relations_args(
+                        3, entry_t=np.array([0.0, 0.0, 5.0]), v_nominal=10.0,
+                        is_cav=np.array([False, True, True]), decel=3.0, accel=1.5,
+                        decided=decided, junctions=_junctions(
+                            np.full((3, 1), 100.0), np.full((3, 1), 120.0),
+                            [[0], [1], [2]], prohibits, foes)))
         return decided[hdv_b] != 2
     firsts = [hdv_before_b() for _ in range(STANDOFF_STEPS + 10)]
     assert all(firsts[:STANDOFF_STEPS - 1])
@@ -544,11 +587,12 @@ def test_a_cav_in_the_junction_goes_before_one_standing_before_it() -> None:
         # row 0: the CAV on path 0 at x_in (its junction from 100 m), 16 m before the CP;
         # row 1: the CAV on path 1 at x_out (its junction from 100 m), first in the order
         key = np.array([2.0, 1.0])
-        inside_first(key, np.arange(2), np.zeros(2, np.int64), np.array([0, 1]),
-                     np.array([16.0, 9.0]), np.arange(2), np.array([True, True]),
-                     np.array([0.0, v_out]), np.array([x_in, x_out]), np.arange(2),
-                     np.array([[100.0], [100.0]]), np.zeros(1, np.int64), np.array([1.6]),
-                     decided, 2)
+        inside_first(key, _rows(np.arange(2), np.zeros(2), [0, 1], [16.0, 9.0]),
+                     _vehicles(np.arange(2), np.arange(2), [x_in, x_out], [0.0, v_out]),
+                     relations_args(2, is_cav=np.array([True, True]), decided=decided,
+                                    cps=_cps(junction=np.zeros(1, np.int64),
+                                             clear=np.array([1.6])),
+                                    junctions=_junctions([[100.0], [100.0]])))
         return key
 
     assert keys(99.0, 0.0)[0] == 2.0          # not in the junction yet: the keys stand
@@ -580,11 +624,12 @@ def test_an_hdv_moving_off_its_line_goes_before_a_standing_cav(v_hdv: float, v_c
     prohibits = np.zeros((1, 2, 2), dtype=np.bool_)
     prohibits[0, 1, 0] = True  # link 1 (the CAV's) makes link 0 yield
     foes = np.array([[[0, 2], [2, 0]]], dtype=np.int8)
-    k = stream_keys(np.array([0, 1]), np.array([-1, -1]), np.arange(2), np.array([0, 1]),
-                    np.array([0.0, 0.0]), np.array([[100.0], [100.0]]), 10.0,
-                    np.array([False, True]), 50.0, np.array([99.5, 99.7]),
-                    np.array([v_hdv, v_cav]), np.array([[120.0], [120.0]]),
-                    np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
+    k = stream_keys(50.0, _vehicles(np.arange(2), [0, 1], [99.5, 99.7], [v_hdv, v_cav]),
+                    np.array([0, 1]), np.array([-1, -1]), relations_args(
+                        2, v_nominal=10.0, is_cav=np.array([False, True]), decel=3.0,
+                        accel=1.5, decided=decided, junctions=_junctions(
+                            [[100.0], [100.0]], [[120.0], [120.0]], [[0], [1]], prohibits,
+                            foes)))
     assert bool(k[0, 0] < k[1, 0]) == hdv_first
     assert decided[0 * 2 + 1] == (1 if hdv_first else 2)
 
@@ -595,7 +640,7 @@ def test_a_slow_cav_goes_before_a_crossing_hdv_only_if_out_of_the_junction_first
     before the junction at 1.2 m/s, 2.3 s before the opposing HDV at 15 m/s 40 m away,
     needs 4.5 s to leave it, the HDV 4 s (x2 intersection, share 0.25, seed 4: -5.5 m at
     the CP). A CAV at speed clears the junction long before such an HDV."""
-    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival, hdv_goes_first
+    from ocbf_traffic.control.coordinator import PRIORITY_GAP_S, cav_arrival
 
     common = dict(t=0.0, hdv_must_yield=False, hdv_has_priority=True, decel=3.0,
                   accel=1.5, v_top=15.0)
@@ -604,10 +649,10 @@ def test_a_slow_cav_goes_before_a_crossing_hdv_only_if_out_of_the_junction_first
     assert cav_arrival(0.0, 0.5, 1.2, 1.5, 15.0) + PRIORITY_GAP_S < 40.0 / 15.0
     # ... but it leaves the junction after the HDV
     assert cav_arrival(0.0, 20.5, 1.2, 1.5, 15.0) > 60.0 / 15.0
-    assert hdv_goes_first(**slow, **common, crossing=True)
-    assert not hdv_goes_first(**slow, **common, crossing=False)  # a merge: as before
+    assert _hdv_first(**slow, **common, crossing=True)
+    assert not _hdv_first(**slow, **common, crossing=False)  # a merge: as before
     fast = dict(d_h=70.0, v_h=15.0, o_h=90.0, d_c=20.0, v_c=10.0, o_c=40.0)
-    assert not hdv_goes_first(**fast, **common, crossing=True)
+    assert not _hdv_first(**fast, **common, crossing=True)
 
 
 def test_a_cav_braking_to_a_crawl_is_told_to_stand(tmp_path: Path) -> None:
@@ -659,11 +704,12 @@ def test_in_a_merge_an_hdv_standing_before_the_junction_waits_for_a_cav_in_it(
     prohibits = np.zeros((1, 2, 2), dtype=np.bool_)
     prohibits[0, 0, 1] = True
     foes = np.array([[[0, 1], [1, 0]]], dtype=np.int8)
-    k = stream_keys(np.array([0, 1]), np.array([-1, -1]), np.arange(2), np.array([0, 1]),
-                    np.array([0.0, 0.0]), np.array([[100.0], [100.0]]), 10.0,
-                    np.array([False, True]), 50.0, np.array([99.9, 111.0]),
-                    np.array([v_hdv, 0.0]), np.array([[109.0], [130.0]]),
-                    np.array([[0], [1]]), prohibits, foes, 3.0, 1.5, decided)
+    k = stream_keys(50.0, _vehicles(np.arange(2), [0, 1], [99.9, 111.0], [v_hdv, 0.0]),
+                    np.array([0, 1]), np.array([-1, -1]), relations_args(
+                        2, v_nominal=10.0, is_cav=np.array([False, True]), decel=3.0,
+                        accel=1.5, decided=decided, junctions=_junctions(
+                            [[100.0], [100.0]], [[109.0], [130.0]], [[0], [1]], prohibits,
+                            foes)))
     assert bool(k[0, 0] < k[1, 0]) == hdv_first
 
 
@@ -752,8 +798,10 @@ def test_an_hdv_in_a_points_area_holds_the_cavs_that_can_still_stop_before_it():
 
     def held(d_cav, v_cav, d_hdv=4.4):
         pred = np.full(2, -1, dtype=np.int64)
-        occupied_points(pred, r_veh, r_cp, r_branch, np.array([d_cav, d_hdv]), veh, is_cav,
-                        7.0, touch, np.array([v_cav, 0.0]), 3.0)
+        occupied_points(pred, _rows(r_veh, r_cp, r_branch, [d_cav, d_hdv]),
+                        _vehicles(veh, v=[v_cav, 0.0]),
+                        relations_args(2, is_cav=is_cav, occupied_m=7.0, decel=3.0,
+                                       cps=_cps(touch=touch)))
         return pred[0] == 1
 
     assert held(70.0, 10.0)     # far out: 16.7 m to stop, 64.8 m to the area
@@ -866,8 +914,9 @@ def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
     yield_to = np.full(4, 7, dtype=np.int64)  # stale values are reset
 
     def run(v0):
-        yielding(pred, r_veh, r_cp, r_d, veh, is_cav, np.array([v0, 0.0, 0.0, 0.0]), touch,
-                 3.0, 7.0, cavs, yield_to)
+        yielding(pred, _rows(r_veh, r_cp, np.zeros(5), r_d), _vehicles(veh, v=[v0, 0.0, 0.0, 0.0]),
+                 cavs, relations_args(4, is_cav=is_cav, cps=_cps(touch=touch), decel=3.0,
+                                      occupied_m=7.0, yield_to=yield_to))
         return yield_to[:2].tolist()
 
     assert run(0.0) == [2, -1]     # the nearest point (10 m): HDV 2; CAV 1 after a CAV

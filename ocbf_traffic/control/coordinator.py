@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, types
@@ -24,12 +25,22 @@ from ocbf_traffic.control.optimal import beta_from_alpha, plan, reference, uncon
 from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.sim.traffic import (
     CPRows,
+    Junctions,
     PathTable,
     _cp_rows,
     _leaders,
     empty_tables,
     order_predecessors,
 )
+
+
+class Vehicles(NamedTuple):
+    """The step's vehicles as the ordering kernels read them (aligned by step position)."""
+
+    veh: np.ndarray   # demand index
+    path: np.ndarray  # path code
+    x: np.ndarray     # distance from the path's CZ entry (m); NaN: not located
+    v: np.ndarray     # speed (m/s)
 
 
 @dataclass(frozen=True)
@@ -88,10 +99,14 @@ def arrival_points(table: PathTable) -> np.ndarray:
 
 
 @njit(cache=True)
-def fifo_keys(rows_veh, L, cp, veh, entry_t, stream, cp_junction, cp_arrival, v_nominal):
-    """:class:`Fifo`'s keys: ``entry time + L / v_nominal`` at arrival points (0 with
-    ``v_nominal = inf``), elsewhere the stream key of the CP's junction (``stream`` by step
-    position and junction, :func:`stream_keys`); ``+ 1e-9 * demand index`` to break ties."""
+def fifo_keys(rows, veh, stream, cp_arrival, c):
+    """:class:`Fifo`'s keys of the ``rows`` (:class:`CPRows`; ``veh`` the demand index per
+    step position): ``entry time + L / v_nominal`` at the ``cp_arrival`` points (per CP
+    code; 0 with ``v_nominal = inf``), elsewhere the stream key of the CP's junction
+    (``stream`` by step position and junction, :func:`stream_keys`); ``+ 1e-9 * demand
+    index`` to break ties."""
+    rows_veh, L, cp = rows.veh, rows.L, rows.cp
+    entry_t, cp_junction, v_nominal = c.entry_t, c.cps.junction, c.v_nominal
     m = cp.shape[0]
     key = np.empty(m)
     for r in range(m):
@@ -153,11 +168,20 @@ def cav_arrival(t, d, v, accel, v_top):
     return t + (v_top - v) / accel + (d - d_acc) / v_top
 
 
+class Approach(NamedTuple):
+    """A vehicle's way into and through a junction, for :func:`hdv_goes_first`."""
+
+    d: float  # distance to the junction's entry (m); <= 0 once in it
+    v: float  # speed (m/s)
+    o: float  # distance to where it has left the junction (m)
+
+
 @njit(cache=True)
-def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_priority,
-                   crossing, decel, accel, v_top):
-    """Whether an HDV (``d_h`` m before the junction, ``o_h`` before it has left it, at
-    ``v_h``) crosses it before a CAV (``d_c``, ``o_c``, ``v_c``), as SUMO's driver will.
+def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, decel, accel,
+                   v_top):
+    """Whether an HDV (``hdv``, an :class:`Approach`: ``d`` m before the junction, ``o``
+    before it has left it, at ``v``) crosses it before a CAV (``cav``), as SUMO's driver
+    will.
 
     An HDV in the junction whose link crosses (``crossing``) and has the right of way over
     the CAV's goes first while the CAV is not yet in it: SUMO's driver waiting inside (a
@@ -180,6 +204,8 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
     predicted at constant speed, was after every HDV still coming and waited there for
     good; one standing in the junction before an HDV waiting at its internal stop was
     after it, and the HDV waited for the CAV (a gridlock; high-demand intersection)."""
+    d_h, v_h, o_h = hdv.d, hdv.v, hdv.o
+    d_c, v_c, o_c = cav.d, cav.v, cav.o
     if d_h <= 0.0 < d_c and hdv_has_priority and crossing:
         return True
     if d_h <= 0.0 or d_c <= 0.0:
@@ -217,12 +243,13 @@ def hdv_goes_first(t, d_h, v_h, o_h, d_c, v_c, o_c, hdv_must_yield, hdv_has_prio
 
 
 @njit(cache=True)
-def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is_cav, t, x,
-                v, junction_out, junction_link, prohibits, foes, decel, accel, decided):
+def stream_keys(t, vs, followers, leader, c):
     """Per step position and junction: the time the vehicle reaches the junction, raised
     for the ``followers`` to just after that of the vehicle ahead in their lane
     (``leader``, per follower) where that is later, along the whole chain of leaders
-    (where an HDV is leader or follower, only while the leader has not left the junction).
+    (where an HDV is leader or follower, only while the leader has not left the junction):
+    :func:`nominal_keys`, :func:`place_hdvs`, :func:`raise_behind_leaders`. ``vs`` the
+    step's :class:`Vehicles`, ``c`` the :class:`RelationsArgs`.
 
     A CAV's time is the nominal one: entry time plus the distance to the junction over
     ``v_nominal``. An HDV does not follow the order: it is placed among the CAVs of the
@@ -233,123 +260,186 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
     HDV's at a CP of the junction (``foes``) place it: the others, its own lane followers
     among them, do not cross its way there. NaN where the path does not cross the
     junction."""
-    n, nj = veh.shape[0], junction_m.shape[1]
-    n_demand = entry_t.shape[0]
-    k = np.empty((n, nj))
+    k = nominal_keys(vs, c)
     any_hdv = False
+    for r in range(followers.shape[0]):
+        any_hdv = any_hdv or not c.is_cav[vs.veh[followers[r]]]
+    if any_hdv:
+        place_hdvs(t, vs, followers, k, c)
+    raise_behind_leaders(k, vs, followers, leader, c)
+    return k
+
+
+@njit(cache=True)
+def nominal_keys(vs, c):
+    """Per step position and junction: the vehicle's CZ entry time plus the distance from
+    its CZ entry to the junction over ``c.v_nominal`` (NaN where its path does not cross
+    the junction)."""
+    veh, path = vs.veh, vs.path
+    entry_t, junction_m, v_nominal = c.entry_t, c.junctions.entry_m, c.v_nominal
+    n, nj = veh.shape[0], junction_m.shape[1]
+    k = np.empty((n, nj))
     for i in range(n):
         for j in range(nj):
             d = junction_m[path[i], j]
             k[i, j] = entry_t[veh[i]] + (d / v_nominal if d > 0.0 else 0.0 * d)
-    for r in range(followers.shape[0]):
-        any_hdv = any_hdv or not is_cav[veh[followers[r]]]
-    if any_hdv:
-        cav_pos = np.empty(n, dtype=np.int64)
-        for j in range(nj):
-            nc = 0  # every located CAV of the junction, also those past it already
-            for i in range(n):
-                if is_cav[veh[i]] and math.isfinite(k[i, j]) and math.isfinite(x[i]):
-                    cav_pos[nc] = i
-                    nc += 1
-            cs = cav_pos[:nc][np.argsort(k[cav_pos[:nc], j])]  # the CAVs in their order
-            for r in range(followers.shape[0]):
-                h = followers[r]
-                if is_cav[veh[h]] or not math.isfinite(k[h, j]):
-                    continue
-                d_h = junction_m[path[h], j] - x[h]
-                lh = junction_link[path[h], j]
-                last = -1  # the last CAV (in the order) that goes before the HDV
-                # From the last CAV of the order to the first: ``waits_later`` once a CAV
-                # later in the order, standing before the junction, goes before the HDV.
-                waits_later = False
-                for c in range(nc - 1, -1, -1):
-                    i = cs[c]
-                    lc = junction_link[path[i], j]
-                    meet = foes[j, lh, lc] if lh >= 0 and lc >= 0 else np.int8(1)
-                    d_c = junction_m[path[i], j] - x[i]
-                    if meet == 0:
-                        continue  # they do not meet here (a lane follower: its chain)
-                    must = lh >= 0 and lc >= 0 and prohibits[j, lc, lh]
-                    prio = lh >= 0 and lc >= 0 and prohibits[j, lh, lc]
-                    first = hdv_goes_first(t, d_h, v[h], junction_out[path[h], j] - x[h],
-                                           d_c, v[i], junction_out[path[i], j] - x[i], must,
-                                           prio, meet == 2, decel, accel, v_nominal)
-                    # Once the CAV cannot stop before the junction, the pair's order stays
-                    # as it was then: a late flip would leave it no way to yield. But a CAV
-                    # in the junction does not wait for an HDV standing before it (SUMO's
-                    # driver waits for the CAV there: a standoff), nor for one standing in
-                    # it that the prediction now puts after it.
-                    committed = d_c < v[i] * v[i] / (2.0 * decel)
-                    pair = veh[h] * n_demand + veh[i]
-                    old = decided.get(pair, np.int8(0))
-                    if (meet == 2 and v[i] < PREDICT_V_MIN <= v[h] and d_h < STOP_LINE_M
-                            and junction_out[path[h], j] > x[h]):
-                        # A CAV standing, an HDV moving off its stop line or in the
-                        # junction: SUMO's driver goes as it sees the CAV stand (it is
-                        # told 0: HOLD_V), and the CAV waits until it is through (city:
-                        # an HDV left its internal stop as a held CAV started to cross).
-                        first = True
-                        decided[pair] = np.int8(1)
-                    elif meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
-                        # In a merge the order is where they are (nothing to keep): a CAV
-                        # held to an HDV now behind it stopped in the junction, and the HDV
-                        # waited for it (a deadlock, high-demand merging). An HDV standing
-                        # before the junction waits for a CAV in it: SUMO's driver takes it
-                        # for its leader there (city: a right-turner nearer the merge at its
-                        # line, a straight CAV standing 11 m into the junction for it).
-                        if d_c <= 0.0 < d_h and v[h] < PREDICT_V_MIN:
-                            first = False
-                        decided[pair] = np.int8(1) if first else np.int8(2)
-                    elif (d_c <= 0.0 and v[h] < PREDICT_V_MIN and old != 0 and old != 2
-                          and (d_h > 0.0 or not first)):
-                        # Both in the junction, the HDV standing: the prediction again
-                        # (a standing CAV, held to an HDV waiting at its internal stop that
-                        # waited for it, was a gridlock: high-demand intersection).
-                        first = False
-                        decided[pair] = np.int8(2)
-                    elif (old != 2 and first and 0.0 < d_c
-                          and (d_c < STOP_LINE_M or waits_later)
-                          and 0.0 < d_h < STOP_LINE_M and v[i] < PREDICT_V_MIN
-                          and v[h] < PREDICT_V_MIN):
-                        # Both waiting, the HDV at its stop line, the CAV for the HDV at
-                        # its own, or anywhere before the junction where the HDV lets a
-                        # standing CAV later in the order go first: after STANDOFF_STEPS
-                        # the CAV goes (the HDV waits for someone else, and through the
-                        # CAVs' own order that was the CAV; a standoff of the four stop
-                        # lines for 240 s, default-demand intersection; the later CAV
-                        # waited for this one, a gridlock of 23, high-demand
-                        # intersection). The value counts the steps from 3 on (still the
-                        # HDV first).
-                        waited = (old - 2 if old >= 3 else 0) + 1
-                        if waited >= STANDOFF_STEPS:
-                            first = False
-                            decided[pair] = np.int8(2)
-                        else:
-                            decided[pair] = np.int8(waited + 2)
-                    elif (old == 2 and first and v[h] < PREDICT_V_MIN
-                          and 0.0 < d_h < STOP_LINE_M):
-                        first = False  # the HDV still waits at its line: the CAV goes on
-                    elif committed and old != 0:
-                        first = old != 2
-                    else:
-                        decided[pair] = np.int8(1) if first else np.int8(2)
-                    if not first:
-                        last = max(last, c)
-                        waits_later = waits_later or (v[i] < PREDICT_V_MIN and d_c > 0.0)
-                p_h = predicted_arrival(t, d_h, v[h]) - t
-                tie = 1e-7 * p_h / (1.0 + p_h)  # HDVs in one slot: by their prediction
-                if nc == 0:
-                    k[h, j] = t + p_h
-                elif last < 0:
-                    k[h, j] = k[cs[0], j] - 1e-3 + tie
-                elif last == nc - 1:
-                    k[h, j] = k[cs[last], j] + 1e-3 + tie
-                else:
-                    lo, hi = k[cs[last], j], k[cs[last + 1], j]
-                    k[h, j] = lo + min(1e-3, 0.5 * (hi - lo)) * (0.5 + tie)
+    return k
+
+
+@njit(cache=True)
+def place_hdvs(t, vs, followers, k, c):
+    """The keys of the HDVs among the ``followers`` (in place on ``k``, by step position and
+    junction): at each junction they cross, just after the last CAV, in the CAVs' order,
+    that lets the HDV go first (:func:`last_cav_first`); HDVs in one slot by their
+    predicted arrival."""
+    veh, path, x, v = vs.veh, vs.path, vs.x, vs.v
+    is_cav, junction_m = c.is_cav, c.junctions.entry_m
+    n, nj = veh.shape[0], junction_m.shape[1]
+    cav_pos = np.empty(n, dtype=np.int64)
+    for j in range(nj):
+        nc = 0  # every located CAV of the junction, also those past it already
+        for i in range(n):
+            if is_cav[veh[i]] and math.isfinite(k[i, j]) and math.isfinite(x[i]):
+                cav_pos[nc] = i
+                nc += 1
+        cs = cav_pos[:nc][np.argsort(k[cav_pos[:nc], j])]  # the CAVs in their order
+        for r in range(followers.shape[0]):
+            h = followers[r]
+            if is_cav[veh[h]] or not math.isfinite(k[h, j]):
+                continue
+            d_h = junction_m[path[h], j] - x[h]
+            last = last_cav_first(t, vs, h, j, d_h, cs, c)
+            p_h = predicted_arrival(t, d_h, v[h]) - t
+            tie = 1e-7 * p_h / (1.0 + p_h)  # HDVs in one slot: by their prediction
+            if nc == 0:
+                k[h, j] = t + p_h
+            elif last < 0:
+                k[h, j] = k[cs[0], j] - 1e-3 + tie
+            elif last == nc - 1:
+                k[h, j] = k[cs[last], j] + 1e-3 + tie
+            else:
+                lo, hi = k[cs[last], j], k[cs[last + 1], j]
+                k[h, j] = lo + min(1e-3, 0.5 * (hi - lo)) * (0.5 + tie)
+
+
+@njit(cache=True)
+def last_cav_first(t, vs, h, j, d_h, cs, c):
+    """The last of the CAVs ``cs`` (step positions, in their order at junction ``j``) that
+    goes before the HDV at step position ``h`` (``d_h`` before the junction), -1 none; the
+    pair's order is :func:`hdv_goes_first`'s, kept or overridden in ``c.decided`` by
+    :func:`pair_order`. CAVs whose link does not meet the HDV's there (``foes`` 0) do not
+    count."""
+    veh, path, x, v = vs.veh, vs.path, vs.x, vs.v
+    jn = c.junctions
+    junction_m, junction_out, junction_link = jn.entry_m, jn.exit_m, jn.link
+    prohibits, foes = jn.prohibits, jn.foes
+    decel, accel, v_nominal, decided = c.decel, c.accel, c.v_nominal, c.decided
+    n_demand = c.entry_t.shape[0]
+    lh = junction_link[path[h], j]
+    hdv = Approach(d_h, v[h], junction_out[path[h], j] - x[h])
+    last = -1
+    # From the last CAV of the order to the first: ``waits_later`` once a CAV later in the
+    # order, standing before the junction, goes before the HDV.
+    waits_later = False
+    for q in range(cs.shape[0] - 1, -1, -1):
+        i = cs[q]
+        lc = junction_link[path[i], j]
+        meet = foes[j, lh, lc] if lh >= 0 and lc >= 0 else np.int8(1)
+        d_c = junction_m[path[i], j] - x[i]
+        if meet == 0:
+            continue  # they do not meet here (a lane follower: its chain)
+        must = lh >= 0 and lc >= 0 and prohibits[j, lc, lh]
+        prio = lh >= 0 and lc >= 0 and prohibits[j, lh, lc]
+        cav = Approach(d_c, v[i], junction_out[path[i], j] - x[i])
+        first = hdv_goes_first(t, hdv, cav, must, prio, meet == 2, decel, accel, v_nominal)
+        committed = d_c < v[i] * v[i] / (2.0 * decel)
+        pair = veh[h] * n_demand + veh[i]
+        first, keep = pair_order(first, decided.get(pair, np.int8(0)), meet, hdv, cav,
+                                 junction_out[path[h], j] > x[h], committed, waits_later)
+        if keep != 0:
+            decided[pair] = keep
+        if not first:
+            last = max(last, q)
+            waits_later = waits_later or (v[i] < PREDICT_V_MIN and d_c > 0.0)
+    return last
+
+
+@njit(cache=True)
+def pair_order(first, old, meet, hdv, cav, hdv_not_out, committed, waits_later):
+    """Whether the HDV goes before the CAV (``hdv``, ``cav``: :class:`Approach`), from
+    :func:`hdv_goes_first`'s ``first`` and the pair's ``old`` value in ``decided`` (0 none,
+    1 the HDV, 2 the CAV, 3 on: the HDV, both waiting at their stop lines for that many
+    steps less 2); ``meet`` 1 where their links merge, 2 where they cross;
+    ``hdv_not_out``: the HDV has not left the junction; ``committed``: the CAV can no
+    longer stop before it; ``waits_later``: a CAV later in the order, standing before the
+    junction, goes before the HDV. Returns ``(first, value)``, ``value`` the pair's new
+    value in ``decided`` (0: left as it is)."""
+    d_h, v_h, d_c, v_c = hdv.d, hdv.v, cav.d, cav.v
+    # Once the CAV cannot stop before the junction, the pair's order stays as it was
+    # then: a late flip would leave it no way to yield. But a CAV in the junction does
+    # not wait for an HDV standing before it (SUMO's driver waits for the CAV there: a
+    # standoff), nor for one standing in it that the prediction now puts after it.
+    if (meet == 2 and v_c < PREDICT_V_MIN <= v_h and d_h < STOP_LINE_M and hdv_not_out):
+        # A CAV standing, an HDV moving off its stop line or in the junction: SUMO's
+        # driver goes as it sees the CAV stand (it is told 0: HOLD_V), and the CAV waits
+        # until it is through (city: an HDV left its internal stop as a held CAV started
+        # to cross).
+        return True, np.int8(1)
+    if meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
+        # In a merge the order is where they are (nothing to keep): a CAV held to an HDV
+        # now behind it stopped in the junction, and the HDV waited for it (a deadlock,
+        # high-demand merging). An HDV standing before the junction waits for a CAV in
+        # it: SUMO's driver takes it for its leader there (city: a right-turner nearer the
+        # merge at its line, a straight CAV standing 11 m into the junction for it).
+        if d_c <= 0.0 < d_h and v_h < PREDICT_V_MIN:
+            first = False
+        return first, np.int8(1) if first else np.int8(2)
+    if (d_c <= 0.0 and v_h < PREDICT_V_MIN and old != 0 and old != 2
+            and (d_h > 0.0 or not first)):
+        # Both in the junction, the HDV standing: the prediction again (a standing CAV,
+        # held to an HDV waiting at its internal stop that waited for it, was a gridlock:
+        # high-demand intersection).
+        return False, np.int8(2)
+    if (old != 2 and first and 0.0 < d_c and (d_c < STOP_LINE_M or waits_later)
+            and 0.0 < d_h < STOP_LINE_M and v_c < PREDICT_V_MIN and v_h < PREDICT_V_MIN):
+        # Both waiting, the HDV at its stop line, the CAV for the HDV at its own, or
+        # anywhere before the junction where the HDV lets a standing CAV later in the
+        # order go first: after STANDOFF_STEPS the CAV goes (the HDV waits for someone
+        # else, and through the CAVs' own order that was the CAV; a standoff of the four
+        # stop lines for 240 s, default-demand intersection; the later CAV waited for
+        # this one, a gridlock of 23, high-demand intersection). The value counts the
+        # steps from 3 on (still the HDV first).
+        waited = (old - 2 if old >= 3 else 0) + 1
+        if waited >= STANDOFF_STEPS:
+            return False, np.int8(2)
+        return True, np.int8(waited + 2)
+    if old == 2 and first and v_h < PREDICT_V_MIN and 0.0 < d_h < STOP_LINE_M:
+        return False, np.int8(0)  # the HDV still waits at its line: the CAV goes on
+    if committed and old != 0:
+        return old != 2, np.int8(0)
+    return first, np.int8(1) if first else np.int8(2)
+
+
+@njit(cache=True)
+def lane_leaders(n, followers, leader):
+    """Per step position (``n`` of them): the position of its lane leader (``leader`` per
+    ``followers`` row), -1 none."""
     lead = np.full(n, -1, dtype=np.int64)
     for r in range(followers.shape[0]):
         lead[followers[r]] = leader[r]
+    return lead
+
+
+@njit(cache=True)
+def raise_behind_leaders(k, vs, followers, leader, c):
+    """The keys of the ``followers`` raised (in place on ``k``) to just after their lane
+    leader's (``leader`` per follower; :data:`STREAM_GAP_S`) where that is later, along
+    the whole chain of leaders, front first; where an HDV is leader or follower, only at
+    the junctions the leader has not left."""
+    veh, path, x = vs.veh, vs.path, vs.x
+    is_cav, junction_out = c.is_cav, c.junctions.exit_m
+    n, nj = veh.shape[0], k.shape[1]
+    lead = lane_leaders(n, followers, leader)
     state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 done
     chain = np.empty(n, dtype=np.int64)
     for r in range(followers.shape[0]):
@@ -360,8 +450,8 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
             chain[top] = i
             top += 1
             i = lead[i]
-        for c in range(top - 1, -1, -1):  # back again, each after its leader
-            f = chain[c]
+        for q in range(top - 1, -1, -1):  # back again, each after its leader
+            f = chain[q]
             ld = lead[f]
             if ld >= 0 and state[ld] == 2:
                 # A leader that has left the junction raises no HDV there, and no vehicle
@@ -377,7 +467,7 @@ def stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal, is
                     if k[ld, j] + STREAM_GAP_S > k[f, j]:  # False where either is NaN
                         k[f, j] = k[ld, j] + STREAM_GAP_S
             state[f] = 2
-    return k
+
 
 
 @dataclass
@@ -546,17 +636,20 @@ class Coordinator:
 
 
 @njit(cache=True)
-def cz_transitions(t, x, path, veh, exit_m, status, entry_t, entry_x, is_cav):
-    """CZ entries and exits of one step (:meth:`Coordinator.update`).
+def cz_transitions(t, x, path, veh, c):
+    """CZ entries and exits of one step (:meth:`Coordinator.update`; ``c`` the
+    :class:`RelationsArgs`).
 
-    A located vehicle (finite ``x``) is in the CZ while ``entry_x <= x <= exit_m[path]``;
-    ``status`` (0 not entered, 1 in the CZ, 2 exited) and ``entry_t`` are updated in place
-    for every vehicle, CAV or not (``is_cav`` per demand index). A vehicle back in the CZ
-    after it left is driven by SUMO: it counts as an HDV from then on (``is_cav`` in
-    place). Returns positions in the step arrays: ``(entered, exited, cavs, located,
-    hdvs)``: the CAVs that entered, left, are in the CZ, every located vehicle, the HDVs in
-    the CZ.
+    A located vehicle (finite ``x``) is in the CZ while ``c.entry_x <= x <=
+    c.lanes.exit_m[path]``; ``c.status`` (0 not entered, 1 in the CZ, 2 exited) and
+    ``c.entry_t`` are updated in place for every vehicle, CAV or not (``c.is_cav`` per
+    demand index). A vehicle back in the CZ after it left is driven by SUMO: it counts as
+    an HDV from then on (``is_cav`` in place). Returns positions in the step arrays:
+    ``(entered, exited, cavs, located, hdvs)``: the CAVs that entered, left, are in the CZ,
+    every located vehicle, the HDVs in the CZ.
     """
+    exit_m, status, entry_t, entry_x, is_cav = (c.lanes.exit_m, c.status, c.entry_t,
+                                                c.entry_x, c.is_cav)
     n = x.shape[0]
     entered = np.empty(n, dtype=np.int64)
     exited = np.empty(n, dtype=np.int64)
@@ -688,8 +781,7 @@ OCCUPY_AHEAD_M = 2.0
 
 
 @njit(cache=True)
-def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch, v,
-                    decel):
+def occupied_points(pred, rows, vs, c):
     """A CAV never passes a CP that an HDV from another branch occupies (its front within
     :data:`OCCUPY_AHEAD_M` before the point, or its rear not yet past it: ``d`` down to
     ``-occupied_m``), whatever the order says: that HDV becomes the CAV's predecessor
@@ -700,7 +792,11 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, c
     ``cp_touch``, at ``decel``) the HDV occupies the point once its body is in that area:
     SUMO's internal stop of a left-turner may lie inside it, and SUMO holds it there for
     the CAV as much as for any other foe, so the CAV that drives on hits it (README: real
-    junctions)."""
+    junctions). ``rows`` the step's :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the
+    :class:`RelationsArgs` (``occupied_m``, ``cps.touch``, ``decel``)."""
+    r_veh, r_cp, r_branch, r_d = rows.veh, rows.cp, rows.branch, rows.d
+    veh, v = vs.veh, vs.v
+    is_cav, occupied_m, cp_touch, decel = c.is_cav, c.occupied_m, c.cps.touch, c.decel
     m = r_cp.shape[0]
     for r in range(m):
         i = r_veh[r]
@@ -723,8 +819,9 @@ def occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, c
 #: entry time, >= 0 s), with places resolved to well below :data:`LEADER_PLACE`.
 COMMIT_BASE = -1e9
 
-#: Below every key: how :func:`commit_order` sorts the CAVs that commit at a point they
-#: have passed (before those still coming, the furthest past first).
+#: Below every key: how a row whose vehicle has passed its point is sorted, before those
+#: still coming, the furthest past first (:func:`commit_order` for the CAVs that commit
+#: there, :func:`crossing_keys` with HDVs in the CZ).
 PASSED_KEY = -1e12
 
 #: How much earlier a place (:func:`commit_order`) a CAV takes than the committed CAV
@@ -772,11 +869,13 @@ def row_starts(r_veh, n):
 
 
 @njit(cache=True)
-def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach):
-    """Commitment carries on along a path (in place on ``want``): a CAV committed at a CP
-    (``seed``) is committed as well at the CPs after it, on its path, that are less than
-    ``reach`` (a car's length and a margin) plus their own touch distance further on:
-    stopping there it would still stand in the first one's area."""
+def close_commitment(want, seed, rows, first, cp_touch, reach):
+    """Commitment carries on along a path (in place on ``want``, per row of ``rows``): a CAV
+    committed at a CP (``seed``) is committed as well at the CPs after it, on its path, that
+    are less than ``reach`` (a car's length and a margin) plus their own touch distance
+    (``cp_touch`` per CP code) further on: stopping there it would still stand in the first
+    one's area. ``first``: each vehicle's first row (:func:`row_starts`)."""
+    r_veh, r_cp, r_L = rows.veh, rows.cp, rows.L
     for r in range(want.shape[0]):
         if not (seed[r] or want[r]):  # also what this loop committed: the rule carries on
             continue
@@ -791,29 +890,28 @@ def close_commitment(want, seed, r_veh, r_cp, r_L, first, cp_touch, reach):
 
 
 @njit(cache=True)
-def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                 cp_junction, n_junction, decel, brake, commits, arrival):
-    """The physical part of the crossing order (in place on the rows' ``key``), in the
+def commit_order(key, rows, vs, followers, leader, c):
+    """The physical part of the crossing order (in place on the ``rows``' ``key``), in the
     steps without HDVs in the CZ (with them, :func:`committed_first` per step: the places
-    would sort a committed CAV before an HDV that SUMO's right of way sends first).
+    would sort a committed CAV before an HDV that SUMO's right of way sends first). ``vs``
+    the step's :class:`Vehicles`, ``c`` the :class:`RelationsArgs`.
 
-    A CAV *commits* at a junction (``cp_junction`` per CP code) once it can no longer stop
-    before the conflict area of one of its CPs there at ``decel``, a comfortable
-    deceleration (``d - touch < v^2 / (2 decel)``, ``cp_touch`` how far before the point two
-    cars can touch; also once in the area or past the point): a later change of the order
-    would make it brake harder than that. It then takes the next *place* there and goes at
-    every CP of that junction by it, before every CAV that has not committed there; the
-    others follow by key. Every CAV ahead of a committed one in its lane (its chain of
-    ``leader`` s, per ``followers`` row) that crosses that junction too takes a place just
-    before it (:data:`LEADER_PLACE`): it cannot be passed. One exception, physics: a CAV
-    that commits already unable to stop before a CP's area even at ``brake`` (``|u_min|``;
-    it appeared inside the zone at speed) takes a place just before the committed CAVs
-    there that still could stop at ``brake``; one that commits at a point it has already
-    passed (it had no place there: steps with HDVs order by their own rule) just before
-    every committed CAV still coming to it, which would otherwise lose it as its lateral
-    predecessor. Nor at the
-    ``arrival`` points (per CP code:
-    the pure merges of :func:`arrival_points`), ordered by nominal arrival there.
+    A CAV *commits* at a junction (``c.cps.junction`` per CP code) once it can no longer
+    stop before the conflict area of one of its CPs there at ``c.commit_decel``, a
+    comfortable deceleration (``d - touch < v^2 / (2 commit_decel)``, ``c.cps.touch`` how
+    far before the point two cars can touch; also once in the area or past the point): a
+    later change of the order would make it brake harder than that. It then takes the next
+    *place* there and goes at every CP of that junction by it, before every CAV that has
+    not committed there; the others follow by key. Every CAV ahead of a committed one in
+    its lane (its chain of ``leader`` s, per ``followers`` row) that crosses that junction
+    too takes a place just before it (:data:`LEADER_PLACE`): it cannot be passed. One
+    exception, physics: a CAV that commits already unable to stop before a CP's area even
+    at ``c.decel`` (``|u_min|``; it appeared inside the zone at speed) takes a place just
+    before the committed CAVs there that still could stop at that braking; one that commits
+    at a point it has already passed (it had no place there: steps with HDVs order by their
+    own rule) just before every committed CAV still coming to it, which would otherwise
+    lose it as its lateral predecessor. Nor at the ``c.cp_arrival`` points (the pure merges
+    of :func:`arrival_points`), ordered by nominal arrival there.
 
     Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
     committed at every CP of that junction; its place only ever moves earlier, and only to
@@ -826,76 +924,140 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
     junctions). Per junction and not for the whole zone: a CAV committed at a junction
     150 m before the next would have every CAV that can barely stop at the next one yield.
 
-    ``commits`` holds each place under ``q * n_junction + j`` (demand index ``q``, junction
-    code ``j``), at ``-1`` the next place, at :data:`PHYSICS_KEY` how often the physics
-    exception applied."""
-    m = key.shape[0]
-    n = v.shape[0]
-    lead = np.full(n, -1, dtype=np.int64)
-    for r in range(followers.shape[0]):
-        lead[followers[r]] = leader[r]
-    first = row_starts(r_veh, n)
+    ``c.commits`` holds each place under ``q * n_junction + j`` (demand index ``q``,
+    junction code ``j``), at ``-1`` the next place, at :data:`PHYSICS_KEY` how often the
+    physics exception applied."""
+    r_cp, arrival = rows.cp, c.cp_arrival
+    slot, place_r = held_places(rows, vs, c)
+    want = commits_wanted(key, rows, vs, place_r, c)
+    take_places(want, rows, vs, slot, place_r, c)
+    leaders_before(rows, vs, followers, leader, slot, place_r, c)
+    for r in range(key.shape[0]):
+        if math.isfinite(place_r[r]) and not arrival[r_cp[r]]:
+            key[r] = COMMIT_BASE + place_r[r]
+
+
+@njit(cache=True)
+def held_places(rows, vs, c):
+    """Per row of ``rows``: its (vehicle, junction) key in ``c.commits`` (``q * n_junction
+    + j``), and the place a CAV holds there (NaN: none yet); :func:`commit_order`."""
+    r_veh, r_cp, veh = rows.veh, rows.cp, vs.veh
+    is_cav, cp_junction, commits = c.is_cav, c.cps.junction, c.commits
+    n_junction = c.junctions.entry_m.shape[1]
+    m = r_veh.shape[0]
     slot = np.empty(m, dtype=np.int64)
     place_r = np.full(m, np.nan)
     for r in range(m):
         slot[r] = veh[r_veh[r]] * n_junction + cp_junction[r_cp[r]]
         if is_cav[veh[r_veh[r]]] and slot[r] in commits:
             place_r[r] = commits[slot[r]]
-    # the (CAV, junction) pairs that commit now, each by its lowest key among those rows
-    want = np.full((n, n_junction), np.inf)
-    for r in range(m):
+    return slot, place_r
+
+
+@njit(cache=True)
+def commits_wanted(key, rows, vs, place_r, c):
+    """The (CAV, junction) pairs that commit now (:func:`commit_order`), per step position
+    and junction code: the lowest ``key`` of the pair's rows, where the CAV, without a
+    place there yet (``place_r`` per row), can no longer stop before a point's area at
+    ``c.commit_decel`` (past a point: :data:`PASSED_KEY` plus its distance, before those
+    still coming, the furthest past first); inf elsewhere."""
+    r_veh, r_cp, r_d, veh, v = rows.veh, rows.cp, rows.d, vs.veh, vs.v
+    is_cav, arrival, cp_touch, cp_junction = c.is_cav, c.cp_arrival, c.cps.touch, c.cps.junction
+    decel, n_junction = c.commit_decel, c.junctions.entry_m.shape[1]
+    want = np.full((v.shape[0], n_junction), np.inf)
+    for r in range(key.shape[0]):
         i = r_veh[r]
         if not is_cav[veh[i]] or arrival[r_cp[r]] or math.isfinite(place_r[r]):
             continue
-        c = cp_touch[r_cp[r]]
-        c = c if math.isfinite(c) else 0.0
-        if r_d[r] <= 0.0 or r_d[r] - c < v[i] * v[i] / (2.0 * decel):
+        ct = cp_touch[r_cp[r]]
+        ct = ct if math.isfinite(ct) else 0.0
+        if r_d[r] <= 0.0 or r_d[r] - ct < v[i] * v[i] / (2.0 * decel):
             jn = cp_junction[r_cp[r]]
             # past a point: before those still coming, the furthest past first
             want[i, jn] = min(want[i, jn], key[r] if r_d[r] > 0.0 else PASSED_KEY + r_d[r])
+    return want
+
+
+@njit(cache=True)
+def take_places(want, rows, vs, slot, place_r, c):
+    """The pairs of ``want`` (:func:`commits_wanted`) take the next places in
+    ``c.commits``, by their keys (ties by vehicle, then junction), and their rows those
+    places (``place_r``, in place; ``slot`` per row from :func:`held_places`); then the
+    physics exception (:func:`physics_place`)."""
+    r_veh, r_cp, veh = rows.veh, rows.cp, vs.veh
+    cp_junction, commits = c.cps.junction, c.commits
+    n_junction = c.junctions.entry_m.shape[1]
     wi, wj = np.nonzero(np.isfinite(want))
-    if wi.shape[0]:
-        new = np.empty(wi.shape[0], dtype=np.int64)
-        new_key = np.empty(wi.shape[0])
-        for c in range(wi.shape[0]):
-            new[c], new_key[c] = veh[wi[c]] * n_junction + wj[c], want[wi[c], wj[c]]
-        new = new[np.argsort(new_key, kind="mergesort")]
-        nxt = commits.get(-1, 0.0)
-        for k in new:
-            commits[k] = nxt
-            nxt += 1.0
-        commits[-1] = nxt
-        for r in range(m):
-            if np.isfinite(want[r_veh[r], cp_junction[r_cp[r]]]):
-                place_r[r] = commits[slot[r]]
-        for k in new:  # physics: before the committed CAVs that could still stop there,
-            target = commits[k]  # or, past the point, before every one still coming
-            for r in range(m):
-                if (slot[r] != k or arrival[r_cp[r]]
-                        or _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], brake)):
-                    continue
-                past = r_d[r] <= 0.0
-                lo, hi = -np.inf, np.inf
-                for s in range(m):
-                    if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and math.isfinite(place_r[s])
-                            and (r_d[s] <= r_d[r] if past else
-                                 not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake))):
-                        lo = max(lo, place_r[s])
-                for s in range(m):
-                    if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and place_r[s] > lo
-                            and (r_d[s] > r_d[r] if past else
-                                 _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake))):
-                        hi = min(hi, place_r[s])
-                if hi < target:
-                    target = 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0
-            if target < commits[k]:
-                commits[k] = target
-                commits[PHYSICS_KEY] = commits.get(PHYSICS_KEY, 0.0) + 1.0
-                for r in range(m):
-                    if slot[r] == k:
-                        place_r[r] = target
-    # lane leaders just before a committed CAV, at the junctions they cross too
+    if wi.shape[0] == 0:
+        return
+    new = np.empty(wi.shape[0], dtype=np.int64)
+    new_key = np.empty(wi.shape[0])
+    for q in range(wi.shape[0]):
+        new[q], new_key[q] = veh[wi[q]] * n_junction + wj[q], want[wi[q], wj[q]]
+    new = new[np.argsort(new_key, kind="mergesort")]
+    nxt = commits.get(-1, 0.0)
+    for k in new:
+        commits[k] = nxt
+        nxt += 1.0
+    commits[-1] = nxt
+    for r in range(r_veh.shape[0]):
+        if np.isfinite(want[r_veh[r], cp_junction[r_cp[r]]]):
+            place_r[r] = commits[slot[r]]
+    for k in new:
+        physics_place(k, rows, vs, slot, place_r, c)
+
+
+@njit(cache=True)
+def physics_place(k, rows, vs, slot, place_r, c):
+    """The physics exception of :func:`commit_order` for the pair that just committed under
+    ``k`` in ``c.commits``: unable to stop before a point's area at ``c.decel``, it moves
+    just before the committed CAVs there that still could (past the point: before every
+    committed CAV still coming to it), and the move is counted under
+    :data:`PHYSICS_KEY` (``place_r`` per row, in place)."""
+    r_veh, r_cp, r_d, v = rows.veh, rows.cp, rows.d, vs.v
+    arrival, cp_touch, brake, commits = c.cp_arrival, c.cps.touch, c.decel, c.commits
+    m = r_veh.shape[0]
+    target = commits[k]
     for r in range(m):
+        if (slot[r] != k or arrival[r_cp[r]]
+                or _can_stop(r_d[r], cp_touch[r_cp[r]], v[r_veh[r]], brake)):
+            continue
+        past = r_d[r] <= 0.0
+        lo, hi = -np.inf, np.inf
+        for s in range(m):
+            if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and math.isfinite(place_r[s])
+                    and (r_d[s] <= r_d[r] if past else
+                         not _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake))):
+                lo = max(lo, place_r[s])
+        for s in range(m):
+            if (r_cp[s] == r_cp[r] and r_veh[s] != r_veh[r] and place_r[s] > lo
+                    and (r_d[s] > r_d[r] if past else
+                         _can_stop(r_d[s], cp_touch[r_cp[s]], v[r_veh[s]], brake))):
+                hi = min(hi, place_r[s])
+        if hi < target:
+            target = 0.5 * (lo + hi) if math.isfinite(lo) else hi - 1.0
+    if target < commits[k]:
+        commits[k] = target
+        commits[PHYSICS_KEY] = commits.get(PHYSICS_KEY, 0.0) + 1.0
+        for r in range(m):
+            if slot[r] == k:
+                place_r[r] = target
+
+
+@njit(cache=True)
+def leaders_before(rows, vs, followers, leader, slot, place_r, c):
+    """Lane leaders just before a committed CAV, at the junctions they cross too
+    (:func:`commit_order`): walking from each committed (CAV, junction) pair along its
+    chain of CAV lane leaders (``leader`` per ``followers`` row), each one that crosses the
+    junction and has no earlier place there takes one :data:`LEADER_PLACE` before the
+    vehicle behind it (``c.commits`` and ``place_r``, in place)."""
+    r_veh, r_cp, veh = rows.veh, rows.cp, vs.veh
+    is_cav, cp_junction, commits = c.is_cav, c.cps.junction, c.commits
+    n_junction = c.junctions.entry_m.shape[1]
+    n = vs.v.shape[0]
+    lead = lane_leaders(n, followers, leader)
+    first = row_starts(r_veh, n)
+    for r in range(r_veh.shape[0]):
         if not math.isfinite(place_r[r]) or (r > first[r_veh[r]] and slot[r - 1] == slot[r]):
             continue  # one walk per (CAV, junction): from its first row there
         p, jn = place_r[r], cp_junction[r_cp[r]]
@@ -915,9 +1077,6 @@ def commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_to
                     place_r[s] = p
             ld = lead[ld]
             top += 1
-    for r in range(m):
-        if math.isfinite(place_r[r]) and not arrival[r_cp[r]]:
-            key[r] = COMMIT_BASE + place_r[r]
 
 
 #: The key of :attr:`Coordinator.commits` that counts the waits in a circle the order broke
@@ -934,8 +1093,7 @@ CYCLE_MARK = -10
 
 
 @njit(cache=True)
-def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
-                      n_junction, cp_arrival, commits):
+def break_wait_cycles(pred, rows, vs, c):
     """Standing vehicles that wait for one another in a circle, across the junctions of a
     zone (each junction's places order its own points only): at one of the points of the
     circle where a CAV waits for a CAV not committed at that point's junction and still
@@ -951,8 +1109,9 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junct
     circle within one junction: its places cannot close one (:func:`commit_order`), and one
     through SUMO's right of way is SUMO's to resolve. Across junctions places can close a
     circle, each junction's order being its own (README: real junctions)."""
-    if n_junction < 2:  # (a circle must span two junctions)
+    if c.junctions.entry_m.shape[1] < 2:  # (a circle must span two junctions)
         return 0
+    r_veh, r_d, v = rows.veh, rows.d, vs.v
     n = v.shape[0]
     stand = np.zeros(n, dtype=np.bool_)
     for i in range(n):
@@ -990,43 +1149,68 @@ def break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junct
                 nxt[w] = first[w]
                 stack.append(w)
             elif state[w] == 1:  # a circle: w ... u -> w
-                best, gain = -1, -np.inf
-                node, row = u, via
-                j0, across = cp_junction[r_cp[via]], False
-                while True:
-                    across = across or cp_junction[r_cp[row]] != j0
-                    if (is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]
-                            and not cp_arrival[r_cp[row]]):
-                        s = pred[row]
-                        jn = cp_junction[r_cp[row]]
-                        c = cp_touch[r_cp[row]]
-                        c = c if math.isfinite(c) else 0.0
-                        if ((veh[r_veh[s]] * n_junction + jn) not in commits
-                                and r_d[s] > c and r_d[s] - r_d[row] > gain):
-                            best, gain = row, r_d[s] - r_d[row]
-                    if node == w:
-                        break
-                    row, node = par_row[node], par_node[node]
+                best, across = circle_waiter(u, via, w, pred, rows, vs, par_node, par_row, c)
                 if best >= 0 and across:  # (within one junction: its own rules' business)
-                    k = veh[r_veh[best]] * n_junction + cp_junction[r_cp[best]]
-                    place = commits.get(-1, 0.0)
-                    if k in commits:  # committed there already: before the one it waits for
-                        place = commits[k]
-                    commits[k] = place
-                    commits[CYCLE_MARK - k] = 1.0
-                    commits[-1] = max(commits.get(-1, 0.0), place + 1.0)
-                    commits[CYCLE_KEY] = commits.get(CYCLE_KEY, 0.0) + 1.0
+                    commit_waiter(best, rows, vs, c)
                     broken += 1
     return broken
 
 
 @njit(cache=True)
-def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch, decel,
-                    reach, cp_junction, n_junction, commits):
-    """A CAV that can no longer stop before the conflict area (at ``decel``; ``cp_touch``
-    how far before the point two cars can touch, at crossings and merges), or that stands
-    in a point's area and could not wait after it clear of that area
-    (:func:`close_commitment` from the points whose area its body is in, ``reach``), goes
+def circle_waiter(u, via, w, pred, rows, vs, par_node, par_row, c):
+    """The row where a circle of waits (from ``u``'s wait ``via`` back along ``par_node`` and
+    ``par_row`` to ``w``) is broken by :func:`break_wait_cycles`, -1 none: a CAV waiting for
+    a CAV not committed at that point's junction and still outside the point's area, not
+    at a pure merge (``c.cp_arrival``), the one whose other is furthest behind it. Returns
+    ``(row, across)``, ``across`` whether the circle spans two junctions."""
+    r_veh, r_cp, r_d, veh = rows.veh, rows.cp, rows.d, vs.veh
+    is_cav, cp_touch, cp_junction, cp_arrival = c.is_cav, c.cps.touch, c.cps.junction, c.cp_arrival
+    commits, n_junction = c.commits, c.junctions.entry_m.shape[1]
+    best, gain = -1, -np.inf
+    node, row = u, via
+    j0, across = cp_junction[r_cp[via]], False
+    while True:
+        across = across or cp_junction[r_cp[row]] != j0
+        if (is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]
+                and not cp_arrival[r_cp[row]]):
+            s = pred[row]
+            jn = cp_junction[r_cp[row]]
+            ct = cp_touch[r_cp[row]]
+            ct = ct if math.isfinite(ct) else 0.0
+            if ((veh[r_veh[s]] * n_junction + jn) not in commits
+                    and r_d[s] > ct and r_d[s] - r_d[row] > gain):
+                best, gain = row, r_d[s] - r_d[row]
+        if node == w:
+            break
+        row, node = par_row[node], par_node[node]
+    return best, across
+
+
+@njit(cache=True)
+def commit_waiter(best, rows, vs, c):
+    """The CAV of row ``best`` takes a place at that row's junction in ``c.commits`` (the
+    next one, or the one it holds there already: before the one it waits for), marked
+    under :data:`CYCLE_MARK` and counted under :data:`CYCLE_KEY`
+    (:func:`break_wait_cycles`)."""
+    r_veh, r_cp, veh = rows.veh, rows.cp, vs.veh
+    cp_junction, commits = c.cps.junction, c.commits
+    k = veh[r_veh[best]] * c.junctions.entry_m.shape[1] + cp_junction[r_cp[best]]
+    place = commits.get(-1, 0.0)
+    if k in commits:  # committed there already: before the one it waits for
+        place = commits[k]
+    commits[k] = place
+    commits[CYCLE_MARK - k] = 1.0
+    commits[-1] = max(commits.get(-1, 0.0), place + 1.0)
+    commits[CYCLE_KEY] = commits.get(CYCLE_KEY, 0.0) + 1.0
+
+
+@njit(cache=True)
+def committed_first(key, rows, vs, c):
+    """A CAV that can no longer stop before the conflict area (at ``c.decel``;
+    ``c.cps.touch`` how far before the point two cars can touch, at crossings and merges),
+    or that stands in a point's area and could not wait after it clear of that area
+    (:func:`close_commitment` from the points whose area its body is in, ``reach`` =
+    ``c.occupied_m``), goes
     before every CAV of another branch that is not committed there: its key is moved just
     before theirs (in place; the rows' keys before the predecessors).
 
@@ -1039,7 +1223,11 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
     the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
     the straight one drove into its side (share 0.75, seed 2, the drain after 600 s).
     Committed too: a CAV that :func:`break_wait_cycles` committed at that junction
-    (``commits``)."""
+    (``c.commits``)."""
+    r_veh, r_cp, r_branch, r_d = rows.veh, rows.cp, rows.branch, rows.d
+    veh, v = vs.veh, vs.v
+    is_cav, cp_touch, decel, reach = c.is_cav, c.cps.touch, c.decel, c.occupied_m
+    cp_junction, n_junction, commits = c.cps.junction, c.junctions.entry_m.shape[1], c.commits
     m = r_cp.shape[0]
     held = np.zeros(m, dtype=np.bool_)
     inside = np.zeros(m, dtype=np.bool_)  # its body in the point's area
@@ -1050,8 +1238,7 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
             math.isfinite(c) and r_d[r] - c < v[i] * v[i] / (2.0 * decel)))
         inside[r] = is_cav[veh[i]] and -reach < r_d[r] < (c if math.isfinite(c) else 0.0)
     committed = np.zeros(m, dtype=np.bool_)
-    close_commitment(committed, inside, r_veh, r_cp, r_L, row_starts(r_veh, v.shape[0]),
-                     cp_touch, reach)
+    close_commitment(committed, inside, rows, row_starts(r_veh, v.shape[0]), cp_touch, reach)
     committed |= held
     for r in range(m):
         k = veh[r_veh[r]] * n_junction + cp_junction[r_cp[r]]
@@ -1068,8 +1255,7 @@ def committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_tou
 
 
 @njit(cache=True)
-def inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
-                 cp_junction, cp_clear, decided, n_demand):
+def inside_first(key, rows, vs, c):
     """At a crossing, a CAV in the junction goes before a CAV of another branch that
     stands before the junction (slower than :data:`PREDICT_V_MIN`) though the order put
     that one first: its key is moved just before the other's (in place), and stays so until
@@ -1080,7 +1266,13 @@ def inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junct
     With HDVs about, a CAV stood at its stop line waiting for an HDV left-turner to clear
     its area; the HDV waited, inside the junction, for a CAV going straight, and that CAV,
     inside too, waited for the one at the stop line: 66 vehicles stuck to the end
-    (intersection x2, share 0.75, seed 3, README)."""
+    (intersection x2, share 0.75, seed 3, README). ``rows`` the step's :class:`CPRows`,
+    ``vs`` its :class:`Vehicles`, ``c`` the :class:`RelationsArgs`."""
+    r_veh, r_cp, r_branch, r_d = rows.veh, rows.cp, rows.branch, rows.d
+    veh, path, x, v = vs.veh, vs.path, vs.x, vs.v
+    is_cav, junction_m, decided, n_demand = (c.is_cav, c.junctions.entry_m, c.decided,
+                                             c.entry_t.shape[0])
+    cp_junction, cp_clear = c.cps.junction, c.cps.clear
     m = r_cp.shape[0]
     for s in range(m):
         j = r_veh[s]
@@ -1101,8 +1293,7 @@ def inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junct
 
 
 @njit(cache=True)
-def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided, n_demand,
-                     cp_clear):
+def hdv_first_points(pred, key, rows, vs, c):
     """A CAV's predecessor at a crossing is an HDV that goes first there
     (:func:`hdv_goes_first`, this step's ``decided``) though the junction's single order put
     it after the CAV, where it is the more restrictive one (in place).
@@ -1111,7 +1302,12 @@ def hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided
     (in the CAVs' order) that goes first, so before that one every CAV goes first too. But
     CAVs whose ways do not cross pass in any order: a CAV late in the order but already in
     the junction put a major-road HDV after a CAV still waiting at the stop line, which
-    then drove into the junction in front of it (high-demand intersection, README)."""
+    then drove into the junction in front of it (high-demand intersection, README).
+    ``rows`` the step's :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the
+    :class:`RelationsArgs`."""
+    r_veh, r_cp, r_branch, r_d, veh = rows.veh, rows.cp, rows.branch, rows.d, vs.veh
+    is_cav, decided, n_demand, cp_clear = (c.is_cav, c.decided, c.entry_t.shape[0],
+                                           c.cps.clear)
     m = r_cp.shape[0]
     for s in range(m):
         if is_cav[veh[r_veh[s]]] or not math.isfinite(cp_clear[r_cp[s]]):
@@ -1135,16 +1331,19 @@ YIELD_STANDING_MPS = 0.1
 
 
 @njit(cache=True)
-def yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m, cavs,
-             yield_to):
-    """Per CAV in the CZ (``cavs``, positions; ``yield_to`` by demand index, in place): the
-    HDV it waits for, the conflict predecessor at its nearest CP where the CAV can still
-    stop before the point's area (at ``decel``) and that has not cleared the point yet (its
-    rear less than ``occupied_m`` past it: one long gone waits for nobody), where the CAV
-    stands (:data:`YIELD_STANDING_MPS`), -1 none.
+def yielding(pred, rows, vs, cavs, c):
+    """Per CAV in the CZ (``cavs``, positions; ``c.yield_to`` by demand index, in place):
+    the HDV it waits for, the conflict predecessor (``pred``, per row of ``rows``) at its
+    nearest CP where the CAV can still stop before the point's area (at ``c.decel``) and
+    that has not cleared the point yet (its rear less than ``c.occupied_m`` past it: one
+    long gone waits for nobody), where the CAV stands (:data:`YIELD_STANDING_MPS`), -1
+    none.
     SUMO's driver need not wait for that CAV, and must not: where SUMO holds it for the
     CAV (the CAV's link has the right of way, or it is already in the junction) the two
     would wait for each other (:meth:`ocbf_traffic.sim.session.SumoSession.yield_to`)."""
+    r_veh, r_cp, r_d, veh, v = rows.veh, rows.cp, rows.d, vs.veh, vs.v
+    is_cav, cp_touch, decel, occupied_m = c.is_cav, c.cps.touch, c.decel, c.occupied_m
+    yield_to = c.yield_to
     for k in range(cavs.shape[0]):
         yield_to[veh[cavs[k]]] = -1
     best, last = math.inf, -1  # a vehicle's rows are consecutive (_cp_rows)
@@ -1173,58 +1372,75 @@ def relations(t, x, v, path, veh, lane, c):
     ``gap`` per CAV. The lane positions are ``x`` less the lane's offset on the path (or,
     on another lane of one of its edges, that lane's: ``lanes.locate``), as the recorder
     computes them."""
-    status, entry_t, entry_x, is_cav = c.status, c.entry_t, c.entry_x, c.is_cav
-    exit_m, locate_offsets = c.lanes.exit_m, c.lanes.locate
-    cp_junction, cp_clear, cp_touch = c.cps.junction, c.cps.clear, c.cps.touch
-    junction_m = c.junctions.entry_m
-    cp_arrival, v_nominal, decel, occupied_m = c.cp_arrival, c.v_nominal, c.decel, c.occupied_m
-    decided, commits, yield_to = c.decided, c.commits, c.yield_to
+    locate_offsets = c.lanes.locate
     n = x.shape[0]
     lane_pos = np.empty(n)
     for i in range(n):
         lane_pos[i] = x[i] - locate_offsets[path[i], lane[i]]
-    entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, exit_m, status,
-                                                          entry_t, entry_x, is_cav)
+    entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, c)
     followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
     leader, gap = _leaders(c.lanes, c.shared, path, lane, lane_pos, x, followers)
-    r_veh, r_slot, r_cp, r_L, r_d, r_branch = _cp_rows(c.cps, path, x, located)
-    jn = c.junctions
-    stream = stream_keys(followers, leader, veh, path, entry_t, junction_m, v_nominal,
-                         is_cav, t, x, v, jn.exit_m, jn.link, jn.prohibits, jn.foes,
-                         decel, c.accel, decided)
+    rows = _cp_rows(c.cps, path, x, located)
+    vs = Vehicles(veh, path, x, v)
+    with_hdvs = hdvs.shape[0] > 0
+    key = crossing_keys(t, vs, rows, followers, leader, with_hdvs, c)
+    pred = crossing_predecessors(key, rows, vs, with_hdvs, c)
+    # (for the next step: a CAV committed to break a circle keeps its place)
+    break_wait_cycles(pred, rows, vs, c)
+    yielding(pred, rows, vs, cavs, c)
+    return packed_relations(entered, exited, cavs, leader, gap, rows, pred, vs, c)
+
+
+@njit(cache=True)
+def crossing_keys(t, vs, rows, followers, leader, with_hdvs, c):
+    """The crossing order's key per row of ``rows`` (:func:`relations`): the
+    :class:`Fifo` keys over the junction keys of :func:`stream_keys`, then, ``with_hdvs``
+    (HDVs in the CZ), the passed points first, :func:`inside_first` and
+    :func:`committed_first`, else :func:`commit_order`."""
+    stream = stream_keys(t, vs, followers, leader, c)
     # With HDVs in the CZ every point is ordered by the junction keys: those are the ones
     # kept behind each vehicle's leader, HDVs included (an HDV placed by prediction at a
     # merge could otherwise be ordered behind the CAV queued behind it).
-    arrival = cp_arrival if hdvs.shape[0] == 0 else np.zeros_like(cp_arrival)
-    key = fifo_keys(r_veh, r_L, r_cp, veh, entry_t, stream, cp_junction, arrival,
-                    v_nominal)
-    if hdvs.shape[0]:
+    arrival = c.cp_arrival if not with_hdvs else np.zeros_like(c.cp_arrival)
+    key = fifo_keys(rows, vs.veh, stream, arrival, c)
+    if with_hdvs:
         # The HDVs move in the order, and with them the CAVs behind them: a vehicle that
         # has passed a point must stay before those still coming (the most recent last).
+        r_d = rows.d
         for r in range(key.shape[0]):
             if r_d[r] <= 0.0:
-                key[r] = -1e12 + r_d[r]
-        inside_first(key, r_veh, r_cp, r_branch, r_d, veh, is_cav, v, x, path, junction_m,
-                     cp_junction, cp_clear, decided, entry_t.shape[0])
+                key[r] = PASSED_KEY + r_d[r]
+        inside_first(key, rows, vs, c)
         # With HDVs in the CZ, the per-step rule among CAVs only: commit_order's places sit
         # below every HDV key, and a committed CAV must not go before an HDV that SUMO's
         # right of way sends first (README, real junctions).
-        committed_first(key, r_veh, r_cp, r_branch, r_L, r_d, veh, is_cav, v, cp_touch,
-                        decel, occupied_m, cp_junction, junction_m.shape[1], commits)
+        committed_first(key, rows, vs, c)
     else:
-        commit_order(key, r_veh, r_cp, r_d, veh, is_cav, v, followers, leader, cp_touch,
-                     cp_junction, junction_m.shape[1], c.commit_decel, decel, commits, arrival)
-    pred = order_predecessors(r_cp, r_branch, key)
-    if hdvs.shape[0]:
-        hdv_first_points(pred, key, r_veh, r_cp, r_branch, r_d, veh, is_cav, decided,
-                         entry_t.shape[0], cp_clear)
-        occupied_points(pred, r_veh, r_cp, r_branch, r_d, veh, is_cav, occupied_m, cp_touch,
-                        v, decel)
-    # (for the next step: a CAV committed to break a circle keeps its place)
-    break_wait_cycles(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, cp_junction,
-                      junction_m.shape[1], cp_arrival, commits)
-    yielding(pred, r_veh, r_cp, r_d, veh, is_cav, v, cp_touch, decel, occupied_m, cavs,
-             yield_to)
+        commit_order(key, rows, vs, followers, leader, c)
+    return key
+
+
+@njit(cache=True)
+def crossing_predecessors(key, rows, vs, with_hdvs, c):
+    """Per row of ``rows``: the row of its conflict predecessor by ``key``
+    (:func:`ocbf_traffic.sim.traffic.order_predecessors`), ``with_hdvs`` then overridden
+    where an HDV goes first (:func:`hdv_first_points`) or occupies the point
+    (:func:`occupied_points`)."""
+    pred = order_predecessors(rows.cp, rows.branch, key)
+    if with_hdvs:
+        hdv_first_points(pred, key, rows, vs, c)
+        occupied_points(pred, rows, vs, c)
+    return pred
+
+
+@njit(cache=True)
+def packed_relations(entered, exited, cavs, leader, gap, rows, pred, vs, c):
+    """:func:`relations`' result: ``(idx, ne, nx, nc, rows_i, rows_f, gap)``, the step
+    positions of the CAVs that ``entered``, ``exited``, are in the CZ (``cavs``) and of
+    those CAVs' leaders back to back in ``idx``; the ``rows`` with their predecessors
+    ``pred`` as :data:`ROW_INT` and :data:`ROW_FLOAT`; ``gap`` per CAV."""
+    r_veh, r_slot, r_cp, r_L, r_d, r_branch = rows
+    path, junction_m, cp_junction = vs.path, c.junctions.entry_m, c.cps.junction
     ne, nx, nc = entered.shape[0], exited.shape[0], cavs.shape[0]
     idx = np.empty(ne + nx + 2 * nc, dtype=np.int64)
     idx[:ne] = entered
@@ -1272,14 +1488,36 @@ def _new_relations_args(*args):
 RelationsArgs.build = staticmethod(_new_relations_args)
 
 
+def relations_args(n_demand: int = 1, n_junctions: int = 1, **fields) -> RelationsArgs:
+    """A :class:`RelationsArgs` of the step loop's types over one-path tables (warm-ups, and
+    tests of the kernels that take one): ``n_demand`` vehicles (all CAVs, none entered),
+    ``n_junctions`` junctions that the path does not cross, no CP an arrival point, a
+    deceleration of 3 m/s^2; ``fields`` (names of :data:`RELATIONS_ARGS`) replace those
+    values."""
+    lanes, shared, cps, _ = empty_tables()
+    nan2 = np.full((1, n_junctions), np.nan)
+    no_links = np.zeros((n_junctions, 1, 1), dtype=np.bool_)
+    junctions = Junctions(nan2, nan2.copy(), np.full((1, n_junctions), -1, dtype=np.int64),
+                          no_links, no_links.astype(np.int8))
+    args = dict(status=np.zeros(n_demand, dtype=np.int8), entry_t=np.zeros(n_demand),
+                entry_x=0.0, is_cav=np.ones(n_demand, dtype=np.bool_), lanes=lanes,
+                shared=shared, cps=cps, junctions=junctions,
+                cp_arrival=np.zeros(1, dtype=np.bool_), v_nominal=1.0, decel=3.0, accel=1.5,
+                occupied_m=7.0, decided=new_decided(), commits=new_commits(),
+                commit_decel=1.5, yield_to=np.full(n_demand, -1, dtype=np.int64))
+    unknown = set(fields) - set(args)
+    if unknown:
+        raise TypeError(f"not fields of RelationsArgs: {sorted(unknown)}")
+    args.update(fields)
+    for name in ("entry_x", "v_nominal", "decel", "accel", "occupied_m", "commit_decel"):
+        args[name] = float(args[name])
+    return RelationsArgs(*(args[name] for name in RELATIONS_ARGS))
+
+
 def warm_up() -> None:
     """Load (or compile) the coordinator's kernels with the step loop's argument types."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     t = np.array([1.0])
-    lanes, shared, cps, junctions = empty_tables()
-    relations(0.0, f, f, i, i, i, RelationsArgs(
-        np.zeros(1, dtype=np.int8), f.copy(), 0.0, np.ones(1, dtype=np.bool_), lanes, shared,
-        cps, junctions, np.zeros(1, dtype=np.bool_), 1.0, 3.0, 1.5, 7.0, new_decided(),
-        new_commits(), 1.5, np.full(1, -1, dtype=np.int64)))
+    relations(0.0, f, f, i, i, i, relations_args())
     track(1.0, i, f, f, t, 1.0, 1.0, np.ones((len(REF_ROWS), 1)), i.copy())
     store_plans(1.0, i, f, t, t + 1.0, 1.0, np.ones((len(REF_ROWS), 1)), True)
