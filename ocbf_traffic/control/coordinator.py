@@ -616,9 +616,8 @@ class Coordinator:
         u, v_ref, x_ref, ok = track(float(t), vi, x, v, end, float(tol), self.beta, self.ref,
                                     self.replans)
         if not ok:  # a re-plan's input was rejected: the planner names the bad value
-            u, v_ref, x_ref, lost = reference_lost(
-                float(t), vi, self.ref_t0, self.ref_tf, self.ref_a, self.ref_b, self.ref_v0,
-                self.ref_vf, self.ref_x0, v, x, end, float(tol))
+            u, v_ref, x_ref, lost = reference_lost(float(t), vi, self.ref, v, x, end,
+                                                   float(tol))
             self.replan(t, vi[lost], x[lost], v[lost], end[lost])
         return u, v_ref, x_ref
 
@@ -693,11 +692,12 @@ def cz_transitions(t, x, path, veh, c):
 
 
 @njit(cache=True)
-def reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol):
-    """:func:`reference` of ``vi`` plus the CAVs that lost theirs: the speed error is above
-    ``tol`` and the CAV is more than 1 m before its plan's end point ``end``. Returns
-    ``(u*, v*, x*, lost)`` (``lost``: positions in ``vi``)."""
-    u_o, v_o, x_o = reference(t, vi, t0, tf, a, b, v0, vf, x0)
+def reference_lost(t, vi, ref, v, x, end, tol):
+    """:func:`reference` of ``vi`` (from ``ref``, rows :data:`REF_ROWS`) plus the CAVs that
+    lost theirs: the speed error is above ``tol`` and the CAV is more than 1 m before its
+    plan's end point ``end``. Returns ``(u*, v*, x*, lost)`` (``lost``: positions in
+    ``vi``)."""
+    u_o, v_o, x_o = reference(t, vi, ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6])
     n = vi.shape[0]
     lost = np.empty(n, dtype=np.int64)
     k = 0
@@ -716,7 +716,7 @@ def track(t, vi, x, v, end, tol, beta, ref, replans):
     input was rejected (nothing of that CAV is stored then)."""
     t0, tf, a, b, v0, vf, x0, ref_L, cost = (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
                                              ref[6], ref[7], ref[8])
-    u_o, v_o, x_o, lost = reference_lost(t, vi, t0, tf, a, b, v0, vf, x0, v, x, end, tol)
+    u_o, v_o, x_o, lost = reference_lost(t, vi, ref, v, x, end, tol)
     if lost.shape[0] == 0:
         return u_o, v_o, x_o, True
     idx = vi[lost]
