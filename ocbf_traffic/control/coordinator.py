@@ -70,7 +70,6 @@ class Fifo:
     v_nominal: float = math.inf
 
 
-
 #: FIFO by CZ entry time at every CP (the design brief's order).
 fifo_entry = Fifo()
 
@@ -1232,11 +1231,11 @@ def committed_first(key, rows, vs, c):
     held = np.zeros(m, dtype=np.bool_)
     inside = np.zeros(m, dtype=np.bool_)  # its body in the point's area
     for r in range(m):
-        c = cp_touch[r_cp[r]]
+        ct = cp_touch[r_cp[r]]
         i = r_veh[r]
         held[r] = is_cav[veh[i]] and (r_d[r] <= 0.0 or (
-            math.isfinite(c) and r_d[r] - c < v[i] * v[i] / (2.0 * decel)))
-        inside[r] = is_cav[veh[i]] and -reach < r_d[r] < (c if math.isfinite(c) else 0.0)
+            math.isfinite(ct) and r_d[r] - ct < v[i] * v[i] / (2.0 * decel)))
+        inside[r] = is_cav[veh[i]] and -reach < r_d[r] < (ct if math.isfinite(ct) else 0.0)
     committed = np.zeros(m, dtype=np.bool_)
     close_commitment(committed, inside, rows, row_starts(r_veh, v.shape[0]), cp_touch, reach)
     committed |= held
