@@ -58,13 +58,12 @@ class Fifo:
     it would reach the junction at ``v_nominal`` from its CZ entry (entry time plus the
     distance to the junction over ``v_nominal``), raised to just after that of the vehicle
     ahead of it in its lane, which it cannot pass (:func:`stream_keys`). Per-point keys at
-    crossings ordered three or more movements cyclically (A before B before C before A)
-    and deadlocked the junction (measured: intersection seed 6); a merge key next to
-    crossing keys, or a vehicle ordered before its own leader's predecessor, deadlocked a
-    CZ of two junctions; and plain entry times there gave a vehicle 280 m from the
-    junction precedence over one 120 m from it. One key per vehicle and junction that
-    grows along every wait (behind a leader, after a predecessor) cannot close a cycle of
-    waits inside a junction. Ties are broken by departure order.
+    crossings can order three or more movements cyclically (A before B before C before A),
+    and so can a merge key next to crossing keys, or a vehicle ordered before its own
+    leader's predecessor: the junction deadlocks. Plain entry times would give a vehicle
+    far from the junction precedence over a nearer one. One key per vehicle and junction
+    that grows along every wait (behind a leader, after a predecessor) cannot close a
+    cycle of waits inside a junction. Ties are broken by departure order.
     """
 
     v_nominal: float = math.inf
@@ -82,9 +81,9 @@ def fifo_cp(v_nominal: float) -> Fifo:
 def arrival_points(table: PathTable) -> np.ndarray:
     """Per CP code (plus a False for padding): a merging point none of whose paths has a
     crossing point. Only there does :class:`Fifo` order by nominal arrival; where merges
-    and crossings meet, per-point keys of both kinds ordered three vehicles cyclically (A
-    before B at a merge, B before C and C before A at crossings of one junction) and
-    deadlocked a CZ of two junctions, which one key per vehicle cannot."""
+    and crossings meet, per-point keys of both kinds can order three vehicles cyclically
+    (A before B at a merge, B before C and C before A at crossings of one junction): a
+    deadlock, which one key per vehicle cannot close."""
     crossing = np.zeros(len(table.names), dtype=bool)
     for p in range(len(table.names)):
         for s in range(table.cps.count[p]):
@@ -156,8 +155,8 @@ CAV_PREDICT_ACCEL = 0.5
 def cav_arrival(t, d, v, accel, v_top):
     """When a CAV ``d`` metres before a point, at ``v``, gets there accelerating at
     ``accel`` up to ``v_top`` (``t`` once there): a CAV standing at the stop line can go at
-    once, where a constant-speed prediction (:func:`predicted_arrival`) had it there only
-    in ``d / PREDICT_V_MIN`` seconds, after every HDV still coming."""
+    once, where a constant-speed prediction (:func:`predicted_arrival`) would have it there
+    only in ``d / PREDICT_V_MIN`` seconds, after every HDV still coming."""
     if d <= 0.0:
         return t
     v = min(v, v_top)
@@ -187,22 +186,22 @@ def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, dece
     left turn at its internal stop) checks the foe lanes inside the junction and the
     approaches it must yield to, not a minor-road CAV still approaching. Otherwise, where
     either is in the junction: where they only merge, the one nearer the merge (its way
-    out, ``o``) goes first, as no vehicle can pass another there; where they cross, the one
-    predicted to be out of it first. (A constant-speed prediction put an HDV creeping into
-    a merge after a CAV 5 m behind it: the CAV drove on into its side, high-demand merging,
-    README.) Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
+    out, ``o``) goes first, as no vehicle can pass another there (a prediction at constant
+    speed would put an HDV creeping into the merge after a CAV just behind it, which would
+    drive into its side); where they cross, the one predicted to be out of it first.
+    Otherwise one that can no longer stop before it (at ``decel``) goes first (both: the
     one predicted there first); the HDV never goes first while SUMO's right of way makes it
     yield to the CAV's link (``hdv_must_yield``); where it has the right of way
     (``hdv_has_priority``) unless the CAV is predicted there :data:`PRIORITY_GAP_S`
     earlier and, where they cross, out of it before the HDV is; else when it is predicted
-    there first. (At a merge, out of the junction 2 s before the HDV arrives was too late
-    a test: the order flipped as a roundabout CAV could just stop, it crept into the merge
-    and went first again, in front of the ring HDV.)
+    there first. (At a merge the CAV need not be out of the junction before the HDV
+    arrives: so late a test flips the order when the CAV can only just stop, and it creeps
+    into the merge and goes first again, in front of the HDV.)
     The HDV's prediction is :func:`predicted_arrival`, the CAV's (but where both are
-    committed) :func:`cav_arrival` (``accel``, ``v_top``): a CAV waiting at the stop line,
-    predicted at constant speed, was after every HDV still coming and waited there for
-    good; one standing in the junction before an HDV waiting at its internal stop was
-    after it, and the HDV waited for the CAV (a gridlock; high-demand intersection)."""
+    committed) :func:`cav_arrival` (``accel``, ``v_top``): predicted at constant speed, a
+    CAV waiting at the stop line would come after every HDV still coming and wait there
+    for good, and one standing in the junction would come after an HDV that waits at its
+    internal stop for it: each would wait for the other."""
     d_h, v_h, o_h = hdv.d, hdv.v, hdv.o
     d_c, v_c, o_c = cav.d, cav.v, cav.o
     if d_h <= 0.0 < d_c and hdv_has_priority and crossing:
@@ -211,8 +210,8 @@ def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, dece
         if not crossing:
             return o_h <= o_c
         # an HDV moving in the junction is predicted as the CAV is (one that had waited
-        # at its internal stop goes on once it moves: at constant speed it was first only
-        # as the CAV could no longer stop before the area, city)
+        # at its internal stop goes on once it moves: at constant speed it would be first
+        # only once the CAV could no longer stop before the area)
         p_h = (cav_arrival(t, o_h, v_h, accel, v_top) if v_h >= PREDICT_V_MIN
                else predicted_arrival(t, o_h, v_h))
         return p_h <= cav_arrival(t, o_c, v_c, accel, v_top)
@@ -226,14 +225,13 @@ def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, dece
         return False
     p_h = predicted_arrival(t, d_h, v_h)
     # a CAV at a merge is predicted as an HDV is: there the one that comes goes, and a CAV
-    # that counted on its acceleration was put after the ring HDV only as it could just
-    # stop, then crept into the merge and went first again (roundabout, README)
+    # that counted on its acceleration would be put after the HDV only once it could just
+    # stop, then creep into the merge and go first again
     p_c = cav_arrival(t, d_c, v_c, accel, v_top) if crossing else predicted_arrival(t, d_c,
                                                                                     v_c)
     if hdv_has_priority:
-        # where they cross, also out of the junction before the HDV is (a left-turner
-        # 0.5 m before it at 1.2 m/s, there 2 s before the opposing HDV at 15 m/s 40 m
-        # away, took 3.6 s to the CP, as the HDV did: x2 intersection, share 0.25, seed 4)
+        # where they cross, also out of the junction before the HDV is: a slow CAV there
+        # first may still be on the conflict point when the HDV reaches it
         if crossing and cav_arrival(t, o_c, v_c, accel, v_top) > predicted_arrival(t, o_h,
                                                                                    v_h):
             return True
@@ -381,33 +379,30 @@ def pair_order(first, old, meet, hdv, cav, hdv_not_out, committed, waits_later):
     if (meet == 2 and v_c < PREDICT_V_MIN <= v_h and d_h < STOP_LINE_M and hdv_not_out):
         # A CAV standing, an HDV moving off its stop line or in the junction: SUMO's
         # driver goes as it sees the CAV stand (it is told 0: HOLD_V), and the CAV waits
-        # until it is through (city: an HDV left its internal stop as a held CAV started
-        # to cross).
+        # until it is through.
         return True, np.int8(1)
     if meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
         # In a merge the order is where they are (nothing to keep): a CAV held to an HDV
-        # now behind it stopped in the junction, and the HDV waited for it (a deadlock,
-        # high-demand merging). An HDV standing before the junction waits for a CAV in
-        # it: SUMO's driver takes it for its leader there (city: a right-turner nearer the
-        # merge at its line, a straight CAV standing 11 m into the junction for it).
+        # now behind it would stop in the junction, and the HDV wait for it. An HDV
+        # standing before the junction waits for a CAV in it: SUMO's driver takes it for
+        # its leader there.
         if d_c <= 0.0 < d_h and v_h < PREDICT_V_MIN:
             first = False
         return first, np.int8(1) if first else np.int8(2)
     if (d_c <= 0.0 and v_h < PREDICT_V_MIN and old != 0 and old != 2
             and (d_h > 0.0 or not first)):
-        # Both in the junction, the HDV standing: the prediction again (a standing CAV,
-        # held to an HDV waiting at its internal stop that waited for it, was a gridlock:
-        # high-demand intersection).
+        # The CAV in the junction, the HDV standing (before it, or in it and predicted
+        # after the CAV): the CAV goes, whatever was decided (held to an HDV that waits
+        # for it, each would wait for the other).
         return False, np.int8(2)
     if (old != 2 and first and 0.0 < d_c and (d_c < STOP_LINE_M or waits_later)
             and 0.0 < d_h < STOP_LINE_M and v_c < PREDICT_V_MIN and v_h < PREDICT_V_MIN):
         # Both waiting, the HDV at its stop line, the CAV for the HDV at its own, or
         # anywhere before the junction where the HDV lets a standing CAV later in the
         # order go first: after STANDOFF_STEPS the CAV goes (the HDV waits for someone
-        # else, and through the CAVs' own order that was the CAV; a standoff of the four
-        # stop lines for 240 s, default-demand intersection; the later CAV waited for
-        # this one, a gridlock of 23, high-demand intersection). The value counts the
-        # steps from 3 on (still the HDV first).
+        # else, and through the CAVs' own order that is the CAV, or the later CAV that
+        # waits for this one: a standoff otherwise). The value counts the steps from 3
+        # on (still the HDV first).
         waited = (old - 2 if old >= 3 else 0) + 1
         if waited >= STANDOFF_STEPS:
             return False, np.int8(2)
@@ -455,10 +450,9 @@ def raise_behind_leaders(k, vs, followers, leader, c):
             if ld >= 0 and state[ld] == 2:
                 # A leader that has left the junction raises no HDV there, and no vehicle
                 # behind an HDV: its key there is moot (an HDV is placed by the CAVs it met,
-                # also those it has passed), and it put a main-road HDV after the whole
-                # ramp queue, whose CAVs then drove into the merge in front of it
-                # (high-demand merging). Among CAVs the chain stays (their keys are
-                # nominal: all-CAV runs are unchanged).
+                # also those it has passed), and it would put a main-road HDV after the
+                # whole ramp queue, whose CAVs would then drive into the merge in front of
+                # it. Among CAVs the chain stays (their keys are nominal).
                 human = not (is_cav[veh[ld]] and is_cav[veh[f]])
                 for j in range(nj):
                     if human and x[ld] >= junction_out[path[ld], j]:
@@ -790,9 +784,9 @@ def occupied_points(pred, rows, vs, c):
     For a CAV that can still stop before the point's area (its bodies' touch distance
     ``cp_touch``, at ``decel``) the HDV occupies the point once its body is in that area:
     SUMO's internal stop of a left-turner may lie inside it, and SUMO holds it there for
-    the CAV as much as for any other foe, so the CAV that drives on hits it (README: real
-    junctions). ``rows`` the step's :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the
-    :class:`RelationsArgs` (``occupied_m``, ``cps.touch``, ``decel``)."""
+    the CAV as much as for any other foe, so the CAV that drives on hits it. ``rows`` the
+    step's :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the :class:`RelationsArgs`
+    (``occupied_m``, ``cps.touch``, ``decel``)."""
     r_veh, r_cp, r_branch, r_d = rows.veh, rows.cp, rows.branch, rows.d
     veh, v = vs.veh, vs.v
     is_cav, occupied_m, cp_touch, decel = c.is_cav, c.occupied_m, c.cps.touch, c.decel
@@ -919,9 +913,9 @@ def commit_order(key, rows, vs, followers, leader, c):
     committed; a committed CAV's lane leaders are before it. One place orders the committed
     CAVs at every point of a junction and their lane leaders are before them, so at each
     junction the one with the first place waits for nobody there: it can go, and so the
-    next (no cycle of committed CAVs waiting for one another at a junction, README: real
-    junctions). Per junction and not for the whole zone: a CAV committed at a junction
-    150 m before the next would have every CAV that can barely stop at the next one yield.
+    next (no cycle of committed CAVs waiting for one another at a junction). Per junction
+    and not for the whole zone: a CAV committed at a junction 150 m before the next would
+    have every CAV that can barely stop at the next one yield.
 
     ``c.commits`` holds each place under ``q * n_junction + j`` (demand index ``q``,
     junction code ``j``), at ``-1`` the next place, at :data:`PHYSICS_KEY` how often the
@@ -1107,7 +1101,7 @@ def break_wait_cycles(pred, rows, vs, c):
     congested ring stand in a circle for a moment, which is a queue, not a deadlock. Nor a
     circle within one junction: its places cannot close one (:func:`commit_order`), and one
     through SUMO's right of way is SUMO's to resolve. Across junctions places can close a
-    circle, each junction's order being its own (README: real junctions)."""
+    circle, each junction's order being its own."""
     if c.junctions.entry_m.shape[1] < 2:  # (a circle must span two junctions)
         return 0
     r_veh, r_d, v = rows.veh, rows.d, vs.v
@@ -1209,19 +1203,15 @@ def committed_first(key, rows, vs, c):
     ``c.cps.touch`` how far before the point two cars can touch, at crossings and merges),
     or that stands in a point's area and could not wait after it clear of that area
     (:func:`close_commitment` from the points whose area its body is in, ``reach`` =
-    ``c.occupied_m``), goes
-    before every CAV of another branch that is not committed there: its key is moved just
-    before theirs (in place; the rows' keys before the predecessors).
+    ``c.occupied_m``), goes before every CAV of another branch that is not committed
+    there: its key is moved just before theirs (in place; the rows' keys before the
+    predecessors).
 
-    With HDVs about the junction's keys move (an HDV re-placed, a leader's key no longer
-    raising the CAVs behind it once through), and two CAVs' order flipped when one of
-    them was already 3 m before the point at 4 m/s: it braked to a stop inside the area,
-    and the other, first now, drove into it (intersection, default demand, README). The
-    same at a merge: on city a right-turner CAV 4 m before the junction at 7.3 m/s was put
-    after a straight CAV behind an HDV that changed lanes (its key no longer raised behind
-    the HDV's), stopped 3.6 m before the merge, inside the 5 m where two cars touch, and
-    the straight one drove into its side (share 0.75, seed 2, the drain after 600 s).
-    Committed too: a CAV that :func:`break_wait_cycles` committed at that junction
+    With HDVs about the junction's keys move (an HDV re-placed or changing lanes, a
+    leader's key no longer raising the CAVs behind it once through): without this rule
+    the order of two CAVs at a crossing or a merge can flip when one of them can no longer
+    stop before the area; it brakes to a stop inside the area, and the other, first now,
+    drives into it. Committed too: a CAV that :func:`break_wait_cycles` committed at that junction
     (``c.commits``)."""
     r_veh, r_cp, r_branch, r_d = rows.veh, rows.cp, rows.branch, rows.d
     veh, v = vs.veh, vs.v
@@ -1262,11 +1252,10 @@ def inside_first(key, rows, vs, c):
     two demand indices: once the standing CAV moves it still yields to the one inside, at
     its junction's entry; no flip of the two).
 
-    With HDVs about, a CAV stood at its stop line waiting for an HDV left-turner to clear
-    its area; the HDV waited, inside the junction, for a CAV going straight, and that CAV,
-    inside too, waited for the one at the stop line: 66 vehicles stuck to the end
-    (intersection x2, share 0.75, seed 3, README). ``rows`` the step's :class:`CPRows`,
-    ``vs`` its :class:`Vehicles`, ``c`` the :class:`RelationsArgs`."""
+    With HDVs about, a circle of waits closes otherwise: a CAV at its stop line waits for
+    an HDV left-turner to clear its area, the HDV, inside the junction, for a CAV going
+    straight, and that CAV, inside too, for the one at the stop line. ``rows`` the step's
+    :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the :class:`RelationsArgs`."""
     r_veh, r_cp, r_branch, r_d = rows.veh, rows.cp, rows.branch, rows.d
     veh, path, x, v = vs.veh, vs.path, vs.x, vs.v
     is_cav, junction_m, decided, n_demand = (c.is_cav, c.junctions.entry_m, c.decided,
@@ -1300,8 +1289,8 @@ def hdv_first_points(pred, key, rows, vs, c):
     The order is one key per vehicle and junction; an HDV is placed after the last CAV
     (in the CAVs' order) that goes first, so before that one every CAV goes first too. But
     CAVs whose ways do not cross pass in any order: a CAV late in the order but already in
-    the junction put a major-road HDV after a CAV still waiting at the stop line, which
-    then drove into the junction in front of it (high-demand intersection, README).
+    the junction puts a major-road HDV after a CAV still waiting at the stop line, which
+    would then drive into the junction in front of it.
     ``rows`` the step's :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the
     :class:`RelationsArgs`."""
     r_veh, r_cp, r_branch, r_d, veh = rows.veh, rows.cp, rows.branch, rows.d, vs.veh
@@ -1412,7 +1401,7 @@ def crossing_keys(t, vs, rows, followers, leader, with_hdvs, c):
         inside_first(key, rows, vs, c)
         # With HDVs in the CZ, the per-step rule among CAVs only: commit_order's places sit
         # below every HDV key, and a committed CAV must not go before an HDV that SUMO's
-        # right of way sends first (README, real junctions).
+        # right of way sends first.
         committed_first(key, rows, vs, c)
     else:
         commit_order(key, rows, vs, followers, leader, c)
