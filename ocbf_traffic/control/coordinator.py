@@ -257,10 +257,11 @@ def stream_keys(t, vs, followers, leader, c):
     HDV's at a CP of the junction (``foes``) place it: the others, its own lane followers
     among them, do not cross its way there. NaN where the path does not cross the
     junction."""
+    is_cav, veh = c.is_cav, vs.veh
     k = nominal_keys(vs, c)
     any_hdv = False
     for r in range(followers.shape[0]):
-        any_hdv = any_hdv or not c.is_cav[vs.veh[followers[r]]]
+        any_hdv = any_hdv or not is_cav[veh[followers[r]]]
     if any_hdv:
         place_hdvs(t, vs, followers, k, c)
     raise_behind_leaders(k, vs, followers, leader, c)
