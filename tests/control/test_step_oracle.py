@@ -75,8 +75,8 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
         """The compiled coordinate_control's composition in Python, with the above."""
         from ocbf_traffic.control import coordinator
 
-        idx, ne, nx, nc, rows_i, rows_f, gap = coordinator.relations_of(t, x, v, path, veh,
-                                                                        lane, rc)
+        idx, ne, nx, nc, rows_i, rows_f, gap = coordinator.relations(t, x, v, path, veh,
+                                                                     lane, rc)
         if ne:
             e = idx[:ne]
             assert coordinator.store_plans(t, veh[e], x[e], v[e], c.exit_m[path[e]], c.beta,
