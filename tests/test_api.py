@@ -45,7 +45,8 @@ def test_overrides_as_a_mapping_equal_the_set_strings():
 
 def _readme_example() -> str:
     text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Python API"):text.index("## Architecture")]
+    start = text.index("## Python API")
+    section = text[start:text.index("\n## ", start)]  # up to the next section
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
     assert len(blocks) == 1
     return blocks[0]

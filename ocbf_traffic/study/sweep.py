@@ -3,7 +3,7 @@
 libsumo runs one simulation at a time per process, so runs execute in worker subprocesses
 (``python -m ocbf_traffic.study.sweep --serve FD``), one run at a time each. A worker runs
 one run after another (up to :data:`RUNS_PER_WORKER`): a run's outputs are the same to the
-last bit whatever ran before it in the process (``tests/test_sweep.py`` checks it against a
+last bit whatever ran before it in the process (``tests/e2e/test_sweep.py`` checks it against a
 fresh ``ocbf-traffic run``), and what a fresh process costs before its step loop (imports,
 numba's cache loads, about 0.9 s against a 600 s run's 0.2-0.5 s of loop) is paid once per
 worker. A failed run retires its worker; the next run gets a fresh one. The executors only
