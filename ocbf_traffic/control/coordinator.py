@@ -907,7 +907,7 @@ def commit_order(key, rows, vs, followers, leader, c):
     lose it as its lateral predecessor. Nor at the ``c.cp_arrival`` points (the pure merges
     of :func:`arrival_points`), ordered by nominal arrival there.
 
-    Invariants (``tests/test_commit_order.py``): a CAV that cannot stop before a CP is
+    Invariants (``tests/control/test_commit_order.py``): a CAV that cannot stop before a CP is
     committed at every CP of that junction; its place only ever moves earlier, and only to
     stay behind a lane leader or by the physics exception; no CAV is behind one that
     committed there after it (but by that exception), nor behind one that has not
