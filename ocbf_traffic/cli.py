@@ -26,14 +26,15 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ocbf_traffic.cosim.runner import run
     from ocbf_traffic.scenario.config import load_scenario
-    from ocbf_traffic.study import report
 
+    # The scenario is checked before the loop's modules load (numba, pandas: about 1 s),
+    # so that a refusal is immediate.
     sc = load_scenario(args.scenario, args.set, controller=args.controller,
                        duration=args.duration, seed=args.seed)
     out = Path(args.out) if args.out else Path("results") / f"{sc.name}-{sc.controller}-s{sc.seed}"
-    from ocbf_traffic.cosim.runner import geometry_of
+    from ocbf_traffic.cosim.runner import geometry_of, run
+    from ocbf_traffic.study import report
 
     zone = geometry_of(sc).zone
     short = [a for a in zone.approaches if a.shortened]
