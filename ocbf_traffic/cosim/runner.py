@@ -476,16 +476,7 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
     of the same run without the GUI.
     """
     out = Path(out)
-    if gui:
-        if not os.environ.get("DISPLAY"):
-            raise UserError("--gui needs a display and DISPLAY is not set; on a machine "
-                            "without a screen start a virtual one: Xvfb :99 & DISPLAY=:99 "
-                            "ocbf-traffic run ... --gui")
-        if not math.isfinite(gui_delay_ms) or gui_delay_ms < 0:
-            raise UserError(f"--gui-delay-ms {gui_delay_ms!r}: must be a number >= 0")
-        backend = "traci"
-    elif screenshot is not None:
-        raise UserError("--gui-screenshot needs --gui")
+    backend = _gui_backend(gui, gui_delay_ms, screenshot, backend)
     with _collector() as start_loop:
         started = time.perf_counter()
         parts = build(sc, out, backend=backend, tripinfo=tripinfo, demand=demand, gui=gui,
@@ -536,6 +527,23 @@ def run(sc: Scenario, out: str | Path, *, progress: bool = False, backend: str =
             loop_s = (time.perf_counter_ns() - loop_start) / 1e9
             summary = finish(parts, status, time.perf_counter() - started, loop_s, loop)
         return summary
+
+
+def _gui_backend(gui: bool, gui_delay_ms: float, screenshot: Path | None,
+                 backend: str) -> str:
+    """The backend of a run with these GUI options (sumo-gui runs through TraCI), or a
+    one-line :class:`UserError` for options that do not go together."""
+    if gui:
+        if not os.environ.get("DISPLAY"):
+            raise UserError("--gui needs a display and DISPLAY is not set; on a machine "
+                            "without a screen start a virtual one: Xvfb :99 & DISPLAY=:99 "
+                            "ocbf-traffic run ... --gui")
+        if not math.isfinite(gui_delay_ms) or gui_delay_ms < 0:
+            raise UserError(f"--gui-delay-ms {gui_delay_ms!r}: must be a number >= 0")
+        return "traci"
+    if screenshot is not None:
+        raise UserError("--gui-screenshot needs --gui")
+    return backend
 
 
 def finish(parts: RunParts, status: str, wall: float, loop_s: float,
