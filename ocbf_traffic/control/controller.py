@@ -57,7 +57,9 @@ from ocbf_traffic.control.noise import robust_margin
 from ocbf_traffic.control.optimal import reference
 from ocbf_traffic.control.qp import (
     Adaptive,
+    QPBatch,
     QPStatus,
+    new_solution,
     solve_adaptive,
     solve_exact,
     solve_ocbf_batch,
@@ -472,27 +474,25 @@ def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
     m_lat = int(params[11])
     c0 = 1 + 2 * m_lat
     n, m = A.shape
-    P = pacbf_targets(m, m_lat, k, params[4])
-    u_out, s_out, viol = np.empty(n), np.empty(n), np.empty(n)
-    status = np.zeros(n, dtype=np.int64)
+    qp = QPBatch(A, B, u_ref, c_u, c_b, np.full(n, p_s), u_lo, np.full(n, u_max))
+    sol = new_solution(n, m)
+    u_out, s_out, status = sol.u, sol.s, sol.status
     bits = np.zeros(n, dtype=np.int64)
     groups = np.zeros((n, 7), dtype=np.bool_)
-    active = np.zeros((n, m), dtype=np.bool_)
-    unfix = np.zeros((n, m), dtype=np.bool_)
     p_top = np.full(n, k)  # max_j (p_j - p*_j) + k
     if pacbf:
+        ad = Adaptive(H, c0, pacbf_targets(m, m_lat, k, params[4]), p_max, w_p)
         B_eff = np.empty((n, m))
         for i in range(n):
-            u, sl, bad, _, ok, p_top[i] = solve_adaptive(
-                A, B, H, i, c0, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s, u_lo[i],
-                u_max, B_eff, active, unfix)
+            u, sl, bad, _, ok, p_top[i] = solve_adaptive(qp, ad, i, B_eff, sol.active,
+                                                         sol.unfixable)
             if not ok:
                 return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
             u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
-    elif solve_exact(A, B, u_ref, c_u, c_b, np.full(n, p_s), u_lo, np.full(n, u_max), u_out,
-                     s_out, status, viol, active, unfix) >= 0:
+    elif solve_exact(qp, sol) >= 0:
         return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
-    _, bits, groups = batch_bits(u_out, status, active, unfix, u_lo, params, weights)
+    _, bits, groups = batch_bits(u_out, status, sol.active, sol.unfixable, u_lo, params,
+                                 weights)
     return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, True
 
 

@@ -46,7 +46,10 @@ ACTIVE_TOL = 1e-7
 __all__ = [
     "ACTIVE_TOL",
     "FEAS_TOL",
+    "Adaptive",
+    "QPBatch",
     "QPBatchResult",
+    "QPSolution",
     "QPStatus",
     "fallback_control",
     "PACBF_MIN_B",
@@ -100,17 +103,50 @@ class QPBatchResult:
         return int(np.count_nonzero(self.fell_back))
 
 
-class Adaptive(NamedTuple):
-    """PACBF settings of a batch (:func:`solve_adaptive`): rows ``j < n_ad`` adapt, ``H``
-    (n, m) their barrier values (ignored for the other rows), ``p_star`` their constant gains
-    (one for all, or one per row), ``p_max`` the penalties' upper bound, ``w_p`` the weight
-    of ``(p_j - p*_j)^2``."""
+class QPBatch(NamedTuple):
+    """The QPs of ``n`` vehicles with ``m`` CBF rows each (module docstring): vehicle ``i``
+    is row ``i`` of every field. Built inside the compiled code (a named tuple is free there;
+    from Python it costs a few µs per call to type)."""
 
-    H: FloatArray
-    n_ad: int
-    p_star: float | FloatArray
-    p_max: float
-    w_p: float
+    A: FloatArray      #: (n, m) the CBF rows' coefficients on u (padding rows: 0)
+    B: FloatArray      #: (n, m) the CBF rows' bounds (padding rows: +inf)
+    u_ref: FloatArray  #: (n,) the reference control, m/s^2
+    c_u: FloatArray    #: (n,) the CLF row's coefficient on u
+    c_b: FloatArray    #: (n,) the CLF row's bound
+    p_s: FloatArray    #: (n,) the weight of the CLF slack in the cost
+    u_min: FloatArray  #: (n,) the lower control bound, m/s^2
+    u_max: FloatArray  #: (n,) the upper control bound, m/s^2
+
+
+class QPSolution(NamedTuple):
+    """What the exact solvers write per vehicle of a :class:`QPBatch` (``n`` vehicles, ``m``
+    rows; the row masks zero on entry): the fields of :class:`QPBatchResult` but the PACBF
+    penalty."""
+
+    u: FloatArray          #: (n,) the control to apply, m/s^2
+    s: FloatArray          #: (n,) the CLF slack
+    status: IntArray       #: (n,) 0 solved, 1 no feasible u (the fallback applied)
+    violation: FloatArray  #: (n,) the largest normalised row violation at u
+    active: BoolArray      #: (n, m) rows active at u
+    unfixable: BoolArray   #: (n, m) rows with A = 0 and B < -FEAS_TOL
+
+
+@njit(cache=True)
+def new_solution(n, m):
+    """An empty :class:`QPSolution` of ``n`` vehicles with ``m`` rows."""
+    return QPSolution(np.empty(n), np.empty(n), np.zeros(n, dtype=np.int64), np.empty(n),
+                      np.zeros((n, m), dtype=np.bool_), np.zeros((n, m), dtype=np.bool_))
+
+
+class Adaptive(NamedTuple):
+    """PACBF settings of a batch (:func:`solve_adaptive`); the compiled solvers take it with
+    ``p_star`` one float per row, ``n_ad`` an int and ``p_max``, ``w_p`` floats."""
+
+    H: FloatArray  #: (n, m) the rows' barrier values b (m; ignored for rows j >= n_ad)
+    n_ad: int      #: rows j < n_ad adapt their penalty
+    p_star: float | FloatArray  #: their constant gains p* (1/s): one for all, or per row
+    p_max: float   #: the penalties' upper bound (1/s)
+    w_p: float     #: the weight of (p_j - p*_j)^2 in the cost
 
 
 def _prepare(
@@ -231,22 +267,21 @@ def _finish(A, B, i, u, lo, hi, c_u, c_b, active):
 
 
 @njit(cache=True)
-def solve_exact(A, B, u_ref, c_u, c_b, p_s, u_min, u_max, u_out, s_out, status, violation,
-                active, unfixable):
-    """Every vehicle's OCBF QP (vehicle ``i``: row ``i`` of each array), exactly: the rows
+def solve_exact(qp, out):
+    """Every vehicle's OCBF QP of the batch ``qp`` (:class:`QPBatch`), exactly: the rows
     bound ``u`` to an interval, the CLF penalty is a one-sided quadratic, so the optimum is
-    its minimiser clipped to the interval. Fills ``u_out``, ``s_out``, ``status`` (1: no
-    feasible ``u``, the fallback applied), ``violation`` and the row masks ``active`` and
-    ``unfixable`` (zeros on entry). Returns the first vehicle with a non-finite input (not
-    solved, nor any after it), -1 if none.
+    its minimiser clipped to the interval. Fills ``out`` (:class:`QPSolution`; ``status``
+    1: no feasible ``u``, the fallback applied). Returns the first vehicle with a non-finite
+    input (not solved, nor any after it), -1 if none.
 
     One loop with each vehicle's solution written in it: a call per vehicle with its rows
     as arguments cost more in reference counting than the solution itself."""
+    A, B = qp.A, qp.B
     for i in range(A.shape[0]):
-        ur, cu, cb, lo_u, hi_u = u_ref[i], c_u[i], c_b[i], u_min[i], u_max[i]
+        ur, cu, cb, lo_u, hi_u = qp.u_ref[i], qp.c_u[i], qp.c_b[i], qp.u_min[i], qp.u_max[i]
         if not (math.isfinite(ur) and math.isfinite(cu) and math.isfinite(cb)):
             return i
-        lo_r, hi_r, bad_row, ok = _interval(A, B, i, unfixable)
+        lo_r, hi_r, bad_row, ok = _interval(A, B, i, out.unfixable)
         if not ok:
             return i
         lo = lo_r if lo_r > lo_u else lo_u
@@ -255,14 +290,14 @@ def solve_exact(A, B, u_ref, c_u, c_b, p_s, u_min, u_max, u_out, s_out, status, 
         mid = 0.5 * (lo + hi)  # an empty interval within the tolerance collapses to it
         lo = lo if lo < mid else mid
         hi = hi if hi > mid else mid
-        u_pref = _clf_minimiser(ur, cu, cb, p_s[i])
+        u_pref = _clf_minimiser(ur, cu, cb, qp.p_s[i])
         u = u_pref if u_pref > lo else lo
         u = u if u < hi else hi
         if not feasible:
             u = _fallback(lo_r, hi_r, lo_u, hi_u, u_pref)
-        sl, viol = _finish(A, B, i, u, lo_r, hi_r, cu, cb, active)
-        u_out[i], s_out[i], violation[i] = u, sl, viol
-        status[i] = 0 if feasible else 1
+        sl, viol = _finish(A, B, i, u, lo_r, hi_r, cu, cb, out.active)
+        out.u[i], out.s[i], out.violation[i] = u, sl, viol
+        out.status[i] = 0 if feasible else 1
     return -1
 
 
@@ -340,10 +375,10 @@ def _adaptive_slope(u, u_ref, c_u, c_b, p_s, A, B, H, i, n_ad, w_p):
 
 
 @njit(cache=True)
-def solve_adaptive(A, B, H, i, n_ad, P, p_max, w_p, u_ref, c_u, c_b, p_s, u_min, u_max,
-                   B_eff, active, unfixable):
-    """Vehicle ``i``'s QP (row ``i`` of ``A``, ``B``, ``H``) with parameter-adaptive CBFs
-    (PACBF, book Sect. 6.2) on the rows ``j < n_ad``, exactly.
+def solve_adaptive(qp, ad, i, B_eff, active, unfixable):
+    """Vehicle ``i``'s QP of the batch ``qp`` (:class:`QPBatch`) with parameter-adaptive
+    CBFs (PACBF, book Sect. 6.2) on the rows ``j < n_ad`` of ``ad`` (:class:`Adaptive`,
+    ``P = ad.p_star`` one gain per row), exactly.
 
     Those rows are relative-degree-one CBF conditions ``b' + p_j b >= 0`` written with the
     constant gain ``p* = P[j]`` (``<= p_max``): ``A_j u <= B_j``, ``B_j = L_f b + p* b``,
@@ -369,7 +404,9 @@ def solve_adaptive(A, B, H, i, n_ad, P, p_max, w_p, u_ref, c_u, c_b, p_s, u_min,
     upwards); infeasible QPs get :func:`fallback_control` of the rows at their most
     relaxed penalties.
     """
-    _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff)
+    A, B, P = qp.A, qp.B, ad.p_star
+    u_ref, c_u, c_b, u_min, u_max = qp.u_ref[i], qp.c_u[i], qp.c_b[i], qp.u_min[i], qp.u_max[i]
+    _relaxed_rows(B, ad, i, B_eff)
     if not (math.isfinite(u_ref) and math.isfinite(c_u) and math.isfinite(c_b)):
         return 0.0, 0.0, False, 0.0, False, P[0]
     lo_r, hi_r, bad_row, ok = _interval(A, B_eff, i, unfixable)
@@ -381,20 +418,21 @@ def solve_adaptive(A, B, H, i, n_ad, P, p_max, w_p, u_ref, c_u, c_b, p_s, u_min,
     mid = 0.5 * (lo + hi)
     lo = lo if lo < mid else mid
     hi = hi if hi > mid else mid
-    u_pref = _adaptive_minimiser(u_ref, c_u, c_b, p_s, A, B, H, i, n_ad, w_p)
+    u_pref = _adaptive_minimiser(u_ref, c_u, c_b, qp.p_s[i], A, B, ad.H, i, ad.n_ad, ad.w_p)
     u = u_pref if u_pref > lo else lo
     u = u if u < hi else hi
     if not feasible:
         u = _fallback(lo_r, hi_r, u_min, u_max, u_pref)
-    sl, viol, p_top = _adaptive_finish(A, B, H, i, n_ad, P, p_max, u, lo_r, hi_r, c_u,
-                                       c_b, B_eff, active)
+    sl, viol, p_top = _adaptive_finish(qp, ad, i, u, lo_r, hi_r, B_eff, active)
     return u, sl, not feasible, viol, True, p_top
 
 
 @njit(cache=True)
-def _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff):
-    """Row ``i`` of ``B_eff``: vehicle ``i``'s rows with the adaptive ones at their most
-    relaxed penalty (``p_max`` inside the safe set, 0 outside)."""
+def _relaxed_rows(B, ad, i, B_eff):
+    """Row ``i`` of ``B_eff``: vehicle ``i``'s rows ``B`` with the adaptive ones of ``ad``
+    (:class:`Adaptive`) at their most relaxed penalty (``p_max`` inside the safe set, 0
+    outside)."""
+    H, n_ad, P, p_max = ad.H, ad.n_ad, ad.p_star, ad.p_max
     for j in range(B.shape[1]):
         B_eff[i, j] = B[i, j]
         if j < n_ad and H[i, j] > PACBF_MIN_B:
@@ -404,13 +442,13 @@ def _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff):
 
 
 @njit(cache=True)
-def _adaptive_finish(A, B, H, i, n_ad, P, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
-                     active):
-    """The penalties ``p_j`` that ``u`` needs (``max(p*, p* + (A_j u - B_j)/b)``, capped at
-    ``p_max``, for ``b > 0``; ``min(p*, p* - (A_j u - B_j)/|b|)``, at least 0, for ``b <
-    0``), the rows at them in ``B_eff``, the active rows, slack and violation (of the rows
-    at their most relaxed penalties: ``lo_r``, ``hi_r``). Returns ``(s, violation,
-    p_top)``."""
+def _adaptive_finish(qp, ad, i, u, lo_r, hi_r, B_eff, active):
+    """The penalties ``p_j`` that vehicle ``i``'s control ``u`` needs (``max(p*, p* + (A_j u
+    - B_j)/b)``, capped at ``p_max``, for ``b > 0``; ``min(p*, p* - (A_j u - B_j)/|b|)``, at
+    least 0, for ``b < 0``), the rows at them in ``B_eff``, the active rows, slack and
+    violation (of the rows at their most relaxed penalties: ``lo_r``, ``hi_r``). Returns
+    ``(s, violation, p_top)``."""
+    A, B, H, n_ad, P, p_max = qp.A, qp.B, ad.H, ad.n_ad, ad.p_star, ad.p_max
     p_top = P[0]
     for j in range(n_ad):
         h = abs(H[i, j])
@@ -426,7 +464,7 @@ def _adaptive_finish(A, B, H, i, n_ad, P, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
             B_eff[i, j] = B[i, j] + (p - P[j]) * H[i, j]
             if p - P[j] + P[0] > p_top:
                 p_top = p - P[j] + P[0]
-    sl, viol = _finish(A, B_eff, i, u, lo_r, hi_r, c_u, c_b, active)
+    sl, viol = _finish(A, B_eff, i, u, lo_r, hi_r, qp.c_u[i], qp.c_b[i], active)
     return sl, viol, p_top
 
 
@@ -434,51 +472,46 @@ def _adaptive_finish(A, B, H, i, n_ad, P, p_max, u, lo_r, hi_r, c_u, c_b, B_eff,
 def _exact(u_ref, A, B, c_u, c_b, p_s, u_min, u_max):
     """:func:`solve_exact` of a validated batch."""
     n, m = A.shape
-    u_out, s_out, violation = np.empty(n), np.empty(n), np.empty(n)
-    status = np.zeros(n, dtype=np.int64)
-    active = np.zeros((n, m), dtype=np.bool_)
-    unfixable = np.zeros((n, m), dtype=np.bool_)
-    solve_exact(A, B, u_ref, c_u, c_b, p_s, u_min, u_max, u_out, s_out, status, violation,
-                active, unfixable)
-    return u_out, s_out, status, active, unfixable, violation
+    out = new_solution(n, m)
+    solve_exact(QPBatch(A, B, u_ref, c_u, c_b, p_s, u_min, u_max), out)
+    return out.u, out.s, out.status, out.active, out.unfixable, out.violation
 
 
 @njit(cache=True)
-def _exact_adaptive(u_ref, A, B, c_u, c_b, p_s, u_min, u_max, H, n_ad, P, p_max, w_p):
-    """:func:`solve_adaptive` for every vehicle of a validated batch."""
+def _exact_adaptive(u_ref, A, B, c_u, c_b, p_s, u_min, u_max, ad):
+    """:func:`solve_adaptive` for every vehicle of a validated batch (``ad``:
+    :class:`Adaptive`)."""
     n, m = A.shape
-    u_out, s_out, violation, p_top = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    status = np.zeros(n, dtype=np.int64)
-    active = np.zeros((n, m), dtype=np.bool_)
-    unfixable = np.zeros((n, m), dtype=np.bool_)
+    qp = QPBatch(A, B, u_ref, c_u, c_b, p_s, u_min, u_max)
+    out = new_solution(n, m)
+    p_top = np.empty(n)
     B_eff = np.empty((n, m))
     for i in range(n):
-        u, sl, bad, viol, _, pt = solve_adaptive(
-            A, B, H, i, n_ad, P, p_max, w_p, u_ref[i], c_u[i], c_b[i], p_s[i],
-            u_min[i], u_max[i], B_eff, active, unfixable)
-        u_out[i], s_out[i], status[i], violation[i], p_top[i] = u, sl, 1 if bad else 0, viol, pt
-    return u_out, s_out, status, active, unfixable, violation, p_top
+        u, sl, bad, viol, _, pt = solve_adaptive(qp, ad, i, B_eff, out.active, out.unfixable)
+        out.u[i], out.s[i], out.status[i], out.violation[i], p_top[i] = (u, sl, 1 if bad
+                                                                         else 0, viol, pt)
+    return out.u, out.s, out.status, out.active, out.unfixable, out.violation, p_top
 
 
 @njit(cache=True)
-def _complete_adaptive(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, H, n_ad, P,
-                       p_max, w_p):
-    """:func:`_complete` for adaptive rows: fallback on the rows at ``p_max``, then the
-    penalties ``u`` needs (:func:`_adaptive_finish`)."""
+def _complete_adaptive(u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, ad):
+    """:func:`_complete` for adaptive rows (``ad``: :class:`Adaptive`): fallback on the rows
+    at ``p_max``, then the penalties ``u`` needs (:func:`_adaptive_finish`)."""
     n, m = A.shape
+    qp = QPBatch(A, B, u_ref, c_u, c_b, p_s, u_min, u_max)
     s_out, violation, p_top = np.empty(n), np.empty(n), np.empty(n)
     active = np.zeros((n, m), dtype=np.bool_)
     unfixable = np.zeros((n, m), dtype=np.bool_)
     B_eff = np.empty((n, m))
     for i in range(n):
-        _relaxed_rows(A, B, H, i, n_ad, P, p_max, B_eff)
+        _relaxed_rows(B, ad, i, B_eff)
         lo, hi, _, _ = _interval(A, B_eff, i, unfixable)
         if status[i] != 0:
-            u_pref = _adaptive_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i], A, B, H, i, n_ad,
-                                         w_p)
+            u_pref = _adaptive_minimiser(u_ref[i], c_u[i], c_b[i], p_s[i], A, B, ad.H, i,
+                                         ad.n_ad, ad.w_p)
             u[i] = _fallback(lo, hi, u_min[i], u_max[i], u_pref)
-        s_out[i], violation[i], p_top[i] = _adaptive_finish(
-            A, B, H, i, n_ad, P, p_max, u[i], lo, hi, c_u[i], c_b[i], B_eff, active)
+        s_out[i], violation[i], p_top[i] = _adaptive_finish(qp, ad, i, u[i], lo, hi, B_eff,
+                                                            active)
     return s_out, active, unfixable, violation, p_top
 
 
@@ -557,8 +590,9 @@ def solve_ocbf_batch(
         H = np.ascontiguousarray(np.asarray(adaptive.H, dtype=float).reshape(A.shape))
         # a fresh array: a read-only view (broadcast_to) would be a second kernel signature
         P = np.array(np.broadcast_to(np.asarray(adaptive.p_star, dtype=float), (A.shape[1],)))
-        ad = (H, int(adaptive.n_ad), P, float(adaptive.p_max), float(adaptive.w_p))
-        if not (0 <= ad[1] <= A.shape[1] and np.all((P >= 0) & (P <= ad[3])) and ad[4] > 0):
+        ad = Adaptive(H, int(adaptive.n_ad), P, float(adaptive.p_max), float(adaptive.w_p))
+        if not (0 <= ad.n_ad <= A.shape[1] and np.all((P >= 0) & (P <= ad.p_max))
+                and ad.w_p > 0):
             raise ValueError(f"bad adaptive settings {adaptive[1:]}")
     if method == "exact":
         if adaptive is None:
@@ -566,7 +600,7 @@ def solve_ocbf_batch(
                                                                 u_min, u_max)
         else:
             u, s, status, active, unfixable, violation, p_top = _exact_adaptive(
-                u_ref, A, B, c_u, c_b, p_s, u_min, u_max, *ad)
+                u_ref, A, B, c_u, c_b, p_s, u_min, u_max, ad)
     elif method == "piqp":
         n = u_ref.shape[0]
         u = np.zeros(n)
@@ -578,7 +612,7 @@ def solve_ocbf_batch(
                                                         u_min, u_max)
         else:
             s, active, unfixable, violation, p_top = _complete_adaptive(
-                u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, *ad)
+                u, status, u_ref, A, B, c_u, c_b, p_s, u_min, u_max, ad)
     else:
         raise ValueError(f"method must be 'exact' or 'piqp', got {method!r}")
     return QPBatchResult(
@@ -592,11 +626,11 @@ def warm_up() -> None:
     controller's step kernel), the piqp path's too (``ocbf.qp_solver = "piqp"``)."""
     f, one = np.zeros(1), np.ones((1, 1))
     _exact(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0)
-    ad = (np.ones((1, 1)), 1, np.ones(1), 5.0, 1.0)
-    _exact_adaptive(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0, *ad)
+    ad = Adaptive(np.ones((1, 1)), 1, np.ones(1), 5.0, 1.0)
+    _exact_adaptive(f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0, ad)
     status = np.zeros(1, dtype=np.int64)
     _complete(f.copy(), status, f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0)
-    _complete_adaptive(f.copy(), status, f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0, *ad)
+    _complete_adaptive(f.copy(), status, f, one, one, f, f, f + 1.0, f - 1.0, f + 1.0, ad)
 
 
 # --- piqp path ---------------------------------------------------------------------------
@@ -611,18 +645,18 @@ def _piqp_solve_block(
     p_s: FloatArray,
     u_min: FloatArray,
     u_max: FloatArray,
-    ad: tuple | None = None,
+    ad: Adaptive | None = None,
 ) -> tuple[int, FloatArray]:
     """One stacked piqp solve; variables ``z = [u_0, s_0, (p_0j), u_1, s_1, ...]``, the
-    penalties ``p_j`` of the ``n_ad`` adaptive rows only with ``ad`` (:class:`Adaptive`'s
-    fields, ``H`` sliced to the block): row ``A_j u - b_j p_j <= B_j - p* b_j``, cost
+    penalties ``p_j`` of the ``n_ad`` adaptive rows only with ``ad`` (:class:`Adaptive`,
+    ``H`` sliced to the block): row ``A_j u - b_j p_j <= B_j - p* b_j``, cost
     ``1/2 w_p (p_j - p*)^2``, bounds ``[0, p_max]``; rows with ``|b| <= PACBF_MIN_B`` keep
     ``p*`` (their ``p_j`` column is left out of the row, so it settles at ``p*``)."""
     import piqp
     import scipy.sparse as sp  # the piqp path only: not every run's start-up
 
     n, m = A.shape
-    n_ad = 0 if ad is None else ad[1]
+    n_ad = 0 if ad is None else ad.n_ad
     w = 2 + n_ad  # variables per vehicle
     nz = w * n
     base = w * np.arange(n)
@@ -700,12 +734,12 @@ def _piqp_recursive(
     u_max: FloatArray,
     u_out: FloatArray,
     status_out: IntArray,
-    ad: tuple | None = None,
+    ad: Adaptive | None = None,
 ) -> None:
     """Solve the blocks ``idx`` together; split in halves until infeasible ones are isolated."""
     if idx.size == 0:
         return
-    sub = None if ad is None else (ad[0][idx], *ad[1:])
+    sub = None if ad is None else ad._replace(H=ad.H[idx])
     code, u = _piqp_solve_block(
         u_ref[idx], A[idx], B[idx], c_u[idx], c_b[idx], p_s[idx], u_min[idx], u_max[idx], sub
     )
