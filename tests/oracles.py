@@ -127,11 +127,15 @@ def curve_speed_np(v, v_lim, d, a_c, k):
     return 2.0 * v + 0.0 * h, np.where(d > 0, -2.0 * a_c * v, 0.0) + k * h, h
 
 
-def ocbf_rows_np(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-                 rows_L, ri, pj, sig, stop_at, seg_s, seg_e, seg_v, params, u_brake):
-    """:func:`ocbf_traffic.control.barriers.ocbf_rows` in numpy: whole columns at a time
-    (``u_brake``: per CAV the stopping row's braking; the stopping column holds the bound
-    that is lowest of the leader's and the yield points')."""
+def ocbf_rows_np(veh, cavs, rows, pairs, limits, params):
+    """:func:`ocbf_traffic.control.barriers.ocbf_rows` in numpy, on the same tables: whole
+    columns at a time (``cavs.u_stop``: per CAV the stopping row's braking; the stopping
+    column holds the bound that is lowest of the leader's and the yield points')."""
+    x_all, v_all, a_all, path_all = veh.x, veh.v, veh.a, veh.path
+    cav, leader, gap, u_brake = cavs.pos, cavs.leader, cavs.gap, cavs.u_stop
+    rows_veh, rows_slot, rows_d, rows_L = rows.veh, rows.slot, rows.d, rows.L
+    ri, pj, sig, stop_at = pairs.row, pairs.pred, pairs.sigma, pairs.stop_at
+    seg_s, seg_e, seg_v = limits.start, limits.end, limits.v
     (phi, delta, k, k_speed, k_feas, scale_delta, feasibility, phi_s, comfort_decel,
      v_max, v_min, m_lat, dt) = params[:13]
     scale_delta, feasibility, m_lat = bool(scale_delta), bool(feasibility), int(m_lat)
@@ -192,20 +196,19 @@ def ocbf_rows_np(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows
     return A, B, re_h, lat_h, v_lim
 
 
-def ocbf_step_np(*args):
+def ocbf_step_np(veh, cavs, rows, pairs, limits, params, weights, method="exact"):
     """:func:`ocbf_traffic.control.controller.ocbf_step` from :func:`ocbf_rows_np`, the CLF
-    row in numpy and the batch QP (``method``: the package's exact solver or piqp)."""
+    row in numpy and the batch QP (``method``: the package's exact solver or piqp).
+    Returns ``(u, s, status, bits, re_h, lat_h, v_lim, groups)``."""
     from ocbf_traffic.control.qp import solve_ocbf_batch
 
-    *row_args, u_min, u_ref, v_ref, weights = args[:24]
-    method = args[24] if len(args) > 24 else "exact"
-    params = row_args[18]
-    A, B, re_h, lat_h, v_lim = ocbf_rows_np(*row_args)
+    u_min, u_ref, v_ref = cavs.u_lo, cavs.u_ref, cavs.v_ref
+    A, B, re_h, lat_h, v_lim = ocbf_rows_np(veh, cavs, rows, pairs, limits, params)
     nr = len(ROW_PARAMS)
     eps, p_s, u_max = params[nr:nr + 3]
     m_lat = int(params[11])
     c0 = 1 + 2 * m_lat
-    e = row_args[1][row_args[4]] - v_ref
+    e = veh.v[cavs.pos] - v_ref
     res = solve_ocbf_batch(u_ref, A, B, 2.0 * e, 2.0 * e * u_ref - eps * e**2, p_s, u_min,
                            u_max, method=method)
     member = np.zeros((c0 + 4, 7), dtype=np.int64)

@@ -305,7 +305,8 @@ def test_entry_relaxation_is_the_smallest_sigma_inside_both_safe_sets() -> None:
         v_i, v_j, a_j = rng.uniform(5, 20), rng.uniform(0, 20), rng.uniform(-3, 3)
         d_j = L - x_i - rng.uniform(-20, 40)  # the predecessor a little ahead or behind
         args = (L - x_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f, u_entry, True)
-        sigma = barriers.entry_relaxation(*args)
+        sigma = barriers.entry_relaxation(*args[:7], barriers.LateralCBF(phi, delta, k, k_f, True),
+                                          u_entry)
         assert sigma >= 0
 
         if sigma > 0:

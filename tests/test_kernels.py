@@ -95,44 +95,38 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
     """Run a real high-demand scenario and keep the arguments of every ``every``-th call of
     the controller's step kernel (queues, merges, curves and infeasible steps)."""
     from ocbf_traffic.control import controller
+    from ocbf_traffic.control.barriers import Vehicles
     from ocbf_traffic.cosim.runner import run
     from ocbf_traffic.scenario.config import load_scenario
 
     calls, real = [], controller.ocbf_step
 
+    def copy(a):  # an array or a named tuple of arrays (the step's tables), copied
+        if isinstance(a, tuple):
+            return type(a)(*(np.array(f, copy=True) for f in a))
+        return np.array(a, copy=True) if isinstance(a, np.ndarray) else a
+
     def spy(*args):
         out = real(*args)
-        if not len(args[4]):  # a step without CAVs (the oracle takes none)
+        if not len(args[1].pos):  # a step without CAVs (the oracle takes none)
             return out
         if len(calls) < 10_000 and (spy.n % every == 0):
-            calls.append(([np.array(a, copy=True) if isinstance(a, np.ndarray) else a
-                           for a in args], out))
+            calls.append(([copy(a) for a in args], out))
         spy.n += 1
         return out
 
-    def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
-                     rows_f, exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma,
-                     relax_params, cp_geom, relax, segs, params, weights, umin, infeasible,
-                     tally, p_top_max):
+    def control_step(t, veh, cav, leader, gap, rows_i, rows_f, c):
         """The compiled control_step's composition in Python, with ocbf_step spied on."""
-        rows_veh, rows_slot, pred, rows_L, rows_d = (rows_i[0], rows_i[1], rows_i[4],
-                                                     rows_f[0], rows_f[1])
-        (u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop,
-         v) = controller.step_inputs(
-            t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-            rows_L, rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans,
-            sigma, sigma_pred, max_sigma, relax_params, cp_geom, relax, umin[0], umin[1],
-            params[7])
-        u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = spy(
-            x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo,
-            u_ref, v_ref, weights)
-        block, ints = controller.step_columns(
-            len(x_all), cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h, v_lim, v, status, bits)
+        rows = controller.conflict_rows(rows_i, rows_f)
+        cavs, pairs, ok_ref = controller.step_inputs(t, veh, cav, leader, gap, rows, c)
+        sol, margins, bits, p_top, groups, ok_qp = spy(veh, cavs, rows, pairs, c.limits,
+                                                       c.params, c.weights)
+        block, ints = controller.step_columns(len(veh.x), cavs, margins, veh.v, sol.u, sol.s,
+                                              sol.status, bits)
         if ok_ref and ok_qp:
-            controller.tally_step(cav, veh_all, status, groups, p_top, params, infeasible,
-                                  tally, p_top_max)
-        return u, block, ints, ok_ref, ok_qp
+            controller.tally_step(cav, veh.veh, sol.status, groups, p_top, c.params,
+                                  c.counts)
+        return sol.u, block, ints, ok_ref, ok_qp
 
     def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
         """The compiled coordinate_control's composition in Python, with the above."""
@@ -146,8 +140,8 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
                                            c.ref, True)
         k = ne + nx
         u, block, ints, ok_ref, ok_qp = control_step(
-            t, x, v, a, path, veh, idx[k:k + nc], idx[k + nc:], gap, rows_i, rows_f,
-            *(getattr(c, f) for f in controller.CONTROL_ARGS))
+            t, Vehicles(x, v, a, path, veh), idx[k:k + nc], idx[k + nc:], gap, rows_i, rows_f,
+            c)
         return idx, ne, nx, nc, u, block, ints, True, ok_ref, ok_qp, 0.5
 
     spy.n = 0
@@ -171,23 +165,23 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
     calls = _recorded_steps(scenario, scale, tmp_path, monkeypatch)
     # CAVs were controlled (every 5th step with CAVs: 297-306 CAV-steps in the roundabout's;
     # the warm-up's one-CAV call no longer passes the spy, which shifts the sample)
-    assert sum(len(args[4]) for args, _ in calls) > 250
+    assert sum(len(args[1].pos) for args, _ in calls) > 250
     lateral = 0
-    for args, (u, s, status, bits, *_, groups, ok) in calls:
+    for args, (sol, _, bits, _, groups, ok) in calls:
         assert ok
-        got, want = ocbf_rows(*args[:20]), ocbf_rows_np(*args[:20])
+        got, want = ocbf_rows(*args[:6]), ocbf_rows_np(*args[:6])
         for g, w in zip(got, want, strict=True):
             np.testing.assert_allclose(g, w, rtol=0, atol=ROW_ATOL)
         ref = ocbf_step_np(*args)
-        np.testing.assert_array_equal(status, ref[2])
-        np.testing.assert_allclose(u, ref[0], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(s, ref[1], rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(sol.status, ref[2])
+        np.testing.assert_allclose(sol.u, ref[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sol.s, ref[1], rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(bits, ref[3])
         np.testing.assert_array_equal(groups, ref[7])
-        lateral += len(args[11])  # lateral rows in this step
+        lateral += len(args[3].row)  # lateral rows in this step
         pq = ocbf_step_np(*args, "piqp")
-        both = (status == QPStatus.SOLVED) & (pq[2] == QPStatus.SOLVED)
-        np.testing.assert_allclose(u[both], pq[0][both], rtol=0, atol=1e-6)
+        both = (sol.status == QPStatus.SOLVED) & (pq[2] == QPStatus.SOLVED)
+        np.testing.assert_allclose(sol.u[both], pq[0][both], rtol=0, atol=1e-6)
     assert lateral > 0
 
 
@@ -325,3 +319,21 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
                 assert leader[0] == 1 and gap[0] == pytest.approx(10.0 + past), impl
             else:
                 assert leader[0] == -1, impl
+
+
+def test_the_warm_up_control_args_have_a_controllers_types():
+    """controller.warm_up loads the step's kernels with a ControlArgs of one vehicle: its
+    fields (arrays and the named tuples that group them) have the types of a real
+    controller's, so the warm-up loads the signatures the runs use, on both QP paths."""
+    import numba
+
+    from ocbf_traffic.control import controller
+    from ocbf_traffic.cosim.runner import demand_of, geometry_of, make_controller
+    from ocbf_traffic.scenario.config import load_scenario
+
+    for name, extra in (("intersection", []), ("merging-wet", ["ocbf.qp_solver=piqp"])):
+        sc = load_scenario(name, extra, controller="ocbf", duration=10.0, seed=1)
+        geom = geometry_of(sc)
+        table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
+        ctl = make_controller(sc, geom, table, demand_of(sc, geom))
+        assert numba.typeof(ctl._control) == numba.typeof(controller._warm_control_args())

@@ -197,21 +197,31 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
     """The entry relaxation is for pairs that form at the CZ entry; with
     ``ocbf.late_merge_relaxation`` false a pair that forms later at a merge (the order
     changed) gets none, at a crossing it still does."""
-    from ocbf_traffic.control.controller import ENTRY_PAIR_M, RELAX_PARAMS, relax_pairs
+    from ocbf_traffic.control.barriers import ConflictRows, LateralPairs, Vehicles
+    from ocbf_traffic.control.controller import (
+        ENTRY_PAIR_M,
+        RELAX_PARAMS,
+        Relaxation,
+        relax_pairs,
+    )
 
     def sigma(x_i: float, x_j: float, merge: bool, late: bool = False) -> float:
         # row 0: the CAV, 30 m before the CP at 15 m/s; row 1: its predecessor 25 m before
         # it at 10 m/s (5 m ahead: far inside the CAV's lateral safe distance)
         params = np.array([1.8, 7.5, 1.0, 1.0, -1.0, 0.0, float(late), 5.0, 0.1])
         assert len(params) == len(RELAX_PARAMS)
-        sig = np.zeros(1)
-        relax_pairs(np.array([0]), np.array([1]), sig, np.array([True]), np.array([0, 1]),
-                    np.array([0, 0]), np.array([30.0, 25.0]), np.array([30.0 + x_i, 25.0 + x_j]),
-                    np.array([0, 0]), np.array([x_i, x_j]), np.array([15.0, 10.0]),
-                    np.zeros(2), np.array([0, 1]), np.zeros((2, 1)),
-                    np.full((2, 1), -1, dtype=np.int64), np.zeros(2), params,
+        pairs = LateralPairs(row=np.array([0]), pred=np.array([1]), sigma=np.zeros(1),
+                             stop_at=np.full(1, np.inf))
+        rows = ConflictRows(veh=np.array([0, 1]), slot=np.array([0, 0]), cp=np.array([0, 0]),
+                            pred=np.array([-1, 0]), L=np.array([30.0 + x_i, 25.0 + x_j]),
+                            d=np.array([30.0, 25.0]), J=np.zeros(2))
+        veh = Vehicles(x=np.array([x_i, x_j]), v=np.array([15.0, 10.0]), a=np.zeros(2),
+                       path=np.array([0, 0]), veh=np.array([0, 1]))
+        relaxation = Relaxation(sigma=np.zeros((2, 1)), pred=np.full((2, 1), -1),
+                                largest=np.zeros(2))
+        relax_pairs(pairs, np.array([True]), rows, veh, relaxation, params,
                     np.array([np.nan if merge else 1.0]))  # a crossing's clearance
-        return float(sig[0])
+        return float(pairs.sigma[0])
 
     assert sigma(5.0, 200.0, True) > 0.0          # the CAV has just entered
     assert sigma(200.0, 5.0, True) > 0.0          # its predecessor has just entered
@@ -299,8 +309,8 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     crossing whose predecessor stands there, or at a merge inside the plain lateral safe
     distance. A cleared predecessor, an unrelaxed crossing pair with a moving predecessor or
     a merge pair that keeps its distance do not."""
-    from ocbf_traffic.control.barriers import YIELD_MARGIN_M
-    from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
+    from ocbf_traffic.control.barriers import YIELD_MARGIN_M, ConflictRows, LateralPairs, Vehicles
+    from ocbf_traffic.control.controller import RELAX_PARAMS, ConflictPoints, yield_points
 
     c, touch, length, dt, phi, delta = 1.6, 4.0, 5.0, 0.1, 1.0, 2.0
     params = np.zeros(len(RELAX_PARAMS))
@@ -317,7 +327,17 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     rows_J = rows_L - 10.0
     v = np.array([5.0] * 4 + [15.0] + [5.0] * 4 + [15.0] + [5.0] * 10)
     x = rows_L - rows_d
-    geom = np.array([[c, np.nan, np.nan], [c, touch, 0.0], [1.0, 1.0, 1.0]])
+    geom = ConflictPoints(clear=np.array([c, np.nan, np.nan]), touch=np.array([c, touch, 0.0]),
+                          yields=np.array([1.0, 1.0, 1.0]))
+    rows = ConflictRows(veh=np.arange(20), slot=np.zeros(20, dtype=np.int64), cp=cp,
+                        pred=np.full(20, -1), L=rows_L, d=rows_d, J=rows_J)
+
+    def yields(v: np.ndarray) -> np.ndarray:
+        pairs = LateralPairs(row=np.arange(10), pred=np.arange(10, 20), sigma=sig,
+                             stop_at=np.zeros(10))
+        veh = Vehicles(x=x, v=v, a=np.zeros(20), path=np.zeros(20, dtype=np.int64),
+                       veh=np.arange(20))
+        return yield_points(pairs, rows, geom, veh, -3.0, params)
 
     def can_stop(d: float, v: float) -> bool:
         return d - YIELD_MARGIN_M - dt * v - v * v / 6.0 >= 0.0
@@ -327,8 +347,7 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
 
     assert can_stop(20.0, 5.0) and not can_stop(20.0, 15.0)
     assert h_plain(30.0, 28.0, 5.0) < 0.0 < h_plain(30.0, 3.0, 5.0)
-    out = yield_points(np.arange(10), np.arange(10, 20), sig, np.arange(20), rows_d, rows_L,
-                       rows_J, cp, geom, x, v, -3.0, params)
+    out = yields(v)
     assert out[0] == out[1] == 20.0                # not cleared yet: stop at the junction
     assert np.isinf(out[2])                        # its rear is past the area
     assert np.isinf(out[3])                        # an unrelaxed crossing pair keeps delta
@@ -340,8 +359,7 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
     # an unrelaxed crossing pair whose predecessor stands at the point: at the junction
     v_stand = v.copy()
     v_stand[13] = 0.05
-    out = yield_points(np.arange(10), np.arange(10, 20), sig, np.arange(20), rows_d, rows_L,
-                       rows_J, cp, geom, x, v_stand, -3.0, params)
+    out = yields(v_stand)
     assert out[3] == 20.0
 
 
@@ -770,23 +788,30 @@ def test_a_cav_yields_to_a_predecessor_that_will_not_clear_the_crossing_in_time(
     predecessor, creeping too (faster than 0.1 m/s: not standing), had not cleared; the
     bodies touched. A CAV now yields to a predecessor that, at their speeds, clears the
     area after the CAV would reach it; not to one that clears it first."""
-    from ocbf_traffic.control.controller import RELAX_PARAMS, yield_points
+    from ocbf_traffic.control.barriers import ConflictRows, LateralPairs, Vehicles
+    from ocbf_traffic.control.controller import RELAX_PARAMS, ConflictPoints, yield_points
 
     c, touch, length = 3.0, 3.0, 5.0
     params = np.zeros(len(RELAX_PARAMS))
     for k, val in (("length", length), ("dt", 0.1), ("phi", 1.8), ("delta", 7.5)):
         params[RELAX_PARAMS.index(k)] = val
-    cp_geom = np.array([[c, np.nan], [touch, 0.0], [1.0, 1.0]])
+    cps = ConflictPoints(clear=np.array([c, np.nan]), touch=np.array([touch, 0.0]),
+                         yields=np.array([1.0, 1.0]))
     # row 0 the CAV's, 4 m before the point (the junction 10 m before it): at 0.3 m/s 3.3 s
     # from the area; row 1 its predecessor's, 6 m past the point (its rear 1 m past: in
     # the area, 2 m from clearing it: 6.7 s at 0.3 m/s)
     rows_veh, rows_d = np.array([0, 1]), np.array([4.0, -6.0])
     rows_L, rows_J, rows_cp = np.array([106.0, 120.0]), np.array([96.0, 110.0]), np.zeros(2, int)
+    rows = ConflictRows(veh=rows_veh, slot=np.zeros(2, int), cp=rows_cp, pred=np.array([-1, 0]),
+                        L=rows_L, d=rows_d, J=rows_J)
     x_all = np.array([100.0, 126.0])
     out = []
     for v in ((0.3, 0.3), (0.3, 8.0)):
-        got = yield_points(np.array([0]), np.array([1]), np.zeros(1), rows_veh, rows_d,
-                           rows_L, rows_J, rows_cp, cp_geom, x_all, np.array(v), -3.0, params)
+        pairs = LateralPairs(row=np.array([0]), pred=np.array([1]), sigma=np.zeros(1),
+                             stop_at=np.zeros(1))
+        veh = Vehicles(x=x_all, v=np.array(v), a=np.zeros(2), path=np.zeros(2, int),
+                       veh=np.arange(2))
+        got = yield_points(pairs, rows, cps, veh, -3.0, params)
         out.append(got[0])
     assert np.isfinite(out[0]) and out[0] <= 4.0 - touch + 1e-9  # stop before the area
     assert np.isinf(out[1])  # at 8 m/s it is clear long before

@@ -120,16 +120,19 @@ def test_admission_keeps_a_vehicle_sumo_inserted_over_releasing_a_held_one() -> 
     held one waits on (taking the inserted one out to let the held one in handed SUMO's
     queue to the hold one vehicle per step, and nobody entered). A leader 10 m past the
     entry: neither has its gap, both wait, in schedule order."""
-    from ocbf_traffic.control.controller import admission
+    from ocbf_traffic.control.controller import Entries, EntryGap, admission
+
+    entries = Entries(path=np.zeros(3, np.int64), lane=np.zeros(3, np.int64),
+                      depart_v=np.full(3, 15.0), offsets=np.zeros((1, 1)),
+                      join=np.zeros((1, 1, 1)))
 
     def check(x_ahead: float | None) -> tuple[list[int], list[int]]:
         xs = [0.0] + ([x_ahead] if x_ahead is not None else [])
         n = len(xs)
         return tuple(a.tolist() for a in admission(
-            np.array([0, 1]), np.array([-1, 0]), np.zeros(3, np.int64),
-            np.zeros(3, np.int64), np.zeros((1, 1)), np.zeros((1, 1, 1)),
-            np.zeros(n, np.int64), np.zeros(n, np.int64), np.array(xs),
-            np.full(n, 15.0), np.full(3, 15.0), 1.8, 7.5, 1.0, -3.0))
+            np.array([0, 1]), np.array([-1, 0]), np.zeros(n, np.int64),
+            np.zeros(n, np.int64), np.array(xs), np.full(n, 15.0), entries,
+            EntryGap(phi=1.8, delta=7.5, k=1.0, u_min=-3.0)))
 
     assert check(None) == ([], [])            # inserted one stays, the held one waits
     assert check(10.0) == ([0], [])           # no gap: the inserted one is held too

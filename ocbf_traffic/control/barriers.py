@@ -32,12 +32,20 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 __all__ = [
     "ROW_PARAMS",
     "YIELD_MARGIN_M",
+    "CAVs",
     "ClassK",
+    "ConflictRows",
+    "LateralCBF",
+    "LateralPairs",
+    "Margins",
     "Row",
+    "SpeedLimits",
+    "Vehicles",
     "clf",
     "curve_speed",
     "entry_relaxation",
@@ -231,11 +239,21 @@ def lateral_feasibility(psi, D, x_i, L, v_i, a_j, sigma, phi, delta, k, k_f, sca
     return c, a_j + k * D + k_f * psi, psi
 
 
+class LateralCBF(NamedTuple):
+    """The design constants of the lateral CBF and its feasibility constraint
+    (:func:`lateral`, :func:`lateral_feasibility`)."""
+
+    phi: float          #: the reaction time of the safe distance, s
+    delta: float        #: the standstill distance, m
+    k: float            #: the lateral CBF's class-K gain, 1/s
+    k_f: float          #: the feasibility constraint's class-K gain, 1/s
+    scale_delta: bool   #: ``delta`` scaled by ``x_i / L`` along the approach
+
+
 @njit(cache=True)
-def entry_relaxation(d_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f, u_entry,
-                     scale_delta):
+def entry_relaxation(d_i, d_j, x_i, L, v_i, v_j, a_j, cbf, u_entry):
     """Smallest ``sigma >= 0`` that puts a CAV inside both lateral safe sets when the pair
-    forms.
+    forms (``cbf``: :class:`LateralCBF`).
 
     A CAV that enters faster than a predecessor just ahead of it starts outside the set
     ``psi >= 0``: no admissible control can satisfy the rows then. ``sigma`` relaxes ``h``
@@ -243,6 +261,7 @@ def entry_relaxation(d_i, d_j, x_i, L, v_i, v_j, a_j, phi, delta, k, k_f, u_entr
     feasibility row is met with braking ``u_entry <= 0``. Both conditions are linear in
     ``sigma``; where relaxing cannot help (close to the CP) the result is 0.
     """
+    phi, delta, k, k_f, scale_delta = cbf.phi, cbf.delta, cbf.k, cbf.k_f, cbf.scale_delta
     _, _, b0, D0 = lateral(d_i, d_j, x_i, L, v_i, v_j, 0.0, phi, delta, k, scale_delta)
     w = 1.0 - x_i / L
     dl = delta if scale_delta else 0.0
@@ -326,70 +345,148 @@ _INF = math.inf
 
 #: Layout of the parameter vector of :func:`ocbf_rows` (one array: numba's dispatcher
 #: costs about 0.5 µs per argument). The stopping row's braking is not among them: it is
-#: per CAV (``u_brake``, from the ``vehicle.u_min`` profile).
+#: per CAV (:attr:`CAVs.u_stop`, from the ``vehicle.u_min`` profile).
 ROW_PARAMS = ("phi", "delta", "k", "k_speed", "k_feas", "scale_delta", "feasibility",
               "phi_s", "comfort_decel", "v_max", "v_min", "m_lat", "dt")
 
+# The tables a step's kernels share. Named tuples are built inside the compiled code, where
+# passing one costs what passing its arrays does; from Python each costs a few µs to type,
+# so the kernels called from Python take arrays and StructRefs (ocbf_traffic.kernel_args).
+
+
+class Vehicles(NamedTuple):
+    """The step's vehicles, one entry per position in the step arrays (``n_all``)."""
+
+    x: FloatArray   #: position on the own path from the CZ entry, m
+    v: FloatArray   #: speed, m/s
+    a: FloatArray   #: acceleration over the last step, m/s^2
+    path: IntArray  #: path code
+    veh: IntArray   #: demand index
+
+
+class CAVs(NamedTuple):
+    """The CAVs whose QPs the step solves, one entry per QP (``n``)."""
+
+    pos: IntArray       #: position in the step arrays
+    leader: IntArray    #: the rear-end leader's position in the step arrays, -1: none
+    gap: FloatArray     #: the gap to the leader, front to front, m
+    u_ref: FloatArray   #: the reference control, m/s^2
+    v_ref: FloatArray   #: the reference speed, m/s
+    x_ref: FloatArray   #: the reference position, m
+    u_lo: FloatArray    #: the braking limit here (the lower control bound), m/s^2
+    u_stop: FloatArray  #: the braking the stopping row counts on, m/s^2
+
+
+class ConflictRows(NamedTuple):
+    """The step's (vehicle, CP) rows (``m``), one per CP on a located vehicle's path."""
+
+    veh: IntArray   #: the vehicle's position in the step arrays
+    slot: IntArray  #: the CP's slot on the vehicle's path
+    cp: IntArray    #: the CP's code
+    pred: IntArray  #: the conflict predecessor's row, -1: none
+    L: FloatArray   #: the CP's distance from the CZ entry on the vehicle's path, m
+    d: FloatArray   #: the distance still to go to the CP (< 0 once passed), m
+    J: FloatArray   #: where the vehicle's path enters the CP's junction, m
+
+
+class LateralPairs(NamedTuple):
+    """The active lateral pairs (``p``): a CAV's row whose CP is still ahead, with its
+    conflict predecessor's row."""
+
+    row: IntArray        #: the CAV's row
+    pred: IntArray       #: the predecessor's row
+    sigma: FloatArray    #: the pair's entry relaxation, m
+    stop_at: FloatArray  #: how far ahead the CAV must be able to stop for it, m (inf: not)
+
+
+class SpeedLimits(NamedTuple):
+    """The speed-limit segments of every path (``(n_paths, k)``, padded with segments that
+    start at inf)."""
+
+    start: FloatArray  #: where the segment starts on the path, m
+    end: FloatArray    #: where it ends, m
+    v: FloatArray      #: its speed limit, m/s
+
+
+class Margins(NamedTuple):
+    """Per CAV (``n``) the margins of its rows, as the step columns record them."""
+
+    rear_end: FloatArray  #: the rear-end barrier value, m (NaN: no leader)
+    lateral: FloatArray   #: the smallest plain lateral barrier value, m (inf: no pair)
+    v_lim: FloatArray     #: the speed limit where the CAV is, m/s
+
 
 @njit(cache=True)
-def ocbf_rows(x_all, v_all, a_all, path_all, cav, leader, gap,
-              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
-              seg_s, seg_e, seg_v, params, u_brake):
-    """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim)``."""
-    A, B, _, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
-                                              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              stop_at, seg_s, seg_e, seg_v, params, u_brake)
-    return A, B, re_h, lat_h, v_lim
+def ocbf_rows(veh, cavs, rows, pairs, limits, params):
+    """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim)``
+    (the fields of its margins)."""
+    A, B, _, m = ocbf_rows_h(veh, cavs, rows, pairs, limits, params)
+    return A, B, m.rear_end, m.lateral, m.v_lim
 
 
 @njit(cache=True)
-def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
-                rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
-                seg_s, seg_e, seg_v, params, u_brake):
-    """The OCBF rows of the CAVs ``cav`` as the controller's ``(A, B)`` block, plus margins.
+def ocbf_rows_h(veh, cavs, rows, pairs, limits, params):
+    """The OCBF rows of the CAVs as the controller's ``(A, B)`` block, plus margins.
 
-    ``*_all``: the step arrays (measured x, v, a; path codes); ``cav``: positions of the
-    CAVs in them; ``leader``/``gap``: per CAV its leader's position (-1: none) and gap.
-    ``rows_*``: the (vehicle, CP) rows; ``ri``/``pj``: the active lateral rows and their
-    predecessors' rows, ``sig`` their entry relaxation, ``stop_at`` where the CAV must be
-    able to stop for that pair (:func:`yield_stop`: inf for none; the stopping column takes
-    the lowest bound of these and the leader's). ``seg_*``: speed-limit segments per
-    path; ``params``: :data:`ROW_PARAMS`; ``u_brake``: per CAV the braking its stopping row
-    counts on. Columns: rear-end | lateral slots | feasibility
-    slots | speed max, speed min, comfort, stopping. Returns ``(A, B, H, re_h, lat_h,
-    v_lim)``: ``H`` the barrier value in the rear-end, lateral and lateral feasibility
-    columns (the ``b`` of their ``k b`` term, relaxation included, and ``psi``; 0 elsewhere:
-    what a PACBF adapts), the rear-end
-    margin (NaN without leader), the smallest plain lateral margin (inf without rows) and
-    the lane's speed limit.
+    ``veh``: the step's vehicles (:class:`Vehicles`); ``cavs``: the CAVs (:class:`CAVs`:
+    their leaders, gaps and the braking their stopping rows count on); ``rows``: the CP
+    rows (:class:`ConflictRows`); ``pairs``: the active lateral pairs
+    (:class:`LateralPairs`: their entry relaxation, and where the CAV must be able to stop
+    for them, :func:`yield_stop`; the stopping column takes the lowest bound of these and
+    the leader's); ``limits``: :class:`SpeedLimits`; ``params``: :data:`ROW_PARAMS`.
+    Columns: rear-end | lateral slots | feasibility slots | speed max, speed min, comfort,
+    stopping. Returns ``(A, B, H, margins)``: ``H`` the barrier value in the rear-end,
+    lateral and lateral feasibility columns (the ``b`` of their ``k b`` term, relaxation
+    included, and ``psi``; 0 elsewhere: what a PACBF adapts), ``margins`` the
+    :class:`Margins`.
     """
-    phi, delta, k, k_speed, k_feas = params[0], params[1], params[2], params[3], params[4]
-    scale_delta, feasibility = params[5] != 0.0, params[6] != 0.0
-    phi_s, comfort_decel = params[7], params[8]
-    v_max, v_min, m_lat, dt = params[9], params[10], int(params[11]), params[12]
-    n = cav.shape[0]
-    c0 = 1 + 2 * m_lat
+    n = cavs.pos.shape[0]
+    c0 = 1 + 2 * int(params[11])
     A = np.zeros((n, c0 + 4))
     B = np.full((n, c0 + 4), _INF)
     H = np.zeros((n, c0 + 4))
+    re_h = _rear_end_rows(veh, cavs, params, A, B, H)
+    v_lim = _speed_rows(veh, cavs, limits, params, A, B)
+    lat_h = _lateral_rows(veh, cavs, rows, pairs, params, A, B, H)
+    return A, B, H, Margins(re_h, lat_h, v_lim)
+
+
+@njit(cache=True)
+def _rear_end_rows(veh, cavs, params, A, B, H):
+    """The rear-end and stopping columns of the CAVs with a leader (:func:`rear_end`,
+    :func:`stopping`), in place; returns the rear-end margins (NaN without a leader)."""
+    phi, delta, k, phi_s = params[0], params[1], params[2], params[7]
+    n = cavs.pos.shape[0]
+    c0 = 1 + 2 * int(params[11])
     re_h = np.full(n, np.nan)
-    lat_h = np.full(n, _INF)
-    v_lim_out = np.empty(n)
-    n_seg = seg_s.shape[1]
-    pos_of = np.full(x_all.shape[0], -1, dtype=np.int64)
     for i in range(n):
-        pos_of[cav[i]] = i
-        vi = v_all[cav[i]]
-        li = leader[i]
+        vi = veh.v[cavs.pos[i]]
+        li = cavs.leader[i]
         if li >= 0:
-            vl = v_all[li]
-            A[i, 0], B[i, 0], re_h[i] = rear_end(gap[i], vi, vl, phi, delta, k)
+            vl = veh.v[li]
+            A[i, 0], B[i, 0], re_h[i] = rear_end(cavs.gap[i], vi, vl, phi, delta, k)
             H[i, 0] = re_h[i]
-            A[i, c0 + 3], B[i, c0 + 3], _ = stopping(gap[i], vi, vl, a_all[li], u_brake[i],
-                                                     delta, phi_s, k)
+            A[i, c0 + 3], B[i, c0 + 3], _ = stopping(cavs.gap[i], vi, vl, veh.a[li],
+                                                     cavs.u_stop[i], delta, phi_s, k)
+    return re_h
+
+
+@njit(cache=True)
+def _speed_rows(veh, cavs, limits, params, A, B):
+    """The speed-limit columns (:func:`speed_max`, :func:`speed_min`) and the comfort column
+    (:func:`curve_speed`, the most binding slower segment ahead), in place; returns the
+    speed limit where each CAV is."""
+    k_speed, comfort_decel, v_max, v_min = params[3], params[8], params[9], params[10]
+    seg_s, seg_e, seg_v = limits.start, limits.end, limits.v
+    n = cavs.pos.shape[0]
+    c0 = 1 + 2 * int(params[11])
+    n_seg = seg_s.shape[1]
+    v_lim_out = np.empty(n)
+    for i in range(n):
+        vi = veh.v[cavs.pos[i]]
         # Speed limit of the current segment (the smallest that applies), v_max elsewhere.
-        p = path_all[cav[i]]
-        xi = x_all[cav[i]]
+        p = veh.path[cavs.pos[i]]
+        xi = veh.x[cavs.pos[i]]
         v_lim = _INF
         for j in range(n_seg):
             if seg_s[p, j] <= xi + 1e-9 and xi < seg_e[p, j] and seg_v[p, j] < v_lim:
@@ -411,11 +508,31 @@ def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
         if jb >= 0 and math.isfinite(best):
             A[i, c0 + 2], B[i, c0 + 2], _ = curve_speed(vi, seg_v[p, jb], seg_s[p, jb] - xi,
                                                         comfort_decel, k_speed)
-    for r in range(ri.shape[0]):
-        rr, rj = ri[r], pj[r]
-        i, col = pos_of[rows_veh[rr]], 1 + rows_slot[rr]
+    return v_lim_out
+
+
+@njit(cache=True)
+def _lateral_rows(veh, cavs, rows, pairs, params, A, B, H):
+    """The lateral and lateral feasibility columns of every active pair (:func:`lateral`,
+    :func:`lateral_feasibility`) and its yield stop in the stopping column where that bound
+    is lower (:func:`yield_stop`), in place; returns each CAV's smallest plain lateral
+    margin (inf without a pair)."""
+    phi, delta, k, k_feas = params[0], params[1], params[2], params[4]
+    scale_delta, feasibility = params[5] != 0.0, params[6] != 0.0
+    m_lat, dt = int(params[11]), params[12]
+    n = cavs.pos.shape[0]
+    c0 = 1 + 2 * m_lat
+    lat_h = np.full(n, _INF)
+    pos_of = np.full(veh.x.shape[0], -1, dtype=np.int64)
+    for i in range(n):
+        pos_of[cavs.pos[i]] = i
+    x_all, v_all, a_all = veh.x, veh.v, veh.a
+    rows_veh, rows_d, rows_L = rows.veh, rows.d, rows.L
+    for r in range(pairs.row.shape[0]):
+        rr, rj = pairs.row[r], pairs.pred[r]
+        i, col = pos_of[rows_veh[rr]], 1 + rows.slot[rr]
         x_i, L, v_i = x_all[rows_veh[rr]], rows_L[rr], v_all[rows_veh[rr]]
-        sg = sig[r]
+        sg = pairs.sigma[r]
         a, b, h, D = lateral(rows_d[rr], rows_d[rj], x_i, L, v_i, v_all[rows_veh[rj]], sg,
                              phi, delta, k, scale_delta)
         A[i, col] = a
@@ -427,11 +544,12 @@ def ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
         if feasibility:
             A[i, col + m_lat], B[i, col + m_lat], H[i, col + m_lat] = lateral_feasibility(
                 b, D, x_i, L, v_i, a_all[rows_veh[rj]], sg, phi, delta, k, k_feas, scale_delta)
-        if math.isfinite(stop_at[r]):  # the stopping column: the nearest obstacle
-            a, b, _ = yield_stop(stop_at[r], v_i, u_brake[i], dt, k)
+        stop_at = pairs.stop_at[r]
+        if math.isfinite(stop_at):  # the stopping column: the nearest obstacle
+            a, b, _ = yield_stop(stop_at, v_i, cavs.u_stop[i], dt, k)
             if _bound(a, b) < _bound(A[i, c0 + 3], B[i, c0 + 3]):
                 A[i, c0 + 3], B[i, c0 + 3] = a, b
-    return A, B, H, re_h, lat_h, v_lim_out
+    return lat_h
 
 
 @njit(cache=True)

@@ -17,13 +17,21 @@ compiled kernel (:func:`ocbf_step`) builds every CAV's rows (:func:`ocbf_traffic
 barriers.ocbf_rows`), its CLF row and solves the QPs (:func:`ocbf_traffic.control.qp.
 solve_exact`); the admission check at the CZ entry and the entry relaxation of new lateral
 pairs are compiled loops too.
+
+The compiled loops share a handful of named tables: the step's :class:`~ocbf_traffic.
+control.barriers.Vehicles`, the :class:`~ocbf_traffic.control.barriers.CAVs` whose QPs it
+solves, the CP rows (:class:`~ocbf_traffic.control.barriers.ConflictRows`), the active
+lateral pairs (:class:`~ocbf_traffic.control.barriers.LateralPairs`), the QP batch and its
+solution (:class:`~ocbf_traffic.control.qp.QPBatch`, :class:`~ocbf_traffic.control.qp.
+QPSolution`); the run's constants (:class:`Relaxation`, :class:`ConflictPoints`,
+:class:`Counts`, :class:`Entries`, ...) travel in one :class:`ControlArgs`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -32,10 +40,17 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.experimental import structref
 from numba.extending import intrinsic
+from numpy.typing import NDArray
 
 from ocbf_traffic.control.barriers import (
     ROW_PARAMS,
     YIELD_MARGIN_M,
+    CAVs,
+    ConflictRows,
+    LateralCBF,
+    LateralPairs,
+    SpeedLimits,
+    Vehicles,
     clf,
     entry_relaxation,
     lateral,
@@ -70,6 +85,9 @@ from ocbf_traffic.scenario.demand import entry_gap
 from ocbf_traffic.sim.geometry import Geometry, speed_limit
 from ocbf_traffic.sim.traffic import PathTable
 
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
 #: Float step columns, in the order of the controller's column block.
 _FLOAT_COLUMNS = ("u_ref", "u", "v_ref", "x_ref", "clf_slack", "ocbf_rear_end_margin_m",
                   "ocbf_lateral_margin_m", "speed_margin_mps")
@@ -97,25 +115,15 @@ class OCBFController:
         self.sc = sc
         self.admit = admit
         self.table = table
-        veh = sc.vehicle
-        policy = fifo_entry if sc.ocbf.sequencing == "fifo_entry" else fifo_cp(veh.v_max)
-        # -1 cm: rounding of a position near the entry (a route file's vehicle is located
-        # upstream of it, and enters when it gets there)
-        # The coordinator needs one braking limit (beta, the HDVs' braking): with a u_min
-        # profile the weakest one, which every stretch of the road allows.
-        self.coord = Coordinator(table, len(demand), alpha=sc.ocbf.alpha,
-                                 u_min=veh.u_min_weakest,
-                                 u_max=veh.u_max, policy=policy,
-                                 entry_x=-math.inf if admit else -0.01, is_cav=is_cav,
-                                 occupied_m=veh.length_m + 2.0,
-                                 commit_decel=sc.ocbf.comfort_decel)
-        self.infeasible = np.zeros(len(demand), dtype=np.int64)  # per vehicle
+        n = len(demand)
+        self.coord = self._coordinator(n, is_cav)
+        self.infeasible = np.zeros(n, dtype=np.int64)  # per vehicle
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).
         self.robust_margin = robust_margin(sc.noise, sc.ocbf.phi, sc.dt)
         self.delta = sc.ocbf.delta + sc.ocbf.sampling_margin_m + self.robust_margin
         self.infeasible_x: list[np.ndarray] = []  # where infeasible QPs happened
-        paths = demand["path"] if admit else [table.names[0]] * len(demand)
+        paths = demand["path"] if admit else [table.names[0]] * n
         self.veh_path = np.array([table.code[p] for p in paths], dtype=np.int64)
         self.entry_lane_code = np.array([table.lane_code[geom.paths[p].entry_lane]
                                          for p in paths], dtype=np.int64)
@@ -124,38 +132,62 @@ class OCBFController:
         self.depart_v = demand["depart_speed_mps"].to_numpy(float, copy=True)
         self.pending: list[int] = []  # held at the CZ entry, in schedule order
         self.admission_holds = 0
-        self.held = np.zeros(len(demand), dtype=np.int64)
+        self.held = np.zeros(n, dtype=np.int64)
         # Entry relaxation sigma per (vehicle, CP slot), set when its predecessor pair forms.
-        self.sigma = np.zeros((len(demand), table.max_cps))
-        self.sigma_pred = np.full((len(demand), table.max_cps), -1, dtype=np.int64)
-        self.max_sigma = np.zeros(len(demand))
+        self.sigma = np.zeros((n, table.max_cps))
+        self.sigma_pred = np.full((n, table.max_cps), -1, dtype=np.int64)
+        self.max_sigma = np.zeros(n)
         #: Time spent in the coordinator (entries, exits, relations, the order), for the
         #: runner's cost split; the rest of :meth:`step` is :func:`control_step` (the
         #: references and re-plans, the QPs).
         self.coordinator_ns = 0
-        # Speed-limit segments per path, padded: the limit each lane has in SUMO
-        # (geometry.speed_limit, as the session sets them).
-        names = table.names
-        segs = [geom.paths[n].speed_limits for n in names]
-        design = geom.design_speed
-        m = max(len(p) for p in segs)
-        # Rows start, end and limit (one argument for the compiled step).
-        self.segs = np.full((3, len(names), m), np.inf)
-        self.segs[2] = veh.v_max
-        for i, p in enumerate(segs):
-            for j, (a, b, v) in enumerate(p):
-                self.segs[0, i, j], self.segs[1, i, j] = a, b
-                self.segs[2, i, j] = speed_limit(v, design, veh.v_max, sc.lane_speeds)
-        o = sc.ocbf
-        # The kernels' parameter vectors, by the names their layouts list.
+        self.limits = speed_limit_segments(sc, geom, table)
+        yields = self._yield_codes(is_cav)
+        self.step_params, self.relax_params = self._params(yields)
+        self.cps = ConflictPoints(np.array(table.cp_clear, dtype=float),
+                                  np.array(table.cp_touch, dtype=float), yields)
+        self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
+        # vehicle.u_min over the path position: each CAV's braking limit (lower control
+        # bound, stopping row, fallback) at its own x (a number: one breakpoint)
+        prof = sc.vehicle.u_min_profile
+        self.umin = np.array([prof.x, prof.y], dtype=float)
+        self.pacbf = sc.ocbf.cbf == "pacbf"
+        # What the compiled step counts (TALLY), and the largest applied PACBF penalty.
+        self.tally = np.zeros(len(TALLY), dtype=np.int64)
+        self.p_top_max = np.array([float(sc.ocbf.k)])
+        self._control = self._control_args()
+        self._exact = sc.ocbf.qp_solver == "exact"
+        self._load_kernels()
+
+    def _coordinator(self, n: int, is_cav: np.ndarray | None) -> Coordinator:
+        """The run's coordinator over ``n`` demand vehicles."""
+        sc, veh = self.sc, self.sc.vehicle
+        policy = fifo_entry if sc.ocbf.sequencing == "fifo_entry" else fifo_cp(veh.v_max)
+        # -1 cm: rounding of a position near the entry (a route file's vehicle is located
+        # upstream of it, and enters when it gets there)
+        # The coordinator needs one braking limit (beta, the HDVs' braking): with a u_min
+        # profile the weakest one, which every stretch of the road allows.
+        return Coordinator(self.table, n, alpha=sc.ocbf.alpha, u_min=veh.u_min_weakest,
+                           u_max=veh.u_max, policy=policy,
+                           entry_x=-math.inf if self.admit else -0.01, is_cav=is_cav,
+                           occupied_m=veh.length_m + 2.0, commit_decel=sc.ocbf.comfort_decel)
+
+    def _yield_codes(self, is_cav: np.ndarray | None) -> np.ndarray:
+        """Per CP code: 1 where a CAV that counts on being let in must be able to stop
+        (:func:`yield_points`): every CP ordered by its junction's order, not the pure merges
+        ordered by nominal arrival at the point (coordinator.arrival_points, only without
+        HDVs), where the lateral row alone orders the merge; 0 at the padding code."""
         mixed = is_cav is not None and not np.all(is_cav)
-        # Per CP code: 1 where a CAV that counts on being let in must be able to stop
-        # (yield_points): every CP ordered by its junction's order, not the pure merges
-        # ordered by nominal arrival at the point (coordinator.arrival_points, only without
-        # HDVs), where the lateral row alone orders the merge
-        yields = (np.ones(len(table.cp_clear)) if mixed
+        yields = (np.ones(len(self.table.cp_clear)) if mixed
                   else (~self.coord.cp_arrival).astype(float))
         yields[-1] = 0.0  # the padding code
+        return yields
+
+    def _params(self, yields: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The kernels' parameter vectors, by the names their layouts list: the step's
+        (:data:`ROW_PARAMS` then :data:`QP_PARAMS`) and the relaxation's
+        (:data:`RELAX_PARAMS`)."""
+        o, veh = self.sc.ocbf, self.sc.vehicle
         params = {"phi": o.phi, "delta": self.delta, "k": o.k, "k_speed": o.k_speed,
                   "k_feas": o.k_feas, "scale_delta": o.scale_delta,
                   "feasibility": o.feasibility_constraint,
@@ -163,41 +195,48 @@ class OCBFController:
                   # may stop abruptly (an HDV, or a CAV yielding at a point), the CAV's
                   # full headway phi, so that it can stop behind it and still keep its
                   # rear-end margin
-                  "phi_s": o.phi if yields.any() else sc.dt,
+                  "phi_s": o.phi if yields.any() else self.sc.dt,
                   "comfort_decel": o.comfort_decel, "v_max": veh.v_max,
-                  "v_min": veh.v_min, "m_lat": table.max_cps, "dt": sc.dt,
+                  "v_min": veh.v_min, "m_lat": self.table.max_cps, "dt": self.sc.dt,
                   "epsilon": o.epsilon,
                   "p_s": o.p_s, "u_max": veh.u_max,
                   "entry_brake": o.entry_brake, "pacbf": o.cbf == "pacbf",
                   "pacbf_p_max": o.pacbf_p_max, "pacbf_w_p": o.pacbf_w_p,
                   "late_merge_relaxation": o.late_merge_relaxation, "length": veh.length_m}
-        self.step_params = np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)])
-        self.relax_params = np.array([float(params[k]) for k in RELAX_PARAMS])
-        self.cp_geom = np.vstack((table.cp_clear, table.cp_touch, yields))
-        self.bit_weights = np.array([ACTIVE_BITS[k] for k in (*GROUPS, "u_min", "u_max")])
-        # vehicle.u_min over the path position: each CAV's braking limit (lower control
-        # bound, stopping row, fallback) at its own x (a number: one breakpoint)
-        prof = veh.u_min_profile
-        self.umin = np.array([prof.x, prof.y], dtype=float)
-        self.pacbf = o.cbf == "pacbf"
-        # What the compiled step counts (TALLY), and the largest applied PACBF penalty.
-        self.tally = np.zeros(len(TALLY), dtype=np.int64)
-        self.p_top_max = np.array([float(o.k)])
-        # The run-constant arguments of the compiled step, after the step's own: the
-        # arrays are updated in place, never replaced.
-        c = self.coord
-        self._step_args = (table.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
-                           self.sigma, self.sigma_pred, self.max_sigma, self.relax_params,
-                           self.cp_geom, o.entry_relaxation, self.segs, self.step_params)
-        # The same and the exact path's own as one object for :func:`control_step_of`
-        # (:data:`CONTROL_ARGS`), loaded here with the step arrays' types (no CAV).
-        self._control = ControlArgs(*self._step_args, self.bit_weights, self.umin,
-                                    self.infeasible, self.tally, self.p_top_max)
-        self._exact = o.qp_solver == "exact"
+        return (np.array([float(params[k]) for k in (*ROW_PARAMS, *QP_PARAMS)]),
+                np.array([float(params[k]) for k in RELAX_PARAMS]))
+
+    def _control_args(self) -> ControlArgs:
+        """The run-constant arguments of the compiled step (:data:`CONTROL_ARGS`) as one
+        object: the same arrays as the controller's and the coordinator's attributes,
+        updated in place, never replaced."""
+        o, c, tb = self.sc.ocbf, self.coord, self.table
+        return ControlArgs(
+            tb.exit_m, float(o.replan_tol_mps), c.beta, c.ref, c.replans,
+            Relaxation(self.sigma, self.sigma_pred, self.max_sigma), self.relax_params,
+            self.cps, o.entry_relaxation, self.limits, self.step_params, self.bit_weights,
+            self.umin, Counts(self.infeasible, self.tally, self.p_top_max),
+            Entries(self.veh_path, self.entry_lane_code, self.depart_v, tb.offsets, tb.join),
+            # the gap to a vehicle that may be anywhere downstream: with a u_min profile
+            # the weakest braking (the generator's spacing assumes the same)
+            EntryGap(float(o.phi), float(o.delta), float(o.k),
+                     float(self.sc.vehicle.u_min_weakest)))
+
+    def _load_kernels(self) -> None:
+        """Load (or compile) the kernels :meth:`step` and :meth:`admission` call from Python
+        on this run's path, with the step arrays' types (no vehicle), before the loop."""
+        e_f, e_i = np.zeros(0), np.zeros(0, np.int64)
+        if self.admit:
+            admission_of(e_i, e_i.copy(), e_i, e_i, e_f, e_f, self._control)
         if self._exact:
-            e_f, e_i = np.zeros(0), np.zeros(0, np.int64)
             coordinate_control(0.0, e_f, e_f, e_f, e_i, e_i, e_i, self.coord._tables,
                                self._control)
+            return
+        rows_i, rows_f = np.zeros((5, 0), np.int64), np.zeros((3, 0))
+        qp, _, cavs, margins, _ = control_rows(0.0, e_f, e_f, e_f, e_i, e_i, e_i, e_i, e_f,
+                                               rows_i, rows_f, self._control)
+        none = np.zeros(qp.A.shape, dtype=np.bool_)
+        batch_columns(e_f, e_f, e_i, none, none, e_f, cavs, margins, e_f, e_i, self._control)
 
     # -- admission at the CZ entry ----------------------------------------------------------
     def admission(self, s: StepInput) -> tuple[np.ndarray, np.ndarray]:
@@ -210,7 +249,7 @@ class OCBFController:
         (:func:`ocbf_traffic.scenario.demand.entry_gap`). Returns (positions in the step arrays to
         take out of the network now, demand indices to insert now).
         """
-        tb, c = self.table, self.coord
+        c = self.coord
         if not self.admit or not (self.pending or s.departed):
             # Generated vehicles enter the CZ at their first sight, the step SUMO inserts
             # them (a departure): without one and nobody held, there is nobody to check.
@@ -220,13 +259,8 @@ class OCBFController:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         cand = list(self.pending) + s.veh[new].tolist()
         cand_pos = np.concatenate((np.full(len(self.pending), -1, np.int64), new))
-        o, veh = self.sc.ocbf, self.sc.vehicle
-        # one braking limit for the gap to a vehicle that may be anywhere downstream: with a
-        # u_min profile its weakest value (the generator's spacing assumes the same)
-        hold, ready = admission(np.array(cand, np.int64), cand_pos, self.veh_path,
-                                self.entry_lane_code, tb.offsets, tb.join, s.path, s.lane, s.x,
-                                s.v, self.depart_v, float(o.phi), float(o.delta), float(o.k),
-                                float(veh.u_min_weakest))
+        hold, ready = admission_of(np.array(cand, np.int64), cand_pos, s.path, s.lane, s.x,
+                                   s.v, self._control)
         if not len(hold) and not len(ready):
             return hold, ready
         ready_set = set(ready.tolist())
@@ -265,13 +299,9 @@ class OCBFController:
         release = [ids[i] for i in exited] if len(exited) else []
         cav = rel.cavs
         if not len(cav):
-            none, idx = np.zeros(0), np.zeros(0, np.int64)
-            return Commands(take, release, cav, none, _columns(step_columns(
-                len(ids), cav, *([none] * 9), idx, idx)))
+            return Commands(take, release, cav, np.zeros(0), _columns(_no_columns(len(ids))))
         bad_before = self.tally[1]
-        args = (float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
-                rel.rows_i, rel.rows_f, *self._step_args)
-        u, block, ints = self._step_batch(args, s, rel)
+        u, block, ints = self._step_batch(s, rel)
         if self.tally[1] != bad_before:  # infeasible QPs this step: where they were
             self.infeasible_x.append(s.x[cav][ints[0][cav] != QPStatus.SOLVED])
         return Commands(take, release, cav, u, _columns((block, ints)))
@@ -308,38 +338,35 @@ class OCBFController:
         self.coord.track(s.time, s.veh[cav], s.x[cav], s.v[cav], tb.exit_m[s.path[cav]],
                          o.replan_tol_mps)
 
-    def _step_batch(self, args: tuple, s: StepInput, rel) -> tuple:
-        """:func:`control_step`'s step columns and controls with every CAV's QP solved by
-        :func:`ocbf_traffic.control.qp.solve_ocbf_batch` (``ocbf.qp_solver``, e.g. piqp) as
-        one batch, on the rows of :func:`control_rows` (the exact path's rows), counted by
-        :func:`tally_step` as the exact path counts. Returns ``(u, block, ints)``."""
-        o, n_all = self.sc.ocbf, len(s.ids)
+    def _step_batch(self, s: StepInput, rel) -> tuple:
+        """The step columns and controls of :func:`control_step` with every CAV's QP solved
+        by :func:`ocbf_traffic.control.qp.solve_ocbf_batch` (``ocbf.qp_solver``, e.g. piqp)
+        as one batch, on the rows of :func:`control_rows` (the exact path's rows), counted
+        by :func:`batch_columns` as the exact path counts. Returns ``(u, block, ints)``."""
+        o = self.sc.ocbf
         cav = rel.cavs
-        (A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v,
-         ok_ref) = control_rows(*args, self.umin)
+        qp, H, cavs, margins, ok_ref = control_rows(
+            float(s.time), s.x, s.v, s.a, s.path, s.veh, cav, rel.leader, rel.gap,
+            rel.rows_i, rel.rows_f, self._control)
         adaptive = None
         if self.pacbf:
             m_lat = int(self.table.max_cps)
             adaptive = Adaptive(H=H, n_ad=1 + 2 * m_lat, p_star=pacbf_targets(
-                int(A.shape[1]), m_lat, float(o.k), float(o.k_feas)), p_max=o.pacbf_p_max,
+                int(qp.A.shape[1]), m_lat, float(o.k), float(o.k_feas)), p_max=o.pacbf_p_max,
                 w_p=o.pacbf_w_p)
         try:
-            res = solve_ocbf_batch(u_ref, A, B, c_u, c_b, o.p_s, u_lo,
+            res = solve_ocbf_batch(cavs.u_ref, qp.A, qp.B, qp.c_u, qp.c_b, o.p_s, cavs.u_lo,
                                    float(self.sc.vehicle.u_max), method=o.qp_solver,
                                    adaptive=adaptive)
         except ValueError:  # a non-finite input: named as the exact path does
             if not ok_ref:
                 self._replan_error(s, cav)
-            raise ValueError(_bad_input(s, cav, rel.leader, u_ref, v_ref)) from None
+            raise ValueError(_bad_input(s, cav, rel.leader, cavs.u_ref, cavs.v_ref)) from None
         if not ok_ref:
             self._replan_error(s, cav)
-        status, bits, groups = batch_bits(res.u, res.status, res.active, res.unfixable, u_lo,
-                                          self.step_params, self.bit_weights)
-        block, ints = step_columns(n_all, cav, u_ref, res.u, v_ref, x_ref, res.s, re_h, lat_h,
-                                   v_lim, v, status, bits)
         p_top = res.p_top if res.p_top is not None else np.full(len(cav), float(o.k))
-        tally_step(cav, s.veh, status, groups, p_top, self.step_params, self.infeasible,
-                   self.tally, self.p_top_max)
+        block, ints = batch_columns(res.u, res.s, res.status, res.active, res.unfixable, p_top,
+                                    cavs, margins, s.v, s.veh, self._control)
         return res.u, block, ints
 
     # -- results -----------------------------------------------------------------------------
@@ -417,10 +444,33 @@ def _columns(blocks: tuple[np.ndarray, np.ndarray]) -> StepColumns:
     return StepColumns(_BLOCK_NAMES, blocks)
 
 
+def _no_columns(n_all: int) -> tuple[np.ndarray, np.ndarray]:
+    """The step columns of a step without CAVs: :func:`step_columns` of nobody."""
+    ints = np.zeros((2, n_all), dtype=np.int64)
+    ints[0] = -1
+    return np.full((len(_FLOAT_COLUMNS), n_all), np.nan), ints
+
+
+def speed_limit_segments(sc: Scenario, geom: Geometry, table: PathTable) -> SpeedLimits:
+    """The speed-limit segments of every path of ``table``, padded (start and end inf, the
+    limit ``vehicle.v_max``): the limit each lane has in SUMO (:func:`ocbf_traffic.sim.
+    geometry.speed_limit`, as the session sets them)."""
+    veh = sc.vehicle
+    segs = [geom.paths[n].speed_limits for n in table.names]
+    shape = (len(segs), max(len(p) for p in segs))
+    start, end, limit = np.full(shape, np.inf), np.full(shape, np.inf), np.full(shape, np.inf)
+    limit[:] = veh.v_max
+    for i, p in enumerate(segs):
+        for j, (a, b, v) in enumerate(p):
+            start[i, j], end[i, j] = a, b
+            limit[i, j] = speed_limit(v, geom.design_speed, veh.v_max, sc.lane_speeds)
+    return SpeedLimits(start, end, limit)
+
+
 # --- compiled loops --------------------------------------------------------------------------
 
 #: Layout of the parameter vector of :func:`ocbf_step` after :data:`ROW_PARAMS` (the
-#: braking limit is per CAV: ``u_lo``).
+#: braking limit is per CAV: :attr:`CAVs.u_lo`).
 QP_PARAMS = ("epsilon", "p_s", "u_max", "pacbf", "pacbf_p_max", "pacbf_w_p")
 
 #: Row groups of :func:`ocbf_step`'s ``groups`` output and ``weights`` input, in order.
@@ -431,69 +481,463 @@ GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min"
 #: a PACBF penalty above its target, then the infeasible ones with a row of each group.
 TALLY = ("controlled", "infeasible", "pacbf_relaxed", *(f"infeasible_{g}" for g in GROUPS))
 
+#: A lateral pair counts as formed at the CZ entry while one of the two is at most this far
+#: past its own entry (m): about a second at the design speeds.
+ENTRY_PAIR_M = 20.0
+
+#: Layout of the parameter vector of :func:`relax_pairs` and :func:`yield_points`.
+RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta",
+                "late_merge_relaxation", "length", "dt")
+
+#: Slower than this (m/s) a predecessor at a crossing counts as standing there
+#: (:func:`yield_points`): the prediction's floor.
+STANDING_V = 0.1
+
+
+# The run's tables (fields of ControlArgs; the step's are in barriers and qp).
+
+
+class Relaxation(NamedTuple):
+    """The entry relaxations stored per (vehicle, CP slot) when the vehicle's lateral pair
+    at that CP forms, kept while the pair keeps its predecessor (``n_demand`` vehicles,
+    ``max_cps`` slots)."""
+
+    sigma: FloatArray    #: (n_demand, max_cps) the pair's relaxation, m
+    pred: IntArray       #: (n_demand, max_cps) the predecessor it is for (demand index), -1
+    largest: FloatArray  #: (n_demand,) the vehicle's largest relaxation so far, m
+
+
+class ConflictPoints(NamedTuple):
+    """What the yield points need per CP code (the last code: the padding)."""
+
+    clear: FloatArray   #: the crossing's clearance, m (NaN: a merge)
+    touch: FloatArray   #: how far before the point two cars can first touch, m
+    yields: FloatArray  #: 1 where a CAV that counts on being let in must be able to stop
+
+
+class Counts(NamedTuple):
+    """What the run's QPs add up to, counted in place by :func:`tally_step`."""
+
+    infeasible: IntArray   #: (n_demand,) the vehicle's infeasible steps
+    tally: IntArray        #: (len(TALLY),) the run's counts, :data:`TALLY`
+    p_top_max: FloatArray  #: (1,) the largest PACBF penalty applied, 1/s
+
+
+class Entries(NamedTuple):
+    """Where each vehicle of the demand enters the CZ, and the lanes' layout
+    (:func:`admission`)."""
+
+    path: IntArray        #: (n_demand,) the vehicle's path code
+    lane: IntArray        #: (n_demand,) its entry lane's code
+    depart_v: FloatArray  #: (n_demand,) its departure speed, m/s
+    offsets: FloatArray   #: (n_paths, n_lanes + 1) :attr:`PathTable.offsets`, m
+    join: FloatArray      #: (n_paths, n_paths, n_lanes + 1) :attr:`PathTable.join`, m
+
+
+class EntryGap(NamedTuple):
+    """The constants of the gap a CAV needs at its CZ entry
+    (:func:`ocbf_traffic.scenario.demand.entry_gap`)."""
+
+    phi: float    #: the rear-end safe distance's reaction time, s
+    delta: float  #: its standstill distance, m
+    k: float      #: the rear-end CBF's class-K gain, 1/s
+    u_min: float  #: the braking the gap assumes, m/s^2
+
+
+#: Fields of :class:`ControlArgs`: the run-constant arguments of :func:`control_step`,
+#: :func:`control_rows` and :func:`admission_of`.
+CONTROL_ARGS = ("exit_m", "tol", "beta", "ref", "replans", "relaxation", "relax_params",
+                "cps", "relax", "limits", "params", "weights", "umin", "counts", "entries",
+                "entry_gap")
+
+
+@structref.register
+class ControlArgsType(ArgsType):
+    """numba's type of :class:`ControlArgs`."""
+
+
+class ControlArgs(ArgsProxy):
+    """The run-constant arguments of the controller's kernels (:data:`CONTROL_ARGS`) as
+    one object (:mod:`ocbf_traffic.kernel_args`): ``exit_m`` per path, the re-plan
+    tolerance ``tol`` (m/s), the coordinator's ``beta``, references ``ref`` (rows
+    ``REF_ROWS``) and ``replans``, the :class:`Relaxation`, the :data:`RELAX_PARAMS`, the
+    :class:`ConflictPoints` ``cps``, whether pairs are ``relax``-ed, the
+    :class:`~ocbf_traffic.control.barriers.SpeedLimits`, the step's ``params``
+    (:data:`ROW_PARAMS` then :data:`QP_PARAMS`), the active-constraint ``weights`` (those of
+    :data:`GROUPS`, then ``u_min`` and ``u_max``), the ``vehicle.u_min`` profile ``umin``
+    (rows x, u_min), the :class:`Counts`, the :class:`Entries` and the :class:`EntryGap`."""
+
+    FIELDS = CONTROL_ARGS
+
+
+structref.define_proxy(ControlArgs, ControlArgsType, CONTROL_ARGS)
+
 
 @njit(cache=True)
-def qp_rows(x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d,
-            rows_L, ri, pj, sig, stop_at, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref):
-    """Every CAV's QP data: its rows (:func:`ocbf_rows_h`, ``u_stop`` the stopping row's
-    braking) and its CLF row ``c_u u - s <= c_b`` (:func:`clf`), for either solver.
-    Returns ``(A, B, H, c_u, c_b, re_h, lat_h, v_lim)``."""
-    A, B, H, re_h, lat_h, v_lim = ocbf_rows_h(x_all, v_all, a_all, path_all, cav, leader, gap,
-                                              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig,
-                                              stop_at, seg_s, seg_e, seg_v, params, u_stop)
-    eps = params[len(ROW_PARAMS)]
+def _new_control_args(*args):
+    """A :class:`ControlArgs` from its fields (cached: :mod:`ocbf_traffic.kernel_args`)."""
+    return ControlArgs(*args)
+
+
+ControlArgs.build = staticmethod(_new_control_args)
+
+
+@intrinsic
+def _cycles(typingctx):
+    """The CPU's cycle counter (``llvm.readcyclecounter``: the TSC on x86; 0 where there
+    is none), for the time split inside :func:`coordinate_control`."""
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return types.int64(), codegen
+
+
+@njit(cache=True)
+def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
+    """One step of the exact path in one call: the coordinator's relations
+    (:func:`ocbf_traffic.control.coordinator.relations_of`, ``rc`` its
+    :class:`~ocbf_traffic.control.coordinator.RelationsArgs`), the entering CAVs'
+    references (:func:`~ocbf_traffic.control.coordinator.store_plans`) and
+    :func:`control_step` (``c``: :class:`ControlArgs`). Returns ``(idx, ne, nx, nc, u, block,
+    ints, ok_plan, ok_ref, ok_qp, part)``: ``idx``, ``ne``, ``nx``, ``nc`` as
+    :func:`~ocbf_traffic.control.coordinator.relations` returns them, then what
+    :func:`control_step` returns (no CAV: its columns of nobody), ``ok_plan`` False (and
+    nothing after it done) if a plan rejected its input, ``part`` the share of the call's
+    cycles spent before the QP step (0.5 without a cycle counter)."""
+    c0 = _cycles()
+    idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(t, x, v, path, veh, lane, rc)
+    if ne:
+        e = idx[:ne]
+        if not store_plans(t, veh[e], x[e], v[e], c.exit_m[path[e]], c.beta, c.ref, True):
+            return (idx, ne, nx, nc, np.zeros(0), np.zeros((len(_FLOAT_COLUMNS), 0)),
+                    np.zeros((2, 0), np.int64), False, True, True, 0.5)
+    c1 = _cycles()
+    k = ne + nx
+    u, block, ints, ok_ref, ok_qp = control_step(t, Vehicles(x, v, a, path, veh),
+                                                 idx[k:k + nc], idx[k + nc:], gap, rows_i,
+                                                 rows_f, c)
+    c2 = _cycles()
+    part = (c1 - c0) / (c2 - c0) if c2 > c0 else 0.5
+    return idx, ne, nx, nc, u, block, ints, True, ok_ref, ok_qp, part
+
+
+@njit(cache=True)
+def control_step(t, veh, cav, leader, gap, rows_i, rows_f, c):
+    """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
+    call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`), the step
+    columns (:func:`step_columns`) and the run's counts (:func:`tally_step`, in place).
+
+    ``veh``: the step's :class:`~ocbf_traffic.control.barriers.Vehicles`; ``cav``,
+    ``leader``, ``gap``: the CAVs' positions in the step arrays, their leaders' (-1: none)
+    and gaps; ``rows_i``, ``rows_f``: the CP rows packed as :class:`ocbf_traffic.control.
+    coordinator.Relations` holds them (:func:`conflict_rows`); ``c``: :class:`ControlArgs`.
+    Returns ``(u, block, ints, ok_ref, ok_qp)`` (the step columns: :func:`step_columns`);
+    ``ok_ref`` is False if a re-plan's input was rejected (nothing of it stored: the caller
+    re-runs :meth:`Coordinator.track` to name it), ``ok_qp`` if a QP row was not finite
+    (nothing is counted then)."""
+    rows = conflict_rows(rows_i, rows_f)
+    cavs, pairs, ok_ref = step_inputs(t, veh, cav, leader, gap, rows, c)
+    sol, margins, bits, p_top, groups, ok_qp = ocbf_step(veh, cavs, rows, pairs, c.limits,
+                                                         c.params, c.weights)
+    block, ints = step_columns(veh.x.shape[0], cavs, margins, veh.v, sol.u, sol.s,
+                               sol.status, bits)
+    if ok_ref and ok_qp:
+        tally_step(cav, veh.veh, sol.status, groups, p_top, c.params, c.counts)
+    return sol.u, block, ints, ok_ref, ok_qp
+
+
+@njit(cache=True)
+def control_rows(t, x, v, a, path, veh, cav, leader, gap, rows_i, rows_f, c):
+    """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
+    "piqp"``): :func:`step_inputs` and :func:`qp_rows` (the step arrays ``x``, ``v``, ``a``,
+    ``path``, ``veh`` as :class:`~ocbf_traffic.control.barriers.Vehicles` holds them).
+    Returns ``(qp, H, cavs, margins, ok_ref)``."""
+    vehicles = Vehicles(x, v, a, path, veh)
+    rows = conflict_rows(rows_i, rows_f)
+    cavs, pairs, ok_ref = step_inputs(t, vehicles, cav, leader, gap, rows, c)
+    qp, H, margins = qp_rows(vehicles, cavs, rows, pairs, c.limits, c.params)
+    return qp, H, cavs, margins, ok_ref
+
+
+@njit(cache=True)
+def batch_columns(u, s, status, active, unfixable, p_top, cavs, margins, v_all, veh_all, c):
+    """:func:`control_step` after the QPs, for another solver: the step columns
+    (:func:`step_columns`, the groups and bits by :func:`batch_bits`) of the batch solver's
+    ``u``, ``s``, ``status``, ``active``, ``unfixable`` and ``p_top`` (:class:`~ocbf_traffic.
+    control.qp.QPBatchResult`), counted by :func:`tally_step`. Returns ``(block, ints)``."""
+    status, bits, groups = batch_bits(u, status, active, unfixable, cavs.u_lo, c.params,
+                                      c.weights)
+    block, ints = step_columns(v_all.shape[0], cavs, margins, v_all, u, s, status, bits)
+    tally_step(cavs.pos, veh_all, status, groups, p_top, c.params, c.counts)
+    return block, ints
+
+
+@njit(cache=True)
+def conflict_rows(rows_i, rows_f):
+    """The CP rows packed as :class:`ocbf_traffic.control.coordinator.Relations` holds them
+    (``rows_i`` rows ``ROW_INT``, ``rows_f`` rows ``ROW_FLOAT``) as
+    :class:`~ocbf_traffic.control.barriers.ConflictRows`."""
+    return ConflictRows(rows_i[0], rows_i[1], rows_i[2], rows_i[4], rows_f[0], rows_f[1],
+                        rows_f[2])
+
+
+@njit(cache=True)
+def step_inputs(t, veh, cav, leader, gap, rows, c):
+    """What the QPs of a step need besides the rows: the references
+    (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
+    lateral pairs, their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`) and
+    where the CAV must be able to stop for them (:func:`yield_points`), and every CAV's
+    braking (:func:`braking`). ``veh``: :class:`~ocbf_traffic.control.barriers.Vehicles`;
+    ``cav``, ``leader``, ``gap`` as :func:`control_step` takes them; ``rows``:
+    :class:`~ocbf_traffic.control.barriers.ConflictRows`; ``c``: :class:`ControlArgs`.
+    Returns ``(cavs, pairs, ok_ref)``: the :class:`~ocbf_traffic.control.barriers.CAVs`,
+    the :class:`~ocbf_traffic.control.barriers.LateralPairs` and False if a re-plan's
+    input was rejected."""
     n = cav.shape[0]
+    vi, x, v, end = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n)
+    for r in range(n):
+        i = cav[r]
+        vi[r], x[r], v[r], end[r] = veh.veh[i], veh.x[i], veh.v[i], c.exit_m[veh.path[i]]
+    if c.tol > 0:
+        u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, c.tol, c.beta, c.ref, c.replans)
+    else:  # ref: the rows of Coordinator.ref (REF_ROWS)
+        ref = c.ref
+        u_ref, v_ref, x_ref = reference(t, vi, ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
+                                        ref[6])
+        ok_ref = True
+    pairs, new = lateral_pairs(veh.x.shape[0], cav, rows, veh.veh, c.relaxation)
+    if not c.relax:
+        pairs.sigma[:] = 0.0
+    else:
+        relax_pairs(pairs, new, rows, veh, c.relaxation, c.relax_params, c.cps.clear)
+    umin_x, umin_y = c.umin[0], c.umin[1]
+    yield_points(pairs, rows, c.cps, veh, umin_y.max(), c.relax_params)
+    u_lo, u_stop = braking(x, v, umin_x, umin_y, c.params[7])
+    return CAVs(cav, leader, gap, u_ref, v_ref, x_ref, u_lo, u_stop), pairs, ok_ref
+
+
+@njit(cache=True)
+def braking(x, v, umin_x, umin_y, phi_s):
+    """Per CAV at ``x`` with speed ``v``: its braking limit ``u_lo`` (the ``vehicle.u_min``
+    profile ``umin_x``, ``umin_y`` at its position; one breakpoint: the constant) and
+    ``u_stop``, the braking its stopping row may count on: the weakest limit over the
+    distance a stop can take from here (``phi_s v + v^2 / (2 |weakest u_min|)``), since a
+    stop started on a stretch of strong braking can end on one of weak braking. Returns
+    ``(u_lo, u_stop)``."""
+    n = x.shape[0]
+    u_lo = np.empty(n)
+    if umin_x.shape[0] == 1:
+        u_lo[:] = umin_y[0]
+        return u_lo, u_lo
+    u_stop = np.empty(n)
+    weak = -umin_y.max()
+    for r in range(n):
+        u_lo[r] = np.interp(x[r], umin_x, umin_y)
+        end_r = x[r] + phi_s * v[r] + v[r] * v[r] / (2.0 * weak)
+        top = max(u_lo[r], np.interp(end_r, umin_x, umin_y))
+        for q in range(umin_x.shape[0]):  # the maximum of a piecewise-linear function
+            if x[r] < umin_x[q] < end_r and umin_y[q] > top:
+                top = umin_y[q]
+        u_stop[r] = top
+    return u_lo, u_stop
+
+
+@njit(cache=True)
+def lateral_pairs(n_all, cav, rows, veh_idx, relaxation):
+    """The active lateral rows of the CAVs ``cav`` (positions among the ``n_all`` of the
+    step): rows (:class:`~ocbf_traffic.control.barriers.ConflictRows`) of a CAV with its CP
+    still ahead and a conflict predecessor. Returns ``(pairs, new)``: the
+    :class:`~ocbf_traffic.control.barriers.LateralPairs` with the entry relaxation stored for
+    the pair (:class:`Relaxation`; ``veh_idx``: the step's demand indices) and no yield
+    point yet (inf), and where the pair is new (its relaxation is still to be computed: the
+    stored one belongs to another predecessor)."""
+    is_cav = np.zeros(n_all, dtype=np.bool_)
+    for i in cav:
+        is_cav[i] = True
+    rows_veh, pred = rows.veh, rows.pred
+    m = rows_veh.shape[0]
+    ri = np.empty(m, dtype=np.int64)
+    k = 0
+    for r in range(m):
+        if is_cav[rows_veh[r]] and rows.d[r] > 0 and pred[r] >= 0:
+            ri[k] = r
+            k += 1
+    ri = ri[:k]
+    pj = np.empty(k, dtype=np.int64)
+    sig = np.empty(k)
+    new = np.zeros(k, dtype=np.bool_)
+    for q in range(k):
+        r = ri[q]
+        pj[q] = pred[r]
+        vi, sl = veh_idx[rows_veh[r]], rows.slot[r]
+        new[q] = relaxation.pred[vi, sl] != veh_idx[rows_veh[pred[r]]]
+        sig[q] = relaxation.sigma[vi, sl]
+    return LateralPairs(ri, pj, sig, np.full(k, math.inf)), new
+
+
+@njit(cache=True)
+def relax_pairs(pairs, new, rows, veh, relaxation, params, cp_clear):
+    """:func:`ocbf_traffic.control.barriers.entry_relaxation` for the ``new`` pairs of
+    :func:`lateral_pairs`, stored in place (the :class:`Relaxation`) and written into
+    ``pairs.sigma``. ``rows``, ``veh``: the step's
+    :class:`~ocbf_traffic.control.barriers.ConflictRows` and
+    :class:`~ocbf_traffic.control.barriers.Vehicles`; ``params``: :data:`RELAX_PARAMS`;
+    ``cp_clear``: per CP code the crossing's clearance (NaN: a merge).
+
+    The relaxation is for pairs that form at the CZ entry. With
+    ``ocbf.late_merge_relaxation`` false (``params[6] == 0``) a pair at a merging point is
+    relaxed only if it forms there, one of the two within :data:`ENTRY_PAIR_M` of its
+    entry: a pair that forms later comes from a change of the order (an HDV that did not do
+    as predicted), and a relaxation sized to the deficit lets the CAV creep on beside a
+    vehicle it has to let go first, into the merge; without it the CAV brakes back into its
+    safe set (the fallback where braking cannot). A late pair also forms when the
+    predecessor ahead passes and the next one in the order is already close, which the
+    relaxation resolves: hence the default true. At crossings, where a CAV that lets a
+    vehicle cross first needs no distance behind it afterwards, pairs are always
+    relaxed."""
+    cbf = LateralCBF(params[0], params[1], params[2], params[3], params[5] != 0.0)
+    u_entry, late_ok = params[4], params[6] != 0.0
+    for q in range(pairs.row.shape[0]):
+        if not new[q]:
+            continue
+        r, j = pairs.row[q], pairs.pred[q]
+        i_r, i_j = rows.veh[r], rows.veh[j]
+        s = 0.0
+        if (late_ok or math.isfinite(cp_clear[rows.cp[r]])
+                or min(veh.x[i_r], veh.x[i_j]) <= ENTRY_PAIR_M):
+            s = entry_relaxation(rows.d[r], rows.d[j], veh.x[i_r], rows.L[r], veh.v[i_r],
+                                 veh.v[i_j], veh.a[i_j], cbf, u_entry)
+        vi, sl = veh.veh[i_r], rows.slot[r]
+        relaxation.sigma[vi, sl] = s
+        relaxation.pred[vi, sl] = veh.veh[i_j]
+        if s > relaxation.largest[vi]:
+            relaxation.largest[vi] = s
+        pairs.sigma[q] = s
+
+
+@njit(cache=True)
+def yield_points(pairs, rows, cps, veh, u_brake, params):
+    """Per lateral pair (:class:`~ocbf_traffic.control.barriers.LateralPairs`): how far
+    ahead the CAV must be able to stop (:func:`ocbf_traffic.control.barriers.yield_stop`),
+    inf where it need not; written into ``pairs.stop_at`` and returned. ``rows``, ``veh``:
+    the step's :class:`~ocbf_traffic.control.barriers.ConflictRows` and
+    :class:`~ocbf_traffic.control.barriers.Vehicles`; ``cps``: the
+    :class:`ConflictPoints`; ``u_brake``: the weakest braking; ``params``:
+    :data:`RELAX_PARAMS`.
+
+    A pair yields while its predecessor has not cleared the point (its rear, ``length``
+    behind its front, less than a crossing's clearance past it) and the CAV counts on being
+    let in: at a crossing its pair is relaxed (``sigma > 0``), the predecessor stands there
+    (slower than :data:`STANDING_V`) or will not clear the area before the CAV reaches it;
+    at a merge it is relaxed or the CAV is outside the plain lateral safe set (``h < 0``
+    without relaxation). The CAV is then to be able to stop at the junction's entry (``J``)
+    while it can still stop there (at ``u_brake``), where SUMO's drivers do not take it for
+    a vehicle in the junction (one standing inside before a crossing blocks the HDVs whose
+    way it is on, which wait for it); else before the point less ``cps.touch``, where the
+    two cars can first touch. Not at the CPs whose ``cps.yields`` is 0: the pure merges of
+    a run without HDVs, ordered by nominal arrival, where the lateral row alone orders the
+    merge.
+
+    Why: the relaxation lowers the lateral requirement towards the point (about ``sigma
+    (1 - x/L)``), so with a predecessor that stands or starts late it lets the CAV creep
+    on towards the point, into the side of a vehicle still there or beside the one it is
+    to follow into a merge. At a merge a CAV outside the safe set is let go by the lateral
+    row while its predecessor is faster, and it reaches the merge short behind it.
+    Unrelaxed, the lateral row lets a CAV into the junction to within ``delta`` of the
+    point of a vehicle standing at its internal stop, where it blocks the crossing for the
+    vehicles that wait for it."""
+    phi, delta, scale_delta = params[0], params[1], params[5] != 0.0
+    length, dt = params[7], params[8]
+    ub = abs(u_brake)
+    out = pairs.stop_at
+    rows_d = rows.d
+    for q in range(pairs.row.shape[0]):
+        out[q] = math.inf
+        r, j = pairs.row[q], pairs.pred[q]
+        i, c = rows.veh[r], cps.clear[rows.cp[r]]
+        if cps.yields[rows.cp[r]] == 0.0:
+            continue  # a pure merge of a run without HDVs: the lateral row orders it
+        cross = math.isfinite(c)
+        if rows_d[j] <= -(length + (c if cross else 0.0)):
+            continue  # the predecessor is clear of the point
+        v_j = veh.v[rows.veh[j]]
+        v = veh.v[i]
+        if cross:  # it does not clear the area before the CAV reaches it, at their speeds
+            late = ((length + c + rows_d[j]) * max(v, STANDING_V)
+                    > max(rows_d[r] - c, 0.0) * max(v_j, STANDING_V * 1e-3))
+        if pairs.sigma[q] <= 0.0 and (not late if cross else lateral(
+                rows_d[r], rows_d[j], veh.x[i], rows.L[r], v, v_j, 0.0,
+                phi, delta, 0.0, scale_delta)[2] >= 0.0):
+            continue
+        d_in = rows_d[r] - (rows.L[r] - rows.J[r])  # to the junction's entry
+        if d_in - YIELD_MARGIN_M - dt * v - v * v / (2.0 * ub) >= 0.0:
+            out[q] = d_in
+        else:
+            out[q] = rows_d[r] - cps.touch[rows.cp[r]]
+    return out
+
+
+@njit(cache=True)
+def qp_rows(veh, cavs, rows, pairs, limits, params):
+    """Every CAV's QP data: its rows (:func:`ocbf_traffic.control.barriers.ocbf_rows_h`) and
+    its CLF row ``c_u u - s <= c_b`` (:func:`clf`), for either solver (the tables as
+    :func:`ocbf_step` takes them). Returns ``(qp, H, margins)``: the
+    :class:`~ocbf_traffic.control.qp.QPBatch`, the rows' barrier values and the
+    :class:`~ocbf_traffic.control.barriers.Margins`."""
+    A, B, H, margins = ocbf_rows_h(veh, cavs, rows, pairs, limits, params)
+    nr = len(ROW_PARAMS)
+    eps, p_s, u_max = params[nr], params[nr + 1], params[nr + 2]
+    n = cavs.pos.shape[0]
     c_u, c_b = np.empty(n), np.empty(n)
     for i in range(n):
-        c_u[i], c_b[i], _ = clf(v_all[cav[i]], v_ref[i], u_ref[i], eps)
-    return A, B, H, c_u, c_b, re_h, lat_h, v_lim
+        c_u[i], c_b[i], _ = clf(veh.v[cavs.pos[i]], cavs.v_ref[i], cavs.u_ref[i], eps)
+    qp = QPBatch(A, B, cavs.u_ref, c_u, c_b, np.full(n, p_s), cavs.u_lo, np.full(n, u_max))
+    return qp, H, margins
 
 
 @njit(cache=True)
-def ocbf_step(x_all, v_all, a_all, path_all, cav, leader, gap,
-              rows_veh, rows_slot, rows_d, rows_L, ri, pj, sig, stop_at,
-              seg_s, seg_e, seg_v, params, u_stop, u_lo, u_ref, v_ref, weights):
+def ocbf_step(veh, cavs, rows, pairs, limits, params, weights):
     """Rows and CLF row (:func:`qp_rows`) and the exact QP of every CAV in one call.
 
-    ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; ``u_stop``, ``u_lo``: per CAV
-    the stopping row's braking and its braking limit here (the lower control bound,
-    :func:`step_inputs`); ``weights``: the active-constraint bit of each of
-    :data:`GROUPS`, then those of ``u_min`` and ``u_max``. Returns ``(u, s, status, bits,
-    re_h, lat_h, v_lim, p_top, groups, ok)``: ``p_top[i]`` ``k`` plus the largest excess of
-    an applied penalty over its target on vehicle ``i``'s rear-end, lateral and lateral
-    feasibility rows (``k`` unless ``pacbf``: :func:`ocbf_traffic.control.qp.
-    solve_adaptive`), ``groups[i, g]`` True where a row of group ``g`` is active (or
-    unfixable) at vehicle ``i``'s solution.
+    ``veh``, ``cavs``, ``rows``, ``pairs``, ``limits``: the step's tables
+    (:class:`~ocbf_traffic.control.barriers.Vehicles`, :class:`~ocbf_traffic.control.
+    barriers.CAVs`, :class:`~ocbf_traffic.control.barriers.ConflictRows`,
+    :class:`~ocbf_traffic.control.barriers.LateralPairs`, :class:`~ocbf_traffic.control.
+    barriers.SpeedLimits`); ``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`;
+    ``weights``: the active-constraint bit of each of :data:`GROUPS`, then those of
+    ``u_min`` and ``u_max``. Returns ``(sol, margins, bits, p_top, groups, ok)``: the
+    :class:`~ocbf_traffic.control.qp.QPSolution` (its ``violation`` filled by the hocbf
+    path only), the :class:`~ocbf_traffic.control.barriers.Margins`, the active bits,
+    ``p_top[i]`` ``k`` plus the largest excess of an applied penalty over its target on
+    vehicle ``i``'s rear-end, lateral and lateral feasibility rows (``k`` unless ``pacbf``:
+    :func:`ocbf_traffic.control.qp.solve_adaptive`), ``groups[i, g]`` True where a row of
+    group ``g`` is active (or unfixable) at vehicle ``i``'s solution, and False if a QP
+    row was not finite.
     """
-    A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
-        x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, stop_at, seg_s, seg_e, seg_v, params, u_stop, u_ref, v_ref)
+    qp, H, margins = qp_rows(veh, cavs, rows, pairs, limits, params)
     nr = len(ROW_PARAMS)
-    p_s, u_max = params[nr + 1], params[nr + 2]
     pacbf, p_max, w_p, k = params[nr + 3] != 0.0, params[nr + 4], params[nr + 5], params[2]
     m_lat = int(params[11])
-    c0 = 1 + 2 * m_lat
-    n, m = A.shape
-    qp = QPBatch(A, B, u_ref, c_u, c_b, np.full(n, p_s), u_lo, np.full(n, u_max))
+    n, m = qp.A.shape
     sol = new_solution(n, m)
-    u_out, s_out, status = sol.u, sol.s, sol.status
     bits = np.zeros(n, dtype=np.int64)
     groups = np.zeros((n, 7), dtype=np.bool_)
     p_top = np.full(n, k)  # max_j (p_j - p*_j) + k
     if pacbf:
-        ad = Adaptive(H, c0, pacbf_targets(m, m_lat, k, params[4]), p_max, w_p)
+        ad = Adaptive(H, 1 + 2 * m_lat, pacbf_targets(m, m_lat, k, params[4]), p_max, w_p)
         B_eff = np.empty((n, m))
         for i in range(n):
             u, sl, bad, _, ok, p_top[i] = solve_adaptive(qp, ad, i, B_eff, sol.active,
                                                          sol.unfixable)
             if not ok:
-                return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
-            u_out[i], s_out[i], status[i] = u, sl, 1 if bad else 0
+                return sol, margins, bits, p_top, groups, False
+            sol.u[i], sol.s[i], sol.status[i] = u, sl, 1 if bad else 0
     elif solve_exact(qp, sol) >= 0:
-        return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, False
-    _, bits, groups = batch_bits(u_out, status, sol.active, sol.unfixable, u_lo, params,
-                                 weights)
-    return u_out, s_out, status, bits, re_h, lat_h, v_lim, p_top, groups, True
+        return sol, margins, bits, p_top, groups, False
+    _, bits, groups = batch_bits(sol.u, sol.status, sol.active, sol.unfixable, cavs.u_lo,
+                                 params, weights)
+    return sol, margins, bits, p_top, groups, True
 
 
 @njit(cache=True)
@@ -538,63 +982,39 @@ def batch_bits(u, status, active, unfix, u_lo, params, weights):
 
 
 @njit(cache=True)
-def lateral_pairs(n_all, cavs, rows_veh, rows_slot, rows_d, pred, veh, sigma, sigma_pred):
-    """The active lateral rows of the CAVs: rows of a CAV with its CP still ahead and a
-    conflict predecessor. Returns ``(ri, pj, sig, new)``: the rows, their predecessors' rows,
-    the entry relaxation stored for the pair, and where the pair is new (its relaxation is
-    still to be computed: the stored one belongs to another predecessor)."""
-    is_cav = np.zeros(n_all, dtype=np.bool_)
-    for i in cavs:
-        is_cav[i] = True
-    m = rows_veh.shape[0]
-    ri = np.empty(m, dtype=np.int64)
-    k = 0
-    for r in range(m):
-        if is_cav[rows_veh[r]] and rows_d[r] > 0 and pred[r] >= 0:
-            ri[k] = r
-            k += 1
-    ri = ri[:k]
-    pj = np.empty(k, dtype=np.int64)
-    sig = np.empty(k)
-    new = np.zeros(k, dtype=np.bool_)
-    for q in range(k):
-        r = ri[q]
-        pj[q] = pred[r]
-        vi, sl = veh[rows_veh[r]], rows_slot[r]
-        new[q] = sigma_pred[vi, sl] != veh[rows_veh[pred[r]]]
-        sig[q] = sigma[vi, sl]
-    return ri, pj, sig, new
-
-
-@njit(cache=True)
-def step_columns(n_all, cav, u_ref, u, v_ref, x_ref, slack, re_h, lat_h, v_lim, v, status,
-                 bits):
+def step_columns(n_all, cavs, margins, v_all, u, slack, status, bits):
     """The controller's step columns over all ``n_all`` vehicles of the step (NaN, status
-    -1 and no active bits for those not controlled): ``(floats, ints)`` with ``floats`` the
-    rows u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin and speed margin,
+    -1 and no active bits for those not controlled) from the
+    :class:`~ocbf_traffic.control.barriers.CAVs`, their
+    :class:`~ocbf_traffic.control.barriers.Margins`, the step's speeds and the CAVs'
+    control, slack, QP status and active bits: ``(floats, ints)`` with ``floats`` the rows
+    u_ref, u, v_ref, x_ref, clf_slack, rear-end margin, lateral margin and speed margin,
     ``ints`` the rows qp_status and active_constraints."""
     block = np.full((8, n_all), np.nan)
     ints = np.zeros((2, n_all), dtype=np.int64)
     ints[0] = -1
-    for r in range(cav.shape[0]):
-        i = cav[r]
-        block[0, i], block[1, i], block[2, i], block[3, i] = u_ref[r], u[r], v_ref[r], x_ref[r]
-        block[4, i], block[5, i] = slack[r], re_h[r]
-        block[6, i] = lat_h[r] if math.isfinite(lat_h[r]) else np.nan
-        block[7, i] = v_lim[r] - v[r]
+    for r in range(cavs.pos.shape[0]):
+        i = cavs.pos[r]
+        block[0, i], block[1, i] = cavs.u_ref[r], u[r]
+        block[2, i], block[3, i] = cavs.v_ref[r], cavs.x_ref[r]
+        block[4, i], block[5, i] = slack[r], margins.rear_end[r]
+        lat_h = margins.lateral[r]
+        block[6, i] = lat_h if math.isfinite(lat_h) else np.nan
+        block[7, i] = margins.v_lim[r] - v_all[i]
         ints[0, i] = status[r]
         ints[1, i] = bits[r]
     return block, ints
 
 
 @njit(cache=True)
-def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p_top_max):
-    """Count one step's QPs into the run's totals, in place: :data:`TALLY` in ``tally``,
-    the infeasible steps per demand index in ``infeasible`` and the largest applied PACBF
-    penalty ``p_top`` in ``p_top_max`` (``params``: :data:`ROW_PARAMS` then
-    :data:`QP_PARAMS`; PACBF figures only with ``pacbf``)."""
+def tally_step(cav, veh_all, status, groups, p_top, params, counts):
+    """Count one step's QPs into the run's :class:`Counts`, in place: :data:`TALLY`, the
+    infeasible steps per demand index and the largest applied PACBF penalty ``p_top``
+    (``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; PACBF figures only with
+    ``pacbf``)."""
     nr = len(ROW_PARAMS)
     k, pacbf = params[2], params[nr + 3] != 0.0
+    tally, p_top_max = counts.tally, counts.p_top_max
     n = cav.shape[0]
     tally[0] += n
     if pacbf:
@@ -605,312 +1025,11 @@ def tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p
                 p_top_max[0] = p_top[r]
     for r in range(n):
         if status[r] != 0:
-            infeasible[veh_all[cav[r]]] += 1
+            counts.infeasible[veh_all[cav[r]]] += 1
             tally[1] += 1
             for g in range(groups.shape[1]):
                 if groups[r, g]:
                     tally[3 + g] += 1
-
-
-@njit(cache=True)
-def step_inputs(t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d,
-                rows_L, rows_J, rows_cp, pred, exit_m, tol, beta, ref, replans,
-                sigma, sigma_pred, max_sigma, relax_params, cp_geom, relax, umin_x, umin_y,
-                phi_s):
-    """What the QPs of a step need besides the rows: the references
-    (:func:`ocbf_traffic.control.coordinator.track`, with its event-triggered re-plans), the
-    lateral pairs, their entry relaxation (:func:`lateral_pairs`, :func:`relax_pairs`) and
-    where the CAV must be able to stop for them (:func:`yield_points`), and every CAV's
-    braking limit ``u_lo`` (the ``vehicle.u_min`` profile ``umin_x``,
-    ``umin_y`` at its position; one breakpoint: the constant) and ``u_stop``, the braking its
-    stopping row may count on: the weakest limit over the distance a stop can take from
-    here (``phi_s v + v^2 / (2 |weakest u_min|)``). A stop started on the dry road ends on
-    the wet stretch: with the local limit the row let CAVs reach it too close behind their
-    leader (merging-wet, README). Returns ``(u_ref, v_ref, x_ref, ok_ref, ri, pj, sig,
-    stop_at, u_lo, u_stop, v)``, ``v`` the CAVs' speeds."""
-    n_all = x_all.shape[0]
-    n = cav.shape[0]
-    vi, x, v, end = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n)
-    for r in range(n):
-        i = cav[r]
-        vi[r], x[r], v[r], end[r] = veh_all[i], x_all[i], v_all[i], exit_m[path_all[i]]
-    if tol > 0:
-        u_ref, v_ref, x_ref, ok_ref = track(t, vi, x, v, end, tol, beta, ref, replans)
-    else:  # ref: the rows of Coordinator.ref (REF_ROWS)
-        u_ref, v_ref, x_ref = reference(t, vi, ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
-                                        ref[6])
-        ok_ref = True
-    ri, pj, sig, new = lateral_pairs(n_all, cav, rows_veh, rows_slot, rows_d, pred, veh_all,
-                                     sigma, sigma_pred)
-    if not relax:
-        sig = np.zeros(ri.shape[0])
-    else:
-        relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all,
-                    v_all, a_all, veh_all, sigma, sigma_pred, max_sigma, relax_params, cp_geom[0])
-    stop_at = yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom,
-                           x_all, v_all, umin_y.max(), relax_params)
-    u_lo = np.empty(n)
-    if umin_x.shape[0] == 1:
-        u_lo[:] = umin_y[0]
-        return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_lo, v
-    u_stop = np.empty(n)
-    weak = -umin_y.max()
-    for r in range(n):
-        u_lo[r] = np.interp(x[r], umin_x, umin_y)
-        end_r = x[r] + phi_s * v[r] + v[r] * v[r] / (2.0 * weak)
-        top = max(u_lo[r], np.interp(end_r, umin_x, umin_y))
-        for q in range(umin_x.shape[0]):  # the maximum of a piecewise-linear function
-            if x[r] < umin_x[q] < end_r and umin_y[q] > top:
-                top = umin_y[q]
-        u_stop[r] = top
-    return u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v
-
-
-#: Slower than this (m/s) a predecessor at a crossing counts as standing there
-#: (:func:`yield_points`): the prediction's floor.
-STANDING_V = 0.1
-
-
-@njit(cache=True)
-def yield_points(ri, pj, sig, rows_veh, rows_d, rows_L, rows_J, rows_cp, cp_geom, x_all,
-                 v_all, u_brake, params):
-    """Per lateral pair: how far ahead the CAV must be able to stop
-    (:func:`ocbf_traffic.control.barriers.yield_stop`), inf where it need not.
-
-    A pair yields while its predecessor has not cleared the point (its rear, ``length``
-    behind its front, less than a crossing's clearance past it) and the CAV counts on being
-    let in: at a crossing its pair is relaxed (``sig > 0``) or the predecessor stands there
-    (slower than :data:`STANDING_V`); at a merge it is relaxed or the CAV is outside the
-    plain lateral safe set (``h < 0`` without relaxation). The CAV is then
-    to be able to stop at the junction's entry (``J``) while it can still stop there (at
-    ``u_brake``, the weakest braking), where SUMO's drivers do not take it for a vehicle in
-    the junction (one standing inside before a crossing blocked the HDVs whose way it was
-    on, which waited for it: a gridlock); else before the point less ``cp_geom[1]``, where
-    the two cars can first touch (a crossing's clearance; at a merge where the lanes are a
-    car's width apart). Not at the CPs whose
-    ``cp_geom[2]`` is 0: the pure merges of a run without HDVs, ordered by nominal arrival,
-    where the lateral row alone orders the merge.
-
-    Why: the relaxation lowers the lateral requirement towards the point (about ``sigma
-    (1 - x/L)``); with a predecessor that stood or started late the CAV crept on to within
-    a metre of a crossing, into the side of a vehicle still there (high-demand
-    intersection), and beside the vehicle it was to follow into a merge (high-demand
-    merging and roundabout; README). At a merge a CAV outside the safe set is let go by the
-    lateral row while its predecessor is faster; entering the junction there it made a
-    ring HDV brake, and it reached the merge 0.5 m short behind it. Unrelaxed, the lateral
-    row let a CAV into the junction to within ``delta`` of the point of an HDV left-turner
-    standing at its internal stop; it stood on the major road's crossing, whose HDVs waited
-    for it (city: a gridlock, 81 stuck). ``cp_geom``: per CP code
-    the crossing's clearance (NaN: a merge), where two cars can touch, and whether pairs
-    yield there; ``params``:
-    :data:`RELAX_PARAMS`."""
-    phi, delta, scale_delta = params[0], params[1], params[5] != 0.0
-    length, dt = params[7], params[8]
-    ub = abs(u_brake)
-    out = np.full(ri.shape[0], math.inf)
-    for q in range(ri.shape[0]):
-        r, j = ri[q], pj[q]
-        i, c = rows_veh[r], cp_geom[0, rows_cp[r]]
-        if cp_geom[2, rows_cp[r]] == 0.0:
-            continue  # a pure merge of a run without HDVs: the lateral row orders it
-        cross = math.isfinite(c)
-        if rows_d[j] <= -(length + (c if cross else 0.0)):
-            continue  # the predecessor is clear of the point
-        v_j = v_all[rows_veh[j]]
-        v = v_all[i]
-        if cross:  # it does not clear the area before the CAV reaches it, at their speeds
-            late = ((length + c + rows_d[j]) * max(v, STANDING_V)
-                    > max(rows_d[r] - c, 0.0) * max(v_j, STANDING_V * 1e-3))
-        if sig[q] <= 0.0 and (not late if cross else lateral(
-                rows_d[r], rows_d[j], x_all[i], rows_L[r], v, v_j, 0.0,
-                phi, delta, 0.0, scale_delta)[2] >= 0.0):
-            continue
-        d_in = rows_d[r] - (rows_L[r] - rows_J[r])  # to the junction's entry
-        if d_in - YIELD_MARGIN_M - dt * v - v * v / (2.0 * ub) >= 0.0:
-            out[q] = d_in
-        else:
-            out[q] = rows_d[r] - cp_geom[1, rows_cp[r]]
-    return out
-
-
-@njit(cache=True)
-def control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
-                 exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 cp_geom, relax, segs, params, weights, umin, infeasible, tally, p_top_max):
-    """One step of :meth:`OCBFController.step` after the coordinator's relations, in one
-    call, with the exact solver: :func:`step_inputs`, the QPs (:func:`ocbf_step`), the step
-    columns (:func:`step_columns`) and the run's counts (:func:`tally_step`, in place).
-
-    ``rows_i``, ``rows_f``: the CP rows packed as :class:`ocbf_traffic.control.coordinator.
-    Relations` holds them; ``ref``: the coordinator's references (rows ``REF_ROWS``);
-    ``segs``: the speed-limit segments (rows start, end, limit); ``umin``: the ``vehicle.
-    u_min`` profile (rows x, u_min). Returns ``(u, block, ints, ok_ref, ok_qp)`` (the step
-    columns: :func:`step_columns`); ``ok_ref`` is False if a re-plan's input was rejected
-    (nothing of it stored: the caller re-runs :meth:`Coordinator.track` to name it),
-    ``ok_qp`` if a QP row was not finite (nothing is counted then)."""
-    rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
-    rows_L, rows_d = rows_f[0], rows_f[1]
-    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
-        t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma,
-        sigma_pred, max_sigma, relax_params, cp_geom, relax, umin[0], umin[1], params[7])
-    u, s, status, bits, re_h, lat_h, v_lim, p_top, groups, ok_qp = ocbf_step(
-        x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_lo, u_ref, v_ref,
-        weights)
-    block, ints = step_columns(x_all.shape[0], cav, u_ref, u, v_ref, x_ref, s, re_h, lat_h,
-                               v_lim, v, status, bits)
-    if ok_ref and ok_qp:
-        tally_step(cav, veh_all, status, groups, p_top, params, infeasible, tally, p_top_max)
-    return u, block, ints, ok_ref, ok_qp
-
-
-#: Fields of :class:`ControlArgs`: the arguments of :func:`control_step` after ``rows_f``.
-CONTROL_ARGS = ("exit_m", "tol", "beta", "ref", "replans", "sigma", "sigma_pred",
-                "max_sigma", "relax_params", "cp_geom", "relax", "segs", "params", "weights",
-                "umin", "infeasible", "tally", "p_top_max")
-
-
-@structref.register
-class ControlArgsType(ArgsType):
-    """numba's type of :class:`ControlArgs`."""
-
-
-class ControlArgs(ArgsProxy):
-    """The run-constant arguments of :func:`control_step` (:data:`CONTROL_ARGS`) as one
-    object (:mod:`ocbf_traffic.kernel_args`): one argument to unbox instead of 18."""
-
-    FIELDS = CONTROL_ARGS
-
-
-structref.define_proxy(ControlArgs, ControlArgsType, CONTROL_ARGS)
-
-
-@njit(cache=True)
-def _new_control_args(*args):
-    """A :class:`ControlArgs` from its fields (cached: :mod:`ocbf_traffic.kernel_args`)."""
-    return ControlArgs(*args)
-
-
-ControlArgs.build = staticmethod(_new_control_args)
-
-
-@njit(cache=True)
-def control_step_of(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
-                    rows_f, c):
-    """:func:`control_step` of one step with its run-constant arguments ``c``
-    (:class:`ControlArgs`)."""
-    return control_step(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i,
-                        rows_f, c.exit_m, c.tol, c.beta, c.ref, c.replans, c.sigma,
-                        c.sigma_pred, c.max_sigma, c.relax_params, c.cp_geom, c.relax,
-                        c.segs, c.params, c.weights, c.umin, c.infeasible, c.tally,
-                        c.p_top_max)
-
-
-@intrinsic
-def _cycles(typingctx):
-    """The CPU's cycle counter (``llvm.readcyclecounter``: the TSC on x86; 0 where there
-    is none), for the time split inside :func:`coordinate_control`."""
-    def codegen(context, builder, signature, args):
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
-                                            "llvm.readcyclecounter")
-        return builder.call(fn, [])
-    return types.int64(), codegen
-
-
-@njit(cache=True)
-def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
-    """One step of the exact path in one call: the coordinator's relations
-    (:func:`ocbf_traffic.control.coordinator.relations_of`, ``rc`` its
-    :class:`~ocbf_traffic.control.coordinator.RelationsArgs`), the entering CAVs'
-    references (:func:`~ocbf_traffic.control.coordinator.store_plans`) and
-    :func:`control_step` (``c``: :class:`ControlArgs`). Returns ``(idx, ne, nx, nc, u, block,
-    ints, ok_plan, ok_ref, ok_qp, part)``: ``idx``, ``ne``, ``nx``, ``nc`` as
-    :func:`~ocbf_traffic.control.coordinator.relations` returns them, then what
-    :func:`control_step` returns (no CAV: its columns of nobody), ``ok_plan`` False (and
-    nothing after it done) if a plan rejected its input, ``part`` the share of the call's
-    cycles spent before the QP step (0.5 without a cycle counter)."""
-    c0 = _cycles()
-    idx, ne, nx, nc, rows_i, rows_f, gap = relations_of(t, x, v, path, veh, lane, rc)
-    if ne:
-        e = idx[:ne]
-        if not store_plans(t, veh[e], x[e], v[e], c.exit_m[path[e]], c.beta, c.ref, True):
-            return (idx, ne, nx, nc, np.zeros(0), np.zeros((len(_FLOAT_COLUMNS), 0)),
-                    np.zeros((2, 0), np.int64), False, True, True, 0.5)
-    c1 = _cycles()
-    k = ne + nx
-    u, block, ints, ok_ref, ok_qp = control_step_of(t, x, v, a, path, veh, idx[k:k + nc],
-                                                    idx[k + nc:], gap, rows_i, rows_f, c)
-    c2 = _cycles()
-    part = (c1 - c0) / (c2 - c0) if c2 > c0 else 0.5
-    return idx, ne, nx, nc, u, block, ints, True, ok_ref, ok_qp, part
-
-
-@njit(cache=True)
-def control_rows(t, x_all, v_all, a_all, path_all, veh_all, cav, leader, gap, rows_i, rows_f,
-                 exit_m, tol, beta, ref, replans, sigma, sigma_pred, max_sigma, relax_params,
-                 cp_geom, relax, segs, params, umin):
-    """:func:`control_step` up to the QPs, for another solver (``ocbf.qp_solver =
-    "piqp"``): :func:`step_inputs` and :func:`qp_rows`. Returns ``(A, B, H, c_u, c_b, re_h,
-    lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref)``."""
-    rows_veh, rows_slot, pred = rows_i[0], rows_i[1], rows_i[4]
-    rows_L, rows_d = rows_f[0], rows_f[1]
-    u_ref, v_ref, x_ref, ok_ref, ri, pj, sig, stop_at, u_lo, u_stop, v = step_inputs(
-        t, x_all, v_all, a_all, path_all, veh_all, cav, rows_veh, rows_slot, rows_d, rows_L,
-        rows_f[2], rows_i[2], pred, exit_m, tol, beta, ref, replans, sigma,
-        sigma_pred, max_sigma, relax_params, cp_geom, relax, umin[0], umin[1], params[7])
-    A, B, H, c_u, c_b, re_h, lat_h, v_lim = qp_rows(
-        x_all, v_all, a_all, path_all, cav, leader, gap, rows_veh, rows_slot, rows_d, rows_L,
-        ri, pj, sig, stop_at, segs[0], segs[1], segs[2], params, u_stop, u_ref, v_ref)
-    return A, B, H, c_u, c_b, re_h, lat_h, v_lim, u_lo, u_ref, v_ref, x_ref, v, ok_ref
-
-
-#: A lateral pair counts as formed at the CZ entry while one of the two is at most this far
-#: past its own entry (m): about a second at the design speeds.
-ENTRY_PAIR_M = 20.0
-
-#: Layout of the parameter vector of :func:`relax_pairs`.
-RELAX_PARAMS = ("phi", "delta", "k", "k_feas", "entry_brake", "scale_delta",
-                "late_merge_relaxation", "length", "dt")
-
-
-@njit(cache=True)
-def relax_pairs(ri, pj, sig, new, rows_veh, rows_slot, rows_d, rows_L, rows_cp, x_all, v_all,
-                a_all, veh, sigma, sigma_pred, max_sigma, params, cp_clear):
-    """:func:`ocbf_traffic.control.barriers.entry_relaxation` for the ``new`` pairs of
-    :func:`lateral_pairs`, stored in place (``sigma``/``sigma_pred`` per vehicle and CP slot,
-    ``max_sigma`` per vehicle) and written into ``sig``.
-
-    With ``ocbf.late_merge_relaxation`` false (``params[6] == 0``) only a pair that forms
-    at the CZ entry is relaxed at a merging point (``cp_clear`` NaN, per CP code): one of the two
-    is within :data:`ENTRY_PAIR_M` of its entry. A pair that forms later there comes from a
-    change of the order (an HDV that did not do as predicted), and a relaxation sized to
-    the deficit let the CAV creep on beside a vehicle it had to let go first, into the
-    merge (high-demand merging, README); without it the CAV brakes back into its safe set
-    (the fallback where braking cannot). But the same happens when the predecessor ahead
-    passes and the next one in the order was already close: at default demand the
-    roundabout's CAVs then reached the point 0.2 m short, hence the default true. At
-    crossings, where a CAV that lets a vehicle cross first needs no distance behind it
-    afterwards, pairs are always relaxed."""
-    phi, delta, k, k_f, u_entry = params[0], params[1], params[2], params[3], params[4]
-    scale_delta, late_ok = params[5] != 0.0, params[6] != 0.0
-    for q in range(ri.shape[0]):
-        if not new[q]:
-            continue
-        r, j = ri[q], pj[q]
-        i_r, i_j = rows_veh[r], rows_veh[j]
-        s = 0.0
-        if (late_ok or math.isfinite(cp_clear[rows_cp[r]])
-                or min(x_all[i_r], x_all[i_j]) <= ENTRY_PAIR_M):
-            s = entry_relaxation(rows_d[r], rows_d[j], x_all[i_r], rows_L[r], v_all[i_r],
-                                 v_all[i_j], a_all[i_j], phi, delta, k, k_f, u_entry,
-                                 scale_delta)
-        vi, sl = veh[i_r], rows_slot[r]
-        sigma[vi, sl] = s
-        sigma_pred[vi, sl] = veh[i_j]
-        if s > max_sigma[vi]:
-            max_sigma[vi] = s
-        sig[q] = s
 
 
 @njit(cache=True)
@@ -930,22 +1049,29 @@ def nearest_ahead(p, offsets, join, path, lane, x):
 
 
 @njit(cache=True)
-def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x, v,
-              depart_v, phi, delta, k, u_min):
+def admission_of(cand, cand_pos, path, lane, x, v, c):
+    """:func:`admission` with its run-constant arguments ``c`` (:class:`ControlArgs`)."""
+    return admission(cand, cand_pos, path, lane, x, v, c.entries, c.entry_gap)
+
+
+@njit(cache=True)
+def admission(cand, cand_pos, path, lane, x, v, entries, gap):
     """The admission check of :meth:`OCBFController.admission`.
 
     ``cand``: demand indices in schedule order (held ones first), ``cand_pos``: their
-    positions in the step arrays (-1: held outside the network). Each candidate needs the
-    gap :func:`ocbf_traffic.scenario.demand.entry_gap` to the nearest vehicle past its CZ entry;
-    one entry per entry lane per step, in schedule order (a lane is blocked after a held or
-    a released candidate). Returns ``(hold, ready)``: positions to take out of the network
-    now and demand indices to insert now.
+    positions in the step arrays (-1: held outside the network); ``path``, ``lane``, ``x``,
+    ``v``: the step arrays; ``entries``: :class:`Entries`; ``gap``: :class:`EntryGap`. Each
+    candidate needs the gap :func:`ocbf_traffic.scenario.demand.entry_gap` to the nearest
+    vehicle past its CZ entry; one entry per entry lane per step, in schedule order (a lane
+    is blocked after a held or a released candidate). Returns ``(hold, ready)``: positions
+    to take out of the network now and demand indices to insert now.
 
     A vehicle SUMO inserted this step with its gap kept stays, and a held one released
-    on its lane this step waits on: taking it out again to let the held one in gave SUMO's
-    own queue on that lane back to the held ones one vehicle per step, and nobody entered
-    (merging x2.5 after its demand ended: 34 vehicles, the network empty, for 200 s).
+    on its lane this step waits on: taking it out again to let the held one in would give
+    SUMO's own queue on that lane back to the held ones one vehicle per step, and nobody
+    would enter.
     """
+    offsets, join = entries.offsets, entries.join
     n = cand.shape[0]
     blocked = np.zeros(offsets.shape[1], dtype=np.bool_)
     released = np.full(offsets.shape[1], -1, dtype=np.int64)  # the lane's entry in ready
@@ -953,16 +1079,17 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
     ready = np.empty(n, dtype=np.int64)
     nh = nr = 0
     for r in range(n):
-        q, pos, ln = cand[r], cand_pos[r], entry_lane[cand[r]]
+        q, pos, ln = cand[r], cand_pos[r], entries.lane[cand[r]]
         if blocked[ln] and not (pos >= 0 and released[ln] >= 0):
             if pos >= 0:
                 hold[nh] = pos
                 nh += 1
             continue
-        j, gap = nearest_ahead(veh_path[q], offsets, join, path, lane, x)
+        j, d = nearest_ahead(entries.path[q], offsets, join, path, lane, x)
         ok = True
         if j >= 0:
-            ok = gap >= entry_gap(v[j], depart_v[q], phi, delta, k, u_min, 0.0) - 1e-6
+            ok = d >= entry_gap(v[j], entries.depart_v[q], gap.phi, gap.delta, gap.k,
+                                gap.u_min, 0.0) - 1e-6
         if pos >= 0 and released[ln] >= 0:
             if ok:  # it stays; the held one released on its lane waits on
                 ready[released[ln]] = -1
@@ -985,42 +1112,41 @@ def admission(cand, cand_pos, veh_path, entry_lane, offsets, join, path, lane, x
 
 
 def warm_up(qp_solver: str | None = None) -> None:
-    """Load (or compile) the controller's kernels with the step loop's argument types: those
-    the step calls from Python on the ``ocbf.qp_solver`` path (``"exact"``: the admission
-    check; its fused call is loaded when the controller is built), all with None."""
-    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
-    none = np.full(1, -1, dtype=np.int64)
-    admission(i, none, i, i, f.reshape(1, 1), f.reshape(1, 1, 1), i, i, f, f, f, 1.0, 1.0, 1.0,
-              -1.0)
+    """Load (or compile) the controller's kernels that need no controller: those a run's
+    summary calls on every path and, unless ``qp_solver`` is ``"exact"``, the step's with a
+    :class:`ControlArgs` of one vehicle of the real field types (a controller loads those
+    its run calls from Python when it is built: :meth:`OCBFController._load_kernels`)."""
     physics_overrides(new_commits())  # the summary's, on every path
     cycles_broken(new_commits())
     if qp_solver == "exact":
         return
-    seg = np.full((1, 1), np.inf)
-    params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
-    params[len(ROW_PARAMS):] = (1.0, 1.0, 1.0, 0.0, 5.0, 1.0)
-    weights = np.zeros(9, dtype=np.int64)
-    u_lo = np.full(1, -1.0)
-    ocbf_step(f, f, f, i, i, none, f, i, i, f, f, i[:0], i[:0], f[:0], f[:0], seg, seg, seg,
-              params, u_lo, u_lo, f, f, weights)
-    lateral_pairs(1, i, i, i, f, i, i, f.reshape(1, 1), i.reshape(1, 1))
-    merge = np.full(1, np.nan)
-    relax_pairs(i[:0], i[:0], f[:0], np.zeros(0, dtype=np.bool_), i, i, f, np.ones(1), i, f,
-                f, f, i, f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-                np.zeros(len(RELAX_PARAMS)), merge)
-    step_columns(1, i, f, f, f, f, f, f, f, f, f, i, i)
-    ref = np.ones((12, 1))  # a finite reference: a valid step
+    f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
+    none = np.full(1, -1, dtype=np.int64)
+    c = _warm_control_args()
+    admission_of(i, none, i, i, f, f, c)
     rows_i = np.array([[0], [0], [0], [0], [-1]], dtype=np.int64)
     rows_f = np.ones((3, 1))
-    args = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, np.ones(1), 1.0, 1.0, ref,
-            i.copy(), f.reshape(1, 1).copy(), i.reshape(1, 1).copy(), f.copy(),
-            np.zeros(len(RELAX_PARAMS)), np.full((3, 1), np.nan), True,
-            np.full((3, 1, 1), np.inf), params)
-    control_step(*args, weights, np.full((2, 1), -1.0), np.zeros(1, np.int64),
-                 np.zeros(len(TALLY), np.int64), np.ones(1))
-    control_rows(*args, np.full((2, 1), -1.0))
-    flags = np.zeros((1, 1), dtype=np.bool_)
-    status, _, groups = batch_bits(f, i, flags, flags, u_lo, params, weights)
-    tally_step(i, i, status, groups, f, params, i.copy(), np.zeros(len(TALLY), np.int64),
-               np.ones(1))
+    step = (1.0, f, f, f, i, i, i, none, f, rows_i, rows_f, c)
+    qp, _, cavs, margins, _ = control_rows(*step)
+    control_step(step[0], Vehicles(*step[1:6]), *step[6:])
+    mask = np.zeros(qp.A.shape, dtype=np.bool_)
+    batch_columns(f, f, i, mask, mask, f, cavs, margins, f, i, c)
     pacbf_targets(1, 0, 1.0, 1.0)
+
+
+def _warm_control_args() -> ControlArgs:
+    """A :class:`ControlArgs` of one vehicle, one path and one CP code (a finite reference:
+    a valid step), with the field types of a controller's."""
+    f1, i1 = np.zeros(1), np.zeros(1, dtype=np.int64)
+    f2 = np.zeros((1, 1))
+    params = np.zeros(len(ROW_PARAMS) + len(QP_PARAMS))
+    params[len(ROW_PARAMS):] = (1.0, 1.0, 1.0, 0.0, 5.0, 1.0)
+    return ControlArgs(
+        np.ones(1), 1.0, 1.0, np.ones((12, 1)), i1.copy(),
+        Relaxation(f2.copy(), np.full((1, 1), -1, dtype=np.int64), f1.copy()),
+        np.zeros(len(RELAX_PARAMS)), ConflictPoints(np.full(1, np.nan), f1.copy(), f1.copy()),
+        True, SpeedLimits(np.full((1, 1), np.inf), np.full((1, 1), np.inf), np.ones((1, 1))),
+        params, np.zeros(9, dtype=np.int64), np.full((2, 1), -1.0),
+        Counts(i1.copy(), np.zeros(len(TALLY), np.int64), np.ones(1)),
+        Entries(i1.copy(), i1.copy(), f1.copy(), f2.copy(), np.zeros((1, 1, 1))),
+        EntryGap(1.0, 1.0, 1.0, -1.0))
