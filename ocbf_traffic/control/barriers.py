@@ -184,7 +184,7 @@ def stopping(gap, v, v_l, a_l, u_brake, delta, phi_s, k):
     ``h = gap - delta - phi_s v - (v^2 - v_l^2) / (2 |u_brake|) >= 0``: if the leader brakes
     as hard as it can, the follower braking as hard after ``phi_s`` still stops behind it.
     With the plain rear-end CBF alone a leader braking at ``u_min`` can leave the follower
-    no admissible control (measured: merging at 1500 veh/h). ``h' = v_l - v - phi_s u -
+    no admissible control. ``h' = v_l - v - phi_s u -
     (v u - v_l a_l)/|u_brake|``, so the row is
     ``(phi_s + v/|u_brake|) u <= v_l - v + v_l a_l / |u_brake| + k h``; at ``u = u_brake``
     and ``a_l >= u_brake`` it holds whenever ``h >= -phi_s |u_brake| / k``, so the set is
@@ -288,14 +288,14 @@ def yield_stop(d, v, u_brake, dt, k):
     less the crossing's clearance) that its conflict predecessor has not cleared yet: the
     stopping row (:func:`stopping`) against a vehicle standing there, with
     :data:`YIELD_MARGIN_M` and one step ``dt`` of reaction (the QP's own: the row keeps a
-    coefficient on ``u`` at standstill, where it limits the start to ``u <= k h / dt``; with
-    none a CAV standing at the line started and was stopped on alternate steps, creeping).
+    coefficient on ``u`` at standstill, where it limits the start to ``u <= k h / dt``;
+    without one a CAV standing at the line would start and be stopped on alternate steps,
+    creeping).
 
     ``h = d - YIELD_MARGIN_M - dt v - v^2 / (2 |u_brake|)``; the row
     ``(dt + v/|u_brake|) u <= -v + k h`` is met by ``u = u_brake`` wherever ``h >= 0``. The
-    relaxed lateral constraint alone let a CAV whose pair formed late creep on to within a
-    metre of the point, beside a vehicle standing in the junction (high-demand
-    intersection, README)."""
+    relaxed lateral constraint alone lets a CAV whose pair formed late creep on towards the
+    point, beside a vehicle standing in the junction."""
     return stopping(d, v, 0.0, 0.0, u_brake, YIELD_MARGIN_M, dt, k)
 
 
