@@ -24,7 +24,7 @@ from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import load_scenario
 from ocbf_traffic.study.report import markdown_table, mean_ci, number
-from ocbf_traffic.study.sweep import RunSpec, execute_all, parse_seeds
+from ocbf_traffic.study.sweep import RunSpec, execute_all, parse_seeds, publish_study
 
 ARMS = ("ocbf", "sumo")
 
@@ -191,6 +191,7 @@ def run_compare(scenario: str, seeds: list[int], out: str | Path, *,
         if s.error:
             raise UserError(s.error)
     results = execute_all(specs, workers=workers, progress=progress, log=out / "compare.log")
+    publish_study(out, specs, ())
     rows = []
     for s in specs:
         res = results[s.run_id]

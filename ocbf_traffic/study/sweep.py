@@ -59,6 +59,7 @@ import pandas as pd
 from ocbf_traffic.atomic import write_parquet_atomic, write_text_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import describe_keys, load_scenario, read_toml, scenario_path
+from ocbf_traffic.study.dataset import StudyRun, publish, run_keys
 
 #: Summary columns that depend on the machine, not on the simulation.
 WALL_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
@@ -662,9 +663,18 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, executor: str = "lo
     results.update(execute_all(unique, executor=executor, workers=workers, address=address,
                                progress=progress, on_result=on_result, log=out / "sweep.log"))
     write()
+    publish_study(out, unique, list(sweep.grid))
     df = summary_frame(specs, results, label_keys)
     write_sweep_report(out, df, sweep)
     return df
+
+
+def publish_study(out: Path, specs: Sequence[RunSpec], swept: Sequence[str]) -> None:
+    """The study's completed runs as one dataset per table (:mod:`.dataset`), keyed by
+    run_id, controller, seed and the ``swept`` keys."""
+    publish(out, [StudyRun(Path(s.out_dir).name, Path(s.out_dir),
+                           run_keys(s.run_id, s.config or {}, swept, s.labels))
+                  for s in specs if is_complete(s)])
 
 
 #: Summary columns aggregated over seeds in the sweep report.

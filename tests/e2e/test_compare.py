@@ -58,6 +58,20 @@ def test_compare_writes_table_plots_and_report(compared) -> None:
     assert "| mean CZ travel time (s) |" in report
 
 
+def test_compare_publishes_one_dataset_per_table(compared) -> None:
+    """The comparison's runs pooled (study/dataset.py): the summary rows are the runs'."""
+    out, _ = compared
+    pooled = pd.read_parquet(out / "summary").set_index(["controller", "seed"]).sort_index()
+    comp = pd.read_parquet(out / "comparison.parquet")
+    runs = comp[comp["row"] == "run"].set_index(["controller", "seed"]).sort_index()
+    assert list(pooled.index) == list(runs.index)
+    for key in ("mean_travel_time_s", "vehicles_entered", "min_rear_end_margin_m"):
+        assert (pooled[key].to_numpy() == runs[key].to_numpy()).all(), key
+    for table in ("steps", "vehicles", "collisions"):
+        assert sorted(p.stem for p in (out / table).glob("*.parquet")) == [
+            "ocbf-s1", "ocbf-s2", "sumo-s1", "sumo-s2"]
+
+
 def test_both_arms_run_identical_traffic(compared) -> None:
     out, _ = compared
     routes = {d.name: same_vehicles((d / "routes.rou.xml").read_text())

@@ -241,3 +241,78 @@ def test_a_failed_run_retires_its_worker(tmp_path: Path, monkeypatch: pytest.Mon
         assert len(workers._all) == 2
     finally:
         workers.close()
+
+
+def docs_example(marker: str) -> str:
+    """The Python block of docs/outputs.md that contains ``marker``."""
+    text = (ROOT / "docs" / "outputs.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    return next(b for b in blocks if marker in b)
+
+
+def test_a_sweep_reads_back_as_one_dataset(tmp_path: Path, capsys) -> None:
+    """2 controllers x 3 seeds: pandas, pyarrow and DuckDB read each table of the study in one
+    call, and the mean travel time per controller from the pooled vehicles is the mean of the
+    runs' own summaries; the docs' example runs as written."""
+    import duckdb
+    import pyarrow.dataset as ds
+
+    # scenarios/sweeps/controllers-merging.toml, 60 s
+    sw = write_sweep(tmp_path / "s.toml", """
+scenario = "merging"
+duration = 60
+seeds = "1-3"
+[grid]
+controller = ["ocbf", "sumo"]
+""")
+    out = tmp_path / "pool"
+    r = cli("sweep", str(sw), "--out", str(out), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    metas = [json.loads(f.read_text()) for f in (out / "runs").glob("*/run.json")]
+    assert len(metas) == 6
+    expected = pd.DataFrame([{"controller": m["config"]["controller"],
+                              "t": m["summary"]["mean_travel_time_s"]} for m in metas]
+                            ).groupby("controller")["t"].mean()
+
+    vehicles = pd.read_parquet(out / "vehicles")
+    assert list(vehicles.columns[:3]) == ["run_id", "controller", "seed"]
+    assert vehicles["run_id"].nunique() == 6
+    assert vehicles.groupby("run_id")[["controller", "seed"]].nunique().eq(1).all().all()
+    assert vehicles["veh_id"].duplicated().any()  # the same traffic in both arms
+    assert not vehicles.duplicated(["run_id", "veh_id"]).any()
+    by_pandas = vehicles.groupby(["controller", "run_id"])["travel_time_s"].mean() \
+        .groupby("controller").mean()
+    by_duckdb = duckdb.sql(f"""
+        SELECT controller, avg(t) AS t FROM (
+          SELECT controller, run_id, avg(travel_time_s) AS t
+          FROM read_parquet('{out}/vehicles/*.parquet') GROUP BY controller, run_id)
+        GROUP BY controller ORDER BY controller""").df().set_index("controller")["t"]
+    for got in (by_pandas, by_duckdb):
+        pd.testing.assert_series_equal(got.rename("t"), expected.rename("t"), rtol=1e-12,
+                                       check_names=False, check_index_type=False)
+
+    def canonical(df: pd.DataFrame, order: list[str]) -> pd.DataFrame:
+        """Rows in one order (categories as their strings: DuckDB reads them as text)."""
+        df = df.astype({c: str for c in df.select_dtypes("category")})
+        return df.sort_values(order, ignore_index=True)
+
+    # every table: the same frame from pandas, pyarrow's hive reader and DuckDB
+    for table, order in (("steps", ["run_id", "veh_id", "time_s"]),
+                         ("summary", ["run_id"])):
+        a = canonical(pd.read_parquet(out / table), order)
+        b = canonical(ds.dataset(out / table, partitioning="hive").to_table().to_pandas(),
+                      order)
+        c = canonical(duckdb.sql(f"SELECT * FROM read_parquet('{out}/{table}/*.parquet')")
+                      .df(), order)
+        assert len(a) and set(a["run_id"]) == {d.name for d in (out / "runs").iterdir()}
+        pd.testing.assert_frame_equal(a, b)
+        pd.testing.assert_frame_equal(a, c, check_dtype=False)
+    steps = pd.read_parquet(out / "steps")
+    assert steps.loc[steps["controller"] == "sumo", "qp_status"].isna().all()
+    assert steps.loc[steps["controller"] == "ocbf", "qp_status"].notna().all()
+
+    code = docs_example("duckdb.sql").replace('"results/pool"', repr(str(out)))
+    exec(compile(code, "docs/outputs.md", "exec"), {})
+    printed = capsys.readouterr().out
+    for ctl, t in expected.items():
+        assert printed.count(f"{t:.6f}"[:7]) >= 2, (ctl, printed)  # pandas' and DuckDB's
