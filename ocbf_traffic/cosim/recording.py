@@ -37,6 +37,7 @@ from numba.experimental import structref
 
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.control.interface import StepColumns
+from ocbf_traffic.cosim import conflicts
 from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.sim.traffic import Fleet, PathTable, step_margins
@@ -813,8 +814,7 @@ class Recorder:
                              ("min_lateral_margin_at_cp_m", "lateral_margin_at_cp_m")):
                 x = v[col].dropna()
                 out[f"{key}_{cls}"] = float(x.min()) if len(x) else float("nan")
-        cls_of = dict(zip(self.demand["veh_id"], np.array(CLASSES)[self.veh_class],
-                          strict=True))
+        cls_of = self.class_of()
         with_cav = [c for c in self.collisions
                     if "cav" in (cls_of.get(c["collider"]), cls_of.get(c["victim"]))]
         out["collisions_with_cav"] = len(with_cav)
@@ -834,9 +834,16 @@ class Recorder:
         out["collisions_outside_cz"] = len(first) - sum(in_cz)
         return out
 
+    def class_of(self) -> dict[str, str]:
+        """Each scheduled vehicle's class (``cav`` or ``hdv``) by id."""
+        return dict(zip(self.demand["veh_id"], np.array(CLASSES)[self.veh_class], strict=True))
+
     def finish(self, status: str, wall_time_s: float, vehicles_extra=None,
-               summary_extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """Close the step stream, write vehicles/summary/collisions; return the summary row."""
+               summary_extra: Mapping[str, Any] | None = None,
+               ssm_raw: pd.DataFrame | None = None) -> dict[str, Any]:
+        """Close the step stream, write vehicles/summary/collisions (and, given SUMO's SSM
+        records ``ssm_raw``, conflicts.parquet and the ``ssm_*`` columns); return the
+        summary row."""
         self.steps.close()
         in_cz_end, stuck = self._stuck()
         veh = self.vehicles_frame(vehicles_extra)
@@ -889,6 +896,10 @@ class Recorder:
             "vehicle_steps_per_s": self.vehicle_steps / wall_time_s if wall_time_s else 0.0,
         }
         summary.update(self._by_class(veh, done))
+        if ssm_raw is not None:
+            conf = conflicts.annotate(ssm_raw, self.class_of(), self.in_cz, sc.dt)
+            write_parquet_atomic(conf, self.out / "conflicts.parquet")
+            summary.update(conflicts.summary_columns(conf, sc.ssm, len(veh)))
         summary.update(summary_extra or {})
         write_parquet_atomic(pd.DataFrame([summary]), self.out / "summary.parquet")
         return summary

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from ocbf_traffic import control
 from ocbf_traffic._version import __version__
@@ -43,6 +44,7 @@ from ocbf_traffic.scenario.demand import (
 from ocbf_traffic.sim import traffic
 from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry, speed_limit
 from ocbf_traffic.sim.session import StepState, SumoSession
+from ocbf_traffic.sim.ssm import SSMDevice, read_ssm
 from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
 
 #: Phases of the per-step cost split (``timings`` in run.json, seconds each).
@@ -201,7 +203,8 @@ def build(sc: Scenario, out: Path, *, backend: str, tripinfo: bool,
                       begin=sc.demand.begin_s if demand.source == "routes" else 0.0,
                       tripinfo_file=out / "tripinfo.xml" if tripinfo else None,
                       vehicle_ids=list(demand.vehicles["veh_id"]),
-                      lane_ids=sorted(table.lane_code, key=table.lane_code.__getitem__))
+                      lane_ids=sorted(table.lane_code, key=table.lane_code.__getitem__),
+                      ssm=ssm_device(sc, out))
     return RunParts(
         sc=sc, out=out, geom=geom, table=table, demand=demand, is_cav=is_cav,
         controller=controller, veh_path=veh_path, matcher=matcher, recorder=recorder, sim=sim,
@@ -565,13 +568,37 @@ def finish(parts: RunParts, status: str, wall: float, loop_s: float,
         sum_extra["reentries"] = int(matcher.reentries.sum())
     summary = parts.recorder.finish(
         status, wall, vehicles_extra=veh_extra or None,
-        summary_extra={**sum_extra, **(ctl.summary() if ctl else {})})
+        summary_extra={**sum_extra, **(ctl.summary() if ctl else {})},
+        ssm_raw=ssm_records(parts.sc, parts.out, status))
     summary["timings"] = timings  # run.json and the returned row, not summary.parquet
     out = parts.out
     parts.meta.update(status=status, wall_time_s=wall, summary=summary, timings=timings,
                       files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
     write_json_atomic(parts.meta, out / "run.json")
     return summary
+
+
+#: SUMO's SSM output in a run folder (compressed: the trajectories are long).
+SSM_FILE = "ssm.xml.gz"
+
+
+def ssm_device(sc: Scenario, out: Path) -> SSMDevice | None:
+    """SUMO's SSM device on every vehicle as the ``ssm`` keys configure it (None: off)."""
+    ssm = sc.ssm
+    if not ssm.enabled:
+        return None
+    th = {"TTC": ssm.thresholds.ttc_s, "DRAC": ssm.thresholds.drac_mps2,
+          "PET": ssm.thresholds.pet_s}
+    return SSMDevice(out / SSM_FILE, ssm.measures, [th[m] for m in ssm.measures], ssm.range_m)
+
+
+def ssm_records(sc: Scenario, out: Path, status: str) -> pd.DataFrame | None:
+    """SUMO's SSM records of a completed run with the device (None: off or not completed;
+    SUMO wrote and closed the file when the session closed)."""
+    f = out / SSM_FILE
+    if not sc.ssm.enabled or status != "completed" or not f.is_file():
+        return None
+    return read_ssm(f)
 
 
 def _start_gui(sim: SumoSession, geom: Geometry) -> GuiPainter:

@@ -274,6 +274,47 @@ class Baseline:
         "issue 13", choices=("keep", "off"))
 
 
+#: SUMO's SSM device's measures this project reads (MSDevice_SSM's TTC, DRAC, PET).
+SSM_MEASURES = ("TTC", "DRAC", "PET")
+
+
+@dataclass(frozen=True)
+class SSMThresholds:
+    """The SSM device's thresholds: an encounter is a conflict when one of its measures is
+    beyond its threshold (TTC < ttc_s, DRAC > drac_mps2, PET < pet_s)."""
+
+    ttc_s: float = _opt(3.0, "time-to-collision threshold (s): a conflict when min TTC < it",
+                        "SUMO's MSDevice_SSM default (DEFAULT_THRESHOLD_TTC = 3 s)", lo=0.0,
+                        hi=100.0, lo_open=True)
+    drac_mps2: float = _opt(3.0, "deceleration-to-avoid-a-crash threshold (m/s^2): a conflict "
+                            "when max DRAC > it", "SUMO's MSDevice_SSM default "
+                            "(DEFAULT_THRESHOLD_DRAC = 3 m/s^2)", lo=0.0, hi=100.0, lo_open=True)
+    pet_s: float = _opt(2.0, "post-encroachment-time threshold (s): a conflict when PET < it",
+                        "SUMO's MSDevice_SSM default (DEFAULT_THRESHOLD_PET = 2 s)", lo=0.0,
+                        hi=100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class SSM:
+    """SUMO's surrogate safety measures device (SSM) on every vehicle, both arms: its
+    conflicts in ``conflicts.parquet``, their counts in the summary."""
+
+    enabled: bool = field(default=False, metadata={
+        "doc": "equip every vehicle with SUMO's SSM device (conflicts.parquet, the ssm_* "
+               "summary columns); off: the run is the same as without the device, no new "
+               "files or columns",
+        "source": "measured (docs/performance.md): the device costs about 37 % of SUMO's "
+                  "step on the merging SUMO arm (100 vehicles); the rule: on by default only "
+                  "below 10 % of the SUMO step"})
+    measures: tuple[str, ...] = _opt(
+        SSM_MEASURES, "the measures SUMO computes and logs (TTC, DRAC, PET, in any order)",
+        "issue 34 (TTC, DRAC, PET: SUMO's defaults)", choices=SSM_MEASURES)
+    thresholds: SSMThresholds = field(default_factory=SSMThresholds)
+    range_m: float = _opt(50.0, "detection range (m): vehicles closer than this to an "
+                          "equipped vehicle are traced", "SUMO's MSDevice_SSM default "
+                          "(DEFAULT_RANGE = 50 m)", lo=0.0, hi=1000.0, lo_open=True)
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One fully resolved scenario."""
@@ -307,6 +348,7 @@ class Scenario:
     noise: Noise = field(default_factory=Noise)
     baseline: Baseline = field(default_factory=Baseline)
     hdv: HDV = field(default_factory=HDV)
+    ssm: SSM = field(default_factory=SSM)
 
     @property
     def net_file(self) -> Path:
@@ -334,7 +376,17 @@ class Scenario:
 
 
 _SECTIONS: dict[str, type] = {"cz": ControlZone, "demand": Demand, "vehicle": Vehicle,
-                              "ocbf": OCBF, "noise": Noise, "baseline": Baseline, "hdv": HDV}
+                              "ocbf": OCBF, "noise": Noise, "baseline": Baseline, "hdv": HDV,
+                              "ssm": SSM}
+
+
+def _subsection(f: dataclasses.Field) -> type | None:
+    """The dataclass of a section's field that is itself a section (``ssm.thresholds``)."""
+    if f.default_factory is not dataclasses.MISSING:
+        made = f.default_factory()
+        if dataclasses.is_dataclass(made):
+            return type(made)
+    return None
 
 
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
@@ -347,6 +399,8 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]
 
 def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
     if meta.get("choices"):
+        if typ == "tuple[str, ...]":
+            return "a list of one or more of " + ", ".join(meta["choices"])
         return "one of " + ", ".join(meta["choices"])
     lo, hi = meta.get("lo"), meta.get("hi")
     kind = {int: "an integer", float: "a number", bool: "true or false", str: "a string",
@@ -375,6 +429,10 @@ def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) ->
         if not isinstance(raw, list | tuple) or not all(isinstance(r, str) for r in raw):
             raise UserError(f"{where}: {key} = {raw!r} is not allowed; expected a list of "
                             "strings, e.g. [\"J1\", \"J2\"]")
+        choices = meta.get("choices")
+        if choices and (not raw or len(set(raw)) < len(raw)
+                        or any(r not in choices for r in raw)):
+            raise bad  # one or more of the choices, each once
         return tuple(raw)
     if typ == _NUMBER_OR_PROFILE and isinstance(raw, str):
         lo, hi = meta.get("lo"), meta.get("hi")
@@ -428,7 +486,12 @@ def _build_section(cls: type, values: Mapping[str, Any], prefix: str, where: str
             raise UserError(f"{where}: unknown key {full!r}; allowed keys in [{prefix[:-1]}]: "
                             + ", ".join(prefix + k for k in fields))
         f = fields[key]
-        if key == "flows":
+        sub = _subsection(f)
+        if sub is not None:
+            if not isinstance(raw, Mapping):
+                raise UserError(f"{where}: [{full}] must be a table")
+            kwargs[key] = _build_section(sub, raw, f"{full}.", where)
+        elif key == "flows":
             if not isinstance(raw, Mapping):
                 raise UserError(f"{where}: {full} must be a table of path = veh/h")
             flows = {}
@@ -621,13 +684,21 @@ def load_scenario(name_or_path: str | Path, overrides: Overrides = (), **cli: An
 def describe_keys() -> list[tuple[str, str, str, str, str]]:
     """(key, default, allowed, meaning, source) for every configuration key (for the docs)."""
     rows = []
+
+    def section(cls: type, prefix: str) -> None:
+        for g in dataclasses.fields(cls):
+            sub = _subsection(g)
+            if sub is not None:
+                section(sub, f"{prefix}{g.name}.")
+                continue
+            default = g.default if g.default is not dataclasses.MISSING else "{}"
+            rows.append((f"{prefix}{g.name}", str(default),
+                         _allowed(g.metadata, _field_type(g)), g.metadata.get("doc", ""),
+                         g.metadata.get("source", "")))
+
     for f in dataclasses.fields(Scenario):
         if f.name in _SECTIONS:
-            for g in dataclasses.fields(_SECTIONS[f.name]):
-                default = g.default if g.default is not dataclasses.MISSING else "{}"
-                rows.append((f"{f.name}.{g.name}", str(default),
-                             _allowed(g.metadata, _field_type(g)), g.metadata.get("doc", ""),
-                             g.metadata.get("source", "")))
+            section(_SECTIONS[f.name], f"{f.name}.")
         else:
             rows.append((f.name, str(f.default), _allowed(f.metadata, _field_type(f)),
                          f.metadata.get("doc", ""), f.metadata.get("source", "")))

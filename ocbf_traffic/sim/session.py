@@ -25,6 +25,7 @@ import numpy as np
 
 from ocbf_traffic.errors import Interrupted, SumoError
 from ocbf_traffic.sim.geometry import speed_limit
+from ocbf_traffic.sim.ssm import SSMDevice
 
 #: Speed mode of externally controlled CAVs: every check off (the controller is responsible
 #: for safety); bit 5 has inverted meaning, so 32 also ignores right of way in junctions.
@@ -94,7 +95,8 @@ class SumoSession:
                  log_file: Path | None = None, extra_args: Sequence[str] = (),
                  gui: bool = False, gui_delay_ms: float = 0.0, lane_speeds: str = "v_max",
                  signals_off: Sequence[str] = (), begin: float = 0.0,
-                 vehicle_ids: Sequence[str] | None = None, lane_ids: Sequence[str] = ()):
+                 vehicle_ids: Sequence[str] | None = None, lane_ids: Sequence[str] = (),
+                 ssm: SSMDevice | None = None):
         if backend not in ("libsumo", "traci"):
             raise ValueError(f"backend {backend!r}: allowed libsumo, traci")
         if gui and backend != "traci":
@@ -127,6 +129,8 @@ class SumoSession:
             self.args += ["--tripinfo-output", str(tripinfo_file)]
         if log_file is not None:
             self.args += ["--log", str(log_file)]
+        if ssm is not None:  # every vehicle carries SUMO's SSM device (sim/ssm.py)
+            self.args += ssm.args()
         if gui:  # start at once, close with the run, wait gui_delay_ms per step
             self.args += ["--start", "--quit-on-end", "--delay", f"{gui_delay_ms:g}",
                           "--window-size", "1280,960"]

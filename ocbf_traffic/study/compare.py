@@ -43,10 +43,21 @@ METRICS = [
     ("collisions_cz_hdv", "collisions in the CZ, HDVs only", "{:.1f}"),
     ("collisions_outside_cz", "collisions outside the CZ", "{:.1f}"),
     ("infeasible_fraction", "infeasible QP fraction", "{:.4%}"),
+    ("ssm_conflicts", "SSM conflicts in the CZ (any measure)", "{:.1f}"),
+    ("ssm_ttc_per_1000_veh", "SSM: TTC below threshold, per 1000 veh", "{:.1f}"),
+    ("ssm_ttc_1_5_per_1000_veh", "SSM: TTC < 1.5 s, per 1000 veh", "{:.1f}"),
+    ("ssm_drac_per_1000_veh", "SSM: DRAC above threshold, per 1000 veh", "{:.1f}"),
+    ("ssm_pet_per_1000_veh", "SSM: PET below threshold, per 1000 veh", "{:.1f}"),
+    ("ssm_min_ttc_s", "SSM: min TTC in the CZ (s)", "{:.2f}"),
+    ("ssm_min_pet_s", "SSM: min PET in the CZ (s)", "{:.2f}"),
 ]
 
+#: Metrics of runs with SUMO's SSM device (``ssm.enabled``): aggregated and shown only
+#: when the runs have them.
+SSM_METRICS = {key for key, *_ in METRICS if key.startswith("ssm_")}
+
 #: The counts among them: whole numbers when there is one seed (their mean over seeds is not).
-COUNTS = {key for key, *_ in METRICS if key.startswith("collisions")}
+COUNTS = {key for key, *_ in METRICS if key.startswith("collisions") or key == "ssm_conflicts"}
 
 
 def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:
@@ -66,6 +77,8 @@ def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:
             row["scenario"] = runs["scenario"].dropna().iloc[0] if runs["scenario"].notna().any() \
                 else None
         for key, *_ in METRICS:
+            if key in SSM_METRICS and key not in runs:
+                continue
             m, lo, hi, n = mean_ci(sub[key] if key in sub else [])
             row[key], row[f"{key}_ci95_lo"], row[f"{key}_ci95_hi"] = m, lo, hi
             row[f"{key}_n"] = n
@@ -104,6 +117,8 @@ def table_rows(comp: pd.DataFrame) -> list[tuple[str, str, str]]:
     one = _one_seed(comp)
     rows = [("completed seeds", *(str(int(aggs[a]["n_seeds"])) for a in ARMS))]
     for key, label, fmt in METRICS:
+        if key in SSM_METRICS and key not in comp:
+            continue
         fmt = "{:.0f}" if one and key in COUNTS else fmt
         rows.append((label, *(_cell(aggs[a], key, fmt) for a in ARMS)))
     return rows

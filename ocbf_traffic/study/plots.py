@@ -232,6 +232,44 @@ def margins(out: Path, runs: Runs, sc: Scenario) -> list[tuple[str, str]]:
     return [("margins.png", title)]
 
 
+def ttc_distribution(out: Path, runs: Runs, sc: Scenario) -> list[tuple[str, str]]:
+    """With SUMO's SSM device: the ECDF of each CZ conflict's minimum TTC, both arms, all
+    seeds, with the thresholds in force and 1.5 s."""
+    from ocbf_traffic.cosim.conflicts import TTC_SERIOUS_S, per_conflict
+
+    files = {key: p / "conflicts.parquet" for key, p in runs.items()}
+    if not any(f.is_file() for f in files.values()):
+        return []
+    fig, ax = plt.subplots(figsize=(9, 5), constrained_layout=True)
+    for arm in ("ocbf", "sumo"):
+        frames = [pd.read_parquet(f) for (a, _), f in sorted(files.items())
+                  if a == arm and f.is_file()]
+        ttc = np.concatenate([per_conflict(c).query("in_cz")["ttc_s"].to_numpy(float)
+                              for c in frames if len(c)] or [np.array([])])
+        x = np.sort(ttc[np.isfinite(ttc)])
+        n_runs = len(frames)
+        if len(x):
+            ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", color=ARM_COLOR[arm],
+                    label=f"{ARM_LABEL[arm]}: {len(x)} conflicts in {n_runs} runs, "
+                          f"min {x[0]:.2f} s")
+        else:
+            ax.plot([], [], color=ARM_COLOR[arm],
+                    label=f"{ARM_LABEL[arm]}: no TTC conflict in {n_runs} runs")
+    ax.axvline(sc.ssm.thresholds.ttc_s, color="k", ls="--", lw=1.0,
+               label=f"threshold {sc.ssm.thresholds.ttc_s:g} s")
+    ax.axvline(TTC_SERIOUS_S, color="r", lw=1.0, label=f"{TTC_SERIOUS_S:g} s")
+    ax.set_xlim(0.0, max(sc.ssm.thresholds.ttc_s, TTC_SERIOUS_S) * 1.05)
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("minimum time-to-collision of a conflict in the CZ (s)")
+    ax.set_ylabel("fraction of conflicts ≤ x")
+    ax.legend(fontsize=8, loc="upper left")
+    title = "SUMO's SSM device: minimum TTC per conflict in the CZ, all seeds"
+    ax.set_title(title)
+    fig.savefig(out / "ttc.png", dpi=110)
+    plt.close(fig)
+    return [("ttc.png", title)]
+
+
 def qp_infeasibility(out: Path, runs: Runs, sc: Scenario, bin_s: float = 10.0
                      ) -> list[tuple[str, str]]:
     """OCBF arm: share of infeasible QPs among controlled vehicle-steps per time bin, and
@@ -274,7 +312,8 @@ def qp_infeasibility(out: Path, runs: Runs, sc: Scenario, bin_s: float = 10.0
 def comparison_plots(out: Path, runs: Runs, sc: Scenario) -> list[tuple[str, str]]:
     """All comparison plots into ``out``; returns (file name, title) of each PNG."""
     made: list[tuple[str, str]] = []
-    for fn in (time_space, speed_profiles, distributions, margins, qp_infeasibility):
+    for fn in (time_space, speed_profiles, distributions, margins, qp_infeasibility,
+               ttc_distribution):
         made += fn(out, runs, sc)
     return made
 

@@ -36,6 +36,13 @@ SUMMARY_ROWS = [
     ("min_rear_end_margin_again_m", "  passes back into the CZ (SUMO): rear-end (m)", "{:.3f}"),
     ("min_lateral_margin_at_cp_again_m", "  passes back into the CZ (SUMO): at CP (m)",
      "{:.3f}"),
+    ("ssm_conflicts", "SSM conflicts in the CZ (any measure)", "{}"),
+    ("ssm_ttc_per_1000_veh", "  TTC below threshold, per 1000 veh", "{:.1f}"),
+    ("ssm_ttc_1_5_per_1000_veh", "  TTC < 1.5 s, per 1000 veh", "{:.1f}"),
+    ("ssm_drac_per_1000_veh", "  DRAC above threshold, per 1000 veh", "{:.1f}"),
+    ("ssm_pet_per_1000_veh", "  PET below threshold, per 1000 veh", "{:.1f}"),
+    ("ssm_min_ttc_s", "  min TTC in the CZ (s)", "{:.2f}"),
+    ("ssm_min_pet_s", "  min PET in the CZ (s)", "{:.2f}"),
     ("infeasible_qp_steps", "infeasible QP steps", "{}"),
     ("infeasible_fraction", "infeasible fraction", "{:.4%}"),
     ("order_physics_overrides", "order gave way to physics (times)", "{}"),
@@ -70,7 +77,9 @@ def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
     console = Console()
     console.print(table)
     if out is not None:
-        console.print(f"outputs in {out}/ (steps, vehicles, summary .parquet; run.json)")
+        tables = "steps, vehicles, summary" + (", conflicts" if "ssm_conflicts" in summary
+                                               else "")
+        console.print(f"outputs in {out}/ ({tables} .parquet; run.json)")
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:

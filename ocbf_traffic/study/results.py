@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,9 @@ from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import Scenario, scenario_from_dict
 
 #: The Parquet tables of a run folder, in the order :func:`diff_runs` reports them.
-TABLES = ("steps", "vehicles", "summary", "collisions")
+TABLES = ("steps", "vehicles", "summary", "collisions", "conflicts")
+#: The tables a run writes only when configured to (``conflicts``: ``ssm.enabled``).
+OPTIONAL_TABLES = ("conflicts",)
 
 #: Columns that measure the machine, not the traffic (left out of comparisons).
 TIMING_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
@@ -36,6 +38,8 @@ class RunResult:
     summary: pd.Series        #: the run's figures
     collisions: pd.DataFrame  #: SUMO's collision records
     meta: dict[str, Any]      #: run.json: status, resolved configuration, seed, versions
+    #: SUMO's SSM conflicts (``ssm.enabled``; empty without the device)
+    conflicts: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def config(self) -> dict[str, Any]:
@@ -60,6 +64,8 @@ def _folder(path: str | Path) -> Path:
 
 def _read(path: Path, name: str) -> pd.DataFrame:
     f = path / f"{name}.parquet"
+    if not f.is_file() and name in OPTIONAL_TABLES:
+        return pd.DataFrame()
     if not f.is_file():
         raise UserError(f"{str(path)!r} is not a complete run folder: {f.name} is missing")
     return pd.read_parquet(f)
@@ -74,7 +80,7 @@ def read_run(path: str | Path) -> RunResult:
     summary = _read(path, "summary")
     return RunResult(path, _read(path, "steps"), _read(path, "vehicles"),
                      summary.iloc[0] if len(summary) else pd.Series(dtype=object),
-                     _read(path, "collisions"), meta)
+                     _read(path, "collisions"), meta, _read(path, "conflicts"))
 
 
 def diff_runs(a: str | Path, b: str | Path, *, rtol: float = 0.0,
@@ -90,6 +96,13 @@ def diff_runs(a: str | Path, b: str | Path, *, rtol: float = 0.0,
     a, b = _folder(a), _folder(b)
     rows: list[dict[str, Any]] = []
     for name in TABLES:
+        if name in OPTIONAL_TABLES:
+            here = [(p / f"{name}.parquet").is_file() for p in (a, b)]
+            if not any(here):
+                continue
+            if not all(here):
+                rows.append({"table": name, "column": "", "note": "table in one run only"})
+                continue
         x, y = _read(a, name), _read(b, name)
         x = x.drop(columns=[c for c in TIMING_COLUMNS if c in x])
         y = y.drop(columns=[c for c in TIMING_COLUMNS if c in y])

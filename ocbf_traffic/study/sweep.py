@@ -703,7 +703,7 @@ def aggregate(df: pd.DataFrame, grid_keys: Sequence[str]) -> pd.DataFrame:
 
 #: The sweep report's table: (summary column, how the seeds are combined). ``ci``: mean and
 #: 95 % Student-t interval; ``sum``, ``min``, ``max`` over the seeds. The ``*_cav`` and
-#: ``*_hdv`` figures of mixed traffic appear where the runs have them.
+#: ``*_hdv`` figures of mixed traffic and the ``ssm_*`` ones appear where the runs have them.
 REPORT_TABLE = (
     *[(f"{c}{cls}", "ci") for c in ("mean_travel_time_s", "mean_energy", "mean_fuel_mg",
                                      "throughput_veh_per_h") for cls in ("", "_cav", "_hdv")],
@@ -714,6 +714,9 @@ REPORT_TABLE = (
     ("infeasible_fraction", "max"), ("order_physics_overrides", "sum"),
     ("order_cycles_broken", "sum"),
     ("stuck_at_end", "sum"), ("max_standstill_s", "max"),
+    # SUMO's SSM device's conflicts (ssm.enabled), where the runs have them
+    *[(f"ssm_{m}_per_1000_veh", "ci") for m in ("ttc", "ttc_1_5", "drac", "pet")],
+    ("ssm_min_ttc_s", "min"), ("ssm_min_pet_s", "min"),
 )
 
 
