@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ocbf_traffic.study.compare import METRICS
+from ocbf_traffic.study.compare import METRICS, SSM_METRICS
 from tests.conftest import cli, same_vehicles
 
 
@@ -34,7 +34,10 @@ def test_compare_writes_table_plots_and_report(compared) -> None:
     assert (runs["status"] == "completed").all()
     assert set(means.index) == {"ocbf", "sumo"} and (means["n_seeds"] == 2).all()
     for key, *_ in METRICS:
-        assert {f"{key}_ci95_lo", f"{key}_ci95_hi"} <= set(comp.columns)
+        if key in SSM_METRICS:  # the SSM device's figures only where the runs had it
+            assert key not in comp and f"{key}_ci95_lo" not in comp
+        else:
+            assert {f"{key}_ci95_lo", f"{key}_ci95_hi"} <= set(comp.columns)
     for arm in ("ocbf", "sumo"):
         sub = runs[runs["controller"] == arm]
         for key in ("mean_travel_time_s", "mean_energy", "throughput_veh_per_h"):
