@@ -10,6 +10,7 @@ The Python API (the command line is built on the same functions)::
     comp = ot.compare("merging", [1, 2, 3], "results/cmp", duration=120)   # both arms
     df = ot.sweep("scenarios/sweeps/demand-merging.toml", "results/sweep", workers=2)
     ot.diff_runs("results/a", "results/b")              # empty: the same results
+    ot.ssm_agreement(["results/cmp/runs/sumo-s1"])      # SSM conflicts vs the margins
 
 Names are imported on first use, so ``import ocbf_traffic`` stays cheap.
 """
@@ -27,6 +28,7 @@ if TYPE_CHECKING:
     from ocbf_traffic.scenario.config import Scenario, load_scenario
     from ocbf_traffic.study.compare import run_compare as compare
     from ocbf_traffic.study.results import RunResult, diff_runs, read_run
+    from ocbf_traffic.study.safety import agreement as ssm_agreement
     from ocbf_traffic.study.sweep import run_sweep as sweep
 
 #: name -> (module, attribute) of the public API
@@ -39,6 +41,7 @@ _API = {
     "read_run": ("ocbf_traffic.study.results", "read_run"),
     "diff_runs": ("ocbf_traffic.study.results", "diff_runs"),
     "RunResult": ("ocbf_traffic.study.results", "RunResult"),
+    "ssm_agreement": ("ocbf_traffic.study.safety", "agreement"),
     "UserError": ("ocbf_traffic.errors", "UserError"),
     "SumoError": ("ocbf_traffic.errors", "SumoError"),
 }
@@ -54,6 +57,7 @@ __all__ = [
     "load_scenario",
     "read_run",
     "run",
+    "ssm_agreement",
     "sweep",
 ]
 

@@ -121,3 +121,24 @@ def test_compare_reports_ssm_with_intervals_and_a_ttc_plot(tmp_path: Path) -> No
     assert (out / "ttc.png").stat().st_size > 10_000
     pooled = pd.read_parquet(out / "conflicts")
     assert set(pooled["controller"]) <= {"ocbf", "sumo"} and "sumo" in set(pooled["controller"])
+
+
+def test_ssm_against_the_margins_per_vehicle(runs) -> None:
+    """study/safety.agreement: the vehicles SUMO's device flags against those whose margins
+    went negative; on this run the device's following conflicts are Krauss drivers queueing
+    at the ramp's end, inside the barrier functions' envelope."""
+    import ocbf_traffic as ot
+
+    a = ot.ssm_agreement([runs["sumo_ssm"], runs["ocbf_ssm"]]).set_index(["run", "kind"])
+    assert ((a["both"] + a["ssm_only"]) == a["ssm"]).all()
+    assert ((a["both"] + a["margin_only"]) == a["margin"]).all()
+    sumo = a.loc[(str(runs["sumo_ssm"]), "rear_end")]
+    c = read_run(runs["sumo_ssm"]).conflicts
+    following = c[c["in_cz"] & c["ttc_type"].astype(str).str.startswith("FOLLOWING")
+                  & (c["ttc_s"] < 3.0)]
+    assert sumo["ssm"] == len(set(following["ego"]) | set(following["foe"])) > 0
+    assert sumo["both"] > 0
+    ocbf = a.loc[(str(runs["ocbf_ssm"]), "rear_end")]
+    assert ocbf["margin"] == 0  # the OCBF arm keeps its rear-end margins
+    with pytest.raises(ValueError, match="without the SSM device"):
+        ot.ssm_agreement([runs["sumo"]])
