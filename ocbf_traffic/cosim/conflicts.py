@@ -7,8 +7,9 @@ carries a device, so one encounter of two vehicles is written by both. The rules
   whose time spans overlap (or touch within a step) are one conflict (``conflict_id``); its
   TTC is the least of its records' minimum TTCs, its DRAC the greatest maximum DRAC, its
   PET the least PET.
-- **In the CZ** when the ego's lane position at the time of one of its measures lies
-  inside the CZ (the same test as the collisions' ``in_cz``).
+- **In the CZ** when the ego was in the CZ (it has a row of ``steps.parquet``) at the step
+  of one of its measures (PET's time falls between steps: the step it falls in). The
+  ego's lane and path coordinate then come from the same row.
 - **Counted at a threshold**: a conflict counts for a measure when that measure is beyond
   the threshold in force, as SUMO's device qualifies a conflict (TTC < ``ttc_s``, DRAC >
   ``drac_mps2``, PET < ``pet_s``); rates are per 1000 vehicles that entered the CZ.
@@ -16,7 +17,7 @@ carries a device, so one encounter of two vehicles is written by both. The rules
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
@@ -51,19 +52,29 @@ def conflict_ids(raw: pd.DataFrame, dt: float) -> np.ndarray:
     return ids
 
 
-def annotate(raw: pd.DataFrame, class_of: Mapping[str, str], in_cz: Callable[[str, float],
-             bool], dt: float) -> pd.DataFrame:
+def annotate(raw: pd.DataFrame, class_of: Mapping[str, str], steps: pd.DataFrame,
+             dt: float) -> pd.DataFrame:
     """``conflicts.parquet``: SUMO's records with ``conflict_id``, the ego's and the foe's
-    class, ``in_cz`` and the encounter types by name."""
+    class, ``in_cz``, per measure the ego's ``lane`` and path coordinate ``ego_x_m`` at its
+    step (from ``steps``: ``time_s``, ``veh_id``, ``lane``, ``x_m`` of the CZ's vehicles),
+    and the encounter types by name."""
     df = raw.copy()
     df.insert(0, "conflict_id", conflict_ids(raw, dt))
     df.insert(3, "ego_class", [class_of.get(v, "hdv") for v in df["ego"]])
     df.insert(4, "foe_class", [class_of.get(v, "hdv") for v in df["foe"]])
+    at = pd.DataFrame({"veh_id": steps["veh_id"].astype(str).to_numpy(),
+                       "k": np.rint(steps["time_s"].to_numpy(float) / dt).astype(np.int64),
+                       "lane": steps["lane"].astype(str).to_numpy(),
+                       "x": steps["x_m"].to_numpy(float)}).drop_duplicates(["veh_id", "k"])
     inside = np.zeros(len(df), dtype=bool)
     for p in _PREFIXES:
-        lanes, pos = df[f"{p}_lane"], df[f"{p}_lane_pos_m"]
-        inside |= np.array([isinstance(ln, str) and np.isfinite(x) and in_cz(ln, x)
-                            for ln, x in zip(lanes, pos, strict=True)], dtype=bool)
+        t = df[f"{p}_time_s"].to_numpy(float)
+        k = np.where(np.isfinite(t), np.floor(np.nan_to_num(t) / dt + 1e-6), -1)
+        hit = pd.DataFrame({"veh_id": df["ego"].astype(str).to_numpy(),
+                            "k": k.astype(np.int64)}).merge(at, how="left", on=["veh_id", "k"])
+        df[f"{p}_lane"] = hit["lane"].to_numpy()
+        df[f"{p}_ego_x_m"] = hit["x"].to_numpy(float)
+        inside |= hit["lane"].notna().to_numpy()
         df[f"{p}_type"] = pd.Categorical(
             [ENCOUNTER_TYPES.get(int(c)) if c >= 0 else None for c in df[f"{p}_type"]],
             categories=list(ENCOUNTER_TYPES.values()))
@@ -74,7 +85,10 @@ def annotate(raw: pd.DataFrame, class_of: Mapping[str, str], in_cz: Callable[[st
     df = df.astype({c: "str" for c in text[:4]} | {c: "string" for c in text[4:]}
                    | {c: float for c in df.columns
                       if c.endswith(("_s", "_m", "_mps2")) and c not in text})
-    return df.sort_values(["conflict_id", "ego"], kind="stable", ignore_index=True)
+    order = ["conflict_id", "ego", "foe", "ego_class", "foe_class", "in_cz", "begin_s",
+             "end_s"] + [f"{p}_{c}" for p in _PREFIXES for c in (
+                 VALUE_UNIT[p], "time_s", "type", "lane", "ego_x_m", "point_x_m", "point_y_m")]
+    return df[order].sort_values(["conflict_id", "ego"], kind="stable", ignore_index=True)
 
 
 def per_conflict(conflicts: pd.DataFrame) -> pd.DataFrame:

@@ -897,7 +897,10 @@ class Recorder:
         }
         summary.update(self._by_class(veh, done))
         if ssm_raw is not None:
-            conf = conflicts.annotate(ssm_raw, self.class_of(), self.in_cz, sc.dt)
+            where = pq.read_table(self.out / "steps.parquet",
+                                  columns=["time_s", "veh_id", "lane", "x_m"]).to_pandas()
+            where = where[where["veh_id"].astype(str).isin(set(ssm_raw["ego"]))]
+            conf = conflicts.annotate(ssm_raw, self.class_of(), where, sc.dt)
             write_parquet_atomic(conf, self.out / "conflicts.parquet")
             summary.update(conflicts.summary_columns(conf, sc.ssm, len(veh)))
         summary.update(summary_extra or {})

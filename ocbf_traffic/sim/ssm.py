@@ -5,13 +5,11 @@ command line to equip every vehicle; :func:`read_ssm` parses the file SUMO wrote
 SUMO closed it) into one row per conflict, in SUMO's terms (the ego's view: both vehicles
 of a pair carry a device, so a pair's encounter is written twice, once by each).
 
-The extremal values' elements (``minTTC``, ``maxDRAC``, ``PET``) carry a time and SUMO's
-predicted conflict point (crossing and merging: where the follower enters the conflict
-area; following: the leader's back), not a lane. The lane and lane position are the
-ego's at that time, read from the conflict's trajectory (``egoLane``,
-``egoLanePosition`` at the ``timeSpan`` entry of the measure's time; PET's time, when
-the second vehicle entered the conflict area, falls between steps: the last entry at or
-before it). That is why the device writes trajectories.
+The extremal values' elements (``minTTC``, ``maxDRAC``, ``PET``) carry a time, an
+encounter type and SUMO's conflict point (crossing and merging: where the follower enters
+the conflict area; following: the leader's back), not a lane: where the ego was then is
+in the run's own records (``steps.parquet``). The device writes no trajectories: they
+cost as much again as the device itself (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -23,7 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 #: SUMO's encounter types (MSDevice_SSM::EncounterType, SUMO 1.28), code -> name.
@@ -42,10 +39,10 @@ ELEMENTS = {"TTC": ("minTTC", "ttc"), "DRAC": ("maxDRAC", "drac"), "PET": ("PET"
 #: The unit suffix of each measure's value column.
 VALUE_UNIT = {"ttc": "s", "drac": "mps2", "pet": "s"}
 
-#: The columns of :func:`read_ssm`, in order.
+#: The columns of :func:`read_ssm`, in order (``point``: SUMO's conflict point).
 COLUMNS = ["ego", "foe", "begin_s", "end_s"] + [
     f"{p}_{c}" for p in ("ttc", "drac", "pet") for c in (
-        VALUE_UNIT[p], "time_s", "type", "x_m", "y_m", "lane", "lane_pos_m")]
+        VALUE_UNIT[p], "time_s", "type", "point_x_m", "point_y_m")]
 
 
 @dataclass(frozen=True)
@@ -59,14 +56,12 @@ class SSMDevice:
     range_m: float = 50.0
 
     def args(self) -> list[str]:
-        """SUMO's options for it. Trajectories with lane positions: the lane of each
-        measure's time is in them (the extremal elements carry none)."""
+        """SUMO's options for it."""
         return ["--device.ssm.probability", "1",
                 "--device.ssm.measures", " ".join(self.measures),
                 "--device.ssm.thresholds", " ".join(f"{t:g}" for t in self.thresholds),
                 "--device.ssm.range", f"{self.range_m:g}",
-                "--device.ssm.trajectories", "true",
-                "--device.ssm.write-lane-positions", "true",
+                "--device.ssm.trajectories", "false",
                 "--device.ssm.file", str(self.file)]
 
 
@@ -74,51 +69,32 @@ def _number(text: str | None) -> float:
     return math.nan if text in (None, "", "NA") else float(text)
 
 
-def _lane_at(times: np.ndarray, lanes: list[str], pos: list[str],
-             t: float) -> tuple[str | None, float]:
-    """The ego's lane and lane position at time ``t`` from the conflict's trajectory (the
-    last entry at or before ``t``; NaN time: none)."""
-    if not math.isfinite(t) or not len(times):
-        return None, math.nan
-    i = max(int(np.searchsorted(times, t + 1e-6, side="right")) - 1, 0)
-    lane = lanes[i] if i < len(lanes) else None
-    return (lane if lane not in (None, "", "NA") else None,
-            _number(pos[i]) if i < len(pos) else math.nan)
-
-
 def read_ssm(path: Path) -> pd.DataFrame:
     """One row per ``<conflict>`` of SUMO's SSM output (``ego``, ``foe``, ``begin_s``,
     ``end_s``, and per measure ``ttc``/``drac``/``pet``: its value, time, encounter type
-    code, conflict point ``x_m``, ``y_m`` and the ego's ``lane``, ``lane_pos_m`` then);
-    NaN where SUMO wrote NA (a measure not computed). Raises ``xml.etree.ElementTree.
-    ParseError`` on a truncated file."""
+    code and conflict point ``point_x_m``, ``point_y_m``); NaN (type -1) where SUMO wrote
+    NA or nothing (a measure not computed). Raises ``xml.etree.ElementTree.ParseError`` on
+    a truncated file."""
     opener = gzip.open if str(path).endswith(".gz") else open
     rows = []
     with opener(path, "rb") as fh:
         for _, el in ET.iterparse(fh, events=("end",)):
             if el.tag != "conflict":
                 continue
-            times = np.array(el.find("timeSpan").get("values", "").split(), dtype=float) \
-                if el.find("timeSpan") is not None else np.zeros(0)
-            lane_el, pos_el = el.find("egoLane"), el.find("egoLanePosition")
-            lanes = lane_el.get("values", "").split() if lane_el is not None else []
-            pos = pos_el.get("values", "").split() if pos_el is not None else []
             row: dict[str, object] = {"ego": el.get("ego"), "foe": el.get("foe"),
                                       "begin_s": _number(el.get("begin")),
                                       "end_s": _number(el.get("end"))}
             for tag, p in ELEMENTS.values():
                 m = el.find(tag)
                 get = (m.get if m is not None else {}.get)
-                t = _number(get("time"))
                 xy = get("position")
                 x, y = (map(float, xy.split(",")[:2]) if xy not in (None, "", "NA")
                         else (math.nan, math.nan))
                 code = get("type")
-                lane, lane_pos = _lane_at(times, lanes, pos, t)
-                row |= {f"{p}_{VALUE_UNIT[p]}": _number(get("value")), f"{p}_time_s": t,
+                row |= {f"{p}_{VALUE_UNIT[p]}": _number(get("value")),
+                        f"{p}_time_s": _number(get("time")),
                         f"{p}_type": -1 if code in (None, "", "NA") else int(code),
-                        f"{p}_x_m": x, f"{p}_y_m": y, f"{p}_lane": lane,
-                        f"{p}_lane_pos_m": lane_pos}
+                        f"{p}_point_x_m": x, f"{p}_point_y_m": y}
             rows.append(row)
-            el.clear()  # the trajectories are long: keep only the row
+            el.clear()
     return pd.DataFrame(rows, columns=COLUMNS)

@@ -14,16 +14,19 @@ from ocbf_traffic.sim.ssm import COLUMNS
 
 
 def records(*rows: dict) -> pd.DataFrame:
-    """SUMO-like records (read_ssm's columns): NaN / None / -1 where not given."""
-    base = {c: math.nan for c in COLUMNS}
-    base |= {f"{p}_lane": None for p in ("ttc", "drac", "pet")}
-    base |= {f"{p}_type": -1 for p in ("ttc", "drac", "pet")}
+    """SUMO-like records (read_ssm's columns): NaN / -1 where not given."""
+    base = {c: math.nan for c in COLUMNS} | {f"{p}_type": -1 for p in ("ttc", "drac", "pet")}
     return pd.DataFrame([base | r for r in rows], columns=COLUMNS)
 
 
-def view(ego: str, foe: str, begin: float, end: float, lane: str = "in_0", **m) -> dict:
-    return {"ego": ego, "foe": foe, "begin_s": begin, "end_s": end, "ttc_lane": lane,
-            "ttc_lane_pos_m": 10.0, "ttc_type": 1, **m}
+def view(ego: str, foe: str, begin: float, end: float, at: float = 2.0, **m) -> dict:
+    """A record whose measures all fall at time ``at``."""
+    return {"ego": ego, "foe": foe, "begin_s": begin, "end_s": end, "ttc_time_s": at,
+            "drac_time_s": at, "pet_time_s": at, "ttc_type": 1, **m}
+
+
+def steps(*rows: tuple[str, float, str, float]) -> pd.DataFrame:
+    return pd.DataFrame(rows, columns=["veh_id", "time_s", "lane", "x_m"])
 
 
 def test_both_views_of_an_encounter_are_one_conflict_and_a_later_one_another() -> None:
@@ -40,13 +43,17 @@ def test_counts_are_strictly_beyond_the_thresholds_per_1000_vehicles_in_the_cz()
         view("a", "b", 0, 5, ttc_s=2.9, drac_mps2=3.0),   # TTC at 3 s only; DRAC = 3: not >
         view("b", "a", 0, 5, ttc_s=3.0, drac_mps2=2.0),   # the pair's least TTC is 2.9
         view("c", "d", 0, 5, ttc_s=1.2, drac_mps2=3.5),   # TTC at both thresholds, DRAC
-        view("e", "f", 0, 5, pet_s=1.0, pet_lane="in_0", pet_lane_pos_m=3.0),  # PET
+        view("e", "f", 0, 5, at=2.05, pet_s=1.0),         # PET, between two steps
         view("g", "h", 0, 5, ttc_s=3.0),                   # TTC = 3: not <
-        view("x", "y", 0, 5, lane="out_0", ttc_s=0.5),     # outside the CZ
+        view("x", "y", 0, 5, ttc_s=0.5),                   # x is not in the CZ at 2 s
     )
     cls = {"a": "cav", "c": "hdv", "d": "hdv"}
-    conf = annotate(raw, cls, lambda lane, pos: lane == "in_0", dt=0.1)
+    cz = steps(*[(v, 2.0, "in_0", 10.0) for v in "abcdgh"], ("e", 2.0, "in_1", 3.0),
+               ("e", 2.1, "in_1", 4.0), ("x", 1.0, "in_0", 1.0))
+    conf = annotate(raw, cls, cz, dt=0.1)
     assert (conf["in_cz"] == (conf["ego"] != "x")).all()
+    e = conf[conf["ego"] == "e"].iloc[0]  # PET at 2.05 s: the step of 2.0 s
+    assert (e["pet_lane"], e["pet_ego_x_m"]) == ("in_1", 3.0)
     assert set(conf.loc[conf["ego"] == "a", "ego_class"]) == {"cav"}
     assert set(conf.loc[conf["ego"] == "g", "foe_class"]) == {"hdv"}  # not scheduled: hdv
     s = summary_columns(conf, SSM(enabled=True), vehicles_entered=200)
@@ -65,7 +72,7 @@ def test_counts_are_strictly_beyond_the_thresholds_per_1000_vehicles_in_the_cz()
 
 
 def test_a_run_without_conflicts_has_zero_counts_and_typed_columns() -> None:
-    conf = annotate(records().iloc[:0], {}, lambda lane, pos: True, dt=0.1)
+    conf = annotate(records().iloc[:0], {}, steps(), dt=0.1)
     assert len(conf) == 0 and conf["ego_class"].dtype == conf["ego"].dtype
     assert conf["ttc_s"].dtype == np.float64 and conf["in_cz"].dtype == bool
     s = summary_columns(conf, SSM(enabled=True), vehicles_entered=10)

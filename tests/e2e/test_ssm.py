@@ -76,6 +76,7 @@ def test_ttc_and_drac_agree_with_the_recorded_steps(runs) -> None:
             e, f = st.loc[(r["ego"], t)], st.loc[(r["foe"], t)]
             if e["path"] != f["path"]:
                 continue
+            assert (e["lane"], e["x_m"]) == (r[f"{m}_lane"], r[f"{m}_ego_x_m"])
             gap, dv = f["x_m"] - e["x_m"] - length, e["speed_mps"] - f["speed_mps"]
             assert fn(gap, dv) == pytest.approx(value, rel=0.05, abs=0.05), (m, r["ego"], t)
             checked += 1
