@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from ocbf_traffic._version import __version__
 from ocbf_traffic.errors import Interrupted, SumoError, UserError
@@ -101,7 +102,7 @@ def _cmd_build_networks(args: argparse.Namespace) -> int:
 
 
 def _cmd_diff(args: argparse.Namespace) -> int:
-    from ocbf_traffic.study.results import diff_runs
+    from ocbf_traffic.study.results import OPTIONAL_TABLES, TABLES, diff_runs
 
     for name, value in (("--rtol", args.rtol), ("--atol", args.atol)):
         if not value >= 0:
@@ -110,8 +111,10 @@ def _cmd_diff(args: argparse.Namespace) -> int:
     tol = "to the last bit" if args.rtol == args.atol == 0 else (
         f"within atol {args.atol:g} + rtol {args.rtol:g}")
     if diff.empty:
+        tables = [t for t in TABLES if t not in OPTIONAL_TABLES
+                  or (Path(args.run_a) / f"{t}.parquet").is_file()]
         print(f"{args.run_a} and {args.run_b}: the same results {tol} "
-              "(steps, vehicles, summary, collisions; timing columns left out)")
+              f"({', '.join(tables)}; timing columns left out)")
         return 0
     print(f"{args.run_a} and {args.run_b} differ ({tol}):")
     print(diff.to_string(index=False))

@@ -83,6 +83,10 @@ def read_run(path: str | Path) -> RunResult:
                      _read(path, "collisions"), meta, _read(path, "conflicts"))
 
 
+def _text(s: pd.Series) -> np.ndarray:
+    return s.astype(str).where(s.notna(), "\0missing").to_numpy(dtype=object)
+
+
 def diff_runs(a: str | Path, b: str | Path, *, rtol: float = 0.0,
               atol: float = 0.0) -> pd.DataFrame:
     """Compare every table and column of two run folders (timing columns left out).
@@ -126,7 +130,8 @@ def diff_runs(a: str | Path, b: str | Path, *, rtol: float = 0.0,
                     rows.append({"table": name, "column": col, "max_abs": float(d.max()),
                                  "differing": int(bad.sum())})
             else:
-                bad = x[col].astype(str).to_numpy() != y[col].astype(str).to_numpy()
+                # as text, a missing value as one marker (pd.NA compares to nothing)
+                bad = _text(x[col]) != _text(y[col])
                 if bad.any():
                     rows.append({"table": name, "column": col, "differing": int(bad.sum()),
                                  "note": "values differ"})

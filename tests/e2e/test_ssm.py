@@ -33,6 +33,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_the_device_only_observes(runs) -> None:
     """With and without the device: every table the same to the last bit; the device adds
     conflicts.parquet and the ssm_* summary columns, nothing else."""
+    assert diff_runs(runs["sumo_ssm"], runs["sumo_ssm"]).empty  # NA in text columns too
     d = diff_runs(runs["sumo_ssm"], runs["sumo"])
     assert set(d["table"]) == {"summary", "conflicts"}, d
     only = d.loc[d["table"] == "summary", "column"].iloc[0].split(", ")
