@@ -101,3 +101,17 @@ def test_report_table_means_with_student_t_intervals() -> None:
     m = np.mean(tt)
     assert rows[0] == ["ocbf", "3", f"{m:.4g} [{m - half:.4g}, {m + half:.4g}]", "3", "-0.1"]
     assert rows[1][3:] == ["0", "1"]
+
+
+def test_report_table_has_the_ssm_rows_where_the_runs_had_the_device() -> None:
+    from ocbf_traffic.study.sweep import report_table
+
+    ttc = [100.0, 120.0, 140.0]
+    df = pd.DataFrame({"controller": ["sumo"] * 3, "seed": [1, 2, 3], "status": "completed",
+                       "ssm_ttc_per_1000_veh": ttc, "ssm_min_ttc_s": [1.6, 1.4, 2.0]})
+    header, rows = report_table(df, ["controller"])
+    assert header[2:] == ["ssm_ttc_per_1000_veh (mean [95 % CI])", "ssm_min_ttc_s (min)"]
+    assert rows[0][2].startswith("120 [") and rows[0][3] == "1.4"
+    header, _ = report_table(df.drop(columns=["ssm_ttc_per_1000_veh", "ssm_min_ttc_s"]),
+                             ["controller"])
+    assert not any(h.startswith("ssm_") for h in header)
