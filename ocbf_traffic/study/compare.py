@@ -245,7 +245,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     failed = runs[runs["status"] != "completed"]
     for _, r in failed.iterrows():
         print(f"failed {r['controller']}-s{r['seed']}: {r['error']}")
-    print(f"outputs in {out}/ (comparison.parquet, report.md, *.png, runs/)")
+    print(f"outputs in {out}/ (comparison.parquet, report.md, *.png, runs/; the study as one "
+          "dataset per table: steps/, vehicles/, summary/, ...)")
     return 1 if len(failed) else 0
 
 

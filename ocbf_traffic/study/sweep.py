@@ -784,7 +784,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                    address=args.address, progress=progress)
     failed = df[df["status"] != "completed"]
     print(f"{len(df) - len(failed)} of {len(df)} runs completed; summary in "
-          f"{out / 'summary.parquet'}")
+          f"{out / 'summary.parquet'}; the study as one dataset per table in {out}/steps/, "
+          "vehicles/, summary/, ...")
     for _, row in failed.iterrows():
         point = ", ".join(f"{k}={row[k]}" for k in [*sweep.grid, "seed"])
         print(f"failed {row['run_id']} ({point}): {row['error']}")
