@@ -102,25 +102,37 @@ def per_conflict(conflicts: pd.DataFrame) -> pd.DataFrame:
                          "pet_s": g[f"pet_{VALUE_UNIT['pet']}"].min()})
 
 
+def exceeds(frame: pd.DataFrame, ssm: SSM) -> dict[str, pd.Series]:
+    """Per measure in force (``ssm.measures``), the rows (records or conflicts: both have
+    ``ttc_s``, ``drac_mps2``, ``pet_s``) strictly beyond its threshold; a value not computed
+    (NaN) never is."""
+    th = ssm.thresholds
+    hit = {"ttc": frame["ttc_s"] < th.ttc_s, "drac": frame["drac_mps2"] > th.drac_mps2,
+           "pet": frame["pet_s"] < th.pet_s}
+    return {m: h for m, h in hit.items() if m.upper() in ssm.measures}
+
+
+def beyond(frame: pd.DataFrame, ssm: SSM) -> pd.Series:
+    """The rows beyond one threshold in force at least: what SUMO's device calls a
+    conflict."""
+    out = pd.Series(False, index=frame.index)
+    for h in exceeds(frame, ssm).values():
+        out |= h
+    return out
+
+
 def summary_columns(conflicts: pd.DataFrame, ssm: SSM, vehicles_entered: int) -> dict:
     """The summary's ``ssm_*`` columns: conflicts in the CZ by measure at the thresholds in
     force (and TTC < :data:`TTC_SERIOUS_S`), per 1000 vehicles that entered the CZ, and the
     extremes of the measures there."""
     c = per_conflict(conflicts)
     cz = c[c["in_cz"]]
-    th = ssm.thresholds
-    hit = {"ttc": cz["ttc_s"] < th.ttc_s, "drac": cz["drac_mps2"] > th.drac_mps2,
-           "pet": cz["pet_s"] < th.pet_s}
-    measured = {"ttc": "TTC" in ssm.measures, "drac": "DRAC" in ssm.measures,
-                "pet": "PET" in ssm.measures}
-    any_hit = np.zeros(len(cz), dtype=bool)
-    for m, h in hit.items():
-        if measured[m]:
-            any_hit |= h.to_numpy()
+    hit = exceeds(cz, ssm)
+    any_hit = beyond(cz, ssm).to_numpy(dtype=bool)
     per_k = 1000.0 / vehicles_entered if vehicles_entered else float("nan")
 
-    def rate(mask: pd.Series, m: str) -> float:
-        return float(mask.sum()) * per_k if measured[m] else float("nan")
+    def rate(mask: pd.Series | None, m: str) -> float:
+        return float(mask.sum()) * per_k if m in hit else float("nan")
 
     def extreme(s: pd.Series, fn: str) -> float:
         s = s.dropna()
@@ -130,10 +142,10 @@ def summary_columns(conflicts: pd.DataFrame, ssm: SSM, vehicles_entered: int) ->
         "ssm_conflicts": int(any_hit.sum()),
         "ssm_conflicts_with_cav": int((any_hit & cz["with_cav"].to_numpy()).sum()),
         "ssm_conflicts_outside_cz": int((~c["in_cz"]).sum()),
-        "ssm_ttc_per_1000_veh": rate(hit["ttc"], "ttc"),
+        "ssm_ttc_per_1000_veh": rate(hit.get("ttc"), "ttc"),
         "ssm_ttc_1_5_per_1000_veh": rate(cz["ttc_s"] < TTC_SERIOUS_S, "ttc"),
-        "ssm_drac_per_1000_veh": rate(hit["drac"], "drac"),
-        "ssm_pet_per_1000_veh": rate(hit["pet"], "pet"),
+        "ssm_drac_per_1000_veh": rate(hit.get("drac"), "drac"),
+        "ssm_pet_per_1000_veh": rate(hit.get("pet"), "pet"),
         "ssm_min_ttc_s": extreme(cz["ttc_s"], "min"),
         "ssm_max_drac_mps2": extreme(cz["drac_mps2"], "max"),
         "ssm_min_pet_s": extreme(cz["pet_s"], "min"),

@@ -578,7 +578,7 @@ def finish(parts: RunParts, status: str, wall: float, loop_s: float,
     return summary
 
 
-#: SUMO's SSM output in a run folder (compressed: the trajectories are long).
+#: SUMO's SSM output in a run folder (SUMO compresses a ``.gz`` name).
 SSM_FILE = "ssm.xml.gz"
 
 

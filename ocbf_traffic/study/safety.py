@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ocbf_traffic.cosim.conflicts import beyond
 from ocbf_traffic.study.results import read_run
 
 #: SUMO's encounter types by the margin that speaks of the same situation.
@@ -32,12 +33,8 @@ def flagged(run: str | Path, tol: float = 0.05) -> pd.DataFrame:
     res = read_run(run)
     if "ssm_conflicts" not in res.summary:
         raise ValueError(f"{str(run)!r} was run without the SSM device (ssm.enabled)")
-    th = res.scenario().ssm.thresholds
     c = res.conflicts
-    c = c[c["in_cz"]]
-    beyond = ((c["ttc_s"] < th.ttc_s) | (c["drac_mps2"] > th.drac_mps2)
-              | (c["pet_s"] < th.pet_s))
-    c = c[beyond]
+    c = c[c["in_cz"] & beyond(c, res.scenario().ssm)]
     types = c[["ttc_type", "drac_type", "pet_type"]].astype("string").fillna("")
     veh = res.vehicles[["veh_id", "vehicle_class"]].copy()
     for kind, prefixes in KINDS.items():
