@@ -41,6 +41,7 @@ from ocbf_traffic.cosim import conflicts
 from ocbf_traffic.kernel_args import ArgsProxy, ArgsType
 from ocbf_traffic.scenario.config import Scenario
 from ocbf_traffic.sim.traffic import Fleet, PathTable, step_margins
+from ocbf_traffic.sim.tripinfo import resco_delay
 
 #: A vehicle in the CZ at the end that moved less than STUCK_M over the last
 #: STUCK_WINDOW_S of the run counts as stuck (``stuck_at_end``).
@@ -840,10 +841,12 @@ class Recorder:
 
     def finish(self, status: str, wall_time_s: float, vehicles_extra=None,
                summary_extra: Mapping[str, Any] | None = None,
-               ssm_raw: pd.DataFrame | None = None) -> dict[str, Any]:
+               ssm_raw: pd.DataFrame | None = None,
+               trips: pd.DataFrame | None = None) -> dict[str, Any]:
         """Close the step stream, write vehicles/summary/collisions (and, given SUMO's SSM
-        records ``ssm_raw``, conflicts.parquet and the ``ssm_*`` columns); return the
-        summary row."""
+        records ``ssm_raw``, conflicts.parquet and the ``ssm_*`` columns; given the trips of
+        a route file's run, :func:`ocbf_traffic.sim.tripinfo.trips_table`, trips.parquet
+        and the trip columns, RESCO's delay among them); return the summary row."""
         self.steps.close()
         in_cz_end, stuck = self._stuck()
         veh = self.vehicles_frame(vehicles_extra)
@@ -903,6 +906,9 @@ class Recorder:
             conf = conflicts.annotate(ssm_raw, self.class_of(), where, sc.dt)
             write_parquet_atomic(conf, self.out / "conflicts.parquet")
             summary.update(conflicts.summary_columns(conf, sc.ssm, len(veh)))
+        if trips is not None:
+            write_parquet_atomic(trips, self.out / "trips.parquet")
+            summary.update(resco_delay(trips))
         summary.update(summary_extra or {})
         write_parquet_atomic(pd.DataFrame([summary]), self.out / "summary.parquet")
         return summary

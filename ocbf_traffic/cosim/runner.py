@@ -46,6 +46,7 @@ from ocbf_traffic.sim.geometry import Geometry, lane_shapes, load_geometry, spee
 from ocbf_traffic.sim.session import StepState, SumoSession
 from ocbf_traffic.sim.ssm import SSMDevice, read_ssm
 from ocbf_traffic.sim.traffic import PathTable, RouteMatcher
+from ocbf_traffic.sim.tripinfo import read_tripinfo, trips_table
 
 #: Phases of the per-step cost split (``timings`` in run.json, seconds each).
 TIMING_PHASES = ("sumo_step", "state_read", "coordinator", "qp", "command", "recording")
@@ -201,7 +202,9 @@ def build(sc: Scenario, out: Path, *, backend: str, tripinfo: bool,
                       gui_delay_ms=gui_delay_ms, lane_speeds=sc.lane_speeds,
                       signals_off=signals_off(sc, geom),
                       begin=sc.demand.begin_s if demand.source == "routes" else 0.0,
-                      tripinfo_file=out / "tripinfo.xml" if tripinfo else None,
+                      # a route file's runs always: the trips' delay (sim/tripinfo.py)
+                      tripinfo_file=(out / TRIPINFO_FILE
+                                     if tripinfo or demand.source == "routes" else None),
                       vehicle_ids=list(demand.vehicles["veh_id"]),
                       lane_ids=sorted(table.lane_code, key=table.lane_code.__getitem__),
                       ssm=ssm_device(sc, out))
@@ -569,13 +572,32 @@ def finish(parts: RunParts, status: str, wall: float, loop_s: float,
     summary = parts.recorder.finish(
         status, wall, vehicles_extra=veh_extra or None,
         summary_extra={**sum_extra, **(ctl.summary() if ctl else {})},
-        ssm_raw=ssm_records(parts.sc, parts.out, status))
+        ssm_raw=ssm_records(parts.sc, parts.out, status),
+        trips=trip_records(parts, status, loop.steps_done))
     summary["timings"] = timings  # run.json and the returned row, not summary.parquet
     out = parts.out
     parts.meta.update(status=status, wall_time_s=wall, summary=summary, timings=timings,
                       files=sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp")))
     write_json_atomic(parts.meta, out / "run.json")
     return summary
+
+
+#: SUMO's trip records in a run folder (every run on a route file; ``run(tripinfo=True)``).
+TRIPINFO_FILE = "tripinfo.xml"
+
+
+def trip_records(parts: RunParts, status: str, steps_done: int) -> pd.DataFrame | None:
+    """Per scheduled vehicle of a completed run on a route file, its trip
+    (:func:`ocbf_traffic.sim.tripinfo.trips_table`: SUMO's record, RESCO's delay term), the
+    run ending ``steps_done`` steps after the demand's begin; None otherwise."""
+    f = parts.out / TRIPINFO_FILE
+    if parts.demand.source != "routes" or status != "completed" or not f.is_file():
+        return None
+    d = parts.demand.vehicles
+    scheduled = pd.DataFrame({"veh_id": d["veh_id"], "depart_s": d["depart_s"],
+                              "vehicle_class": np.where(parts.is_cav, "cav", "hdv")})
+    end_s = parts.sc.demand.begin_s + steps_done * parts.sc.dt
+    return trips_table(read_tripinfo(f), scheduled, end_s)
 
 
 #: SUMO's SSM output in a run folder (SUMO compresses a ``.gz`` name).

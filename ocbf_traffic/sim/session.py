@@ -26,6 +26,7 @@ import numpy as np
 from ocbf_traffic.errors import Interrupted, SumoError
 from ocbf_traffic.sim.geometry import speed_limit
 from ocbf_traffic.sim.ssm import SSMDevice
+from ocbf_traffic.sim.tripinfo import ARGS as TRIPINFO_ARGS
 
 #: Speed mode of externally controlled CAVs: every check off (the controller is responsible
 #: for safety); bit 5 has inverted meaning, so 32 also ignores right of way in junctions.
@@ -125,8 +126,8 @@ class SumoSession:
             "--no-step-log", "true",
             "--duration-log.disable", "true",
         ]
-        if tripinfo_file is not None:
-            self.args += ["--tripinfo-output", str(tripinfo_file)]
+        if tripinfo_file is not None:  # the trips of vehicles still driving too (tripinfo)
+            self.args += ["--tripinfo-output", str(tripinfo_file), *TRIPINFO_ARGS]
         if log_file is not None:
             self.args += ["--log", str(log_file)]
         if ssm is not None:  # every vehicle carries SUMO's SSM device (sim/ssm.py)

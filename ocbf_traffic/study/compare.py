@@ -50,11 +50,19 @@ METRICS = [
     ("ssm_pet_per_1000_veh", "SSM: PET below threshold, per 1000 veh", "{:.1f}"),
     ("ssm_min_ttc_s", "SSM: min TTC in the CZ (s)", "{:.2f}"),
     ("ssm_min_pet_s", "SSM: min PET in the CZ (s)", "{:.2f}"),
+    ("trip_delay_s", "RESCO delay per trip, whole map (s)", "{:.2f}"),
+    ("trip_time_loss_s", "time loss per trip, whole map (s)", "{:.2f}"),
+    ("depart_delay_s", "depart delay per trip (s)", "{:.2f}"),
+    ("waiting_time_s", "waiting time per trip (s)", "{:.2f}"),
+    ("trip_duration_s", "trip duration (s)", "{:.2f}"),
 ]
 
-#: Metrics of runs with SUMO's SSM device (``ssm.enabled``): aggregated and shown only
-#: when the runs have them.
-SSM_METRICS = {key for key, *_ in METRICS if key.startswith("ssm_")}
+#: Metrics that only some runs have, aggregated and shown only when the runs have them:
+#: SUMO's SSM device's (``ssm.enabled``) and the trips of a route file's runs
+#: (:mod:`ocbf_traffic.sim.tripinfo`).
+OPTIONAL_METRICS = {key for key, *_ in METRICS
+                    if key.startswith(("ssm_", "trip_")) or key in ("depart_delay_s",
+                                                                    "waiting_time_s")}
 
 #: The counts among them: whole numbers when there is one seed (their mean over seeds is not).
 COUNTS = {key for key, *_ in METRICS if key.startswith("collisions") or key == "ssm_conflicts"}
@@ -77,7 +85,7 @@ def comparison_frame(runs: pd.DataFrame) -> pd.DataFrame:
             row["scenario"] = runs["scenario"].dropna().iloc[0] if runs["scenario"].notna().any() \
                 else None
         for key, *_ in METRICS:
-            if key in SSM_METRICS and key not in runs:
+            if key in OPTIONAL_METRICS and key not in runs:
                 continue
             m, lo, hi, n = mean_ci(sub[key] if key in sub else [])
             row[key], row[f"{key}_ci95_lo"], row[f"{key}_ci95_hi"] = m, lo, hi
@@ -117,7 +125,7 @@ def table_rows(comp: pd.DataFrame) -> list[tuple[str, str, str]]:
     one = _one_seed(comp)
     rows = [("completed seeds", *(str(int(aggs[a]["n_seeds"])) for a in ARMS))]
     for key, label, fmt in METRICS:
-        if key in SSM_METRICS and key not in comp:
+        if key in OPTIONAL_METRICS and key not in comp:
             continue
         fmt = "{:.0f}" if one and key in COUNTS else fmt
         rows.append((label, *(_cell(aggs[a], key, fmt) for a in ARMS)))

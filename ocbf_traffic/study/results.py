@@ -20,9 +20,10 @@ from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import Scenario, scenario_from_dict
 
 #: The Parquet tables of a run folder, in the order :func:`diff_runs` reports them.
-TABLES = ("steps", "vehicles", "summary", "collisions", "conflicts")
-#: The tables a run writes only when configured to (``conflicts``: ``ssm.enabled``).
-OPTIONAL_TABLES = ("conflicts",)
+TABLES = ("steps", "vehicles", "summary", "collisions", "conflicts", "trips")
+#: The tables a run writes only when configured to (``conflicts``: ``ssm.enabled``) or on a
+#: route file (``trips``: every scheduled vehicle's trip, sim/tripinfo.py).
+OPTIONAL_TABLES = ("conflicts", "trips")
 
 #: Columns that measure the machine, not the traffic (left out of comparisons).
 TIMING_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
@@ -40,6 +41,8 @@ class RunResult:
     meta: dict[str, Any]      #: run.json: status, resolved configuration, seed, versions
     #: SUMO's SSM conflicts (``ssm.enabled``; empty without the device)
     conflicts: pd.DataFrame = field(default_factory=pd.DataFrame)
+    #: every scheduled vehicle's trip over the whole map (a route file's runs; else empty)
+    trips: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def config(self) -> dict[str, Any]:
@@ -80,7 +83,8 @@ def read_run(path: str | Path) -> RunResult:
     summary = _read(path, "summary")
     return RunResult(path, _read(path, "steps"), _read(path, "vehicles"),
                      summary.iloc[0] if len(summary) else pd.Series(dtype=object),
-                     _read(path, "collisions"), meta, _read(path, "conflicts"))
+                     _read(path, "collisions"), meta, _read(path, "conflicts"),
+                     _read(path, "trips"))
 
 
 def _text(s: pd.Series) -> np.ndarray:

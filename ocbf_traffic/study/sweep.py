@@ -703,7 +703,8 @@ def aggregate(df: pd.DataFrame, grid_keys: Sequence[str]) -> pd.DataFrame:
 
 #: The sweep report's table: (summary column, how the seeds are combined). ``ci``: mean and
 #: 95 % Student-t interval; ``sum``, ``min``, ``max`` over the seeds. The ``*_cav`` and
-#: ``*_hdv`` figures of mixed traffic and the ``ssm_*`` ones appear where the runs have them.
+#: ``*_hdv`` figures of mixed traffic, the ``ssm_*`` and the trip ones appear where the runs
+#: have them.
 REPORT_TABLE = (
     *[(f"{c}{cls}", "ci") for c in ("mean_travel_time_s", "mean_energy", "mean_fuel_mg",
                                      "throughput_veh_per_h") for cls in ("", "_cav", "_hdv")],
@@ -717,6 +718,9 @@ REPORT_TABLE = (
     # SUMO's SSM device's conflicts (ssm.enabled), where the runs have them
     *[(f"ssm_{m}_per_1000_veh", "ci") for m in ("ttc", "ttc_1_5", "drac", "pet")],
     ("ssm_min_ttc_s", "min"), ("ssm_min_pet_s", "min"),
+    # the trips of a route file's runs (sim/tripinfo.py): RESCO's delay, the whole map's
+    *[(c, "ci") for c in ("trip_delay_s", "trip_time_loss_s", "depart_delay_s",
+                          "waiting_time_s", "trip_duration_s")],
 )
 
 

@@ -188,6 +188,40 @@ def test_lane_mismatch_is_counted_rerouted_and_never_lost(junctions: dict[str, J
             assert "lost" not in trip  # no teleport, no removal warning
 
 
+def test_route_file_runs_report_rescos_delay_from_sumos_trip_records(
+        junctions: dict[str, Junction], tmp_path: Path) -> None:
+    """A route file whose first lane is oversubscribed (one vehicle a second on A0A1's
+    right lane, 40 s of it, a 30 s run): both arms write SUMO's trip records and trips.parquet,
+    one row per scheduled vehicle; the summary's ``trip_delay_s`` is RESCO's rule computed
+    here afresh from tripinfo.xml with sumolib's parser: the records' ``timeLoss +
+    departDelay``, plus ``end - depart`` for those due after the last departure; vehicles
+    still queued for insertion that were due before it are counted apart."""
+    j = junctions["cross2"]
+    body = "".join(f'  <vehicle id="q{k}" depart="{k}" departLane="0" departPos="base" '
+                   'departSpeed="0">\n    <route edges="A0A1 A1B1 B1C1"/>\n  </vehicle>\n'
+                   for k in range(40))
+    routes = tmp_path / "r.rou.xml"
+    routes.write_text(f"<routes>\n{body}</routes>\n")
+    for controller in ("ocbf", "sumo"):
+        out = tmp_path / controller
+        s = _cross2_b1_run(j, routes, controller, 30.0, out)
+        trips = pd.read_parquet(out / "trips.parquet").set_index("veh_id")
+        # the demand: the route file's vehicles up to the run's end (demand.end_s)
+        assert sorted(trips.index) == sorted(f"q{k}" for k in range(30))
+        rec = {t.id: t for t in sumolib.xml.parse(str(out / "tripinfo.xml"), "tripinfo")}
+        assert set(rec) == set(trips.index[trips["departed"]])
+        end = float(s["duration_s"])  # the route file starts at 0
+        last = max(float(t.depart) for t in rec.values())
+        terms = [float(t.timeLoss) + float(t.departDelay) for t in rec.values()]
+        terms += [end - k for k in range(40) if f"q{k}" not in rec and last < k < end]
+        assert s["trip_delay_s"] == pytest.approx(sum(terms) / len(terms), rel=1e-12)
+        assert s["trips"] == len(terms)
+        queued = [k for k in range(40) if f"q{k}" not in rec and k < end]
+        assert s["trips_not_departed"] == len(queued) > 0  # the backlog is there
+        assert s["trips_unfinished"] == sum(float(t.arrival) < 0 for t in rec.values())
+        assert (trips.loc[trips["departed"], "depart_delay_s"] >= 0).all()
+
+
 def test_a_route_that_loops_back_is_matched_on_each_pass(junctions: dict[str, Junction],
                                                          tmp_path: Path) -> None:
     """A trip round the block through cross2's B1 twice, from the same approach (its via

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ocbf_traffic.study.compare import METRICS, SSM_METRICS
+from ocbf_traffic.study.compare import METRICS, OPTIONAL_METRICS
 from tests.conftest import cli, same_vehicles
 
 
@@ -34,7 +34,7 @@ def test_compare_writes_table_plots_and_report(compared) -> None:
     assert (runs["status"] == "completed").all()
     assert set(means.index) == {"ocbf", "sumo"} and (means["n_seeds"] == 2).all()
     for key, *_ in METRICS:
-        if key in SSM_METRICS:  # the SSM device's figures only where the runs had it
+        if key in OPTIONAL_METRICS:  # SSM and trip figures only where the runs had them
             assert key not in comp and f"{key}_ci95_lo" not in comp
         else:
             assert {f"{key}_ci95_lo", f"{key}_ci95_hi"} <= set(comp.columns)

@@ -82,8 +82,9 @@ def test_travel_times_match_sumo_tripinfo(tmp_path):
                        duration=600.0, seed=3)
     run(sc, tmp_path, tripinfo=True)
     veh = pd.read_parquet(tmp_path / "vehicles.parquet").set_index("veh_id")
-    trips = {t.id: float(t.duration)
-             for t in sumolib.xml.parse(str(tmp_path / "tripinfo.xml"), "tripinfo")}
+    trips = {t.id: float(t.duration)  # (the trips SUMO wrote unfinished left out)
+             for t in sumolib.xml.parse(str(tmp_path / "tripinfo.xml"), "tripinfo")
+             if float(t.arrival) >= 0}
     assert len(trips) > 50
     ours = veh.loc[list(trips), "travel_time_s"].to_numpy()
     theirs = np.array(list(trips.values()))
