@@ -38,9 +38,11 @@ ATTRIBUTES = (
     ("timeLoss", "trip_time_loss_s", float), ("waitingTime", "waiting_time_s", float),
 )
 
-#: The summary's trip figures (means over the trip records, RESCO's delay over the trips).
-SUMMARY_KEYS = ("trip_delay_s", "trip_time_loss_s", "depart_delay_s", "waiting_time_s",
-                "trip_duration_s", "trips", "trips_unfinished", "trips_not_departed")
+#: The summary's trip figures: the means (RESCO's delay over the trips it counts, the
+#: others over the trip records), then the counts.
+MEANS = ("trip_delay_s", "trip_time_loss_s", "depart_delay_s", "waiting_time_s",
+         "trip_duration_s")
+SUMMARY_KEYS = (*MEANS, "trips", "trips_unfinished", "trips_not_departed")
 
 
 def read_tripinfo(path: str | Path) -> pd.DataFrame:

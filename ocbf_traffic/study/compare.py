@@ -23,6 +23,7 @@ import pandas as pd
 from ocbf_traffic.atomic import write_parquet_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import load_scenario
+from ocbf_traffic.sim import tripinfo
 from ocbf_traffic.study.report import markdown_table, mean_ci, number
 from ocbf_traffic.study.sweep import RunSpec, execute_all, parse_seeds, publish_study
 
@@ -61,8 +62,7 @@ METRICS = [
 #: SUMO's SSM device's (``ssm.enabled``) and the trips of a route file's runs
 #: (:mod:`ocbf_traffic.sim.tripinfo`).
 OPTIONAL_METRICS = {key for key, *_ in METRICS
-                    if key.startswith(("ssm_", "trip_")) or key in ("depart_delay_s",
-                                                                    "waiting_time_s")}
+                    if key.startswith("ssm_") or key in tripinfo.SUMMARY_KEYS}
 
 #: The counts among them: whole numbers when there is one seed (their mean over seeds is not).
 COUNTS = {key for key, *_ in METRICS if key.startswith("collisions") or key == "ssm_conflicts"}

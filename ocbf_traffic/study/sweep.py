@@ -59,6 +59,7 @@ import pandas as pd
 from ocbf_traffic.atomic import write_parquet_atomic, write_text_atomic
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import describe_keys, load_scenario, read_toml, scenario_path
+from ocbf_traffic.sim.tripinfo import MEANS as TRIP_MEANS
 from ocbf_traffic.study.dataset import StudyRun, publish, run_keys
 
 #: Summary columns that depend on the machine, not on the simulation.
@@ -719,8 +720,7 @@ REPORT_TABLE = (
     *[(f"ssm_{m}_per_1000_veh", "ci") for m in ("ttc", "ttc_1_5", "drac", "pet")],
     ("ssm_min_ttc_s", "min"), ("ssm_min_pet_s", "min"),
     # the trips of a route file's runs (sim/tripinfo.py): RESCO's delay, the whole map's
-    *[(c, "ci") for c in ("trip_delay_s", "trip_time_loss_s", "depart_delay_s",
-                          "waiting_time_s", "trip_duration_s")],
+    *[(c, "ci") for c in TRIP_MEANS],
 )
 
 
