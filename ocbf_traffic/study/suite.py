@@ -115,10 +115,12 @@ def _f(v: Any, fmt: str) -> str:
 
 def suite_table(df: pd.DataFrame) -> str:
     """``suite.md``: per junction, CAV share and seed, the OCBF run's figures next to the
-    SUMO arm's (same junction, seed), and whether the OCBF run meets every floor."""
+    SUMO arm's (same junction, seed): the CZ's, and RESCO's delay over the whole map (what
+    the one zone does to the map's traffic); and whether the OCBF run meets every floor."""
     header = ["junction", "share", "seed", "entered (OCBF / SUMO)", "mean delay s (OCBF / SUMO)",
-              "stuck at end", "longest standstill s", "collisions in CZ (CAV / HDV only)",
-              "min rear-end m (CAV)", "min lateral at CP m (CAV)", "infeasible", "meets all"]
+              "map's RESCO delay s (OCBF / SUMO)", "stuck at end", "longest standstill s",
+              "collisions in CZ (CAV / HDV only)", "min rear-end m (CAV)",
+              "min lateral at CP m (CAV)", "infeasible", "meets all"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     ocbf = df[df["controller"] == "ocbf"]
     sumo = df[df["controller"] == "sumo"]
@@ -139,6 +141,7 @@ def suite_table(df: pd.DataFrame) -> str:
             f"`{j}`", f"{r['demand.cav_share']:g}", str(r["seed"]),
             f"{int(r['vehicles_entered'])} / {_f(s.get('vehicles_entered'), '{:.0f}')}",
             f"{_f(r['mean_delay_s'], '{:.1f}')} / {_f(s.get('mean_delay_s'), '{:.1f}')}",
+            f"{_f(r.get('trip_delay_s'), '{:.1f}')} / {_f(s.get('trip_delay_s'), '{:.1f}')}",
             str(int(r["stuck_at_end"])), _f(r["max_standstill_s"], "{:.0f}"),
             f"{int(r['collisions_cz_cav'])} / {int(r['collisions_cz_hdv'])}",
             _f(r.get("min_rear_end_margin_m_cav"), "{:.2f}"),

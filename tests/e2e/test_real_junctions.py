@@ -37,8 +37,11 @@ def test_suite_on_two_real_junctions(tmp_path, run_cli):
     assert ocbf["collisions_outside_cz"].sum() > 0
     coll = pd.read_parquet(next((out / "runs").glob("*/collisions.parquet")))
     assert "in_cz" in coll
+    # the whole map's trips (RESCO's delay), every vehicle of the window departed in both arms
+    assert (df["trips"] == df["vehicles_scheduled"]).all() and df["trip_delay_s"].gt(0).all()
     md = (out / "suite.md").read_text()
     assert "`360086`" in md and "OCBF runs meet every floor" in md
+    assert "map's RESCO delay s (OCBF / SUMO)" in md
     assert (out / "suite.toml").is_file() and (out / "map.toml").is_file()
     assert sum(meets(r) for _, r in ocbf.iterrows()) >= 1
 
