@@ -40,8 +40,8 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check ocbf_traffic tests
 
-# numba's cache (next to each module) knows only its own file: after editing a compiled
-# function that kernels in other modules call, drop it (the next run recompiles, ~25 s).
+# numba's cache (next to each module); importing the package drops it by itself when any
+# source changed (ocbf_traffic/kernel_cache.py). By hand: the next run recompiles, ~25 s.
 clean-cache:
 	find ocbf_traffic -name '*.nbi' -delete -o -name '*.nbc' -delete
 

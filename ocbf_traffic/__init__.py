@@ -18,9 +18,15 @@ Names are imported on first use, so ``import ocbf_traffic`` stays cheap.
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ocbf_traffic._version import __version__
+from ocbf_traffic.kernel_cache import drop_stale
+
+# Before any kernel is loaded from numba's cache: drop the cache if the sources changed
+# (kernel_cache's rule; numba itself sees an edit of a kernel's own file only).
+drop_stale(Path(__file__).parent)
 
 if TYPE_CHECKING:
     from ocbf_traffic.cosim.runner import run
