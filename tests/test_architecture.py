@@ -22,6 +22,7 @@ LAYERS = {
     "ocbf_traffic.errors": 0, "ocbf_traffic.paths": 0, "ocbf_traffic._version": 0,
     "ocbf_traffic.atomic": 0,     # the base: errors, data paths, the version, atomic files
     "ocbf_traffic.kernel_args": 0,  # and the compiled kernels' argument objects
+    "ocbf_traffic.kernel_cache": 0,  # and numba's cache kept to the sources
     "ocbf_traffic.sim": 1,        # the SUMO session, network geometry, path coordinates
     "ocbf_traffic.scenario": 2,   # configuration, demand, the built-in networks
     "ocbf_traffic.control": 3,    # optimal control, CBFs, QP, coordinator, controller
