@@ -686,18 +686,19 @@ class Recorder:
         self.vehicle_steps += nc
         self.t_last = t
         for c in collisions:
-            self.collisions.append({"time_s": t, **c,
-                                    "in_cz": self.in_cz(c["lane"], c["pos_m"])})
+            zone = self.zone_at(c["lane"], c["pos_m"])
+            self.collisions.append({"time_s": t, **c, "in_cz": bool(zone), "zone": zone})
 
-    def in_cz(self, lane: str, pos: float) -> bool:
-        """Whether lane position ``pos`` on ``lane`` lies inside the CZ: between the CZ entry
-        and exit of some path through that lane."""
+    def zone_at(self, lane: str, pos: float) -> str:
+        """The zone whose CZ holds lane position ``pos`` on ``lane`` (between the CZ entry
+        and exit of some path through that lane), "" outside the CZ."""
         tb = self.table
         code = tb.lane_code.get(lane)
         if code is None:
-            return False
+            return ""
         x = tb.lanes.offsets[:, code] + pos
-        return bool(np.any((x >= 0.0) & (x <= tb.lanes.exit_m)))
+        on = np.flatnonzero((x >= 0.0) & (x <= tb.lanes.exit_m))
+        return tb.zone[on[0]] if on.size else ""
 
     def _extra_blocks(self, extra: Mapping[str, np.ndarray] | None,
                       n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -739,6 +740,7 @@ class Recorder:
             "veh_id": d["veh_id"].to_numpy(),
             "vehicle_class": np.array(CLASSES, dtype=object)[self.veh_class[entered]],
             "path": np.array(self.table.names, dtype=object)[path],
+            "zone": np.array(self.table.zone, dtype=object)[path],
             "scheduled_depart_s": d["depart_s"].to_numpy(),
             "entry_time_s": self.entry_t[entered],
             # SUMO places a vehicle at its depart position one step after its depart time.
@@ -853,7 +855,7 @@ class Recorder:
         write_parquet_atomic(veh, self.out / "vehicles.parquet")
         coll = pd.DataFrame(self.collisions, columns=[
             "time_s", "collider", "victim", "type", "lane", "pos_m", "collider_speed_mps",
-            "victim_speed_mps", "in_cz"])
+            "victim_speed_mps", "in_cz", "zone"])
         write_parquet_atomic(coll, self.out / "collisions.parquet")
         done = veh[np.isfinite(veh["exit_time_s"])]
         sc = self.sc

@@ -40,7 +40,10 @@ class ControlZone:
 
     junctions: tuple[str, ...] = field(default=(), metadata={
         "doc": "ids of the junctions whose conflicts OCBF coordinates (a joined cluster is one "
-               "id); empty: the net's only junction with conflicting vehicle movements",
+               "id); empty: the net's only junction with conflicting vehicle movements; "
+               "\"signalised\": every signalised junction of the net, \"all\": every one "
+               "with conflicts. Junctions that a path crosses together form one zone; "
+               "between zones SUMO drives, and each zone entered is a new pass under OCBF",
         "source": "scenario file (`ocbf-traffic inspect NET` lists the candidates)",
         "lo": None, "hi": None, "lo_open": False, "hi_open": False, "choices": None})
     length_m: float = _opt(

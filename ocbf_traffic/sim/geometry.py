@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -115,6 +116,9 @@ class Geometry:
     cz_length_m: float = 0.0
     exit_length_m: float = 0.0
     zone: ZoneReport | None = None
+    #: the CZ's zones (:class:`Zone`, in the order of ``cz.junctions``): one per group of
+    #: CZ junctions that paths link
+    zones: tuple[Zone, ...] = field(default=(), compare=False)
     design_speed: float = math.inf  # the net's fastest normal lane (m/s)
     #: per junction: ``prohibits[a][b]`` is True where SUMO's right of way makes link ``b``
     #: yield to link ``a`` (the request's response bits)
@@ -198,6 +202,30 @@ class ZoneReport:
     signals: tuple[str, ...]                     # traffic lights at the CZ junctions
     ignored_lanes: Mapping[str, int]             # non-passenger lanes at the CZ junctions
     loops: int                                   # lane routes through a junction twice
+
+
+@dataclass(frozen=True)
+class Zone:
+    """One control zone of the CZ: the CZ junctions that paths link (a path through two of
+    them puts both in one zone), and those paths. Between zones a vehicle is outside the
+    CZ, driven by SUMO; entering the next zone is a new pass, with its own reference."""
+
+    label: str                   #: the first junction asked for among them
+    junctions: tuple[str, ...]   #: asked for and joined, in the CZ's order
+    paths: tuple[str, ...]       #: the paths through them (each path is in one zone)
+
+
+#: ``cz.junctions`` keywords: every signalised junction of the net, every junction with
+#: conflicting movements (:func:`conflict_junctions`); each its own zone, or zones joined.
+JUNCTION_KEYWORDS = ("signalised", "all")
+
+
+def signalised_junctions(net_file: str | pathlib.Path) -> list[str]:
+    """The ids of the net's junctions of type ``traffic_light``, sorted (read with a plain
+    XML pass: a whole city's net takes seconds to load with sumolib)."""
+    ids = [el.attrib["id"] for _, el in ET.iterparse(str(net_file))
+           if el.tag == "junction" and el.attrib.get("type") == "traffic_light"]
+    return sorted(ids)
 
 
 def conflict_junctions(net) -> list[str]:
@@ -420,19 +448,38 @@ def load_geometry(
         raise UserError(f"cz_length_m = {cz_length_m!r} must be a positive number of metres")
     if not math.isfinite(exit_length_m) or exit_length_m < 0:
         raise UserError(f"exit_length_m = {exit_length_m!r} must be a number >= 0")
-    junctions = _cz_junctions(net, junctions, label)
+    junctions = _cz_junctions(net, path, junctions, label)
+    asked = list(junctions)
     where = f"network {label!r}"
     junctions, zone = _grow_zone(net, junctions, float(cz_length_m), min_approach_m,
                                  stop_decel, where)
     raw, loops = _zone_paths(net, junctions, zone, where)
+    names = _path_names(raw)
+    jset = set(junctions)
+    crossed = {name: list(dict.fromkeys(
+        n for n in (net.getLane(ln).getEdge().getFromNode().getID()
+                    for ln in rp.lanes if ln.startswith(":")) if n in jset))
+        for name, rp in zip(names, raw, strict=True)}
+    zones = _zones(asked, junctions, crossed)
+    zone, caps = _split_overlaps(net, zone, raw, names, zones, float(exit_length_m))
     return _build(net, path, label, junctions, zone, raw, loops, float(cz_length_m),
-                  exit_length_m)
+                  exit_length_m, zones, caps)
 
 
-def _cz_junctions(net, junctions: Sequence[str], label: str) -> list[str]:
+def _cz_junctions(net, path: pathlib.Path, junctions: Sequence[str], label: str
+                  ) -> list[str]:
     """The CZ junctions asked for, checked against the net (the net's one junction with
-    conflicts where none are given)."""
+    conflicts where none are given; a :data:`JUNCTION_KEYWORDS` keyword: those)."""
     candidates = conflict_junctions(net)
+    if len(junctions) == 1 and junctions[0] in JUNCTION_KEYWORDS:
+        found = set(candidates)
+        if junctions[0] == "signalised":
+            found &= set(signalised_junctions(path))
+        if not found:
+            raise UserError(f"cz.junctions = {junctions[0]!r}: network {label!r} has no "
+                            f"signalised junction with conflicting movements; junctions "
+                            f"with conflicts: {_listing(candidates)}")
+        return sorted(found)
     if not junctions:
         if len(candidates) == 1:
             junctions = candidates
@@ -790,8 +837,8 @@ class _Merge(NamedTuple):
 
 
 def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: _Zone,
-           raw: list[_RawPath], loops: int, cz_length_m: float,
-           exit_length_m: float) -> Geometry:
+           raw: list[_RawPath], loops: int, cz_length_m: float, exit_length_m: float,
+           zones: tuple[Zone, ...], caps: Mapping[str, tuple[float, str]]) -> Geometry:
     """Offsets, conflict points and the paths' geometry from the lane routes."""
     lanes = _lane_data(net, raw)
     names = _path_names(raw)
@@ -802,7 +849,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
     bodies = _Bodies(raw, lanes)
     _add_merge_points(merges, names, bodies, cps)
     _add_crossing_points(raw, names, lanes, bodies, cps)
-    exits, beyond = _exit_lanes(net, raw, lanes.lengths, exit_length_m)
+    exits, beyond = _exit_lanes(net, raw, lanes.lengths, exit_length_m, caps)
     jset = set(junctions)
     paths = {name: _path_geometry(net, jset, name, rp, zone.entries[rp.lanes[0]],
                                   offsets[name], lanes, cps.per_path[name],
@@ -821,6 +868,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
         cz_length_m=cz_length_m,
         exit_length_m=float(exit_length_m),
         zone=report,
+        zones=zones,
         design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
         prohibits=MappingProxyType(_prohibits(net, paths.values())),
         split_apart_m=MappingProxyType(apart),
@@ -828,6 +876,71 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
         _offset_index=MappingProxyType({(name, lane_id): o for name, off in offsets.items()
                                         for lane_id, o in off.items()}),
     )
+
+
+def _zones(asked: Sequence[str], junctions: Sequence[str],
+           crossed: Mapping[str, Sequence[str]]) -> tuple[Zone, ...]:
+    """The CZ's zones (:class:`Zone`): the CZ junctions grouped by the paths through them
+    (the classes of "a path crosses both"; ``crossed``: per path name the CZ junctions it
+    crosses), each labelled by its first junction asked for, in the order of those labels
+    in ``asked``."""
+    parent = {j: j for j in junctions}
+
+    def root(j: str) -> str:
+        while parent[j] != j:
+            parent[j] = parent[parent[j]]
+            j = parent[j]
+        return j
+
+    for js in crossed.values():
+        for j in js[1:]:
+            parent[root(j)] = root(js[0])
+    groups: dict[str, list[str]] = {}
+    for j in junctions:
+        groups.setdefault(root(j), []).append(j)
+    rank = {j: k for k, j in enumerate(asked)}
+    out = []
+    for r, members in groups.items():
+        first = min(members, key=lambda j: rank.get(j, len(rank)))
+        names = tuple(sorted(n for n, js in crossed.items() if js and root(js[0]) == r))
+        out.append(Zone(first, tuple(members), names))
+    return tuple(sorted(out, key=lambda z: rank.get(z.label, len(rank))))
+
+
+def _split_overlaps(net, zone: _Zone, raw: Sequence[_RawPath], names: Sequence[str],
+                    zones: Sequence[Zone], exit_length_m: float
+                    ) -> tuple[_Zone, dict[str, tuple[float, str]]]:
+    """Zones never overlap: where one zone's exit lane is another's entry lane and the
+    CZ entry on it lies before the first zone's CZ exit (``exit_length_m`` into the lane),
+    both end at the midpoint between the two. Returns the zone with those entries moved
+    (their approaches shortened, saying why) and per such exit lane the CZ's length on it
+    and why (for :func:`_exit_lanes`)."""
+    if len(zones) < 2:
+        return zone, {}
+    zone_of = {n: z.label for z in zones for n in z.paths}
+    exit_zone = {rp.lanes[-1]: zone_of[n] for n, rp in zip(names, raw, strict=True)}
+    entry_zone = {rp.lanes[0]: zone_of[n] for n, rp in zip(names, raw, strict=True)}
+    entries = dict(zone.entries)
+    caps: dict[str, tuple[float, str]] = {}
+    moved: dict[str, tuple[float, str]] = {}
+    for lane, up in sorted(exit_zone.items()):
+        down = entry_zone.get(lane)
+        if down is None or down == up:
+            continue
+        start = entries[lane]
+        end = min(exit_length_m, float(net.getLane(lane).getLength()))
+        if start >= end:
+            continue
+        mid = 0.5 * (start + end)
+        entries[lane] = mid
+        caps[lane] = (mid, f"zone {down}'s approach begins: the midpoint")
+        moved[lane] = (mid - start, f"zone {up}'s exit: the midpoint")
+    approaches = tuple(
+        a if a.lane not in moved else Approach(
+            a.lane, entries[a.lane], a.stop_lane, a.length_m - moved[a.lane][0],
+            moved[a.lane][1], a.blocked_by)
+        for a in zone.approaches)
+    return zone._replace(entries=entries, approaches=approaches), caps
 
 
 def _lane_data(net, raw: Sequence[_RawPath]) -> _Lanes:
@@ -1018,17 +1131,20 @@ def _add_crossing_points(raw: Sequence[_RawPath], names: Sequence[str], lanes: _
 
 
 def _exit_lanes(net, raw: Sequence[_RawPath], lengths: Mapping[str, float],
-                exit_length_m: float) -> tuple[dict[str, tuple[str, float, str]],
-                                               dict[str, tuple[str, ...]]]:
+                exit_length_m: float, caps: Mapping[str, tuple[float, str]]
+                ) -> tuple[dict[str, tuple[str, float, str]], dict[str, tuple[str, ...]]]:
     """Per exit lane (:attr:`ZoneReport.exits`): the lane, the CZ's length on it and why
-    shorter than ``exit_length_m``; and per exit lane that ends short of it, the lanes a
-    vehicle goes on to (each connection's first lane)."""
+    shorter than ``exit_length_m`` (``caps``: lanes where the next zone begins, with the
+    length and why); and per exit lane that ends short of it, the lanes a vehicle goes on
+    to (each connection's first lane)."""
     exits: dict[str, tuple[str, float, str]] = {}
     beyond: dict[str, tuple[str, ...]] = {}
     for rp in raw:
         exit_lane = rp.lanes[-1]
         on_exit = min(exit_length_m, lengths[exit_lane])
-        if on_exit < exit_length_m:
+        if exit_lane in caps:
+            exits[exit_lane] = (exit_lane, *caps[exit_lane])
+        elif on_exit < exit_length_m:
             exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")
             beyond[exit_lane] = tuple(sorted({c.getViaLaneID() or c.getToLane().getID()
                                               for c in net.getLane(exit_lane).getOutgoing()}))

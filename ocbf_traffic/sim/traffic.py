@@ -104,6 +104,8 @@ class PathTable:
     junction_ids: tuple[str, ...]    # junction code -> id (the junctions with CPs)
     junctions: Junctions
     diverge_clear_m: float
+    #: path code -> the label of its zone (:attr:`ocbf_traffic.sim.geometry.Geometry.zones`)
+    zone: tuple[str, ...] = ()
 
     @property
     def max_cps(self) -> int:
@@ -127,7 +129,12 @@ class PathTable:
                    _conflict_points(geom, names, code, lane_code, cp_ids, junction_ids),
                    tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junction_ids,
                    _junctions(geom, names, code, cp_ids, junction_ids),
-                   float(diverge_clear_m))
+                   float(diverge_clear_m), _zone_of(geom, names))
+
+    @property
+    def zone_labels(self) -> tuple[str, ...]:
+        """The zones' labels, each once, in the CZ's order."""
+        return tuple(dict.fromkeys(self.zone))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -174,6 +181,14 @@ def _lanes(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
     for i, q in enumerate(seqs):
         order[i, :len(q)] = q
     return Lanes(offsets, locate, order, exit_m, exit_start)
+
+
+def _zone_of(geom: Geometry, names: Sequence[str]) -> tuple[str, ...]:
+    """Per path (in ``names``' order) the label of its zone; the first CZ junction for a
+    geometry without zones."""
+    of = {n: z.label for z in geom.zones for n in z.paths}
+    first = geom.zone.junctions[0] if geom.zone and geom.zone.junctions else ""
+    return tuple(of.get(n, first) for n in names)
 
 
 def _join(geom: Geometry, names: tuple[str, ...], lane_code: dict[str, int]) -> np.ndarray:

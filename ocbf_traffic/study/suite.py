@@ -22,6 +22,7 @@ from typing import Any
 import pandas as pd
 
 from ocbf_traffic.errors import UserError
+from ocbf_traffic.sim.geometry import signalised_junctions
 from ocbf_traffic.study.report import number
 
 #: The floors a run of OCBF must meet on a real junction (issue 31): no collision in the CZ
@@ -62,13 +63,6 @@ def map_files(folder: str | Path) -> MapFiles:
         if not p.is_file():
             raise UserError(f"{cfgs[0]}: {p} does not exist")
     return MapFiles(net.resolve(), routes.resolve(), float(value("begin")), float(value("end")))
-
-
-def signalised_junctions(net: str | Path) -> list[str]:
-    """The ids of the net's junctions of type ``traffic_light``, sorted."""
-    ids = [el.attrib["id"] for _, el in ET.iterparse(str(net))
-           if el.tag == "junction" and el.attrib.get("type") == "traffic_light"]
-    return sorted(ids)
 
 
 def write_suite(out: Path, m: MapFiles, *, window_s: float, drain_s: float,

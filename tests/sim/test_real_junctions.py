@@ -210,3 +210,81 @@ def test_a_merges_area_reaches_where_the_bodies_touch():
     sa, sb = net.getLane(la), net.getLane(lb)
     centre = merge_clearance(sa.getShape(), sa.getLength(), sb.getShape(), sb.getLength())
     assert 7.0 < centre < 8.1
+
+
+@needs_maps
+@pytest.mark.parametrize("name", ["cologne3", "ingolstadt7"])
+def test_signalised_junctions_each_their_zone(name):
+    """``cz.junctions = "signalised"`` asks for every signalised junction of the map. The
+    zones are the classes of CZ junctions that a path crosses together: every path is in
+    exactly one zone, its CZ junctions are that zone's, and each zone is labelled by its
+    first signalised junction, holding the junctions that joined it."""
+    from ocbf_traffic.sim.geometry import load_geometry, signalised_junctions
+
+    net = RESCO / name / f"{name}.net.xml"
+    g = load_geometry(net, ["signalised"], 150.0, 50.0, min_approach_m=5.0, stop_decel=3.0)
+    signals = signalised_junctions(net)
+    assert set(signals) <= set(g.zone.junctions)
+    assert [z.label for z in g.zones] == sorted(z.label for z in g.zones)
+    assert {z.label for z in g.zones} <= set(signals)
+    assert sorted(p for z in g.zones for p in z.paths) == sorted(g.paths)
+    owner = {j: z.label for z in g.zones for j in z.junctions}
+    assert sorted(owner) == sorted(g.zone.junctions)  # every CZ junction in one zone
+    for z in g.zones:
+        for p in z.paths:
+            assert {owner[j] for j, _ in g.paths[p].junctions if j in owner} == {z.label}
+    # two signalised junctions a path links are one zone (cologne3: none; ingolstadt7: two
+    # clusters whose signals share an edge)
+    assert len(g.zones) == {"cologne3": 3, "ingolstadt7": 5}[name]
+
+
+@needs_maps
+def test_zones_that_would_overlap_end_at_the_midpoint():
+    """ingolstadt7: the exit lanes of one zone are the entry lanes of the next (its
+    approach walks back to the first zone's junction): the CZ exit of the one and the CZ
+    entry of the other meet at the midpoint of where they overlapped, so that no lane
+    position is in two zones; the approach says why it is shorter."""
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    net = RESCO / "ingolstadt7" / "ingolstadt7.net.xml"
+    g = load_geometry(net, ["signalised"], 150.0, 50.0, min_approach_m=5.0, stop_decel=3.0)
+    net_lanes = sumolib.net.readNet(str(net), withInternal=True)
+    zone_of = {p: z.label for z in g.zones for p in z.paths}
+    span: dict[str, dict[str, list[float]]] = {}  # lane -> zone -> [from, to] on the lane
+    for name, pg in g.paths.items():
+        for ln, off in pg.lane_offsets.items():
+            length = net_lanes.getLane(ln).getLength()
+            lo, hi = max(0.0, -off), min(length, pg.exit_distance_m - off)
+            if hi > lo:
+                s = span.setdefault(ln, {}).setdefault(zone_of[name], [lo, hi])
+                s[0], s[1] = min(s[0], lo), max(s[1], hi)
+    shared = {ln: zs for ln, zs in span.items() if len(zs) > 1}
+    assert len(shared) == 4
+    for zs in shared.values():
+        (a0, a1), (b0, b1) = sorted(zs.values())
+        assert a1 == pytest.approx(b0)  # they meet, and do not overlap
+    exits = {e: (length, why) for e, length, why in g.zone.exits}
+    moved = [a for a in g.zone.approaches if "midpoint" in a.shortened]
+    assert sorted(a.lane for a in moved) == sorted(shared)
+    for a in moved:
+        assert exits[a.lane][0] == pytest.approx(a.entry_pos_m)
+        assert "midpoint" in exits[a.lane][1]
+    # one zone's CZ is as it was: nothing to split
+    one = load_geometry(net, [g.zones[0].label], 150.0, 50.0, min_approach_m=5.0,
+                        stop_decel=3.0)
+    assert not any("midpoint" in a.shortened for a in one.zone.approaches)
+
+
+def test_junction_keywords_on_a_net_without_signals(tmp_path):
+    """``"all"`` is every junction with conflicting movements; ``"signalised"`` on a net
+    without a traffic light is a one-line error that says what else to ask for."""
+    from ocbf_traffic.errors import UserError
+    from ocbf_traffic.paths import NETWORKS_DIR
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    net = NETWORKS_DIR / "intersection" / "intersection.net.xml"
+    g = load_geometry(net, ["all"], 100.0, 20.0)
+    assert [z.label for z in g.zones] == list(g.zone.junctions)
+    with pytest.raises(UserError, match="no signalised junction") as e:
+        load_geometry(net, ["signalised"], 100.0, 20.0)
+    assert "\n" not in str(e.value) and "junctions with conflicts: " in str(e.value)

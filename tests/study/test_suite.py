@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ocbf_traffic.study.suite import map_files, signalised_junctions
+from ocbf_traffic.sim.geometry import signalised_junctions
+from ocbf_traffic.study.suite import map_files
 from tests.conftest import RESCO, needs_maps
 
 
