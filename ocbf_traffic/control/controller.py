@@ -117,7 +117,8 @@ class OCBFController:
         self.table = table
         n = len(demand)
         self.coord = self._coordinator(n, is_cav)
-        self.infeasible = np.zeros(n, dtype=np.int64)  # per vehicle
+        self.infeasible = np.zeros(n, dtype=np.int64)  # per vehicle (its pass)
+        self.closed_infeasible = 0  # earlier passes with infeasible steps (new_passes)
         # The CBFs' standstill distance: delta, a margin for the inter-sampling effect and
         # the robust margin when sensing or actuation is noisy (0 without noise).
         self.robust_margin = robust_margin(sc.noise, sc.ocbf.phi, sc.dt)
@@ -369,6 +370,20 @@ class OCBFController:
                                     cavs, margins, s.v, s.veh, self._control)
         return res.u, block, ints
 
+    def new_passes(self, qs: np.ndarray) -> dict[str, np.ndarray]:
+        """Vehicles ``qs`` (demand indices) start a pass in another zone: returns the
+        :meth:`vehicle_columns` of the passes they end, which start anew (the coordinator's
+        :meth:`~ocbf_traffic.control.coordinator.Coordinator.new_passes`)."""
+        out = {k: np.array(v[qs]) for k, v in self.vehicle_columns().items()}
+        self.closed_infeasible += int(np.count_nonzero(self.infeasible[qs]))
+        self.infeasible[qs] = 0
+        self.max_sigma[qs] = 0.0
+        self.held[qs] = 0
+        self.sigma[qs] = 0.0
+        self.sigma_pred[qs] = -1
+        self.coord.new_passes(qs)
+        return out
+
     # -- results -----------------------------------------------------------------------------
     def vehicle_columns(self) -> dict[str, np.ndarray]:
         """Per-vehicle columns: the reference next to the realised figures."""
@@ -404,7 +419,8 @@ class OCBFController:
         out.update(infeasible_x_min_m=float(q[0]), infeasible_x_median_m=float(q[1]),
                    infeasible_x_max_m=float(q[2]),
                    robust_margin_m=self.robust_margin, sampling_margin_m=o.sampling_margin_m,
-                   infeasible_vehicles=int(np.count_nonzero(self.infeasible)))
+                   infeasible_vehicles=int(np.count_nonzero(self.infeasible))
+                   + self.closed_infeasible)
         for k in ACTIVE_BITS:  # the control bounds are never a QP's infeasible group
             out[f"infeasible_with_{k}"] = (int(self.tally[3 + GROUPS.index(k)]) if k in GROUPS
                                            else 0)

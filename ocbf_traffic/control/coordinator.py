@@ -520,9 +520,12 @@ class Coordinator:
         self.occupied_m = float(occupied_m)
         # Above this braking a CAV is not re-ordered (commit_order): a comfortable one.
         self.commit_decel = float(commit_decel)
-        # Per demand index: True for a CAV (the others are SUMO's drivers).
+        # Per demand index: True for a CAV (the others are SUMO's drivers); a CAV back in a
+        # zone it left is SUMO's for that pass (cz_transitions clears it here), a CAV again
+        # in the next zone (new_passes).
         self.is_cav = (np.ones(n_vehicles, dtype=np.bool_) if is_cav is None
                        else np.asarray(is_cav, dtype=np.bool_).copy())
+        self._cav0 = self.is_cav.copy()
         # Per (HDV, CAV) pair, keyed HDV * n + CAV by demand index: who goes first at their
         # junction (1 the HDV, 2 the CAV; 3 on: the HDV, both waiting at their stop lines
         # for that many steps less 2), kept once the CAV is committed; under negative keys
@@ -555,6 +558,16 @@ class Coordinator:
             self.commits, self.commit_decel, self.yield_to)
         e_f, e_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         relations(0.0, e_f, e_f, e_i, e_i, e_i, self._tables)
+
+    def new_passes(self, qs: np.ndarray) -> None:
+        """Vehicles ``qs`` (demand indices) start a pass in another zone: not entered there
+        yet (their entry, reference and order are made anew), CAVs again if they were,
+        their re-plans counted anew and the right of way decided with HDVs forgotten."""
+        self.status[qs] = 0
+        self.is_cav[qs] = self._cav0[qs]
+        self.replans[qs] = 0
+        self.yield_to[qs] = -1
+        forget_pairs(self.decided, np.asarray(qs, dtype=np.int64), self.status.shape[0])
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -761,6 +774,22 @@ def new_decided():
     """An empty :attr:`Coordinator.decided`, by a cached function: ``Dict.empty`` called
     from Python compiles the dict's constructor in every process (about 0.1 s)."""
     return Dict.empty(key_type=types.int64, value_type=types.int8)
+
+
+@njit(cache=True)
+def forget_pairs(decided, qs, n):
+    """Drop every pair of :attr:`Coordinator.decided` that involves one of the vehicles
+    ``qs`` (keys ``HDV * n + CAV``, and ``-(s n + r) - 1``)."""
+    gone = set()
+    for q in qs:
+        gone.add(q)
+    drop = []
+    for key in decided:
+        k = -key - 1 if key < 0 else key
+        if k // n in gone or k % n in gone:
+            drop.append(key)
+    for key in drop:
+        del decided[key]
 
 
 @njit(cache=True)

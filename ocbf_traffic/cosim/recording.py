@@ -610,6 +610,10 @@ class Recorder:
         self.vehicle_steps = 0
         self.t_last = -math.inf  # the time of the last step recorded
         self.collisions: list[dict[str, Any]] = []
+        # the rows of passes that ended in another zone's (new_passes), and per vehicle its
+        # passes before the current one
+        self.closed: list[pd.DataFrame] = []
+        self.passes = np.zeros(n, dtype=np.int64)
         o = sc.ocbf
         self._record_args = RecordArgs(
             table.lanes, table.shared, table.cps, sc.dt, float(o.phi), float(o.delta),
@@ -725,22 +729,44 @@ class Recorder:
         return out[0], out[1]
 
     # -- results -----------------------------------------------------------------------------
-    def vehicles_frame(self, extra: Mapping[str, np.ndarray] | None = None) -> pd.DataFrame:
-        """One row per vehicle that entered the CZ."""
-        entered = np.flatnonzero(np.isfinite(self.entry_t))
+    def new_passes(self, qs: np.ndarray, paths: np.ndarray,
+                   extra: Mapping[str, np.ndarray]) -> None:
+        """Vehicles ``qs`` (demand indices) start a pass in another zone: the rows of the
+        passes they end (made on ``paths``; ``extra`` their controller's and matcher's
+        columns, aligned with ``qs``) are kept for vehicles.parquet, and their figures
+        start anew."""
+        qs = np.asarray(qs, dtype=np.int64)
+        done = np.isfinite(self.entry_t[qs])
+        if done.any():
+            self.closed.append(self.vehicles_frame(
+                {k: np.asarray(v)[done] for k, v in extra.items()}, qs[done],
+                np.asarray(paths, dtype=np.int64)[done]))
+        self.state[:, qs] = np.array(_STATE_INIT)[:, None]
+        self.cp_prev[:, qs] = np.nan
+        self.passes[qs[done]] += 1
+
+    def vehicles_frame(self, extra: Mapping[str, np.ndarray] | None = None,
+                       rows: np.ndarray | None = None,
+                       paths: np.ndarray | None = None) -> pd.DataFrame:
+        """One row per vehicle that entered the CZ on its current pass (``extra``: more
+        columns over every vehicle); or, given ``rows`` (demand indices) and the ``paths``
+        of their passes, those rows (``extra`` aligned with them)."""
+        entered = np.flatnonzero(np.isfinite(self.entry_t)) if rows is None else rows
         d = self.demand.iloc[entered]
 
         def fin(a: np.ndarray) -> np.ndarray:
             a = a[entered]
             return np.where(np.isfinite(a), a, np.nan)
 
-        path = self.veh_path[entered]
+        path = self.veh_path[entered] if paths is None else paths
         travel = self.exit_t[entered] - self.entry_t[entered]
         df = pd.DataFrame({
             "veh_id": d["veh_id"].to_numpy(),
             "vehicle_class": np.array(CLASSES, dtype=object)[self.veh_class[entered]],
             "path": np.array(self.table.names, dtype=object)[path],
             "zone": np.array(self.table.zone, dtype=object)[path],
+            # its passes through zones before this one (a route through several zones)
+            "zone_pass": self.passes[entered],
             "scheduled_depart_s": d["depart_s"].to_numpy(),
             "entry_time_s": self.entry_t[entered],
             # SUMO places a vehicle at its depart position one step after its depart time.
@@ -772,7 +798,7 @@ class Recorder:
             "max_standstill_s": self.max_stand[entered],
         })
         for k, arr in (extra or {}).items():
-            df[k] = arr[entered]
+            df[k] = arr[entered] if rows is None else arr
         return df
 
     def _stuck(self) -> tuple[int, int]:
@@ -837,6 +863,32 @@ class Recorder:
         out["collisions_outside_cz"] = len(first) - sum(in_cz)
         return out
 
+    def zones_frame(self, veh: pd.DataFrame, coll: pd.DataFrame) -> pd.DataFrame:
+        """One row per zone of the CZ: its passes (``veh``: the vehicles frame, a row per
+        pass), their mean travel time and delay, the colliding pairs that first touched in
+        it with a CAV involved (``coll``: the collision records), the CAVs' smallest
+        margins, their infeasible QP steps (the OCBF arm), the longest standstill."""
+        cls_of = self.class_of()
+        first = coll.drop_duplicates(["collider", "victim"])
+        cav_pair = (first["collider"].map(cls_of).eq("cav") | first["victim"].map(cls_of).eq("cav"))
+        rows = []
+        for label in self.table.zone_labels:
+            v = veh[veh["zone"] == label]
+            done = v[np.isfinite(v["exit_time_s"])]
+            cav = v[v["vehicle_class"] == "cav"]
+            row = {"zone": label, "vehicles_entered": len(v), "vehicles_exited": len(done),
+                   "mean_travel_time_s": float(done["travel_time_s"].mean()),
+                   "mean_delay_s": float(done["delay_s"].mean()),
+                   "collisions_cz_cav": int((cav_pair & first["zone"].eq(label)).sum()),
+                   "min_rear_end_margin_m_cav": float(cav["min_rear_end_margin_m"].min()),
+                   "min_lateral_margin_at_cp_m_cav": float(cav["lateral_margin_at_cp_m"].min()),
+                   "max_standstill_s": float(v["max_standstill_s"].max()) if len(v) else 0.0}
+            for col in ("infeasible_steps", "reentries"):
+                if col in v:
+                    row[col] = int(v[col].sum())
+            rows.append(row)
+        return pd.DataFrame(rows)
+
     def class_of(self) -> dict[str, str]:
         """Each scheduled vehicle's class (``cav`` or ``hdv``) by id."""
         return dict(zip(self.demand["veh_id"], np.array(CLASSES)[self.veh_class], strict=True))
@@ -852,11 +904,15 @@ class Recorder:
         self.steps.close()
         in_cz_end, stuck = self._stuck()
         veh = self.vehicles_frame(vehicles_extra)
+        if self.closed:  # a route through several zones: a row per pass, in time order
+            veh = pd.concat([*self.closed, veh], ignore_index=True).sort_values(
+                ["entry_time_s", "veh_id"], kind="stable", ignore_index=True)
         write_parquet_atomic(veh, self.out / "vehicles.parquet")
         coll = pd.DataFrame(self.collisions, columns=[
             "time_s", "collider", "victim", "type", "lane", "pos_m", "collider_speed_mps",
             "victim_speed_mps", "in_cz", "zone"])
         write_parquet_atomic(coll, self.out / "collisions.parquet")
+        write_parquet_atomic(self.zones_frame(veh, coll), self.out / "zones.parquet")
         done = veh[np.isfinite(veh["exit_time_s"])]
         sc = self.sc
 
@@ -896,6 +952,7 @@ class Recorder:
             "vehicles_in_cz_at_end": in_cz_end,
             "stuck_at_end": stuck,
             "max_standstill_s": float(veh["max_standstill_s"].max()) if len(veh) else 0.0,
+            "zones": len(self.table.zone_labels),
             "vehicle_steps": self.vehicle_steps,
             "wall_time_s": wall_time_s,
             "vehicle_steps_per_s": self.vehicle_steps / wall_time_s if wall_time_s else 0.0,

@@ -95,6 +95,8 @@ def zone_record(geom: Geometry) -> dict[str, Any]:
                   for ln, length, why in z.exits],
         "signals": list(z.signals), "ignored_lanes": dict(z.ignored_lanes),
         "loops_left_out": z.loops, "paths": list(geom.paths),
+        "zones": [{"label": zn.label, "junctions": list(zn.junctions), "paths": list(zn.paths)}
+                  for zn in geom.zones],
     }
 
 
@@ -326,6 +328,14 @@ class CoSimLoop:
                 lambda i, st=st: sim.lanes_ahead(st.ids[i], st.lane[i]),
                 lambda i, st=st: sim.route_index(st.ids[i]))
             path = p.veh_path[veh]
+            closed = p.matcher.closed_passes()
+            if closed:  # vehicles into the next zone: a new pass each
+                qs = np.array([q for q, _, _ in closed], dtype=np.int64)
+                extra = {k: np.array([c[2][k] for c in closed])
+                         for k in p.matcher.PASS_COLUMNS}
+                if p.controller is not None:
+                    extra.update(p.controller.new_passes(qs))
+                p.recorder.new_passes(qs, np.array([c[1] for c in closed]), extra)
             if p.controller is not None:
                 for i in (i for i in mismatched if p.is_cav[veh[i]]):
                     # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
@@ -563,12 +573,11 @@ def finish(parts: RunParts, status: str, wall: float, loop_s: float,
     sum_extra = {"teleports": sim.teleports, "demand_shifted": parts.demand.shifted,
                  "demand_source": parts.demand.source}
     if matcher is not None:
-        veh_extra["entry_lane_mismatch"] = matcher.mismatch
-        veh_extra["path_switches"] = matcher.switches
-        sum_extra["entry_lane_mismatches"] = int(matcher.mismatch.sum())
-        sum_extra["path_switches"] = int(matcher.switches.sum())
-        veh_extra["reentries"] = matcher.reentries
-        sum_extra["reentries"] = int(matcher.reentries.sum())
+        veh_extra.update(matcher.pass_columns())
+        total = matcher.totals()
+        sum_extra["entry_lane_mismatches"] = total["entry_lane_mismatch"]
+        sum_extra["path_switches"] = total["path_switches"]
+        sum_extra["reentries"] = total["reentries"]
     summary = parts.recorder.finish(
         status, wall, vehicles_extra=veh_extra or None,
         summary_extra={**sum_extra, **(ctl.summary() if ctl else {})},

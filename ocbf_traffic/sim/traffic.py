@@ -106,6 +106,8 @@ class PathTable:
     diverge_clear_m: float
     #: path code -> the label of its zone (:attr:`ocbf_traffic.sim.geometry.Geometry.zones`)
     zone: tuple[str, ...] = ()
+    #: the zones' labels, each once, in the CZ's order
+    zone_labels: tuple[str, ...] = ()
 
     @property
     def max_cps(self) -> int:
@@ -124,17 +126,14 @@ class PathTable:
         kinds = {cp.cp_id: cp.kind for p in geom.paths.values() for cp in p.conflict_points}
         junction_ids = tuple(sorted({cp.junction for p in geom.paths.values()
                                      for cp in p.conflict_points}))
+        zone = _zone_of(geom, names)
         return cls(names, code, lane_code, _lanes(geom, names, code, lane_code), join,
                    _shared(geom, names, join, diverge_clear_m),
                    _conflict_points(geom, names, code, lane_code, cp_ids, junction_ids),
                    tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junction_ids,
                    _junctions(geom, names, code, cp_ids, junction_ids),
-                   float(diverge_clear_m), _zone_of(geom, names))
-
-    @property
-    def zone_labels(self) -> tuple[str, ...]:
-        """The zones' labels, each once, in the CZ's order."""
-        return tuple(dict.fromkeys(self.zone))
+                   float(diverge_clear_m), zone,
+                   tuple(z.label for z in geom.zones) or tuple(dict.fromkeys(zone)))
 
     def lane_codes(self, lanes: list[str]) -> np.ndarray:
         """Lane codes of SUMO lane ids (lanes on no path get the NaN column)."""
@@ -767,8 +766,11 @@ class RouteMatcher:
     route (a lane mismatch) takes the path of its lane that follows its route longest (then
     the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
     change lanes under control), the SUMO arm lets SUMO's lane changing handle it. A
-    vehicle crosses the CZ under OCBF once: one whose route brings it back is located on
-    its new path (the CAVs see it) but driven by SUMO, and counted (``reentries``).
+    vehicle crosses each zone of the CZ under OCBF once: one whose route brings it back
+    into the zone it left is located on its new path (the CAVs see it) but driven by SUMO,
+    and counted (``reentries``); one that comes into another zone (off the CZ's lanes in
+    between, or past its path's CZ exit onto the next zone's entry) starts a new pass
+    there, under OCBF, whose per-pass figures start anew (:meth:`closed_passes`).
 
     Where a lane has several connections into the same edge and more than one path fits
     (a turn into either lane of a two-lane edge), SUMO picks the connection: the path is
@@ -800,6 +802,13 @@ class RouteMatcher:
         self.switches = np.zeros(n, dtype=np.int64)  # path changes after that
         self.left = np.zeros(n, dtype=bool)       # off the CZ's lanes since it entered
         self.reentries = np.zeros(n, dtype=np.int64)  # back on them (its route loops)
+        # per path code its zone's code; with several zones a vehicle past its path's CZ
+        # exit has left the zone (the next zone may begin on the same lane)
+        self.zone_code = np.unique(np.array(table.zone or ("",) * len(table.names),
+                                            dtype=object), return_inverse=True)[1]
+        self.multi = len(set(table.zone)) > 1
+        self._closed: list[tuple[int, int, dict[str, int]]] = []
+        self._closed_sum = dict.fromkeys(self.PASS_COLUMNS, 0)
         self.n_lanes = len(table.lane_code)
         self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
                                    if not ln.startswith(":")) for name in table.names]
@@ -815,6 +824,34 @@ class RouteMatcher:
                 self._on_lane.setdefault(table.lane_code[ln], []).append(
                     (pc, p.route_edges[max(k, 0):]))
         self._cache: dict[tuple[int, int, int], list[tuple[int, int, bool]]] = {}
+
+    #: The per-pass figures of a vehicle (:meth:`closed_passes`).
+    PASS_COLUMNS = ("entry_lane_mismatch", "path_switches", "reentries")
+
+    def pass_columns(self) -> dict[str, np.ndarray]:
+        """Per vehicle, the figures of its current pass (:data:`PASS_COLUMNS`)."""
+        return {"entry_lane_mismatch": self.mismatch, "path_switches": self.switches,
+                "reentries": self.reentries}
+
+    def _close_pass(self, q: int, path: int) -> None:
+        """Vehicle ``q`` leaves the pass it made on ``path`` for one in another zone: its
+        figures are kept for :meth:`closed_passes`, and start anew."""
+        values = {k: int(v[q]) for k, v in self.pass_columns().items()}
+        self._closed.append((q, path, values))
+        for k, v in values.items():
+            self._closed_sum[k] += v
+        self.left[q] = self.entered[q] = self.settled[q] = self.mismatch[q] = False
+        self.switches[q] = self.reentries[q] = 0
+
+    def totals(self) -> dict[str, int]:
+        """:data:`PASS_COLUMNS` summed over every pass of every vehicle."""
+        return {k: int(v.sum()) + self._closed_sum[k] for k, v in self.pass_columns().items()}
+
+    def closed_passes(self) -> list[tuple[int, int, dict[str, int]]]:
+        """The passes closed since the last call: (vehicle, the path of the pass, its
+        :data:`PASS_COLUMNS`), in the order they closed."""
+        out, self._closed = self._closed, []
+        return out
 
     def reroute(self, q: int, route: Sequence[str]) -> None:
         """Vehicle ``q`` goes by ``route`` from now on (the OCBF arm re-routed it along its
@@ -862,6 +899,8 @@ class RouteMatcher:
         x[~self.assigned[veh]] = np.nan
         self.entered[veh[x >= 0]] = True  # (NaN compares False)
         off = lane >= self.n_lanes
+        if self.multi:  # (NaN compares False)
+            off |= x > tb.lanes.exit_m[path]
         self.left[veh[off & self.entered[veh]]] = True
         # Also an HDV off its path's own lanes (located on a sibling lane): SUMO's lane
         # changing moved it, its path (and so its CPs) is the new lane's. So is a CAV's
@@ -886,6 +925,11 @@ class RouteMatcher:
             cands = self._candidates(r, ln, max(at, 0))
             if not cands:
                 continue
+            if self.multi and self.left[q]:  # not the paths it is past the exit of
+                cands = [c for c in cands
+                         if tb.lanes.offsets[c[0], ln] + lane_pos[i] <= tb.lanes.exit_m[c[0]]]
+                if not cands:
+                    continue
             xs = [tb.lanes.offsets[pc, ln] + lane_pos[i] for pc, _, _ in cands]
             fit = [c for c, (pc, _, full) in enumerate(cands) if full]
             self.ambiguous[q] = len(fit) > 1
@@ -905,7 +949,9 @@ class RouteMatcher:
                     mismatched.append(i)
             else:
                 continue
-            if self.left[q]:  # back in the CZ: SUMO drives it this time (counted)
+            if self.left[q] and self.zone_code[cands[best][0]] != self.zone_code[veh_path[q]]:
+                self._close_pass(q, int(veh_path[q]))  # into another zone: a new pass
+            elif self.left[q]:  # back in the zone: SUMO drives it this time (counted)
                 self.left[q] = False
                 self.reentries[q] += 1
                 self.settled[q] = False  # and its lane changes move it to other paths

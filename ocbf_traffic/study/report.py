@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
@@ -76,10 +77,41 @@ def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
             table.add_row(label, number(fmt, value))  # (passes back into the CZ: if any)
     console = Console()
     console.print(table)
+    zones = out / "zones.parquet" if out is not None else None
+    if zones is not None and zones.is_file():
+        z = pd.read_parquet(zones)
+        if len(z) > 1:
+            console.print(zones_table(z))
     if out is not None:
-        tables = "steps, vehicles, summary" + (", conflicts" if "ssm_conflicts" in summary
-                                               else "")
+        tables = "steps, vehicles, zones, summary" + (
+            ", conflicts" if "ssm_conflicts" in summary else "")
         console.print(f"outputs in {out}/ ({tables} .parquet; run.json)")
+
+
+#: The per-zone table of a run with several zones (zones.parquet): column, header, format.
+ZONE_COLUMNS = [
+    ("vehicles_entered", "passes", "{}"), ("mean_delay_s", "delay s", "{:.1f}"),
+    ("collisions_cz_cav", "CAV pairs", "{}"),
+    ("min_rear_end_margin_m_cav", "rear m", "{:.2f}"),
+    ("min_lateral_margin_at_cp_m_cav", "CP m", "{:.2f}"),
+    ("infeasible_steps", "infeas.", "{}"),
+    ("max_standstill_s", "stand s", "{:.0f}"),
+]
+
+
+def zones_table(zones: pd.DataFrame) -> Table:
+    """zones.parquet as a table, a row per zone (labels cut to 24 characters): passes,
+    delay, colliding pairs with a CAV, the CAVs' smallest rear-end margin and lateral
+    margin at a CP, infeasible QP steps, the longest standstill."""
+    table = Table(title="per zone (zones.parquet)")
+    table.add_column("zone")
+    cols = [c for c in ZONE_COLUMNS if c[0] in zones]
+    for _, header, _ in cols:
+        table.add_column(header, justify="right")
+    for _, r in zones.iterrows():
+        label = r["zone"] if len(r["zone"]) <= 24 else r["zone"][:23] + "…"
+        table.add_row(label, *(number(fmt, r[k]) for k, _, fmt in cols))
+    return table
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
