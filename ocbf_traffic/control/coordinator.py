@@ -564,6 +564,7 @@ class Coordinator:
         yet (their entry, reference and order are made anew), CAVs again if they were,
         their re-plans counted anew and the right of way decided with HDVs forgotten."""
         self.status[qs] = 0
+        self.entry_t[qs] = np.nan  # (a key from the last zone's entry would put it first)
         self.is_cav[qs] = self._cav0[qs]
         self.replans[qs] = 0
         self.yield_to[qs] = -1

@@ -276,3 +276,69 @@ def test_junctions_of_a_random_network(seed: int, tmp_path: Path) -> None:
         assert s["min_rear_end_margin_m"] >= -0.05
         assert s["min_lateral_margin_at_cp_m"] >= -0.05
         assert s["infeasible_fraction"] < 1e-3 and s["stuck_at_end"] == 0
+
+
+# --- several zones in one run ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def two_zone_runs(junctions: dict[str, Junction], tmp_path_factory) -> dict[str, Path]:
+    """The 5 x 5 signalised grid with B2 and D2 as CZ junctions (C2 between them keeps its
+    signal and is SUMO's): two zones; the route file's corridor flows pass both. 300 s,
+    both arms."""
+    root = tmp_path_factory.mktemp("zones")
+    j = junctions["city"]
+    # traffic that crosses and turns at B2 and at D2 too (the city flows cross at C2)
+    routes = _city_routes(root, "\n".join(
+        f'  <flow id="{i}" begin="0" end="3600" vehsPerHour="{q}" from="{a}" to="{b}" '
+        'departLane="best" departSpeed="max"/>' for i, a, b, q in (
+            ("bsn", "B0B1", "B3B4", 250), ("bns", "B4B3", "B1B0", 250),
+            ("dsn", "D0D1", "D3D4", 250), ("dns", "D4D3", "D1D0", 250),
+            ("bwn", "A2B2", "B3B4", 80), ("dws", "C2D2", "D1D0", 80))))
+    out = {}
+    for arm in ("ocbf", "sumo"):
+        sc = scenario_from_dict({
+            "network": str(j.net_file), "controller": arm, "duration": 300.0,
+            "cz": {"junctions": ["B2", "D2"], "length_m": 150.0},
+            "demand": {"routes": str(routes)}}, "zones", "zones")
+        run(sc, root / arm)
+        out[arm] = root / arm
+    return out
+
+
+def test_a_route_through_two_zones_is_a_pass_under_ocbf_in_each(
+        two_zone_runs: dict[str, Path]) -> None:
+    """A vehicle that leaves zone B2 and comes into zone D2 (SUMO drives it past C2's
+    signal in between) starts a new pass there: under OCBF, with a reference solved at its
+    entry into D2, its own row in vehicles.parquet (``zone``, ``zone_pass``), its figures
+    from that entry on. zones.parquet adds up the rows per zone; both arms have the same
+    passes to compare."""
+    p = two_zone_runs["ocbf"]
+    s = json.loads((p / "run.json").read_text())["summary"]
+    assert s["zones"] == 2 and [z["label"] for z in json.loads(
+        (p / "run.json").read_text())["cz"]["zones"]] == ["B2", "D2"]
+    assert s["collisions_cz_cav"] == 0 and s["stuck_at_end"] == 0
+    assert s["min_rear_end_margin_m"] >= -0.05 and s["min_lateral_margin_at_cp_m"] >= -0.05
+    v = pd.read_parquet(p / "vehicles.parquet")
+    second = v[v["zone_pass"] == 1]
+    assert len(second) > 20 and set(second["zone"]) <= {"B2", "D2"}
+    first = v[v["zone_pass"] == 0].set_index("veh_id")
+    for _, r in second.iterrows():
+        before = first.loc[r["veh_id"]]
+        assert before["zone"] != r["zone"]
+        assert before["exit_time_s"] < r["entry_time_s"]  # SUMO's stretch in between
+        assert np.isfinite(r["ref_travel_time_s"])  # its reference in this zone
+    steps = pd.read_parquet(p / "steps.parquet", columns=["time_s", "veh_id", "path",
+                                                          "qp_status"])
+    steps["veh_id"] = steps["veh_id"].astype(str)
+    steps["path"] = steps["path"].astype(str)
+    r = second.iloc[0]
+    mine = steps[(steps["veh_id"] == r["veh_id"]) & (steps["path"] == r["path"])]
+    assert (mine["qp_status"] >= 0).mean() > 0.9  # controlled in its second zone
+    z = pd.read_parquet(p / "zones.parquet").set_index("zone")
+    assert list(z.index) == ["B2", "D2"]
+    assert z["vehicles_entered"].to_dict() == v["zone"].value_counts().to_dict()
+    assert z["collisions_cz_cav"].sum() == s["collisions_cz_cav"]
+    assert z["infeasible_steps"].sum() == v["infeasible_steps"].sum()
+    vs = pd.read_parquet(two_zone_runs["sumo"] / "vehicles.parquet")
+    assert set(vs["zone"]) == {"B2", "D2"} and (vs["zone_pass"] == 1).sum() > 20
