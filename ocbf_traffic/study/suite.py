@@ -122,6 +122,8 @@ def suite_table(df: pd.DataFrame) -> str:
     for _, r in ocbf.iterrows():
         j = r["cz.junctions"]
         s = sumo[(sumo["cz.junctions"] == j) & (sumo["seed"] == r["seed"])]
+        if "," in j:  # --whole-map: every junction at once
+            j = f"{j.count(',') + 1} junctions, {int(r.get('zones', 0))} zones"
         s = s.iloc[0] if len(s) else pd.Series(dtype=object)
         n_all += 1
         if r.get("status") != "completed":
@@ -146,6 +148,39 @@ def suite_table(df: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def zones_table(df: pd.DataFrame, out: Path) -> str:
+    """``suite.md``'s zones (``--whole-map``): per OCBF run (share, seed) and zone, its
+    zones.parquet figures next to the SUMO arm's (same seed): passes, mean delay, colliding
+    pairs with a CAV, the CAVs' smallest margins, infeasible QP steps, the longest
+    standstill; where on the map the delay and the failures arise."""
+    def zones(row: pd.Series | None) -> pd.DataFrame:
+        f = out / "runs" / str(row["run_id"]) / "zones.parquet" if row is not None else None
+        return pd.read_parquet(f).set_index("zone") if f is not None and f.is_file() \
+            else pd.DataFrame()
+
+    header = ["share", "seed", "zone", "passes (OCBF / SUMO)", "mean delay s (OCBF / SUMO)",
+              "CAV colliding pairs", "min rear-end m (CAV)", "min lateral at CP m (CAV)",
+              "infeasible steps", "longest standstill s"]
+    lines = ["", "Per zone:", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    sumo = df[df["controller"] == "sumo"]
+    for _, r in df[(df["controller"] == "ocbf") & (df["status"] == "completed")].iterrows():
+        s = sumo[sumo["seed"] == r["seed"]]
+        zs, zb = zones(r), zones(s.iloc[0] if len(s) else None)
+        for label, z in zs.iterrows():
+            b = zb.loc[label] if label in zb.index else pd.Series(dtype=object)
+            lines.append("| " + " | ".join([
+                f"{r['demand.cav_share']:g}", str(r["seed"]),
+                f"`{label if len(label) <= 24 else label[:23] + '…'}`",
+                f"{int(z['vehicles_entered'])} / {_f(b.get('vehicles_entered'), '{:.0f}')}",
+                f"{_f(z['mean_delay_s'], '{:.1f}')} / {_f(b.get('mean_delay_s'), '{:.1f}')}",
+                str(int(z["collisions_cz_cav"])),
+                _f(z["min_rear_end_margin_m_cav"], "{:.2f}"),
+                _f(z["min_lateral_margin_at_cp_m_cav"], "{:.2f}"),
+                _f(z.get("infeasible_steps"), "{:.0f}"),
+                _f(z["max_standstill_s"], "{:.0f}")]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``suite`` subcommand's arguments."""
     p.add_argument("map", help="a map folder with one .sumocfg (its net, route file, window)")
@@ -160,6 +195,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arms", default="ocbf,sumo",
                    help="the arms to run: ocbf, sumo or both (default ocbf,sumo)")
     p.add_argument("--junctions", default="", help="only these junction ids (comma-separated)")
+    p.add_argument("--whole-map", action="store_true",
+                   help="one run per arm, share and seed with every signalised junction (or "
+                   "those of --junctions) at once, each its zone; suite.md adds the zones")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -203,11 +241,12 @@ def cmd_suite(args: argparse.Namespace) -> int:
     path = write_suite(out, m, window_s=args.window, drain_s=args.drain,
                        cz_length_m=args.cz_length,
                        shares=_numbers(args.shares, "shares", float),
-                       seeds=_numbers(args.seeds, "seeds", int), junctions=junctions,
+                       seeds=_numbers(args.seeds, "seeds", int),
+                       junctions=[",".join(junctions)] if args.whole_map else junctions,
                        arms=arms)
     df = run_sweep(path, out, workers=args.workers,
                    progress=sys.stderr.isatty() and not args.no_progress)
-    table = suite_table(df)
+    table = suite_table(df) + (zones_table(df, out) if args.whole_map else "")
     (out / "suite.md").write_text(table)
     print(table, end="")
     return 0
