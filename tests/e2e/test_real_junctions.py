@@ -47,6 +47,37 @@ def test_suite_on_two_real_junctions(tmp_path, run_cli):
 
 
 @needs_maps
+def test_the_whole_map_at_once(tmp_path, run_cli):
+    """``suite --whole-map`` on cologne3 (300 s of its window, then 100 s, both arms): one
+    run per arm with the three signalised junctions, each its zone; vehicles of the
+    corridor pass two or three zones, each pass a row of its own under OCBF; zones.parquet
+    adds the passes up per zone in both arms, and suite.md shows them side by side."""
+    out = tmp_path / "whole"
+    r = run_cli("suite", str(RESCO / "cologne3"), "--out", str(out), "--window", "300",
+                "--drain", "100", "--shares", "1", "--seeds", "3", "--whole-map",
+                "--workers", "2", "--no-progress", timeout=900)
+    assert r.returncode == 0, r.stderr
+    df = pd.read_parquet(out / "summary.parquet")
+    assert len(df) == 2 and set(df["status"]) == {"completed"} and set(df["zones"]) == {3}
+    for _, row in df.iterrows():
+        run = out / "runs" / row["run_id"]
+        v = pd.read_parquet(run / "vehicles.parquet")
+        z = pd.read_parquet(run / "zones.parquet").set_index("zone")
+        assert len(z) == 3 and z["vehicles_entered"].sum() == len(v) == row["vehicles_entered"]
+        assert (v["zone_pass"] >= 1).sum() > 20  # the corridor: several zones per vehicle
+        srt = v.sort_values(["veh_id", "zone_pass"])
+        prev = srt.groupby("veh_id")["zone"].shift()
+        assert (srt["zone"] != prev)[srt["zone_pass"] >= 1].all()  # another zone each pass
+        again = v[v["zone_pass"] >= 1]
+        if row["controller"] == "ocbf":
+            assert again["ref_travel_time_s"].notna().all()  # a reference in every zone
+            assert row["collisions_cz_cav"] == 0 and row["min_lateral_margin_at_cp_m_cav"] >= -0.05
+        assert row["trip_delay_s"] > 0 and row["trips"] >= 0.9 * row["vehicles_scheduled"]
+    md = (out / "suite.md").read_text()
+    assert "3 junctions, 3 zones" in md and "Per zone:" in md and "`360086`" in md
+
+
+@needs_maps
 def test_a_cav_sees_a_queue_past_the_end_of_its_path(tmp_path):
     """ingolstadt7: the exit edge of one path is 22 m long and the next junction, off the
     CZ, jams; CAVs drove at 13.9 m/s into a vehicle standing 1 m past the end of their path
