@@ -451,19 +451,58 @@ def load_geometry(
     junctions = _cz_junctions(net, path, junctions, label)
     asked = list(junctions)
     where = f"network {label!r}"
-    junctions, zone = _grow_zone(net, junctions, float(cz_length_m), min_approach_m,
-                                 stop_decel, where)
-    raw, loops = _zone_paths(net, junctions, zone, where)
-    names = _path_names(raw)
-    jset = set(junctions)
-    crossed = {name: list(dict.fromkeys(
+    while True:
+        junctions, zone = _grow_zone(net, junctions, float(cz_length_m), min_approach_m,
+                                     stop_decel, where)
+        raw, loops = _zone_paths(net, junctions, zone, where)
+        names = _path_names(raw)
+        zones = _zones(asked, junctions, _crossed(net, raw, names, set(junctions)))
+        join = _overlaps(net, raw, names, zones, zone.entries, float(exit_length_m),
+                         set(junctions))
+        if not join:
+            break
+        junctions = junctions + join
+    return _build(net, path, label, junctions, zone, raw, loops, float(cz_length_m),
+                  exit_length_m, zones)
+
+
+def _crossed(net, raw: Sequence[_RawPath], names: Sequence[str], jset: set[str]
+             ) -> dict[str, list[str]]:
+    """Per path name, the junctions of ``jset`` it crosses, in order."""
+    return {name: list(dict.fromkeys(
         n for n in (net.getLane(ln).getEdge().getFromNode().getID()
                     for ln in rp.lanes if ln.startswith(":")) if n in jset))
         for name, rp in zip(names, raw, strict=True)}
-    zones = _zones(asked, junctions, crossed)
-    zone, caps = _split_overlaps(net, zone, raw, names, zones, float(exit_length_m))
-    return _build(net, path, label, junctions, zone, raw, loops, float(cz_length_m),
-                  exit_length_m, zones, caps)
+
+
+def _overlaps(net, raw: Sequence[_RawPath], names: Sequence[str], zones: Sequence[Zone],
+              entries: Mapping[str, float], exit_length_m: float, jset: set[str]
+              ) -> list[str]:
+    """The junctions that make two zones one: where one zone's exit lane is another's
+    entry lane and the CZ entry on it lies before the first zone's CZ exit (the second
+    zone's approach walked back to the first zone's junction, through junctions whose every
+    movement leads on into it), the junctions on that approach (sorted; none: the zones do
+    not overlap). Joined, they link the two zones' junctions, and the paths run through
+    both: a vehicle is never in two zones at once, and a CAV leaving the first zone sees
+    the vehicles of the second ahead of it as its leaders."""
+    if len(zones) < 2:
+        return []
+    zone_of = {n: z.label for z in zones for n in z.paths}
+    exit_zone = {rp.lanes[-1]: zone_of[n] for n, rp in zip(names, raw, strict=True)}
+    join: set[str] = set()
+    for n, rp in zip(names, raw, strict=True):
+        lane = rp.lanes[0]
+        up = exit_zone.get(lane)
+        if (up is None or up == zone_of[n]
+                or entries[lane] >= min(exit_length_m, net.getLane(lane).getLength())):
+            continue
+        for ln in rp.lanes:
+            if ln.startswith(":"):
+                node = net.getLane(ln).getEdge().getFromNode().getID()
+                if node in jset:
+                    break
+                join.add(node)
+    return sorted(join)
 
 
 def _cz_junctions(net, path: pathlib.Path, junctions: Sequence[str], label: str
@@ -838,7 +877,7 @@ class _Merge(NamedTuple):
 
 def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: _Zone,
            raw: list[_RawPath], loops: int, cz_length_m: float, exit_length_m: float,
-           zones: tuple[Zone, ...], caps: Mapping[str, tuple[float, str]]) -> Geometry:
+           zones: tuple[Zone, ...]) -> Geometry:
     """Offsets, conflict points and the paths' geometry from the lane routes."""
     lanes = _lane_data(net, raw)
     names = _path_names(raw)
@@ -849,7 +888,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
     bodies = _Bodies(raw, lanes)
     _add_merge_points(merges, names, bodies, cps)
     _add_crossing_points(raw, names, lanes, bodies, cps)
-    exits, beyond = _exit_lanes(net, raw, lanes.lengths, exit_length_m, caps)
+    exits, beyond = _exit_lanes(net, raw, lanes.lengths, exit_length_m)
     jset = set(junctions)
     paths = {name: _path_geometry(net, jset, name, rp, zone.entries[rp.lanes[0]],
                                   offsets[name], lanes, cps.per_path[name],
@@ -905,42 +944,6 @@ def _zones(asked: Sequence[str], junctions: Sequence[str],
         names = tuple(sorted(n for n, js in crossed.items() if js and root(js[0]) == r))
         out.append(Zone(first, tuple(members), names))
     return tuple(sorted(out, key=lambda z: rank.get(z.label, len(rank))))
-
-
-def _split_overlaps(net, zone: _Zone, raw: Sequence[_RawPath], names: Sequence[str],
-                    zones: Sequence[Zone], exit_length_m: float
-                    ) -> tuple[_Zone, dict[str, tuple[float, str]]]:
-    """Zones never overlap: where one zone's exit lane is another's entry lane and the
-    CZ entry on it lies before the first zone's CZ exit (``exit_length_m`` into the lane),
-    both end at the midpoint between the two. Returns the zone with those entries moved
-    (their approaches shortened, saying why) and per such exit lane the CZ's length on it
-    and why (for :func:`_exit_lanes`)."""
-    if len(zones) < 2:
-        return zone, {}
-    zone_of = {n: z.label for z in zones for n in z.paths}
-    exit_zone = {rp.lanes[-1]: zone_of[n] for n, rp in zip(names, raw, strict=True)}
-    entry_zone = {rp.lanes[0]: zone_of[n] for n, rp in zip(names, raw, strict=True)}
-    entries = dict(zone.entries)
-    caps: dict[str, tuple[float, str]] = {}
-    moved: dict[str, tuple[float, str]] = {}
-    for lane, up in sorted(exit_zone.items()):
-        down = entry_zone.get(lane)
-        if down is None or down == up:
-            continue
-        start = entries[lane]
-        end = min(exit_length_m, float(net.getLane(lane).getLength()))
-        if start >= end:
-            continue
-        mid = 0.5 * (start + end)
-        entries[lane] = mid
-        caps[lane] = (mid, f"zone {down}'s approach begins: the midpoint")
-        moved[lane] = (mid - start, f"zone {up}'s exit: the midpoint")
-    approaches = tuple(
-        a if a.lane not in moved else Approach(
-            a.lane, entries[a.lane], a.stop_lane, a.length_m - moved[a.lane][0],
-            moved[a.lane][1], a.blocked_by)
-        for a in zone.approaches)
-    return zone._replace(entries=entries, approaches=approaches), caps
 
 
 def _lane_data(net, raw: Sequence[_RawPath]) -> _Lanes:
@@ -1131,20 +1134,17 @@ def _add_crossing_points(raw: Sequence[_RawPath], names: Sequence[str], lanes: _
 
 
 def _exit_lanes(net, raw: Sequence[_RawPath], lengths: Mapping[str, float],
-                exit_length_m: float, caps: Mapping[str, tuple[float, str]]
-                ) -> tuple[dict[str, tuple[str, float, str]], dict[str, tuple[str, ...]]]:
+                exit_length_m: float) -> tuple[dict[str, tuple[str, float, str]],
+                                               dict[str, tuple[str, ...]]]:
     """Per exit lane (:attr:`ZoneReport.exits`): the lane, the CZ's length on it and why
-    shorter than ``exit_length_m`` (``caps``: lanes where the next zone begins, with the
-    length and why); and per exit lane that ends short of it, the lanes a vehicle goes on
-    to (each connection's first lane)."""
+    shorter than ``exit_length_m``; and per exit lane that ends short of it, the lanes a
+    vehicle goes on to (each connection's first lane)."""
     exits: dict[str, tuple[str, float, str]] = {}
     beyond: dict[str, tuple[str, ...]] = {}
     for rp in raw:
         exit_lane = rp.lanes[-1]
         on_exit = min(exit_length_m, lengths[exit_lane])
-        if exit_lane in caps:
-            exits[exit_lane] = (exit_lane, *caps[exit_lane])
-        elif on_exit < exit_length_m:
+        if on_exit < exit_length_m:
             exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")
             beyond[exit_lane] = tuple(sorted({c.getViaLaneID() or c.getToLane().getID()
                                               for c in net.getLane(exit_lane).getOutgoing()}))

@@ -233,21 +233,29 @@ def test_signalised_junctions_each_their_zone(name):
     for z in g.zones:
         for p in z.paths:
             assert {owner[j] for j, _ in g.paths[p].junctions if j in owner} == {z.label}
-    # two signalised junctions a path links are one zone (cologne3: none; ingolstadt7: two
-    # clusters whose signals share an edge)
-    assert len(g.zones) == {"cologne3": 3, "ingolstadt7": 5}[name]
+    # two signalised junctions a path links are one zone (cologne3: none; ingolstadt7: the
+    # clusters of its corridor)
+    assert len(g.zones) == {"cologne3": 3, "ingolstadt7": 3}[name]
 
 
 @needs_maps
-def test_zones_that_would_overlap_end_at_the_midpoint():
-    """ingolstadt7: the exit lanes of one zone are the entry lanes of the next (its
-    approach walks back to the first zone's junction): the CZ exit of the one and the CZ
-    entry of the other meet at the midpoint of where they overlapped, so that no lane
-    position is in two zones; the approach says why it is shorter."""
+def test_zones_that_would_overlap_are_one():
+    """ingolstadt7: the 22 m exit lanes of cluster_1041665625...'s zone are the entry lanes
+    of cluster_306484187...'s (its approach walks back through junction 1200363973, whose
+    every movement leads on into it). Split, a CAV leaving the first zone was blind to the
+    queue of the second just ahead (49 colliding pairs in a whole-map run); so the junction
+    between them joins and the two are one zone whose paths run through both clusters. No
+    lane position is then in two zones."""
     from ocbf_traffic.sim.geometry import load_geometry
 
     net = RESCO / "ingolstadt7" / "ingolstadt7.net.xml"
     g = load_geometry(net, ["signalised"], 150.0, 50.0, min_approach_m=5.0, stop_decel=3.0)
+    a = "cluster_1041665625_cluster_1387938793_1387938796_cluster_1757124361_1757124367_32564126"
+    b = next(j for j in g.zone.junctions if j.startswith("cluster_306484187"))
+    zone = next(z for z in g.zones if a in z.junctions)
+    assert b in zone.junctions and "1200363973" in zone.junctions
+    assert any({a, b} <= {j for j, _ in g.paths[n].junctions} for n in zone.paths)
+    assert len(g.zones) == 3
     net_lanes = sumolib.net.readNet(str(net), withInternal=True)
     zone_of = {p: z.label for z in g.zones for p in z.paths}
     span: dict[str, dict[str, list[float]]] = {}  # lane -> zone -> [from, to] on the lane
@@ -258,21 +266,13 @@ def test_zones_that_would_overlap_end_at_the_midpoint():
             if hi > lo:
                 s = span.setdefault(ln, {}).setdefault(zone_of[name], [lo, hi])
                 s[0], s[1] = min(s[0], lo), max(s[1], hi)
-    shared = {ln: zs for ln, zs in span.items() if len(zs) > 1}
-    assert len(shared) == 4
-    for zs in shared.values():
-        (a0, a1), (b0, b1) = sorted(zs.values())
-        assert a1 == pytest.approx(b0)  # they meet, and do not overlap
-    exits = {e: (length, why) for e, length, why in g.zone.exits}
-    moved = [a for a in g.zone.approaches if "midpoint" in a.shortened]
-    assert sorted(a.lane for a in moved) == sorted(shared)
-    for a in moved:
-        assert exits[a.lane][0] == pytest.approx(a.entry_pos_m)
-        assert "midpoint" in exits[a.lane][1]
-    # one zone's CZ is as it was: nothing to split
-    one = load_geometry(net, [g.zones[0].label], 150.0, 50.0, min_approach_m=5.0,
-                        stop_decel=3.0)
-    assert not any("midpoint" in a.shortened for a in one.zone.approaches)
+    for zs in span.values():
+        if len(zs) > 1:
+            (_, a1), (b0, _) = sorted(zs.values())
+            assert a1 <= b0 + 1e-9
+    # one zone alone is as it was: nothing joins it
+    one = load_geometry(net, [a], 150.0, 50.0, min_approach_m=5.0, stop_decel=3.0)
+    assert b not in one.zone.junctions
 
 
 def test_junction_keywords_on_a_net_without_signals(tmp_path):
