@@ -19,6 +19,7 @@ SUMMARY_ROWS = [
     ("seed", "seed", "{}"),
     ("status", "status", "{}"),
     ("duration_s", "simulated time (s)", "{:.0f}"),
+    ("zones", "zones (a row per pass through each)", "{}"),
     ("vehicles_entered", "vehicles entered CZ", "{}"),
     ("vehicles_exited", "vehicles exited CZ", "{}"),
     ("throughput_veh_per_h", "throughput (veh/h)", "{:.0f}"),
@@ -34,8 +35,8 @@ SUMMARY_ROWS = [
     ("min_rear_end_margin_m", "min rear-end margin (m)", "{:.3f}"),
     ("min_lateral_margin_m", "min lateral margin, whole CZ (m)", "{:.3f}"),
     ("min_lateral_margin_at_cp_m", "min lateral margin at CP (m)", "{:.3f}"),
-    ("min_rear_end_margin_again_m", "  passes back into the CZ (SUMO): rear-end (m)", "{:.3f}"),
-    ("min_lateral_margin_at_cp_again_m", "  passes back into the CZ (SUMO): at CP (m)",
+    ("min_rear_end_margin_again_m", "  passes back into a zone (SUMO): rear-end (m)", "{:.3f}"),
+    ("min_lateral_margin_at_cp_again_m", "  passes back into a zone (SUMO): at CP (m)",
      "{:.3f}"),
     ("ssm_conflicts", "SSM conflicts in the CZ (any measure)", "{}"),
     ("ssm_ttc_per_1000_veh", "  TTC below threshold, per 1000 veh", "{:.1f}"),
@@ -73,8 +74,9 @@ def print_summary(summary: dict[str, Any], out: Path | None = None) -> None:
     table.add_column("value", justify="right")
     for key, label, fmt in SUMMARY_ROWS:
         value = summary.get(key)
-        if key in summary and not (key.endswith("_again_m") and value != value):
-            table.add_row(label, number(fmt, value))  # (passes back into the CZ: if any)
+        if key in summary and not (key.endswith("_again_m") and value != value) and not (
+                key == "zones" and value == 1):  # (passes back: if any; zones: if several)
+            table.add_row(label, number(fmt, value))
     console = Console()
     console.print(table)
     zones = out / "zones.parquet" if out is not None else None
