@@ -418,6 +418,11 @@ def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
     return f"{kind} in {left}{fmt.format(lo)}, {fmt.format(hi)}{right}"
 
 
+def _whole(v: Any) -> bool:
+    """A whole number as TOML reads one (not a bool)."""
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
 def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) -> Any:
     """Coerce ``raw`` to ``typ`` and check it against the field's range."""
     allowed = _allowed(meta, typ)
@@ -429,6 +434,10 @@ def _check(key: str, raw: Any, typ: Any, meta: Mapping[str, Any], where: str) ->
     if typ == "tuple[str, ...]":
         if isinstance(raw, str):  # --set cz.junctions=J1,J2
             raw = [p.strip() for p in raw.split(",") if p.strip()]
+        # ids that read as whole numbers (OpenStreetMap's: --set cz.junctions=243749571, or
+        # [243749571] in TOML) are those ids
+        raw = [str(raw)] if _whole(raw) else (
+            [str(r) if _whole(r) else r for r in raw] if isinstance(raw, list | tuple) else raw)
         if not isinstance(raw, list | tuple) or not all(isinstance(r, str) for r in raw):
             raise UserError(f"{where}: {key} = {raw!r} is not allowed; expected a list of "
                             "strings, e.g. [\"J1\", \"J2\"]")

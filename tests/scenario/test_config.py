@@ -73,3 +73,17 @@ def test_every_key_is_documented_with_a_source():
     assert {"ocbf.phi", "vehicle.v_max", "demand.scale", "cz.length_m", "dt"} <= keys
     for key, _default, _allowed, doc, source in rows:
         assert doc and source, key
+
+
+def test_junction_ids_that_read_as_numbers_are_ids():
+    """OpenStreetMap's junction ids are digits: ``--set cz.junctions=243749571`` (TOML reads
+    a whole number) and ``[243749571, "J2"]`` in a file are those ids, as strings; a
+    fraction or a bool is not an id."""
+    sc = load_scenario("merging", ["cz.junctions=243749571"])
+    assert sc.cz.junctions == ("243749571",)
+    sc = load_scenario("merging", {"cz.junctions": [243749571, "J2"]})
+    assert sc.cz.junctions == ("243749571", "J2")
+    assert load_scenario("merging", ["cz.junctions=signalised"]).cz.junctions == ("signalised",)
+    for bad in ("1.5", "true"):
+        with pytest.raises(UserError, match="expected a list of strings"):
+            load_scenario("merging", [f"cz.junctions={bad}"])
