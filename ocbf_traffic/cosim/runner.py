@@ -68,7 +68,9 @@ def geometry_of(sc: Scenario) -> Geometry:
     """The scenario's CZ geometry (bad input raises a one-line :class:`UserError`)."""
     return load_geometry(sc.net_file, sc.cz.junctions, sc.cz.length_m, sc.cz.exit_length_m,
                          name=sc.network, min_approach_m=sc.vehicle.length_m,
-                         stop_decel=-float(sc.vehicle.u_min_weakest))
+                         stop_decel=-float(sc.vehicle.u_min_weakest),
+                         lengths=sc.cz.junction_length_m,
+                         exit_lengths=sc.cz.junction_exit_length_m)
 
 
 def free_flow_s(sc: Scenario, geom: Geometry, table: PathTable) -> np.ndarray:

@@ -57,6 +57,21 @@ class ControlZone:
         "exit edge's length",
         "project choice: long enough to keep the post-merge rear-end constraint in the CZ",
         lo=0.0, hi=1000.0)
+    junction_length_m: Mapping[str, float] = field(
+        default_factory=lambda: MappingProxyType({}),
+        metadata={"doc": "per CZ junction asked for (its id = m), cz.length_m of the approaches "
+                         "into it: a zone of its own length (the others, and junctions "
+                         "joined to the CZ, keep cz.length_m)",
+                  "source": "issue 33 (several zones in one run)", "table": "junction = m",
+                  "lo": 0.0, "hi": 5000.0, "lo_open": True, "hi_open": False,
+                  "choices": None})
+    junction_exit_length_m: Mapping[str, float] = field(
+        default_factory=lambda: MappingProxyType({}),
+        metadata={"doc": "per CZ junction asked for (its id = m), cz.exit_length_m of the "
+                         "edges out of it",
+                  "source": "issue 33 (several zones in one run)", "table": "junction = m",
+                  "lo": 0.0, "hi": 1000.0, "lo_open": False, "hi_open": False,
+                  "choices": None})
 
 
 @dataclass(frozen=True)
@@ -80,8 +95,8 @@ class Demand:
     flows: Mapping[str, float] = field(
         default_factory=lambda: MappingProxyType({}),
         metadata={"doc": "mean arrival rate per path (veh/h), keyed by path name",
-                  "source": "scenario file", "lo": 0.0, "hi": 3600.0, "lo_open": False,
-                  "hi_open": False, "choices": None})
+                  "source": "scenario file", "table": "path = veh/h", "lo": 0.0,
+                  "hi": 3600.0, "lo_open": False, "hi_open": False, "choices": None})
     scale: float = _opt(1.0, "multiplier on every flow (with demand.routes: duarouter's "
                         "--scale)", "project convention (1 = nominal)", lo=0.0, hi=20.0)
     speed_min_mps: float = _opt(10.0, "lower bound of the uniform entry-speed distribution",
@@ -503,13 +518,12 @@ def _build_section(cls: type, values: Mapping[str, Any], prefix: str, where: str
             if not isinstance(raw, Mapping):
                 raise UserError(f"{where}: [{full}] must be a table")
             kwargs[key] = _build_section(sub, raw, f"{full}.", where)
-        elif key == "flows":
+        elif _field_type(f) == "Mapping[str, float]":
             if not isinstance(raw, Mapping):
-                raise UserError(f"{where}: {full} must be a table of path = veh/h")
-            flows = {}
-            for path, rate in raw.items():
-                flows[str(path)] = _check(f"{full}.{path}", rate, float, f.metadata, where)
-            kwargs[key] = MappingProxyType(flows)
+                raise UserError(f"{where}: {full} must be a table of {f.metadata['table']}")
+            kwargs[key] = MappingProxyType({
+                str(k): _check(f"{full}.{k}", v, float, f.metadata, where)
+                for k, v in raw.items()})
         else:
             kwargs[key] = _check(full, raw, _field_type(f), f.metadata, where)
     return cls(**kwargs)

@@ -268,6 +268,24 @@ def _geometric_conflict(net, conns) -> bool:
     return False
 
 
+class _Lengths(NamedTuple):
+    """How far the CZ reaches: ``cz.length_m`` and ``cz.exit_length_m``, and per CZ junction
+    its own (``cz.junction_length_m``, ``cz.junction_exit_length_m``)."""
+
+    approach: float
+    exit: float
+    approach_at: Mapping[str, float] = MappingProxyType({})
+    exit_at: Mapping[str, float] = MappingProxyType({})
+
+    def into(self, junction: str) -> float:
+        """The length of the approaches into ``junction``."""
+        return self.approach_at.get(junction, self.approach)
+
+    def out_of(self, junction: str) -> float:
+        """How far the CZ reaches into the edges out of ``junction``."""
+        return self.exit_at.get(junction, self.exit)
+
+
 class _Zone(NamedTuple):
     """What :func:`_control_zone` finds upstream and downstream of the CZ junctions."""
 
@@ -278,7 +296,7 @@ class _Zone(NamedTuple):
     ignored: dict[str, int]    # non-passenger lanes at the CZ junctions, per kind
 
 
-def _control_zone(net, junctions: Sequence[str], cz_length_m: float, min_approach_m: float,
+def _control_zone(net, junctions: Sequence[str], lengths: _Lengths, min_approach_m: float,
                   where: str) -> _Zone:
     """Entries (lane -> entry position), the lanes walked upstream, the approaches, the exit
     lanes and the lanes left out."""
@@ -287,14 +305,16 @@ def _control_zone(net, junctions: Sequence[str], cz_length_m: float, min_approac
     if not approach_lanes:
         raise UserError(f"{where}: cz.junctions {list(junctions)} have no incoming lane a "
                         "passenger car may use")
-    entries, upstream, report = _walk_upstream(net, jset, approach_lanes, cz_length_m)
+    entries, upstream, report = _walk_upstream(net, jset, approach_lanes, lengths)
     approaches = tuple(Approach(lid, entries[lid], r[0], r[1], r[2], r[4])
                        for lid, r in sorted(report.items()))
     for a in approaches:
         # one stopped short by a junction just upstream: the caller joins it to the CZ
         if a.length_m < min_approach_m and not a.blocked_by:
+            into = net.getLane(a.stop_lane).getEdge().getToNode().getID()
             raise UserError(
-                f"{where}: cz.length_m = {cz_length_m:g} leaves approach {a.stop_lane!r} "
+                f"{where}: cz.length_m = {lengths.into(into):g} leaves approach "
+                f"{a.stop_lane!r} "
                 f"only {a.length_m:.2f} m ({a.shortened or 'as asked'}); an approach needs "
                 f"at least {min_approach_m:g} m (one vehicle)")
     return _Zone(entries, upstream, approaches, exits, ignored)
@@ -335,9 +355,10 @@ def _junction_lanes(net, jset: set[str]) -> tuple[list, list, dict[str, int]]:
 _EntryReport = dict[str, tuple[str, float, str, float, str]]
 
 
-def _walk_upstream(net, jset: set[str], approach_lanes: Sequence, cz_length_m: float
+def _walk_upstream(net, jset: set[str], approach_lanes: Sequence, lengths: _Lengths
                    ) -> tuple[dict[str, float], set[str], _EntryReport]:
-    """Walk ``cz_length_m`` upstream from every approach lane's stop line through merges:
+    """Walk the approach length of its junction (``lengths``) upstream from every approach
+    lane's stop line through merges:
     the CZ entries (lane -> lane position; the furthest upstream where branches meet
     again), every lane passed, and per entry lane the longest approach it starts."""
     entries: dict[str, float] = {}
@@ -353,7 +374,8 @@ def _walk_upstream(net, jset: set[str], approach_lanes: Sequence, cz_length_m: f
         if prev is None or length > prev[1]:
             report[lid] = (stop_lane, length, why, pos, blocked)
 
-    def walk(lane, remaining: float, stop_lane: str, seen: frozenset) -> None:
+    def walk(lane, remaining: float, stop_lane: str, seen: frozenset,
+             cz_length_m: float) -> None:
         lid = lane.getID()
         upstream.add(lid)
         length = lane.getLength()
@@ -374,10 +396,11 @@ def _walk_upstream(net, jset: set[str], approach_lanes: Sequence, cz_length_m: f
             add_entry(lid, 0.0, stop_lane, cz_length_m - (remaining - length), why, blocked)
             return
         for p, gap in preds:
-            walk(p, remaining - length - gap, stop_lane, seen | {lid})
+            walk(p, remaining - length - gap, stop_lane, seen | {lid}, cz_length_m)
 
     for ln in approach_lanes:
-        walk(ln, cz_length_m, ln.getID(), frozenset())
+        into = lengths.into(ln.getEdge().getToNode().getID())
+        walk(ln, into, ln.getID(), frozenset(), into)
     return entries, upstream, report
 
 
@@ -422,6 +445,8 @@ def load_geometry(
     name: str = "",
     min_approach_m: float = 1.0,
     stop_decel: float = math.inf,
+    lengths: Mapping[str, float] | None = None,
+    exit_lengths: Mapping[str, float] | None = None,
 ) -> Geometry:
     """The CZ of ``junctions`` in the SUMO net ``net_file``: its paths and conflict points.
 
@@ -450,20 +475,26 @@ def load_geometry(
         raise UserError(f"exit_length_m = {exit_length_m!r} must be a number >= 0")
     junctions = _cz_junctions(net, path, junctions, label)
     asked = list(junctions)
+    reach = _Lengths(float(cz_length_m), float(exit_length_m),
+                     MappingProxyType(dict(lengths or {})),
+                     MappingProxyType(dict(exit_lengths or {})))
+    for key, per in (("cz.junction_length_m", reach.approach_at),
+                     ("cz.junction_exit_length_m", reach.exit_at)):
+        bad = [j for j in per if j not in asked]
+        if bad:
+            raise UserError(f"{key}.{bad[0]}: {bad[0]!r} is not a CZ junction asked for; "
+                            f"they are: {_listing(asked)}")
     where = f"network {label!r}"
     while True:
-        junctions, zone = _grow_zone(net, junctions, float(cz_length_m), min_approach_m,
-                                     stop_decel, where)
+        junctions, zone = _grow_zone(net, junctions, reach, min_approach_m, stop_decel, where)
         raw, loops = _zone_paths(net, junctions, zone, where)
         names = _path_names(raw)
         zones = _zones(asked, junctions, _crossed(net, raw, names, set(junctions)))
-        join = _overlaps(net, raw, names, zones, zone.entries, float(exit_length_m),
-                         set(junctions))
+        join = _overlaps(net, raw, names, zones, zone.entries, reach, set(junctions))
         if not join:
             break
         junctions = junctions + join
-    return _build(net, path, label, junctions, zone, raw, loops, float(cz_length_m),
-                  exit_length_m, zones)
+    return _build(net, path, label, junctions, zone, raw, loops, reach, zones)
 
 
 def _crossed(net, raw: Sequence[_RawPath], names: Sequence[str], jset: set[str]
@@ -476,7 +507,7 @@ def _crossed(net, raw: Sequence[_RawPath], names: Sequence[str], jset: set[str]
 
 
 def _overlaps(net, raw: Sequence[_RawPath], names: Sequence[str], zones: Sequence[Zone],
-              entries: Mapping[str, float], exit_length_m: float, jset: set[str]
+              entries: Mapping[str, float], lengths: _Lengths, jset: set[str]
               ) -> list[str]:
     """The junctions that make two zones one: where one zone's exit lane is another's
     entry lane and the CZ entry on it lies before the first zone's CZ exit (the second
@@ -493,8 +524,9 @@ def _overlaps(net, raw: Sequence[_RawPath], names: Sequence[str], zones: Sequenc
     for n, rp in zip(names, raw, strict=True):
         lane = rp.lanes[0]
         up = exit_zone.get(lane)
-        if (up is None or up == zone_of[n]
-                or entries[lane] >= min(exit_length_m, net.getLane(lane).getLength())):
+        edge = net.getLane(lane).getEdge()
+        if (up is None or up == zone_of[n] or entries[lane] >= min(
+                lengths.out_of(edge.getFromNode().getID()), net.getLane(lane).getLength())):
             continue
         for ln in rp.lanes:
             if ln.startswith(":"):
@@ -538,7 +570,7 @@ def _cz_junctions(net, path: pathlib.Path, junctions: Sequence[str], label: str
     return list(junctions)
 
 
-def _grow_zone(net, junctions: list[str], cz_length_m: float, min_approach_m: float,
+def _grow_zone(net, junctions: list[str], lengths: _Lengths, min_approach_m: float,
                stop_decel: float, where: str) -> tuple[list[str], _Zone]:
     """The CZ junctions (those asked for, then those joined) and their :class:`_Zone`.
 
@@ -552,7 +584,7 @@ def _grow_zone(net, junctions: list[str], cz_length_m: float, min_approach_m: fl
         return max(min_approach_m, v * v / (2.0 * stop_decel))
 
     while True:
-        zone = _control_zone(net, junctions, cz_length_m, min_approach_m, where)
+        zone = _control_zone(net, junctions, lengths, min_approach_m, where)
         join = sorted({a.blocked_by for a in zone.approaches
                        if a.blocked_by and a.length_m < needs(a)})
         if not join:
@@ -876,7 +908,7 @@ class _Merge(NamedTuple):
 
 
 def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: _Zone,
-           raw: list[_RawPath], loops: int, cz_length_m: float, exit_length_m: float,
+           raw: list[_RawPath], loops: int, lengths: _Lengths,
            zones: tuple[Zone, ...]) -> Geometry:
     """Offsets, conflict points and the paths' geometry from the lane routes."""
     lanes = _lane_data(net, raw)
@@ -888,7 +920,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
     bodies = _Bodies(raw, lanes)
     _add_merge_points(merges, names, bodies, cps)
     _add_crossing_points(raw, names, lanes, bodies, cps)
-    exits, beyond = _exit_lanes(net, raw, lanes.lengths, exit_length_m)
+    exits, beyond = _exit_lanes(net, raw, lanes.lengths, lengths)
     jset = set(junctions)
     paths = {name: _path_geometry(net, jset, name, rp, zone.entries[rp.lanes[0]],
                                   offsets[name], lanes, cps.per_path[name],
@@ -904,8 +936,8 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
         conflict_partners=MappingProxyType(
             {cp: tuple(sorted(v)) for cp, v in sorted(cps.partners.items())}
         ),
-        cz_length_m=cz_length_m,
-        exit_length_m=float(exit_length_m),
+        cz_length_m=lengths.approach,
+        exit_length_m=lengths.exit,
         zone=report,
         zones=zones,
         design_speed=max(float(ln.getSpeed()) for e in net.getEdges() for ln in e.getLanes()),
@@ -1134,15 +1166,16 @@ def _add_crossing_points(raw: Sequence[_RawPath], names: Sequence[str], lanes: _
 
 
 def _exit_lanes(net, raw: Sequence[_RawPath], lengths: Mapping[str, float],
-                exit_length_m: float) -> tuple[dict[str, tuple[str, float, str]],
-                                               dict[str, tuple[str, ...]]]:
+                reach: _Lengths) -> tuple[dict[str, tuple[str, float, str]],
+                                          dict[str, tuple[str, ...]]]:
     """Per exit lane (:attr:`ZoneReport.exits`): the lane, the CZ's length on it and why
-    shorter than ``exit_length_m``; and per exit lane that ends short of it, the lanes a
-    vehicle goes on to (each connection's first lane)."""
+    shorter than the exit length of the junction it leaves (``reach``); and per exit lane
+    that ends short of it, the lanes a vehicle goes on to (each connection's first lane)."""
     exits: dict[str, tuple[str, float, str]] = {}
     beyond: dict[str, tuple[str, ...]] = {}
     for rp in raw:
         exit_lane = rp.lanes[-1]
+        exit_length_m = reach.out_of(net.getLane(exit_lane).getEdge().getFromNode().getID())
         on_exit = min(exit_length_m, lengths[exit_lane])
         if on_exit < exit_length_m:
             exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")

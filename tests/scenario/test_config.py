@@ -87,3 +87,16 @@ def test_junction_ids_that_read_as_numbers_are_ids():
     for bad in ("1.5", "true"):
         with pytest.raises(UserError, match="expected a list of strings"):
             load_scenario("merging", [f"cz.junctions={bad}"])
+
+
+def test_a_zone_of_its_own_length_from_toml_and_set():
+    """Per junction lengths are tables of junction = m, in a file or by ``--set``; their
+    values are checked like cz.length_m's."""
+    sc = load_scenario("merging", ["cz.junction_length_m.243749571=250",
+                                   "cz.junction_exit_length_m.J2=20"])
+    assert dict(sc.cz.junction_length_m) == {"243749571": 250.0}
+    assert dict(sc.cz.junction_exit_length_m) == {"J2": 20.0}
+    with pytest.raises(UserError, match=r"cz.junction_length_m.J = -5"):
+        load_scenario("merging", ["cz.junction_length_m.J=-5"])
+    with pytest.raises(UserError, match="must be a table of junction = m"):
+        load_scenario("merging", ["cz.junction_length_m=5"])

@@ -288,3 +288,34 @@ def test_junction_keywords_on_a_net_without_signals(tmp_path):
     with pytest.raises(UserError, match="no signalised junction") as e:
         load_geometry(net, ["signalised"], 100.0, 20.0)
     assert "\n" not in str(e.value) and "junctions with conflicts: " in str(e.value)
+
+
+@needs_maps
+def test_a_zone_of_its_own_length():
+    """``cz.junction_length_m`` / ``cz.junction_exit_length_m``: the approaches into a
+    junction, and the CZ into the edges out of it, reach as far as that junction's own
+    figure; the other junctions keep ``cz.length_m`` and ``cz.exit_length_m``. A key that
+    is not a CZ junction asked for is a one-line error that lists them."""
+    import sumolib as sl
+
+    from ocbf_traffic.errors import UserError
+    from ocbf_traffic.sim.geometry import load_geometry
+
+    net_file = RESCO / "cologne3" / "cologne3.net.xml"
+    net = sl.net.readNet(str(net_file))
+    g = load_geometry(net_file, ["360082", "360086"], 150.0, 50.0, min_approach_m=5.0,
+                      lengths={"360082": 250.0}, exit_lengths={"360086": 20.0})
+    into = {a.stop_lane: net.getLane(a.stop_lane).getEdge().getToNode().getID()
+            for a in g.zone.approaches}
+    for a in g.zone.approaches:
+        cap = 250.0 if into[a.stop_lane] == "360082" else 150.0
+        assert a.length_m <= cap + 1e-6
+        assert a.shortened or a.length_m == pytest.approx(cap)
+    assert any(a.length_m > 150.0 for a in g.zone.approaches)  # one that reaches 250 m
+    for lane, length, _ in g.zone.exits:
+        leaves = net.getLane(lane).getEdge().getFromNode().getID()
+        cap = 20.0 if leaves == "360086" else 50.0
+        assert length == pytest.approx(min(cap, net.getLane(lane).getLength()))
+    with pytest.raises(UserError, match="'X' is not a CZ junction asked for") as e:
+        load_geometry(net_file, ["360082"], 150.0, 50.0, lengths={"X": 100.0})
+    assert "\n" not in str(e.value) and "360082" in str(e.value)
