@@ -905,7 +905,7 @@ class Recorder:
         in_cz_end, stuck = self._stuck()
         veh = self.vehicles_frame(vehicles_extra)
         if self.closed:  # a route through several zones: a row per pass, in time order
-            veh = pd.concat([*self.closed, veh], ignore_index=True).sort_values(
+            veh = pd.concat([*self.closed, veh], ignore_index=True)[veh.columns].sort_values(
                 ["entry_time_s", "veh_id"], kind="stable", ignore_index=True)
         write_parquet_atomic(veh, self.out / "vehicles.parquet")
         coll = pd.DataFrame(self.collisions, columns=[

@@ -333,7 +333,8 @@ class CoSimLoop:
             closed = p.matcher.closed_passes()
             if closed:  # vehicles into the next zone: a new pass each
                 qs = np.array([q for q, _, _ in closed], dtype=np.int64)
-                extra = {k: np.array([c[2][k] for c in closed])
+                extra = {k: np.array([c[2][k] for c in closed],
+                                     dtype=p.matcher.pass_columns()[k].dtype)
                          for k in p.matcher.PASS_COLUMNS}
                 if p.controller is not None:
                     extra.update(p.controller.new_passes(qs))

@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import repeat
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -807,7 +807,7 @@ class RouteMatcher:
         self.zone_code = np.unique(np.array(table.zone or ("",) * len(table.names),
                                             dtype=object), return_inverse=True)[1]
         self.multi = len(set(table.zone)) > 1
-        self._closed: list[tuple[int, int, dict[str, int]]] = []
+        self._closed: list[tuple[int, int, dict[str, Any]]] = []
         self._closed_sum = dict.fromkeys(self.PASS_COLUMNS, 0)
         self.n_lanes = len(table.lane_code)
         self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
@@ -836,7 +836,7 @@ class RouteMatcher:
     def _close_pass(self, q: int, path: int) -> None:
         """Vehicle ``q`` leaves the pass it made on ``path`` for one in another zone: its
         figures are kept for :meth:`closed_passes`, and start anew."""
-        values = {k: int(v[q]) for k, v in self.pass_columns().items()}
+        values = {k: v[q].item() for k, v in self.pass_columns().items()}
         self._closed.append((q, path, values))
         for k, v in values.items():
             self._closed_sum[k] += v
@@ -847,7 +847,7 @@ class RouteMatcher:
         """:data:`PASS_COLUMNS` summed over every pass of every vehicle."""
         return {k: int(v.sum()) + self._closed_sum[k] for k, v in self.pass_columns().items()}
 
-    def closed_passes(self) -> list[tuple[int, int, dict[str, int]]]:
+    def closed_passes(self) -> list[tuple[int, int, dict[str, Any]]]:
         """The passes closed since the last call: (vehicle, the path of the pass, its
         :data:`PASS_COLUMNS`), in the order they closed."""
         out, self._closed = self._closed, []

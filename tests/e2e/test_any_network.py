@@ -320,6 +320,7 @@ def test_a_route_through_two_zones_is_a_pass_under_ocbf_in_each(
     assert s["collisions_cz_cav"] == 0 and s["stuck_at_end"] == 0
     assert s["min_rear_end_margin_m"] >= -0.05 and s["min_lateral_margin_at_cp_m"] >= -0.05
     v = pd.read_parquet(p / "vehicles.parquet")
+    assert v["entry_lane_mismatch"].dtype == bool  # the pass rows as the others
     second = v[v["zone_pass"] == 1]
     assert len(second) > 20 and set(second["zone"]) <= {"B2", "D2"}
     first = v[v["zone_pass"] == 0].set_index("veh_id")
