@@ -20,10 +20,11 @@ from ocbf_traffic.errors import UserError
 from ocbf_traffic.scenario.config import Scenario, scenario_from_dict
 
 #: The Parquet tables of a run folder, in the order :func:`diff_runs` reports them.
-TABLES = ("steps", "vehicles", "summary", "collisions", "conflicts", "trips")
+TABLES = ("steps", "vehicles", "summary", "collisions", "zones", "conflicts", "trips")
 #: The tables a run writes only when configured to (``conflicts``: ``ssm.enabled``) or on a
-#: route file (``trips``: every scheduled vehicle's trip, sim/tripinfo.py).
-OPTIONAL_TABLES = ("conflicts", "trips")
+#: route file (``trips``: every scheduled vehicle's trip, sim/tripinfo.py), and those that
+#: runs before them did not write (``zones``).
+OPTIONAL_TABLES = ("zones", "conflicts", "trips")
 
 #: Columns that measure the machine, not the traffic (left out of comparisons).
 TIMING_COLUMNS = ("wall_time_s", "vehicle_steps_per_s")
@@ -43,6 +44,8 @@ class RunResult:
     conflicts: pd.DataFrame = field(default_factory=pd.DataFrame)
     #: every scheduled vehicle's trip over the whole map (a route file's runs; else empty)
     trips: pd.DataFrame = field(default_factory=pd.DataFrame)
+    #: one row per zone of the CZ (empty for a run folder written before zones)
+    zones: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def config(self) -> dict[str, Any]:
@@ -84,7 +87,7 @@ def read_run(path: str | Path) -> RunResult:
     return RunResult(path, _read(path, "steps"), _read(path, "vehicles"),
                      summary.iloc[0] if len(summary) else pd.Series(dtype=object),
                      _read(path, "collisions"), meta, _read(path, "conflicts"),
-                     _read(path, "trips"))
+                     _read(path, "trips"), _read(path, "zones"))
 
 
 def _text(s: pd.Series) -> np.ndarray:
