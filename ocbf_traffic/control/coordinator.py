@@ -386,6 +386,13 @@ def pair_order(first, old, meet, hdv, cav, hdv_not_out, committed, waits_later):
         # driver goes as it sees the CAV stand (it is told 0: HOLD_V), and the CAV waits
         # until it is through.
         return True, np.int8(1)
+    if d_h <= 0.0 < d_c and PREDICT_V_MIN <= v_h and hdv_not_out and not committed:
+        # An HDV moving in the junction goes before a CAV that can still stop before it,
+        # at a merge as where they cross: SUMO's driver in the junction does not yield to a
+        # vehicle not yet in it (one that waited at its internal stop goes when SUMO's gap
+        # test lets it), and a standing CAV's short way to a merge says nothing of when it
+        # gets there (put first, it creeps into the HDV's side).
+        return True, np.int8(1)
     if meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
         # In a merge the order is where they are (nothing to keep): a CAV held to an HDV
         # now behind it would stop in the junction, and the HDV wait for it. An HDV
@@ -1133,7 +1140,7 @@ CYCLE_MARK = -10
 
 
 @njit(cache=True)
-def break_wait_cycles(pred, rows, vs, c):
+def break_wait_cycles(pred, rows, vs, lead, c):
     """Standing vehicles that wait for one another in a circle, across the junctions of a
     zone (each junction's places order its own points only): at one of the points of the
     circle where a CAV waits for a CAV not committed at that point's junction and still
@@ -1143,21 +1150,27 @@ def break_wait_cycles(pred, rows, vs, c):
     :data:`CYCLE_KEY` in ``commits``).
 
     A wait is a lateral predecessor at a point still ahead; an HDV's are the order's
-    (SUMO's right of way, as far as the order knows it). Not the lane leaders, nor a pure
-    merge's order (``cp_arrival``, the sequence the vehicles arrive in): vehicles in a
-    congested ring stand in a circle for a moment, which is a queue, not a deadlock. Nor a
-    circle within one junction: its places cannot close one (:func:`commit_order`), and one
-    through SUMO's right of way is SUMO's to resolve. Across junctions places can close a
-    circle, each junction's order being its own."""
+    (SUMO's right of way, as far as the order knows it). A vehicle standing behind a
+    standing lane leader (``lead``, per step position) waits for that leader, and its own
+    waits at the points the leader has still ahead are the leader's: only a queue's head
+    can take a place (one behind its leader would be ordered before the vehicles its
+    leader waits for, which wait for it: a circle the place itself closes). A circle needs
+    a lateral wait: vehicles in a congested ring of lanes stand in a circle for a moment,
+    which is a queue, not a deadlock; nor is a pure merge's order (``cp_arrival``, the
+    sequence the vehicles arrive in) a wait to break. Nor a circle within one junction: its
+    places cannot close one (:func:`commit_order`), and one through SUMO's right of way is
+    SUMO's to resolve. Across junctions places can close a circle, each junction's order
+    being its own."""
     if c.junctions.entry_m.shape[1] < 2:  # (a circle must span two junctions)
         return 0
-    r_veh, r_d, v = rows.veh, rows.d, vs.v
+    r_veh, r_cp, r_d, v = rows.veh, rows.cp, rows.d, vs.v
     n = v.shape[0]
     stand = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         stand[i] = v[i] < WAIT_V
     first = row_starts(r_veh, n)
     # out-edges per standing vehicle: its rows r with a standing predecessor (row pred[r])
+    # at points its standing leader has not still ahead, then its standing leader (-1)
     state = np.zeros(n, dtype=np.int8)  # 0 new, 1 on the path, 2 done
     par_node = np.full(n, -1, dtype=np.int64)
     par_row = np.full(n, -1, dtype=np.int64)
@@ -1172,13 +1185,18 @@ def break_wait_cycles(pred, rows, vs, c):
         while len(stack):
             u = stack[-1]
             w, via = -1, -1
+            ld = lead[u] if lead[u] >= 0 and stand[lead[u]] else -1
             while nxt[u] < first[u + 1]:
                 e = nxt[u]
                 nxt[u] += 1
                 s = pred[e]
-                if r_d[e] > 0.0 and s >= 0 and stand[r_veh[s]] and r_veh[s] != u:
+                if (r_d[e] > 0.0 and s >= 0 and stand[r_veh[s]] and r_veh[s] != u
+                        and not (ld >= 0 and ahead_at(ld, r_cp[e], rows, first))):
                     w, via = r_veh[s], e
                     break
+            if w < 0 and nxt[u] == first[u + 1] and ld >= 0:
+                nxt[u] += 1
+                w = ld
             if w < 0:
                 state[u] = 2
                 stack.pop()
@@ -1191,35 +1209,50 @@ def break_wait_cycles(pred, rows, vs, c):
             elif state[w] == 1:  # a circle: w ... u -> w
                 best, across = circle_waiter(u, via, w, pred, rows, vs, par_node, par_row, c)
                 if best >= 0 and across:  # (within one junction: its own rules' business)
-                    commit_waiter(best, rows, vs, c)
+                    commit_waiter(best, pred, rows, vs, c)
                     broken += 1
     return broken
 
 
 @njit(cache=True)
+def ahead_at(i, cp, rows, first):
+    """Whether step position ``i`` has point ``cp`` still ahead (a row with ``d > 0``;
+    ``first``: :func:`row_starts`)."""
+    for r in range(first[i], first[i + 1]):
+        if rows.cp[r] == cp and rows.d[r] > 0.0:
+            return True
+    return False
+
+
+@njit(cache=True)
 def circle_waiter(u, via, w, pred, rows, vs, par_node, par_row, c):
     """The row where a circle of waits (from ``u``'s wait ``via`` back along ``par_node`` and
-    ``par_row`` to ``w``) is broken by :func:`break_wait_cycles`, -1 none: a CAV waiting for
-    a CAV not committed at that point's junction and still outside the point's area, not
-    at a pure merge (``c.cp_arrival``), the one whose other is furthest behind it. Returns
-    ``(row, across)``, ``across`` whether the circle spans two junctions."""
+    ``par_row`` to ``w``; a row -1 is a wait for the lane leader) is broken by
+    :func:`break_wait_cycles`, -1 none: a CAV waiting for a CAV not committed at that
+    point's junction (or committed there only by an earlier circle, which this one shows
+    to be stale) and still outside the point's area, not at a pure merge
+    (``c.cp_arrival``), the one whose other is furthest behind it. Returns ``(row,
+    across)``, ``across`` whether the circle's points span two junctions."""
     r_veh, r_cp, r_d, veh = rows.veh, rows.cp, rows.d, vs.veh
     is_cav, cp_touch, cp_junction, cp_arrival = c.is_cav, c.cps.touch, c.cps.junction, c.cp_arrival
     commits, n_junction = c.commits, c.junctions.entry_m.shape[1]
     best, gain = -1, -np.inf
     node, row = u, via
-    j0, across = cp_junction[r_cp[via]], False
+    j0, across = -1, False
     while True:
-        across = across or cp_junction[r_cp[row]] != j0
-        if (is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]
-                and not cp_arrival[r_cp[row]]):
-            s = pred[row]
+        if row >= 0:
             jn = cp_junction[r_cp[row]]
-            ct = cp_touch[r_cp[row]]
-            ct = ct if math.isfinite(ct) else 0.0
-            if ((veh[r_veh[s]] * n_junction + jn) not in commits
-                    and r_d[s] > ct and r_d[s] - r_d[row] > gain):
-                best, gain = row, r_d[s] - r_d[row]
+            across = across or (j0 >= 0 and jn != j0)
+            j0 = jn if j0 < 0 else j0
+            if (is_cav[veh[r_veh[row]]] and is_cav[veh[r_veh[pred[row]]]]
+                    and not cp_arrival[r_cp[row]]):
+                s = pred[row]
+                ct = cp_touch[r_cp[row]]
+                ct = ct if math.isfinite(ct) else 0.0
+                ks = veh[r_veh[s]] * n_junction + jn
+                if ((ks not in commits or (CYCLE_MARK - ks) in commits)
+                        and r_d[s] > ct and r_d[s] - r_d[row] > gain):
+                    best, gain = row, r_d[s] - r_d[row]
         if node == w:
             break
         row, node = par_row[node], par_node[node]
@@ -1227,14 +1260,20 @@ def circle_waiter(u, via, w, pred, rows, vs, par_node, par_row, c):
 
 
 @njit(cache=True)
-def commit_waiter(best, rows, vs, c):
+def commit_waiter(best, pred, rows, vs, c):
     """The CAV of row ``best`` takes a place at that row's junction in ``c.commits`` (the
     next one, or the one it holds there already: before the one it waits for), marked
     under :data:`CYCLE_MARK` and counted under :data:`CYCLE_KEY`
-    (:func:`break_wait_cycles`)."""
+    (:func:`break_wait_cycles`). The place the one it waited for (row ``pred[best]``) had
+    there from an earlier circle is given up: standing outside the area it can still wait,
+    and that place closed this circle."""
     r_veh, r_cp, veh = rows.veh, rows.cp, vs.veh
-    cp_junction, commits = c.cps.junction, c.commits
-    k = veh[r_veh[best]] * c.junctions.entry_m.shape[1] + cp_junction[r_cp[best]]
+    cp_junction, commits, nj = c.cps.junction, c.commits, c.junctions.entry_m.shape[1]
+    k = veh[r_veh[best]] * nj + cp_junction[r_cp[best]]
+    ks = veh[r_veh[pred[best]]] * nj + cp_junction[r_cp[best]]
+    if (CYCLE_MARK - ks) in commits:
+        del commits[ks]
+        del commits[CYCLE_MARK - ks]
     place = commits.get(-1, 0.0)
     if k in commits:  # committed there already: before the one it waits for
         place = commits[k]
@@ -1424,7 +1463,8 @@ def relations(t, x, v, path, veh, lane, c):
     key = crossing_keys(t, vs, rows, followers, leader, with_hdvs, c)
     pred = crossing_predecessors(key, rows, vs, with_hdvs, c)
     # (for the next step: a CAV committed to break a circle keeps its place)
-    break_wait_cycles(pred, rows, vs, c)
+    lead = lane_leaders(n, followers, leader)
+    break_wait_cycles(pred, rows, vs, lead, c)
     yielding(pred, rows, vs, cavs, c)
     return packed_relations(entered, exited, cavs, leader, gap, rows, pred, vs, c)
 
@@ -1455,7 +1495,45 @@ def crossing_keys(t, vs, rows, followers, leader, with_hdvs, c):
         committed_first(key, rows, vs, c)
     else:
         commit_order(key, rows, vs, followers, leader, c)
+    keep_lane_order(key, rows, lane_leaders(vs.x.shape[0], followers, leader))
     return key
+
+
+@njit(cache=True)
+def keep_lane_order(key, rows, lead):
+    """Every row's key raised (in place) to just after that of its vehicle's lane leader
+    (``lead``, per step position) at the same point, where the leader has it still ahead,
+    along the whole chain of leaders, front first. The order's invariant: no vehicle is
+    ordered before its own lane leader at a point (it cannot pass it there). The places
+    (:func:`commit_order`, :func:`committed_first`, :func:`break_wait_cycles`) move one
+    vehicle's keys and may break it: a follower placed before the vehicles its leader waits
+    for, and those waiting for it, stand in a circle."""
+    r_veh, r_cp, r_d = rows.veh, rows.cp, rows.d
+    n = lead.shape[0]
+    first = row_starts(r_veh, n)
+    state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 done
+    chain = np.empty(n, dtype=np.int64)
+    for i0 in range(n):
+        top = 0
+        i = i0
+        while i >= 0 and state[i] == 0:  # walk to the front (or a vehicle already done)
+            state[i] = 1
+            chain[top] = i
+            top += 1
+            i = lead[i]
+        for q in range(top - 1, -1, -1):  # back again, each after its leader
+            f = chain[q]
+            ld = lead[f]
+            if ld >= 0 and state[ld] == 2:
+                for r in range(first[f], first[f + 1]):
+                    if r_d[r] <= 0.0:
+                        continue
+                    for s in range(first[ld], first[ld + 1]):
+                        if r_cp[s] == r_cp[r] and r_d[s] > 0.0:
+                            if key[s] + STREAM_GAP_S > key[r]:
+                                key[r] = key[s] + STREAM_GAP_S
+                            break
+            state[f] = 2
 
 
 @njit(cache=True)

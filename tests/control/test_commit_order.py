@@ -254,7 +254,7 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
 
     def broken(commits, junction=junction, v=None) -> int:  # (v None: all stand)
         rows, vs = _step(r_veh, r_cp, r_d, veh, np.zeros(4), np.zeros(4) if v is None else v)
-        return break_wait_cycles(pred, rows, vs, relations_args(
+        return break_wait_cycles(pred, rows, vs, np.full(4, -1, np.int64), relations_args(
             20, 3, is_cav=is_cav, cps=empty_tables()[2]._replace(touch=touch, junction=junction),
             cp_arrival=merges, commits=commits))
 
@@ -276,3 +276,74 @@ def test_a_circle_of_waits_across_junctions_is_broken_where_the_waiter_is_nearer
     assert broken(commits2) == 0 and len(commits2) == 0
     pred[7] = 1
     assert broken(commits2, v=np.array([0.0, 0.0, 0.5, 0.0])) == 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(s=states())
+def test_no_vehicle_is_ordered_before_its_lane_leader_at_a_point(s):
+    """keep_lane_order on random keys (as places may leave them): at every point the lane
+    leader has still ahead, the follower's key is after the leader's, along whole chains;
+    elsewhere, and wherever the order already held, the keys are as they were."""
+    from ocbf_traffic.control.coordinator import keep_lane_order
+
+    veh, r_veh, r_cp, r_L, leader, (x, v, key), _ = s
+    d = r_L - x[r_veh]
+    rows, _ = _step(r_veh, r_cp, d, veh, x, v)
+    k = key.copy()
+    keep_lane_order(k, rows, leader)
+    for r in range(len(k)):
+        i = r_veh[r]
+        same = [q for q in range(len(k)) if r_veh[q] == leader[i] and r_cp[q] == r_cp[r]
+                and d[q] > 0] if leader[i] >= 0 and d[r] > 0 else []
+        if same:
+            assert k[r] > k[same[0]]
+            assert k[r] == key[r] or k[r] == k[same[0]] + 1e-6
+        else:
+            assert k[r] == key[r]
+
+
+def test_a_circle_through_a_queue_is_broken_at_a_head_and_a_stale_place_given_up():
+    """cologne3's cluster, as the order stood: A (a queue's head) waits at X (junction 0)
+    for F, who stands behind B; B waits at Y (junction 1) for A. A circle only through F's
+    lane leader: F's own wait at X, a point B has still ahead too, is B's and no place to
+    break it. Broken at a head: A before F at X (F is further behind A there than B is
+    behind A at Y). F's place at X from an earlier circle is given up (it stands outside
+    the area); one it took otherwise stays, and B goes before A at Y instead."""
+    from ocbf_traffic.control.coordinator import CYCLE_KEY, CYCLE_MARK, break_wait_cycles
+
+    veh = np.array([10, 11, 12])  # demand indices of A, F, B
+    # rows grouped by vehicle: (vehicle, CP code, d); X is CP 0, Y is CP 1
+    rows = [(0, 0, 10.0), (0, 1, 8.0), (1, 0, 40.0), (2, 0, 30.0), (2, 1, 5.0)]
+    r_veh = np.array([r[0] for r in rows], dtype=np.int64)
+    r_cp = np.array([r[1] for r in rows], dtype=np.int64)
+    r_d = np.array([r[2] for r in rows])
+    pred = np.full(len(rows), -1, dtype=np.int64)
+    pred[0], pred[4] = 2, 1  # A<-F at X, B<-A at Y
+    pred[2] = 0  # F's own wait at X (for A; B's point too)
+    lead = np.array([-1, 2, -1], dtype=np.int64)
+    junction = np.array([0, 1, 0])
+    args = dict(is_cav=np.ones(20, dtype=np.bool_),
+                cps=empty_tables()[2]._replace(touch=np.array([2.0, 2.0, 0.0]),
+                                               junction=junction),
+                cp_arrival=np.zeros(3, dtype=np.bool_))
+
+    def broken(commits, lead=lead) -> int:
+        rv, vs = _step(r_veh, r_cp, r_d, veh, np.zeros(3), np.zeros(3))
+        return break_wait_cycles(pred, rv, vs, lead, relations_args(20, 2, commits=commits,
+                                                                    **args))
+
+    commits = new_commits()
+    assert broken(commits) == 1 and commits[CYCLE_KEY] == 1.0
+    assert [k for k in commits if k >= 0] == [10 * 2 + 0]  # A at junction 0
+    # without the lane leader there is no circle
+    assert broken(new_commits(), lead=np.full(3, -1, np.int64)) == 0
+    # F holding a place at X from an earlier circle: given up, A takes one
+    stale = new_commits()
+    stale[11 * 2 + 0], stale[CYCLE_MARK - (11 * 2 + 0)], stale[-1] = 0.0, 1.0, 1.0
+    assert broken(stale) == 1
+    assert 11 * 2 + 0 not in stale and 10 * 2 + 0 in stale
+    # a place F took otherwise (physics: it could not stop) stays; the circle is broken at
+    # the other head's wait: B before A at Y
+    held = new_commits()
+    held[11 * 2 + 0], held[-1] = 0.0, 1.0
+    assert broken(held) == 1 and 11 * 2 + 0 in held and 12 * 2 + 1 in held
