@@ -386,12 +386,14 @@ def pair_order(first, old, meet, hdv, cav, hdv_not_out, committed, waits_later):
         # driver goes as it sees the CAV stand (it is told 0: HOLD_V), and the CAV waits
         # until it is through.
         return True, np.int8(1)
-    if d_h <= 0.0 < d_c and PREDICT_V_MIN <= v_h and hdv_not_out and not committed:
-        # An HDV moving in the junction goes before a CAV that can still stop before it,
-        # at a merge as where they cross: SUMO's driver in the junction does not yield to a
-        # vehicle not yet in it (one that waited at its internal stop goes when SUMO's gap
-        # test lets it), and a standing CAV's short way to a merge says nothing of when it
-        # gets there (put first, it creeps into the HDV's side).
+    if (meet == 1 and d_h <= 0.0 < d_c and PREDICT_V_MIN <= v_h and hdv_not_out
+            and not committed):
+        # At a merge an HDV moving in the junction goes before a CAV that can still stop
+        # before it: SUMO's driver in the junction does not yield to a vehicle not yet in
+        # it, and a standing CAV's short way to the merge says nothing of when it gets there
+        # (put first, it creeps into the HDV's side). Not where they cross: there a CAV
+        # held for such an HDV went later in front of a major-road driver whose gap pair
+        # rule 4 misjudged (city's drain test).
         return True, np.int8(1)
     if meet == 1 and (d_c <= 0.0 or d_h <= 0.0):
         # In a merge the order is where they are (nothing to keep): a CAV held to an HDV

@@ -617,3 +617,33 @@ def test_a_cav_yields_to_the_hdv_it_waits_for_at_its_nearest_point():
     assert run(0.0) == [3, -1]
     r_d[3], r_d[1] = 5.0, 1.0  # CAV 0 inside the area of the 10 m point: too late there
     assert run(0.0) == [3, -1]
+
+
+def test_an_hdv_moving_in_the_junction_goes_before_a_cav_that_can_still_stop() -> None:
+    """At a merge, an HDV moving in the junction goes before a CAV not yet in it that can
+    still stop, whatever the prediction and the pair's memory said (cologne3's `360082`, the
+    hour, seed 6: a CAV standing 0.1 m before its line was put first by its shorter way to
+    the merge as the driver came in at 7 m/s, and the order flipped back 1.7 s later, the CAV
+    in the junction: a collision). Not once the CAV cannot stop, nor for an HDV standing in
+    the junction or one that has left it; where they cross, the prediction decides for a CAV
+    still moving."""
+    from ocbf_traffic.control.coordinator import pair_order
+
+    hdv, cav = Approach(-0.5, 7.0, 17.3), Approach(0.1, 0.0, 4.6)
+    for first in (False, True):
+        for old in (0, 1, 2):
+            assert pair_order(first, np.int8(old), np.int8(1), hdv, cav, True, False,
+                              False) == (True, 1)
+    coming = Approach(20.0, 5.0, 35.0)  # 20 m before a crossing at 5 m/s: it can stop
+    assert pair_order(False, np.int8(2), np.int8(2), hdv, coming, True, False, False)[0] \
+        is False
+    # a CAV 0.5 m before the junction at 4 m/s cannot stop: the pair's memory stands
+    moving = Approach(0.5, 4.0, 5.0)
+    assert pair_order(False, np.int8(2), np.int8(2), hdv, moving, True, True, False)[0] \
+        is False
+    # the HDV standing in the junction: at a merge, the one nearer the merge (the CAV)
+    standing = Approach(-0.5, 0.0, 17.3)
+    assert pair_order(False, np.int8(2), np.int8(1), standing, cav, True, False, False)[0] \
+        is False
+    # the HDV out of the junction: nothing to wait for
+    assert pair_order(False, np.int8(2), np.int8(2), hdv, cav, False, False, False)[0] is False
