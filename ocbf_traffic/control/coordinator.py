@@ -448,33 +448,22 @@ def raise_behind_leaders(k, vs, followers, leader, c):
     is_cav, junction_out = c.is_cav, c.junctions.exit_m
     n, nj = veh.shape[0], k.shape[1]
     lead = lane_leaders(n, followers, leader)
-    state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 done
-    chain = np.empty(n, dtype=np.int64)
-    for r in range(followers.shape[0]):
-        top = 0
-        i = followers[r]
-        while i >= 0 and state[i] == 0:  # walk to the front (or a vehicle already done)
-            state[i] = 1
-            chain[top] = i
-            top += 1
-            i = lead[i]
-        for q in range(top - 1, -1, -1):  # back again, each after its leader
-            f = chain[q]
-            ld = lead[f]
-            if ld >= 0 and state[ld] == 2:
-                # A leader that has left the junction raises no HDV there, and no vehicle
-                # behind an HDV: its key there is moot (an HDV is placed by the CAVs it met,
-                # also those it has passed), and it would put a main-road HDV after the
-                # whole ramp queue, whose CAVs would then drive into the merge in front of
-                # it. Among CAVs the chain stays (their keys are nominal).
-                human = not (is_cav[veh[ld]] and is_cav[veh[f]])
-                for j in range(nj):
-                    if human and x[ld] >= junction_out[path[ld], j]:
-                        continue
-                    if k[ld, j] + STREAM_GAP_S > k[f, j]:  # False where either is NaN
-                        k[f, j] = k[ld, j] + STREAM_GAP_S
-            state[f] = 2
-
+    done = np.zeros(n, dtype=np.bool_)
+    for f in front_first(lead, followers):
+        ld = lead[f]
+        if ld >= 0 and done[ld]:
+            # A leader that has left the junction raises no HDV there, and no vehicle
+            # behind an HDV: its key there is moot (an HDV is placed by the CAVs it met,
+            # also those it has passed), and it would put a main-road HDV after the
+            # whole ramp queue, whose CAVs would then drive into the merge in front of
+            # it. Among CAVs the chain stays (their keys are nominal).
+            human = not (is_cav[veh[ld]] and is_cav[veh[f]])
+            for j in range(nj):
+                if human and x[ld] >= junction_out[path[ld], j]:
+                    continue
+                if k[ld, j] + STREAM_GAP_S > k[f, j]:  # False where either is NaN
+                    k[f, j] = k[ld, j] + STREAM_GAP_S
+        done[f] = True
 
 
 @dataclass
@@ -1513,29 +1502,45 @@ def keep_lane_order(key, rows, lead):
     r_veh, r_cp, r_d = rows.veh, rows.cp, rows.d
     n = lead.shape[0]
     first = row_starts(r_veh, n)
-    state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 done
+    done = np.zeros(n, dtype=np.bool_)
+    for f in front_first(lead, np.arange(n)):
+        ld = lead[f]
+        if ld >= 0 and done[ld]:
+            for r in range(first[f], first[f + 1]):
+                if r_d[r] <= 0.0:
+                    continue
+                for s in range(first[ld], first[ld + 1]):
+                    if r_cp[s] == r_cp[r] and r_d[s] > 0.0:
+                        if key[s] + STREAM_GAP_S > key[r]:
+                            key[r] = key[s] + STREAM_GAP_S
+                        break
+        done[f] = True
+
+
+@njit(cache=True)
+def front_first(lead, starts):
+    """The step positions on the chains of lane leaders (``lead``, -1 none) from ``starts``,
+    each chain walked to its front and listed back from it, every vehicle once: each after
+    its leader, but where the leaders close a ring (the ring's first listed is after none).
+    The order in which a follower's keys are raised behind its leader's."""
+    n = lead.shape[0]
+    state = np.zeros(n, dtype=np.int8)  # 0 to do, 1 on the chain being walked, 2 listed
     chain = np.empty(n, dtype=np.int64)
-    for i0 in range(n):
+    order = np.empty(n, dtype=np.int64)
+    m = 0
+    for r in range(starts.shape[0]):
         top = 0
-        i = i0
-        while i >= 0 and state[i] == 0:  # walk to the front (or a vehicle already done)
+        i = starts[r]
+        while i >= 0 and state[i] == 0:  # walk to the front (or a vehicle already listed)
             state[i] = 1
             chain[top] = i
             top += 1
             i = lead[i]
         for q in range(top - 1, -1, -1):  # back again, each after its leader
-            f = chain[q]
-            ld = lead[f]
-            if ld >= 0 and state[ld] == 2:
-                for r in range(first[f], first[f + 1]):
-                    if r_d[r] <= 0.0:
-                        continue
-                    for s in range(first[ld], first[ld + 1]):
-                        if r_cp[s] == r_cp[r] and r_d[s] > 0.0:
-                            if key[s] + STREAM_GAP_S > key[r]:
-                                key[r] = key[s] + STREAM_GAP_S
-                            break
-            state[f] = 2
+            order[m] = chain[q]
+            m += 1
+            state[chain[q]] = 2
+    return order[:m]
 
 
 @njit(cache=True)
