@@ -1445,27 +1445,28 @@ def relations(t, x, v, path, veh, lane, c):
     entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, c)
     followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
     leader, gap = _leaders(c.lanes, c.shared, path, lane, lane_pos, x, followers)
+    lead = lane_leaders(n, followers, leader)
     if c.seq.depth > 0 and entered.shape[0] > 0:  # DR: the entering CAVs' places
-        resequence(t, entered, veh, path, x, v, lane_leaders(n, followers, leader),
-                   c.entry_t, c.status, c.is_cav, c.junctions, c.cps, c.commits, c.seq)
+        resequence(t, entered, veh, path, x, v, lead, c.entry_t, c.status, c.is_cav,
+                   c.junctions, c.cps, c.commits, c.seq)
     rows = _cp_rows(c.cps, path, x, located)
     vs = Vehicles(veh, path, x, v)
     with_hdvs = hdvs.shape[0] > 0
-    key = crossing_keys(t, vs, rows, followers, leader, with_hdvs, c)
+    key = crossing_keys(t, vs, rows, followers, leader, lead, with_hdvs, c)
     pred = crossing_predecessors(key, rows, vs, with_hdvs, c)
     # (for the next step: a CAV committed to break a circle keeps its place)
-    lead = lane_leaders(n, followers, leader)
     break_wait_cycles(pred, rows, vs, lead, c)
     yielding(pred, rows, vs, cavs, c)
     return packed_relations(entered, exited, cavs, leader, gap, rows, pred, vs, c)
 
 
 @njit(cache=True)
-def crossing_keys(t, vs, rows, followers, leader, with_hdvs, c):
+def crossing_keys(t, vs, rows, followers, leader, lead, with_hdvs, c):
     """The crossing order's key per row of ``rows`` (:func:`relations`): the
     :class:`Fifo` keys over the junction keys of :func:`stream_keys`, then, ``with_hdvs``
     (HDVs in the CZ), the passed points first, :func:`inside_first` and
-    :func:`committed_first`, else :func:`commit_order`."""
+    :func:`committed_first`, else :func:`commit_order`; last :func:`keep_lane_order`
+    (``lead``: the lane leader per step position, :func:`lane_leaders`)."""
     stream = stream_keys(t, vs, followers, leader, c)
     # With HDVs in the CZ every point is ordered by the junction keys: those are the ones
     # kept behind each vehicle's leader, HDVs included (an HDV placed by prediction at a
@@ -1486,7 +1487,7 @@ def crossing_keys(t, vs, rows, followers, leader, with_hdvs, c):
         committed_first(key, rows, vs, c)
     else:
         commit_order(key, rows, vs, followers, leader, c)
-    keep_lane_order(key, rows, lane_leaders(vs.x.shape[0], followers, leader))
+    keep_lane_order(key, rows, lead)
     return key
 
 
