@@ -171,6 +171,7 @@ def ocbf_rows_np(veh, cavs, rows, pairs, limits, params):
                              np.where(curve, d_ahead[r, j], 0.0), comfort_decel, k_speed)
     A[:, c0 + 2], B[:, c0 + 2] = np.where(curve, a, 0.0), np.where(curve, b, np.inf)
     lat_h = np.full(n, np.inf)
+    capped = np.zeros(n, dtype=bool)
     if len(ri):
         pos_of = np.full(len(x_all), -1)
         pos_of[cav] = np.arange(n)
@@ -178,12 +179,23 @@ def ocbf_rows_np(veh, cavs, rows, pairs, limits, params):
         x_i, L, v_i = x_all[rows_veh[ri]], rows_L[ri], v_all[rows_veh[ri]]
         a, b, h, D = lateral_np(rows_d[ri], rows_d[pj], x_i, L, v_i, v_all[rows_veh[pj]], sig,
                                 phi, delta, k, scale_delta)
-        A[i_r, col], B[i_r, col] = a, b
+        A[i_r, col] = a
         np.minimum.at(lat_h, i_r, h - sig * (1.0 - L**-1 * x_i))
+        # the braking cap: where the CAV can stop before the area (the yield stop's
+        # barrier, written out), no lateral row asks for more than the lowest admissible u
+        ub = np.abs(u_brake[i_r])
+        stops = pairs.area - YIELD_MARGIN_M - dt * v_i - v_i * v_i / (2.0 * ub) >= 0.0
+        u_floor = np.maximum(cavs.u_lo[i_r], -k_speed * (v_i - v_min))
+        cap = np.where(stops, a * u_floor, -np.inf)
+        capped = np.zeros(n, dtype=bool)
+        np.logical_or.at(capped, i_r, b < cap)
+        B[i_r, col] = np.maximum(b, cap)
         if feasibility:
             a, b, _ = lateral_feasibility_np(b, D, x_i, L, v_i, a_all[rows_veh[pj]], sig, phi,
                                              delta, k, k_feas, scale_delta)
-            A[i_r, col + m_lat], B[i_r, col + m_lat] = a, b
+            cap = np.where(stops, a * u_floor, -np.inf)
+            np.logical_or.at(capped, i_r, b < cap)
+            A[i_r, col + m_lat], B[i_r, col + m_lat] = a, np.maximum(b, cap)
         # a standing obstacle at each yield point, one step of reaction: the lowest bound
         y = np.isfinite(stop_at)
         a, b, _ = stopping_np(stop_at[y], v_i[y], 0.0, 0.0, u_brake[i_r[y]], YIELD_MARGIN_M,
@@ -193,7 +205,7 @@ def ocbf_rows_np(veh, cavs, rows, pairs, limits, params):
                    else np.inf if B[iq, c0 + 3] >= 0 else -np.inf)
             if b[q] / a[q] < old:
                 A[iq, c0 + 3], B[iq, c0 + 3] = a[q], b[q]
-    return A, B, re_h, lat_h, v_lim
+    return A, B, re_h, lat_h, v_lim, capped
 
 
 def ocbf_step_np(veh, cavs, rows, pairs, limits, params, weights, method="exact"):
@@ -203,7 +215,7 @@ def ocbf_step_np(veh, cavs, rows, pairs, limits, params, weights, method="exact"
     from ocbf_traffic.control.qp import solve_ocbf_batch
 
     u_min, u_ref, v_ref = cavs.u_lo, cavs.u_ref, cavs.v_ref
-    A, B, re_h, lat_h, v_lim = ocbf_rows_np(veh, cavs, rows, pairs, limits, params)
+    A, B, re_h, lat_h, v_lim, _ = ocbf_rows_np(veh, cavs, rows, pairs, limits, params)
     nr = len(ROW_PARAMS)
     eps, p_s, u_max = params[nr:nr + 3]
     m_lat = int(params[11])

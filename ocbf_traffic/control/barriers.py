@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "ROW_PARAMS",
@@ -46,6 +47,7 @@ __all__ = [
     "Row",
     "SpeedLimits",
     "StepVehicles",
+    "braking_cap",
     "clf",
     "curve_speed",
     "entry_relaxation",
@@ -397,6 +399,7 @@ class LateralPairs(NamedTuple):
     pred: IntArray       #: the predecessor's row
     sigma: FloatArray    #: the pair's entry relaxation, m
     stop_at: FloatArray  #: how far ahead the CAV must be able to stop for it, m (inf: not)
+    area: FloatArray     #: how far ahead the point's area begins (bodies touch), m
 
 
 class SpeedLimits(NamedTuple):
@@ -414,14 +417,15 @@ class RowMargins(NamedTuple):
     rear_end: FloatArray  #: the rear-end barrier value, m (NaN: no leader)
     lateral: FloatArray   #: the smallest plain lateral barrier value, m (inf: no pair)
     v_lim: FloatArray     #: the speed limit where the CAV is, m/s
+    capped: BoolArray     #: a lateral row was capped at the hardest braking (braking_cap)
 
 
 @njit(cache=True)
 def ocbf_rows(veh, cavs, rows, pairs, limits, params):
-    """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim)``
-    (the fields of its margins)."""
+    """:func:`ocbf_rows_h` without the barrier values ``H``: ``(A, B, re_h, lat_h, v_lim,
+    capped)`` (the fields of its margins)."""
     A, B, _, m = ocbf_rows_h(veh, cavs, rows, pairs, limits, params)
-    return A, B, m.rear_end, m.lateral, m.v_lim
+    return A, B, m.rear_end, m.lateral, m.v_lim, m.capped
 
 
 @njit(cache=True)
@@ -447,8 +451,8 @@ def ocbf_rows_h(veh, cavs, rows, pairs, limits, params):
     H = np.zeros((n, c0 + 4))
     re_h = _rear_end_rows(veh, cavs, params, A, B, H)
     v_lim = _speed_rows(veh, cavs, limits, params, A, B)
-    lat_h = _lateral_rows(veh, cavs, rows, pairs, params, A, B, H)
-    return A, B, H, RowMargins(re_h, lat_h, v_lim)
+    lat_h, capped = _lateral_rows(veh, cavs, rows, pairs, params, A, B, H)
+    return A, B, H, RowMargins(re_h, lat_h, v_lim, capped)
 
 
 @njit(cache=True)
@@ -514,15 +518,17 @@ def _speed_rows(veh, cavs, limits, params, A, B):
 @njit(cache=True)
 def _lateral_rows(veh, cavs, rows, pairs, params, A, B, H):
     """The lateral and lateral feasibility columns of every active pair (:func:`lateral`,
-    :func:`lateral_feasibility`) and its yield stop in the stopping column where that bound
-    is lower (:func:`yield_stop`), in place; returns each CAV's smallest plain lateral
-    margin (inf without a pair)."""
-    phi, delta, k, k_feas = params[0], params[1], params[2], params[4]
+    :func:`lateral_feasibility`, each capped by :func:`braking_cap` where the CAV can stop
+    before the point's area) and its yield stop in the stopping column where that bound is
+    lower (:func:`yield_stop`), in place; returns each CAV's smallest plain lateral margin
+    (inf without a pair) and where a row was capped."""
+    phi, delta, k, k_speed, k_feas = params[0], params[1], params[2], params[3], params[4]
     scale_delta, feasibility = params[5] != 0.0, params[6] != 0.0
-    m_lat, dt = int(params[11]), params[12]
+    v_min, m_lat, dt = params[10], int(params[11]), params[12]
     n = cavs.pos.shape[0]
     c0 = 1 + 2 * m_lat
     lat_h = np.full(n, _INF)
+    capped = np.zeros(n, dtype=np.bool_)
     pos_of = np.full(veh.x.shape[0], -1, dtype=np.int64)
     for i in range(n):
         pos_of[cavs.pos[i]] = i
@@ -544,12 +550,41 @@ def _lateral_rows(veh, cavs, rows, pairs, params, A, B, H):
         if feasibility:
             A[i, col + m_lat], B[i, col + m_lat], H[i, col + m_lat] = lateral_feasibility(
                 b, D, x_i, L, v_i, a_all[rows_veh[rj]], sg, phi, delta, k, k_feas, scale_delta)
+        if yield_stop(pairs.area[r], v_i, cavs.u_stop[i], dt, k)[2] >= 0.0:
+            u_floor = max(cavs.u_lo[i], -k_speed * (v_i - v_min))  # speed_min's bound
+            B[i, col], was = braking_cap(A[i, col], B[i, col], u_floor)
+            capped[i] = capped[i] or was
+            if feasibility:
+                cf = col + m_lat
+                B[i, cf], was = braking_cap(A[i, cf], B[i, cf], u_floor)
+                capped[i] = capped[i] or was
         stop_at = pairs.stop_at[r]
         if math.isfinite(stop_at):  # the stopping column: the nearest obstacle
             a, b, _ = yield_stop(stop_at, v_i, cavs.u_stop[i], dt, k)
             if _bound(a, b) < _bound(A[i, c0 + 3], B[i, c0 + 3]):
                 A[i, c0 + 3], B[i, c0 + 3] = a, b
-    return lat_h
+    return lat_h, capped
+
+
+@njit(cache=True)
+def braking_cap(a, b, u_floor):
+    """The lateral row ``a u <= b`` of a CAV that can still stop before the point's area,
+    its bound raised to the hardest braking ``u_floor`` where it asks for more: ``(b',
+    capped)``.
+
+    Rule: a lateral row never asks such a CAV for more braking than it has. Its barrier is
+    the car-following proxy of a terminal condition at the point; far from the point, with
+    a predecessor that crawls in a queue of its own or stands, it can ask for braking beyond
+    the control bounds (or, at a stand, for a negative speed) while the point is a stop and
+    a wait away. No control meets it then and the QP was infeasible; capped, the CAV brakes
+    as hard as it may with its other rows kept, and it reaches no point of the area while
+    the cap binds (it can stop before it: :func:`yield_stop`'s ``h >= 0`` at its stopping
+    braking, whose margin covers the speed floor's ``v / k_speed`` below about 2 m/s). A
+    QP that was feasible is unchanged (``u_floor`` is the lowest admissible control), and
+    a CAV that can no longer stop before the area keeps the plain rows (infeasible)."""
+    if b < a * u_floor:
+        return a * u_floor, True
+    return b, False
 
 
 @njit(cache=True)

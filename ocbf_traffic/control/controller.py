@@ -415,6 +415,9 @@ class OCBFController:
             "controlled_steps": controlled,
             "infeasible_qp_steps": infeasible,
             "infeasible_fraction": frac,
+            # feasible by the braking cap of the lateral rows (barriers.braking_cap)
+            "lateral_capped_steps": int(self.tally[-1]),
+            "lateral_capped_fraction": int(self.tally[-1]) / controlled if controlled else 0.0,
             "beta": self.coord.beta,
             "replans": int(self.coord.replans.sum()),
             "admission_holds": self.admission_holds,
@@ -505,8 +508,11 @@ GROUPS = ("rear_end", "lateral", "lateral_feasibility", "speed_max", "speed_min"
           "stopping")
 
 #: What :func:`tally_step` counts over the run: vehicle-steps controlled, infeasible, with
-#: a PACBF penalty above its target, then the infeasible ones with a row of each group.
-TALLY = ("controlled", "infeasible", "pacbf_relaxed", *(f"infeasible_{g}" for g in GROUPS))
+#: a PACBF penalty above its target, the infeasible ones with a row of each group, then
+#: those with a lateral row capped at the hardest braking (:func:`~ocbf_traffic.control.
+#: barriers.braking_cap`).
+TALLY = ("controlled", "infeasible", "pacbf_relaxed", *(f"infeasible_{g}" for g in GROUPS),
+         "lateral_capped")
 
 #: A lateral pair counts as formed at the CZ entry while one of the two is at most this far
 #: past its own entry (m): about a second at the design speeds.
@@ -670,7 +676,8 @@ def control_step(t, veh, cav, leader, gap, rows_i, rows_f, c):
     block, ints = step_columns(veh.x.shape[0], cavs, margins, veh.v, sol.u, sol.s,
                                sol.status, bits)
     if ok_ref and ok_qp:
-        tally_step(cav, veh.veh, sol.status, groups, p_top, c.params, c.counts)
+        tally_step(cav, veh.veh, sol.status, groups, p_top, margins.capped, c.params,
+                   c.counts)
     return sol.u, block, ints, ok_ref, ok_qp
 
 
@@ -696,7 +703,7 @@ def batch_columns(u, s, status, active, unfixable, p_top, cavs, margins, v_all, 
     status, bits, groups = batch_bits(u, status, active, unfixable, cavs.u_lo, c.params,
                                       c.weights)
     block, ints = step_columns(v_all.shape[0], cavs, margins, v_all, u, s, status, bits)
-    tally_step(cavs.pos, veh_all, status, groups, p_top, c.params, c.counts)
+    tally_step(cavs.pos, veh_all, status, groups, p_top, margins.capped, c.params, c.counts)
     return block, ints
 
 
@@ -800,7 +807,7 @@ def lateral_pairs(n_all, cav, rows, veh_idx, relaxation):
         vi, sl = veh_idx[rows_veh[r]], rows.slot[r]
         new[q] = relaxation.pred[vi, sl] != veh_idx[rows_veh[pred[r]]]
         sig[q] = relaxation.sigma[vi, sl]
-    return LateralPairs(ri, pj, sig, np.full(k, math.inf)), new
+    return LateralPairs(ri, pj, sig, np.full(k, math.inf), np.full(k, math.inf)), new
 
 
 @njit(cache=True)
@@ -883,6 +890,7 @@ def yield_points(pairs, rows, cps, veh, u_brake, params):
         out[q] = math.inf
         r, j = pairs.row[q], pairs.pred[q]
         i, c = rows.veh[r], cps.clear[rows.cp[r]]
+        pairs.area[q] = rows_d[r] - cps.touch[rows.cp[r]]
         if cps.yields[rows.cp[r]] == 0.0:
             continue  # a pure merge of a run without HDVs: the lateral row orders it
         cross = math.isfinite(c)
@@ -1034,11 +1042,11 @@ def step_columns(n_all, cavs, margins, v_all, u, slack, status, bits):
 
 
 @njit(cache=True)
-def tally_step(cav, veh_all, status, groups, p_top, params, counts):
+def tally_step(cav, veh_all, status, groups, p_top, capped, params, counts):
     """Count one step's QPs into the run's :class:`Counts`, in place: :data:`TALLY`, the
     infeasible steps per demand index and the largest applied PACBF penalty ``p_top``
     (``params``: :data:`ROW_PARAMS` then :data:`QP_PARAMS`; PACBF figures only with
-    ``pacbf``)."""
+    ``pacbf``; ``capped``: per CAV, a lateral row capped at the hardest braking)."""
     nr = len(ROW_PARAMS)
     k, pacbf = params[2], params[nr + 3] != 0.0
     tally, p_top_max = counts.tally, counts.p_top_max
@@ -1057,6 +1065,8 @@ def tally_step(cav, veh_all, status, groups, p_top, params, counts):
             for g in range(groups.shape[1]):
                 if groups[r, g]:
                     tally[3 + g] += 1
+        if capped[r]:
+            tally[3 + groups.shape[1]] += 1
 
 
 @njit(cache=True)

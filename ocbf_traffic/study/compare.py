@@ -44,6 +44,7 @@ METRICS = [
     ("collisions_cz_hdv", "collisions in the CZ, HDVs only", "{:.1f}"),
     ("collisions_outside_cz", "collisions outside the CZ", "{:.1f}"),
     ("infeasible_fraction", "infeasible QP fraction", "{:.4%}"),
+    ("lateral_capped_fraction", "lateral rows capped at the hardest braking", "{:.4%}"),
     ("ssm_conflicts", "SSM conflicts in the CZ (any measure)", "{:.1f}"),
     ("ssm_ttc_per_1000_veh", "SSM: TTC below threshold, per 1000 veh", "{:.1f}"),
     ("ssm_ttc_1_5_per_1000_veh", "SSM: TTC < 1.5 s, per 1000 veh", "{:.1f}"),

@@ -47,6 +47,7 @@ SUMMARY_ROWS = [
     ("ssm_min_pet_s", "  min PET in the CZ (s)", "{:.2f}"),
     ("infeasible_qp_steps", "infeasible QP steps", "{}"),
     ("infeasible_fraction", "infeasible fraction", "{:.4%}"),
+    ("lateral_capped_fraction", "lateral rows capped at the hardest braking", "{:.4%}"),
     ("order_physics_overrides", "order gave way to physics (times)", "{}"),
     ("order_cycles_broken", "circles of waits broken (times)", "{}"),
     ("stuck_at_end", "stuck in the CZ at the end", "{}"),

@@ -119,7 +119,7 @@ def suite_table(df: pd.DataFrame) -> str:
     header = ["junction", "share", "seed", "entered (OCBF / SUMO)", "mean delay s (OCBF / SUMO)",
               "map's RESCO delay s (OCBF / SUMO)", "stuck at end", "longest standstill s",
               "collisions in CZ (CAV / HDV only)", "min rear-end m (CAV)",
-              "min lateral at CP m (CAV)", "infeasible", "meets all"]
+              "min lateral at CP m (CAV)", "infeasible (lateral capped)", "meets all"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     ocbf = df[df["controller"] == "ocbf"]
     sumo = df[df["controller"] == "sumo"]
@@ -147,7 +147,9 @@ def suite_table(df: pd.DataFrame) -> str:
             f"{int(r['collisions_cz_cav'])} / {int(r['collisions_cz_hdv'])}",
             _f(r.get("min_rear_end_margin_m_cav"), "{:.2f}"),
             _f(r.get("min_lateral_margin_at_cp_m_cav"), "{:.2f}"),
-            _f(r["infeasible_fraction"], "{:.2%}"), "yes" if ok else "no"]) + " |")
+            f"{_f(r['infeasible_fraction'], '{:.2%}')} "
+            f"({_f(r.get('lateral_capped_fraction'), '{:.2%}')})",
+            "yes" if ok else "no"]) + " |")
     lines.append("")
     lines.append(f"{n_meet} of {n_all} OCBF runs meet every floor.")
     return "\n".join(lines) + "\n"

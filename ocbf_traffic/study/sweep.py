@@ -714,7 +714,8 @@ REPORT_TABLE = (
     ("min_rear_end_margin_m", "min"), ("min_rear_end_margin_m_cav", "min"),
     ("min_lateral_margin_at_cp_m", "min"), ("min_lateral_margin_at_cp_m_cav", "min"),
     ("min_rear_end_margin_again_m", "min"), ("min_lateral_margin_at_cp_again_m", "min"),
-    ("infeasible_fraction", "max"), ("order_physics_overrides", "sum"),
+    ("infeasible_fraction", "max"), ("lateral_capped_fraction", "max"),
+    ("order_physics_overrides", "sum"),
     ("order_cycles_broken", "sum"),
     # DR (ocbf.sequencing = "dr"): reorders, the largest delay one vehicle took from them
     ("dr_reorders", "sum"), ("reorder_delay_max_s", "max"),

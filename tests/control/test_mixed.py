@@ -146,7 +146,7 @@ def test_a_merge_pair_that_forms_after_the_entry_is_relaxed_only_if_asked() -> N
         params = np.array([1.8, 7.5, 1.0, 1.0, -1.0, 0.0, float(late), 5.0, 0.1])
         assert len(params) == len(RELAX_PARAMS)
         pairs = LateralPairs(row=np.array([0]), pred=np.array([1]), sigma=np.zeros(1),
-                             stop_at=np.full(1, np.inf))
+                             stop_at=np.full(1, np.inf), area=np.full(1, np.inf))
         rows = ConflictRows(veh=np.array([0, 1]), slot=np.array([0, 0]), cp=np.array([0, 0]),
                             pred=np.array([-1, 0]), L=np.array([30.0 + x_i, 25.0 + x_j]),
                             d=np.array([30.0, 25.0]), J=np.zeros(2))
@@ -204,7 +204,7 @@ def test_yield_points_are_where_a_cav_counts_on_being_let_in() -> None:
 
     def yields(v: np.ndarray) -> np.ndarray:
         pairs = LateralPairs(row=np.arange(10), pred=np.arange(10, 20), sigma=sig,
-                             stop_at=np.zeros(10))
+                             stop_at=np.zeros(10), area=np.zeros(10))
         veh = StepVehicles(x=x, v=v, a=np.zeros(20), path=np.zeros(20, dtype=np.int64),
                        veh=np.arange(20))
         return yield_points(pairs, rows, geom, veh, -3.0, params)
@@ -574,11 +574,12 @@ def test_a_cav_yields_to_a_predecessor_that_will_not_clear_the_crossing_in_time(
     out = []
     for v in ((0.3, 0.3), (0.3, 8.0)):
         pairs = LateralPairs(row=np.array([0]), pred=np.array([1]), sigma=np.zeros(1),
-                             stop_at=np.zeros(1))
+                             stop_at=np.zeros(1), area=np.zeros(1))
         veh = StepVehicles(x=x_all, v=np.array(v), a=np.zeros(2), path=np.zeros(2, int),
                        veh=np.arange(2))
         got = yield_points(pairs, rows, cps, veh, -3.0, params)
         out.append(got[0])
+        assert pairs.area[0] == 4.0 - touch  # where the bodies first touch, for the cap
     assert np.isfinite(out[0]) and out[0] <= 4.0 - touch + 1e-9  # stop before the area
     assert np.isinf(out[1])  # at 8 m/s it is clear long before
 

@@ -63,8 +63,8 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
         block, ints = controller.step_columns(len(veh.x), cavs, margins, veh.v, sol.u, sol.s,
                                               sol.status, bits)
         if ok_ref and ok_qp:
-            controller.tally_step(cav, veh.veh, sol.status, groups, p_top, c.params,
-                                  c.counts)
+            controller.tally_step(cav, veh.veh, sol.status, groups, p_top, margins.capped,
+                                  c.params, c.counts)
         return sol.u, block, ints, ok_ref, ok_qp
 
     def coordinate_control(t, x, v, a, path, veh, lane, rc, c):
@@ -109,8 +109,9 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
     for args, (sol, _, bits, _, groups, ok) in calls:
         assert ok
         got, want = ocbf_rows(*args[:6]), ocbf_rows_np(*args[:6])
-        for g, w in zip(got, want, strict=True):
+        for g, w in zip(got[:-1], want[:-1], strict=True):
             np.testing.assert_allclose(g, w, rtol=0, atol=ROW_ATOL)
+        np.testing.assert_array_equal(got[-1], want[-1])  # where the braking cap bound
         ref = ocbf_step_np(*args)
         np.testing.assert_array_equal(sol.status, ref[2])
         np.testing.assert_allclose(sol.u, ref[0], rtol=0, atol=1e-12)
@@ -122,7 +123,6 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
         both = (sol.status == QPStatus.SOLVED) & (pq[2] == QPStatus.SOLVED)
         np.testing.assert_allclose(sol.u[both], pq[0][both], rtol=0, atol=1e-6)
     assert lateral > 0
-
 
 
 def test_the_warm_up_control_args_have_a_controllers_types():
