@@ -9,8 +9,6 @@ path coordinates (:func:`~ocbf_traffic.sim.traffic.see_beyond`).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ocbf_traffic.scenario.config import Scenario
@@ -72,12 +70,18 @@ class BeyondView:
                         lead[k], ahead[k] = j, a
         own = path
         path, lane, x, speed = path.copy(), lane_in.copy(), x.copy(), st.speed.copy()
-        see_beyond(path, lane, x, q, lead, ahead, self.last_lane, blind)
+        placed = see_beyond(path, lane, x, q, lead, ahead, self.last_lane, blind)
         lane_seen, x_seen = lane, x
         seen = {}
-        for f, j, a in zip(q.tolist(), lead.tolist(), ahead.tolist(), strict=True):
-            if j < 0 or not math.isfinite(a) or x[j] != x[f] + a:
-                continue  # not placed, or placed for another CAV (the nearest first)
+        for f, j, a, mine in zip(q.tolist(), lead.tolist(), ahead.tolist(), placed.tolist(),
+                                 strict=True):
+            if not mine:
+                # not placed, placed for another CAV (the nearest first), or on a path of
+                # its own: its speed is SUMO's. (Testing x[j] == x[f] + a instead once
+                # matched a CAV on its own path behind which another CAV queued, at the
+                # steps where SUMO's gap made the sum exact, and fed that CAV's own QP the
+                # gap's rate as its speed: ingolstadt7, a rear-end margin of -0.16 m.)
+                continue
             if own[j] not in (path[f], -1):  # on another path's coordinates
                 if x_seen is x:
                     lane_seen, x_seen = lane.copy(), x.copy()

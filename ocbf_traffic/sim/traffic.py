@@ -377,7 +377,7 @@ def beyond_queries(x: np.ndarray, v: np.ndarray, path: np.ndarray, cav: np.ndarr
 
 def see_beyond(path: np.ndarray, lane: np.ndarray, x: np.ndarray, follower: np.ndarray,
                leader: np.ndarray, ahead: np.ndarray, last_lane: np.ndarray,
-               blind: np.ndarray) -> None:
+               blind: np.ndarray) -> np.ndarray:
     """Put each SUMO leader found past the blind end of a CAV's path (``leader``, step
     positions, -1 none) on that CAV's path, on its last lane (``last_lane`` per path code:
     the exit lane, which every path that reaches that end shares), ``ahead`` metres ahead of
@@ -385,10 +385,16 @@ def see_beyond(path: np.ndarray, lane: np.ndarray, x: np.ndarray, follower: np.n
     for another CAV this step) and past that end (``blind``, :func:`blind_ends`), whatever
     path it had: the CAV's rear-end constraint then holds against it as against any
     leader. For this step only. (Two paths can end in the same short exit edge: the leader
-    may have left by the other.)"""
-    for f, j, a in zip(follower.tolist(), leader.tolist(), ahead.tolist(), strict=True):
+    may have left by the other.) Returns, per follower, whether its leader was placed for
+    it: only such a leader's state is the view's to set (a vehicle located on a path of
+    its own, a controlled CAV among them, keeps what SUMO measured)."""
+    placed = np.zeros(len(follower), dtype=bool)
+    for k, (f, j, a) in enumerate(zip(follower.tolist(), leader.tolist(), ahead.tolist(),
+                                      strict=True)):
         if j >= 0 and not math.isfinite(x[j]) and x[f] + a > blind[path[f]]:
             path[j], lane[j], x[j] = path[f], last_lane[path[f]], x[f] + a
+            placed[k] = True
+    return placed
 
 
 @njit(cache=True)

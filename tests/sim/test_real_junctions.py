@@ -60,25 +60,29 @@ def test_beyond_the_blind_end_of_a_path():
     from ocbf_traffic.sim.traffic import beyond_queries, see_beyond
 
     blind = np.array([180.0, np.inf])
-    x = np.array([150.0, 50.0, 150.0, 150.0, np.nan, np.nan, np.nan])
-    v = np.array([13.0, 13.0, 13.0, 13.0, 0.0, 0.0, 0.0])
-    path = np.array([0, 0, 1, 0, -1, 1, 0])
-    cav = np.array([True, True, True, False, True, True, True])
+    x = np.array([150.0, 50.0, 150.0, 150.0, np.nan, np.nan, np.nan, 190.0])
+    v = np.array([13.0, 13.0, 13.0, 13.0, 0.0, 0.0, 0.0, 0.0])
+    path = np.array([0, 0, 1, 0, -1, 1, 0, 1])
+    cav = np.array([True, True, True, False, True, True, True, False])
     q, dist = beyond_queries(x, v, path, cav, blind, 1.8, 3.0)
     # only the CAV whose reaction and braking distance reaches past its path's end
     assert q.tolist() == [0]
     assert dist[0] == pytest.approx(30.0 + 1.8 * 13.0 + 13.0**2 / 6.0 + 10.0)
-    lane = np.array([3, 3, 7, 3, 9, 9, 9])
+    lane = np.array([3, 3, 7, 3, 9, 9, 9, 7])
     last_lane = np.array([5, 8])
     for j, ahead, placed in ((4, 40.0, True),    # on no path: placed
                              (5, 40.0, True),    # left by another path: placed
                              (6, 40.0, True),    # of the same path, past its end
                              (4, 20.0, False),   # before the end: not the blind part
-                             (3, 40.0, False)):  # on a path (x known): as it is
+                             (3, 40.0, False),   # on a path (x known): as it is
+                             (7, 40.0, False)):  # on a path, exactly where the gap says
         p, ln, xx = path.copy(), lane.copy(), x.copy()
-        see_beyond(p, ln, xx, np.array([0]), np.array([j]), np.array([ahead]), last_lane,
-                   blind)
-        assert (xx[j] == 150.0 + ahead) == placed
+        got = see_beyond(p, ln, xx, np.array([0]), np.array([j]), np.array([ahead]),
+                         last_lane, blind)
+        # what was placed is said: a vehicle on its own path whose x the gap matches
+        # (ingolstadt7: a CAV queued behind another) is not, and keeps SUMO's speed
+        assert got.tolist() == [placed]
+        assert (xx[j] == 150.0 + ahead) == (placed or j == 7)
         assert np.isfinite(xx[j]) == (placed or np.isfinite(x[j]))
         if placed:
             assert (p[j], ln[j], xx[j]) == (0, 5, 150.0 + ahead)
