@@ -14,7 +14,7 @@ def test_suite_on_two_real_junctions(tmp_path, run_cli):
     """The issue's probe (cologne3, seed 3, 900 s of its route file from 25200 s, then 300 s,
     CZ 150 m, all CAVs): at 360086 OCBF collided in the CZ and its lateral margin at a CP
     was -14.3 m (a crossing order flipped by a new lane leader's key after both vehicles
-    were committed). Both junctions now meet every floor but the infeasible share."""
+    were committed). Both junctions now meet every floor, the infeasible share's too."""
     out = tmp_path / "suite"
     r = run_cli("suite", str(RESCO / "cologne3"), "--out", str(out), "--window", "900",
                 "--drain", "300", "--shares", "1", "--seeds", "3",
@@ -43,7 +43,7 @@ def test_suite_on_two_real_junctions(tmp_path, run_cli):
     assert "`360086`" in md and "OCBF runs meet every floor" in md
     assert "map's RESCO delay s (OCBF / SUMO)" in md
     assert (out / "suite.toml").is_file() and (out / "map.toml").is_file()
-    assert sum(meets(r) for _, r in ocbf.iterrows()) >= 1
+    assert all(meets(r) for _, r in ocbf.iterrows())
 
 
 @needs_maps
