@@ -77,10 +77,7 @@ class BeyondView:
                                  strict=True):
             if not mine:
                 # not placed, placed for another CAV (the nearest first), or on a path of
-                # its own: its speed is SUMO's. (Testing x[j] == x[f] + a instead once
-                # matched a CAV on its own path behind which another CAV queued, at the
-                # steps where SUMO's gap made the sum exact, and fed that CAV's own QP the
-                # gap's rate as its speed: ingolstadt7, a rear-end margin of -0.16 m.)
+                # its own: its speed stays SUMO's (it may be a CAV whose own QP reads it)
                 continue
             if own[j] not in (path[f], -1):  # on another path's coordinates
                 if x_seen is x:

@@ -91,6 +91,30 @@ def _recorded_steps(scenario: str, scale: float, tmp_path, monkeypatch, every: i
     return calls
 
 
+def _at_cap(args, rows) -> np.ndarray:
+    """Per CAV of a recorded step: a lateral row's bound within :data:`ROW_ATOL` (scaled by
+    the row's coefficient) of the braking cap, or the yield stop's barrier, which decides
+    whether the cap applies, within it of 0."""
+    from ocbf_traffic.control.barriers import ROW_PARAMS, YIELD_MARGIN_M
+
+    veh, cavs, _, pairs, _, params = args[:6]
+    A, B = rows[0], rows[1]
+    k_speed, v_min, m_lat, dt = (params[ROW_PARAMS.index(n)]
+                                 for n in ("k_speed", "v_min", "m_lat", "dt"))
+    v = veh.v[cavs.pos]
+    floor = np.maximum(cavs.u_lo, -k_speed * (v - v_min))
+    lat = slice(1, 1 + 2 * int(m_lat))
+    tol = ROW_ATOL * (1.0 + np.abs(A[:, lat]) * (1.0 + np.abs(floor[:, None])))
+    near = (np.abs(B[:, lat] - A[:, lat] * floor[:, None]) <= tol).any(axis=1)
+    pos_of = {int(p): i for i, p in enumerate(cavs.pos.tolist())}
+    for q, r in enumerate(args[2].veh[pairs.row].tolist()):
+        i = pos_of[r]
+        h = (pairs.area[q] - YIELD_MARGIN_M - dt * v[i]
+             - v[i] * v[i] / (2.0 * abs(cavs.u_stop[i])))
+        near[i] |= abs(h) <= ROW_ATOL * (1.0 + abs(pairs.area[q]))
+    return near
+
+
 @pytest.mark.parametrize("scenario,scale", [("intersection", 20.0), ("roundabout", 4.0),
                                             ("merging", 11.0)])
 def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, scale: float,
@@ -109,9 +133,16 @@ def test_compiled_step_matches_the_numpy_oracle_on_real_steps(scenario: str, sca
     for args, (sol, _, bits, _, groups, ok) in calls:
         assert ok
         got, want = ocbf_rows(*args[:6]), ocbf_rows_np(*args[:6])
-        for g, w in zip(got[:-1], want[:-1], strict=True):
+        # the braking cap's two tests can go either way by an ulp where a CAV is at them:
+        # there its lateral bounds and its flag are not compared
+        edge = _at_cap(args, got)
+        lat = slice(1, 1 + 2 * int(args[5][11]))
+        for k, (g, w) in enumerate(zip(got[:-1], want[:-1], strict=True)):
+            if k == 1:
+                g, w = g.copy(), w.copy()
+                g[edge, lat] = w[edge, lat] = 0.0
             np.testing.assert_allclose(g, w, rtol=0, atol=ROW_ATOL)
-        np.testing.assert_array_equal(got[-1], want[-1])  # where the braking cap bound
+        np.testing.assert_array_equal(got[-1] | edge, want[-1] | edge)  # where it bound
         ref = ocbf_step_np(*args)
         np.testing.assert_array_equal(sol.status, ref[2])
         np.testing.assert_allclose(sol.u, ref[0], rtol=0, atol=1e-12)
