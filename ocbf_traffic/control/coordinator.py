@@ -178,7 +178,7 @@ class Approach(NamedTuple):
 
 @njit(cache=True)
 def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, decel, accel,
-                   v_top):
+                   v_top, h_touch=math.nan, c_clear=math.nan):
     """Whether an HDV (``hdv``, an :class:`Approach`: ``d`` m before the junction, ``o``
     before it has left it, at ``v``) crosses it before a CAV (``cav``), as SUMO's driver
     will.
@@ -211,6 +211,14 @@ def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, dece
     if d_h <= 0.0 or d_c <= 0.0:
         if not crossing:
             return o_h <= o_c
+        if d_h <= 0.0 < d_c and math.isfinite(c_clear):
+            # An HDV in the junction, a CAV still before it: SUMO's driver past its line
+            # waits only for what is in its way there and then goes on (it had stood for
+            # the CAV ahead of this one, and moved off as that one cleared). The CAV goes
+            # first only if its body is clear of their area before the HDV, moving off
+            # now, reaches where the bodies touch.
+            return (cav_arrival(t, c_clear, v_c, accel, v_top)
+                    > cav_arrival(t, h_touch, v_h, accel, v_top))
         # an HDV moving in the junction is predicted as the CAV is (one that had waited
         # at its internal stop goes on once it moves: at constant speed it would be first
         # only once the CAV could no longer stop before the area)
@@ -334,8 +342,9 @@ def last_cav_first(t, vs, h, j, d_h, cs, c):
     veh, path, x, v = vs.veh, vs.path, vs.x, vs.v
     jn = c.junctions
     junction_m, junction_out, junction_link = jn.entry_m, jn.exit_m, jn.link
-    prohibits, foes = jn.prohibits, jn.foes
+    prohibits, foes, junction_stop = jn.prohibits, jn.foes, jn.stop_m
     decel, accel, v_nominal, decided = c.decel, c.accel, c.v_nominal, c.decided
+    cps, occupied_m = c.cps, c.occupied_m
     n_demand = c.entry_t.shape[0]
     lh = junction_link[path[h], j]
     hdv = Approach(d_h, v[h], junction_out[path[h], j] - x[h])
@@ -353,7 +362,14 @@ def last_cav_first(t, vs, h, j, d_h, cs, c):
         must = lh >= 0 and lc >= 0 and prohibits[j, lc, lh]
         prio = lh >= 0 and lc >= 0 and prohibits[j, lh, lc]
         cav = Approach(d_c, v[i], junction_out[path[i], j] - x[i])
-        first = hdv_goes_first(t, hdv, cav, must, prio, meet == 2, decel, accel, v_nominal)
+        h_touch = c_clear = math.nan
+        if meet == 2 and d_h <= 0.0 < d_c and not x[h] <= junction_stop[path[h], j]:
+            # the HDV in the junction, past its internal stop if it has one (NaN: none):
+            # judged at the area it shares with the CAV (pair rule 1)
+            a_h, z_c = crossing_area(path[h], path[i], j, cps, x[h], occupied_m)
+            h_touch, c_clear = a_h - x[h], z_c + occupied_m - x[i]
+        first = hdv_goes_first(t, hdv, cav, must, prio, meet == 2, decel, accel, v_nominal,
+                               h_touch, c_clear)
         committed = d_c < v[i] * v[i] / (2.0 * decel)
         pair = veh[h] * n_demand + veh[i]
         first, keep = pair_order(first, decided.get(pair, np.int8(0)), meet, hdv, cav,
@@ -364,6 +380,29 @@ def last_cav_first(t, vs, h, j, d_h, cs, c):
             last = max(last, q)
             waits_later = waits_later or (v[i] < PREDICT_V_MIN and d_c > 0.0)
     return last
+
+
+@njit(cache=True)
+def crossing_area(ph, pc, j, cps, x_h, occupied_m):
+    """Where paths ``ph`` (an HDV's, at ``x_h``) and ``pc`` (a CAV's) share space at
+    junction ``j`` (``cps``: :class:`ConflictPoints`), over the crossing points they share
+    there that the HDV's body has not cleared (its front ``occupied_m`` past the point's
+    clearance): on ``ph``, where the bodies first touch at the earliest (its distance less
+    ``touch``); on ``pc``, where its body is clear of the latest (its distance plus
+    ``clear``). NaN, NaN where there is none (merges are not crossings)."""
+    h_touch, c_clear = math.inf, -math.inf
+    for s in range(cps.count[ph]):
+        g = cps.index[ph, s]
+        if (cps.junction[g] != j or not math.isfinite(cps.clear[g])
+                or x_h > cps.dist[ph, s] + cps.clear[g] + occupied_m):
+            continue
+        for q in range(cps.count[pc]):
+            if cps.index[pc, q] == g:
+                h_touch = min(h_touch, cps.dist[ph, s] - cps.touch[g])
+                c_clear = max(c_clear, cps.dist[pc, q] + cps.clear[g])
+    if c_clear == -math.inf:
+        return math.nan, math.nan
+    return h_touch, c_clear
 
 
 @njit(cache=True)
@@ -1622,7 +1661,7 @@ def relations_args(n_demand: int = 1, n_junctions: int = 1, **fields) -> Relatio
     nan2 = np.full((1, n_junctions), np.nan)
     no_links = np.zeros((n_junctions, 1, 1), dtype=np.bool_)
     junctions = Junctions(nan2, nan2.copy(), np.full((1, n_junctions), -1, dtype=np.int64),
-                          no_links, no_links.astype(np.int8))
+                          no_links, no_links.astype(np.int8), nan2.copy())
     args = dict(status=np.zeros(n_demand, dtype=np.int8), entry_t=np.zeros(n_demand),
                 entry_x=0.0, is_cav=np.ones(n_demand, dtype=np.bool_), lanes=lanes,
                 shared=shared, cps=cps, junctions=junctions,

@@ -86,6 +86,10 @@ class PathGeometry:
     junction_exits: tuple[tuple[str, float], ...] = ()
     #: (junction id, SUMO link index of the path's connection there) per junction crossed
     links: tuple[tuple[str, int], ...] = ()
+    #: (junction id, distance of the path's internal stop there) per junction where an
+    #: internal junction splits its way (a left turn's wait position, where SUMO's driver
+    #: yields to its foes again: the end of its first internal lane)
+    internal_stops: tuple[tuple[str, float], ...] = ()
 
     def locate(self, lane_id: str, lane_pos: float) -> float:
         """Path coordinate x of a vehicle at ``lane_pos`` on ``lane_id`` (KeyError if off-path)."""
@@ -1200,7 +1204,7 @@ def _path_geometry(net, jset: set[str], name: str, rp: _RawPath, entry_pos: floa
             route_edges.append(net.getLane(lane_id).getEdge().getID())
     stop = next(ln for ln in rp.lanes if not ln.startswith(":")
                 and net.getLane(ln).getEdge().getToNode().getID() in jset)
-    crossed, leaves, links = _junctions_on(net, rp.lanes, off, lengths)
+    crossed, leaves, links, stops = _junctions_on(net, rp.lanes, off, lengths)
     return PathGeometry(
         name=name,
         entry_edge=rp.entry_edge,
@@ -1218,6 +1222,7 @@ def _path_geometry(net, jset: set[str], name: str, rp: _RawPath, entry_pos: floa
         junctions=tuple(crossed.items()),
         junction_exits=tuple(leaves.items()),
         links=tuple(links.items()),
+        internal_stops=tuple(stops.items()),
     )
 
 
@@ -1242,23 +1247,29 @@ def _speed_limits(route: Sequence[str], off: Mapping[str, float], lanes: _Lanes,
 
 def _junctions_on(net, route: Sequence[str], off: Mapping[str, float],
                   lengths: Mapping[str, float]
-                  ) -> tuple[dict[str, float], dict[str, float], dict[str, int]]:
+                  ) -> tuple[dict[str, float], dict[str, float], dict[str, int],
+                             dict[str, float]]:
     """Per junction a path crosses (in order): the distance at which it enters it, the
-    distance at which it leaves it, and the SUMO link index of its connection there."""
+    distance at which it leaves it, the SUMO link index of its connection there, and where
+    an internal junction splits its way there, the distance of that internal stop."""
     crossed: dict[str, float] = {}
     leaves: dict[str, float] = {}
     links: dict[str, int] = {}
+    stops: dict[str, float] = {}
     for k, lane_id in enumerate(route):
         if lane_id.startswith(":"):
             node = net.getLane(lane_id).getEdge().getFromNode().getID()
             crossed.setdefault(node, off[lane_id])
             leaves[node] = off[lane_id] + lengths[lane_id]
             prev = route[k - 1]
-            if not prev.startswith(":") and node not in links:
+            if (prev.startswith(":")  # the second internal lane of a split connection
+                    and net.getLane(prev).getEdge().getFromNode().getID() == node):
+                stops.setdefault(node, off[lane_id])
+            elif node not in links:
                 conn = next(c for c in net.getLane(prev).getOutgoing()
                             if c.getViaLaneID() == lane_id)
                 links[node] = conn.getJunctionIndex()
-    return crossed, leaves, links
+    return crossed, leaves, links, stops
 
 
 def _prohibits(net, paths: Iterable[PathGeometry]) -> dict[str, np.ndarray]:

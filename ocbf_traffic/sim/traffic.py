@@ -81,6 +81,7 @@ class Junctions(NamedTuple):
     link: np.ndarray       # (n_paths, n_junctions) its SUMO link index at j, -1
     prohibits: np.ndarray  # (n_junctions, n_links, n_links) link a makes link b yield
     foes: np.ndarray       # (n_junctions, n_links, n_links) 1 they merge, 2 they cross, 0
+    stop_m: np.ndarray     # (n_paths, n_junctions) its internal stop in j, NaN: none
 
 
 def one_junction(count: np.ndarray, index: np.ndarray, dist: np.ndarray, entry_m: float,
@@ -96,7 +97,7 @@ def one_junction(count: np.ndarray, index: np.ndarray, dist: np.ndarray, entry_m
     e = np.full((n_paths, 1), float(entry_m))
     junctions = Junctions(e, e + 30.0, np.arange(n_paths, dtype=np.int64)[:, None],
                           np.zeros((1, n_paths, n_paths), dtype=np.bool_),
-                          foes.astype(np.int8)[None])
+                          foes.astype(np.int8)[None], np.full((n_paths, 1), np.nan))
     return cps, junctions
 
 
@@ -309,9 +310,10 @@ def _junctions(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
     shape = (len(names), max(len(junction_ids), 1))
     entry_m, exit_m = np.full(shape, np.nan), np.full(shape, np.nan)
     link = np.full(shape, -1, dtype=np.int64)
+    stop_m = np.full(shape, np.nan)
     for n, p in geom.paths.items():
         for table, pairs in ((entry_m, p.junctions), (exit_m, p.junction_exits),
-                             (link, p.links)):
+                             (link, p.links), (stop_m, p.internal_stops)):
             for j, value in pairs:
                 if j in j_code:
                     table[code[n], j_code[j]] = value
@@ -341,7 +343,7 @@ def _junctions(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
                 if a != b:
                     j = j_code[cp_node[c]]
                     foes[j, a, b] = max(foes[j, a, b], meet)
-    return Junctions(entry_m, exit_m, link, prohibits, foes)
+    return Junctions(entry_m, exit_m, link, prohibits, foes, stop_m)
 
 
 #: How much further than its reaction and braking distance (m) a CAV asks SUMO for a leader
@@ -754,7 +756,7 @@ def empty_tables() -> tuple[Lanes, Shared, ConflictPoints, Junctions]:
                    nan3, nan3),
             ConflictPoints(np.ones(1, dtype=np.int64), i2, f2, i2, f, f, i),
             Junctions(f2, f2, i2, np.zeros((1, 1, 1), dtype=np.bool_),
-                      np.zeros((1, 1, 1), dtype=np.int8)))
+                      np.zeros((1, 1, 1), dtype=np.int8), np.full((1, 1), np.nan)))
 
 
 def warm_up() -> None:

@@ -40,16 +40,19 @@ def _cps(**columns) -> ConflictPoints:
     return empty_tables()[2]._replace(**columns)
 
 
-def _junctions(entry_m, exit_m=None, link=None, prohibits=None, foes=None) -> Junctions:
-    """A junction table: per path and junction its entry, exit (NaN) and link (0), per
-    junction the links' rules (none, where not given)."""
+def _junctions(entry_m, exit_m=None, link=None, prohibits=None, foes=None,
+               stop_m=None) -> Junctions:
+    """A junction table: per path and junction its entry, exit (NaN), link (0) and internal
+    stop (NaN), per junction the links' rules (none, where not given)."""
     entry_m = np.asarray(entry_m, float)
     nj = entry_m.shape[1]
     exit_m = np.full_like(entry_m, np.nan) if exit_m is None else np.asarray(exit_m, float)
     link = np.zeros(entry_m.shape, np.int64) if link is None else np.asarray(link, np.int64)
     return Junctions(entry_m, exit_m, link,
                      np.zeros((nj, 1, 1), np.bool_) if prohibits is None else prohibits,
-                     np.zeros((nj, 1, 1), np.int8) if foes is None else foes)
+                     np.zeros((nj, 1, 1), np.int8) if foes is None else foes,
+                     np.full_like(entry_m, np.nan) if stop_m is None
+                     else np.asarray(stop_m, float))
 
 
 LATE_OFF = "ocbf.late_merge_relaxation=false"
@@ -85,6 +88,48 @@ def test_an_hdv_moving_off_its_internal_stop_is_predicted_as_a_cav() -> None:
     assert cav_arrival(0.0, 6.0, 1.5, 1.5, 13.9) < t_c < predicted_arrival(0.0, 6.0, 1.5)
     assert _hdv_first(**args, v_h=1.5)          # accelerating, it is out first
     assert not _hdv_first(**args, v_h=0.05)     # standing: the floor, after the CAV
+
+
+def test_an_hdv_in_the_junction_is_judged_at_the_area_it_shares_with_a_cav_coming() -> None:
+    """Pair rule 1 where they cross, the HDV in the junction past its internal stop (or
+    without one), the CAV still before the junction: the CAV goes first only if its body
+    is clear of their area before the HDV, moving off now (standing too), reaches where
+    the bodies touch. SUMO's driver past its line waits only for what is in its way there:
+    on the built-in intersection one stood 4.7 m into the junction for the CAV ahead of
+    this one and moved off as that one cleared; at the 0.1 m/s floor it came after this
+    CAV, into its side. An HDV at its internal stop (a left turn's wait position) yields
+    to its foes again there, and keeps the floor."""
+    from ocbf_traffic.control.coordinator import stream_keys
+
+    # HDV 4.7 m into the junction, standing; the CAV 3 m before it at 3.15 m/s
+    args = dict(t=0.0, d_h=-4.7, v_h=0.0, o_h=25.3, d_c=3.0, v_c=3.15, o_c=33.0,
+                hdv_must_yield=False, hdv_has_priority=False, crossing=True, decel=3.0,
+                accel=0.75, v_top=10.0)
+    assert not _hdv_first(**args)                         # out of the junction: the floor
+    assert _hdv_first(**args, h_touch=4.3, c_clear=31.0)  # 3.4 s to touch, 5.8 s to clear
+    assert not _hdv_first(**args, h_touch=4.3, c_clear=5.0)  # clear in 1.4 s: the CAV
+
+    # the same through the keys: one junction, 100-130 m on both paths, the crossing point
+    # 110 m along the HDV's path (0) and 120 m along the CAV's (1), touch and clear 1 m
+    cps = _cps(touch=np.array([1.0, 0.0]), clear=np.array([1.0, np.nan]),
+               junction=np.array([0, 0]))._replace(
+        count=np.array([1, 1]), index=np.array([[0], [0]]),
+        dist=np.array([[110.0], [120.0]]), branch=np.array([[0], [1]]))
+    foes = np.array([[[0, 2], [2, 0]]], dtype=np.int8)
+
+    def hdv_before_cav(stop_m: float) -> bool:
+        junctions = _junctions([[100.0], [100.0]], [[130.0], [130.0]], [[0], [1]],
+                               np.zeros((1, 2, 2), dtype=np.bool_), foes,
+                               [[stop_m], [np.nan]])
+        c = relations_args(2, is_cav=np.array([False, True]), cps=cps, junctions=junctions,
+                           v_nominal=10.0, accel=0.75, decel=3.0)
+        k = stream_keys(0.0, _vehicles([0, 1], [0, 1], [104.7, 97.0], [0.0, 3.15]),
+                        np.array([0, 1]), np.array([-1, -1]), c)
+        return bool(k[0, 0] < k[1, 0])
+
+    assert hdv_before_cav(np.nan)     # no internal stop: judged at the area
+    assert hdv_before_cav(104.0)      # past its internal stop
+    assert not hdv_before_cav(105.0)  # at its internal stop: the floor, after the CAV
 
 
 def test_in_a_merge_the_one_nearer_the_merge_goes_first() -> None:

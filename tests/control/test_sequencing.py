@@ -271,7 +271,7 @@ def _two_junctions(x2, v2, entry_t2, committed):
     entry = np.array([[300.0, 400.0], [300.0, nan], [nan, 450.0]])
     junctions = Junctions(entry, entry + 30.0, np.array([[0, 0], [1, -1], [-1, 1]]),
                           np.zeros((2, 2, 2), dtype=np.bool_),
-                          np.full((2, 2, 2), 2, dtype=np.int8))
+                          np.full((2, 2, 2), 2, dtype=np.int8), np.full((3, 2), nan))
     commits = new_commits()
     if committed:
         commits[2 * 2 + 1] = 2.0

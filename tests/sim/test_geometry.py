@@ -10,7 +10,7 @@ import sumolib
 
 from ocbf_traffic.errors import UserError
 from ocbf_traffic.sim.geometry import Geometry, load_geometry
-from tests.conftest import ROOT
+from tests.conftest import RESCO, ROOT
 from tests.oracles import builtin_geometry
 
 
@@ -139,6 +139,38 @@ def test_intersection_crossings_only_and_rotation_symmetric(intersection: Geomet
     # right turns cross nothing (each movement has its own target lane); throughs and lefts 4
     assert {counts[f"{a}in_{r}out"] for a, r in zip("NESW", "WNES", strict=True)} == {0}
     assert sum(counts.values()) == 2 * len(g.conflict_partners)
+
+
+def test_internal_stops_are_where_the_nets_internal_junctions_split_a_way() -> None:
+    """A path's internal stop at a junction (``PathGeometry.internal_stops``, the table's
+    ``Junctions.stop_m``) is where an internal junction of the net splits its way (a left
+    turn's wait position): the start of the via lane that the internal junction is named
+    after (read here from the net's XML), the first per junction; paths without one have
+    none. On the built-in intersection two left turns have one."""
+    import xml.etree.ElementTree as ET
+
+    from ocbf_traffic.paths import NETWORKS_DIR
+    from ocbf_traffic.sim.traffic import PathTable
+
+    cases = [(NETWORKS_DIR / "intersection" / "intersection.net.xml", "C", 300.0)]
+    if RESCO is not None:
+        cases.append((RESCO / "cologne3" / "cologne3.net.xml",
+                      "cluster_2415878664_254486231_359566_359576", 150.0))
+    for net_file, junction, length in cases:
+        g = load_geometry(net_file, [junction], length, 50.0)
+        internal = {el.get("id") for el in ET.parse(net_file).getroot().iter("junction")
+                    if el.get("type") == "internal"}
+        table = PathTable.from_geometry(g)
+        j = table.junction_ids.index(junction)
+        for n, p in g.paths.items():
+            want = [p.lane_offsets[lane] for lane in p.lane_sequence if lane in internal]
+            got = dict(p.internal_stops).get(junction)
+            assert got == (want[0] if want else None)
+            stop = table.junctions.stop_m[table.code[n], j]
+            assert stop == got if want else math.isnan(stop)
+    intersection = load_geometry(cases[0][0], ["C"], 300.0, 50.0)
+    assert {n for n, p in intersection.paths.items() if p.internal_stops} == {
+        "Nin_Eout", "Sin_Wout"}
 
 
 def test_locate_is_continuous_along_paths(
