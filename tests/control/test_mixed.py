@@ -132,6 +132,26 @@ def test_an_hdv_in_the_junction_is_judged_at_the_area_it_shares_with_a_cav_comin
     assert not hdv_before_cav(105.0)  # at its internal stop: the floor, after the CAV
 
 
+def test_the_area_two_paths_share_is_from_their_shared_crossing_points() -> None:
+    """:func:`~ocbf_traffic.control.coordinator.crossing_area`: on the HDV's path the
+    earliest crossing point the two paths share at the junction less its touch, on the
+    CAV's the latest plus its clearance; merges, other junctions and the points the HDV's
+    body has cleared (its front 7 m past the clearance) do not count."""
+    from ocbf_traffic.control.coordinator import crossing_area
+
+    # CP 0 at 10 m (HDV) / 33 m (CAV), touch 2, clear 4; CP 1 at 14 / 30 m, touch 3, clear
+    # 5; CP 2 a merge at 20 / 40 m
+    cps = _cps(touch=np.array([2.0, 3.0, 1.0, 0.0]), clear=np.array([4.0, 5.0, np.nan, 0.0]),
+               junction=np.array([0, 0, 0, 0]))._replace(
+        count=np.array([3, 3]), index=np.array([[0, 1, 2], [1, 0, 2]]),
+        dist=np.array([[10.0, 14.0, 20.0], [30.0, 33.0, 40.0]]),
+        branch=np.array([[0, 0, 0], [1, 1, 1]]))
+    assert crossing_area(0, 1, 0, cps, 0.0, 7.0) == (8.0, 37.0)
+    assert crossing_area(0, 1, 0, cps, 22.0, 7.0) == (11.0, 35.0)  # CP 0 cleared
+    assert all(np.isnan(crossing_area(0, 1, 0, cps, 27.0, 7.0)))   # both cleared
+    assert all(np.isnan(crossing_area(0, 1, 1, cps, 0.0, 7.0)))    # another junction
+
+
 def test_in_a_merge_the_one_nearer_the_merge_goes_first() -> None:
     """Once either is in a merging junction nobody passes anybody: the one with less way to
     its exit goes first, however fast the other comes (a constant-speed prediction put an
