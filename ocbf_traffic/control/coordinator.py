@@ -203,7 +203,12 @@ def hdv_goes_first(t, hdv, cav, hdv_must_yield, hdv_has_priority, crossing, dece
     committed) :func:`cav_arrival` (``accel``, ``v_top``): predicted at constant speed, a
     CAV waiting at the stop line would come after every HDV still coming and wait there
     for good, and one standing in the junction would come after an HDV that waits at its
-    internal stop for it: each would wait for the other."""
+    internal stop for it: each would wait for the other.
+
+    Given the area the two paths share (``c_clear`` finite: the CAV's way until its body is
+    clear of it; ``h_touch`` the HDV's until the bodies touch; :func:`crossing_area`), an
+    HDV in the junction against a CAV before it at a crossing is judged there instead:
+    the CAV goes first only if it is clear before the HDV, moving off now, touches it."""
     d_h, v_h, o_h = hdv.d, hdv.v, hdv.o
     d_c, v_c, o_c = cav.d, cav.v, cav.o
     if d_h <= 0.0 < d_c and hdv_has_priority and crossing:
