@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from ocbf_traffic.sim.geometry import Geometry
+from ocbf_traffic.sim.geometry import Geometry, PathGeometry
 
 
 class Lanes(NamedTuple):
@@ -32,7 +32,11 @@ class Lanes(NamedTuple):
     #: where a vehicle that changed lanes on a multi-lane edge is located (SUMO's own lane
     #: changes; CAVs under control never change lanes)
     locate: np.ndarray
-    order: np.ndarray       # (n_paths, longest path) p's lane codes in driving order, -1 pad
+    #: (n_paths, longest) p's lane codes in driving order, then those every path starting on
+    #: p's exit lane takes next (a route that passes the CZ again from there), -1 pad: where
+    #: a follower of p looks for its rear-end leader
+    order: np.ndarray
+    order_x: np.ndarray     # (n_paths, longest) x of each ``order`` lane's start on p
     exit_m: np.ndarray      # (n_paths,) the CZ exit's distance on p
     exit_start: np.ndarray  # (n_paths,) where p's exit lane starts
 
@@ -192,12 +196,39 @@ def _lanes(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
                 if sib not in p.lane_offsets:
                     locate[code[n], lane_code[sib]] = off
     n_lanes = offsets.shape[1] - 1
-    seqs = [sorted(np.flatnonzero(np.isfinite(row[:n_lanes])), key=lambda ln, r=row: r[ln])
+    seqs = [[(int(ln), float(row[ln])) for ln in sorted(np.flatnonzero(np.isfinite(row[:n_lanes])),
+                                                         key=lambda ln, r=row: r[ln])]
             for row in offsets]
+    for n, p in geom.paths.items():
+        seqs[code[n]] += [(lane_code[ln], x) for ln, x in lanes_after(geom, p)]
     order = np.full((len(seqs), max(len(q) for q in seqs)), -1, dtype=np.int64)
+    order_x = np.full(order.shape, np.nan)
     for i, q in enumerate(seqs):
-        order[i, :len(q)] = q
-    return Lanes(offsets, locate, order, exit_m, exit_start)
+        order[i, :len(q)] = [ln for ln, _ in q]
+        order_x[i, :len(q)] = [x for _, x in q]
+    return Lanes(offsets, locate, order, order_x, exit_m, exit_start)
+
+
+def lanes_after(geom: Geometry, p: PathGeometry) -> list[tuple[str, float]]:
+    """The lanes past the end of path ``p`` that every path starting on its exit lane takes
+    next (their common lanes, up to where they part), with the x of each lane's start as
+    seen from ``p``; none where no path starts there. A vehicle whose route passes the CZ
+    again from its exit lane is still on its way: the vehicles ahead on the next path are
+    its leaders before it gets onto that path (it would come onto it too close behind them
+    otherwise)."""
+    last = p.lane_sequence[-1]
+    nxt = [q.lane_sequence[1:] for q in geom.paths.values()
+           if q.lane_sequence[0] == last and q.name != p.name]
+    if not nxt:
+        return []
+    common = []
+    for lanes in zip(*nxt, strict=False):
+        if any(ln != lanes[0] for ln in lanes) or lanes[0] in p.lane_offsets:
+            break
+        common.append(lanes[0])
+    q = next(q for q in geom.paths.values() if q.lane_sequence[0] == last and q.name != p.name)
+    shift = p.lane_offsets[last] - q.lane_offsets[last]
+    return [(ln, shift + q.lane_offsets[ln]) for ln in common]
 
 
 def _zone_of(geom: Geometry, names: Sequence[str]) -> tuple[str, ...]:
@@ -550,7 +581,7 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
     the split, at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer
     (lowest index on ties among such).
     """
-    offsets, path_lanes = lanes.offsets, lanes.order
+    offsets, path_lanes, lane_x = lanes.offsets, lanes.order, lanes.order_x
     combo_id, combo_start = shared.combo_id, shared.combo_start
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
@@ -576,7 +607,7 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
             ln = path_lanes[p, li]
             if ln < 0:
                 break
-            off = offsets[p, ln]
+            off = lane_x[p, li]
             lo, hi = start[ln], start[ln + 1]
             while lo < hi:  # first vehicle of the lane strictly ahead of thr
                 mid = (lo + hi) // 2
@@ -751,7 +782,7 @@ def empty_tables() -> tuple[Lanes, Shared, ConflictPoints, Junctions]:
     """One-path tables of the step loop's types (for warming the kernels up)."""
     f, i = np.zeros(1), np.zeros(1, dtype=np.int64)
     f2, i2, nan3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
-    return (Lanes(f2, f2, i2, f, f),
+    return (Lanes(f2, f2, i2, f2, f, f),
             Shared(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), nan3, nan3,
                    nan3, nan3),
             ConflictPoints(np.ones(1, dtype=np.int64), i2, f2, i2, f, f, i),
