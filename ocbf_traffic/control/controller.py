@@ -374,6 +374,12 @@ class OCBFController:
                                     cavs, margins, s.v, s.veh, self._control)
         return res.u, block, ints
 
+    def passes_back(self, qs: np.ndarray) -> None:
+        """Vehicles ``qs`` (demand indices) came back into their zone straight on from their
+        last pass's exit: the coordinator releases them (its
+        :meth:`~ocbf_traffic.control.coordinator.Coordinator.passes_back`)."""
+        self.coord.passes_back(qs)
+
     def new_passes(self, qs: np.ndarray) -> dict[str, np.ndarray]:
         """Vehicles ``qs`` (demand indices) start a pass in another zone: returns the
         :meth:`vehicle_columns` of the passes they end, which start anew (the coordinator's

@@ -597,7 +597,8 @@ class Coordinator:
             n, depth=dr_depth, beta=self.beta, phi=dr_phi, delta=dr_delta, brake=self.commit_decel,
             gain=self.beta * dr_min_gain_s,
             v_nominal=float(policy.v_nominal))
-        self.status = np.zeros(n, dtype=np.int8)  # 0 not yet entered, 1 in CZ, 2 exited
+        # 0 not yet entered, 1 in CZ, 2 exited, 3 to leave at the next step (passes_back)
+        self.status = np.zeros(n, dtype=np.int8)
         self.entry_t = np.full(n, np.nan)
         # The references (REF_ROWS): rows of one array, one argument for the compiled step,
         # each also an attribute. Re-plans restart the live one from the current state.
@@ -627,6 +628,14 @@ class Coordinator:
         self.yield_to[qs] = -1
         forget(self.seq, qs)
         forget_pairs(self.decided, np.asarray(qs, dtype=np.int64), self.status.shape[0])
+
+    def passes_back(self, qs: np.ndarray) -> None:
+        """Vehicles ``qs`` (demand indices) came back into the zone they are in, straight on
+        from their last pass's exit (:meth:`~ocbf_traffic.sim.traffic.RouteMatcher.
+        passes_back`): those still in it leave it at the next step (:func:`cz_transitions`;
+        a CAV is released) and are back in it, driven by SUMO."""
+        qs = np.asarray(qs, dtype=np.int64)
+        self.status[qs[self.status[qs] == 1]] = 3
 
     def update(self, t: float, veh: np.ndarray, path: np.ndarray, lane: np.ndarray,
                x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, Relations]:
@@ -706,12 +715,12 @@ def cz_transitions(t, x, path, veh, c):
     :class:`RelationsArgs`).
 
     A located vehicle (finite ``x``) is in the CZ while ``c.entry_x <= x <=
-    c.lanes.exit_m[path]``; ``c.status`` (0 not entered, 1 in the CZ, 2 exited) and
-    ``c.entry_t`` are updated in place for every vehicle, CAV or not (``c.is_cav`` per
-    demand index). A vehicle back in the CZ after it left is driven by SUMO: it counts as
-    an HDV from then on (``is_cav`` in place). Returns positions in the step arrays:
-    ``(entered, exited, cavs, located, hdvs)``: the CAVs that entered, left, are in the CZ,
-    every located vehicle, the HDVs in the CZ.
+    c.lanes.exit_m[path]``; ``c.status`` (0 not entered, 1 in the CZ, 2 exited, 3 leaving
+    now: :meth:`Coordinator.passes_back`) and ``c.entry_t`` are updated in place for every
+    vehicle, CAV or not (``c.is_cav`` per demand index). A vehicle back in the CZ after it
+    left is driven by SUMO: it counts as an HDV from then on (``is_cav`` in place). Returns
+    positions in the step arrays: ``(entered, exited, cavs, located, hdvs)``: the CAVs that
+    entered, left, are in the CZ, every located vehicle, the HDVs in the CZ.
     """
     exit_m, status, entry_t, entry_x, is_cav = (c.lanes.exit_m, c.status, c.entry_t,
                                                 c.entry_x, c.is_cav)
@@ -731,6 +740,11 @@ def cz_transitions(t, x, path, veh, c):
         q = veh[i]
         st = status[q]
         cav = is_cav[q]
+        if st == 3:  # its pass ended at its path's exit, where the next began
+            if cav:
+                exited[nx] = i
+                nx += 1
+            status[q] = st = 2
         if in_cz and st == 0:
             if cav:
                 entered[ne] = i

@@ -729,6 +729,12 @@ class Recorder:
         return out[0], out[1]
 
     # -- results -----------------------------------------------------------------------------
+    def passes_back(self, qs: np.ndarray) -> None:
+        """Vehicles ``qs`` (demand indices) came back into the zone straight on from their
+        last pass's exit (:meth:`~ocbf_traffic.sim.traffic.RouteMatcher.passes_back`): they
+        have left it once (``AGAIN``), as a vehicle that left the CZ's lanes in between."""
+        self.state[AGAIN, np.asarray(qs, dtype=np.int64)] = 1.0
+
     def new_passes(self, qs: np.ndarray, paths: np.ndarray,
                    extra: Mapping[str, np.ndarray]) -> None:
         """Vehicles ``qs`` (demand indices) start a pass in another zone: the rows of the

@@ -339,6 +339,12 @@ class CoSimLoop:
                 if p.controller is not None:
                     extra.update(p.controller.new_passes(qs))
                 p.recorder.new_passes(qs, np.array([c[1] for c in closed]), extra)
+            back = p.matcher.passes_back()
+            if back:  # straight on from a pass's exit into the same zone: SUMO's this time
+                qs = np.array(back, dtype=np.int64)
+                if p.controller is not None:
+                    p.controller.passes_back(qs)
+                p.recorder.passes_back(qs)
             if p.controller is not None:
                 for i in (i for i in mismatched if p.is_cav[veh[i]]):
                     # a CAV cannot change lanes under OCBF (an HDV is SUMO's)

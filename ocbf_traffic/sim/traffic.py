@@ -823,10 +823,12 @@ class RouteMatcher:
     the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
     change lanes under control), the SUMO arm lets SUMO's lane changing handle it. A
     vehicle crosses each zone of the CZ under OCBF once: one whose route brings it back
-    into the zone it left is located on its new path (the CAVs see it) but driven by SUMO,
-    and counted (``reentries``); one that comes into another zone (off the CZ's lanes in
-    between, or past its path's CZ exit onto the next zone's entry) starts a new pass
-    there, under OCBF, whose per-pass figures start anew (:meth:`closed_passes`).
+    into the zone it left (off the CZ's lanes in between, or on from its path's exit lane
+    onto a path of the zone that begins there) is located on its new path (the CAVs see it)
+    but driven by SUMO, and counted (``reentries``, :meth:`passes_back`); one that comes
+    into another zone (off the CZ's lanes in between, or past its path's CZ exit onto the
+    next zone's entry) starts a new pass there, under OCBF, whose per-pass figures start
+    anew (:meth:`closed_passes`).
 
     Where a lane has several connections into the same edge and more than one path fits
     (a turn into either lane of a two-lane edge), SUMO picks the connection: the path is
@@ -864,6 +866,13 @@ class RouteMatcher:
                                             dtype=object), return_inverse=True)[1]
         self.multi = len(set(table.zone)) > 1
         self._closed: list[tuple[int, int, dict[str, Any]]] = []
+        self._back: list[int] = []
+        # per path code: its first and last lane's codes (a path that begins on the lane
+        # another ends on continues a route that passes the zone again from there)
+        self.first_lane = np.array([table.lane_code[geom.paths[n].lane_sequence[0]]
+                                    for n in table.names], dtype=np.int64)
+        self.last_lane = np.array([table.lane_code[geom.paths[n].lane_sequence[-1]]
+                                   for n in table.names], dtype=np.int64)
         self._closed_sum = dict.fromkeys(self.PASS_COLUMNS, 0)
         self.n_lanes = len(table.lane_code)
         self.normal_lanes = [tuple(ln for ln in geom.paths[name].lane_sequence
@@ -907,6 +916,13 @@ class RouteMatcher:
         """The passes closed since the last call: (vehicle, the path of the pass, its
         :data:`PASS_COLUMNS`), in the order they closed."""
         out, self._closed = self._closed, []
+        return out
+
+    def passes_back(self) -> list[int]:
+        """The vehicles (demand indices) that came back into the zone they left, since the
+        last call: SUMO drives them this pass (the coordinator orders them as it will, the
+        recorder keeps their figures apart)."""
+        out, self._back = self._back, []
         return out
 
     def reroute(self, q: int, route: Sequence[str]) -> None:
@@ -1005,12 +1021,18 @@ class RouteMatcher:
                     mismatched.append(i)
             else:
                 continue
+            if (self.entered[q] and self.assigned[q] and veh_path[q] != cands[best][0]
+                    and self.first_lane[cands[best][0]] == self.last_lane[veh_path[q]]):
+                # onto a path that begins on the lane its path ended on: its route passes
+                # the zone again from there, so it has left (its pass ended at that exit)
+                self.left[q] = True
             if self.left[q] and self.zone_code[cands[best][0]] != self.zone_code[veh_path[q]]:
                 self._close_pass(q, int(veh_path[q]))  # into another zone: a new pass
             elif self.left[q]:  # back in the zone: SUMO drives it this time (counted)
                 self.left[q] = False
                 self.reentries[q] += 1
                 self.settled[q] = False  # and its lane changes move it to other paths
+                self._back.append(q)
             elif self.assigned[q] and self.entered[q] and veh_path[q] != cands[best][0]:
                 self.switches[q] += 1  # SUMO took another connection than foreseen
             veh_path[q] = cands[best][0]
