@@ -348,9 +348,11 @@ class CoSimLoop:
             if p.controller is not None:
                 for i in (i for i in mismatched if p.is_cav[veh[i]]):
                     # a CAV cannot change lanes under OCBF (an HDV is SUMO's)
+                    pg = p.geom.paths[table.names[path[i]]]
                     p.matcher.reroute(veh[i], sim.reroute(
-                        st.ids[i], p.geom.paths[table.names[path[i]]].route_edges,
-                        st.lane[i], p.demand.vehicles["route"].iat[veh[i]][-1]))
+                        st.ids[i], pg.route_edges, st.lane[i],
+                        p.demand.vehicles["route"].iat[veh[i]][-1],
+                        p.geom.onward_edges.get(pg.exit_lane, ())))
             if p.approach_headway and st.departed:
                 sim.set_headway(st.departed if p.headway_ids is None else
                                 [d for d in st.departed if d in p.headway_ids],

@@ -135,6 +135,9 @@ class Geometry:
     #: per exit lane that ends short of ``exit_length_m`` (the map's next junction is
     #: there): the lanes a vehicle goes on to from it (each connection's first lane)
     beyond_lanes: Mapping[str, tuple[str, ...]] = field(default_factory=dict, compare=False)
+    #: per such exit lane: the edges its connections lead to, the only ones a route can go
+    #: on by from that lane (the edge ends in the CZ, where a CAV changes no lanes)
+    onward_edges: Mapping[str, tuple[str, ...]] = field(default_factory=dict, compare=False)
     _offset_index: Mapping[tuple[str, str], float] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -924,7 +927,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
     bodies = _Bodies(raw, lanes)
     _add_merge_points(merges, names, bodies, cps)
     _add_crossing_points(raw, names, lanes, bodies, cps)
-    exits, beyond = _exit_lanes(net, raw, lanes.lengths, lengths)
+    exits, beyond, onward = _exit_lanes(net, raw, lanes.lengths, lengths)
     jset = set(junctions)
     paths = {name: _path_geometry(net, jset, name, rp, zone.entries[rp.lanes[0]],
                                   offsets[name], lanes, cps.per_path[name],
@@ -948,6 +951,7 @@ def _build(net, path: pathlib.Path, label: str, junctions: Sequence[str], zone: 
         prohibits=MappingProxyType(_prohibits(net, paths.values())),
         split_apart_m=MappingProxyType(apart),
         beyond_lanes=MappingProxyType(dict(sorted(beyond.items()))),
+        onward_edges=MappingProxyType(dict(sorted(onward.items()))),
         _offset_index=MappingProxyType({(name, lane_id): o for name, off in offsets.items()
                                         for lane_id, o in off.items()}),
     )
@@ -1171,23 +1175,28 @@ def _add_crossing_points(raw: Sequence[_RawPath], names: Sequence[str], lanes: _
 
 def _exit_lanes(net, raw: Sequence[_RawPath], lengths: Mapping[str, float],
                 reach: _Lengths) -> tuple[dict[str, tuple[str, float, str]],
+                                          dict[str, tuple[str, ...]],
                                           dict[str, tuple[str, ...]]]:
     """Per exit lane (:attr:`ZoneReport.exits`): the lane, the CZ's length on it and why
     shorter than the exit length of the junction it leaves (``reach``); and per exit lane
-    that ends short of it, the lanes a vehicle goes on to (each connection's first lane)."""
+    that ends short of it, the lanes a vehicle goes on to (each connection's first lane) and
+    the edges they lead to."""
     exits: dict[str, tuple[str, float, str]] = {}
     beyond: dict[str, tuple[str, ...]] = {}
+    onward: dict[str, tuple[str, ...]] = {}
     for rp in raw:
         exit_lane = rp.lanes[-1]
         exit_length_m = reach.out_of(net.getLane(exit_lane).getEdge().getFromNode().getID())
         on_exit = min(exit_length_m, lengths[exit_lane])
         if on_exit < exit_length_m:
             exits[exit_lane] = (exit_lane, on_exit, "the exit edge ends")
+            out = net.getLane(exit_lane).getOutgoing()
             beyond[exit_lane] = tuple(sorted({c.getViaLaneID() or c.getToLane().getID()
-                                              for c in net.getLane(exit_lane).getOutgoing()}))
+                                              for c in out}))
+            onward[exit_lane] = tuple(sorted({c.getToLane().getEdge().getID() for c in out}))
         else:
             exits.setdefault(exit_lane, (exit_lane, on_exit, ""))
-    return exits, beyond
+    return exits, beyond, onward
 
 
 def _path_geometry(net, jset: set[str], name: str, rp: _RawPath, entry_pos: float,

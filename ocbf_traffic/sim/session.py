@@ -361,14 +361,20 @@ class SumoSession:
             v.setTau(i, tau)
             v.setMinGap(i, min_gap)
 
-    def reroute(self, veh_id: str, via: Sequence[str], lane: str,
-                destination: str) -> tuple[str, ...]:
+    def reroute(self, veh_id: str, via: Sequence[str], lane: str, destination: str,
+                onward: Sequence[str] = ()) -> tuple[str, ...]:
         """Send a vehicle along the edges ``via`` (from the edge of its ``lane`` on), then by
-        SUMO's fastest route to ``destination``; where that cannot be reached, its route
-        ends with ``via``. Returns its new route."""
+        SUMO's fastest route to ``destination`` (through whichever of the edges ``onward``
+        gives the fastest, where given: the last lane of ``via`` leads only there); where
+        that cannot be reached, its route ends with ``via``. Returns its new route."""
         v = self._s.vehicle
         edge = lane.rsplit("_", 1)[0]
         edges = list(via[list(via).index(edge):]) if edge in via else list(via)
+        if onward and destination not in edges:
+            ways = [(r.travelTime, e) for e in onward
+                    for r in (self._s.simulation.findRoute(e, destination),) if r.edges]
+            if ways:
+                edges.append(min(ways)[1])
         v.setRoute(veh_id, edges)
         if destination not in edges:
             try:

@@ -815,20 +815,21 @@ class RouteMatcher:
     """The path of each vehicle of a route file, found from its route and lane.
 
     A vehicle is on no path (``x`` NaN, driven by SUMO) until it is on a lane of the CZ's
-    paths. There its path is the one through its lane whose remaining edges are the rest
-    of its route (the furthest along where several are; the one it is on while it still
-    fits). Upstream of the CZ entry this is re-evaluated every step, as SUMO may change its
-    lane. A vehicle that reaches the CZ entry on a lane none of whose paths continue its
-    route (a lane mismatch) takes the path of its lane that follows its route longest (then
-    the first by name) and is counted; the OCBF arm re-routes it along that path (it cannot
-    change lanes under control), the SUMO arm lets SUMO's lane changing handle it. A
-    vehicle crosses each zone of the CZ under OCBF once: one whose route brings it back
-    into the zone it left (off the CZ's lanes in between, or on from its path's exit lane
-    onto a path of the zone that begins there) is located on its new path (the CAVs see it)
-    but driven by SUMO, and counted (``reentries``, :meth:`passes_back`); one that comes
-    into another zone (off the CZ's lanes in between, or past its path's CZ exit onto the
-    next zone's entry) starts a new pass there, under OCBF, whose per-pass figures start
-    anew (:meth:`closed_passes`).
+    paths. There its path is the one through its lane whose remaining edges are the rest of
+    its route (the furthest along where several are; the one it is on while it still fits),
+    and whose exit lane leads on to the route's next edge where that lane ends in the CZ
+    (:attr:`Geometry.onward_edges`). Upstream of the CZ entry this is re-evaluated every
+    step, as SUMO may change its lane. A vehicle that reaches the CZ entry on a lane none of
+    whose paths continue its route (a lane mismatch) takes the path of its lane that follows
+    its route longest (then the first by name) and is counted; the OCBF arm re-routes it
+    along that path (it cannot change lanes under control), the SUMO arm lets SUMO's lane
+    changing handle it. A vehicle crosses each zone of the CZ under OCBF once: one whose
+    route brings it back into the zone it left (off the CZ's lanes in between, or on from
+    its path's exit lane onto a path of the zone that begins there) is located on its new
+    path (the CAVs see it) but driven by SUMO, and counted (``reentries``,
+    :meth:`passes_back`); one that comes into another zone (off the CZ's lanes in between,
+    or past its path's CZ exit onto the next zone's entry) starts a new pass there, under
+    OCBF, whose per-pass figures start anew (:meth:`closed_passes`).
 
     Where a lane has several connections into the same edge and more than one path fits
     (a turn into either lane of a two-lane edge), SUMO picks the connection: the path is
@@ -889,6 +890,8 @@ class RouteMatcher:
                 self._on_lane.setdefault(table.lane_code[ln], []).append(
                     (pc, p.route_edges[max(k, 0):]))
         self._cache: dict[tuple[int, int, int], list[tuple[int, int, bool]]] = {}
+        # per path code: the edges its exit lane leads on to where that lane ends in the CZ
+        self._onward = [geom.onward_edges.get(geom.paths[n].exit_lane) for n in table.names]
 
     #: The per-pass figures of a vehicle (:meth:`closed_passes`).
     PASS_COLUMNS = ("entry_lane_mismatch", "path_switches", "reentries")
@@ -936,21 +939,27 @@ class RouteMatcher:
         self.route_idx[q] = self._route_code[r]
 
     def _candidates(self, r: int, ln: int, at: int = 0) -> list[tuple[int, int, bool]]:
-        """(path, route edges it follows, whether it follows all of them) for route ``r``
-        on lane code ``ln``, the vehicle at edge ``at`` of its route or later."""
+        """(path, route edges it follows, whether it fits: follows all of them and leads
+        on to the route's next) for route ``r`` on lane code ``ln``, the vehicle at edge
+        ``at`` of its route or later."""
         key = (r, ln, at)
         got = self._cache.get(key)
         if got is None:
             route = self.routes[r]
             got = []
             for pc, rest in self._on_lane.get(ln, ()):
-                score = 0
+                score, full = 0, False
                 if rest and rest[0] in route[at:]:
                     j = route.index(rest[0], at)
                     while (score < len(rest) and j + score < len(route)
                            and route[j + score] == rest[score]):
                         score += 1
-                got.append((pc, score, score == len(rest)))
+                    onward = self._onward[pc]
+                    # a path whose exit lane ends in the CZ fits only a route that goes on
+                    # from that lane: the vehicle cannot change lanes before the lane ends
+                    full = score == len(rest) and (onward is None or j + score >= len(route)
+                                                   or route[j + score] in onward)
+                got.append((pc, score, full))
             self._cache[key] = got
         return got
 
