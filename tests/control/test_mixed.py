@@ -713,3 +713,25 @@ def test_an_hdv_moving_in_the_junction_goes_before_a_cav_that_can_still_stop() -
         is False
     # the HDV out of the junction: nothing to wait for
     assert pair_order(False, np.int8(2), np.int8(2), hdv, cav, False, False, False)[0] is False
+
+
+def test_a_cav_passing_back_into_its_zone_is_released_and_ordered_as_sumo_drives_it() -> None:
+    """A CAV straight on from its path's exit into a path of the same zone (its route passes
+    the zone again; Coordinator.passes_back marks it 3) leaves the CZ at that step: it is
+    among the exits (released to SUMO) and, still in the CZ, among the HDVs from then on;
+    the others keep the rules they had (one that left before and is back is SUMO's too)."""
+    from ocbf_traffic.control.coordinator import cz_transitions
+
+    status = np.array([3, 1, 2, 0], dtype=np.int8)
+    c = relations_args(4, status=status, entry_t=np.zeros(4))
+    veh = np.arange(4, dtype=np.int64)
+    x = np.zeros(4)  # every one in the CZ of the one-path table (exit at 0 m)
+    entered, exited, cavs, located, hdvs = cz_transitions(1.0, x, np.zeros(4, np.int64), veh,
+                                                          c)
+    assert exited.tolist() == [0]
+    assert hdvs.tolist() == [0, 2] and cavs.tolist() == [1, 3] and entered.tolist() == [3]
+    assert status.tolist() == [2, 1, 2, 1] and c.is_cav.tolist() == [False, True, False, True]
+    # the next step: it stays SUMO's, and is not released again
+    entered, exited, cavs, located, hdvs = cz_transitions(1.1, x, np.zeros(4, np.int64), veh,
+                                                          c)
+    assert exited.tolist() == [] and hdvs.tolist() == [0, 2]

@@ -323,3 +323,129 @@ def test_a_zone_of_its_own_length():
     with pytest.raises(UserError, match="'X' is not a CZ junction asked for") as e:
         load_geometry(net_file, ["360082"], 150.0, 50.0, lengths={"X": 100.0})
     assert "\n" not in str(e.value) and "360082" in str(e.value)
+
+
+#: ingolstadt7's joined cluster: its exit 104010460#1 (10.7 m) leads back into it by
+#: junction 1200363932, and the approach that begins there starts on that exit lane.
+C306 = ("cluster_306484187_cluster_1200363791_1200363826_1200363834_1200363898_1200363927_"
+        "1200363938_1200363947_1200364074_1200364103_1507566554_1507566556_255882157_306484190")
+
+
+def _c306():
+    from ocbf_traffic.sim.geometry import load_geometry
+    from ocbf_traffic.sim.traffic import PathTable
+
+    g = load_geometry(RESCO / "ingolstadt7" / "ingolstadt7.net.xml", [C306], 150.0, 50.0,
+                      min_approach_m=5.0, stop_decel=3.0)
+    return g, PathTable.from_geometry(g)
+
+
+@needs_maps
+def test_a_path_that_ends_where_another_begins_sees_its_leaders_on_it():
+    """ingolstadt7's cluster: a path ends on 104010460#1_1 (the edge ends 10.7 m on), where
+    the paths back into the cluster begin. A CAV on its way there came onto them 9 m behind
+    a vehicle at 5 m/s, -7.4 m inside its safe distance, as it never saw it. Its rear-end
+    leaders are now also looked for on the lanes those paths all take next, at the x they
+    have seen from its own path (the lane lengths of the net)."""
+    import numpy as np
+
+    from ocbf_traffic.sim.traffic import lanes_after, rear_end_leaders
+
+    g, tb = _c306()
+    a = g.paths["104010475#0_2_104010460#1_1"]
+    nxt = [p for p in g.paths.values() if p.lane_sequence[0] == a.lane_sequence[-1]]
+    assert nxt
+    after = lanes_after(g, a)
+    net = sumolib.net.readNet(str(RESCO / "ingolstadt7" / "ingolstadt7.net.xml"),
+                              withInternal=True)
+    # the lanes they all take, each starting where the one before it ends
+    expect, x = [], a.lane_offsets[a.lane_sequence[-1]]
+    for ln in nxt[0].lane_sequence:
+        if ln == a.lane_sequence[-1]:
+            x += net.getLane(ln).getLength()
+            continue
+        if not all(ln in p.lane_offsets for p in nxt):
+            break
+        expect.append((ln, x))
+        x += net.getLane(ln).getLength()
+    assert [ln for ln, _ in after] == [ln for ln, _ in expect]
+    assert [x for _, x in after] == pytest.approx([x for _, x in expect], abs=0.05)
+    # a follower on the exit lane, a vehicle of the next path 5 m into the first of those
+    first, x_first = after[0]
+    b = nxt[0]
+    follower_x = a.exit_distance_m - 2.0
+    lane = np.array([tb.lane_code[a.lane_sequence[-1]], tb.lane_code[first]])
+    lane_pos = np.array([follower_x - a.lane_offsets[a.lane_sequence[-1]], 5.0])
+    path = np.array([tb.code[a.name], tb.code[b.name]])
+    x = np.array([follower_x, b.lane_offsets[first] + 5.0])
+    leader, gap = rear_end_leaders(tb, path, lane, lane_pos, x, np.array([0]))
+    assert leader.tolist() == [1]
+    assert gap[0] == pytest.approx(x_first + 5.0 - follower_x)
+    # without a path beginning on its exit lane, a path looks along its own lanes only
+    alone = [p for p in g.paths.values()
+             if not any(q.lane_sequence[0] == p.lane_sequence[-1] for q in g.paths.values())]
+    assert alone and all(lanes_after(g, p) == [] for p in alone)
+
+
+@needs_maps
+def test_straight_on_into_a_path_that_begins_where_the_last_ended_is_a_pass_back():
+    """A route through the cluster, out by 104010460#1 and back in: the vehicle never leaves
+    the CZ's lanes, yet its route passes the zone again. It is a pass back (SUMO's, counted,
+    told once), not another connection through the same junction."""
+    import numpy as np
+
+    from ocbf_traffic.sim.traffic import RouteMatcher
+
+    g, tb = _c306()
+    a = g.paths["104010475#0_2_104010460#1_1"]
+    b = next(p for p in g.paths.values() if p.lane_sequence[0] == a.lane_sequence[-1])
+    route = a.route_edges + b.route_edges[1:]
+    m = RouteMatcher(g, tb, [route], is_cav=np.array([True]))
+    path = np.full(1, -1, dtype=np.int64)
+    veh = np.array([0])
+
+    def step(lane_id: str, pos: float, edge_index: int) -> float:
+        x, _ = m.update(veh, np.array([tb.lane_code[lane_id]]), np.array([pos]), path,
+                        lambda i: (), lambda i: edge_index)
+        return float(x[0])
+
+    assert step(a.entry_lane, a.entry_pos_m + 1.0, 0) == pytest.approx(1.0)
+    assert path[0] == tb.code[a.name]
+    last = a.lane_sequence[-1]
+    step(last, 1.0, len(a.route_edges) - 1)
+    assert m.passes_back() == []
+    inner = b.lane_sequence[1]
+    x = step(inner, 1.0, len(a.route_edges) - 1)
+    assert path[0] == tb.code[b.name] and x == pytest.approx(b.lane_offsets[inner] + 1.0)
+    assert m.passes_back() == [0] and m.passes_back() == []
+    assert m.totals()["reentries"] == 1 and m.totals()["path_switches"] == 0
+
+
+@needs_maps
+def test_a_path_fits_a_route_only_if_its_exit_lane_leads_on_where_it_ends_in_the_cz():
+    """201963535 leaves the cluster and ends 17 m on; only its lane 1 turns right. A CAV
+    came in on lane 2 bound right: its path fitted every edge of the zone, it could not
+    change lanes under OCBF, and it stood at the end of lane 2 for 495 s ("no connection to
+    the next edge"). Its lane's paths now do not fit that route (a lane mismatch, re-routed
+    by the OCBF arm); a route straight on fits them."""
+    import numpy as np
+
+    from ocbf_traffic.sim.traffic import RouteMatcher
+
+    g, tb = _c306()
+    p = g.paths["285716192#0_2_201963535_2"]
+    net = sumolib.net.readNet(str(RESCO / "ingolstadt7" / "ingolstadt7.net.xml"))
+    onward = {c.getTo().getID() for c in net.getLane(p.exit_lane).getOutgoing()}
+    assert set(g.onward_edges[p.exit_lane]) == onward
+    right = [e.getID() for e in net.getEdge("201963535").getOutgoing()
+             if e.getID() not in onward]
+    assert right
+    for after, mismatch in ((right[0], True), (sorted(onward)[0], False)):
+        route = p.route_edges + (after,)
+        m = RouteMatcher(g, tb, [route], is_cav=np.array([True]))
+        path = np.full(1, -1, dtype=np.int64)
+        _, mismatched = m.update(np.array([0]), np.array([tb.lane_code[p.entry_lane]]),
+                                 np.array([p.entry_pos_m + 0.5]), path, lambda i: (),
+                                 lambda i: 0)
+        assert (mismatched == [0]) == mismatch
+        assert path[0] == tb.code[p.name]  # its lane's path either way (re-routed if not)
