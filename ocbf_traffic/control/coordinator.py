@@ -1503,14 +1503,23 @@ def relations(t, x, v, path, veh, lane, c):
     entered, exited, cavs, located, hdvs = cz_transitions(t, x, path, veh, c)
     followers = np.concatenate((cavs, hdvs)) if hdvs.shape[0] else cavs
     leader, gap = _leaders(c.lanes, c.shared, path, lane, lane_pos, x, followers)
-    lead = lane_leaders(n, followers, leader)
+    # The order's lane leaders are those on the follower's path: one met past its end (on
+    # the next path's lanes, or placed past a blind end) has left the follower's junctions
+    # (it may be on its way back into them, a later pass): the follower keeps its distance
+    # to it, not a place behind it.
+    ahead = leader.copy()
+    exit_m = c.lanes.exit_m
+    for r in range(followers.shape[0]):
+        if ahead[r] >= 0 and x[followers[r]] + gap[r] > exit_m[path[followers[r]]]:
+            ahead[r] = -1
+    lead = lane_leaders(n, followers, ahead)
     if c.seq.depth > 0 and entered.shape[0] > 0:  # DR: the entering CAVs' places
         resequence(t, entered, veh, path, x, v, lead, c.entry_t, c.status, c.is_cav,
                    c.junctions, c.cps, c.commits, c.seq)
     rows = _cp_rows(c.cps, path, x, located)
     vs = Vehicles(veh, path, x, v)
     with_hdvs = hdvs.shape[0] > 0
-    key = crossing_keys(t, vs, rows, followers, leader, lead, with_hdvs, c)
+    key = crossing_keys(t, vs, rows, followers, ahead, lead, with_hdvs, c)
     pred = crossing_predecessors(key, rows, vs, with_hdvs, c)
     # (for the next step: a CAV committed to break a circle keeps its place)
     break_wait_cycles(pred, rows, vs, lead, c)
