@@ -817,8 +817,8 @@ class RouteMatcher:
     A vehicle is on no path (``x`` NaN, driven by SUMO) until it is on a lane of the CZ's
     paths. There its path is the one through its lane whose remaining edges are the rest of
     its route (the furthest along where several are; the one it is on while it still fits),
-    and whose exit lane leads on to the route's next edge where that lane ends in the CZ
-    (:attr:`Geometry.onward_edges`). Upstream of the CZ entry this is re-evaluated every
+    and, for a CAV, whose exit lane leads on to the route's next edge where that lane ends
+    in the CZ (:attr:`Geometry.onward_edges`). Upstream of the CZ entry this is re-evaluated every
     step, as SUMO may change its lane. A vehicle that reaches the CZ entry on a lane none of
     whose paths continue its route (a lane mismatch) takes the path of its lane that follows
     its route longest (then the first by name) and is counted; the OCBF arm re-routes it
@@ -889,7 +889,7 @@ class RouteMatcher:
                     k += 1
                 self._on_lane.setdefault(table.lane_code[ln], []).append(
                     (pc, p.route_edges[max(k, 0):]))
-        self._cache: dict[tuple[int, int, int], list[tuple[int, int, bool]]] = {}
+        self._cache: dict[tuple[int, int, int, bool], list[tuple[int, int, bool]]] = {}
         # per path code: the edges its exit lane leads on to where that lane ends in the CZ
         self._onward = [geom.onward_edges.get(geom.paths[n].exit_lane) for n in table.names]
 
@@ -938,11 +938,13 @@ class RouteMatcher:
             self.loops = np.append(self.loops, len(set(r)) < len(r))
         self.route_idx[q] = self._route_code[r]
 
-    def _candidates(self, r: int, ln: int, at: int = 0) -> list[tuple[int, int, bool]]:
-        """(path, route edges it follows, whether it fits: follows all of them and leads
-        on to the route's next) for route ``r`` on lane code ``ln``, the vehicle at edge
-        ``at`` of its route or later."""
-        key = (r, ln, at)
+    def _candidates(self, r: int, ln: int, at: int = 0, lanes_kept: bool = False
+                    ) -> list[tuple[int, int, bool]]:
+        """(path, route edges it follows, whether it fits: follows all of them and, for a
+        vehicle that keeps its lane (``lanes_kept``: a CAV under OCBF), leads on to the
+        route's next) for route ``r`` on lane code ``ln``, the vehicle at edge ``at`` of its
+        route or later."""
+        key = (r, ln, at, lanes_kept)
         got = self._cache.get(key)
         if got is None:
             route = self.routes[r]
@@ -954,9 +956,10 @@ class RouteMatcher:
                     while (score < len(rest) and j + score < len(route)
                            and route[j + score] == rest[score]):
                         score += 1
-                    onward = self._onward[pc]
-                    # a path whose exit lane ends in the CZ fits only a route that goes on
-                    # from that lane: the vehicle cannot change lanes before the lane ends
+                    onward = self._onward[pc] if lanes_kept else None
+                    # a path whose exit lane ends in the CZ fits a CAV's route only if that
+                    # goes on from that lane: it changes no lanes before the lane ends
+                    # (SUMO's drivers change lanes where they need to)
                     full = score == len(rest) and (onward is None or j + score >= len(route)
                                                    or route[j + score] in onward)
                 got.append((pc, score, full))
@@ -1003,7 +1006,8 @@ class RouteMatcher:
             q, ln = int(veh[i]), int(lane[i])
             r = int(self.route_idx[q])
             at = route_index(i) if route_index is not None and self.loops[r] else 0
-            cands = self._candidates(r, ln, max(at, 0))
+            cands = self._candidates(r, ln, max(at, 0),
+                                     bool(self.is_cav[q] and self.reentries[q] == 0))
             if not cands:
                 continue
             if self.multi and self.left[q]:  # not the paths it is past the exit of

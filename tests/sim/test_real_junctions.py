@@ -427,7 +427,8 @@ def test_a_path_fits_a_route_only_if_its_exit_lane_leads_on_where_it_ends_in_the
     came in on lane 2 bound right: its path fitted every edge of the zone, it could not
     change lanes under OCBF, and it stood at the end of lane 2 for 495 s ("no connection to
     the next edge"). Its lane's paths now do not fit that route (a lane mismatch, re-routed
-    by the OCBF arm); a route straight on fits them."""
+    by the OCBF arm); a route straight on fits them, and so do both for SUMO's drivers, who
+    change lanes where they need to."""
     import numpy as np
 
     from ocbf_traffic.sim.traffic import RouteMatcher
@@ -440,9 +441,10 @@ def test_a_path_fits_a_route_only_if_its_exit_lane_leads_on_where_it_ends_in_the
     right = [e.getID() for e in net.getEdge("201963535").getOutgoing()
              if e.getID() not in onward]
     assert right
-    for after, mismatch in ((right[0], True), (sorted(onward)[0], False)):
+    for after, cav, mismatch in ((right[0], True, True), (sorted(onward)[0], True, False),
+                                 (right[0], False, False)):
         route = p.route_edges + (after,)
-        m = RouteMatcher(g, tb, [route], is_cav=np.array([True]))
+        m = RouteMatcher(g, tb, [route], is_cav=np.array([cav]))
         path = np.full(1, -1, dtype=np.int64)
         _, mismatched = m.update(np.array([0]), np.array([tb.lane_code[p.entry_lane]]),
                                  np.array([p.entry_pos_m + 0.5]), path, lambda i: (),
