@@ -368,20 +368,32 @@ def _lateral(state, cp_prev, veh, rows, b_lat):
 
 
 @njit(cache=True)
-def _cut_in(state, lane_edge, lane, veh, i, ld, b_re):
+def _cut_in(state, lane_edge, lane, veh, i, ld, b_re, own):
     """Whether the new leader ``ld`` of vehicle ``i`` (step positions) is a cut-in: inside
-    its safe distance, from another lane of its own edge or of the follower's (one that
-    left a multi-lane junction's internal edge on the follower's side), or appeared there
-    (SUMO inserted it, or it came from off the zone's lanes, past the blind end of the
-    follower's path)."""
+    its safe distance, from another lane of its own edge, of the follower's or of any edge
+    of the follower's path (``own``: its lane codes, -1 padded; one that left a multi-lane
+    junction's internal edge by the lane beside the follower's and changed lanes as it came
+    off it), or appeared there (SUMO inserted it, or it came from off the zone's lanes, past
+    the blind end of the follower's path)."""
     if ld < 0 or not b_re < 0.0:
         return False
     pl_f = state[PREV_LANE, veh[ld]]
     if not math.isfinite(pl_f) or lane_edge[int(pl_f)] < 0:
         return True
     pl, cl, fl = int(pl_f), lane[ld], lane[i]
-    return pl != cl and pl != fl and lane_edge[pl] >= 0 and (
-        lane_edge[pl] == lane_edge[cl] or lane_edge[pl] == lane_edge[fl])
+    if pl == cl or pl == fl:
+        return False
+    e = lane_edge[pl]
+    if e == lane_edge[cl] or e == lane_edge[fl]:
+        return True
+    beside = False
+    for ln in own:
+        if ln < 0:
+            break
+        if ln == pl:
+            return False  # on the follower's own lanes: it came along them
+        beside = beside or lane_edge[ln] == e
+    return beside
 
 
 @njit(cache=True)
@@ -425,7 +437,8 @@ def _minima_and_rows(c, t, veh, fleet, a, fuel, cz, m, lat, out):
         ld = leader[k]
         nl = veh[ld] if ld >= 0 else -1
         if nl != state[LEADER, vi]:
-            cut = _cut_in(state, c.lane_edge, lane, veh, i, ld, b_re[k])
+            cut = _cut_in(state, c.lane_edge, lane, veh, i, ld, b_re[k],
+                          c.lanes.order[path[i]])
             state[CUT_IN, vi] = 1.0 if cut else 0.0
             if cut:
                 state[CUT_INS, vi] += 1.0

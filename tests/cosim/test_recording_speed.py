@@ -125,10 +125,16 @@ class NumpyRecorder(Recorder):
         cl = lane[lc]
         fl = lane[cz]
         appeared = ~np.isfinite(pl) | (self.lane_edge[pli] < 0)
+        # (or from another lane of an edge of the follower's path: it changed lanes as it
+        # came off a multi-lane internal edge beside the follower's lane)
+        order = tb.lanes.order[path[cz]]
+        on_own = (order == pli[:, None]).any(axis=1)
+        beside = ((self.lane_edge[np.maximum(order, 0)] == self.lane_edge[pli][:, None])
+                  & (order >= 0)).any(axis=1) & ~on_own
         cut = (changed & (leader >= 0) & (b_re < 0)) & (appeared | (
             (pli != cl) & (pli != fl) & (self.lane_edge[pli] >= 0)
             & ((self.lane_edge[pli] == self.lane_edge[cl])
-               | (self.lane_edge[pli] == self.lane_edge[fl]))))
+               | (self.lane_edge[pli] == self.lane_edge[fl]) | beside)))
         cut_in = np.where(changed, cut, self.cut_in[vc] == 1.0) & (b_re < 0)
         self.cut_ins[vc[cut]] += 1.0
         self.leader[vc[changed]] = nl[changed]
@@ -441,3 +447,29 @@ def test_compiled_record_matches_numpy_with_cut_ins(tmp_path: Path, monkeypatch)
     assert (ent["min_rear_end_margin_entry_m"] >= ent["entry_rear_end_margin_m"] - 0.05).all()
     assert s["min_rear_end_margin_entry_m"] == ent["min_rear_end_margin_entry_m"].min()
     assert not (veh.loc[veh["vehicle_class"] == "cav", "min_rear_end_margin_m"] < -0.05).any()
+
+
+def test_a_leader_off_the_lane_beside_the_followers_is_a_cut_in():
+    """ingolstadt7's cluster: an HDV came off a two-lane internal edge by the lane beside a
+    CAV's and changed lanes onto the CAV's as it did (one step from the internal lane to the
+    next edge's other lane), 20 m ahead: a cut-in, not the CAV's own margin (-4.6 m for one
+    step). One that came along the follower's own lanes, or merged from another edge, is
+    none; one from a sibling of the follower's own lane is one, as before."""
+    # lanes: 0 A_1 (follower), 1 A_0; 2 J_0_1 (its internal lane), 3 J_0_0 beside it;
+    # 4 B_2 (its next), 5 B_1; 6 M_0 (another branch's internal lane, merging into B_2)
+    lane_edge = np.array([0, 0, 1, 1, 2, 2, 3, -1])
+    own = np.array([0, 2, 4, -1, -1])
+    state = np.full((len(recording._STATE_INIT), 2), np.nan)
+    lane = np.array([0, 4])  # follower (vehicle 0) on A_1, the new leader (1) on B_2
+    veh = np.array([0, 1])
+    for prev, cut in ((3, True),    # off J_0_0, beside the follower's internal lane
+                      (1, True),    # from the follower's sibling lane (as before)
+                      (5, True),    # from B_1 onto B_2 (a lane change on its edge)
+                      (2, False),   # along the follower's own lanes
+                      (6, False),   # merged from another branch (the lateral rows' case)
+                      (7, True)):   # appeared (off the zone's lanes)
+        state[recording.PREV_LANE, 1] = prev
+        assert recording._cut_in(state, lane_edge, lane, veh, 0, 1, -4.6, own) == cut, prev
+    # inside its safe distance only
+    state[recording.PREV_LANE, 1] = 3
+    assert not recording._cut_in(state, lane_edge, lane, veh, 0, 1, 2.0, own)
