@@ -59,9 +59,8 @@ def rear_end_leaders_loop(table: PathTable, path: np.ndarray, lane: np.ndarray,
                 if not (e_q < x[jv] <= e_q + table.shared.div_clear[p, q, k]):
                     continue
                 on = x[jv] + (table.shared.div_end_p[p, q, k] - e_q)
-                # its rear ahead of the follower's front (one beside it is no leader)
-                g = np.where((table.shared.div_start[p, q, k] <= xf)
-                             & (on > xf + table.shared.body[0]), on - xf, np.inf)
+                g = np.where((table.shared.div_start[p, q, k] <= xf) & (on > xf + 1e-6), on - xf,
+                             np.inf)
                 closer = g < gap[sel]
                 gap[sel[closer]] = g[closer]
                 leader[sel[closer]] = jv

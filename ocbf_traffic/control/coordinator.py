@@ -1417,7 +1417,7 @@ def inside_first(key, rows, vs, c):
 
 @njit(cache=True)
 def hdv_first_points(pred, key, rows, vs, c):
-    """A CAV's predecessor at a crossing or a merge is an HDV that goes first there
+    """A CAV's predecessor at a crossing is an HDV that goes first there
     (:func:`hdv_goes_first`, this step's ``decided``) though the junction's single order put
     it after the CAV, where it is the more restrictive one (in place).
 
@@ -1425,17 +1425,15 @@ def hdv_first_points(pred, key, rows, vs, c):
     (in the CAVs' order) that goes first, so before that one every CAV goes first too. But
     CAVs whose ways do not cross pass in any order: a CAV late in the order but already in
     the junction puts a major-road HDV after a CAV still waiting at the stop line, which
-    would then drive into the junction in front of it. At a merge alike: a CAV committed at
-    the junction's first crossings put a left-turner waiting past its internal stop, nearer
-    the merge and first there by the pair rule, after it at the merge 22 m on (city), and
-    drove into it as SUMO's driver moved off.
+    would then drive into the junction in front of it.
     ``rows`` the step's :class:`CPRows`, ``vs`` its :class:`Vehicles`, ``c`` the
     :class:`RelationsArgs`."""
     r_veh, r_cp, r_branch, r_d, veh = rows.veh, rows.cp, rows.branch, rows.d, vs.veh
-    is_cav, decided, n_demand = c.is_cav, c.decided, c.entry_t.shape[0]
+    is_cav, decided, n_demand, cp_clear = (c.is_cav, c.decided, c.entry_t.shape[0],
+                                           c.cps.clear)
     m = r_cp.shape[0]
     for s in range(m):
-        if is_cav[veh[r_veh[s]]]:
+        if is_cav[veh[r_veh[s]]] or not math.isfinite(cp_clear[r_cp[s]]):
             continue
         h = veh[r_veh[s]]
         for r in range(m):

@@ -175,8 +175,7 @@ def build(sc: Scenario, out: Path, *, backend: str, tripinfo: bool,
     prepare_out(out)
     geom = geometry_of(sc)
     # A leader that took another branch at a split counts until its rear has cleared it.
-    table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0,
-                                    vehicle_length_m=sc.vehicle.length_m)
+    table = PathTable.from_geometry(geom, diverge_clear_m=sc.vehicle.length_m + 2.0)
     demand = demand_of(sc, geom) if demand is None else demand
     # Who is a CAV (the same vehicles in every run of the seed); the SUMO arm's drivers are
     # all human.

@@ -53,9 +53,7 @@ class Shared(NamedTuple):
     taken its own branch stays the p-follower's leader, measured as if the branches were
     straight, until its front is ``clear`` past the split: ``diverge_clear_m`` past where the
     two branches are a car's width apart (``Geometry.split_apart_m``), its rear then clear
-    of the p-lane (NaN padding); and only while its rear is ahead of the follower's front
-    (``body``: a vehicle's length; one beside the follower came onto that branch from a
-    sibling lane, not along the stretch ahead of it)."""
+    of the p-lane (NaN padding)."""
 
     combo_id: np.ndarray   # (n_paths, n_paths, n_lanes + 1)
     combo_start: np.ndarray  # (n_combos + 1,)
@@ -63,7 +61,6 @@ class Shared(NamedTuple):
     div_end_p: np.ndarray  # (n_paths, n_paths, K)
     div_end_q: np.ndarray  # (n_paths, n_paths, K)
     div_clear: np.ndarray  # (n_paths, n_paths, K)
-    body: np.ndarray       # (1,) a vehicle's length (m)
 
 
 class ConflictPoints(NamedTuple):
@@ -139,11 +136,9 @@ class PathTable:
         return self.cps.index.shape[1]
 
     @classmethod
-    def from_geometry(cls, geom: Geometry, diverge_clear_m: float = 7.0,
-                      vehicle_length_m: float = 5.0) -> PathTable:
+    def from_geometry(cls, geom: Geometry, diverge_clear_m: float = 7.0) -> PathTable:
         """Tables of ``geom``; ``diverge_clear_m``: how far past a split a leader that took
-        another branch still counts (default: a 5 m vehicle plus 2 m); ``vehicle_length_m``
-        how far ahead of a follower's front such a leader's front must be."""
+        another branch still counts (default: a 5 m vehicle plus 2 m)."""
         names = tuple(sorted(geom.paths))
         code = {n: i for i, n in enumerate(names)}
         lanes = sorted({ln for p in geom.paths.values() for ln in p.lane_offsets})
@@ -155,7 +150,7 @@ class PathTable:
                                      for cp in p.conflict_points}))
         zone = _zone_of(geom, names)
         return cls(names, code, lane_code, _lanes(geom, names, code, lane_code), join,
-                   _shared(geom, names, join, diverge_clear_m, vehicle_length_m),
+                   _shared(geom, names, join, diverge_clear_m),
                    _conflict_points(geom, names, code, lane_code, cp_ids, junction_ids),
                    tuple(cp_ids), tuple(kinds[c] for c in cp_ids), junction_ids,
                    _junctions(geom, names, code, cp_ids, junction_ids),
@@ -276,7 +271,7 @@ def _combos(join: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _shared(geom: Geometry, names: tuple[str, ...], join: np.ndarray,
-            diverge_clear_m: float, vehicle_length_m: float) -> Shared:
+            diverge_clear_m: float) -> Shared:
     """The :class:`Shared` table of ``geom``: the combos of ``join`` and the diverges."""
     splits: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
     for a, na in enumerate(names):
@@ -306,8 +301,7 @@ def _shared(geom: Geometry, names: tuple[str, ...], join: np.ndarray,
     for (a, b), items in splits.items():
         for k, item in enumerate(items):
             div[:, a, b, k] = item
-    return Shared(*_combos(join), div[0], div[1], div[2], div[3],
-                  np.array([float(vehicle_length_m)]))
+    return Shared(*_combos(join), div[0], div[1], div[2], div[3])
 
 
 def _conflict_points(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
@@ -583,13 +577,12 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
     earlier stretch, then the lower vehicle index wins, as in the reference loop. A vehicle
     that has just left a shared stretch at a split (``shared.div_*``: start, split on p,
     split on its own path q) is a candidate too while its front is at most
-    ``div_clear[p, q, k]`` past the split, at ``x_q + (split_p - split_q)``, and more than
-    ``shared.body`` ahead of the follower's front; it is taken only if strictly nearer
-    (lowest index on ties among such). Past the end of ``p`` the search goes on along the
-    lanes listed after p's own (``lanes.order_x``: their start as seen from p).
+    ``div_clear[p, q, k]`` past
+    the split, at ``x_q + (split_p - split_q)``; it is taken only if strictly nearer
+    (lowest index on ties among such).
     """
     offsets, path_lanes, lane_x = lanes.offsets, lanes.order, lanes.order_x
-    combo_id, combo_start, body = shared.combo_id, shared.combo_start, shared.body[0]
+    combo_id, combo_start = shared.combo_id, shared.combo_start
     n, nv, n_l = followers.shape[0], path.shape[0], offsets.shape[1]
     leader = np.full(n, -1, dtype=np.int64)
     gap = np.full(n, np.nan)
@@ -638,7 +631,7 @@ def _leaders(lanes, shared, path, lane, lane_pos, x, followers):
                     best_on, bc, bj = on, c, j
         for c in range(d_count[p]):
             on = d_on[p, c]
-            if d_g[p, c] <= xf and on > xf + body and (bj < 0 or on < best_on):
+            if d_g[p, c] <= xf and on > thr and (bj < 0 or on < best_on):
                 best_on, bc, bj = on, -1, d_j[p, c]
         if bj >= 0:
             leader[r] = bj
@@ -791,7 +784,7 @@ def empty_tables() -> tuple[Lanes, Shared, ConflictPoints, Junctions]:
     f2, i2, nan3 = f.reshape(1, 1), i.reshape(1, 1), np.full((1, 1, 1), np.nan)
     return (Lanes(f2, f2, i2, f2, f, f),
             Shared(np.zeros((1, 1, 1), dtype=np.int64), np.array([0.0, _INF]), nan3, nan3,
-                   nan3, nan3, np.array([5.0])),
+                   nan3, nan3),
             ConflictPoints(np.ones(1, dtype=np.int64), i2, f2, i2, f, f, i),
             Junctions(f2, f2, i2, np.zeros((1, 1, 1), dtype=np.bool_),
                       np.zeros((1, 1, 1), dtype=np.int8), np.full((1, 1), np.nan)))

@@ -79,8 +79,7 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
     """At a roundabout split the vehicle ahead leaves the follower's lanes with its front;
     its rear is still at the split: it stays the follower's leader (gap measured as if the
     branches went straight on) until its front is diverge_clear_m past where the branches
-    are a car's width apart, and both implementations agree; only while its rear is ahead
-    of the follower's front (a vehicle length, ``shared.body``)."""
+    are a car's width apart, and both implementations agree."""
     geom = builtin_geometry("roundabout", *SCENARIOS["roundabout"])
     table = PathTable.from_geometry(geom, diverge_clear_m=7.0)
     p, q, k = (int(i) for i in np.argwhere(np.isfinite(table.shared.div_end_q))[0])
@@ -94,11 +93,8 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
         ln = max((ln for ln, off in offs.items() if off <= x), key=offs.get)
         return table.lane_code[ln], x - offs[ln]
 
-    # (the follower 10 m before the split; last, one beside the leader past the split, as
-    # an HDV that came onto that branch from a sibling lane: no leader, in both)
-    for past, expect, behind in ((3.0, True, 10.0), (apart + 6.9, True, 10.0),
-                                 (apart + 7.5, False, 10.0), (3.0, False, -3.0 + 4.9)):
-        xf, xj = e_p - behind, e_q + past
+    for past, expect in ((3.0, True), (apart + 6.9, True), (apart + 7.5, False)):
+        xf, xj = e_p - 10.0, e_q + past
         (lf, pf), (lj, pj) = lane_at(p, xf), lane_at(q, xj)
         path, lane = np.array([p, q]), np.array([lf, lj])
         lane_pos, x = np.array([pf, pj]), np.array([xf, xj])
@@ -106,7 +102,7 @@ def test_a_leader_that_took_another_branch_counts_until_it_clears_the_split():
         for impl in (rear_end_leaders, rear_end_leaders_loop):
             leader, gap = impl(table, path, lane, lane_pos, x, np.array([0]))
             if expect:
-                assert leader[0] == 1 and gap[0] == pytest.approx(behind + past), impl
+                assert leader[0] == 1 and gap[0] == pytest.approx(10.0 + past), impl
             else:
                 assert leader[0] == -1, impl
 
