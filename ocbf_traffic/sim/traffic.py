@@ -196,8 +196,8 @@ def _lanes(geom: Geometry, names: tuple[str, ...], code: dict[str, int],
                 if sib not in p.lane_offsets:
                     locate[code[n], lane_code[sib]] = off
     n_lanes = offsets.shape[1] - 1
-    seqs = [[(int(ln), float(row[ln])) for ln in sorted(np.flatnonzero(np.isfinite(row[:n_lanes])),
-                                                         key=lambda ln, r=row: r[ln])]
+    seqs = [[(int(ln), float(row[ln]))
+             for ln in sorted(np.flatnonzero(np.isfinite(row[:n_lanes])), key=row.__getitem__)]
             for row in offsets]
     for n, p in geom.paths.items():
         seqs[code[n]] += [(lane_code[ln], x) for ln, x in lanes_after(geom, p)]
@@ -217,18 +217,16 @@ def lanes_after(geom: Geometry, p: PathGeometry) -> list[tuple[str, float]]:
     its leaders before it gets onto that path (it would come onto it too close behind them
     otherwise)."""
     last = p.lane_sequence[-1]
-    nxt = [q.lane_sequence[1:] for q in geom.paths.values()
-           if q.lane_sequence[0] == last and q.name != p.name]
+    nxt = [q for q in geom.paths.values() if q.lane_sequence[0] == last and q.name != p.name]
     if not nxt:
         return []
     common = []
-    for lanes in zip(*nxt, strict=False):
+    for lanes in zip(*(q.lane_sequence[1:] for q in nxt), strict=False):
         if any(ln != lanes[0] for ln in lanes) or lanes[0] in p.lane_offsets:
             break
         common.append(lanes[0])
-    q = next(q for q in geom.paths.values() if q.lane_sequence[0] == last and q.name != p.name)
-    shift = p.lane_offsets[last] - q.lane_offsets[last]
-    return [(ln, shift + q.lane_offsets[ln]) for ln in common]
+    shift = p.lane_offsets[last] - nxt[0].lane_offsets[last]  # (the same lanes on every one)
+    return [(ln, shift + nxt[0].lane_offsets[ln]) for ln in common]
 
 
 def _zone_of(geom: Geometry, names: Sequence[str]) -> tuple[str, ...]:
